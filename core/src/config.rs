@@ -1,0 +1,94 @@
+//! One configuration struct for the whole engine, a section per stage, units in field names.
+//! `Default` gives the paper's settings (voxel 1 cm) and InfiniTAM's fusion constants.
+
+use crate::error::{Error, Result};
+
+/// Engine configuration. Build with `Config::default()` and override fields.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    /// Voxel map geometry and capacity.
+    pub map: MapConfig,
+    /// TSDF integration.
+    pub integration: IntegrationConfig,
+}
+
+/// Voxel map geometry and its fixed capacity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapConfig {
+    /// Edge length of one voxel, metres. Paper: 0.01.
+    pub voxel_size_m: f32,
+    /// Number of 8³ blocks the arena holds (8 KiB each). When it is full new blocks are refused
+    /// and counted in the integration report; blocks already in the map are never touched by
+    /// that policy.
+    pub max_blocks: u32,
+}
+
+/// Projective TSDF integration (InfiniTAM-style running average).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IntegrationConfig {
+    /// Truncation distance μ, metres: the SDF is stored normalised by it. 4 voxels at 1 cm, as
+    /// Open3D's and InfiniTAM's small-voxel settings.
+    pub truncation_m: f32,
+    /// Cap of the per-voxel depth weight (InfiniTAM maxW = 100): keeps the map responsive.
+    pub max_weight: u8,
+    /// Depth readings nearer than this are ignored, metres (InfiniTAM view frustum 0.2 m).
+    pub min_depth_m: f32,
+    /// Depth readings farther than this are ignored, metres (InfiniTAM and Open3D: 3.0 m).
+    pub max_depth_m: f32,
+    /// Colour is averaged only where |sdf| ≤ this fraction of the truncation (InfiniTAM 0.25),
+    /// so colour comes from the surface and not from the free space in front of it.
+    pub colour_band: f32,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            map: MapConfig {
+                voxel_size_m: 0.01,
+                max_blocks: 1 << 16,
+            },
+            integration: IntegrationConfig {
+                truncation_m: 0.04,
+                max_weight: 100,
+                min_depth_m: 0.2,
+                max_depth_m: 3.0,
+                colour_band: 0.25,
+            },
+        }
+    }
+}
+
+impl Config {
+    /// The default configuration at another voxel size, with truncation kept at 4 voxels.
+    pub fn with_voxel_size(voxel_size_m: f32) -> Self {
+        let mut c = Config::default();
+        c.map.voxel_size_m = voxel_size_m;
+        c.integration.truncation_m = 4.0 * voxel_size_m;
+        c
+    }
+
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<()> {
+        let m = &self.map;
+        let i = &self.integration;
+        if !(m.voxel_size_m.is_finite() && m.voxel_size_m > 0.0) {
+            return Err(Error::InvalidConfig("map.voxel_size_m"));
+        }
+        if m.max_blocks == 0 || m.max_blocks > (1 << 28) {
+            return Err(Error::InvalidConfig("map.max_blocks"));
+        }
+        if !(i.truncation_m.is_finite() && i.truncation_m >= m.voxel_size_m) {
+            return Err(Error::InvalidConfig("integration.truncation_m"));
+        }
+        if i.max_weight == 0 {
+            return Err(Error::InvalidConfig("integration.max_weight"));
+        }
+        if !(i.min_depth_m >= 0.0 && i.max_depth_m > i.min_depth_m && i.max_depth_m.is_finite()) {
+            return Err(Error::InvalidConfig("integration.min_depth_m/max_depth_m"));
+        }
+        if !(0.0..=1.0).contains(&i.colour_band) {
+            return Err(Error::InvalidConfig("integration.colour_band"));
+        }
+        Ok(())
+    }
+}

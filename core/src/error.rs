@@ -1,0 +1,51 @@
+//! The one error type of svseg-core.
+
+use core::fmt;
+
+/// Result alias used by every fallible function of the core.
+pub type Result<T> = core::result::Result<T, Error>;
+
+/// Everything that can go wrong in the core. Library code never panics on input data; it returns
+/// one of these and leaves the map as it was.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Error {
+    /// An image buffer does not have `width * height` elements for the frame's intrinsics.
+    ImageSize {
+        /// Which image ("depth", "colour", "labels", ...).
+        image: &'static str,
+        /// Elements expected from the intrinsics.
+        expected: usize,
+        /// Elements given.
+        actual: usize,
+    },
+    /// Intrinsics with a non-positive or non-finite focal length or an empty image.
+    InvalidIntrinsics,
+    /// A pose with a NaN or infinite component.
+    NonFinitePose,
+    /// A configuration value outside its documented range; the string names the field.
+    InvalidConfig(&'static str),
+    /// The allocator could not provide the fixed-capacity storage asked for at construction.
+    OutOfMemory,
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::ImageSize {
+                image,
+                expected,
+                actual,
+            } => write!(
+                f,
+                "{image} image has {actual} pixels but the intrinsics need {expected}"
+            ),
+            Error::InvalidIntrinsics => write!(f, "intrinsics are not finite and positive"),
+            Error::NonFinitePose => write!(f, "pose has a NaN or infinite component"),
+            Error::InvalidConfig(field) => write!(f, "configuration value out of range: {field}"),
+            Error::OutOfMemory => write!(f, "could not allocate the map's fixed-capacity storage"),
+        }
+    }
+}
+
+impl core::error::Error for Error {}

@@ -1,0 +1,296 @@
+//! The voxel map: a fixed-capacity arena of 8³ blocks addressed through a block hash.
+//!
+//! Capacity policy: the arena holds `MapConfig::max_blocks` blocks, fixed at construction. When
+//! it is full, requests for new blocks are refused (the caller counts them in its report) and
+//! everything already in the map stays as it is. Nothing here panics on input data.
+
+mod hash;
+mod voxel;
+
+pub use hash::{spatial_hash, BlockHash};
+pub use voxel::{Block, Voxel, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
+
+use crate::config::MapConfig;
+use crate::error::{Error, Result};
+use alloc::alloc::{alloc_zeroed, dealloc, Layout};
+use alloc::vec::Vec;
+use core::ptr::NonNull;
+
+/// Integer coordinates of a block: it holds voxel indices `8 * coord .. 8 * coord + 7`.
+pub type BlockCoord = [i32; 3];
+
+/// Integer world index of a voxel; it samples the TSDF at `index * voxel_size_m`.
+pub type VoxelIndex = [i32; 3];
+
+/// Outcome of asking the map for a block that may not exist yet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlockSlot {
+    /// The block was already in the map.
+    Existing(u32),
+    /// The block was allocated now (all voxels unobserved).
+    Allocated(u32),
+    /// The arena is full; the block was refused.
+    Refused,
+}
+
+/// Hashed voxel-block map with a fixed-capacity, zero-initialised block arena.
+pub struct VoxelMap {
+    voxel_size_m: f32,
+    hash: BlockHash,
+    arena: BlockArena,
+    coords: Vec<BlockCoord>,
+}
+
+impl VoxelMap {
+    /// Allocates the arena (zeroed: pages are only backed by memory once a block is used) and the
+    /// hash. This is the only allocation the map ever makes.
+    pub fn new(config: &MapConfig) -> Result<Self> {
+        if !(config.voxel_size_m.is_finite() && config.voxel_size_m > 0.0) {
+            return Err(Error::InvalidConfig("map.voxel_size_m"));
+        }
+        if config.max_blocks == 0 || config.max_blocks > (1 << 28) {
+            return Err(Error::InvalidConfig("map.max_blocks"));
+        }
+        Ok(VoxelMap {
+            voxel_size_m: config.voxel_size_m,
+            hash: BlockHash::new(config.max_blocks),
+            arena: BlockArena::new_zeroed(config.max_blocks as usize)?,
+            coords: Vec::with_capacity(config.max_blocks as usize),
+        })
+    }
+
+    /// Voxel edge length, metres.
+    #[inline]
+    pub fn voxel_size_m(&self) -> f32 {
+        self.voxel_size_m
+    }
+
+    /// Block edge length, metres.
+    #[inline]
+    pub fn block_size_m(&self) -> f32 {
+        self.voxel_size_m * BLOCK_SIDE as f32
+    }
+
+    /// Blocks in use.
+    #[inline]
+    pub fn block_count(&self) -> usize {
+        self.coords.len()
+    }
+
+    /// Blocks the arena can hold.
+    #[inline]
+    pub fn capacity(&self) -> usize {
+        self.arena.len
+    }
+
+    /// Arena index of the block at `coord`.
+    #[inline]
+    pub fn find_block(&self, coord: BlockCoord) -> Option<u32> {
+        self.hash.find(coord)
+    }
+
+    /// The block at arena index `index` (`index < block_count()`).
+    #[inline]
+    pub fn block(&self, index: u32) -> &Block {
+        &self.arena.as_slice()[..self.coords.len()][index as usize]
+    }
+
+    /// Mutable access to the block at arena index `index`.
+    #[inline]
+    pub fn block_mut(&mut self, index: u32) -> &mut Block {
+        let n = self.coords.len();
+        &mut self.arena.as_mut_slice()[..n][index as usize]
+    }
+
+    /// Coordinates of the block at arena index `index`.
+    #[inline]
+    pub fn block_coord(&self, index: u32) -> BlockCoord {
+        self.coords[index as usize]
+    }
+
+    /// Coordinates of every block in use, in arena (allocation) order.
+    #[inline]
+    pub fn block_coords(&self) -> &[BlockCoord] {
+        &self.coords
+    }
+
+    /// The blocks in use, in arena order (index `i` has coordinates `block_coords()[i]`).
+    #[inline]
+    pub fn blocks(&self) -> &[Block] {
+        &self.arena.as_slice()[..self.coords.len()]
+    }
+
+    /// Mutable blocks in use, in arena order.
+    #[inline]
+    pub fn blocks_mut(&mut self) -> &mut [Block] {
+        let n = self.coords.len();
+        &mut self.arena.as_mut_slice()[..n]
+    }
+
+    /// Finds the block at `coord` or allocates it; refuses when the arena is full.
+    #[inline]
+    pub fn find_or_allocate(&mut self, coord: BlockCoord) -> BlockSlot {
+        match self.hash.find_or_slot(coord) {
+            Ok(index) => BlockSlot::Existing(index),
+            Err(slot) => {
+                if self.coords.len() >= self.arena.len {
+                    return BlockSlot::Refused;
+                }
+                let index = self.coords.len() as u32;
+                self.coords.push(coord);
+                self.hash.fill_slot(slot, coord, index);
+                BlockSlot::Allocated(index)
+            }
+        }
+    }
+
+    /// Block coordinates and local linear index of a voxel index.
+    #[inline]
+    pub fn split_voxel_index(v: VoxelIndex) -> (BlockCoord, usize) {
+        let b = [v[0] >> 3, v[1] >> 3, v[2] >> 3];
+        let l = Block::local_index(
+            (v[0] & 7) as usize,
+            (v[1] & 7) as usize,
+            (v[2] & 7) as usize,
+        );
+        (b, l)
+    }
+
+    /// The voxel at a world voxel index, if its block exists.
+    #[inline]
+    pub fn voxel(&self, v: VoxelIndex) -> Option<&Voxel> {
+        let (b, l) = Self::split_voxel_index(v);
+        self.find_block(b).map(|i| &self.block(i).voxels[l])
+    }
+
+    /// Mutable voxel at a world voxel index, if its block exists.
+    #[inline]
+    pub fn voxel_mut(&mut self, v: VoxelIndex) -> Option<&mut Voxel> {
+        let (b, l) = Self::split_voxel_index(v);
+        let i = self.find_block(b)?;
+        Some(&mut self.block_mut(i).voxels[l])
+    }
+
+    /// World position (metres) at which voxel `v` samples the TSDF.
+    #[inline]
+    pub fn voxel_position_m(&self, v: VoxelIndex) -> [f32; 3] {
+        let s = self.voxel_size_m;
+        [v[0] as f32 * s, v[1] as f32 * s, v[2] as f32 * s]
+    }
+
+    /// Raw pointer to the first block, for stages that write disjoint blocks in parallel.
+    #[inline]
+    pub(crate) fn blocks_ptr(&mut self) -> BlocksPtr {
+        BlocksPtr(self.arena.ptr, self.coords.len())
+    }
+
+    /// FNV-1a hash of every block coordinate and voxel byte in arena order: equal maps give equal
+    /// hashes, so tests can compare runs and thread counts cheaply.
+    pub fn content_hash(&self) -> u64 {
+        let mut h = Fnv1a::new();
+        for (c, b) in self.coords.iter().zip(self.blocks()) {
+            for v in c {
+                h.write(&v.to_le_bytes());
+            }
+            for v in &b.voxels {
+                h.write(&v.supervoxel.to_le_bytes());
+                h.write(&v.tsdf.to_le_bytes());
+                h.write(&v.label_confidence.to_le_bytes());
+                h.write(&[
+                    v.weight,
+                    v.colour_weight,
+                    v.rgb[0],
+                    v.rgb[1],
+                    v.rgb[2],
+                    v.label,
+                    v.flags,
+                    v.reserved,
+                ]);
+            }
+        }
+        h.finish()
+    }
+}
+
+/// Pointer to the arena's blocks shared across threads. Safe to use only when every thread
+/// writes a distinct block index below the stored length.
+#[derive(Clone, Copy)]
+pub(crate) struct BlocksPtr(NonNull<Block>, usize);
+
+// SAFETY: the pointer is only dereferenced at distinct indices by the parallel stages (each
+// block index appears once in a touched list), so no two threads alias a block.
+unsafe impl Send for BlocksPtr {}
+unsafe impl Sync for BlocksPtr {}
+
+impl BlocksPtr {
+    /// Mutable block at `index`.
+    ///
+    /// # Safety
+    /// `index` must be below the length and no other reference to that block may be live.
+    #[inline]
+    #[allow(clippy::mut_from_ref)]
+    pub(crate) unsafe fn block_mut(&self, index: u32) -> &mut Block {
+        debug_assert!((index as usize) < self.1);
+        unsafe { &mut *self.0.as_ptr().add(index as usize) }
+    }
+}
+
+/// Zero-initialised block storage allocated once. `alloc_zeroed` lets the OS back pages lazily,
+/// so a large capacity costs memory only for blocks actually used.
+struct BlockArena {
+    ptr: NonNull<Block>,
+    len: usize,
+}
+
+// SAFETY: BlockArena owns its allocation like a Box<[Block]>.
+unsafe impl Send for BlockArena {}
+unsafe impl Sync for BlockArena {}
+
+impl BlockArena {
+    fn new_zeroed(len: usize) -> Result<Self> {
+        let layout =
+            Layout::array::<Block>(len).map_err(|_| Error::InvalidConfig("map.max_blocks"))?;
+        // SAFETY: layout has non-zero size (len > 0 checked by the caller); an all-zero Block is
+        // a valid value (every field is an integer).
+        let raw = unsafe { alloc_zeroed(layout) } as *mut Block;
+        let ptr = NonNull::new(raw).ok_or(Error::OutOfMemory)?;
+        Ok(BlockArena { ptr, len })
+    }
+
+    fn as_slice(&self) -> &[Block] {
+        // SAFETY: ptr is valid for len initialised (zeroed) blocks for the arena's lifetime.
+        unsafe { core::slice::from_raw_parts(self.ptr.as_ptr(), self.len) }
+    }
+
+    fn as_mut_slice(&mut self) -> &mut [Block] {
+        // SAFETY: as above, and &mut self guarantees exclusive access.
+        unsafe { core::slice::from_raw_parts_mut(self.ptr.as_ptr(), self.len) }
+    }
+}
+
+impl Drop for BlockArena {
+    fn drop(&mut self) {
+        if let Ok(layout) = Layout::array::<Block>(self.len) {
+            // SAFETY: allocated in new_zeroed with this layout.
+            unsafe { dealloc(self.ptr.as_ptr() as *mut u8, layout) }
+        }
+    }
+}
+
+/// 64-bit FNV-1a, enough to fingerprint map contents in tests.
+struct Fnv1a(u64);
+
+impl Fnv1a {
+    fn new() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
