@@ -26,4 +26,4 @@ pub mod par;
 pub use camera::{Frame, Intrinsics, Pose};
 pub use config::Config;
 pub use error::{Error, Result};
-pub use map::{Block, BlockCoord, VoxelMap, Voxel, BLOCK_SIDE, VOXELS_PER_BLOCK};
+pub use map::{Block, BlockCoord, Voxel, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
