@@ -1,0 +1,260 @@
+#![allow(non_snake_case)]
+//! Integration-stage behaviour on analytic frames: allocation-free steady state, capacity
+//! policy, empty and invalid frames, and thread-count independence.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use svseg_core::config::Config;
+use svseg_core::integrate::Integrator;
+use svseg_core::{Error, Frame, Intrinsics, VoxelMap};
+
+/// Counts every allocation in this test binary (global: rayon workers included).
+struct CountingAlloc;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+/// Tests in this binary share the allocation counter, so they run one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+const K: Intrinsics = Intrinsics {
+    fx: 290.0,
+    fy: 290.0,
+    cx: 159.5,
+    cy: 119.5,
+    width: 320,
+    height: 240,
+};
+
+/// Depth (mm) of the plane z_W = 0 (a floor) seen from a camera 1.2 m above it, pitched down.
+fn floor_depth(T_W_C: &Isometry3<f32>) -> Vec<u16> {
+    let mut depth = vec![0u16; K.pixel_count()];
+    for v in 0..K.height {
+        for u in 0..K.width {
+            let ray_W = T_W_C.rotation * K.ray_C(u as f32, v as f32);
+            let o = T_W_C.translation.vector;
+            if ray_W.z < -1e-6 {
+                let s = -o.z / ray_W.z; // ray parameter = camera-frame depth (ray_C.z = 1)
+                depth[(v * K.width + u) as usize] = (s * 1000.0).round().min(65535.0) as u16;
+            }
+        }
+    }
+    depth
+}
+
+fn pose(x: f32, yaw: f32) -> Isometry3<f32> {
+    // Camera looks along world -z rotated to pitch 50° down from horizontal, then yawed.
+    let look_down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f32::consts::PI - 0.7);
+    let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
+    Isometry3::from_parts(Translation3::new(x, 0.0, 1.2), yaw * look_down)
+}
+
+fn frame<'a>(depth: &'a [u16], colour: &'a [[u8; 3]], T_W_C: Isometry3<f32>) -> Frame<'a> {
+    Frame {
+        depth,
+        depth_unit_m: 0.001,
+        colour: Some(colour),
+        T_W_C,
+        intrinsics: K,
+    }
+}
+
+#[test]
+fn integration_allocates_nothing_after_the_first_frame() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let config = Config::with_voxel_size(0.02);
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut integrator = Integrator::new(map.capacity());
+    let poses: Vec<_> = (0..6)
+        .map(|i| pose(0.05 * i as f32, 0.1 * i as f32))
+        .collect();
+    let depths: Vec<_> = poses.iter().map(floor_depth).collect();
+    let colour = vec![[200u8, 100, 50]; K.pixel_count()];
+    // Warm-up: the first frame may spin up the rayon pool.
+    integrator
+        .integrate_depth(
+            &mut map,
+            &frame(&depths[0], &colour, poses[0]),
+            &config.integration,
+        )
+        .unwrap();
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let mut updates = 0;
+    for (d, p) in depths.iter().zip(&poses).skip(1) {
+        let r = integrator
+            .integrate_depth(&mut map, &frame(d, &colour, *p), &config.integration)
+            .unwrap();
+        updates += r.voxel_updates;
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(
+        updates > 100_000,
+        "frames must do real work: {updates} updates"
+    );
+    assert_eq!(
+        after - before,
+        0,
+        "integration allocated {} times",
+        after - before
+    );
+}
+
+#[test]
+fn fused_floor_has_its_zero_crossing_at_z_zero() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let config = Config::with_voxel_size(0.02);
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut integrator = Integrator::new(map.capacity());
+    let colour = vec![[10u8, 20, 30]; K.pixel_count()];
+    for i in 0..4 {
+        let p = pose(0.1 * i as f32, 0.0);
+        let d = floor_depth(&p);
+        integrator
+            .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
+            .unwrap();
+    }
+    // Voxels straddling z = 0 near the point the camera looks at: sdf(z) ≈ z / μ along z.
+    let mu = config.integration.truncation_m;
+    let mut checked = 0;
+    for (coord, block) in map.block_coords().iter().zip(map.blocks()) {
+        for (i, v) in block.voxels.iter().enumerate() {
+            if v.weight < 2 {
+                continue;
+            }
+            let [_, _, z] = svseg_core::Block::local_coords(i);
+            let z_m = (coord[2] * 8 + z as i32) as f32 * map.voxel_size_m();
+            if z_m.abs() < mu * 0.9 {
+                // Projective distance along the camera axis is never shorter than the true
+                // distance and, at these viewing angles (under 65° from the normal), at most
+                // 1/cos(65°) ≈ 2.4 times it; ±0.1 (8 mm) allows for mm depth quantisation and
+                // nearest-pixel projection.
+                let expected = z_m / mu;
+                let bound_ok = v.sdf().abs() >= 0.8 * expected.abs() - 0.1
+                    && v.sdf().abs() <= 2.4 * expected.abs() + 0.1;
+                assert!(bound_ok, "z {z_m} m: sdf {} vs true {expected}", v.sdf());
+                if z_m.abs() > 0.25 * map.voxel_size_m() {
+                    assert_eq!(v.sdf() > 0.0, z_m > 0.0, "sign at z {z_m}: sdf {}", v.sdf());
+                }
+                checked += 1;
+            }
+            if z_m.abs() < 0.2 * mu {
+                assert_eq!(v.rgb, [10, 20, 30], "colour only averaged near the surface");
+            }
+        }
+    }
+    assert!(checked > 1000, "checked {checked} voxels");
+}
+
+#[test]
+fn a_tiny_capacity_refuses_and_counts_new_blocks() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut config = Config::with_voxel_size(0.02);
+    config.map.max_blocks = 10;
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut integrator = Integrator::new(map.capacity());
+    let colour = vec![[0u8; 3]; K.pixel_count()];
+    let mut refused = 0;
+    for i in 0..3 {
+        let p = pose(0.2 * i as f32, 0.0);
+        let d = floor_depth(&p);
+        let r = integrator
+            .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
+            .unwrap();
+        assert!(r.touched_blocks <= 10);
+        refused += r.refused_blocks;
+    }
+    assert_eq!(map.block_count(), 10);
+    assert!(refused > 100, "refused {refused}");
+}
+
+#[test]
+fn empty_and_invalid_frames_leave_the_map_unchanged() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let config = Config::with_voxel_size(0.02);
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut integrator = Integrator::new(map.capacity());
+    let colour = vec![[0u8; 3]; K.pixel_count()];
+    let p = pose(0.0, 0.0);
+    let d = floor_depth(&p);
+    integrator
+        .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
+        .unwrap();
+    let hash = map.content_hash();
+
+    let zeros = vec![0u16; K.pixel_count()];
+    let r = integrator
+        .integrate_depth(&mut map, &frame(&zeros, &colour, p), &config.integration)
+        .unwrap();
+    assert_eq!(
+        (r.valid_pixels, r.touched_blocks, r.voxel_updates),
+        (0, 0, 0)
+    );
+
+    let short = &d[..100];
+    let e = integrator.integrate_depth(&mut map, &frame(short, &colour, p), &config.integration);
+    assert!(
+        matches!(e, Err(Error::ImageSize { image: "depth", .. })),
+        "{e:?}"
+    );
+
+    let mut nan_pose = p;
+    nan_pose.translation.vector.x = f32::NAN;
+    let e =
+        integrator.integrate_depth(&mut map, &frame(&d, &colour, nan_pose), &config.integration);
+    assert_eq!(e, Err(Error::NonFinitePose));
+    assert_eq!(
+        map.content_hash(),
+        hash,
+        "bad frames must not change the map"
+    );
+}
+
+#[cfg(feature = "rayon")]
+#[test]
+fn one_and_two_threads_give_bit_identical_maps() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let config = Config::with_voxel_size(0.01);
+            let mut map = VoxelMap::new(&config.map).unwrap();
+            let mut integrator = Integrator::new(map.capacity());
+            let colour: Vec<[u8; 3]> = (0..K.pixel_count())
+                .map(|i| [(i % 251) as u8, (i % 13) as u8, 7])
+                .collect();
+            for i in 0..5 {
+                let p = pose(0.03 * i as f32, 0.05 * i as f32);
+                let d = floor_depth(&p);
+                integrator
+                    .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
+                    .unwrap();
+            }
+            (map.block_count(), map.content_hash())
+        })
+    };
+    let one = run(1);
+    assert!(one.0 > 100);
+    assert_eq!(one, run(2));
+}
