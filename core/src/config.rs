@@ -2,6 +2,7 @@
 //! `Default` gives the paper's settings (voxel 1 cm) and InfiniTAM's fusion constants.
 
 use crate::error::{Error, Result};
+use crate::labels::LabelConfig;
 
 /// Engine configuration. Build with `Config::default()` and override fields.
 #[derive(Debug, Clone, PartialEq)]
@@ -10,6 +11,8 @@ pub struct Config {
     pub map: MapConfig,
     /// TSDF integration.
     pub integration: IntegrationConfig,
+    /// 2D label fusion.
+    pub labels: LabelConfig,
 }
 
 /// Voxel map geometry and its fixed capacity.
@@ -54,6 +57,7 @@ impl Default for Config {
                 max_depth_m: 3.0,
                 colour_band: 0.25,
             },
+            labels: LabelConfig::default(),
         }
     }
 }

@@ -20,6 +20,7 @@ pub mod camera;
 pub mod config;
 pub mod error;
 pub mod integrate;
+pub mod labels;
 pub mod map;
 pub mod par;
 

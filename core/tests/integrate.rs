@@ -258,3 +258,168 @@ fn one_and_two_threads_give_bit_identical_maps() {
     assert!(one.0 > 100);
     assert_eq!(one, run(2));
 }
+
+mod labels {
+    use super::*;
+    use svseg_core::labels::{LabelFuser, LabelFusionMode, LabelImage};
+
+    /// Fuses `n` floor frames with a label image, every frame a keyframe; returns the map, the
+    /// fuser and the per-frame vote counts.
+    fn fuse_floor(mode: LabelFusionMode, ids: &[u8], n: usize) -> (VoxelMap, Vec<u32>) {
+        let mut config = Config::with_voxel_size(0.02);
+        config.labels.mode = mode;
+        config.labels.keyframes.every_n_frames = 1;
+        let mut map = VoxelMap::new(&config.map).unwrap();
+        let mut integrator = Integrator::new(map.capacity());
+        let mut fuser = LabelFuser::new(&config.labels).unwrap();
+        let colour = vec![[0u8; 3]; K.pixel_count()];
+        let labels = LabelImage {
+            ids,
+            confidence: None,
+        };
+        let mut votes = vec![];
+        for i in 0..n {
+            let p = pose(0.05 * i as f32, 0.1 * i as f32);
+            let d = floor_depth(&p);
+            let f = frame(&d, &colour, p);
+            integrator
+                .integrate_depth(&mut map, &f, &config.integration)
+                .unwrap();
+            let r = fuser
+                .fuse_labels(
+                    &mut map,
+                    &f,
+                    Some(&labels),
+                    &config.labels,
+                    &config.integration,
+                )
+                .unwrap();
+            votes.push(r.votes);
+        }
+        (map, votes)
+    }
+
+    #[test]
+    fn every_voted_floor_voxel_carries_the_floor_label() {
+        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        for mode in [LabelFusionMode::MaxPool, LabelFusionMode::Bayes] {
+            let ids = vec![2u8; K.pixel_count()];
+            let (map, votes) = fuse_floor(mode, &ids, 3);
+            assert!(votes.iter().all(|&v| v > 1000), "{mode:?}: {votes:?}");
+            let labelled: Vec<u8> = map
+                .blocks()
+                .iter()
+                .flat_map(|b| b.voxels.iter())
+                .filter(|v| v.label != 0)
+                .map(|v| v.label)
+                .collect();
+            assert!(labelled.len() > 1000);
+            assert!(labelled.iter().all(|&l| l == 2), "{mode:?}");
+            // No voxel keeps the per-frame vote flag.
+            let flagged = map
+                .blocks()
+                .iter()
+                .flat_map(|b| b.voxels.iter())
+                .filter(|v| v.flags != 0)
+                .count();
+            assert_eq!(flagged, 0);
+        }
+    }
+
+    #[test]
+    fn unknown_ids_count_as_unlabelled_and_bad_sizes_change_nothing() {
+        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let ids = vec![77u8; K.pixel_count()]; // not a ScanNet-20 class
+        let (mut map, votes) = fuse_floor(LabelFusionMode::MaxPool, &ids, 2);
+        assert_eq!(votes, vec![0, 0]);
+        let config = Config::with_voxel_size(0.02);
+        let mut fuser = LabelFuser::new(&config.labels).unwrap();
+        let p = pose(0.0, 0.0);
+        let d = floor_depth(&p);
+        let colour = vec![[0u8; 3]; K.pixel_count()];
+        let hash = map.content_hash();
+        let short = LabelImage {
+            ids: &ids[..10],
+            confidence: None,
+        };
+        let e = fuser.fuse_labels(
+            &mut map,
+            &frame(&d, &colour, p),
+            Some(&short),
+            &config.labels,
+            &config.integration,
+        );
+        assert!(
+            matches!(
+                e,
+                Err(Error::ImageSize {
+                    image: "labels",
+                    ..
+                })
+            ),
+            "{e:?}"
+        );
+        assert_eq!(map.content_hash(), hash);
+    }
+
+    #[test]
+    fn label_fusion_allocates_nothing_after_the_first_keyframe() {
+        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        for mode in [LabelFusionMode::MaxPool, LabelFusionMode::Bayes] {
+            let mut config = Config::with_voxel_size(0.02);
+            config.labels.mode = mode;
+            config.labels.keyframes.every_n_frames = 1;
+            let mut map = VoxelMap::new(&config.map).unwrap();
+            let mut integrator = Integrator::new(map.capacity());
+            let mut fuser = LabelFuser::new(&config.labels).unwrap();
+            let colour = vec![[0u8; 3]; K.pixel_count()];
+            let ids: Vec<u8> = (0..K.pixel_count()).map(|i| [1, 2, 5][i % 3]).collect();
+            let labels = LabelImage {
+                ids: &ids,
+                confidence: None,
+            };
+            let poses: Vec<_> = (0..5).map(|i| pose(0.05 * i as f32, 0.0)).collect();
+            let depths: Vec<_> = poses.iter().map(floor_depth).collect();
+            let mut before = 0;
+            for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
+                if i == 1 {
+                    before = ALLOCATIONS.load(Ordering::SeqCst);
+                }
+                let f = frame(d, &colour, *p);
+                integrator
+                    .integrate_depth(&mut map, &f, &config.integration)
+                    .unwrap();
+                fuser
+                    .fuse_labels(
+                        &mut map,
+                        &f,
+                        Some(&labels),
+                        &config.labels,
+                        &config.integration,
+                    )
+                    .unwrap();
+            }
+            let after = ALLOCATIONS.load(Ordering::SeqCst);
+            assert_eq!(after - before, 0, "{mode:?} allocated");
+        }
+    }
+
+    #[cfg(feature = "rayon")]
+    #[test]
+    fn label_fusion_is_identical_for_one_and_two_threads() {
+        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let ids: Vec<u8> = (0..K.pixel_count())
+            .map(|i| [1, 2, 5, 7][(i / 7) % 4])
+            .collect();
+        for mode in [LabelFusionMode::MaxPool, LabelFusionMode::Bayes] {
+            let run = |threads| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                pool.install(|| fuse_floor(mode, &ids, 4).0.content_hash())
+            };
+            assert_eq!(run(1), run(2), "{mode:?}");
+        }
+    }
+}

@@ -8,7 +8,7 @@ mod hash;
 mod voxel;
 
 pub use hash::{spatial_hash, BlockHash};
-pub use voxel::{Block, Voxel, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
+pub use voxel::{Block, Voxel, BLOCK_SIDE, FLAG_LABEL_VOTED, TSDF_SCALE, VOXELS_PER_BLOCK};
 
 use crate::config::MapConfig;
 use crate::error::{Error, Result};

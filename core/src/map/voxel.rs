@@ -5,6 +5,10 @@ pub const BLOCK_SIDE: usize = 8;
 /// Voxels in one block.
 pub const VOXELS_PER_BLOCK: usize = BLOCK_SIDE * BLOCK_SIDE * BLOCK_SIDE;
 
+/// `Voxel::flags` bit set while label fusion collects a frame's votes (cleared before it returns):
+/// it keeps a voxel to one vote per frame.
+pub const FLAG_LABEL_VOTED: u8 = 1 << 7;
+
 /// Scale between the normalised SDF in [-1, 1] and its stored `i16`.
 pub const TSDF_SCALE: f32 = 32767.0;
 

@@ -1,0 +1,230 @@
+//! SemanticFusion's Bayesian label fusion (McCormac et al. 2017), the baseline mode `sf`: each
+//! labelled voxel keeps a class distribution, multiplied by every vote's likelihood and
+//! renormalised.
+//!
+//! Memory stays bounded: distributions live in a fixed-capacity side arena, only for voxels that
+//! received a vote (surface voxels), found through an open-addressing table. They are stored
+//! quantised as negative log-probabilities relative to the most likely class, in 1/256 nat
+//! steps (`u16`, so ratios below e^-256 saturate), which turns multiply-and-renormalise into
+//! add-and-subtract-the-minimum.
+//!
+//! Simplification: our 2D input gives one label and a confidence per pixel, not a full
+//! probability vector, so a vote's likelihood is `c` for its class and `(1 − c)/(M − 1)` for
+//! the others, with `c` = confidence/255 clamped to [1/M + 0.01, 0.99].
+
+use super::project::Vote;
+use super::ClassMap;
+use crate::error::{Error, Result};
+use crate::map::VoxelMap;
+use alloc::vec;
+use alloc::vec::Vec;
+
+const EMPTY: u64 = u64::MAX;
+/// Fixed-point steps per nat.
+const STEPS_PER_NAT: f32 = 256.0;
+
+/// Fixed-capacity per-voxel class distributions.
+pub struct SemanticArena {
+    classes: usize,
+    keys: Vec<u64>,
+    slot_of_entry: Vec<u32>,
+    mask: usize,
+    neg_log: Vec<u16>,
+    len: usize,
+    capacity: usize,
+    /// Added to every class but the voted one, per confidence value.
+    penalty: [u16; 256],
+}
+
+impl SemanticArena {
+    /// An arena for `capacity` voxels and `classes.len()` classes.
+    pub fn new(capacity: usize, classes: &ClassMap) -> Result<Self> {
+        let m = classes.len();
+        if capacity == 0 || m < 2 {
+            return Err(Error::InvalidConfig("labels.sf_max_voxels"));
+        }
+        let slots = (2 * capacity).next_power_of_two();
+        let mut penalty = [0u16; 256];
+        for (c, p) in penalty.iter_mut().enumerate() {
+            let conf = (c as f32 / 255.0).clamp(1.0 / m as f32 + 0.01, 0.99);
+            let other = (1.0 - conf) / (m - 1) as f32;
+            let delta = (libm::logf(conf) - libm::logf(other)) * STEPS_PER_NAT;
+            *p = libm::roundf(delta).clamp(0.0, u16::MAX as f32) as u16;
+        }
+        Ok(SemanticArena {
+            classes: m,
+            keys: vec![EMPTY; slots],
+            slot_of_entry: vec![0; slots],
+            mask: slots - 1,
+            neg_log: vec![0; capacity * m],
+            len: 0,
+            capacity,
+            penalty,
+        })
+    }
+
+    /// Voxels holding a distribution.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when no voxel holds a distribution yet.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The distribution of voxel (block, local) as probabilities, if it has one.
+    pub fn probabilities(&self, block: u32, local: u16, out: &mut [f32]) -> Option<()> {
+        let slot = self.find(key(block, local)).ok()?;
+        let nl = &self.neg_log[slot * self.classes..][..self.classes];
+        let mut sum = 0.0;
+        for (o, &v) in out.iter_mut().zip(nl) {
+            *o = libm::expf(-(v as f32) / STEPS_PER_NAT);
+            sum += *o;
+        }
+        out.iter_mut().for_each(|o| *o /= sum);
+        Some(())
+    }
+
+    /// Slot of `k`, or the free table entry where it would go.
+    fn find(&self, k: u64) -> core::result::Result<usize, usize> {
+        let mut i = (k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32) as usize & self.mask;
+        loop {
+            if self.keys[i] == EMPTY {
+                return Err(i);
+            }
+            if self.keys[i] == k {
+                return Ok(self.slot_of_entry[i] as usize);
+            }
+            i = (i + 1) & self.mask;
+        }
+    }
+}
+
+fn key(block: u32, local: u16) -> u64 {
+    ((block as u64) << 9) | local as u64
+}
+
+/// Applies the votes of one keyframe. Each voted voxel's label becomes its most likely class and
+/// its confidence the log-odds margin to the runner-up (1/256 nat units, saturating). Returns
+/// (voxels relabelled, votes refused because the arena was full).
+pub fn fuse_votes_bayes(
+    map: &mut VoxelMap,
+    arena: &mut SemanticArena,
+    votes: &[Vote],
+    classes: &ClassMap,
+) -> (u32, u32) {
+    let (mut relabelled, mut refused) = (0, 0);
+    let m = arena.classes;
+    for v in votes {
+        let slot = match arena.find(key(v.block, v.local)) {
+            Ok(slot) => slot,
+            Err(entry) => {
+                if arena.len == arena.capacity {
+                    refused += 1;
+                    continue;
+                }
+                arena.keys[entry] = key(v.block, v.local);
+                arena.slot_of_entry[entry] = arena.len as u32;
+                arena.len += 1;
+                arena.len - 1
+            }
+        };
+        let penalty = arena.penalty[v.confidence as usize];
+        let nl = &mut arena.neg_log[slot * m..][..m];
+        let mut min = u16::MAX;
+        for (c, x) in nl.iter_mut().enumerate() {
+            if c != v.class as usize {
+                *x = x.saturating_add(penalty);
+            }
+            min = min.min(*x);
+        }
+        nl.iter_mut().for_each(|x| *x -= min);
+        // The most likely class is at zero; ties go to the lowest class index.
+        let best = nl.iter().position(|&x| x == 0).unwrap_or(0);
+        let second = nl
+            .iter()
+            .enumerate()
+            .filter(|&(c, _)| c != best)
+            .map(|(_, &x)| x)
+            .min()
+            .unwrap_or(u16::MAX);
+        let id = classes.ids()[best];
+        let voxel = &mut map.block_mut(v.block).voxels[v.local as usize];
+        if voxel.label != id {
+            relabelled += 1;
+        }
+        voxel.label = id;
+        voxel.label_confidence = second.min(i16::MAX as u16) as i16;
+    }
+    (relabelled, refused)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+
+    #[test]
+    fn bayesian_votes_multiply_and_renormalise() {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 1,
+        })
+        .unwrap();
+        map.find_or_allocate([0, 0, 0]);
+        let classes = ClassMap::scannet20();
+        let mut arena = SemanticArena::new(4, &classes).unwrap();
+        let vote = |class, confidence| Vote {
+            block: 0,
+            local: 3,
+            class,
+            confidence,
+        };
+        // Two votes for wall at confidence 200/255, one for floor at 255 (clamped to 0.99).
+        // Penalties: ln(0.784/(0.216/19)) = 4.235 nats = 1084 steps; ln(0.99/(0.01/19)) =
+        // 7.540 nats = 1930 steps. Wall ends at 0, floor at 2·1084 − 1930 = 238.
+        fuse_votes_bayes(&mut map, &mut arena, &[vote(0, 200)], &classes);
+        fuse_votes_bayes(&mut map, &mut arena, &[vote(0, 200)], &classes);
+        fuse_votes_bayes(&mut map, &mut arena, &[vote(1, 255)], &classes);
+        let v = map.block(0).voxels[3];
+        assert_eq!(v.label, 1);
+        assert!(
+            (v.label_confidence - 238).abs() <= 2,
+            "{}",
+            v.label_confidence
+        );
+        let mut p = [0.0; 20];
+        arena.probabilities(0, 3, &mut p).unwrap();
+        let ratio = p[0] / p[1];
+        assert!((ratio - (238.0f32 / 256.0).exp()).abs() < 0.01, "{ratio}");
+        assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_full_arena_refuses_new_voxels_and_keeps_the_old() {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 1,
+        })
+        .unwrap();
+        map.find_or_allocate([0, 0, 0]);
+        let classes = ClassMap::scannet20();
+        let mut arena = SemanticArena::new(2, &classes).unwrap();
+        let votes: Vec<Vote> = (0..4)
+            .map(|local| Vote {
+                block: 0,
+                local,
+                class: 2,
+                confidence: 255,
+            })
+            .collect();
+        assert_eq!(
+            fuse_votes_bayes(&mut map, &mut arena, &votes, &classes),
+            (2, 2)
+        );
+        assert_eq!(arena.len(), 2);
+        let labels: Vec<u8> = (0..4).map(|i| map.block(0).voxels[i].label).collect();
+        assert_eq!(labels, vec![3, 3, 0, 0]);
+    }
+}
