@@ -56,8 +56,10 @@ impl Voxel {
     }
 }
 
-/// 8×8×8 voxels, x fastest: voxel `(x, y, z)` is at `x + 8 y + 64 z`. Aligned to a cache line.
-#[repr(C, align(64))]
+/// 8×8×8 voxels, x fastest: voxel `(x, y, z)` is at `x + 8 y + 64 z`. Deliberately not
+/// over-aligned: `alloc_zeroed` then maps to `calloc`, whose pages stay untouched until used
+/// (an over-aligned zeroed allocation is memset in full by the system allocator).
+#[repr(C)]
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Block {
     /// The voxels, x fastest.
