@@ -423,3 +423,35 @@ mod labels {
         }
     }
 }
+
+#[test]
+fn scalar_and_simd_kernels_give_bit_identical_maps() {
+    use svseg_core::integrate::Kernel;
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let run = |kernel: Kernel| {
+        let config = Config::with_voxel_size(0.01);
+        let mut map = VoxelMap::new(&config.map).unwrap();
+        let mut integrator = Integrator::new(map.capacity());
+        assert!(integrator.set_kernel(kernel) || kernel != Kernel::Scalar);
+        let colour: Vec<[u8; 3]> = (0..K.pixel_count())
+            .map(|i| [(i % 251) as u8, (i % 13) as u8, 7])
+            .collect();
+        let mut updates = 0;
+        for i in 0..4 {
+            let p = pose(0.04 * i as f32, 0.07 * i as f32);
+            let d = floor_depth(&p);
+            updates += integrator
+                .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
+                .unwrap()
+                .voxel_updates;
+        }
+        (updates, map.content_hash())
+    };
+    let scalar = run(Kernel::Scalar);
+    assert!(scalar.0 > 100_000);
+    if Kernel::best() == Kernel::Avx2 {
+        assert_eq!(run(Kernel::Avx2), scalar);
+    } else {
+        eprintln!("AVX2 not available: only the scalar kernel was run");
+    }
+}

@@ -5,11 +5,18 @@
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
 use crate::error::Result;
-use crate::map::{BlockCoord, BlockSlot, VoxelMap, BLOCK_SIDE, TSDF_SCALE};
+use crate::map::{BlockCoord, BlockSlot, VoxelMap, BLOCK_SIDE};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
 use nalgebra::{Point3, Vector3};
+
+mod march;
+mod update;
+
+use march::{BandOutput, RayMarch};
+pub use update::Kernel;
+use update::VoxelUpdate;
 
 /// What one integration did; copied into the engine's frame report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -36,6 +43,7 @@ pub struct Integrator {
     updates: Vec<u32>,
     candidates: Vec<BlockCoord>,
     band_counts: Vec<(u32, u32)>,
+    kernel: Kernel,
 }
 
 /// Image rows per allocation band: the unit of parallel work, fixed so results never depend on
@@ -56,7 +64,18 @@ impl Integrator {
             updates: vec![0; capacity],
             candidates: Vec::new(),
             band_counts: Vec::new(),
+            kernel: Kernel::best(),
         }
+    }
+
+    /// Selects the voxel-update kernel (default [`Kernel::best`]); both give identical maps.
+    /// Returns `false` and keeps the current one if this CPU cannot run `kernel`.
+    pub fn set_kernel(&mut self, kernel: Kernel) -> bool {
+        if kernel == Kernel::Avx2 && Kernel::best() != Kernel::Avx2 {
+            return false;
+        }
+        self.kernel = kernel;
+        true
     }
 
     /// Arena indices of the blocks the last frame touched, in first-visit order.
@@ -114,6 +133,7 @@ impl Integrator {
             config,
             inv_block: 1.0 / map.block_size_m(),
             steps,
+            kernel: self.kernel,
         };
         let out = BandOutput {
             candidates: self.candidates.as_mut_ptr(),
@@ -175,6 +195,7 @@ impl Integrator {
                 R_C_W * Vector3::z() * voxel_size,
             ],
             inv_mu: 1.0 / config.truncation_m,
+            kernel: self.kernel,
         };
         let blocks = map.blocks_ptr();
         let coords: &[[i32; 3]] = map.block_coords();
@@ -205,93 +226,6 @@ impl Integrator {
     }
 }
 
-/// Frame-constant values of the allocation march.
-struct RayMarch<'a, 'f> {
-    frame: &'a Frame<'f>,
-    config: &'a IntegrationConfig,
-    inv_block: f32,
-    steps: usize,
-}
-
-impl RayMarch<'_, '_> {
-    /// Writes the blocks crossed by the rays of `rows` into `out` (only where the block differs
-    /// from the same step's block of the previous pixel); returns (written, valid pixels).
-    fn collect(&self, rows: core::ops::Range<usize>, out: &mut [BlockCoord]) -> (u32, u32) {
-        let k = &self.frame.intrinsics;
-        let w = k.width as usize;
-        let (cfg, mu) = (self.config, self.config.truncation_m);
-        let R = self.frame.T_W_C.rotation.to_rotation_matrix();
-        let R = R.matrix();
-        let t = self.frame.T_W_C.translation.vector * self.inv_block;
-        let (col0, col1, col2) = (R.column(0), R.column(1), R.column(2));
-        let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
-        let step_scale = 1.0 / (self.steps - 1) as f32;
-        let mut last = [[i32::MIN; 3]; MAX_RAY_STEPS];
-        let (mut n, mut valid) = (0usize, 0u32);
-        for row in rows {
-            let ry = (row as f32 - k.cy) * inv_fy;
-            let base = col1 * ry + col2;
-            let depths = &self.frame.depth[row * w..][..w];
-            for (col, &raw) in depths.iter().enumerate() {
-                let d = raw as f32 * self.frame.depth_unit_m;
-                if raw == 0 || d < cfg.min_depth_m || d > cfg.max_depth_m {
-                    continue;
-                }
-                valid += 1;
-                let rx = (col as f32 - k.cx) * inv_fx;
-                // Ray direction in block units per metre of camera depth.
-                let ray = (base + col0 * rx) * self.inv_block;
-                let near = (d - mu).max(0.0);
-                let step = (d + mu - near) * step_scale;
-                for (s, last_s) in last.iter_mut().enumerate().take(self.steps) {
-                    let z = near + step * s as f32;
-                    let c = [
-                        floor_i32(t.x + ray.x * z),
-                        floor_i32(t.y + ray.y * z),
-                        floor_i32(t.z + ray.z * z),
-                    ];
-                    if c != *last_s {
-                        *last_s = c;
-                        out[n] = c;
-                        n += 1;
-                    }
-                }
-            }
-        }
-        (n as u32, valid)
-    }
-}
-
-/// `floor` as an integer without libm (which is a software routine on every target).
-#[inline]
-fn floor_i32(x: f32) -> i32 {
-    let i = x as i32;
-    i - ((x < i as f32) as i32)
-}
-
-/// Per-band outputs of the parallel allocation march.
-#[derive(Clone, Copy)]
-struct BandOutput {
-    candidates: *mut BlockCoord,
-    counts: *mut (u32, u32),
-}
-// SAFETY: each band task touches only its own region and count slot.
-unsafe impl Send for BandOutput {}
-unsafe impl Sync for BandOutput {}
-impl BandOutput {
-    /// # Safety
-    /// `band` in bounds, written by one task only.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn band(&self, band: usize, capacity: usize) -> &mut [BlockCoord] {
-        unsafe { core::slice::from_raw_parts_mut(self.candidates.add(band * capacity), capacity) }
-    }
-    /// # Safety
-    /// As [`Self::band`].
-    unsafe fn set_count(&self, band: usize, counts: (u32, u32)) {
-        unsafe { *self.counts.add(band) = counts }
-    }
-}
-
 /// Per-slot update counts written by the parallel block tasks.
 #[derive(Clone, Copy)]
 struct UpdateCounts(*mut u32);
@@ -303,82 +237,5 @@ impl UpdateCounts {
     /// `i` must be in bounds and written by one task only.
     unsafe fn set(&self, i: usize, n: u32) {
         unsafe { *self.0.add(i) = n }
-    }
-}
-
-/// Frame-constant values of the per-voxel update.
-struct VoxelUpdate<'a, 'f> {
-    frame: &'a Frame<'f>,
-    config: &'a IntegrationConfig,
-    /// Camera-frame displacement of one voxel step along world x, y, z.
-    e: [Vector3<f32>; 3],
-    inv_mu: f32,
-}
-
-impl VoxelUpdate<'_, '_> {
-    /// Updates the 512 voxels of one block whose voxel (0,0,0) sits at `origin_C` in the camera
-    /// frame; returns how many were updated.
-    #[inline]
-    fn update_block(&self, block: &mut crate::map::Block, origin_C: Point3<f32>) -> u32 {
-        let k = &self.frame.intrinsics;
-        let (w, h) = (k.width as f32, k.height as f32);
-        let cfg = self.config;
-        let max_w = cfg.max_weight as f32;
-        let mut n = 0;
-        let mut i = 0;
-        for z in 0..BLOCK_SIDE {
-            let pz = origin_C + self.e[2] * z as f32;
-            for y in 0..BLOCK_SIDE {
-                let py = pz + self.e[1] * y as f32;
-                for x in 0..BLOCK_SIDE {
-                    let p = py + self.e[0] * x as f32;
-                    let voxel = &mut block.voxels[i];
-                    i += 1;
-                    if p.z <= 0.0 {
-                        continue;
-                    }
-                    let inv_z = 1.0 / p.z;
-                    // Nearest pixel, range-checked as floats so the integer conversion below
-                    // is exact.
-                    let uf = k.fx * p.x * inv_z + k.cx + 0.5;
-                    let vf = k.fy * p.y * inv_z + k.cy + 0.5;
-                    if !(uf >= 0.0 && vf >= 0.0 && uf < w && vf < h) {
-                        continue;
-                    }
-                    // SAFETY: 0 <= uf < w and 0 <= vf < h, both far inside i32 and not NaN.
-                    let (u, v): (usize, usize) =
-                        unsafe { (uf.to_int_unchecked(), vf.to_int_unchecked()) };
-                    let pixel = v * k.width as usize + u;
-                    let raw = self.frame.depth[pixel];
-                    let d = raw as f32 * self.frame.depth_unit_m;
-                    if raw == 0 || d < cfg.min_depth_m || d > cfg.max_depth_m {
-                        continue;
-                    }
-                    let eta = d - p.z;
-                    let f = eta * self.inv_mu;
-                    if f < -1.0 {
-                        continue;
-                    }
-                    let f = f.min(1.0);
-                    let w_old = voxel.weight as f32;
-                    let sdf = (voxel.sdf() * w_old + f) / (w_old + 1.0);
-                    voxel.tsdf = floor_i32(sdf * TSDF_SCALE + 0.5) as i16;
-                    voxel.weight = (w_old + 1.0).min(max_w) as u8;
-                    n += 1;
-                    if let Some(colour) = self.frame.colour {
-                        if f.abs() <= cfg.colour_band {
-                            let c = colour[pixel];
-                            let wc = voxel.colour_weight as f32;
-                            for (stored, &sample) in voxel.rgb.iter_mut().zip(&c) {
-                                let avg = (*stored as f32 * wc + sample as f32) / (wc + 1.0);
-                                *stored = floor_i32(avg + 0.5) as u8;
-                            }
-                            voxel.colour_weight = (wc + 1.0).min(max_w) as u8;
-                        }
-                    }
-                }
-            }
-        }
-        n
     }
 }

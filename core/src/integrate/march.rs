@@ -1,0 +1,244 @@
+//! The allocation march: which blocks each valid pixel's ray crosses within ±truncation.
+
+use super::{Kernel, MAX_RAY_STEPS};
+use crate::camera::Frame;
+use crate::config::IntegrationConfig;
+use crate::map::BlockCoord;
+
+/// Frame-constant values of the allocation march.
+pub(super) struct RayMarch<'a, 'f> {
+    pub(super) frame: &'a Frame<'f>,
+    pub(super) config: &'a IntegrationConfig,
+    pub(super) inv_block: f32,
+    pub(super) steps: usize,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(super) kernel: Kernel,
+}
+
+/// A candidate that matches no block: marks "previous pixel had no valid depth".
+const NONE: BlockCoord = [i32::MIN; 3];
+
+impl RayMarch<'_, '_> {
+    /// Writes the blocks crossed by the rays of `rows` into `out`, pixel by pixel and step by
+    /// step, skipping a block equal to the same step's block of the pixel just left of it;
+    /// returns (written, valid pixels). The AVX2 and scalar paths write identical lists.
+    pub(super) fn collect(
+        &self,
+        rows: core::ops::Range<usize>,
+        out: &mut [BlockCoord],
+    ) -> (u32, u32) {
+        let (mut n, mut valid) = (0usize, 0u32);
+        for row in rows {
+            let mut last = [NONE; MAX_RAY_STEPS];
+            #[cfg(target_arch = "x86_64")]
+            let col = if self.kernel == Kernel::Avx2 {
+                // SAFETY: `Kernel::Avx2` is only selected when the CPU supports AVX2.
+                unsafe { self.collect_row_avx2(row, &mut last, out, &mut n, &mut valid) }
+            } else {
+                0
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let col = 0;
+            self.collect_row_scalar(row, col, &mut last, out, &mut n, &mut valid);
+        }
+        (n as u32, valid)
+    }
+
+    /// Ray direction (block units per metre of camera depth) of every pixel of `row` is
+    /// `(base + col0 · rx) · inv_block`; returns `base` and the per-frame constants.
+    fn row_setup(&self, row: usize) -> RowSetup {
+        let k = &self.frame.intrinsics;
+        let R = self.frame.T_W_C.rotation.to_rotation_matrix();
+        let R = R.matrix();
+        let ry = (row as f32 - k.cy) * (1.0 / k.fy);
+        let base = R.column(1) * ry + R.column(2);
+        RowSetup {
+            base: [base.x, base.y, base.z],
+            col0: [R[(0, 0)], R[(1, 0)], R[(2, 0)]],
+            t: (self.frame.T_W_C.translation.vector * self.inv_block).into(),
+            inv_fx: 1.0 / k.fx,
+            step_scale: 1.0 / (self.steps - 1) as f32,
+        }
+    }
+
+    fn collect_row_scalar(
+        &self,
+        row: usize,
+        first_col: usize,
+        last: &mut [BlockCoord; MAX_RAY_STEPS],
+        out: &mut [BlockCoord],
+        n: &mut usize,
+        valid: &mut u32,
+    ) {
+        let k = &self.frame.intrinsics;
+        let w = k.width as usize;
+        let (cfg, mu) = (self.config, self.config.truncation_m);
+        let r = self.row_setup(row);
+        let depths = &self.frame.depth[row * w..][..w];
+        for (col, &raw) in depths.iter().enumerate().skip(first_col) {
+            let d = raw as f32 * self.frame.depth_unit_m;
+            if raw == 0 || d < cfg.min_depth_m || d > cfg.max_depth_m {
+                last[..self.steps].fill(NONE);
+                continue;
+            }
+            *valid += 1;
+            let rx = (col as f32 - k.cx) * r.inv_fx;
+            let ray: [f32; 3] =
+                core::array::from_fn(|a| (r.base[a] + r.col0[a] * rx) * self.inv_block);
+            let near = (d - mu).max(0.0);
+            let step = (d + mu - near) * r.step_scale;
+            for (s, last_s) in last.iter_mut().enumerate().take(self.steps) {
+                let z = near + step * s as f32;
+                let c: BlockCoord = core::array::from_fn(|a| floor_i32(r.t[a] + ray[a] * z));
+                if c != *last_s {
+                    *last_s = c;
+                    out[*n] = c;
+                    *n += 1;
+                }
+            }
+        }
+    }
+
+    /// [`Self::collect_row_scalar`] for 8 pixels at a time, the same operations in the same
+    /// order; returns the first column it did not process (the tail is left to the scalar path,
+    /// with `last` holding the state after the processed pixels).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn collect_row_avx2(
+        &self,
+        row: usize,
+        last: &mut [BlockCoord; MAX_RAY_STEPS],
+        out: &mut [BlockCoord],
+        n: &mut usize,
+        valid: &mut u32,
+    ) -> usize {
+        use core::arch::x86_64::*;
+        let k = &self.frame.intrinsics;
+        let w = k.width as usize;
+        let (cfg, mu) = (self.config, self.config.truncation_m);
+        let r = self.row_setup(row);
+        let depths = &self.frame.depth[row * w..][..w];
+        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let rotate = _mm256_setr_epi32(7, 0, 1, 2, 3, 4, 5, 6);
+        let none = _mm256_set1_epi32(i32::MIN);
+        let unit = _mm256_set1_ps(self.frame.depth_unit_m);
+        let (d_min, d_max) = (
+            _mm256_set1_ps(cfg.min_depth_m),
+            _mm256_set1_ps(cfg.max_depth_m),
+        );
+        let (mu_v, zero) = (_mm256_set1_ps(mu), _mm256_setzero_ps());
+        let (lo, hi) = (_mm256_set1_ps(-1e9), _mm256_set1_ps(1e9));
+        let inv_block = _mm256_set1_ps(self.inv_block);
+        let mut coords = [[[0i32; 8]; 3]; MAX_RAY_STEPS];
+        let mut emit = [0u32; MAX_RAY_STEPS];
+        let mut col = 0;
+        while col + 8 <= w {
+            let raw =
+                _mm256_cvtepu16_epi32(_mm_loadu_si128(depths.as_ptr().add(col) as *const __m128i));
+            let d = _mm256_mul_ps(_mm256_cvtepi32_ps(raw), unit);
+            let is_valid = _mm256_andnot_si256(
+                _mm256_cmpeq_epi32(raw, _mm256_setzero_si256()),
+                _mm256_castps_si256(_mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_NLT_UQ>(d, d_min),
+                    _mm256_cmp_ps::<_CMP_NGT_UQ>(d, d_max),
+                )),
+            );
+            let valid_bits = _mm256_movemask_ps(_mm256_castsi256_ps(is_valid)) as u32;
+            *valid += valid_bits.count_ones();
+            let colf = _mm256_add_ps(_mm256_set1_ps(col as f32), lanes);
+            let rx = _mm256_mul_ps(
+                _mm256_sub_ps(colf, _mm256_set1_ps(k.cx)),
+                _mm256_set1_ps(r.inv_fx),
+            );
+            let ray: [__m256; 3] = core::array::from_fn(|a| {
+                let dir = _mm256_add_ps(
+                    _mm256_set1_ps(r.base[a]),
+                    _mm256_mul_ps(_mm256_set1_ps(r.col0[a]), rx),
+                );
+                _mm256_mul_ps(dir, inv_block)
+            });
+            let near = _mm256_max_ps(_mm256_sub_ps(d, mu_v), zero);
+            let step = _mm256_mul_ps(
+                _mm256_sub_ps(_mm256_add_ps(d, mu_v), near),
+                _mm256_set1_ps(r.step_scale),
+            );
+            for s in 0..self.steps {
+                let z = _mm256_add_ps(near, _mm256_mul_ps(step, _mm256_set1_ps(s as f32)));
+                let mut differ = _mm256_setzero_si256();
+                for a in 0..3 {
+                    let p = _mm256_add_ps(_mm256_set1_ps(r.t[a]), _mm256_mul_ps(ray[a], z));
+                    let p = _mm256_min_ps(_mm256_max_ps(p, lo), hi);
+                    let c = _mm256_cvttps_epi32(_mm256_floor_ps(p));
+                    let c = _mm256_blendv_epi8(none, c, is_valid);
+                    let prev = _mm256_permutevar8x32_epi32(c, rotate);
+                    let prev = _mm256_blend_epi32::<1>(prev, _mm256_set1_epi32(last[s][a]));
+                    differ = _mm256_or_si256(
+                        differ,
+                        _mm256_xor_si256(_mm256_cmpeq_epi32(c, prev), _mm256_set1_epi32(-1)),
+                    );
+                    _mm256_storeu_si256(coords[s][a].as_mut_ptr() as *mut __m256i, c);
+                    last[s][a] = coords[s][a][7];
+                }
+                emit[s] = _mm256_movemask_ps(_mm256_castsi256_ps(differ)) as u32 & valid_bits;
+            }
+            if valid_bits != 0 {
+                // Pixel-major, step-minor, as the scalar path emits them.
+                #[allow(clippy::needless_range_loop)]
+                for lane in 0..8 {
+                    for s in 0..self.steps {
+                        if emit[s] & (1 << lane) != 0 {
+                            out[*n] = [coords[s][0][lane], coords[s][1][lane], coords[s][2][lane]];
+                            *n += 1;
+                        }
+                    }
+                }
+            }
+            col += 8;
+        }
+        col
+    }
+}
+
+/// Per-row constants of the march.
+struct RowSetup {
+    base: [f32; 3],
+    col0: [f32; 3],
+    t: [f32; 3],
+    inv_fx: f32,
+    step_scale: f32,
+}
+
+/// `floor` as an integer without libm (a software routine on every target) and without the
+/// saturating `as` conversion (a dozen instructions): the input is first bounded to ±1e9, which
+/// also maps NaN to −1e9 (`f32::max` ignores NaN), so the unchecked conversion is always defined.
+#[inline]
+pub(super) fn floor_i32(x: f32) -> i32 {
+    #[allow(clippy::manual_clamp)] // clamp would keep NaN; max/min map it into range
+    let x = x.max(-1e9).min(1e9);
+    // SAFETY: x is finite and within i32 range.
+    let i: i32 = unsafe { x.to_int_unchecked() };
+    i - ((x < i as f32) as i32)
+}
+
+/// Per-band outputs of the parallel allocation march.
+#[derive(Clone, Copy)]
+pub(super) struct BandOutput {
+    pub(super) candidates: *mut BlockCoord,
+    pub(super) counts: *mut (u32, u32),
+}
+// SAFETY: each band task touches only its own region and count slot.
+unsafe impl Send for BandOutput {}
+unsafe impl Sync for BandOutput {}
+impl BandOutput {
+    /// # Safety
+    /// `band` in bounds, written by one task only.
+    #[allow(clippy::mut_from_ref)]
+    pub(super) unsafe fn band(&self, band: usize, capacity: usize) -> &mut [BlockCoord] {
+        unsafe { core::slice::from_raw_parts_mut(self.candidates.add(band * capacity), capacity) }
+    }
+    /// # Safety
+    /// As [`Self::band`].
+    pub(super) unsafe fn set_count(&self, band: usize, counts: (u32, u32)) {
+        unsafe { *self.counts.add(band) = counts }
+    }
+}

@@ -1,0 +1,242 @@
+//! The per-voxel projective TSDF and colour update of one block.
+
+use super::march::floor_i32;
+use crate::camera::Frame;
+use crate::config::IntegrationConfig;
+use crate::map::{Block, BLOCK_SIDE, TSDF_SCALE};
+use nalgebra::{Point3, Vector3};
+
+/// Frame-constant values of the per-voxel update.
+pub(super) struct VoxelUpdate<'a, 'f> {
+    pub(super) frame: &'a Frame<'f>,
+    pub(super) config: &'a IntegrationConfig,
+    /// Camera-frame displacement of one voxel step along world x, y, z.
+    pub(super) e: [Vector3<f32>; 3],
+    pub(super) inv_mu: f32,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(super) kernel: Kernel,
+}
+
+impl VoxelUpdate<'_, '_> {
+    /// Updates the 512 voxels of one block whose voxel (0,0,0) sits at `origin_C` in the camera
+    /// frame; returns how many were updated. Both kernels give bit-identical results: the AVX2
+    /// one evaluates the same operations in the same order, 8 voxels along x at a time.
+    #[inline]
+    pub(super) fn update_block(&self, block: &mut Block, origin_C: Point3<f32>) -> u32 {
+        #[cfg(target_arch = "x86_64")]
+        if self.kernel == Kernel::Avx2 {
+            // SAFETY: `Kernel::Avx2` is only selected when the CPU supports AVX2.
+            return unsafe { self.update_block_avx2(block, origin_C) };
+        }
+        self.update_block_scalar(block, origin_C)
+    }
+
+    fn update_block_scalar(&self, block: &mut Block, origin_C: Point3<f32>) -> u32 {
+        let mut n = 0;
+        let mut i = 0;
+        for z in 0..BLOCK_SIDE {
+            let pz = origin_C + self.e[2] * z as f32;
+            for y in 0..BLOCK_SIDE {
+                let py = pz + self.e[1] * y as f32;
+                for x in 0..BLOCK_SIDE {
+                    let p = py + self.e[0] * x as f32;
+                    if let Some((pixel, f)) = self.sample(&p) {
+                        self.apply(&mut block.voxels[i], pixel, f);
+                        n += 1;
+                    }
+                    i += 1;
+                }
+            }
+        }
+        n
+    }
+
+    /// The depth pixel a camera-frame voxel position projects to and its truncated,
+    /// normalised signed distance, or `None` when the voxel gets no update.
+    #[inline]
+    fn sample(&self, p: &Point3<f32>) -> Option<(usize, f32)> {
+        let k = &self.frame.intrinsics;
+        let cfg = self.config;
+        if p.z <= 0.0 {
+            return None;
+        }
+        let inv_z = 1.0 / p.z;
+        // Nearest pixel, range-checked as floats so the integer conversion is exact.
+        let uf = k.fx * p.x * inv_z + k.cx + 0.5;
+        let vf = k.fy * p.y * inv_z + k.cy + 0.5;
+        if !(uf >= 0.0 && vf >= 0.0 && uf < k.width as f32 && vf < k.height as f32) {
+            return None;
+        }
+        // SAFETY: 0 <= uf < width and 0 <= vf < height, both far inside i32 and not NaN.
+        let (u, v): (usize, usize) = unsafe { (uf.to_int_unchecked(), vf.to_int_unchecked()) };
+        let pixel = v * k.width as usize + u;
+        let raw = self.frame.depth[pixel];
+        let d = raw as f32 * self.frame.depth_unit_m;
+        if raw == 0 || d < cfg.min_depth_m || d > cfg.max_depth_m {
+            return None;
+        }
+        let f = (d - p.z) * self.inv_mu;
+        if f < -1.0 {
+            return None;
+        }
+        Some((pixel, f.min(1.0)))
+    }
+
+    /// InfiniTAM's running average with weight 1 per sample, capped; colour only near the
+    /// surface (|f| within the colour band).
+    #[inline]
+    fn apply(&self, voxel: &mut crate::map::Voxel, pixel: usize, f: f32) {
+        let max_w = self.config.max_weight as f32;
+        let w_old = voxel.weight as f32;
+        let sdf = (voxel.sdf() * w_old + f) / (w_old + 1.0);
+        voxel.tsdf = floor_i32(sdf * TSDF_SCALE + 0.5) as i16;
+        voxel.weight = (w_old + 1.0).min(max_w) as u8;
+        if let Some(colour) = self.frame.colour {
+            if f.abs() <= self.config.colour_band {
+                let c = colour[pixel];
+                let wc = voxel.colour_weight as f32;
+                for (stored, &sample) in voxel.rgb.iter_mut().zip(&c) {
+                    let avg = (*stored as f32 * wc + sample as f32) / (wc + 1.0);
+                    *stored = floor_i32(avg + 0.5) as u8;
+                }
+                voxel.colour_weight = (wc + 1.0).min(max_w) as u8;
+            }
+        }
+    }
+
+    /// [`Self::sample`] for the 8 voxels of each x-row at once; the accepted lanes are then
+    /// applied in x order by the scalar [`Self::apply`].
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn update_block_avx2(&self, block: &mut Block, origin_C: Point3<f32>) -> u32 {
+        use core::arch::x86_64::*;
+        let k = &self.frame.intrinsics;
+        let cfg = self.config;
+        let xs = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let [e0x, e0y, e0z] = [self.e[0].x, self.e[0].y, self.e[0].z].map(|v| _mm256_set1_ps(v));
+        let (dx, dy, dz) = (
+            _mm256_mul_ps(e0x, xs),
+            _mm256_mul_ps(e0y, xs),
+            _mm256_mul_ps(e0z, xs),
+        );
+        let zero = _mm256_setzero_ps();
+        let one = _mm256_set1_ps(1.0);
+        let half = _mm256_set1_ps(0.5);
+        let (fx, fy) = (_mm256_set1_ps(k.fx), _mm256_set1_ps(k.fy));
+        let (cx, cy) = (_mm256_set1_ps(k.cx), _mm256_set1_ps(k.cy));
+        let (w, h) = (
+            _mm256_set1_ps(k.width as f32),
+            _mm256_set1_ps(k.height as f32),
+        );
+        let width_i = _mm256_set1_epi32(k.width as i32);
+        let unit = _mm256_set1_ps(self.frame.depth_unit_m);
+        let (d_min, d_max) = (
+            _mm256_set1_ps(cfg.min_depth_m),
+            _mm256_set1_ps(cfg.max_depth_m),
+        );
+        let inv_mu = _mm256_set1_ps(self.inv_mu);
+        let minus_one = _mm256_set1_ps(-1.0);
+        let mut pixels = [0i32; 8];
+        let mut raws = [0i32; 8];
+        let mut fs = [0f32; 8];
+        let mut n = 0;
+        for z in 0..BLOCK_SIDE {
+            let pz = origin_C + self.e[2] * z as f32;
+            for y in 0..BLOCK_SIDE {
+                let py = pz + self.e[1] * y as f32;
+                let px_ = _mm256_add_ps(_mm256_set1_ps(py.x), dx);
+                let py_ = _mm256_add_ps(_mm256_set1_ps(py.y), dy);
+                let pz_ = _mm256_add_ps(_mm256_set1_ps(py.z), dz);
+                let in_front = _mm256_cmp_ps::<_CMP_GT_OQ>(pz_, zero);
+                let inv_z = _mm256_div_ps(one, pz_);
+                let uf = _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(fx, px_), inv_z), cx),
+                    half,
+                );
+                let vf = _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(fy, py_), inv_z), cy),
+                    half,
+                );
+                let inside = _mm256_and_ps(
+                    _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(uf, zero),
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(vf, zero),
+                    ),
+                    _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_LT_OQ>(uf, w),
+                        _mm256_cmp_ps::<_CMP_LT_OQ>(vf, h),
+                    ),
+                );
+                let mut mask = _mm256_and_ps(in_front, inside);
+                if _mm256_movemask_ps(mask) == 0 {
+                    continue;
+                }
+                // Rejected lanes read pixel 0, which is always in bounds.
+                let u = _mm256_cvttps_epi32(_mm256_and_ps(uf, mask));
+                let v = _mm256_cvttps_epi32(_mm256_and_ps(vf, mask));
+                let pixel = _mm256_add_epi32(_mm256_mullo_epi32(v, width_i), u);
+                _mm256_storeu_si256(pixels.as_mut_ptr() as *mut __m256i, pixel);
+                for (r, &p) in raws.iter_mut().zip(&pixels) {
+                    *r = self.frame.depth[p as usize] as i32;
+                }
+                let raw = _mm256_loadu_si256(raws.as_ptr() as *const __m256i);
+                let d = _mm256_mul_ps(_mm256_cvtepi32_ps(raw), unit);
+                let has_depth = _mm256_castsi256_ps(_mm256_xor_si256(
+                    _mm256_cmpeq_epi32(raw, _mm256_setzero_si256()),
+                    _mm256_set1_epi32(-1),
+                ));
+                let in_range = _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(d, d_min),
+                    _mm256_cmp_ps::<_CMP_LE_OQ>(d, d_max),
+                );
+                let f = _mm256_mul_ps(_mm256_sub_ps(d, pz_), inv_mu);
+                let near = _mm256_cmp_ps::<_CMP_GE_OQ>(f, minus_one);
+                mask = _mm256_and_ps(
+                    mask,
+                    _mm256_and_ps(has_depth, _mm256_and_ps(in_range, near)),
+                );
+                let mut bits = _mm256_movemask_ps(mask) as u32;
+                if bits == 0 {
+                    continue;
+                }
+                _mm256_storeu_ps(fs.as_mut_ptr(), _mm256_min_ps(f, one));
+                let row = (z * BLOCK_SIDE + y) * BLOCK_SIDE;
+                while bits != 0 {
+                    let lane = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    self.apply(
+                        &mut block.voxels[row + lane],
+                        pixels[lane] as usize,
+                        fs[lane],
+                    );
+                    n += 1;
+                }
+            }
+        }
+        n
+    }
+}
+
+/// Which implementation of the per-voxel update runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// Portable scalar code, always available.
+    Scalar,
+    /// AVX2 (x86_64), 8 voxels at a time.
+    Avx2,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs: detected at run time with `std`, fixed at compile time
+    /// (`-C target-feature=+avx2`) without it.
+    pub fn best() -> Kernel {
+        #[cfg(all(target_arch = "x86_64", feature = "std"))]
+        if std::is_x86_feature_detected!("avx2") {
+            return Kernel::Avx2;
+        }
+        #[cfg(all(target_arch = "x86_64", not(feature = "std"), target_feature = "avx2"))]
+        return Kernel::Avx2;
+        #[allow(unreachable_code)]
+        Kernel::Scalar
+    }
+}
