@@ -1,0 +1,209 @@
+//! RGB-D dataset readers behind one [`Sequence`] interface.
+//!
+//! [`open`] detects the layout (or takes it from the caller) and returns a boxed sequence;
+//! [`Sequence::read_frame`] decodes one frame into reusable [`FrameBuffers`], whose
+//! [`FrameBuffers::frame`] is the core `Frame` the integrator takes:
+//!
+//! ```no_run
+//! use svseg_runtime::dataset::{open, FrameBuffers};
+//! let mut sequence = open("scene".as_ref(), None)?;
+//! let mut buffers = FrameBuffers::new();
+//! for i in 0..sequence.len() {
+//!     sequence.read_frame(i, &mut buffers)?;
+//!     let frame = buffers.frame(sequence.intrinsics(), sequence.depth_unit_m());
+//!     # let _ = frame;
+//! }
+//! # Ok::<(), svseg_runtime::dataset::DatasetError>(())
+//! ```
+//!
+//! Layouts: ScanNet exported frames and `.sens` files, 7-Scenes, ICL-NUIM (Open3D layout) and
+//! TUM RGB-D. Colour is registered to the depth grid when the two differ.
+
+// Frames and units in names (`T_W_C`, `p_C`), as in svseg-core.
+#![allow(non_snake_case)]
+
+mod buffers;
+mod decode;
+mod error;
+mod icl;
+mod labels;
+mod pose;
+mod register;
+mod scannet_export;
+mod sens;
+mod seven_scenes;
+mod tum;
+
+#[cfg(test)]
+mod test_support;
+
+pub use buffers::FrameBuffers;
+pub use error::DatasetError;
+pub use icl::IclNuim;
+pub use labels::LabelMapping;
+pub use pose::ORTHONORMAL_TOLERANCE;
+pub use register::{register_colour, ColourCalibration};
+pub use scannet_export::ScanNetExport;
+pub use sens::ScanNetSens;
+pub use seven_scenes::SevenScenes;
+pub use tum::Tum;
+
+use std::path::Path;
+use svseg_core::Intrinsics;
+
+/// Supported dataset layouts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Format {
+    /// ScanNet frames exported by SensReader: `color/`, `depth/`, `pose/`, `intrinsic/`.
+    ScanNetExport,
+    /// A ScanNet `.sens` file (version 4).
+    ScanNetSens,
+    /// 7-Scenes: `frame-NNNNNN.{color.jpg,depth.png,pose.txt}`, `camera-intrinsics.txt`.
+    SevenScenes,
+    /// ICL-NUIM as shipped by Open3D: `color/`, `depth/`, `trajectory.log`, camera json.
+    IclNuim,
+    /// TUM RGB-D: `rgb.txt`, `depth.txt`, `groundtruth.txt`.
+    Tum,
+}
+
+/// A finite RGB-D sequence with random access to its frames.
+pub trait Sequence {
+    /// The layout this sequence was read as.
+    fn format(&self) -> Format;
+    /// Number of frames.
+    fn len(&self) -> usize;
+    /// True when the sequence has no frames (readers refuse to open such sequences).
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Intrinsics of the depth image (colour is registered to it).
+    fn intrinsics(&self) -> Intrinsics;
+    /// Metres per depth unit.
+    fn depth_unit_m(&self) -> f32;
+    /// Decodes frame `index` into `out`: depth, colour on the depth grid, pose and the label
+    /// images the sequence has (the others set to `None`). Errors name the file; after an
+    /// error the contents of `out` are unspecified.
+    fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError>;
+}
+
+/// Opens the dataset at `path` as `format`, or as the detected format when `None`.
+pub fn open(path: &Path, format: Option<Format>) -> Result<Box<dyn Sequence>, DatasetError> {
+    let format = match format {
+        Some(f) => f,
+        None => detect_format(path)?,
+    };
+    Ok(match format {
+        Format::ScanNetExport => Box::new(ScanNetExport::open(path)?),
+        Format::ScanNetSens => Box::new(ScanNetSens::open(path)?),
+        Format::SevenScenes => Box::new(SevenScenes::open(path)?),
+        Format::IclNuim => Box::new(IclNuim::open(path)?),
+        Format::Tum => Box::new(Tum::open(path)?),
+    })
+}
+
+/// Recognises the layout from the files present: a `.sens` file, or a folder holding each
+/// layout's signature files.
+pub fn detect_format(path: &Path) -> Result<Format, DatasetError> {
+    let has = |name: &str| path.join(name).exists();
+    if path.is_file() && path.extension().is_some_and(|e| e == "sens") {
+        Ok(Format::ScanNetSens)
+    } else if has("intrinsic/intrinsic_depth.txt") && has("depth") && has("pose") {
+        Ok(Format::ScanNetExport)
+    } else if has("camera-intrinsics.txt") || has("frame-000000.depth.png") {
+        Ok(Format::SevenScenes)
+    } else if has("trajectory.log") && has("color") && has("depth") {
+        Ok(Format::IclNuim)
+    } else if has("rgb.txt") && has("depth.txt") {
+        Ok(Format::Tum)
+    } else {
+        Err(DatasetError::UnknownFormat {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+/// Error for a frame index past the end.
+fn check_index(path: &Path, index: usize, len: usize) -> Result<(), DatasetError> {
+    if index >= len {
+        return Err(DatasetError::FrameIndex {
+            path: path.to_path_buf(),
+            index,
+            len,
+        });
+    }
+    Ok(())
+}
+
+/// Numbers `n` of the files `<prefix><n><suffix>` in `dir` (digits only, any padding), sorted.
+fn numbered_files(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>, DatasetError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))?;
+    let mut numbers = Vec::new();
+    for entry in entries {
+        let name = entry.map_err(|e| DatasetError::io(dir, e))?.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let digits = name
+            .strip_prefix(prefix)
+            .and_then(|rest| rest.strip_suffix(suffix));
+        if let Some(n) = digits
+            .filter(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+            .and_then(|d| d.parse().ok())
+        {
+            numbers.push(n);
+        }
+    }
+    numbers.sort_unstable();
+    if numbers.is_empty() {
+        return Err(DatasetError::Empty {
+            path: dir.to_path_buf(),
+        });
+    }
+    Ok(numbers)
+}
+
+/// Intrinsics from the top-left 3x3 of a (3x3 or 4x4) row-major camera matrix.
+fn intrinsics_from_matrix(k: &[f64], row_len: usize, width: u32, height: u32) -> Intrinsics {
+    let at = |r: usize, c: usize| k.get(r * row_len + c).copied().unwrap_or(f64::NAN) as f32;
+    Intrinsics {
+        fx: at(0, 0),
+        fy: at(1, 1),
+        cx: at(0, 2),
+        cy: at(1, 2),
+        width,
+        height,
+    }
+}
+
+/// Checks intrinsics read from `path` with the core's rules.
+fn validate_intrinsics(path: &Path, k: &Intrinsics) -> Result<(), DatasetError> {
+    k.validate()
+        .map_err(|e| DatasetError::parse(path, 0, format!("invalid intrinsics {k:?}: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_folder_is_unknown_format() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "hello").unwrap();
+        match open(dir.path(), None) {
+            Err(DatasetError::UnknownFormat { path }) => assert_eq!(path, dir.path()),
+            Err(other) => panic!("{other}"),
+            Ok(_) => panic!("opened an empty folder"),
+        }
+        let text = detect_format(dir.path()).unwrap_err().to_string();
+        assert!(text.contains(&*dir.path().to_string_lossy()), "{text}");
+    }
+
+    #[test]
+    fn numbered_files_ignore_other_names() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["10.png", "2.png", "0.png", "0-conf.png", "x.png", "3.jpg"] {
+            std::fs::write(dir.path().join(name), "").unwrap();
+        }
+        assert_eq!(numbered_files(dir.path(), "", ".png").unwrap(), [0, 2, 10]);
+        let none = numbered_files(dir.path(), "frame-", ".png");
+        assert!(matches!(none, Err(DatasetError::Empty { .. })));
+    }
+}
