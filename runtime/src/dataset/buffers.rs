@@ -92,7 +92,11 @@ impl FrameBuffers {
 
     /// Replaces the invalid-depth marker by 0 after any depth decode.
     pub(crate) fn finish_depth(&mut self) {
-        for d in self.depth.iter_mut().filter(|d| **d == INVALID_DEPTH_MARKER) {
+        for d in self
+            .depth
+            .iter_mut()
+            .filter(|d| **d == INVALID_DEPTH_MARKER)
+        {
             *d = 0;
         }
     }
@@ -157,7 +161,12 @@ impl FrameBuffers {
             LabelSlot::TwoD => labels2d,
             LabelSlot::Confidence => labels2d_confidence,
         };
-        decode_png_u8(path, &scratch.file, size, target.get_or_insert_with(Vec::new))
+        decode_png_u8(
+            path,
+            &scratch.file,
+            size,
+            target.get_or_insert_with(Vec::new),
+        )
     }
 
     /// Reads a 16-bit ScanNet label-id PNG and maps it to NYU40 ids into `labels_gt`.

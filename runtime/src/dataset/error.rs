@@ -103,7 +103,9 @@ pub enum DatasetError {
         depth: i32,
     },
     /// A `.sens` file ends before the header or a frame is complete.
-    #[error("{path}: .sens file is truncated in {part} (needed {needed} more bytes at offset {offset})")]
+    #[error(
+        "{path}: .sens file is truncated in {part} (needed {needed} more bytes at offset {offset})"
+    )]
     SensTruncated {
         /// The `.sens` file.
         path: PathBuf,
@@ -125,7 +127,9 @@ pub enum DatasetError {
         reason: String,
     },
     /// The folder or file matches none of the supported layouts.
-    #[error("{path}: not a recognised RGB-D dataset (ScanNet export or .sens, 7-Scenes, ICL-NUIM, TUM)")]
+    #[error(
+        "{path}: not a recognised RGB-D dataset (ScanNet export or .sens, 7-Scenes, ICL-NUIM, TUM)"
+    )]
     UnknownFormat {
         /// The path given.
         path: PathBuf,

@@ -90,7 +90,11 @@ fn read_trajectory(path: &Path) -> Result<Vec<Matrix4<f64>>, DatasetError> {
         .map(|block| {
             let (header_index, _) = block[0];
             if block.len() != 5 {
-                return Err(DatasetError::parse(path, header_index + 1, "incomplete pose block"));
+                return Err(DatasetError::parse(
+                    path,
+                    header_index + 1,
+                    "incomplete pose block",
+                ));
             }
             let body: String = block[1..].iter().map(|(_, l)| format!("{l}\n")).collect();
             parse_matrix4(path, &body, 1).map_err(|_| {
@@ -145,7 +149,12 @@ impl Sequence for IclNuim {
             T_C_D: Pose::identity(),
         };
         let unit = self.depth_unit_m();
-        out.load_colour(&self.colour_files[index], &self.intrinsics, unit, &calibration)?;
+        out.load_colour(
+            &self.colour_files[index],
+            &self.intrinsics,
+            unit,
+            &calibration,
+        )?;
         for slot in [LabelSlot::Gt, LabelSlot::TwoD, LabelSlot::Confidence] {
             out.clear_labels(slot);
         }
@@ -161,32 +170,54 @@ mod tests {
 
     #[test]
     fn reads_the_five_real_frames() {
-        let Some(dir) = shared_dir("icl-livingroom") else { return };
+        let Some(dir) = shared_dir("icl-livingroom") else {
+            return;
+        };
         let mut sequence = open(&dir, None).unwrap();
         assert_eq!(sequence.format(), Format::IclNuim);
         assert_eq!(sequence.len(), 5);
         let k = sequence.intrinsics();
-        assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (525.0, 525.0, 319.5, 239.5, 640, 480));
+        assert_eq!(
+            (k.fx, k.fy, k.cx, k.cy, k.width, k.height),
+            (525.0, 525.0, 319.5, 239.5, 640, 480)
+        );
         let mut buffers = FrameBuffers::new();
         for i in 0..5 {
             sequence.read_frame(i, &mut buffers).unwrap();
-            assert_eq!((buffers.depth.len(), buffers.colour.len()), (640 * 480, 640 * 480));
+            assert_eq!(
+                (buffers.depth.len(), buffers.colour.len()),
+                (640 * 480, 640 * 480)
+            );
         }
         sequence.read_frame(0, &mut buffers).unwrap();
         let (_, raw) = decode_png16(&dir.join("depth/00000.png"));
         assert_eq!(buffers.depth, raw);
         let m = Matrix4::from_row_slice(&[
-            -0.2739592186924325, 0.021819345900466677, -0.9614937663021573, -0.31057997014702826,
-            8.33962904204855e-19, -0.9997426093226981, -0.02268733357278151, 0.5730122438481298,
-            -0.9617413095492113, -0.006215404179813816, 0.27388870414358013, 2.1264800183565487,
-            0.0, 0.0, 0.0, 1.0,
+            -0.2739592186924325,
+            0.021819345900466677,
+            -0.9614937663021573,
+            -0.31057997014702826,
+            8.33962904204855e-19,
+            -0.9997426093226981,
+            -0.02268733357278151,
+            0.5730122438481298,
+            -0.9617413095492113,
+            -0.006215404179813816,
+            0.27388870414358013,
+            2.1264800183565487,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
         ]);
         assert_pose_matches(&buffers.T_W_C, &m, 1e-6, 1e-6);
     }
 
     #[test]
     fn short_trajectory_is_a_missing_pose() {
-        let Some(dir) = shared_dir("icl-livingroom") else { return };
+        let Some(dir) = shared_dir("icl-livingroom") else {
+            return;
+        };
         let tmp = tempfile::tempdir().unwrap();
         for sub in ["color", "depth"] {
             std::fs::create_dir(tmp.path().join(sub)).unwrap();
@@ -196,7 +227,11 @@ mod tests {
                 std::fs::copy(dir.join(&file), tmp.path().join(&file)).unwrap();
             }
         }
-        std::fs::copy(dir.join("camera_primesense.json"), tmp.path().join("camera_primesense.json")).unwrap();
+        std::fs::copy(
+            dir.join("camera_primesense.json"),
+            tmp.path().join("camera_primesense.json"),
+        )
+        .unwrap();
         let log = std::fs::read_to_string(dir.join("trajectory.log")).unwrap();
         let first: String = log.lines().take(5).map(|l| format!("{l}\n")).collect();
         std::fs::write(tmp.path().join("trajectory.log"), first).unwrap();

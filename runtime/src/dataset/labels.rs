@@ -115,8 +115,14 @@ mod tests {
         mapping.map_into(p, &[0, 2, 2], &mut out).unwrap();
         assert_eq!(out, [0, 5, 5]);
         let err = mapping.map_into(Path::new("x.png"), &[2, 1], &mut out);
-        assert!(matches!(err, Err(DatasetError::UnmappedLabel { id: 1, .. })));
+        assert!(matches!(
+            err,
+            Err(DatasetError::UnmappedLabel { id: 1, .. })
+        ));
         let no_column = LabelMapping::parse_tsv(p, "id\tname\n1\twall\n");
-        assert!(matches!(no_column, Err(DatasetError::Parse { line: 1, .. })));
+        assert!(matches!(
+            no_column,
+            Err(DatasetError::Parse { line: 1, .. })
+        ));
     }
 }

@@ -59,7 +59,8 @@ pub(crate) fn parse_matrix4(
 /// is `MissingPose`. `text` is reused scratch.
 pub(crate) fn read_pose_file(path: &Path, text: &mut String) -> Result<Pose, DatasetError> {
     text.clear();
-    let read = std::fs::File::open(path).and_then(|mut f| std::io::Read::read_to_string(&mut f, text));
+    let read =
+        std::fs::File::open(path).and_then(|mut f| std::io::Read::read_to_string(&mut f, text));
     match read {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(DatasetError::MissingPose {
             path: path.to_path_buf(),
@@ -80,12 +81,20 @@ pub(crate) fn pose_from_matrix(path: &Path, m: &Matrix4<f64>) -> Result<Pose, Da
     let bottom = m.row(3) - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0);
     let bottom_deviation = bottom.amax();
     if bottom_deviation > BOTTOM_ROW_TOLERANCE {
-        return Err(non_rigid(path, bottom_deviation, "bottom row is not 0 0 0 1"));
+        return Err(non_rigid(
+            path,
+            bottom_deviation,
+            "bottom row is not 0 0 0 1",
+        ));
     }
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
     let orthonormal_deviation = (r.transpose() * r - Matrix3::identity()).amax();
     if orthonormal_deviation > ORTHONORMAL_TOLERANCE {
-        return Err(non_rigid(path, orthonormal_deviation, "rotation is not orthonormal"));
+        return Err(non_rigid(
+            path,
+            orthonormal_deviation,
+            "rotation is not orthonormal",
+        ));
     }
     if r.determinant() <= 0.0 {
         return Err(non_rigid(path, r.determinant(), "rotation is a reflection"));
@@ -111,7 +120,11 @@ pub(crate) fn pose_from_quaternion(
     let q = Quaternion::new(w, x, y, z);
     let norm_deviation = (q.norm() - 1.0).abs();
     if norm_deviation > ORTHONORMAL_TOLERANCE {
-        return Err(non_rigid(path, norm_deviation, "quaternion is not of unit norm"));
+        return Err(non_rigid(
+            path,
+            norm_deviation,
+            "quaternion is not of unit norm",
+        ));
     }
     Ok(pose_from_parts(t, &UnitQuaternion::from_quaternion(q)))
 }
@@ -167,13 +180,21 @@ mod tests {
     #[test]
     fn bad_matrices_are_typed_errors() {
         let nan = matrix("nan 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1");
-        let inf = matrix("-inf -inf -inf -inf\n-inf -inf -inf -inf\n-inf -inf -inf -inf\n-inf -inf -inf -inf");
+        let inf = matrix(
+            "-inf -inf -inf -inf\n-inf -inf -inf -inf\n-inf -inf -inf -inf\n-inf -inf -inf -inf",
+        );
         let scaled = matrix("2 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1");
         let mirror = matrix("-1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1");
         let projective = matrix("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0.5 1");
         let p = Path::new(P);
-        assert!(matches!(pose_from_matrix(p, &nan), Err(DatasetError::NonFinitePose { .. })));
-        assert!(matches!(pose_from_matrix(p, &inf), Err(DatasetError::NonFinitePose { .. })));
+        assert!(matches!(
+            pose_from_matrix(p, &nan),
+            Err(DatasetError::NonFinitePose { .. })
+        ));
+        assert!(matches!(
+            pose_from_matrix(p, &inf),
+            Err(DatasetError::NonFinitePose { .. })
+        ));
         for (m, why) in [
             (scaled, "rotation is not orthonormal"),
             (mirror, "rotation is a reflection"),

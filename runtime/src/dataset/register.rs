@@ -45,7 +45,10 @@ pub fn register_colour(
         return;
     }
     let colour_intrinsics = &calibration.intrinsics;
-    let (w_c, h_c) = (colour_intrinsics.width as i64, colour_intrinsics.height as i64);
+    let (w_c, h_c) = (
+        colour_intrinsics.width as i64,
+        colour_intrinsics.height as i64,
+    );
     let width = depth_intrinsics.width as usize;
     out.extend(depth.iter().enumerate().map(|(i, &d)| {
         let (u, v) = ((i % width) as f32, (i / width) as f32);
@@ -122,7 +125,11 @@ mod tests {
         register_colour(&depth, 0.001, &k_d, &colour, &calibration, &mut out);
         for (i, c) in out.iter().enumerate() {
             let (u, v) = (i % 8, i / 8);
-            assert_eq!(*c, [(2 * u + 1) as u8, (2 * v + 1) as u8, 7], "pixel {u},{v}");
+            assert_eq!(
+                *c,
+                [(2 * u + 1) as u8, (2 * v + 1) as u8, 7],
+                "pixel {u},{v}"
+            );
         }
     }
 
@@ -134,7 +141,10 @@ mod tests {
         let colour = pattern(32, 32);
         let calibration = ColourCalibration {
             intrinsics: k,
-            T_C_D: Pose::from_parts(Translation3::new(-0.05, 0.0, 0.0), UnitQuaternion::identity()),
+            T_C_D: Pose::from_parts(
+                Translation3::new(-0.05, 0.0, 0.0),
+                UnitQuaternion::identity(),
+            ),
         };
         let mut depth = vec![1000u16; 32 * 32];
         depth[16 * 32 + 20] = 0;

@@ -20,18 +20,33 @@ fn pose0() -> Matrix4<f64> {
 
 fn write_matrix(path: &Path, m: &Matrix4<f64>) {
     let rows: Vec<String> = (0..4)
-        .map(|r| (0..4).map(|c| format!("{:.17e}", m[(r, c)])).collect::<Vec<_>>().join(" "))
+        .map(|r| {
+            (0..4)
+                .map(|c| format!("{:.17e}", m[(r, c)]))
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
         .collect();
     std::fs::write(path, rows.join("\n") + "\n").unwrap();
 }
 
 fn label_pattern(i: usize, salt: usize) -> Vec<u8> {
-    (0..640 * 480).map(|p| ((p % 640 + p / 640 + i + salt) % 41) as u8).collect()
+    (0..640 * 480)
+        .map(|p| ((p % 640 + p / 640 + i + salt) % 41) as u8)
+        .collect()
 }
 
 /// Writes the export; returns the 1280x960 colour JPEG bytes of each frame.
 fn write_export(src: &Path, dst: &Path) -> Vec<Vec<u8>> {
-    for sub in ["color", "depth", "pose", "intrinsic", "label-nyu40", "labels2d", "label-filt"] {
+    for sub in [
+        "color",
+        "depth",
+        "pose",
+        "intrinsic",
+        "label-nyu40",
+        "labels2d",
+        "label-filt",
+    ] {
         std::fs::create_dir(dst.join(sub)).unwrap();
     }
     let k_d = "585 0 320 0\n0 585 240 0\n0 0 1 0\n0 0 0 1\n";
@@ -39,7 +54,10 @@ fn write_export(src: &Path, dst: &Path) -> Vec<Vec<u8>> {
     let k_c = "1170 0 640.75 0\n0 1170 480.75 0\n0 0 1 0\n0 0 0 1\n";
     std::fs::write(dst.join("intrinsic/intrinsic_depth.txt"), k_d).unwrap();
     std::fs::write(dst.join("intrinsic/intrinsic_color.txt"), k_c).unwrap();
-    write_matrix(&dst.join("intrinsic/extrinsic_color.txt"), &Matrix4::identity());
+    write_matrix(
+        &dst.join("intrinsic/extrinsic_color.txt"),
+        &Matrix4::identity(),
+    );
     let mut jpegs = Vec::new();
     for i in 0..FRAMES {
         let seven = |suffix: &str| src.join(format!("frame-{i:06}.{suffix}"));
@@ -50,14 +68,35 @@ fn write_export(src: &Path, dst: &Path) -> Vec<Vec<u8>> {
             .collect();
         let mut bytes = Vec::new();
         let encoder = jpeg_encoder::Encoder::new(&mut bytes, 95);
-        encoder.encode(&big, 1280, 960, jpeg_encoder::ColorType::Rgb).unwrap();
+        encoder
+            .encode(&big, 1280, 960, jpeg_encoder::ColorType::Rgb)
+            .unwrap();
         std::fs::write(dst.join(format!("color/{i}.jpg")), &bytes).unwrap();
         jpegs.push(bytes);
-        let pose = if i == 0 { pose0() } else { read_matrix(&seven("pose.txt")) };
+        let pose = if i == 0 {
+            pose0()
+        } else {
+            read_matrix(&seven("pose.txt"))
+        };
         write_matrix(&dst.join(format!("pose/{i}.txt")), &pose);
-        write_png8(&dst.join(format!("label-nyu40/{i}.png")), 640, 480, &label_pattern(i, 0));
-        write_png8(&dst.join(format!("labels2d/{i}.png")), 640, 480, &label_pattern(i, 1));
-        write_png8(&dst.join(format!("labels2d/{i}-conf.png")), 640, 480, &label_pattern(i, 2));
+        write_png8(
+            &dst.join(format!("label-nyu40/{i}.png")),
+            640,
+            480,
+            &label_pattern(i, 0),
+        );
+        write_png8(
+            &dst.join(format!("labels2d/{i}.png")),
+            640,
+            480,
+            &label_pattern(i, 1),
+        );
+        write_png8(
+            &dst.join(format!("labels2d/{i}-conf.png")),
+            640,
+            480,
+            &label_pattern(i, 2),
+        );
         // ScanNet ids 1 wall, 2 chair, 22 books in stripes.
         let ids: Vec<u16> = (0..640 * 480).map(|p| [1, 2, 22][(p % 640) % 3]).collect();
         write_png16(&dst.join(format!("label-filt/{i}.png")), 640, 480, &ids);
@@ -69,7 +108,9 @@ fn write_export(src: &Path, dst: &Path) -> Vec<Vec<u8>> {
 
 #[test]
 fn reads_written_export_with_registration_and_labels() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let jpegs = write_export(&src, tmp.path());
     let mut sequence = open(tmp.path(), None).unwrap();
@@ -82,18 +123,32 @@ fn reads_written_export_with_registration_and_labels() {
         sequence.read_frame(i, &mut buffers).unwrap();
         let (_, depth) = decode_png16(&src.join(format!("frame-{i:06}.depth.png")));
         assert_eq!(buffers.depth.len(), depth.len());
-        assert!(buffers.depth.iter().zip(&depth).all(|(&a, &b)| a == if b == u16::MAX { 0 } else { b }));
+        assert!(buffers
+            .depth
+            .iter()
+            .zip(&depth)
+            .all(|(&a, &b)| a == if b == u16::MAX { 0 } else { b }));
         // Registration with identity extrinsics: depth pixel (u, v) -> colour (2u+1, 2v+1).
         let (_, big) = decode_jpeg(&jpegs[i]);
         assert_eq!(buffers.colour.len(), 640 * 480);
         for (p, c) in buffers.colour.iter().enumerate() {
             let (u, v) = (p % 640, p / 640);
-            assert_eq!(*c, big[(2 * v + 1) * 1280 + 2 * u + 1], "frame {i} pixel {u},{v}");
+            assert_eq!(
+                *c,
+                big[(2 * v + 1) * 1280 + 2 * u + 1],
+                "frame {i} pixel {u},{v}"
+            );
         }
         assert_eq!(buffers.labels_gt.as_deref(), Some(&label_pattern(i, 0)[..]));
         assert_eq!(buffers.labels2d.as_deref(), Some(&label_pattern(i, 1)[..]));
-        assert_eq!(buffers.labels2d_confidence.as_deref(), Some(&label_pattern(i, 2)[..]));
-        buffers.frame(k, sequence.depth_unit_m()).validate().unwrap();
+        assert_eq!(
+            buffers.labels2d_confidence.as_deref(),
+            Some(&label_pattern(i, 2)[..])
+        );
+        buffers
+            .frame(k, sequence.depth_unit_m())
+            .validate()
+            .unwrap();
     }
     sequence.read_frame(0, &mut buffers).unwrap();
     assert_pose_matches(&buffers.T_W_C, &pose0(), 1e-6, 1e-6);
@@ -113,7 +168,9 @@ fn label_filt_is_read_only_through_the_mapping() {
     write_export(&src, tmp.path());
     let tsv = data.join("scannet-meta/scannetv2-labels.combined.tsv");
     let mapping = LabelMapping::from_scannet_tsv(&tsv).unwrap();
-    let mut sequence = ScanNetExport::open(tmp.path()).unwrap().with_label_mapping(mapping);
+    let mut sequence = ScanNetExport::open(tmp.path())
+        .unwrap()
+        .with_label_mapping(mapping);
     let mut buffers = FrameBuffers::new();
     sequence.read_frame(1, &mut buffers).unwrap();
     let expected: Vec<u8> = (0..640 * 480).map(|p| [1, 5, 23][(p % 640) % 3]).collect();
@@ -123,12 +180,17 @@ fn label_filt_is_read_only_through_the_mapping() {
     let unknown = tmp.path().join("label-filt/3.png");
     write_png16(&unknown, 640, 480, &vec![5000; 640 * 480]);
     let err = sequence.read_frame(3, &mut buffers).unwrap_err();
-    assert!(matches!(&err, DatasetError::UnmappedLabel { path, id: 5000 } if *path == unknown), "{err}");
+    assert!(
+        matches!(&err, DatasetError::UnmappedLabel { path, id: 5000 } if *path == unknown),
+        "{err}"
+    );
 }
 
 #[test]
 fn extrinsic_offset_moves_the_colour_lookup() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     write_export(&src, tmp.path());
     // Depth camera 0.1 m along +x of the rig, colour at the rig origin.
@@ -137,5 +199,8 @@ fn extrinsic_offset_moves_the_colour_lookup() {
     write_matrix(&tmp.path().join("intrinsic/extrinsic_depth.txt"), &e_depth);
     let sequence = ScanNetExport::open(tmp.path()).unwrap();
     let t = sequence.colour_calibration().T_C_D.translation.vector;
-    assert!((t - nalgebra::Vector3::new(0.1, 0.0, 0.0)).norm() < 1e-7, "{t}");
+    assert!(
+        (t - nalgebra::Vector3::new(0.1, 0.0, 0.0)).norm() < 1e-7,
+        "{t}"
+    );
 }

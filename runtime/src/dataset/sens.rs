@@ -53,10 +53,12 @@ struct HeaderReader<'a> {
 impl HeaderReader<'_> {
     fn bytes<const N: usize>(&mut self) -> Result<[u8; N], DatasetError> {
         let mut buf = [0; N];
-        self.reader.read_exact(&mut buf).map_err(|e| match e.kind() {
-            std::io::ErrorKind::UnexpectedEof => self.truncated(N as u64),
-            _ => DatasetError::io(self.path, e),
-        })?;
+        self.reader
+            .read_exact(&mut buf)
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::UnexpectedEof => self.truncated(N as u64),
+                _ => DatasetError::io(self.path, e),
+            })?;
         self.offset += N as u64;
         Ok(buf)
     }
@@ -123,7 +125,8 @@ impl ScanNetSens {
         }
         let name_len = r.u64()?;
         r.skip(name_len, file_len)?;
-        let (k_colour, E_colour, k_depth, E_depth) = (r.matrix4()?, r.matrix4()?, r.matrix4()?, r.matrix4()?);
+        let (k_colour, E_colour, k_depth, E_depth) =
+            (r.matrix4()?, r.matrix4()?, r.matrix4()?, r.matrix4()?);
         let (colour, depth) = (r.i32()?, r.i32()?);
         if (colour, depth) != (COLOUR_JPEG, DEPTH_ZLIB_U16) {
             return Err(DatasetError::SensCompression {
@@ -141,9 +144,14 @@ impl ScanNetSens {
         validate_intrinsics(path, &intrinsics)?;
         validate_intrinsics(path, &colour_intrinsics)?;
         if !(depth_shift.is_finite() && depth_shift > 0.0) {
-            return Err(DatasetError::parse(path, 0, format!("depth shift {depth_shift}")));
+            return Err(DatasetError::parse(
+                path,
+                0,
+                format!("depth shift {depth_shift}"),
+            ));
         }
-        let T_C_D = pose_from_matrix(path, &E_colour)?.inverse() * pose_from_matrix(path, &E_depth)?;
+        let T_C_D =
+            pose_from_matrix(path, &E_colour)?.inverse() * pose_from_matrix(path, &E_depth)?;
         let mut frames = Vec::new();
         for index in 0..frame_count {
             r.part = format!("frame {index}");
@@ -218,10 +226,16 @@ fn inflate_depth(
         .map_err(|e| bad(e.to_string()))?;
     let produced = inflater.total_out();
     if status != flate2::Status::StreamEnd || produced != expected as u64 {
-        return Err(bad(format!("inflates to {produced}+ bytes, expected {expected}")));
+        return Err(bad(format!(
+            "inflates to {produced}+ bytes, expected {expected}"
+        )));
     }
     out.clear();
-    out.extend(bytes.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])));
+    out.extend(
+        bytes
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]])),
+    );
     Ok(())
 }
 
@@ -250,13 +264,38 @@ impl Sequence for ScanNetSens {
         let pixel_count = self.intrinsics.pixel_count();
         let (depth, scratch) = out.depth_and_scratch_mut();
         let (path, file) = (&self.path, &mut self.file);
-        read_blob(path, file, depth_offset, entry.depth_bytes, &mut scratch.file)?;
+        read_blob(
+            path,
+            file,
+            depth_offset,
+            entry.depth_bytes,
+            &mut scratch.file,
+        )?;
         let (compressed, bytes) = (&scratch.file, &mut scratch.pixels);
-        inflate_depth(&mut self.inflater, path, index, pixel_count, compressed, bytes, depth)?;
-        read_blob(path, file, entry.colour_offset, entry.colour_bytes, &mut scratch.file)?;
+        inflate_depth(
+            &mut self.inflater,
+            path,
+            index,
+            pixel_count,
+            compressed,
+            bytes,
+            depth,
+        )?;
+        read_blob(
+            path,
+            file,
+            entry.colour_offset,
+            entry.colour_bytes,
+            &mut scratch.file,
+        )?;
         out.finish_depth();
         let calibration = self.calibration;
-        out.decode_colour_file_bytes(&self.path, &self.intrinsics, self.depth_unit_m, &calibration)?;
+        out.decode_colour_file_bytes(
+            &self.path,
+            &self.intrinsics,
+            self.depth_unit_m,
+            &calibration,
+        )?;
         for slot in [LabelSlot::Gt, LabelSlot::TwoD, LabelSlot::Confidence] {
             out.clear_labels(slot);
         }

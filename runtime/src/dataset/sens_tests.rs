@@ -63,7 +63,9 @@ fn write_sens(src: &Path, path: &Path, version: u32) -> Vec<usize> {
 
 #[test]
 fn round_trip_equals_the_seven_scenes_frames() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("scene.sens");
     write_sens(&src, &path, 4);
@@ -72,13 +74,19 @@ fn round_trip_equals_the_seven_scenes_frames() {
     assert_eq!(sequence.len(), FRAMES);
     assert_eq!(sequence.depth_unit_m(), 0.001);
     let k = sequence.intrinsics();
-    assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (585.0, 585.0, 320.0, 240.0, 640, 480));
+    assert_eq!(
+        (k.fx, k.fy, k.cx, k.cy, k.width, k.height),
+        (585.0, 585.0, 320.0, 240.0, 640, 480)
+    );
     let mut buffers = FrameBuffers::new();
     for i in (0..FRAMES).rev() {
         sequence.read_frame(i, &mut buffers).unwrap();
         let file = |suffix: &str| src.join(format!("frame-{i:06}.{suffix}"));
         let (_, depth) = decode_png16(&file("depth.png"));
-        let expected: Vec<u16> = depth.iter().map(|&d| if d == u16::MAX { 0 } else { d }).collect();
+        let expected: Vec<u16> = depth
+            .iter()
+            .map(|&d| if d == u16::MAX { 0 } else { d })
+            .collect();
         assert_eq!(buffers.depth, expected, "frame {i} depth");
         let (_, colour) = decode_jpeg(&std::fs::read(file("color.jpg")).unwrap());
         assert_eq!(buffers.colour, colour, "frame {i} colour");
@@ -90,18 +98,25 @@ fn round_trip_equals_the_seven_scenes_frames() {
 
 #[test]
 fn wrong_version_is_refused() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("old.sens");
     write_sens(&src, &path, 3);
     let err = ScanNetSens::open(&path).unwrap_err();
-    assert!(matches!(&err, DatasetError::SensVersion { path: p, found: 3 } if *p == path), "{err}");
+    assert!(
+        matches!(&err, DatasetError::SensVersion { path: p, found: 3 } if *p == path),
+        "{err}"
+    );
     assert!(err.to_string().contains("old.sens"), "{err}");
 }
 
 #[test]
 fn short_reads_are_truncation_errors() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("cut.sens");
     let starts = write_sens(&src, &path, 4);
@@ -119,16 +134,24 @@ fn short_reads_are_truncation_errors() {
     // Cut inside frame 2's record header.
     std::fs::write(&path, &bytes[..starts[2] + 20]).unwrap();
     let err = ScanNetSens::open(&path).unwrap_err();
-    assert!(matches!(&err, DatasetError::SensTruncated { part, offset, .. } if part == "frame 2" && *offset as usize == starts[2] + 20), "{err}");
+    assert!(
+        matches!(&err, DatasetError::SensTruncated { part, offset, .. } if part == "frame 2" && *offset as usize == starts[2] + 20),
+        "{err}"
+    );
     // Cut inside the file header.
     std::fs::write(&path, &bytes[..40]).unwrap();
     let err = ScanNetSens::open(&path).unwrap_err();
-    assert!(matches!(&err, DatasetError::SensTruncated { part, .. } if part == "header"), "{err}");
+    assert!(
+        matches!(&err, DatasetError::SensTruncated { part, .. } if part == "header"),
+        "{err}"
+    );
 }
 
 #[test]
 fn corrupt_depth_blob_names_file_and_frame() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let path = tmp.path().join("bad.sens");
     let starts = write_sens(&src, &path, 4);
@@ -142,6 +165,9 @@ fn corrupt_depth_blob_names_file_and_frame() {
     let mut sequence = ScanNetSens::open(&path).unwrap();
     let mut buffers = FrameBuffers::new();
     let err = sequence.read_frame(0, &mut buffers).unwrap_err();
-    assert!(matches!(&err, DatasetError::SensDepth { path: p, frame: 0, .. } if *p == path), "{err}");
+    assert!(
+        matches!(&err, DatasetError::SensDepth { path: p, frame: 0, .. } if *p == path),
+        "{err}"
+    );
     sequence.read_frame(1, &mut buffers).unwrap();
 }

@@ -88,14 +88,16 @@ impl Sequence for SevenScenes {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dataset::open;
     use crate::dataset::test_support::{
         assert_pose_matches_file, copy_seven_scenes, seven_scenes_dir, write_truncated,
     };
-    use crate::dataset::open;
 
     #[test]
     fn reads_all_100_real_frames() {
-        let Some(dir) = seven_scenes_dir() else { return };
+        let Some(dir) = seven_scenes_dir() else {
+            return;
+        };
         let mut sequence = open(&dir, None).unwrap();
         assert_eq!(sequence.format(), Format::SevenScenes);
         assert_eq!(sequence.len(), 100);
@@ -109,54 +111,101 @@ mod tests {
             assert_eq!(buffers.colour.len(), 640 * 480);
             assert!(buffers.depth.iter().all(|&d| d != u16::MAX));
             valid += buffers.depth.iter().filter(|&&d| d > 0).count();
-            buffers.frame(k, sequence.depth_unit_m()).validate().unwrap();
+            buffers
+                .frame(k, sequence.depth_unit_m())
+                .validate()
+                .unwrap();
         }
-        assert!(valid > 100 * 640 * 480 / 2, "most pixels have depth: {valid}");
+        assert!(
+            valid > 100 * 640 * 480 / 2,
+            "most pixels have depth: {valid}"
+        );
         sequence.read_frame(0, &mut buffers).unwrap();
-        let (_, raw) = crate::dataset::test_support::decode_png16(&dir.join("frame-000000.depth.png"));
+        let (_, raw) =
+            crate::dataset::test_support::decode_png16(&dir.join("frame-000000.depth.png"));
         let centre = 240 * 640 + 320;
         assert_eq!(buffers.depth[centre], raw[centre]);
         assert!(buffers.depth[centre] > 500 && buffers.depth[centre] < 5000);
         // 7-Scenes rotations are rounded (orthonormal only to 1.1e-4 in frame 0): the
         // translation matches the file exactly, the re-orthonormalised rotation to 1e-4.
-        assert_pose_matches_file(&buffers.T_W_C, &dir.join("frame-000000.pose.txt"), 1e-6, 1e-4);
+        assert_pose_matches_file(
+            &buffers.T_W_C,
+            &dir.join("frame-000000.pose.txt"),
+            1e-6,
+            1e-4,
+        );
         let past = sequence.read_frame(100, &mut buffers);
-        assert!(matches!(past, Err(DatasetError::FrameIndex { index: 100, len: 100, .. })));
+        assert!(matches!(
+            past,
+            Err(DatasetError::FrameIndex {
+                index: 100,
+                len: 100,
+                ..
+            })
+        ));
     }
 
     #[test]
     fn bad_files_give_typed_errors_naming_them() {
-        let Some(dir) = seven_scenes_dir() else { return };
+        let Some(dir) = seven_scenes_dir() else {
+            return;
+        };
         let tmp = tempfile::tempdir().unwrap();
         copy_seven_scenes(&dir, tmp.path(), 6);
         let file = |i: u32, suffix: &str| tmp.path().join(format!("frame-{i:06}.{suffix}"));
         write_truncated(&file(0, "depth.png"), 5000);
         write_truncated(&file(1, "color.jpg"), 3000);
         std::fs::remove_file(file(2, "pose.txt")).unwrap();
-        std::fs::write(file(3, "pose.txt"), "nan 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").unwrap();
-        std::fs::write(file(4, "pose.txt"), "1 0 0 0\n0 1.1 0 0\n0 0 1 0\n0 0 0 1\n").unwrap();
+        std::fs::write(
+            file(3, "pose.txt"),
+            "nan 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n",
+        )
+        .unwrap();
+        std::fs::write(
+            file(4, "pose.txt"),
+            "1 0 0 0\n0 1.1 0 0\n0 0 1 0\n0 0 0 1\n",
+        )
+        .unwrap();
         crate::dataset::test_support::write_png16(&file(5, "depth.png"), 320, 240, &[1; 320 * 240]);
 
         let mut sequence = SevenScenes::open(tmp.path()).unwrap();
         let mut buffers = FrameBuffers::new();
         let mut err = |i| sequence.read_frame(i, &mut buffers).unwrap_err();
         let e0 = err(0);
-        assert!(matches!(&e0, DatasetError::Png { path, .. } if *path == file(0, "depth.png")), "{e0}");
+        assert!(
+            matches!(&e0, DatasetError::Png { path, .. } if *path == file(0, "depth.png")),
+            "{e0}"
+        );
         let e1 = err(1);
-        assert!(matches!(&e1, DatasetError::Jpeg { path, .. } if *path == file(1, "color.jpg")), "{e1}");
+        assert!(
+            matches!(&e1, DatasetError::Jpeg { path, .. } if *path == file(1, "color.jpg")),
+            "{e1}"
+        );
         let e2 = err(2);
-        assert!(matches!(&e2, DatasetError::MissingPose { path } if *path == file(2, "pose.txt")), "{e2}");
+        assert!(
+            matches!(&e2, DatasetError::MissingPose { path } if *path == file(2, "pose.txt")),
+            "{e2}"
+        );
         let e3 = err(3);
-        assert!(matches!(&e3, DatasetError::NonFinitePose { path } if *path == file(3, "pose.txt")), "{e3}");
+        assert!(
+            matches!(&e3, DatasetError::NonFinitePose { path } if *path == file(3, "pose.txt")),
+            "{e3}"
+        );
         let e4 = err(4);
-        assert!(matches!(&e4, DatasetError::NonRigidPose { path, .. } if *path == file(4, "pose.txt")), "{e4}");
+        assert!(
+            matches!(&e4, DatasetError::NonRigidPose { path, .. } if *path == file(4, "pose.txt")),
+            "{e4}"
+        );
         let e5 = err(5);
         assert!(
             matches!(&e5, DatasetError::ImageSize { path, expected: (640, 480), actual: (320, 240) } if *path == file(5, "depth.png")),
             "{e5}"
         );
         for e in [e0, e1, e2, e3, e4, e5] {
-            assert!(e.to_string().contains(&*tmp.path().to_string_lossy()), "{e}");
+            assert!(
+                e.to_string().contains(&*tmp.path().to_string_lossy()),
+                "{e}"
+            );
         }
     }
 }

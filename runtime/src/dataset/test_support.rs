@@ -22,7 +22,11 @@ pub(crate) fn seven_scenes_dir() -> Option<PathBuf> {
 
 /// Copies the intrinsics and frames `0..n` of a 7-Scenes folder.
 pub(crate) fn copy_seven_scenes(src: &Path, dst: &Path, n: u32) {
-    std::fs::copy(src.join("camera-intrinsics.txt"), dst.join("camera-intrinsics.txt")).unwrap();
+    std::fs::copy(
+        src.join("camera-intrinsics.txt"),
+        dst.join("camera-intrinsics.txt"),
+    )
+    .unwrap();
     for i in 0..n {
         for suffix in ["color.jpg", "depth.png", "pose.txt"] {
             let name = format!("frame-{i:06}.{suffix}");
@@ -61,31 +65,66 @@ pub(crate) fn decode_jpeg(bytes: &[u8]) -> ((u32, u32), Vec<[u8; 3]>) {
     ((u32::from(info.width), u32::from(info.height)), pixels)
 }
 
-fn write_png(path: &Path, w: u32, h: u32, colour: png::ColorType, depth: png::BitDepth, data: &[u8]) {
+fn write_png(
+    path: &Path,
+    w: u32,
+    h: u32,
+    colour: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) {
     let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
     let mut encoder = png::Encoder::new(file, w, h);
     encoder.set_color(colour);
     encoder.set_depth(depth);
-    encoder.write_header().unwrap().write_image_data(data).unwrap();
+    encoder
+        .write_header()
+        .unwrap()
+        .write_image_data(data)
+        .unwrap();
 }
 
 pub(crate) fn write_png16(path: &Path, w: u32, h: u32, values: &[u16]) {
     let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_be_bytes()).collect();
-    write_png(path, w, h, png::ColorType::Grayscale, png::BitDepth::Sixteen, &bytes);
+    write_png(
+        path,
+        w,
+        h,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    );
 }
 
 pub(crate) fn write_png8(path: &Path, w: u32, h: u32, values: &[u8]) {
-    write_png(path, w, h, png::ColorType::Grayscale, png::BitDepth::Eight, values);
+    write_png(
+        path,
+        w,
+        h,
+        png::ColorType::Grayscale,
+        png::BitDepth::Eight,
+        values,
+    );
 }
 
 pub(crate) fn write_png_rgb(path: &Path, w: u32, h: u32, pixels: &[[u8; 3]]) {
-    write_png(path, w, h, png::ColorType::Rgb, png::BitDepth::Eight, pixels.as_flattened());
+    write_png(
+        path,
+        w,
+        h,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        pixels.as_flattened(),
+    );
 }
 
 /// Reads a 4x4 text matrix with plain `str::parse`.
 pub(crate) fn read_matrix(path: &Path) -> Matrix4<f64> {
     let text = std::fs::read_to_string(path).unwrap();
-    let values: Vec<f64> = text.split_whitespace().map(|t| t.parse().unwrap()).collect();
+    let values: Vec<f64> = text
+        .split_whitespace()
+        .map(|t| t.parse().unwrap())
+        .collect();
     Matrix4::from_row_slice(&values[..16])
 }
 
@@ -97,7 +136,12 @@ pub(crate) fn assert_pose_matches(pose: &Pose, m: &Matrix4<f64>, t_tol: f64, r_t
         for c in 0..4 {
             let tol = if c == 3 { t_tol } else { r_tol };
             let diff = (f64::from(h[(r, c)]) - m[(r, c)]).abs();
-            assert!(diff <= tol, "entry ({r},{c}): {} vs {} ({diff:e})", h[(r, c)], m[(r, c)]);
+            assert!(
+                diff <= tol,
+                "entry ({r},{c}): {} vs {} ({diff:e})",
+                h[(r, c)],
+                m[(r, c)]
+            );
         }
     }
 }

@@ -26,7 +26,10 @@ fn write_tum(src: &Path, dst: &Path) {
         let file = |suffix: &str| src.join(format!("frame-{i:06}.{suffix}"));
         let t = depth_timestamp(i);
         let (_, mm) = decode_png16(&file("depth.png"));
-        let tum: Vec<u16> = mm.iter().map(|&d| if d == u16::MAX { 0 } else { d * 5 }).collect();
+        let tum: Vec<u16> = mm
+            .iter()
+            .map(|&d| if d == u16::MAX { 0 } else { d * 5 })
+            .collect();
         write_png16(&dst.join(format!("depth/{t:.6}.png")), 640, 480, &tum);
         depth_list += &format!("{t:.6} depth/{t:.6}.png\n");
         let tc = t + 0.011;
@@ -38,7 +41,10 @@ fn write_tum(src: &Path, dst: &Path) {
         let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
         let tg = if i == 2 { t + 0.025 } else { t - 0.004 };
         let (x, y, z) = (m[(0, 3)], m[(1, 3)], m[(2, 3)]);
-        truth += &format!("{tg:.4} {x:.7} {y:.7} {z:.7} {:.9} {:.9} {:.9} {:.9}\n", q.i, q.j, q.k, q.w);
+        truth += &format!(
+            "{tg:.4} {x:.7} {y:.7} {z:.7} {:.9} {:.9} {:.9} {:.9}\n",
+            q.i, q.j, q.k, q.w
+        );
     }
     std::fs::write(dst.join("rgb.txt"), rgb_list).unwrap();
     std::fs::write(dst.join("depth.txt"), depth_list).unwrap();
@@ -47,13 +53,19 @@ fn write_tum(src: &Path, dst: &Path) {
 
 #[test]
 fn reads_written_freiburg1_folder() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().join("rgbd_dataset_freiburg1_desk");
     write_tum(&src, &root);
     let mut sequence = open(&root, None).unwrap();
     assert_eq!(sequence.format(), Format::Tum);
-    assert_eq!(sequence.len(), FRAMES - 1, "frame 2 has no ground truth within 0.02 s");
+    assert_eq!(
+        sequence.len(),
+        FRAMES - 1,
+        "frame 2 has no ground truth within 0.02 s"
+    );
     let k = sequence.intrinsics();
     assert_eq!((k.fx, k.fy, k.cx, k.cy), (517.3, 516.5, 318.6, 255.3));
     assert_eq!(sequence.depth_unit_m(), 0.0002);
@@ -75,7 +87,9 @@ fn reads_written_freiburg1_folder() {
 
 #[test]
 fn unknown_camera_uses_ros_defaults_and_bad_lines_name_the_file() {
-    let Some(src) = seven_scenes_dir() else { return };
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().join("my_recording");
     write_tum(&src, &root);
@@ -88,15 +102,15 @@ fn unknown_camera_uses_ros_defaults_and_bad_lines_name_the_file() {
     text += "1305031200.0 1 2 3 0 0 0\n";
     std::fs::write(&gt, text).unwrap();
     let err = Tum::open(&root).unwrap_err();
-    assert!(matches!(&err, DatasetError::Parse { path, line: 7, .. } if *path == gt), "{err}");
+    assert!(
+        matches!(&err, DatasetError::Parse { path, line: 7, .. } if *path == gt),
+        "{err}"
+    );
 }
 
 #[test]
 fn nearest_respects_the_time_window() {
-    let entries: Vec<Entry> = [1.0, 1.05, 1.1]
-        .iter()
-        .map(|&t| (t, vec![], 0))
-        .collect();
+    let entries: Vec<Entry> = [1.0, 1.05, 1.1].iter().map(|&t| (t, vec![], 0)).collect();
     assert_eq!(nearest(&entries, 1.04).map(|e| e.0), Some(1.05));
     assert_eq!(nearest(&entries, 1.015).map(|e| e.0), Some(1.0));
     assert_eq!(nearest(&entries, 1.025), None);
