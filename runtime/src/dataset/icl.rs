@@ -192,6 +192,9 @@ mod tests {
         sequence.read_frame(0, &mut buffers).unwrap();
         let (_, raw) = decode_png16(&dir.join("depth/00000.png"));
         assert_eq!(buffers.depth, raw);
+        // Values from an independent pure-Python PNG decoder.
+        assert_eq!(buffers.depth[240 * 640 + 320], 2195);
+        assert_eq!(buffers.depth[100 * 640 + 100], 1370);
         let m = Matrix4::from_row_slice(&[
             -0.2739592186924325,
             0.021819345900466677,

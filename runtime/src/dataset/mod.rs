@@ -31,6 +31,7 @@ mod pose;
 mod register;
 mod scannet_export;
 mod sens;
+mod sens_io;
 mod seven_scenes;
 mod tum;
 
@@ -51,19 +52,36 @@ pub use tum::Tum;
 use std::path::Path;
 use svseg_core::Intrinsics;
 
-/// Supported dataset layouts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Supported dataset layouts. The `clap` names (`scannet`, `sens`, `7scenes`, `icl`, `tum`) let
+/// a command take `--format` to override detection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum Format {
     /// ScanNet frames exported by SensReader: `color/`, `depth/`, `pose/`, `intrinsic/`.
+    #[value(name = "scannet")]
     ScanNetExport,
     /// A ScanNet `.sens` file (version 4).
+    #[value(name = "sens")]
     ScanNetSens,
     /// 7-Scenes: `frame-NNNNNN.{color.jpg,depth.png,pose.txt}`, `camera-intrinsics.txt`.
+    #[value(name = "7scenes")]
     SevenScenes,
     /// ICL-NUIM as shipped by Open3D: `color/`, `depth/`, `trajectory.log`, camera json.
+    #[value(name = "icl")]
     IclNuim,
     /// TUM RGB-D: `rgb.txt`, `depth.txt`, `groundtruth.txt`.
+    #[value(name = "tum")]
     Tum,
+}
+
+impl std::fmt::Display for Format {
+    /// The `--format` name.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use clap::ValueEnum;
+        match self.to_possible_value() {
+            Some(value) => f.write_str(value.get_name()),
+            None => write!(f, "{self:?}"),
+        }
+    }
 }
 
 /// A finite RGB-D sequence with random access to its frames.
@@ -194,6 +212,16 @@ mod tests {
         }
         let text = detect_format(dir.path()).unwrap_err().to_string();
         assert!(text.contains(&*dir.path().to_string_lossy()), "{text}");
+    }
+
+    #[test]
+    fn format_names_round_trip() {
+        use clap::ValueEnum;
+        for format in Format::value_variants() {
+            assert_eq!(Format::from_str(&format.to_string(), false), Ok(*format));
+        }
+        assert_eq!(Format::SevenScenes.to_string(), "7scenes");
+        assert!(Format::from_str("kinect", false).is_err());
     }
 
     #[test]

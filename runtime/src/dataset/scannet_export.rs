@@ -1,7 +1,8 @@
 //! ScanNet frames exported by SensReader: `color/<i>.jpg`, `depth/<i>.png` (millimetres),
 //! `pose/<i>.txt` (4x4 camera-to-world, `-inf` where tracking was lost), `intrinsic/
 //! intrinsic_{depth,color}.txt` (4x4) and optional `intrinsic/extrinsic_{color,depth}.txt`.
-//! Frames are numbered 0, 1, 2, ... without padding.
+//! Frames are numbered without padding: 0, 1, 2, ... (or 0, 10, 20, ... when exported with a
+//! frame skip); sequence index i is the i-th number present in `depth/`.
 //!
 //! Optional labels at depth resolution (8-bit grey PNG): `label-nyu40/<i>.png` (ground truth),
 //! `labels2d/<i>.png` and `labels2d/<i>-conf.png` (a 2D segmenter's classes and confidences).
@@ -31,7 +32,8 @@ enum GroundTruth {
 #[derive(Debug, Clone)]
 pub struct ScanNetExport {
     root: PathBuf,
-    len: usize,
+    /// File numbers of the frames, ascending.
+    frame_numbers: Vec<u64>,
     intrinsics: Intrinsics,
     calibration: ColourCalibration,
     ground_truth: GroundTruth,
@@ -40,16 +42,16 @@ pub struct ScanNetExport {
 }
 
 impl ScanNetExport {
-    /// Opens the folder: intrinsics, extrinsics, image sizes (from frame 0's headers), the
-    /// frame count and which label folders exist.
+    /// Opens the folder: intrinsics, extrinsics, image sizes (from the first frame's
+    /// headers), the frame numbers and which label folders exist.
     pub fn open(root: &Path) -> Result<Self, DatasetError> {
-        let numbers = numbered_files(&root.join("depth"), "", ".png")?;
-        let len = numbers.len();
+        let frame_numbers = numbered_files(&root.join("depth"), "", ".png")?;
+        let first = frame_numbers.first().copied().unwrap_or(0);
         let mut bytes = Vec::new();
-        let depth0 = root.join("depth/0.png");
+        let depth0 = root.join(format!("depth/{first}.png"));
         read_file_into(&depth0, &mut bytes)?;
         let (w_d, h_d) = image_size(&depth0, &bytes)?;
-        let colour0 = root.join("color/0.jpg");
+        let colour0 = root.join(format!("color/{first}.jpg"));
         read_file_into(&colour0, &mut bytes)?;
         let (w_c, h_c) = image_size(&colour0, &bytes)?;
         let intrinsics = read_intrinsics(&root.join("intrinsic/intrinsic_depth.txt"), w_d, h_d)?;
@@ -63,8 +65,9 @@ impl ScanNetExport {
             GroundTruth::None
         };
         Ok(Self {
+            has_confidence: root.join(format!("labels2d/{first}-conf.png")).is_file(),
             root: root.to_path_buf(),
-            len,
+            frame_numbers,
             intrinsics,
             calibration: ColourCalibration {
                 intrinsics: colour_intrinsics,
@@ -72,7 +75,6 @@ impl ScanNetExport {
             },
             ground_truth,
             has_labels2d: root.join("labels2d").is_dir(),
-            has_confidence: root.join("labels2d/0-conf.png").is_file(),
         })
     }
 
@@ -88,8 +90,8 @@ impl ScanNetExport {
         self.calibration
     }
 
-    fn file(&self, folder: &str, index: usize, suffix: &str) -> PathBuf {
-        self.root.join(format!("{folder}/{index}{suffix}"))
+    fn file(&self, folder: &str, number: u64, suffix: &str) -> PathBuf {
+        self.root.join(format!("{folder}/{number}{suffix}"))
     }
 }
 
@@ -117,7 +119,7 @@ impl Sequence for ScanNetExport {
     }
 
     fn len(&self) -> usize {
-        self.len
+        self.frame_numbers.len()
     }
 
     fn intrinsics(&self) -> Intrinsics {
@@ -129,28 +131,28 @@ impl Sequence for ScanNetExport {
     }
 
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
-        check_index(&self.root, index, self.len)?;
-        let k = self.intrinsics;
-        out.load_pose_file(&self.file("pose", index, ".txt"))?;
-        out.load_depth_png(&self.file("depth", index, ".png"), &k)?;
-        let colour = self.file("color", index, ".jpg");
+        check_index(&self.root, index, self.len())?;
+        let (k, number) = (self.intrinsics, self.frame_numbers[index]);
+        out.load_pose_file(&self.file("pose", number, ".txt"))?;
+        out.load_depth_png(&self.file("depth", number, ".png"), &k)?;
+        let colour = self.file("color", number, ".jpg");
         out.load_colour(&colour, &k, self.depth_unit_m(), &self.calibration)?;
         match &self.ground_truth {
             GroundTruth::None => out.clear_labels(LabelSlot::Gt),
             GroundTruth::Nyu40 => {
-                out.load_labels(&self.file("label-nyu40", index, ".png"), &k, LabelSlot::Gt)?
+                out.load_labels(&self.file("label-nyu40", number, ".png"), &k, LabelSlot::Gt)?
             }
             GroundTruth::Mapped(mapping) => {
-                out.load_mapped_labels(&self.file("label-filt", index, ".png"), &k, mapping)?
+                out.load_mapped_labels(&self.file("label-filt", number, ".png"), &k, mapping)?
             }
         }
         if self.has_labels2d {
-            out.load_labels(&self.file("labels2d", index, ".png"), &k, LabelSlot::TwoD)?;
+            out.load_labels(&self.file("labels2d", number, ".png"), &k, LabelSlot::TwoD)?;
         } else {
             out.clear_labels(LabelSlot::TwoD);
         }
         if self.has_confidence {
-            let path = self.file("labels2d", index, "-conf.png");
+            let path = self.file("labels2d", number, "-conf.png");
             out.load_labels(&path, &k, LabelSlot::Confidence)?;
         } else {
             out.clear_labels(LabelSlot::Confidence);

@@ -151,6 +151,7 @@ fn reads_written_export_with_registration_and_labels() {
             .unwrap();
     }
     sequence.read_frame(0, &mut buffers).unwrap();
+    assert_eq!(buffers.depth[240 * 640 + 320], 1382);
     assert_pose_matches(&buffers.T_W_C, &pose0(), 1e-6, 1e-6);
     let lost = sequence.read_frame(2, &mut buffers).unwrap_err();
     assert!(
@@ -203,4 +204,28 @@ fn extrinsic_offset_moves_the_colour_lookup() {
         (t - nalgebra::Vector3::new(0.1, 0.0, 0.0)).norm() < 1e-7,
         "{t}"
     );
+}
+
+#[test]
+fn frame_numbers_with_gaps_are_followed() {
+    let Some(src) = seven_scenes_dir() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    write_export(&src, tmp.path());
+    for file in [
+        "depth/1.png",
+        "color/1.jpg",
+        "pose/1.txt",
+        "label-nyu40/1.png",
+    ] {
+        std::fs::remove_file(tmp.path().join(file)).unwrap();
+    }
+    let mut sequence = ScanNetExport::open(tmp.path()).unwrap();
+    assert_eq!(sequence.len(), 3);
+    let mut buffers = FrameBuffers::new();
+    let lost = sequence.read_frame(1, &mut buffers).unwrap_err();
+    assert!(matches!(&lost, DatasetError::NonFinitePose { path } if path.ends_with("pose/2.txt")));
+    sequence.read_frame(2, &mut buffers).unwrap();
+    assert_eq!(buffers.labels_gt.as_deref(), Some(&label_pattern(3, 0)[..]));
 }

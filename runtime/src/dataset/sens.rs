@@ -10,10 +10,11 @@ use super::buffers::{FrameBuffers, LabelSlot};
 use super::error::DatasetError;
 use super::pose::pose_from_matrix;
 use super::register::ColourCalibration;
+use super::sens_io::{inflate_depth, read_blob, HeaderReader};
 use super::{check_index, intrinsics_from_matrix, validate_intrinsics, Format, Sequence};
 use nalgebra::Matrix4;
 use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use svseg_core::Intrinsics;
 
@@ -40,68 +41,6 @@ pub struct ScanNetSens {
     calibration: ColourCalibration,
     depth_unit_m: f32,
     inflater: flate2::Decompress,
-}
-
-/// Little-endian reads that turn a short read into `SensTruncated` for `part`.
-struct HeaderReader<'a> {
-    path: &'a Path,
-    reader: BufReader<File>,
-    offset: u64,
-    part: String,
-}
-
-impl HeaderReader<'_> {
-    fn bytes<const N: usize>(&mut self) -> Result<[u8; N], DatasetError> {
-        let mut buf = [0; N];
-        self.reader
-            .read_exact(&mut buf)
-            .map_err(|e| match e.kind() {
-                std::io::ErrorKind::UnexpectedEof => self.truncated(N as u64),
-                _ => DatasetError::io(self.path, e),
-            })?;
-        self.offset += N as u64;
-        Ok(buf)
-    }
-    fn u32(&mut self) -> Result<u32, DatasetError> {
-        Ok(u32::from_le_bytes(self.bytes()?))
-    }
-    fn i32(&mut self) -> Result<i32, DatasetError> {
-        Ok(i32::from_le_bytes(self.bytes()?))
-    }
-    fn u64(&mut self) -> Result<u64, DatasetError> {
-        Ok(u64::from_le_bytes(self.bytes()?))
-    }
-    fn f32(&mut self) -> Result<f32, DatasetError> {
-        Ok(f32::from_le_bytes(self.bytes()?))
-    }
-    /// A row-major 4x4 f32 matrix.
-    fn matrix4(&mut self) -> Result<Matrix4<f64>, DatasetError> {
-        let mut values = [0.0; 16];
-        for v in &mut values {
-            *v = f64::from(self.f32()?);
-        }
-        Ok(Matrix4::from_row_slice(&values))
-    }
-    /// Skips `n` bytes that must exist before `file_len`.
-    fn skip(&mut self, n: u64, file_len: u64) -> Result<(), DatasetError> {
-        if file_len.saturating_sub(self.offset) < n {
-            return Err(self.truncated(n));
-        }
-        let delta = i64::try_from(n).map_err(|_| self.truncated(n))?;
-        self.reader
-            .seek_relative(delta)
-            .map_err(|e| DatasetError::io(self.path, e))?;
-        self.offset += n;
-        Ok(())
-    }
-    fn truncated(&self, needed: u64) -> DatasetError {
-        DatasetError::SensTruncated {
-            path: self.path.to_path_buf(),
-            part: self.part.clone(),
-            offset: self.offset,
-            needed,
-        }
-    }
 }
 
 impl ScanNetSens {
@@ -186,57 +125,6 @@ impl ScanNetSens {
             inflater: flate2::Decompress::new(true),
         })
     }
-}
-
-/// Reads `len` bytes at `offset` into `buf` (sizes were checked against the file at open).
-fn read_blob(
-    path: &Path,
-    file: &mut File,
-    offset: u64,
-    len: u64,
-    buf: &mut Vec<u8>,
-) -> Result<(), DatasetError> {
-    let io = |e| DatasetError::io(path, e);
-    let len = usize::try_from(len).map_err(|_| io(std::io::ErrorKind::OutOfMemory.into()))?;
-    buf.resize(len, 0);
-    file.seek(SeekFrom::Start(offset)).map_err(io)?;
-    file.read_exact(buf).map_err(io)
-}
-
-/// Inflates frame `frame`'s zlib depth blob into `out` as `pixel_count` little-endian u16.
-fn inflate_depth(
-    inflater: &mut flate2::Decompress,
-    path: &Path,
-    frame: usize,
-    pixel_count: usize,
-    compressed: &[u8],
-    bytes: &mut Vec<u8>,
-    out: &mut Vec<u16>,
-) -> Result<(), DatasetError> {
-    let expected = pixel_count * 2;
-    let bad = |reason: String| DatasetError::SensDepth {
-        path: path.to_path_buf(),
-        frame,
-        reason,
-    };
-    bytes.resize(expected, 0);
-    inflater.reset(true);
-    let status = inflater
-        .decompress(compressed, bytes, flate2::FlushDecompress::Finish)
-        .map_err(|e| bad(e.to_string()))?;
-    let produced = inflater.total_out();
-    if status != flate2::Status::StreamEnd || produced != expected as u64 {
-        return Err(bad(format!(
-            "inflates to {produced}+ bytes, expected {expected}"
-        )));
-    }
-    out.clear();
-    out.extend(
-        bytes
-            .chunks_exact(2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]])),
-    );
-    Ok(())
 }
 
 impl Sequence for ScanNetSens {

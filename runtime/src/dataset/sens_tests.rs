@@ -88,6 +88,9 @@ fn round_trip_equals_the_seven_scenes_frames() {
             .map(|&d| if d == u16::MAX { 0 } else { d })
             .collect();
         assert_eq!(buffers.depth, expected, "frame {i} depth");
+        if i == 0 {
+            assert_eq!(buffers.depth[240 * 640 + 320], 1382);
+        }
         let (_, colour) = decode_jpeg(&std::fs::read(file("color.jpg")).unwrap());
         assert_eq!(buffers.colour, colour, "frame {i} colour");
         // Stored as f32, then re-orthonormalised (7-Scenes rotations are rounded to ~1e-4).

@@ -123,9 +123,10 @@ mod tests {
         sequence.read_frame(0, &mut buffers).unwrap();
         let (_, raw) =
             crate::dataset::test_support::decode_png16(&dir.join("frame-000000.depth.png"));
-        let centre = 240 * 640 + 320;
-        assert_eq!(buffers.depth[centre], raw[centre]);
-        assert!(buffers.depth[centre] > 500 && buffers.depth[centre] < 5000);
+        assert_eq!(buffers.depth, raw, "no 65535 in frame 0, so an exact copy");
+        // Values from an independent pure-Python PNG decoder.
+        assert_eq!(buffers.depth[240 * 640 + 320], 1382);
+        assert_eq!(buffers.depth[100 * 640 + 100], 2215);
         // 7-Scenes rotations are rounded (orthonormal only to 1.1e-4 in frame 0): the
         // translation matches the file exactly, the re-orthonormalised rotation to 1e-4.
         assert_pose_matches_file(
@@ -151,7 +152,7 @@ mod tests {
             return;
         };
         let tmp = tempfile::tempdir().unwrap();
-        copy_seven_scenes(&dir, tmp.path(), 6);
+        copy_seven_scenes(&dir, tmp.path(), 7);
         let file = |i: u32, suffix: &str| tmp.path().join(format!("frame-{i:06}.{suffix}"));
         write_truncated(&file(0, "depth.png"), 5000);
         write_truncated(&file(1, "color.jpg"), 3000);
@@ -167,6 +168,9 @@ mod tests {
         )
         .unwrap();
         crate::dataset::test_support::write_png16(&file(5, "depth.png"), 320, 240, &[1; 320 * 240]);
+        let mut jpeg = std::fs::read(file(6, "color.jpg")).unwrap();
+        jpeg[2..600].fill(0);
+        std::fs::write(file(6, "color.jpg"), jpeg).unwrap();
 
         let mut sequence = SevenScenes::open(tmp.path()).unwrap();
         let mut buffers = FrameBuffers::new();
@@ -201,7 +205,12 @@ mod tests {
             matches!(&e5, DatasetError::ImageSize { path, expected: (640, 480), actual: (320, 240) } if *path == file(5, "depth.png")),
             "{e5}"
         );
-        for e in [e0, e1, e2, e3, e4, e5] {
+        let e6 = err(6);
+        assert!(
+            matches!(&e6, DatasetError::Jpeg { path, .. } if *path == file(6, "color.jpg")),
+            "{e6}"
+        );
+        for e in [e0, e1, e2, e3, e4, e5, e6] {
             assert!(
                 e.to_string().contains(&*tmp.path().to_string_lossy()),
                 "{e}"

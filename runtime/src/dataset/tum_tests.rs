@@ -76,6 +76,9 @@ fn reads_written_freiburg1_folder() {
         let (_, mm) = decode_png16(&file("depth.png"));
         let centre = 240 * 640 + 320;
         assert_eq!(u32::from(buffers.depth[centre]), u32::from(mm[centre]) * 5);
+        if source == 0 {
+            assert_eq!(buffers.depth[centre], 1382 * 5);
+        }
         let metres = f32::from(buffers.depth[centre]) * sequence.depth_unit_m();
         assert!((metres - f32::from(mm[centre]) * 0.001).abs() < 1e-6);
         let (_, colour) = decode_jpeg(&std::fs::read(file("color.jpg")).unwrap());
