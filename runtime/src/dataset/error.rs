@@ -161,6 +161,12 @@ pub enum DatasetError {
 }
 
 impl DatasetError {
+    /// True when only this frame's pose is unusable (ScanNet marks lost tracking with `-inf`):
+    /// a caller can skip the frame and go on with the next.
+    pub fn is_lost_tracking(&self) -> bool {
+        matches!(self, DatasetError::NonFinitePose { .. })
+    }
+
     /// Wraps an I/O error with its file.
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
         DatasetError::Io {

@@ -49,7 +49,7 @@ pub fn register_colour(
         colour_intrinsics.width as i64,
         colour_intrinsics.height as i64,
     );
-    let width = depth_intrinsics.width as usize;
+    let width = depth_intrinsics.width.max(1) as usize;
     out.extend(depth.iter().enumerate().map(|(i, &d)| {
         let (u, v) = ((i % width) as f32, (i / width) as f32);
         let ray_D = depth_intrinsics.ray_C(u, v);

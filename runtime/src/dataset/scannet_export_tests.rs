@@ -158,6 +158,10 @@ fn reads_written_export_with_registration_and_labels() {
         matches!(&lost, DatasetError::NonFinitePose { path } if *path == tmp.path().join("pose/2.txt")),
         "{lost}"
     );
+    assert!(lost.is_lost_tracking());
+    // Skipping it, the next frame reads as before.
+    sequence.read_frame(3, &mut buffers).unwrap();
+    assert_eq!(buffers.labels_gt.as_deref(), Some(&label_pattern(3, 0)[..]));
 }
 
 #[test]

@@ -1,7 +1,9 @@
 //! 7-Scenes layout: `frame-NNNNNN.color.jpg`, `.depth.png` (millimetres, 0 and 65535
 //! invalid), `.pose.txt` (4x4 camera-to-world) and `camera-intrinsics.txt` (3x3).
 //!
-//! The images are 640x480 (Kinect v1; the intrinsics file gives no size). 7-Scenes ships colour
+//! The images are 640x480 (Kinect v1; the intrinsics file gives no size). The original
+//! Microsoft release has no `camera-intrinsics.txt` (tsdf-fusion-python added it); without it
+//! the published calibration fx = fy = 585, cx = 320, cy = 240 is used. 7-Scenes ships colour
 //! and depth uncalibrated against each other, so colour is used as if registered (a copy), as
 //! the dataset's own tools do.
 
@@ -16,6 +18,8 @@ use svseg_core::{Intrinsics, Pose};
 
 /// Image size of every 7-Scenes sequence.
 const SIZE_PX: (u32, u32) = (640, 480);
+/// The calibration published with 7-Scenes, row-major 3x3.
+const PUBLISHED_INTRINSICS: [f64; 9] = [585.0, 0.0, 320.0, 0.0, 585.0, 240.0, 0.0, 0.0, 1.0];
 
 /// A 7-Scenes sequence folder.
 #[derive(Debug, Clone)]
@@ -26,12 +30,15 @@ pub struct SevenScenes {
 }
 
 impl SevenScenes {
-    /// Opens the folder: reads the intrinsics and lists the depth frames.
+    /// Opens the folder: reads the intrinsics (or takes the published ones) and lists the
+    /// depth frames.
     pub fn open(root: &Path) -> Result<Self, DatasetError> {
         let path = root.join("camera-intrinsics.txt");
-        let text = std::fs::read_to_string(&path).map_err(|e| DatasetError::io(&path, e))?;
-        let mut k = [0.0; 9];
-        parse_numbers(&path, &text, 1, &mut k)?;
+        let mut k = PUBLISHED_INTRINSICS;
+        if path.exists() {
+            let text = std::fs::read_to_string(&path).map_err(|e| DatasetError::io(&path, e))?;
+            parse_numbers(&path, &text, 1, &mut k)?;
+        }
         let intrinsics = intrinsics_from_matrix(&k, 3, SIZE_PX.0, SIZE_PX.1);
         validate_intrinsics(&path, &intrinsics)?;
         Ok(Self {
@@ -144,6 +151,27 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn missing_intrinsics_file_uses_the_published_calibration() {
+        let Some(dir) = seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        copy_seven_scenes(&dir, tmp.path(), 1);
+        std::fs::write(
+            tmp.path().join("camera-intrinsics.txt"),
+            "500 0 300\n0 501 200\n0 0 1\n",
+        )
+        .unwrap();
+        let k = SevenScenes::open(tmp.path()).unwrap().intrinsics();
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (500.0, 501.0, 300.0, 200.0));
+        std::fs::remove_file(tmp.path().join("camera-intrinsics.txt")).unwrap();
+        let mut sequence = open(tmp.path(), None).unwrap();
+        let k = sequence.intrinsics();
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (585.0, 585.0, 320.0, 240.0));
+        sequence.read_frame(0, &mut FrameBuffers::new()).unwrap();
     }
 
     #[test]
