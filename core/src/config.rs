@@ -93,6 +93,7 @@ impl Config {
         if !(0.0..=1.0).contains(&i.colour_band) {
             return Err(Error::InvalidConfig("integration.colour_band"));
         }
+        crate::labels::ClassMap::new(&self.labels.class_ids)?;
         Ok(())
     }
 }

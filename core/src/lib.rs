@@ -18,6 +18,7 @@ extern crate alloc;
 
 pub mod camera;
 pub mod config;
+pub mod engine;
 pub mod error;
 pub mod integrate;
 pub mod labels;
