@@ -22,8 +22,9 @@ pub mod error;
 pub mod integrate;
 pub mod map;
 pub mod par;
+pub mod surface;
 
 pub use camera::{Frame, Intrinsics, Pose};
 pub use config::Config;
 pub use error::{Error, Result};
-pub use map::{Block, BlockCoord, VoxelMap, Voxel, BLOCK_SIDE, VOXELS_PER_BLOCK};
+pub use map::{Block, BlockCoord, Voxel, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};

@@ -1,0 +1,199 @@
+//! Reading the TSDF between voxels: nearest-voxel and trilinear samples of the normalised SDF at
+//! a world point, and its gradient for normals. Only observed voxels (weight > 0) count: a sample
+//! that needs an unobserved or unallocated voxel is unknown (`None`), never a guess.
+
+use crate::map::{Block, BlockCoord, Voxel, VoxelIndex, VoxelMap};
+
+/// Outcome of looking up the voxel nearest to a world point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NearestSample {
+    /// The point's block is not allocated (no depth ever reached it).
+    Unallocated(BlockCoord),
+    /// The block exists but this voxel was never observed.
+    Unobserved,
+    /// Normalised SDF of the nearest observed voxel.
+    Sdf(f32),
+}
+
+/// Continuous voxel coordinates of a world point (voxel `i` sits at `i`).
+#[inline]
+fn voxel_coords(map: &VoxelMap, p_W: [f32; 3]) -> [f32; 3] {
+    let inv = 1.0 / map.voxel_size_m();
+    [p_W[0] * inv, p_W[1] * inv, p_W[2] * inv]
+}
+
+/// Normalised SDF of the voxel nearest to `p_W`, or why there is none.
+#[inline]
+pub fn nearest_sdf(map: &VoxelMap, p_W: [f32; 3]) -> NearestSample {
+    let q = voxel_coords(map, p_W);
+    let v = q.map(|c| libm::floorf(c + 0.5) as i32);
+    let (b, l) = VoxelMap::split_voxel_index(v);
+    match map.find_block(b) {
+        None => NearestSample::Unallocated(b),
+        Some(i) => {
+            let voxel = &map.block(i).voxels[l];
+            if voxel.is_observed() {
+                NearestSample::Sdf(voxel.sdf())
+            } else {
+                NearestSample::Unobserved
+            }
+        }
+    }
+}
+
+/// The eight voxels of the cell whose lowest corner is `base`, in x-fastest order (corner `k`
+/// is `base + (k & 1, (k >> 1) & 1, k >> 2)`), or `None` if one is missing or unobserved.
+/// Remembers the last block so a cell inside one block costs one hash lookup.
+#[inline]
+pub fn cell_voxels(map: &VoxelMap, base: VoxelIndex) -> Option<[&Voxel; 8]> {
+    let mut cached: Option<(BlockCoord, &Block)> = None;
+    let mut out = [&UNOBSERVED; 8];
+    for (k, slot) in out.iter_mut().enumerate() {
+        let v = [
+            base[0] + (k & 1) as i32,
+            base[1] + ((k >> 1) & 1) as i32,
+            base[2] + (k >> 2) as i32,
+        ];
+        let (b, l) = VoxelMap::split_voxel_index(v);
+        let block = match cached {
+            Some((c, block)) if c == b => block,
+            _ => {
+                let block = map.block(map.find_block(b)?);
+                cached = Some((b, block));
+                block
+            }
+        };
+        let voxel = &block.voxels[l];
+        if !voxel.is_observed() {
+            return None;
+        }
+        *slot = voxel;
+    }
+    Some(out)
+}
+
+/// Placeholder for not-yet-filled corner arrays; never read as data.
+pub(crate) static UNOBSERVED: Voxel = Voxel {
+    supervoxel: 0,
+    tsdf: 0,
+    label_confidence: 0,
+    weight: 0,
+    colour_weight: 0,
+    rgb: [0; 3],
+    label: 0,
+    flags: 0,
+    reserved: 0,
+};
+
+/// Trilinear interpolation of the normalised SDF at `p_W`; `None` if a corner is unobserved.
+#[inline]
+pub fn trilinear_sdf(map: &VoxelMap, p_W: [f32; 3]) -> Option<f32> {
+    let q = voxel_coords(map, p_W);
+    let f = q.map(libm::floorf);
+    let base = f.map(|c| c as i32);
+    let [tx, ty, tz] = [q[0] - f[0], q[1] - f[1], q[2] - f[2]];
+    let c = cell_voxels(map, base)?.map(|v| v.sdf());
+    let x00 = c[0] + (c[1] - c[0]) * tx;
+    let x10 = c[2] + (c[3] - c[2]) * tx;
+    let x01 = c[4] + (c[5] - c[4]) * tx;
+    let x11 = c[6] + (c[7] - c[6]) * tx;
+    let y0 = x00 + (x10 - x00) * ty;
+    let y1 = x01 + (x11 - x01) * ty;
+    Some(y0 + (y1 - y0) * tz)
+}
+
+/// Unit gradient of the trilinear SDF at `p_W` by central differences one voxel either side
+/// (InfiniTAM's normal). It points toward free space. `None` if a sample is unknown or the
+/// gradient vanishes.
+pub fn sdf_normal(map: &VoxelMap, p_W: [f32; 3]) -> Option<[f32; 3]> {
+    let s = map.voxel_size_m();
+    let mut g = [0.0f32; 3];
+    for (axis, g_axis) in g.iter_mut().enumerate() {
+        let mut plus = p_W;
+        let mut minus = p_W;
+        plus[axis] += s;
+        minus[axis] -= s;
+        *g_axis = trilinear_sdf(map, plus)? - trilinear_sdf(map, minus)?;
+    }
+    let norm = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+    if norm <= f32::MIN_POSITIVE || !norm.is_finite() {
+        return None;
+    }
+    Some(g.map(|c| c / norm))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+    use crate::map::{BlockSlot, TSDF_SCALE};
+
+    /// A map whose voxels in blocks (-1..=1)³ hold the linear field sdf = a·x + b·y + c·z + d
+    /// (x, y, z in voxel units), exactly representable after rounding to i16.
+    fn linear_map(coef: [f32; 4]) -> VoxelMap {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.02,
+            max_blocks: 64,
+        })
+        .unwrap();
+        for bz in -1..=1 {
+            for by in -1..=1 {
+                for bx in -1..=1 {
+                    assert!(matches!(
+                        map.find_or_allocate([bx, by, bz]),
+                        BlockSlot::Allocated(_)
+                    ));
+                }
+            }
+        }
+        for z in -8..16 {
+            for y in -8..16 {
+                for x in -8..16 {
+                    let f = coef[0] * x as f32 + coef[1] * y as f32 + coef[2] * z as f32 + coef[3];
+                    let v = map.voxel_mut([x, y, z]).unwrap();
+                    v.tsdf = libm::roundf(f * TSDF_SCALE) as i16;
+                    v.weight = 1;
+                }
+            }
+        }
+        map
+    }
+
+    #[test]
+    fn trilinear_reproduces_a_linear_field() {
+        let coef = [0.01, -0.02, 0.03, 0.1];
+        let map = linear_map(coef);
+        let s = map.voxel_size_m();
+        for p_vox in [[0.25, 0.5, 0.75], [7.5, 7.9, 8.1], [-3.3, 2.2, -0.01]] {
+            let p_W = p_vox.map(|c: f32| c * s);
+            let expect = coef[0] * p_vox[0] + coef[1] * p_vox[1] + coef[2] * p_vox[2] + coef[3];
+            let got = trilinear_sdf(&map, p_W).unwrap();
+            assert!((got - expect).abs() < 1e-4, "{p_vox:?}: {got} vs {expect}");
+        }
+        let n = sdf_normal(&map, [0.05, 0.05, 0.05]).unwrap();
+        let len = libm::sqrtf(0.01f32 * 0.01 + 0.02 * 0.02 + 0.03 * 0.03);
+        for (k, c) in n.iter().enumerate() {
+            assert!((c - coef[k] / len).abs() < 1e-3, "normal {n:?}");
+        }
+    }
+
+    #[test]
+    fn unobserved_or_missing_corner_is_unknown() {
+        let mut map = linear_map([0.01, 0.0, 0.0, 0.0]);
+        let s = map.voxel_size_m();
+        assert!(trilinear_sdf(&map, [0.5 * s, 0.5 * s, 0.5 * s]).is_some());
+        map.voxel_mut([1, 1, 1]).unwrap().weight = 0;
+        assert_eq!(trilinear_sdf(&map, [0.5 * s, 0.5 * s, 0.5 * s]), None);
+        assert_eq!(nearest_sdf(&map, [s, s, s]), NearestSample::Unobserved);
+        // Voxel 15 is the last allocated one along x; a cell reaching 16 has a missing corner.
+        assert_eq!(trilinear_sdf(&map, [15.5 * s, 0.0, 0.0]), None);
+        assert_eq!(
+            nearest_sdf(&map, [16.0 * s, 0.0, 0.0]),
+            NearestSample::Unallocated([2, 0, 0])
+        );
+        match nearest_sdf(&map, [2.4 * s, 0.0, 0.0]) {
+            NearestSample::Sdf(v) => assert!((v - 0.02).abs() < 1e-4),
+            other => panic!("{other:?}"),
+        }
+    }
+}

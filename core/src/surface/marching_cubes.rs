@@ -1,0 +1,337 @@
+//! `marching_cubes`: the fused surface as a welded, consistently oriented triangle mesh in world
+//! metres, with each vertex's colour and label taken from the nearer voxel of its edge. An export
+//! path: it allocates freely.
+//!
+//! Every cube whose lowest corner is a voxel of an allocated block is visited, including cubes
+//! that reach into the +x/+y/+z neighbour blocks. A cube counts only when all eight corners have
+//! weight ≥ `min_weight`; vertices sit at the linear zero crossing of their edge and are shared
+//! between cubes by the edge's name (lower voxel, axis), so the output is identical however
+//! blocks are scheduled.
+
+use super::interpolate::UNOBSERVED;
+use super::mc_tables::{CORNERS, EDGES, EDGE_TABLE, TRI_TABLE};
+use crate::map::{Block, BlockCoord, Voxel, VoxelIndex, VoxelMap, BLOCK_SIDE};
+use alloc::vec::Vec;
+
+/// A triangle mesh with per-vertex colour and semantic label.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Mesh {
+    /// Vertex positions, world frame, metres.
+    pub positions: Vec<[f32; 3]>,
+    /// Vertex colours, sRGB.
+    pub colours: Vec<[u8; 3]>,
+    /// Vertex class ids (0 = unlabelled).
+    pub labels: Vec<u8>,
+    /// Vertex indices, counter-clockwise seen from free space (positive sdf).
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// An edge named by its lower voxel and axis (0 = x, 1 = y, 2 = z): one vertex per name.
+type EdgeKey = (VoxelIndex, u8);
+
+/// One vertex before welding.
+#[derive(Debug, Clone, Copy)]
+struct Vertex {
+    key: EdgeKey,
+    position: [f32; 3],
+    colour: [u8; 3],
+    label: u8,
+}
+
+/// What one block's cubes produced.
+#[derive(Default)]
+struct BlockMesh {
+    vertices: Vec<Vertex>,
+    triangles: Vec<[EdgeKey; 3]>,
+}
+
+/// Extracts the zero level set of `map` from cubes whose corners all have weight ≥
+/// `min_weight` (values below 1 count as 1: unobserved voxels never contribute).
+pub fn marching_cubes(map: &VoxelMap, min_weight: u8) -> Mesh {
+    let min_weight = min_weight.max(1);
+    let mut order: Vec<u32> = (0..map.block_count() as u32).collect();
+    order.sort_unstable_by_key(|&i| map.block_coord(i));
+    let per_block = map_blocks(&order, |i| block_mesh(map, map.block_coord(i), min_weight));
+    weld(per_block)
+}
+
+#[cfg(feature = "rayon")]
+fn map_blocks<F: Fn(u32) -> BlockMesh + Sync>(order: &[u32], f: F) -> Vec<BlockMesh> {
+    use rayon::prelude::*;
+    order.par_iter().map(|&i| f(i)).collect()
+}
+
+#[cfg(not(feature = "rayon"))]
+fn map_blocks<F: Fn(u32) -> BlockMesh>(order: &[u32], f: F) -> Vec<BlockMesh> {
+    order.iter().map(|&i| f(i)).collect()
+}
+
+/// Triangles of the 512 cubes whose lowest corner lies in block `coord`.
+fn block_mesh(map: &VoxelMap, coord: BlockCoord, min_weight: u8) -> BlockMesh {
+    // Block `coord + (k & 1, k >> 1 & 1, k >> 2)` for k in 0..8: the cube corners reach these.
+    let mut blocks: [Option<&Block>; 8] = [None; 8];
+    for (k, slot) in blocks.iter_mut().enumerate() {
+        let c = [
+            coord[0] + (k & 1) as i32,
+            coord[1] + ((k >> 1) & 1) as i32,
+            coord[2] + (k >> 2) as i32,
+        ];
+        *slot = map.find_block(c).map(|i| map.block(i));
+    }
+    let side = BLOCK_SIDE as i32;
+    let origin = [coord[0] * side, coord[1] * side, coord[2] * side];
+    let mut out = BlockMesh::default();
+    for z in 0..side {
+        for y in 0..side {
+            for x in 0..side {
+                if let Some(corners) = cube_corners(&blocks, [x, y, z], min_weight) {
+                    let base = [origin[0] + x, origin[1] + y, origin[2] + z];
+                    polygonise(map.voxel_size_m(), base, &corners, &mut out);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The cube's eight corner voxels (classic numbering), if all are present and observed enough.
+fn cube_corners<'a>(
+    blocks: &[Option<&'a Block>; 8],
+    local: [i32; 3],
+    min_weight: u8,
+) -> Option<[&'a Voxel; 8]> {
+    let mut out = [&UNOBSERVED; 8];
+    for (slot, offset) in out.iter_mut().zip(CORNERS) {
+        let l = [
+            local[0] + offset[0],
+            local[1] + offset[1],
+            local[2] + offset[2],
+        ];
+        let side = BLOCK_SIDE as i32;
+        let which =
+            (l[0] / side) as usize | ((l[1] / side) as usize) << 1 | ((l[2] / side) as usize) << 2;
+        let block = blocks[which]?;
+        let voxel = &block.voxels[Block::local_index(
+            (l[0] % side) as usize,
+            (l[1] % side) as usize,
+            (l[2] % side) as usize,
+        )];
+        if voxel.weight < min_weight {
+            return None;
+        }
+        *slot = voxel;
+    }
+    Some(out)
+}
+
+/// Emits the triangles of one cube with lowest voxel `base`.
+fn polygonise(voxel_m: f32, base: VoxelIndex, corners: &[&Voxel; 8], out: &mut BlockMesh) {
+    let sdf = corners.map(|v| v.sdf());
+    let cube = (0..8).fold(0usize, |c, k| c | ((sdf[k] < 0.0) as usize) << k);
+    if EDGE_TABLE[cube] == 0 {
+        return;
+    }
+    let mut keys = [((base), 0u8); 12];
+    for (e, &(a, b, axis)) in EDGES.iter().enumerate() {
+        if EDGE_TABLE[cube] & (1 << e) == 0 {
+            continue;
+        }
+        let lower = CORNERS[a];
+        let v = [base[0] + lower[0], base[1] + lower[1], base[2] + lower[2]];
+        let t = sdf[a] / (sdf[a] - sdf[b]);
+        let mut position = v.map(|c| c as f32);
+        position[axis] += t;
+        let near = if t < 0.5 { corners[a] } else { corners[b] };
+        keys[e] = (v, axis as u8);
+        out.vertices.push(Vertex {
+            key: keys[e],
+            position: position.map(|c| c * voxel_m),
+            colour: near.rgb,
+            label: near.label,
+        });
+    }
+    for tri in TRI_TABLE[cube].chunks_exact(3) {
+        if tri[0] < 0 {
+            break;
+        }
+        out.triangles.push([0, 1, 2].map(|k| keys[tri[k] as usize]));
+    }
+}
+
+/// Joins the blocks' outputs: vertices sorted by edge name with duplicates dropped (a shared
+/// edge gives bit-identical vertices from either cube), triangles in block order.
+fn weld(per_block: Vec<BlockMesh>) -> Mesh {
+    let mut vertices: Vec<Vertex> = per_block
+        .iter()
+        .flat_map(|b| b.vertices.iter().copied())
+        .collect();
+    vertices.sort_unstable_by_key(|v| v.key);
+    vertices.dedup_by_key(|v| v.key);
+    let index_of = |key: &EdgeKey| {
+        vertices
+            .binary_search_by_key(key, |v| v.key)
+            .map(|i| i as u32)
+    };
+    let mut mesh = Mesh {
+        triangles: Vec::with_capacity(per_block.iter().map(|b| b.triangles.len()).sum()),
+        ..Mesh::default()
+    };
+    for block in &per_block {
+        for tri in &block.triangles {
+            // Every triangle key was pushed as a vertex by the same cube.
+            if let (Ok(a), Ok(b), Ok(c)) = (index_of(&tri[0]), index_of(&tri[1]), index_of(&tri[2]))
+            {
+                mesh.triangles.push([a, b, c]);
+            }
+        }
+    }
+    mesh.positions = vertices.iter().map(|v| v.position).collect();
+    mesh.colours = vertices.iter().map(|v| v.colour).collect();
+    mesh.labels = vertices.iter().map(|v| v.label).collect();
+    mesh
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::surface::test_scenes::{exact_map, fused_scenes, Shape, TRUNCATION_VOX};
+    use alloc::collections::BTreeMap;
+    use nalgebra::Vector3;
+
+    fn sub(a: [f32; 3], b: [f32; 3]) -> Vector3<f32> {
+        Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2])
+    }
+
+    /// Max and mean distance of the mesh vertices to the true surface.
+    fn vertex_error_m(mesh: &Mesh, sdf: impl Fn(Vector3<f32>) -> f32) -> (f32, f32) {
+        let d: Vec<f32> = mesh
+            .positions
+            .iter()
+            .map(|p| sdf(Vector3::from(*p)).abs())
+            .collect();
+        let max = d.iter().cloned().fold(0.0, f32::max);
+        (max, d.iter().sum::<f32>() / d.len().max(1) as f32)
+    }
+
+    #[test]
+    fn exact_sphere_mesh_is_closed_oriented_and_on_the_surface() {
+        let centre = Vector3::new(0.013, -0.021, 0.007);
+        let sphere = Shape::Sphere {
+            centre,
+            radius: 0.2,
+        };
+        let map = exact_map(&sphere, 0.02, 0.08, 0.32);
+        let mesh = marching_cubes(&map, 1);
+        assert!(mesh.triangles.len() > 1000, "{}", mesh.triangles.len());
+        assert_eq!(mesh.positions.len(), mesh.colours.len());
+        assert_eq!(mesh.positions.len(), mesh.labels.len());
+        assert!(mesh.labels.iter().all(|&l| l == 7));
+        assert!(mesh.colours.iter().all(|&c| c == [10, 20, 30]));
+        // Closed and consistently oriented: every directed edge once, its reverse once.
+        let mut directed: BTreeMap<(u32, u32), u32> = BTreeMap::new();
+        for t in &mesh.triangles {
+            for k in 0..3 {
+                *directed.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        for (&(a, b), &n) in &directed {
+            assert_eq!(n, 1, "edge {a}->{b} used {n} times");
+            assert_eq!(directed.get(&(b, a)), Some(&1), "edge {a}->{b} has no twin");
+        }
+        // Euler characteristic of a sphere: V - E + F = 2.
+        let (v, e, f) = (
+            mesh.positions.len(),
+            directed.len() / 2,
+            mesh.triangles.len(),
+        );
+        assert_eq!(v as i64 - e as i64 + f as i64, 2);
+        for t in &mesh.triangles {
+            let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+            let n = sub(b, a).cross(&sub(c, a));
+            let out = Vector3::from(a) - centre;
+            assert!(n.dot(&out) > 0.0, "triangle {t:?} faces inward");
+        }
+        let (max_m, _) = vertex_error_m(&mesh, |p| sphere.sdf(p));
+        // Linear interpolation of an exact sphere SDF: well under a millimetre at 2 cm voxels.
+        assert!(max_m < 0.001, "max vertex error {max_m}");
+    }
+
+    #[test]
+    fn min_weight_excludes_weak_cubes() {
+        let sphere = Shape::Sphere {
+            centre: Vector3::zeros(),
+            radius: 0.2,
+        };
+        let map = exact_map(&sphere, 0.02, 0.08, 0.32);
+        assert!(!marching_cubes(&map, 0).triangles.is_empty());
+        assert_eq!(marching_cubes(&map, 0), marching_cubes(&map, 1));
+        assert!(marching_cubes(&map, 2).positions.is_empty());
+    }
+
+    /// Every vertex within half a voxel of the true surface, except within one truncation of a
+    /// sharp edge, where projective fusion's chord bias is allowed up to one voxel (see
+    /// `test_scenes::TRUNCATION_VOX`).
+    fn check_fused_scenes(voxel_cm: usize) {
+        let voxel_m = voxel_cm as f32 * 0.01;
+        let edge_margin_m = TRUNCATION_VOX * voxel_m;
+        for (scene, map) in fused_scenes(voxel_cm) {
+            let mesh = marching_cubes(map, 1);
+            let (faces, edges): (Vec<[f32; 3]>, Vec<[f32; 3]>) = mesh
+                .positions
+                .iter()
+                .partition(|p| !scene.near_edge(Vector3::from(**p), edge_margin_m));
+            let error = |points: Vec<[f32; 3]>| {
+                let m = Mesh {
+                    positions: points,
+                    ..Mesh::default()
+                };
+                vertex_error_m(&m, |p| scene.sdf(p))
+            };
+            let (n_faces, n_edges) = (faces.len(), edges.len());
+            let (face_max_m, face_mean_m) = error(faces);
+            let (edge_max_m, edge_mean_m) = error(edges);
+            eprintln!(
+                "{} @ {voxel_m} m: {} triangles; {n_faces} vertices away from edges: max {:.2} \
+                 mm, mean {:.3} mm; {n_edges} near edges: max {:.2} mm, mean {:.3} mm",
+                scene.name,
+                mesh.triangles.len(),
+                face_max_m * 1e3,
+                face_mean_m * 1e3,
+                edge_max_m * 1e3,
+                edge_mean_m * 1e3
+            );
+            assert!(n_faces > 1000, "{}: too few vertices", scene.name);
+            assert!(face_max_m < 0.5 * voxel_m, "{}: {face_max_m}", scene.name);
+            assert!(edge_max_m < voxel_m, "{}: edge {edge_max_m}", scene.name);
+        }
+    }
+
+    #[test]
+    fn fused_scenes_at_1cm_lie_within_half_a_voxel() {
+        check_fused_scenes(1);
+    }
+
+    #[test]
+    fn fused_scenes_at_2cm_lie_within_half_a_voxel() {
+        check_fused_scenes(2);
+    }
+
+    #[cfg(feature = "rayon")]
+    #[test]
+    fn one_and_two_threads_give_identical_meshes() {
+        let map = &fused_scenes(2)[2].1;
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| marching_cubes(map, 1))
+        };
+        let (a, b) = (run(1), run(2));
+        assert!(!a.triangles.is_empty());
+        let bits =
+            |m: &Mesh| -> Vec<u32> { m.positions.iter().flatten().map(|c| c.to_bits()).collect() };
+        assert_eq!(bits(&a), bits(&b));
+        assert_eq!(a, b);
+    }
+}

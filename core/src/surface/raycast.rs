@@ -1,0 +1,248 @@
+//! `raycast`: renders the fused TSDF from any pose to a depth image and a world-normal image,
+//! InfiniTAM's march (`castRay` in `ITMVisualisationEngine_Shared.h`): skip unallocated blocks,
+//! step by the stored distance elsewhere, switch to trilinear samples near the surface, stop at
+//! the first + → − sign change and place the hit by linear interpolation between the last two
+//! samples.
+//!
+//! Departures from InfiniTAM, both for robustness: an unallocated block is skipped to the exact
+//! point where the ray leaves it (InfiniTAM steps a fixed block length and can clip an allocated
+//! neighbour's corner), and the hit is refined by interpolating the two bracketing trilinear
+//! samples rather than one extra step of sdf·μ (used only as fallback when a bracket is unknown).
+
+use super::interpolate::{nearest_sdf, sdf_normal, trilinear_sdf, NearestSample};
+use crate::camera::{Intrinsics, Pose};
+use crate::error::{Error, Result};
+use crate::map::{VoxelMap, BLOCK_SIDE};
+use crate::par;
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// Nearest-voxel samples at or below this normalised SDF switch to trilinear (InfiniTAM 0.1).
+const TRILINEAR_BAND: f32 = 0.1;
+
+/// Caller-owned raycast output, sized once for an image so `raycast` never allocates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RaycastImage {
+    width: u32,
+    height: u32,
+    /// Camera-frame z of the hit per pixel, metres, row-major; 0 = no hit.
+    depth_m: Vec<f32>,
+    /// Unit TSDF gradient at the hit in the world frame (toward free space); 0 when there is no
+    /// hit or a neighbouring voxel is unobserved.
+    normals_W: Vec<[f32; 3]>,
+}
+
+impl RaycastImage {
+    /// Buffers for images of the given intrinsics' size.
+    pub fn new(intrinsics: &Intrinsics) -> Self {
+        let n = intrinsics.pixel_count();
+        RaycastImage {
+            width: intrinsics.width,
+            height: intrinsics.height,
+            depth_m: vec![0.0; n],
+            normals_W: vec![[0.0; 3]; n],
+        }
+    }
+
+    /// Depth image, metres (camera z), row-major; 0 = no hit.
+    pub fn depth_m(&self) -> &[f32] {
+        &self.depth_m
+    }
+
+    /// World-frame unit normals, row-major; zero where unknown.
+    pub fn normals_W(&self) -> &[[f32; 3]] {
+        &self.normals_W
+    }
+
+    /// Image width, pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Image height, pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+}
+
+/// Renders `map` seen from `T_W_C` through `intrinsics` into `out`, rows in parallel (each
+/// pixel is independent, so the result does not depend on the thread count). Rays start at
+/// `min_depth_m` and end at `max_depth_m` (camera z); `truncation_m` must be the μ the map was
+/// fused with, as it converts stored SDF to metres.
+pub fn raycast(
+    map: &VoxelMap,
+    intrinsics: &Intrinsics,
+    T_W_C: &Pose,
+    truncation_m: f32,
+    min_depth_m: f32,
+    max_depth_m: f32,
+    out: &mut RaycastImage,
+) -> Result<()> {
+    intrinsics.validate()?;
+    let n = intrinsics.pixel_count();
+    if out.width != intrinsics.width || out.height != intrinsics.height || out.depth_m.len() != n {
+        return Err(Error::ImageSize {
+            image: "raycast",
+            expected: n,
+            actual: out.depth_m.len(),
+        });
+    }
+    let t = &T_W_C.translation.vector;
+    if !(t.iter().all(|v| v.is_finite()) && T_W_C.rotation.coords.iter().all(|v| v.is_finite())) {
+        return Err(Error::NonFinitePose);
+    }
+    if !(truncation_m.is_finite() && truncation_m > 0.0) {
+        return Err(Error::InvalidConfig("raycast.truncation_m"));
+    }
+    if !(min_depth_m >= 0.0 && max_depth_m > min_depth_m && max_depth_m.is_finite()) {
+        return Err(Error::InvalidConfig("raycast.min_depth_m/max_depth_m"));
+    }
+    let march = March {
+        map,
+        intrinsics,
+        R_W_C: T_W_C.rotation.to_rotation_matrix().into_inner(),
+        origin_W: [t.x, t.y, t.z],
+        mu_m: truncation_m,
+        min_depth_m,
+        max_depth_m,
+    };
+    let width = intrinsics.width as usize;
+    let rows = Rows {
+        depth: out.depth_m.as_mut_ptr(),
+        normals: out.normals_W.as_mut_ptr(),
+        width,
+    };
+    par::for_each_index(intrinsics.height as usize, 4, &|row| {
+        // SAFETY: each row index is visited once, rows are disjoint and inside the buffers
+        // (their length was checked against width × height above).
+        let (depth, normals) = unsafe { rows.row(row) };
+        for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
+            let (hit_depth_m, normal_W) = march.pixel(col as f32, row as f32);
+            *d = hit_depth_m;
+            *n = normal_W;
+        }
+    });
+    Ok(())
+}
+
+/// Raw row access to the output buffers for the parallel loop.
+struct Rows {
+    depth: *mut f32,
+    normals: *mut [f32; 3],
+    width: usize,
+}
+
+// SAFETY: rows are written by one task each (see `raycast`).
+unsafe impl Send for Rows {}
+unsafe impl Sync for Rows {}
+
+impl Rows {
+    /// # Safety
+    /// `row` must be inside the image and no other reference to that row may be live.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn row(&self, row: usize) -> (&mut [f32], &mut [[f32; 3]]) {
+        let start = row * self.width;
+        unsafe {
+            (
+                core::slice::from_raw_parts_mut(self.depth.add(start), self.width),
+                core::slice::from_raw_parts_mut(self.normals.add(start), self.width),
+            )
+        }
+    }
+}
+
+/// Frame-constant state of the march.
+struct March<'a> {
+    map: &'a VoxelMap,
+    intrinsics: &'a Intrinsics,
+    R_W_C: nalgebra::Matrix3<f32>,
+    origin_W: [f32; 3],
+    mu_m: f32,
+    min_depth_m: f32,
+    max_depth_m: f32,
+}
+
+impl March<'_> {
+    /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none).
+    fn pixel(&self, u: f32, v: f32) -> (f32, [f32; 3]) {
+        let ray_C = self.intrinsics.ray_C(u, v);
+        let len = ray_C.norm();
+        let d = self.R_W_C * (ray_C / len);
+        let dir_W = [d.x, d.y, d.z];
+        let at = |t: f32| {
+            let o = self.origin_W;
+            [
+                o[0] + dir_W[0] * t,
+                o[1] + dir_W[1] * t,
+                o[2] + dir_W[2] * t,
+            ]
+        };
+        let voxel_m = self.map.voxel_size_m();
+        let t_far = self.max_depth_m * len;
+        let mut t = self.min_depth_m * len;
+        // Last known positive sample (ray length, sdf), reset whenever knowledge is lost.
+        let mut last_free: Option<(f32, f32)> = None;
+        while t < t_far {
+            let p = at(t);
+            let sdf = match nearest_sdf(self.map, p) {
+                NearestSample::Unallocated(block) => {
+                    last_free = None;
+                    t = self.block_exit(block, dir_W, t).max(t + 0.01 * voxel_m);
+                    continue;
+                }
+                NearestSample::Unobserved => {
+                    last_free = None;
+                    t += voxel_m;
+                    continue;
+                }
+                NearestSample::Sdf(s) if s <= TRILINEAR_BAND => {
+                    trilinear_sdf(self.map, p).unwrap_or(s)
+                }
+                NearestSample::Sdf(s) => s,
+            };
+            if sdf > 0.0 {
+                last_free = Some((t, sdf));
+                t += (sdf * self.mu_m).max(voxel_m);
+                continue;
+            }
+            let Some((t_free, _)) = last_free else {
+                // Inside or behind a surface without having seen its front: keep going.
+                t += voxel_m;
+                continue;
+            };
+            let t_hit = match (
+                trilinear_sdf(self.map, at(t_free)),
+                trilinear_sdf(self.map, p),
+            ) {
+                (Some(a), Some(b)) if a > 0.0 && b <= 0.0 => t_free + (t - t_free) * a / (a - b),
+                _ => (t + sdf * self.mu_m).max(t_free),
+            };
+            let depth_m = t_hit / len;
+            if depth_m > self.max_depth_m {
+                break;
+            }
+            let normal = sdf_normal(self.map, at(t_hit)).unwrap_or([0.0; 3]);
+            return (depth_m, normal);
+        }
+        (0.0, [0.0; 3])
+    }
+
+    /// Ray length at which the ray leaves the region whose nearest voxels lie in `block`.
+    fn block_exit(&self, block: [i32; 3], dir_W: [f32; 3], t: f32) -> f32 {
+        let s = self.map.voxel_size_m();
+        let side = BLOCK_SIDE as f32;
+        let mut exit = f32::INFINITY;
+        for k in 0..3 {
+            let lo = (block[k] as f32 * side - 0.5) * s;
+            let bound = if dir_W[k] > 0.0 {
+                lo + side * s
+            } else if dir_W[k] < 0.0 {
+                lo
+            } else {
+                continue;
+            };
+            exit = exit.min((bound - self.origin_W[k]) / dir_W[k]);
+        }
+        exit.max(t)
+    }
+}
