@@ -102,11 +102,12 @@ pub fn trilinear_sdf(map: &VoxelMap, p_W: [f32; 3]) -> Option<f32> {
     Some(y0 + (y1 - y0) * tz)
 }
 
-/// Unit gradient of the trilinear SDF at `p_W` by central differences one voxel either side
-/// (InfiniTAM's normal). It points toward free space. `None` if a sample is unknown or the
-/// gradient vanishes.
+/// Unit gradient of the trilinear SDF at `p_W` by central differences half a voxel either side,
+/// pointing toward free space. InfiniTAM steps one voxel; half a voxel needs only the voxels
+/// next to the surface, which are observed even at a 2-voxel truncation where the ones two
+/// voxels behind it often are not. `None` if a sample is unknown or the gradient vanishes.
 pub fn sdf_normal(map: &VoxelMap, p_W: [f32; 3]) -> Option<[f32; 3]> {
-    let s = map.voxel_size_m();
+    let s = 0.5 * map.voxel_size_m();
     let mut g = [0.0f32; 3];
     for (axis, g_axis) in g.iter_mut().enumerate() {
         let mut plus = p_W;

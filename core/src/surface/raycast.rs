@@ -1,13 +1,14 @@
 //! `raycast`: renders the fused TSDF from any pose to a depth image and a world-normal image,
 //! InfiniTAM's march (`castRay` in `ITMVisualisationEngine_Shared.h`): skip unallocated blocks,
-//! step by the stored distance elsewhere, switch to trilinear samples near the surface, stop at
-//! the first + → − sign change and place the hit by linear interpolation between the last two
-//! samples.
+//! step by the stored distance elsewhere, switch to trilinear samples within a voxel of the surface, stop at
+//! the first + → − sign change and place the hit between the last two samples.
 //!
 //! Departures from InfiniTAM, both for robustness: an unallocated block is skipped to the exact
 //! point where the ray leaves it (InfiniTAM steps a fixed block length and can clip an allocated
-//! neighbour's corner), and the hit is refined by interpolating the two bracketing trilinear
-//! samples rather than one extra step of sdf·μ (used only as fallback when a bracket is unknown).
+//! neighbour's corner), and the hit is refined by bisecting the bracket down to a quarter voxel
+//! and interpolating linearly, rather than by one extra step of sdf·μ (kept as the fallback when
+//! a sample in the bracket is unknown): a bracket that starts in the truncated, non-linear part
+//! of the field is otherwise misplaced by millimetres.
 
 use super::interpolate::{nearest_sdf, sdf_normal, trilinear_sdf, NearestSample};
 use crate::camera::{Intrinsics, Pose};
@@ -17,8 +18,8 @@ use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
 
-/// Nearest-voxel samples at or below this normalised SDF switch to trilinear (InfiniTAM 0.1).
-const TRILINEAR_BAND: f32 = 0.1;
+/// Bisections of a hit bracket; 5 halve a 4-voxel bracket to a quarter voxel.
+const MAX_BISECTIONS: usize = 5;
 
 /// Caller-owned raycast output, sized once for an image so `raycast` never allocates.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +104,7 @@ pub fn raycast(
         R_W_C: T_W_C.rotation.to_rotation_matrix().into_inner(),
         origin_W: [t.x, t.y, t.z],
         mu_m: truncation_m,
+        trilinear_band: map.voxel_size_m() / truncation_m,
         min_depth_m,
         max_depth_m,
     };
@@ -158,6 +160,10 @@ struct March<'a> {
     R_W_C: nalgebra::Matrix3<f32>,
     origin_W: [f32; 3],
     mu_m: f32,
+    /// Nearest-voxel samples at or below this normalised SDF switch to trilinear: one voxel in
+    /// metres, since the nearest voxel can be 0.87 voxel from the point. InfiniTAM uses a fixed
+    /// 0.1, which is a fifth of a voxel at a 2-voxel truncation and lets the march overshoot.
+    trilinear_band: f32,
     min_depth_m: f32,
     max_depth_m: f32,
 }
@@ -195,7 +201,7 @@ impl March<'_> {
                     t += voxel_m;
                     continue;
                 }
-                NearestSample::Sdf(s) if s <= TRILINEAR_BAND => {
+                NearestSample::Sdf(s) if s <= self.trilinear_band => {
                     trilinear_sdf(self.map, p).unwrap_or(s)
                 }
                 NearestSample::Sdf(s) => s,
@@ -210,13 +216,9 @@ impl March<'_> {
                 t += voxel_m;
                 continue;
             };
-            let t_hit = match (
-                trilinear_sdf(self.map, at(t_free)),
-                trilinear_sdf(self.map, p),
-            ) {
-                (Some(a), Some(b)) if a > 0.0 && b <= 0.0 => t_free + (t - t_free) * a / (a - b),
-                _ => (t + sdf * self.mu_m).max(t_free),
-            };
+            let t_hit = self
+                .refine(&at, t_free, t)
+                .unwrap_or((t + sdf * self.mu_m).max(t_free));
             let depth_m = t_hit / len;
             if depth_m > self.max_depth_m {
                 break;
@@ -225,6 +227,30 @@ impl March<'_> {
             return (depth_m, normal);
         }
         (0.0, [0.0; 3])
+    }
+
+    /// Zero crossing between a free sample at `t_free` and an occupied one at `t_occupied`:
+    /// bisection on trilinear samples until the bracket is at most a quarter voxel (the bracket
+    /// can start up to a few voxels wide, where the truncated field is not linear), then linear
+    /// interpolation. `None` if a sample on the way is unknown.
+    fn refine(&self, at: &impl Fn(f32) -> [f32; 3], t_free: f32, t_occupied: f32) -> Option<f32> {
+        let (mut t0, mut t1) = (t_free, t_occupied);
+        let mut f0 = trilinear_sdf(self.map, at(t0)).filter(|&f| f > 0.0)?;
+        let mut f1 = trilinear_sdf(self.map, at(t1)).filter(|&f| f <= 0.0)?;
+        let tolerance_m = 0.25 * self.map.voxel_size_m();
+        for _ in 0..MAX_BISECTIONS {
+            if t1 - t0 <= tolerance_m {
+                break;
+            }
+            let t_mid = 0.5 * (t0 + t1);
+            let f = trilinear_sdf(self.map, at(t_mid))?;
+            if f > 0.0 {
+                (t0, f0) = (t_mid, f);
+            } else {
+                (t1, f1) = (t_mid, f);
+            }
+        }
+        Some(t0 + (t1 - t0) * f0 / (f0 - f1))
     }
 
     /// Ray length at which the ray leaves the region whose nearest voxels lie in `block`.
@@ -244,5 +270,243 @@ impl March<'_> {
             exit = exit.min((bound - self.origin_W[k]) / dir_W[k]);
         }
         exit.max(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+    use crate::surface::test_scenes::{
+        exact_map, fuse, fused_scenes, intrinsics, render, Scene, TRUNCATION_VOX,
+    };
+    use nalgebra::Vector3;
+
+    fn percentile(mut v: Vec<f32>, q: f32) -> f32 {
+        v.sort_by(f32::total_cmp);
+        v.get(((v.len() as f32 - 1.0) * q) as usize)
+            .copied()
+            .unwrap_or(f32::NAN)
+    }
+
+    /// Error figures of a raycast against the exact render, on pixels that see shape 0.
+    struct Figures {
+        hits: usize,
+        missed: usize,
+        normals: usize,
+        depth_median_m: f32,
+        depth_p95_m: f32,
+        angle_median_deg: f32,
+        angle_p95_deg: f32,
+    }
+
+    fn compare(scene: &Scene, map: &VoxelMap, mu_m: f32, pose: &Pose) -> Figures {
+        let k = intrinsics();
+        let mut out = RaycastImage::new(&k);
+        raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut out).unwrap();
+        let (mut depth_err_m, mut angle_deg, mut missed, mut hits) = (vec![], vec![], 0, 0);
+        for (i, &(d_true, n_true, shape)) in render(scene, &k, pose).iter().enumerate() {
+            let d = out.depth_m()[i];
+            if shape != 0 {
+                continue;
+            }
+            hits += 1;
+            if d == 0.0 {
+                missed += 1;
+                continue;
+            }
+            depth_err_m.push((d - d_true).abs());
+            let n = Vector3::from(out.normals_W()[i]);
+            if n != Vector3::zeros() {
+                angle_deg.push(n.dot(&n_true).clamp(-1.0, 1.0).acos().to_degrees());
+            }
+        }
+        let f = Figures {
+            hits,
+            missed,
+            normals: angle_deg.len(),
+            depth_median_m: percentile(depth_err_m.clone(), 0.5),
+            depth_p95_m: percentile(depth_err_m, 0.95),
+            angle_median_deg: percentile(angle_deg.clone(), 0.5),
+            angle_p95_deg: percentile(angle_deg, 0.95),
+        };
+        eprintln!(
+            "{}: {} object pixels, {} missed; |depth error| median {:.2} mm, p95 {:.2} mm; {} \
+             normals, angle median {:.2}°, p95 {:.2}°",
+            scene.name,
+            f.hits,
+            f.missed,
+            f.depth_median_m * 1e3,
+            f.depth_p95_m * 1e3,
+            f.normals,
+            f.angle_median_deg,
+            f.angle_p95_deg
+        );
+        assert!(f.hits > 5_000, "{}", scene.name);
+        f
+    }
+
+    /// On an exact SDF the raycast itself is checked: sub-millimetre depth and normals within
+    /// half a degree, at both truncations the code is used with.
+    #[test]
+    fn exact_sphere_raycasts_to_exact_depth_and_normals() {
+        let scene = &Scene::all()[1];
+        let sphere = Scene {
+            name: "exact sphere",
+            shapes: scene.shapes[..1].to_vec(),
+            poses: vec![],
+        };
+        for mu_vox in [2.0, 4.0] {
+            let mu_m = mu_vox * 0.01;
+            let map = exact_map(&sphere.shapes[0], 0.01, mu_m, 0.4);
+            let f = compare(&sphere, &map, mu_m, &scene.poses[1]);
+            assert!(f.missed * 100 < f.hits, "{} missed", f.missed);
+            assert!(f.depth_median_m < 0.0002, "median {}", f.depth_median_m);
+            assert!(f.depth_p95_m < 0.0005, "p95 {}", f.depth_p95_m);
+            assert!(f.angle_p95_deg < 0.5, "p95 angle {}", f.angle_p95_deg);
+        }
+    }
+
+    /// A sphere fused from one view and raycast from that view gives its depth image back.
+    #[test]
+    fn single_view_fusion_raycasts_to_its_own_depth() {
+        let scene = &Scene::all()[1];
+        let one_view = Scene {
+            name: "sphere, one view",
+            shapes: scene.shapes[..1].to_vec(),
+            poses: scene.poses[1..2].to_vec(),
+        };
+        let map = fuse(&one_view, 0.01);
+        let f = compare(&one_view, &map, TRUNCATION_VOX * 0.01, &one_view.poses[0]);
+        // Near the limb one view leaves the voxels behind the surface unobserved, so ~6 % of
+        // pixels miss and ~40 % have no normal; the rest must match closely.
+        assert!(f.missed * 10 < f.hits, "{} missed", f.missed);
+        assert!(f.normals * 2 > f.hits, "{} normals", f.normals);
+        assert!(f.depth_median_m < 0.0005, "median {}", f.depth_median_m);
+        assert!(f.angle_median_deg < 1.5, "angle {}", f.angle_median_deg);
+    }
+
+    /// Fused scenes seen from their second fusion pose. Depth is within a fifth of a voxel
+    /// (median); normals are as good as the fused field allows: within 1° (median) on the plane,
+    /// but 6-7° on the sphere, whose 13 views meet each point at very different incidence. Each
+    /// view's projective distance is scaled by about 1/cos θ and stops at its own silhouette,
+    /// so neighbouring voxels average different mixtures and the gradient bends (one view gives
+    /// 0.7°, two 1.6°, three 3.4°); the exact-SDF test shows the raycast itself adds < 0.1°.
+    fn check_fused(voxel_cm: usize) {
+        let voxel_m = voxel_cm as f32 * 0.01;
+        for (scene, map) in fused_scenes(voxel_cm) {
+            let f = compare(scene, map, TRUNCATION_VOX * voxel_m, &scene.poses[1]);
+            let name = scene.name;
+            assert!(
+                f.depth_median_m < 0.2 * voxel_m,
+                "{name}: {}",
+                f.depth_median_m
+            );
+            if name == "box" {
+                // Rays along the box's edges meet the edge bias of the fused field (see the
+                // marching-cubes test): about 3 % miss and the p95 error is about 2 voxels.
+                assert!(f.missed * 20 < f.hits, "{name}: {} missed", f.missed);
+                assert!(
+                    f.depth_p95_m < 3.0 * voxel_m,
+                    "{name}: p95 {}",
+                    f.depth_p95_m
+                );
+                continue;
+            }
+            assert!(f.missed * 100 < f.hits, "{name}: {} missed", f.missed);
+            assert!(f.depth_p95_m < voxel_m, "{name}: p95 {}", f.depth_p95_m);
+            assert!(f.normals * 10 > f.hits * 8, "{name}: {} normals", f.normals);
+            let (median_deg, p95_deg) = if name == "plane" {
+                (2.0, 5.0)
+            } else {
+                (8.0, 20.0)
+            };
+            assert!(
+                f.angle_median_deg < median_deg,
+                "{name}: {}",
+                f.angle_median_deg
+            );
+            assert!(f.angle_p95_deg < p95_deg, "{name}: p95 {}", f.angle_p95_deg);
+        }
+    }
+
+    #[test]
+    fn fused_scenes_at_1cm_raycast_to_their_depth_and_normals() {
+        check_fused(1);
+    }
+
+    #[test]
+    fn fused_scenes_at_2cm_raycast_to_their_depth_and_normals() {
+        check_fused(2);
+    }
+
+    #[test]
+    fn empty_map_gives_no_hits_and_bad_input_is_rejected() {
+        let map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 4,
+        })
+        .unwrap();
+        let k = intrinsics();
+        let pose = Pose::identity();
+        let mut out = RaycastImage::new(&k);
+        out.depth_m[5] = 1.0;
+        raycast(&map, &k, &pose, 0.02, 0.2, 3.0, &mut out).unwrap();
+        assert!(out.depth_m().iter().all(|&d| d == 0.0));
+        assert!(out.normals_W().iter().all(|&n| n == [0.0; 3]));
+
+        let mut small = RaycastImage::new(&Intrinsics { width: 10, ..k });
+        assert_eq!(
+            raycast(&map, &k, &pose, 0.02, 0.2, 3.0, &mut small),
+            Err(Error::ImageSize {
+                image: "raycast",
+                expected: 320 * 240,
+                actual: 10 * 240
+            })
+        );
+        assert_eq!(
+            raycast(&map, &k, &pose, 0.0, 0.2, 3.0, &mut out),
+            Err(Error::InvalidConfig("raycast.truncation_m"))
+        );
+        assert_eq!(
+            raycast(&map, &k, &pose, 0.02, 3.0, 3.0, &mut out),
+            Err(Error::InvalidConfig("raycast.min_depth_m/max_depth_m"))
+        );
+        let mut nan_pose = pose;
+        nan_pose.translation.vector.x = f32::NAN;
+        assert_eq!(
+            raycast(&map, &k, &nan_pose, 0.02, 0.2, 3.0, &mut out),
+            Err(Error::NonFinitePose)
+        );
+        let bad_k = Intrinsics { fx: -1.0, ..k };
+        assert_eq!(
+            raycast(&map, &bad_k, &pose, 0.02, 0.2, 3.0, &mut out),
+            Err(Error::InvalidIntrinsics)
+        );
+    }
+
+    #[cfg(feature = "rayon")]
+    #[test]
+    fn one_and_two_threads_give_identical_images() {
+        let (scene, map) = &fused_scenes(2)[1];
+        let k = intrinsics();
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut out = RaycastImage::new(&k);
+            pool.install(|| raycast(map, &k, &scene.poses[3], 0.04, 0.2, 3.0, &mut out))
+                .unwrap();
+            out
+        };
+        let (a, b) = (run(1), run(2));
+        assert!(a.depth_m().iter().filter(|&&d| d > 0.0).count() > 10_000);
+        let bits = |img: &RaycastImage| -> Vec<u32> {
+            let d = img.depth_m().iter().map(|v| v.to_bits());
+            d.chain(img.normals_W().iter().flatten().map(|v| v.to_bits()))
+                .collect()
+        };
+        assert_eq!(bits(&a), bits(&b));
     }
 }

@@ -76,11 +76,12 @@ impl Scene {
         ]
     }
 
-    /// Nearest hit over all shapes: ray length and outward normal.
-    pub fn intersect(&self, o: Vector3<f32>, dir: Vector3<f32>) -> Option<(f32, Vector3<f32>)> {
+    /// Nearest hit over all shapes: ray length, outward normal and the shape's index.
+    pub fn intersect(&self, o: Vector3<f32>, dir: Vector3<f32>) -> Option<Hit> {
         self.shapes
             .iter()
-            .filter_map(|s| s.intersect(o, dir))
+            .enumerate()
+            .filter_map(|(i, s)| s.intersect(o, dir).map(|(t, n)| (t, n, i)))
             .min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
@@ -131,6 +132,9 @@ const ORBIT_VIEWS: usize = 12;
 /// μ, so at 4 voxels it moved box-edge vertices by 2 voxels and sphere vertices by 0.75 voxel
 /// (measured, 7 views). At 2 voxels (voxblox's default) it stays under half a voxel.
 pub const TRUNCATION_VOX: f32 = 2.0;
+
+/// Ray length, outward normal and index of the shape hit.
+pub type Hit = (f32, Vector3<f32>, usize);
 
 /// Half the side of the background room, metres.
 const ROOM_HALF_M: f32 = 0.9;
@@ -240,8 +244,8 @@ pub fn intrinsics() -> Intrinsics {
     }
 }
 
-/// Exact camera-z depth (metres, 0 = miss) and outward normal at pixel centres.
-pub fn render(scene: &Scene, k: &Intrinsics, T_W_C: &Pose) -> Vec<(f32, Vector3<f32>)> {
+/// Exact camera-z depth (metres, 0 = miss), outward normal and shape index at pixel centres.
+pub fn render(scene: &Scene, k: &Intrinsics, T_W_C: &Pose) -> Vec<Hit> {
     let o = T_W_C.translation.vector;
     let mut out = Vec::with_capacity(k.pixel_count());
     for v in 0..k.height {
@@ -249,8 +253,8 @@ pub fn render(scene: &Scene, k: &Intrinsics, T_W_C: &Pose) -> Vec<(f32, Vector3<
             let ray_C = k.ray_C(u as f32, v as f32);
             let dir = T_W_C.rotation * ray_C.normalize();
             out.push(match scene.intersect(o, dir) {
-                Some((t, n)) => (t / ray_C.norm(), n),
-                None => (0.0, Vector3::zeros()),
+                Some((t, n, shape)) => (t / ray_C.norm(), n, shape),
+                None => (0.0, Vector3::zeros(), usize::MAX),
             });
         }
     }
@@ -268,7 +272,7 @@ pub fn fuse(scene: &Scene, voxel_size_m: f32) -> VoxelMap {
     for T_W_C in &scene.poses {
         let depth: Vec<u16> = render(scene, &k, T_W_C)
             .iter()
-            .map(|&(d, _)| libm::roundf(d / DEPTH_UNIT_M) as u16)
+            .map(|&(d, _, _)| libm::roundf(d / DEPTH_UNIT_M) as u16)
             .collect();
         let colour: Vec<[u8; 3]> = (0..depth.len())
             .map(|i| [(i % 251) as u8, 90, 200])
