@@ -24,6 +24,7 @@ pub mod integrate;
 pub mod labels;
 pub mod map;
 pub mod par;
+pub mod surface;
 
 pub use camera::{Frame, Intrinsics, Pose};
 pub use config::Config;
