@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
+use svseg_runtime::cli;
 
 /// svseg: online 3D semantic segmentation of RGB-D streams.
 #[derive(Parser)]
@@ -12,11 +13,16 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// TSDF-fuse an RGB-D sequence; write mesh.ply and frames.jsonl.
+    Fuse(cli::fuse::Args),
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result: svseg_runtime::cli::CliResult = match cli.command {};
+    let result = match &cli.command {
+        Command::Fuse(args) => cli::fuse::run(args),
+    };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

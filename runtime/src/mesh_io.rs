@@ -1,4 +1,5 @@
-//! `write_mesh_ply` / `write_points_ply`: binary little-endian PLY that Open3D and MeshLab open.
+//! `write_mesh_ply`: binary little-endian PLY that Open3D and MeshLab open. (Labelled point
+//! clouds are written by `points::write_points_ply`.)
 //!
 //! Vertices carry `float x, y, z` (world metres), `uchar red, green, blue` and `int label`
 //! (Open3D keeps `int`/`uchar` label properties but drops `ushort`/`uint` ones); faces are
@@ -82,20 +83,6 @@ pub fn write_mesh_ply(path: &Path, mesh: &Mesh) -> Result<(), MeshIoError> {
             }
         }
         Ok(())
-    })
-}
-
-/// Writes a labelled, coloured point cloud (vertices only) to `path`.
-pub fn write_points_ply(
-    path: &Path,
-    positions: &[[f32; 3]],
-    colours: &[[u8; 3]],
-    labels: &[u8],
-) -> Result<(), MeshIoError> {
-    check_vertices(path, positions, colours, labels)?;
-    write_file(path, |w| {
-        write_header(w, positions.len(), None)?;
-        write_vertices(w, positions, colours, labels)
     })
 }
 
@@ -276,26 +263,6 @@ mod tests {
                 .unwrap()
                 + 11);
         assert_eq!(body, 19 * mesh.positions.len() + 13 * mesh.triangles.len());
-    }
-
-    #[test]
-    fn points_round_trip_without_faces() {
-        let positions = vec![[0.5, -1.25, 3.0], [f32::MIN_POSITIVE, 0.0, -0.0]];
-        let colours = vec![[255, 0, 7], [1, 2, 3]];
-        let labels = vec![40, 0];
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("points.ply");
-        write_points_ply(&path, &positions, &colours, &labels).unwrap();
-        let ply = read(&path);
-        assert!(!ply.payload.contains_key("face"));
-        let got: Vec<_> = ply.payload["vertex"].iter().map(vertex).collect();
-        assert_eq!(
-            got,
-            vec![
-                (positions[0], colours[0], 40),
-                (positions[1], colours[1], 0)
-            ]
-        );
     }
 
     #[test]

@@ -1,0 +1,141 @@
+//! `svseg fuse <dataset> --out DIR`: TSDF fusion of a whole RGB-D sequence, writing the mesh
+//! and a JSON-lines report with one line per frame.
+
+use super::CliResult;
+use crate::dataset::{self, Format, FrameBuffers};
+use crate::mesh_io::write_mesh_ply;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+use svseg_core::integrate::Integrator;
+use svseg_core::surface::marching_cubes;
+use svseg_core::{Config, VoxelMap};
+
+/// Arguments of `svseg fuse`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Dataset folder or `.sens` file (format detected unless `--format` is given).
+    pub dataset: PathBuf,
+    /// Output folder (created): `mesh.ply`, `frames.jsonl`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override format detection.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Voxel edge length, metres (truncation stays 4 voxels).
+    #[arg(long, default_value_t = 0.01)]
+    pub voxel_size_m: f32,
+    /// Capacity of the block arena (8 KiB per block).
+    #[arg(long)]
+    pub max_blocks: Option<u32>,
+    /// Fuse at most this many frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// One line of `frames.jsonl`.
+#[derive(Serialize)]
+struct FrameLine<'a> {
+    frame: usize,
+    /// Why the frame was skipped (a reader error such as a lost-tracking pose), if it was.
+    skipped: Option<&'a str>,
+    integration_us: u64,
+    valid_pixels: u32,
+    touched_blocks: u32,
+    allocated_blocks: u32,
+    refused_blocks: u32,
+    voxel_updates: u64,
+    map_blocks: usize,
+}
+
+/// Runs the command.
+pub fn run(args: &Args) -> CliResult {
+    let mut config = Config::with_voxel_size(args.voxel_size_m);
+    if let Some(n) = args.max_blocks {
+        config.map.max_blocks = n;
+    }
+    config.validate()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .build()?;
+    let mut sequence = dataset::open(&args.dataset, args.format)?;
+    std::fs::create_dir_all(&args.out)?;
+    let mut report = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);
+    let mut map = VoxelMap::new(&config.map)?;
+    let mut integrator = Integrator::new(map.capacity());
+    let mut buffers = FrameBuffers::new();
+    let count = args
+        .frames
+        .map_or(sequence.len(), |n| n.min(sequence.len()));
+    let bar = ProgressBar::new(count as u64).with_style(ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} frames {per_sec} eta {eta}",
+    )?);
+    let (intrinsics, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
+    let mut times_us = Vec::with_capacity(count);
+    let mut skipped = 0;
+    for index in 0..count {
+        bar.inc(1);
+        let mut line = FrameLine {
+            frame: index,
+            skipped: None,
+            integration_us: 0,
+            valid_pixels: 0,
+            touched_blocks: 0,
+            allocated_blocks: 0,
+            refused_blocks: 0,
+            voxel_updates: 0,
+            map_blocks: map.block_count(),
+        };
+        let reason;
+        match sequence.read_frame(index, &mut buffers) {
+            Err(e) => {
+                reason = e.to_string();
+                line.skipped = Some(&reason);
+                skipped += 1;
+            }
+            Ok(()) => {
+                let frame = buffers.frame(intrinsics, unit);
+                let start = Instant::now();
+                let r = pool.install(|| {
+                    integrator.integrate_depth(&mut map, &frame, &config.integration)
+                })?;
+                line.integration_us = start.elapsed().as_micros() as u64;
+                times_us.push(line.integration_us);
+                line.valid_pixels = r.valid_pixels;
+                line.touched_blocks = r.touched_blocks;
+                line.allocated_blocks = r.allocated_blocks;
+                line.refused_blocks = r.refused_blocks;
+                line.voxel_updates = r.voxel_updates;
+                line.map_blocks = map.block_count();
+            }
+        }
+        serde_json::to_writer(&mut report, &line)?;
+        report.write_all(b"\n")?;
+    }
+    bar.finish_and_clear();
+    report.flush()?;
+    let mesh = marching_cubes(&map, 1);
+    let mesh_path = args.out.join("mesh.ply");
+    write_mesh_ply(&mesh_path, &mesh)?;
+    times_us.sort_unstable();
+    let median_ms = times_us
+        .get(times_us.len() / 2)
+        .map_or(0.0, |&t| t as f64 / 1e3);
+    println!(
+        "fused {} of {count} frames ({skipped} skipped) at {} m voxels: median {median_ms:.2} ms \
+         per frame, {} blocks ({:.0} MiB), mesh {} vertices / {} triangles -> {}",
+        count - skipped,
+        args.voxel_size_m,
+        map.block_count(),
+        map.block_count() as f64 * 8192.0 / (1 << 20) as f64,
+        mesh.positions.len(),
+        mesh.triangles.len(),
+        mesh_path.display()
+    );
+    Ok(())
+}
