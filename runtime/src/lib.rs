@@ -4,6 +4,7 @@
 //! Each area has its own typed error; only the CLI (`src/main.rs`, `src/cli/`) prints.
 
 pub mod cli;
+pub mod eval;
 pub mod points;
 
 use std::path::PathBuf;

@@ -12,11 +12,16 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Score predictions against labelled GT points (ScanNet protocol) and write a report.
+    Eval(svseg_runtime::cli::eval::Args),
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result: svseg_runtime::cli::CliResult = match cli.command {};
+    let result: svseg_runtime::cli::CliResult = match cli.command {
+        Command::Eval(args) => svseg_runtime::cli::eval::run(&args),
+    };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -267,7 +267,7 @@ fn read_matrix_f32(path: &Path, cols: usize) -> Result<Vec<f32>> {
 }
 
 /// Reads an (N,) integer label array of any integer width.
-fn read_labels(path: &Path) -> Result<Vec<i64>> {
+pub(crate) fn read_labels(path: &Path) -> Result<Vec<i64>> {
     let npy = open_npy(path)?;
     let shape = npy.shape().to_vec();
     if shape.len() != 1 {

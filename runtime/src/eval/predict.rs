@@ -1,0 +1,317 @@
+//! A predicted label per ground-truth point, from a labelled voxel map, a label array (npy or
+//! ScanNet benchmark txt) or a labelled PLY. A GT point with nothing to take a label from is a
+//! miss: it is predicted 0 (unlabelled), which the confusion matrix counts as a false negative.
+
+use super::{io_error, EvalError, Result};
+use crate::points::{read_points, LabelledPoints};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::Path;
+use svseg_core::map::VoxelIndex;
+use svseg_core::VoxelMap;
+
+/// Search radius of the map transfer, in voxel sizes (ScanNet-style scoring in `evaluation.md`).
+pub const MAP_SEARCH_RADIUS_VOX: i32 = 2;
+
+/// Each point takes the label of the nearest labelled surface voxel (label ≠ 0, weight > 0,
+/// |sdf| < 1, i.e. inside the truncation band) whose sample position `index · voxel_size_m` is
+/// within 2 voxel sizes; else 0. Ties go to the first voxel in x-fastest scan order.
+///
+/// Simplification: "surface" is the truncation band, not a zero-crossing test; the band is
+/// where max-pooled labels are written, so it is what the map claims to know.
+pub fn labels_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<u32> {
+    let inv_voxel = 1.0 / map.voxel_size_m();
+    points_m
+        .par_iter()
+        .map(|p_m| nearest_voxel_label(map, p_m.map(|c| c * inv_voxel)))
+        .collect()
+}
+
+fn nearest_voxel_label(map: &VoxelMap, p_vox: [f32; 3]) -> u32 {
+    if !p_vox.iter().all(|c| c.is_finite()) {
+        return 0;
+    }
+    let r = MAP_SEARCH_RADIUS_VOX as f32;
+    let lo = p_vox.map(|c| (c - r).ceil() as i32);
+    let hi = p_vox.map(|c| (c + r).floor() as i32);
+    let mut best: Option<(f32, u8)> = None;
+    for z in lo[2]..=hi[2] {
+        for y in lo[1]..=hi[1] {
+            for x in lo[0]..=hi[0] {
+                let v: VoxelIndex = [x, y, z];
+                let Some(voxel) = map.voxel(v) else {
+                    continue;
+                };
+                if voxel.label == 0 || voxel.weight == 0 || voxel.sdf().abs() >= 1.0 {
+                    continue;
+                }
+                let d2: f32 = (0..3).map(|a| (v[a] as f32 - p_vox[a]).powi(2)).sum();
+                if d2 <= r * r && best.is_none_or(|(bd, _)| d2 < bd) {
+                    best = Some((d2, voxel.label));
+                }
+            }
+        }
+    }
+    best.map_or(0, |(_, label)| u32::from(label))
+}
+
+/// Each target takes the label of the nearest source point with a non-zero label within
+/// `radius_m`, else 0. A uniform grid hash with cells of `radius_m` finds the candidates in the
+/// 27 cells around the target. Ties go to the lower source index.
+pub fn labels_from_points(
+    source: &LabelledPoints,
+    targets_m: &[[f32; 3]],
+    radius_m: f32,
+) -> Vec<u32> {
+    let inv_cell = 1.0 / radius_m;
+    let cell_of = |p: &[f32; 3]| p.map(|c| (c * inv_cell).floor() as i32);
+    let mut grid: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
+    for (i, (p, &label)) in source.positions_m.iter().zip(&source.labels).enumerate() {
+        if label != 0 && p.iter().all(|c| c.is_finite()) {
+            grid.entry(cell_of(p)).or_default().push(i as u32);
+        }
+    }
+    let r2 = radius_m * radius_m;
+    targets_m
+        .par_iter()
+        .map(|t| {
+            if !t.iter().all(|c| c.is_finite()) {
+                return 0;
+            }
+            let c = cell_of(t);
+            let mut best: Option<(f32, u32)> = None;
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let key = [
+                            c[0].saturating_add(dx),
+                            c[1].saturating_add(dy),
+                            c[2].saturating_add(dz),
+                        ];
+                        for &i in grid.get(&key).map(Vec::as_slice).unwrap_or(&[]) {
+                            let s = source.positions_m[i as usize];
+                            let d2: f32 = (0..3).map(|a| (s[a] - t[a]).powi(2)).sum();
+                            let closer =
+                                best.is_none_or(|(bd, bi)| d2 < bd || (d2 == bd && i < bi));
+                            if d2 <= r2 && closer {
+                                best = Some((d2, i));
+                            }
+                        }
+                    }
+                }
+            }
+            best.map_or(0, |(_, i)| source.labels[i as usize])
+        })
+        .collect()
+}
+
+/// Reads a ScanNet benchmark prediction: one integer id per line. Negative ids read as 0.
+pub fn read_benchmark_txt(path: &Path) -> Result<Vec<u32>> {
+    let text = std::fs::read_to_string(path).map_err(io_error(path))?;
+    text.lines()
+        .enumerate()
+        .map(|(n, line)| {
+            let line = line.trim();
+            line.parse::<i64>()
+                .map(to_id)
+                .map_err(|_| EvalError::BadLabelLine {
+                    path: path.into(),
+                    line: n + 1,
+                    text: line.into(),
+                })
+        })
+        .collect()
+}
+
+/// Writes a ScanNet benchmark prediction: one id per line.
+pub fn write_benchmark_txt(path: &Path, labels: &[u32]) -> Result<()> {
+    let file = std::fs::File::create(path).map_err(io_error(path))?;
+    let mut w = std::io::BufWriter::new(file);
+    for label in labels {
+        writeln!(w, "{label}").map_err(io_error(path))?;
+    }
+    w.flush().map_err(io_error(path))
+}
+
+/// Reads an (N,) npy label array of any integer dtype. Negative ids read as 0.
+pub fn read_label_npy(path: &Path) -> Result<Vec<u32>> {
+    Ok(crate::points::read_labels(path)?
+        .into_iter()
+        .map(to_id)
+        .collect())
+}
+
+/// Negative ids (Pointcept's -1 = ignore) mean "no label"; ids beyond u32 are not evaluated.
+fn to_id(v: i64) -> u32 {
+    if v < 0 {
+        0
+    } else {
+        u32::try_from(v).unwrap_or(u32::MAX)
+    }
+}
+
+/// The prediction for the points of `gt` from a file: `.npy` label array, `.txt` benchmark
+/// file (both must have one label per GT point), or `.ply` with a `label` property (transferred
+/// by [`labels_from_points`] within `radius_m`).
+pub fn read_prediction(path: &Path, gt: &LabelledPoints, radius_m: f32) -> Result<Vec<u32>> {
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    let labels = if name.ends_with(".npy") {
+        read_label_npy(path)?
+    } else if name.ends_with(".txt") {
+        read_benchmark_txt(path)?
+    } else if name.ends_with(".ply") {
+        if !(radius_m.is_finite() && radius_m > 0.0) {
+            return Err(EvalError::InvalidRadius { radius_m });
+        }
+        labels_from_points(&read_points(path)?, &gt.positions_m, radius_m)
+    } else {
+        return Err(EvalError::UnknownPredictionFormat { path: path.into() });
+    };
+    if labels.len() != gt.labels.len() {
+        return Err(EvalError::LengthMismatch {
+            path: path.into(),
+            gt: gt.labels.len(),
+            pred: labels.len(),
+        });
+    }
+    Ok(labels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::points::write_points_ply;
+    use svseg_core::config::MapConfig;
+
+    /// Voxel size 0.1 m. Labelled surface voxels: [10,10,10] chair (5), [13,10,10] table (7),
+    /// [16,10,10] window (9, next block), [-1,0,0] floor (2). Decoys that must be skipped:
+    /// [10,12,10] labelled but unobserved, [10,8,10] labelled but |sdf| = 1.
+    fn hand_map() -> VoxelMap {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.1,
+            max_blocks: 16,
+        })
+        .unwrap();
+        let voxels = [
+            ([10, 10, 10], 5, 1, 0),
+            ([13, 10, 10], 7, 3, 1000),
+            ([16, 10, 10], 9, 1, -1000),
+            ([-1, 0, 0], 2, 1, 0),
+            ([10, 12, 10], 3, 0, 0),
+            ([10, 8, 10], 4, 1, 32767),
+        ];
+        for (v, label, weight, tsdf) in voxels {
+            map.find_or_allocate(VoxelMap::split_voxel_index(v).0);
+            let voxel = map.voxel_mut(v).unwrap();
+            (voxel.label, voxel.weight, voxel.tsdf) = (label, weight, tsdf);
+        }
+        map
+    }
+
+    #[test]
+    fn map_transfer_takes_the_nearest_surface_voxel_within_two_voxels() {
+        let map = hand_map();
+        let cases: [([f32; 3], u32); 9] = [
+            ([1.0, 1.0, 1.0], 5),      // on the chair voxel
+            ([1.1, 1.0, 1.0], 5),      // 1 vox from chair, 2 from table
+            ([1.0, 1.19, 1.0], 5),     // 1.9 vox; the nearer unobserved voxel is skipped
+            ([1.0, 0.82, 1.0], 5),     // 1.8 vox; the nearer |sdf| = 1 voxel is skipped
+            ([1.0, 1.0, 1.21], 0),     // 2.1 vox from everything: a miss
+            ([1.42, 1.0, 1.0], 7),     // table 1.2 vox, window 1.8 vox
+            ([1.75, 1.0, 1.0], 9),     // window 1.5 vox, across the block boundary
+            ([-0.12, 0.0, 0.0], 2),    // negative voxel indices
+            ([f32::NAN, 1.0, 1.0], 0), // not a position: a miss
+        ];
+        let points: Vec<[f32; 3]> = cases.iter().map(|c| c.0).collect();
+        let expected: Vec<u32> = cases.iter().map(|c| c.1).collect();
+        assert_eq!(labels_from_map(&map, &points), expected);
+    }
+
+    #[test]
+    fn ply_transfer_takes_the_nearest_labelled_point_within_the_radius() {
+        let source = LabelledPoints {
+            positions_m: vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.05, 0.0, 0.0]],
+            colours: vec![[0; 3]; 3],
+            normals: None,
+            labels: vec![1, 2, 0], // the unlabelled point in the middle is no candidate
+        };
+        let gt = LabelledPoints {
+            positions_m: vec![
+                [0.04, 0.0, 0.0],
+                [0.06, 0.0, 0.0],
+                [0.13, 0.0, 0.0],
+                [-0.049, 0.0, 0.0],
+                [0.5, 0.0, 0.0],
+            ],
+            labels: vec![1; 5],
+            ..Default::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pred.ply");
+        write_points_ply(&path, &source).unwrap();
+        assert_eq!(
+            read_prediction(&path, &gt, 0.05).unwrap(),
+            vec![1, 2, 2, 1, 0]
+        );
+        assert!(matches!(
+            read_prediction(&path, &gt, 0.0),
+            Err(EvalError::InvalidRadius { .. })
+        ));
+    }
+
+    #[test]
+    fn benchmark_txt_round_trips() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("scene.txt");
+        let labels = vec![0, 1, 39, 255, 4_000_000_000];
+        write_benchmark_txt(&path, &labels).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            "0\n1\n39\n255\n4000000000\n"
+        );
+        assert_eq!(read_benchmark_txt(&path).unwrap(), labels);
+    }
+
+    #[test]
+    fn bad_label_files_give_typed_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let txt = dir.path().join("bad.txt");
+        for (text, line) in [("1\n2\nx3\n", 3), ("1\n\n2\n", 2), ("1.5\n", 1)] {
+            std::fs::write(&txt, text).unwrap();
+            let err = read_benchmark_txt(&txt).unwrap_err();
+            assert!(
+                matches!(err, EvalError::BadLabelLine { line: l, .. } if l == line),
+                "{text:?}: {err}"
+            );
+            assert!(err.to_string().contains("bad.txt"), "{err}");
+        }
+        let gt = LabelledPoints {
+            positions_m: vec![[0.0; 3]; 3],
+            labels: vec![1, 2, 3],
+            ..Default::default()
+        };
+        std::fs::write(&txt, "1\n2\n").unwrap();
+        assert!(matches!(
+            read_prediction(&txt, &gt, 0.05),
+            Err(EvalError::LengthMismatch { gt: 3, pred: 2, .. })
+        ));
+        // npy of a signed dtype: -1 (Pointcept's ignore) reads as unlabelled.
+        let npy = dir.path().join("pred.npy");
+        npyz::to_file_1d(&npy, [5i16, -1, 39]).unwrap();
+        assert_eq!(read_prediction(&npy, &gt, 0.05).unwrap(), vec![5, 0, 39]);
+        npyz::to_file_1d(&npy, [5.0f32, 1.0, 2.0]).unwrap();
+        assert!(matches!(
+            read_prediction(&npy, &gt, 0.05),
+            Err(EvalError::Points(_))
+        ));
+        assert!(matches!(
+            read_prediction(&dir.path().join("pred.bin"), &gt, 0.05),
+            Err(EvalError::UnknownPredictionFormat { .. })
+        ));
+    }
+}
