@@ -114,6 +114,7 @@ pub fn run(args: &Args) -> CliResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::label_files::write_benchmark_txt;
     use crate::eval::EvalError;
 
     fn scene0000_00() -> Option<PathBuf> {
@@ -186,7 +187,7 @@ mod tests {
         }
         let dir = tempfile::tempdir().unwrap();
         let pred_path = dir.path().join("flipped.txt");
-        predict::write_benchmark_txt(&pred_path, &pred).unwrap();
+        write_benchmark_txt(&pred_path, &pred).unwrap();
         let outcome = evaluate(&args(gt_path, pred_path, dir.path())).unwrap();
         let m = outcome.confusion.metrics();
         let [wall, floor, sofa] = [0, 1, 5].map(|i| m.per_class[i].iou.unwrap());
@@ -216,7 +217,7 @@ mod tests {
         let Some(gt) = scene0000_00() else { return };
         let dir = tempfile::tempdir().unwrap();
         let short = dir.path().join("short.txt");
-        predict::write_benchmark_txt(&short, &[1, 2, 3]).unwrap();
+        write_benchmark_txt(&short, &[1, 2, 3]).unwrap();
         let err = evaluate(&args(gt.clone(), short, dir.path())).unwrap_err();
         assert!(matches!(
             err.downcast_ref::<EvalError>(),

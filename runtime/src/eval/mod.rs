@@ -1,7 +1,8 @@
 //! Scoring a semantic reconstruction against labelled ground-truth points, the ScanNet way.
 //!
 //! The stages, one per file: [`classes`] (which ids are scored, their names and colours),
-//! [`predict`] (a label per GT point from a voxel map, a label array or a labelled PLY),
+//! [`label_files`] (benchmark txt and npy label arrays), [`predict`] (a label per GT point
+//! from a voxel map, a label array or a labelled PLY),
 //! [`confusion`] (one matrix over any number of scenes and the figures derived from it),
 //! [`report`] (Markdown table, CSV, JSON) and [`plots`] (PNG charts).
 //!
@@ -19,6 +20,7 @@
 
 pub mod classes;
 pub mod confusion;
+pub mod label_files;
 pub mod plots;
 pub mod predict;
 pub mod report;

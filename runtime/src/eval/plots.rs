@@ -46,6 +46,9 @@ pub fn plot_class_iou(
 ) -> Result<()> {
     font_registered(path)?;
     let err = |e: &dyn std::fmt::Display| plot_error(path, e);
+    if classes.is_empty() {
+        return Err(plot_error(path, "the class list is empty"));
+    }
     let n = classes.len() as i32;
     let labels: Vec<String> = classes
         .classes()
@@ -66,9 +69,9 @@ pub fn plot_class_iou(
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(150)
-        .build_cartesian_2d(0f64..1f64, (0..n).into_segmented())
+        .build_cartesian_2d(0f64..1f64, (0..n - 1).into_segmented())
         .map_err(|e| err(&e))?;
-    // Segment 0 is at the bottom: class i sits in segment n - 1 - i.
+    // `0..n - 1` segments into n rows; row 0 is at the bottom, so class i sits in row n - 1 - i.
     let label_of = |v: &SegmentValue<i32>| match v {
         SegmentValue::CenterOf(s) => usize::try_from(n - 1 - s)
             .ok()
@@ -128,6 +131,7 @@ pub fn plot_miou_over_frames(
     chart
         .configure_mesh()
         .x_desc("frame")
+        .x_label_formatter(&|f| format!("{f:.0}"))
         .y_desc("mIoU")
         .label_style((FONT_FAMILY, 13))
         .draw()

@@ -2,11 +2,11 @@
 //! ScanNet benchmark txt) or a labelled PLY. A GT point with nothing to take a label from is a
 //! miss: it is predicted 0 (unlabelled), which the confusion matrix counts as a false negative.
 
-use super::{io_error, EvalError, Result};
+use super::label_files::{read_benchmark_txt, read_label_npy};
+use super::{EvalError, Result};
 use crate::points::{read_points, LabelledPoints};
 use rayon::prelude::*;
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::Path;
 use svseg_core::map::VoxelIndex;
 use svseg_core::VoxelMap;
@@ -104,51 +104,6 @@ pub fn labels_from_points(
             best.map_or(0, |(_, i)| source.labels[i as usize])
         })
         .collect()
-}
-
-/// Reads a ScanNet benchmark prediction: one integer id per line. Negative ids read as 0.
-pub fn read_benchmark_txt(path: &Path) -> Result<Vec<u32>> {
-    let text = std::fs::read_to_string(path).map_err(io_error(path))?;
-    text.lines()
-        .enumerate()
-        .map(|(n, line)| {
-            let line = line.trim();
-            line.parse::<i64>()
-                .map(to_id)
-                .map_err(|_| EvalError::BadLabelLine {
-                    path: path.into(),
-                    line: n + 1,
-                    text: line.into(),
-                })
-        })
-        .collect()
-}
-
-/// Writes a ScanNet benchmark prediction: one id per line.
-pub fn write_benchmark_txt(path: &Path, labels: &[u32]) -> Result<()> {
-    let file = std::fs::File::create(path).map_err(io_error(path))?;
-    let mut w = std::io::BufWriter::new(file);
-    for label in labels {
-        writeln!(w, "{label}").map_err(io_error(path))?;
-    }
-    w.flush().map_err(io_error(path))
-}
-
-/// Reads an (N,) npy label array of any integer dtype. Negative ids read as 0.
-pub fn read_label_npy(path: &Path) -> Result<Vec<u32>> {
-    Ok(crate::points::read_labels(path)?
-        .into_iter()
-        .map(to_id)
-        .collect())
-}
-
-/// Negative ids (Pointcept's -1 = ignore) mean "no label"; ids beyond u32 are not evaluated.
-fn to_id(v: i64) -> u32 {
-    if v < 0 {
-        0
-    } else {
-        u32::try_from(v).unwrap_or(u32::MAX)
-    }
 }
 
 /// The prediction for the points of `gt` from a file: `.npy` label array, `.txt` benchmark
@@ -265,31 +220,9 @@ mod tests {
     }
 
     #[test]
-    fn benchmark_txt_round_trips() {
+    fn bad_predictions_give_typed_errors() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("scene.txt");
-        let labels = vec![0, 1, 39, 255, 4_000_000_000];
-        write_benchmark_txt(&path, &labels).unwrap();
-        assert_eq!(
-            std::fs::read_to_string(&path).unwrap(),
-            "0\n1\n39\n255\n4000000000\n"
-        );
-        assert_eq!(read_benchmark_txt(&path).unwrap(), labels);
-    }
-
-    #[test]
-    fn bad_label_files_give_typed_errors() {
-        let dir = tempfile::tempdir().unwrap();
-        let txt = dir.path().join("bad.txt");
-        for (text, line) in [("1\n2\nx3\n", 3), ("1\n\n2\n", 2), ("1.5\n", 1)] {
-            std::fs::write(&txt, text).unwrap();
-            let err = read_benchmark_txt(&txt).unwrap_err();
-            assert!(
-                matches!(err, EvalError::BadLabelLine { line: l, .. } if l == line),
-                "{text:?}: {err}"
-            );
-            assert!(err.to_string().contains("bad.txt"), "{err}");
-        }
+        let txt = dir.path().join("short.txt");
         let gt = LabelledPoints {
             positions_m: vec![[0.0; 3]; 3],
             labels: vec![1, 2, 3],
