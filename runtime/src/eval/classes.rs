@@ -19,6 +19,18 @@ pub struct ClassInfo {
     pub rgb: [u8; 3],
 }
 
+/// Why a list of classes cannot be a [`ClassList`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("class {index} (id {id}): {reason}")]
+pub struct InvalidClass {
+    /// Position of the offending class in the list.
+    pub index: usize,
+    /// Its id.
+    pub id: u8,
+    /// What is wrong with it.
+    pub reason: &'static str,
+}
+
 /// Ordered evaluated classes with an O(1) id → class-index table.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ClassList {
@@ -109,20 +121,25 @@ fn default_rgb(id: u8) -> [u8; 3] {
 
 impl ClassList {
     /// Builds a list; ids must be distinct and non-zero, at most 254 classes.
-    pub fn new(classes: Vec<ClassInfo>) -> std::result::Result<Self, String> {
-        if classes.len() >= usize::from(NOT_EVALUATED) {
-            return Err(format!("{} classes, at most 254 allowed", classes.len()));
-        }
+    pub fn new(classes: Vec<ClassInfo>) -> std::result::Result<Self, InvalidClass> {
         let mut index_of_id = [NOT_EVALUATED; 256];
-        for (i, c) in classes.iter().enumerate() {
-            let slot = &mut index_of_id[usize::from(c.id)];
+        for (index, c) in classes.iter().enumerate() {
+            let invalid = |reason| InvalidClass {
+                index,
+                id: c.id,
+                reason,
+            };
+            if index >= usize::from(NOT_EVALUATED) {
+                return Err(invalid("more than 254 classes"));
+            }
             if c.id == 0 {
-                return Err("id 0 means unannotated and cannot be a class".into());
+                return Err(invalid("id 0 means unannotated and cannot be a class"));
             }
+            let slot = &mut index_of_id[usize::from(c.id)];
             if *slot != NOT_EVALUATED {
-                return Err(format!("id {} listed twice", c.id));
+                return Err(invalid("id listed twice"));
             }
-            *slot = i as u8;
+            *slot = index as u8;
         }
         Ok(ClassList {
             classes,
@@ -159,18 +176,22 @@ impl ClassList {
             line,
             message,
         };
-        let mut classes = Vec::new();
+        let (mut classes, mut line_of_class) = (Vec::new(), Vec::new());
         for (n, line) in text.lines().enumerate() {
             let line = line.split('#').next().unwrap_or("").trim();
             if line.is_empty() {
                 continue;
             }
             classes.push(parse_class_line(line).map_err(|m| bad(n + 1, m))?);
+            line_of_class.push(n + 1);
         }
         if classes.is_empty() {
             return Err(bad(0, "no classes".into()));
         }
-        Self::new(classes).map_err(|m| bad(0, m))
+        Self::new(classes).map_err(|e| {
+            let line = line_of_class.get(e.index).copied().unwrap_or(0);
+            bad(line, format!("id {}: {}", e.id, e.reason))
+        })
     }
 
     /// The classes in order.
@@ -290,10 +311,21 @@ mod tests {
                 other => panic!("{text:?}: {other:?}"),
             }
         }
-        std::fs::write(&path, "1 wall\n1 again\n").unwrap();
+        std::fs::write(&path, "1 wall\n\n1 again\n").unwrap();
+        assert!(matches!(
+            ClassList::read(&path),
+            Err(EvalError::BadClassLine { line: 3, .. })
+        ));
+        std::fs::write(&path, "# nothing\n").unwrap();
         assert!(matches!(
             ClassList::read(&path),
             Err(EvalError::BadClassLine { line: 0, .. })
         ));
+        let zero = ClassInfo {
+            id: 0,
+            name: "none".into(),
+            rgb: [0; 3],
+        };
+        assert_eq!(ClassList::new(vec![zero]).unwrap_err().index, 0);
     }
 }

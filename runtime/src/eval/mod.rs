@@ -25,7 +25,7 @@ pub mod plots;
 pub mod predict;
 pub mod report;
 
-pub use classes::{ClassInfo, ClassList};
+pub use classes::{ClassInfo, ClassList, InvalidClass};
 pub use confusion::{ClassMetrics, Confusion, Metrics};
 
 use std::path::PathBuf;
@@ -64,7 +64,7 @@ pub enum EvalError {
         /// The offending line (trimmed).
         text: String,
     },
-    /// A class-list line that cannot be parsed.
+    /// A class-list line that cannot be parsed or repeats an id (line 0: the file as a whole).
     #[error("{path}:{line}: bad class-list line: {message}")]
     BadClassLine {
         /// The file.
