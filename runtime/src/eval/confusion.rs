@@ -260,6 +260,45 @@ mod tests {
     }
 
     #[test]
+    fn agrees_with_pointcept_intersection_and_union_on_random_labels() {
+        // Pointcept: mask ignored GT, histogram intersection / output / target over K classes
+        // (out-of-range predictions fall outside the histogram), union = out + target - inter.
+        let list = classes();
+        let ids = [0u32, 1, 2, 4, 5, 40];
+        let mut state = 12345u64;
+        let mut draw = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ids[(state >> 33) as usize % ids.len()]
+        };
+        let (gt, pred): (Vec<u32>, Vec<u32>) = (0..5000).map(|_| (draw(), draw())).unzip();
+        let (mut inter, mut out, mut target) = ([0u64; 4], [0u64; 4], [0u64; 4]);
+        for (&g, &p) in gt.iter().zip(&pred) {
+            let Some(g) = list.index_of(g) else { continue };
+            target[g] += 1;
+            if let Some(p) = list.index_of(p) {
+                out[p] += 1;
+                inter[p] += u64::from(p == g);
+            }
+        }
+        let m = metrics(&gt, &pred);
+        for c in 0..4 {
+            let union = out[c] + target[c] - inter[c];
+            assert_eq!(
+                m.per_class[c].iou,
+                (union > 0).then(|| inter[c] as f64 / union as f64)
+            );
+        }
+        let all_acc = inter.iter().sum::<u64>() as f64 / target.iter().sum::<u64>() as f64;
+        assert_eq!(m.overall_acc, all_acc);
+        assert!(
+            m.per_class.iter().all(|c| c.iou.is_some()),
+            "all classes drawn"
+        );
+    }
+
+    #[test]
     fn different_lengths_are_a_typed_error() {
         let mut m = Confusion::new(&classes());
         let err = m.accumulate(Path::new("p.npy"), &[1, 2], &[1]).unwrap_err();
