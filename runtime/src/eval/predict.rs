@@ -188,6 +188,46 @@ mod tests {
     }
 
     #[test]
+    fn scannet_vertices_voxelised_at_2cm_transfer_back_without_misses() {
+        let Some(data) = crate::shared_data_dir() else {
+            eprintln!("skipped: ../shared/data not found");
+            return;
+        };
+        let gt = read_points(&data.join("scannet-scene0000/scene0000_00_vert_all.npy")).unwrap();
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.02,
+            max_blocks: 1 << 15,
+        })
+        .unwrap();
+        // Every vertex of an evaluated class writes its label into the voxel it rounds to (last
+        // one wins).
+        let classes = crate::eval::ClassList::scannet20();
+        for (p, &label) in gt.positions_m.iter().zip(&gt.labels) {
+            let v = p.map(|c| (c / 0.02).round() as i32);
+            if classes.index_of(label).is_none() {
+                continue;
+            }
+            map.find_or_allocate(VoxelMap::split_voxel_index(v).0);
+            let voxel = map.voxel_mut(v).unwrap();
+            (voxel.label, voxel.weight) = (label as u8, 1);
+        }
+        let pred = labels_from_map(&map, &gt.positions_m);
+        let mut confusion = crate::eval::Confusion::new(&classes);
+        confusion
+            .accumulate(Path::new("map"), &gt.labels, &pred)
+            .unwrap();
+        let m = confusion.metrics();
+        // Each labelled vertex is ≤ 0.87 voxel from its own voxel, so nothing is missed; only
+        // vertices sharing a voxel with another class can be wrong.
+        assert_eq!(m.missed_points, 0);
+        assert!(m.overall_acc > 0.99 && m.miou > 0.99, "{m:?}");
+        eprintln!(
+            "scene0000_00 via a 2 cm map: OA {:.4}, mIoU {:.4}",
+            m.overall_acc, m.miou
+        );
+    }
+
+    #[test]
     fn ply_transfer_takes_the_nearest_labelled_point_within_the_radius() {
         let source = LabelledPoints {
             positions_m: vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.05, 0.0, 0.0]],
