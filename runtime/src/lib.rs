@@ -5,6 +5,7 @@
 
 pub mod cli;
 pub mod dataset;
+pub mod eval;
 pub mod mesh_io;
 pub mod points;
 

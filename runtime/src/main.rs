@@ -16,12 +16,15 @@ struct Cli {
 enum Command {
     /// TSDF-fuse an RGB-D sequence; write mesh.ply and frames.jsonl.
     Fuse(cli::fuse::Args),
+    /// Score predictions against labelled GT points (ScanNet protocol) and write a report.
+    Eval(cli::eval::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Fuse(args) => cli::fuse::run(args),
+        Command::Eval(args) => cli::eval::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

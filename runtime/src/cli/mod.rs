@@ -1,7 +1,8 @@
 //! One file per `svseg` subcommand: each has an `Args` (clap) and a `run` that returns a
 //! [`CliResult`]; `main.rs` only dispatches.
 
+pub mod eval;
+pub mod fuse;
+
 /// Result of a subcommand; errors are printed by `main` with their source chain.
 pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
-
-pub mod fuse;
