@@ -194,23 +194,12 @@ fn weld(per_block: Vec<BlockMesh>) -> Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surface::test_scenes::{exact_map, fused_scenes, Shape, TRUNCATION_VOX};
+    use crate::surface::test_scenes::{exact_map, vertex_error_m, Shape};
     use alloc::collections::BTreeMap;
     use nalgebra::Vector3;
 
     fn sub(a: [f32; 3], b: [f32; 3]) -> Vector3<f32> {
         Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2])
-    }
-
-    /// Max and mean distance of the mesh vertices to the true surface.
-    fn vertex_error_m(mesh: &Mesh, sdf: impl Fn(Vector3<f32>) -> f32) -> (f32, f32) {
-        let d: Vec<f32> = mesh
-            .positions
-            .iter()
-            .map(|p| sdf(Vector3::from(*p)).abs())
-            .collect();
-        let max = d.iter().cloned().fold(0.0, f32::max);
-        (max, d.iter().sum::<f32>() / d.len().max(1) as f32)
     }
 
     #[test]
@@ -251,7 +240,7 @@ mod tests {
             let out = Vector3::from(a) - centre;
             assert!(n.dot(&out) > 0.0, "triangle {t:?} faces inward");
         }
-        let (max_m, _) = vertex_error_m(&mesh, |p| sphere.sdf(p));
+        let (max_m, _) = vertex_error_m(&mesh.positions, |p| sphere.sdf(p));
         // Linear interpolation of an exact sphere SDF: well under a millimetre at 2 cm voxels.
         assert!(max_m < 0.001, "max vertex error {max_m}");
     }
@@ -268,57 +257,10 @@ mod tests {
         assert!(marching_cubes(&map, 2).positions.is_empty());
     }
 
-    /// Every vertex within half a voxel of the true surface, except within one truncation of a
-    /// sharp edge, where projective fusion's chord bias is allowed up to one voxel (see
-    /// `test_scenes::TRUNCATION_VOX`).
-    fn check_fused_scenes(voxel_cm: usize) {
-        let voxel_m = voxel_cm as f32 * 0.01;
-        let edge_margin_m = TRUNCATION_VOX * voxel_m;
-        for (scene, map) in fused_scenes(voxel_cm) {
-            let mesh = marching_cubes(map, 1);
-            let (faces, edges): (Vec<[f32; 3]>, Vec<[f32; 3]>) = mesh
-                .positions
-                .iter()
-                .partition(|p| !scene.near_edge(Vector3::from(**p), edge_margin_m));
-            let error = |points: Vec<[f32; 3]>| {
-                let m = Mesh {
-                    positions: points,
-                    ..Mesh::default()
-                };
-                vertex_error_m(&m, |p| scene.sdf(p))
-            };
-            let (n_faces, n_edges) = (faces.len(), edges.len());
-            let (face_max_m, face_mean_m) = error(faces);
-            let (edge_max_m, edge_mean_m) = error(edges);
-            eprintln!(
-                "{} @ {voxel_m} m: {} triangles; {n_faces} vertices away from edges: max {:.2} \
-                 mm, mean {:.3} mm; {n_edges} near edges: max {:.2} mm, mean {:.3} mm",
-                scene.name,
-                mesh.triangles.len(),
-                face_max_m * 1e3,
-                face_mean_m * 1e3,
-                edge_max_m * 1e3,
-                edge_mean_m * 1e3
-            );
-            assert!(n_faces > 1000, "{}: too few vertices", scene.name);
-            assert!(face_max_m < 0.5 * voxel_m, "{}: {face_max_m}", scene.name);
-            assert!(edge_max_m < voxel_m, "{}: edge {edge_max_m}", scene.name);
-        }
-    }
-
-    #[test]
-    fn fused_scenes_at_1cm_lie_within_half_a_voxel() {
-        check_fused_scenes(1);
-    }
-
-    #[test]
-    fn fused_scenes_at_2cm_lie_within_half_a_voxel() {
-        check_fused_scenes(2);
-    }
-
     #[cfg(feature = "rayon")]
     #[test]
     fn one_and_two_threads_give_identical_meshes() {
+        use crate::surface::test_scenes::fused_scenes;
         let map = &fused_scenes(2)[2].1;
         let run = |threads| {
             let pool = rayon::ThreadPoolBuilder::new()

@@ -99,6 +99,11 @@ const fn is_inside(cube: usize, c: usize) -> bool {
     (cube >> c) & 1 == 1
 }
 
+/// True iff walking from corner `a` to corner `b` leaves the inside.
+const fn leaves(cube: usize, a: usize, b: usize) -> bool {
+    is_inside(cube, a) && !is_inside(cube, b)
+}
+
 /// On each face, walking the corners counter-clockwise from outside, every entry into the
 /// inside region is joined to the first exit after it; the segment runs exit → entry, which
 /// keeps the inside on its left. Each crossed edge then starts exactly one segment and ends
@@ -114,9 +119,9 @@ const fn build_tri_table() -> [[i8; TRI_ROW]; 256] {
             let mut k = 0;
             while k < 4 {
                 let (a, b) = (face[k], face[(k + 1) % 4]);
-                if !is_inside(cube, a) && is_inside(cube, b) {
+                if leaves(cube, b, a) {
                     let mut m = (k + 1) % 4;
-                    while !(is_inside(cube, face[m]) && !is_inside(cube, face[(m + 1) % 4])) {
+                    while !leaves(cube, face[m], face[(m + 1) % 4]) {
                         m = (m + 1) % 4;
                     }
                     next[edge_between(face[m], face[(m + 1) % 4])] = edge_between(a, b);

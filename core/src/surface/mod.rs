@@ -6,6 +6,8 @@ pub mod marching_cubes;
 pub mod mc_tables;
 pub mod raycast;
 #[cfg(test)]
+mod scene_tests;
+#[cfg(test)]
 mod test_scenes;
 
 pub use marching_cubes::{marching_cubes, Mesh};

@@ -323,3 +323,13 @@ pub fn exact_map(shape: &Shape, voxel_size_m: f32, truncation_m: f32, half_m: f3
     }
     map
 }
+
+/// Max and mean distance of the mesh vertices to the surface described by `sdf`.
+pub fn vertex_error_m(positions: &[[f32; 3]], sdf: impl Fn(Vector3<f32>) -> f32) -> (f32, f32) {
+    let d: Vec<f32> = positions
+        .iter()
+        .map(|p| sdf(Vector3::from(*p)).abs())
+        .collect();
+    let max = d.iter().cloned().fold(0.0, f32::max);
+    (max, d.iter().sum::<f32>() / d.len().max(1) as f32)
+}
