@@ -245,6 +245,49 @@ mod tests {
         assert!(max_m < 0.001, "max vertex error {max_m}");
     }
 
+    /// A plane x = 3.7 voxels across 2×2×2 blocks: one welded vertex per crossed x-edge, cubes
+    /// across block borders included, colour and label from the nearer voxel (x = 4).
+    #[test]
+    fn plane_across_blocks_is_welded_and_takes_the_nearer_voxel() {
+        let voxel_m = 0.05;
+        let mut map = VoxelMap::new(&crate::config::MapConfig {
+            voxel_size_m: voxel_m,
+            max_blocks: 8,
+        })
+        .unwrap();
+        for k in 0..8 {
+            let c = [k & 1, (k >> 1) & 1, k >> 2];
+            let index = match map.find_or_allocate(c) {
+                crate::map::BlockSlot::Allocated(i) => i,
+                other => panic!("{other:?}"),
+            };
+            for (l, v) in map.block_mut(index).voxels.iter_mut().enumerate() {
+                let x = (Block::local_coords(l)[0] as i32 + 8 * c[0]) as f32;
+                v.tsdf = ((0.2 * (3.7 - x)).clamp(-1.0, 1.0) * crate::map::TSDF_SCALE) as i16;
+                v.weight = 3;
+                v.rgb = [x as u8 * 10, 1, 2];
+                v.label = x as u8 + 1;
+            }
+        }
+        let mesh = marching_cubes(&map, 3);
+        // 16 × 16 crossed edges along x, 15 × 15 cubes with two triangles each.
+        assert_eq!(mesh.positions.len(), 256);
+        assert_eq!(mesh.triangles.len(), 450);
+        for (p, (c, l)) in mesh
+            .positions
+            .iter()
+            .zip(mesh.colours.iter().zip(&mesh.labels))
+        {
+            assert!((p[0] - 3.7 * voxel_m).abs() < 1e-4, "{p:?}");
+            assert_eq!((*c, *l), ([40, 1, 2], 5));
+        }
+        for t in &mesh.triangles {
+            let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+            // Free space (sdf > 0) is at smaller x: triangles face -x.
+            assert!(sub(b, a).cross(&sub(c, a)).x < 0.0, "{t:?}");
+        }
+    }
+
     #[test]
     fn min_weight_excludes_weak_cubes() {
         let sphere = Shape::Sphere {

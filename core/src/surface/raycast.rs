@@ -1,7 +1,7 @@
 //! `raycast`: renders the fused TSDF from any pose to a depth image and a world-normal image,
 //! InfiniTAM's march (`castRay` in `ITMVisualisationEngine_Shared.h`): skip unallocated blocks,
-//! step by the stored distance elsewhere, switch to trilinear samples within a voxel of the surface, stop at
-//! the first + → − sign change and place the hit between the last two samples.
+//! step by the stored distance elsewhere, switch to trilinear samples within a voxel of the
+//! surface, stop at the first + → − sign change and place the hit between the last two samples.
 //!
 //! Departures from InfiniTAM, both for robustness: an unallocated block is skipped to the exact
 //! point where the ray leaves it (InfiniTAM steps a fixed block length and can clip an allocated
@@ -186,8 +186,8 @@ impl March<'_> {
         let voxel_m = self.map.voxel_size_m();
         let t_far = self.max_depth_m * len;
         let mut t = self.min_depth_m * len;
-        // Last known positive sample (ray length, sdf), reset whenever knowledge is lost.
-        let mut last_free: Option<(f32, f32)> = None;
+        // Ray length of the last positive sample, reset whenever knowledge is lost.
+        let mut last_free: Option<f32> = None;
         while t < t_far {
             let p = at(t);
             let sdf = match nearest_sdf(self.map, p) {
@@ -207,11 +207,11 @@ impl March<'_> {
                 NearestSample::Sdf(s) => s,
             };
             if sdf > 0.0 {
-                last_free = Some((t, sdf));
+                last_free = Some(t);
                 t += (sdf * self.mu_m).max(voxel_m);
                 continue;
             }
-            let Some((t_free, _)) = last_free else {
+            let Some(t_free) = last_free else {
                 // Inside or behind a surface without having seen its front: keep going.
                 t += voxel_m;
                 continue;
