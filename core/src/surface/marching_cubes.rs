@@ -6,7 +6,8 @@
 //! that reach into the +x/+y/+z neighbour blocks. A cube counts only when all eight corners have
 //! weight ≥ `min_weight`; vertices sit at the linear zero crossing of their edge and are shared
 //! between cubes by the edge's name (lower voxel, axis), so the output is identical however
-//! blocks are scheduled.
+//! blocks are scheduled. A corner whose sdf is exactly 0 counts as outside; the vertices of its
+//! edges then coincide and may leave zero-area triangles, which are kept.
 
 use super::interpolate::UNOBSERVED;
 use super::mc_tables::{CORNERS, EDGES, EDGE_TABLE, TRI_TABLE};
@@ -131,7 +132,7 @@ fn polygonise(voxel_m: f32, base: VoxelIndex, corners: &[&Voxel; 8], out: &mut B
     if EDGE_TABLE[cube] == 0 {
         return;
     }
-    let mut keys = [((base), 0u8); 12];
+    let mut keys = [(base, 0u8); 12];
     for (e, &(a, b, axis)) in EDGES.iter().enumerate() {
         if EDGE_TABLE[cube] & (1 << e) == 0 {
             continue;
