@@ -15,61 +15,123 @@ pub enum NearestSample {
     Sdf(f32),
 }
 
-/// Continuous voxel coordinates of a world point (voxel `i` sits at `i`).
-#[inline]
-fn voxel_coords(map: &VoxelMap, p_W: [f32; 3]) -> [f32; 3] {
-    let inv = 1.0 / map.voxel_size_m();
-    [p_W[0] * inv, p_W[1] * inv, p_W[2] * inv]
+/// Samples one map, remembering the last two blocks it looked up (allocated or not): a ray's
+/// consecutive samples and a cell's corners mostly share blocks, and each hash lookup is a
+/// likely cache miss in a table of megabytes. The cache never changes a result.
+pub struct Sampler<'a> {
+    map: &'a VoxelMap,
+    inv_voxel: f32,
+    recent: [(BlockCoord, Option<&'a Block>); 2],
 }
 
-/// Normalised SDF of the voxel nearest to `p_W`, or why there is none.
-#[inline]
-pub fn nearest_sdf(map: &VoxelMap, p_W: [f32; 3]) -> NearestSample {
-    let q = voxel_coords(map, p_W);
-    let v = q.map(|c| libm::floorf(c + 0.5) as i32);
-    let (b, l) = VoxelMap::split_voxel_index(v);
-    match map.find_block(b) {
-        None => NearestSample::Unallocated(b),
-        Some(i) => {
-            let voxel = &map.block(i).voxels[l];
-            if voxel.is_observed() {
-                NearestSample::Sdf(voxel.sdf())
-            } else {
-                NearestSample::Unobserved
-            }
+impl<'a> Sampler<'a> {
+    /// A sampler with an empty cache.
+    pub fn new(map: &'a VoxelMap) -> Self {
+        // No block has coordinate i32::MIN on every axis (voxel indices would overflow).
+        let none = ([i32::MIN; 3], None);
+        Sampler {
+            map,
+            inv_voxel: 1.0 / map.voxel_size_m(),
+            recent: [none, none],
         }
     }
-}
 
-/// The eight voxels of the cell whose lowest corner is `base`, in x-fastest order (corner `k`
-/// is `base + (k & 1, (k >> 1) & 1, k >> 2)`), or `None` if one is missing or unobserved.
-/// Remembers the last block so a cell inside one block costs one hash lookup.
-#[inline]
-pub fn cell_voxels(map: &VoxelMap, base: VoxelIndex) -> Option<[&Voxel; 8]> {
-    let mut cached: Option<(BlockCoord, &Block)> = None;
-    let mut out = [&UNOBSERVED; 8];
-    for (k, slot) in out.iter_mut().enumerate() {
-        let v = [
-            base[0] + (k & 1) as i32,
-            base[1] + ((k >> 1) & 1) as i32,
-            base[2] + (k >> 2) as i32,
-        ];
+    /// The block at `coord`, from the cache when possible.
+    #[inline]
+    fn block(&mut self, coord: BlockCoord) -> Option<&'a Block> {
+        if self.recent[0].0 == coord {
+            return self.recent[0].1;
+        }
+        if self.recent[1].0 == coord {
+            self.recent.swap(0, 1);
+            return self.recent[0].1;
+        }
+        let map = self.map;
+        let block = map.find_block(coord).map(|i| map.block(i));
+        self.recent[1] = self.recent[0];
+        self.recent[0] = (coord, block);
+        block
+    }
+
+    /// Continuous voxel coordinates of a world point (voxel `i` sits at `i`).
+    #[inline]
+    fn voxel_coords(&self, p_W: [f32; 3]) -> [f32; 3] {
+        p_W.map(|c| c * self.inv_voxel)
+    }
+
+    /// Normalised SDF of the voxel nearest to `p_W`, or why there is none.
+    #[inline]
+    pub fn nearest_sdf(&mut self, p_W: [f32; 3]) -> NearestSample {
+        let v = self.voxel_coords(p_W).map(|c| libm::floorf(c + 0.5) as i32);
         let (b, l) = VoxelMap::split_voxel_index(v);
-        let block = match cached {
-            Some((c, block)) if c == b => block,
-            _ => {
-                let block = map.block(map.find_block(b)?);
-                cached = Some((b, block));
-                block
+        match self.block(b) {
+            None => NearestSample::Unallocated(b),
+            Some(block) if block.voxels[l].is_observed() => {
+                NearestSample::Sdf(block.voxels[l].sdf())
             }
-        };
-        let voxel = &block.voxels[l];
-        if !voxel.is_observed() {
+            Some(_) => NearestSample::Unobserved,
+        }
+    }
+
+    /// The eight voxels of the cell whose lowest corner is `base`, in x-fastest order (corner
+    /// `k` is `base + (k & 1, (k >> 1) & 1, k >> 2)`), or `None` if one is missing or
+    /// unobserved.
+    #[inline]
+    pub fn cell_voxels(&mut self, base: VoxelIndex) -> Option<[&'a Voxel; 8]> {
+        let mut out = [&UNOBSERVED; 8];
+        for (k, slot) in out.iter_mut().enumerate() {
+            let v = [
+                base[0] + (k & 1) as i32,
+                base[1] + ((k >> 1) & 1) as i32,
+                base[2] + (k >> 2) as i32,
+            ];
+            let (b, l) = VoxelMap::split_voxel_index(v);
+            let voxel = &self.block(b)?.voxels[l];
+            if !voxel.is_observed() {
+                return None;
+            }
+            *slot = voxel;
+        }
+        Some(out)
+    }
+
+    /// Trilinear interpolation of the normalised SDF at `p_W`; `None` if a corner is unknown.
+    #[inline]
+    pub fn trilinear_sdf(&mut self, p_W: [f32; 3]) -> Option<f32> {
+        let q = self.voxel_coords(p_W);
+        let f = q.map(libm::floorf);
+        let [tx, ty, tz] = [q[0] - f[0], q[1] - f[1], q[2] - f[2]];
+        let c = self.cell_voxels(f.map(|c| c as i32))?.map(|v| v.sdf());
+        let x00 = c[0] + (c[1] - c[0]) * tx;
+        let x10 = c[2] + (c[3] - c[2]) * tx;
+        let x01 = c[4] + (c[5] - c[4]) * tx;
+        let x11 = c[6] + (c[7] - c[6]) * tx;
+        let y0 = x00 + (x10 - x00) * ty;
+        let y1 = x01 + (x11 - x01) * ty;
+        Some(y0 + (y1 - y0) * tz)
+    }
+
+    /// Unit gradient of the trilinear SDF at `p_W` by central differences half a voxel either
+    /// side, pointing toward free space. InfiniTAM steps one voxel; half a voxel needs only the
+    /// voxels next to the surface, which are observed even at a 2-voxel truncation where the
+    /// ones two voxels behind it often are not. `None` if a sample is unknown or the gradient
+    /// vanishes.
+    pub fn normal(&mut self, p_W: [f32; 3]) -> Option<[f32; 3]> {
+        let s = 0.5 * self.map.voxel_size_m();
+        let mut g = [0.0f32; 3];
+        for (axis, g_axis) in g.iter_mut().enumerate() {
+            let mut plus = p_W;
+            let mut minus = p_W;
+            plus[axis] += s;
+            minus[axis] -= s;
+            *g_axis = self.trilinear_sdf(plus)? - self.trilinear_sdf(minus)?;
+        }
+        let norm = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+        if norm <= f32::MIN_POSITIVE || !norm.is_finite() {
             return None;
         }
-        *slot = voxel;
+        Some(g.map(|c| c / norm))
     }
-    Some(out)
 }
 
 /// Placeholder for not-yet-filled corner arrays; never read as data.
@@ -84,44 +146,6 @@ pub(crate) static UNOBSERVED: Voxel = Voxel {
     flags: 0,
     reserved: 0,
 };
-
-/// Trilinear interpolation of the normalised SDF at `p_W`; `None` if a corner is unobserved.
-#[inline]
-pub fn trilinear_sdf(map: &VoxelMap, p_W: [f32; 3]) -> Option<f32> {
-    let q = voxel_coords(map, p_W);
-    let f = q.map(libm::floorf);
-    let base = f.map(|c| c as i32);
-    let [tx, ty, tz] = [q[0] - f[0], q[1] - f[1], q[2] - f[2]];
-    let c = cell_voxels(map, base)?.map(|v| v.sdf());
-    let x00 = c[0] + (c[1] - c[0]) * tx;
-    let x10 = c[2] + (c[3] - c[2]) * tx;
-    let x01 = c[4] + (c[5] - c[4]) * tx;
-    let x11 = c[6] + (c[7] - c[6]) * tx;
-    let y0 = x00 + (x10 - x00) * ty;
-    let y1 = x01 + (x11 - x01) * ty;
-    Some(y0 + (y1 - y0) * tz)
-}
-
-/// Unit gradient of the trilinear SDF at `p_W` by central differences half a voxel either side,
-/// pointing toward free space. InfiniTAM steps one voxel; half a voxel needs only the voxels
-/// next to the surface, which are observed even at a 2-voxel truncation where the ones two
-/// voxels behind it often are not. `None` if a sample is unknown or the gradient vanishes.
-pub fn sdf_normal(map: &VoxelMap, p_W: [f32; 3]) -> Option<[f32; 3]> {
-    let s = 0.5 * map.voxel_size_m();
-    let mut g = [0.0f32; 3];
-    for (axis, g_axis) in g.iter_mut().enumerate() {
-        let mut plus = p_W;
-        let mut minus = p_W;
-        plus[axis] += s;
-        minus[axis] -= s;
-        *g_axis = trilinear_sdf(map, plus)? - trilinear_sdf(map, minus)?;
-    }
-    let norm = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
-    if norm <= f32::MIN_POSITIVE || !norm.is_finite() {
-        return None;
-    }
-    Some(g.map(|c| c / norm))
-}
 
 #[cfg(test)]
 mod tests {
@@ -168,10 +192,10 @@ mod tests {
         for p_vox in [[0.25, 0.5, 0.75], [7.5, 7.9, 8.1], [-3.3, 2.2, -0.01]] {
             let p_W = p_vox.map(|c: f32| c * s);
             let expect = coef[0] * p_vox[0] + coef[1] * p_vox[1] + coef[2] * p_vox[2] + coef[3];
-            let got = trilinear_sdf(&map, p_W).unwrap();
+            let got = Sampler::new(&map).trilinear_sdf(p_W).unwrap();
             assert!((got - expect).abs() < 1e-4, "{p_vox:?}: {got} vs {expect}");
         }
-        let n = sdf_normal(&map, [0.05, 0.05, 0.05]).unwrap();
+        let n = Sampler::new(&map).normal([0.05, 0.05, 0.05]).unwrap();
         let len = libm::sqrtf(0.01f32 * 0.01 + 0.02 * 0.02 + 0.03 * 0.03);
         for (k, c) in n.iter().enumerate() {
             assert!((c - coef[k] / len).abs() < 1e-3, "normal {n:?}");
@@ -182,19 +206,45 @@ mod tests {
     fn unobserved_or_missing_corner_is_unknown() {
         let mut map = linear_map([0.01, 0.0, 0.0, 0.0]);
         let s = map.voxel_size_m();
-        assert!(trilinear_sdf(&map, [0.5 * s, 0.5 * s, 0.5 * s]).is_some());
+        assert!(Sampler::new(&map)
+            .trilinear_sdf([0.5 * s, 0.5 * s, 0.5 * s])
+            .is_some());
         map.voxel_mut([1, 1, 1]).unwrap().weight = 0;
-        assert_eq!(trilinear_sdf(&map, [0.5 * s, 0.5 * s, 0.5 * s]), None);
-        assert_eq!(nearest_sdf(&map, [s, s, s]), NearestSample::Unobserved);
-        // Voxel 15 is the last allocated one along x; a cell reaching 16 has a missing corner.
-        assert_eq!(trilinear_sdf(&map, [15.5 * s, 0.0, 0.0]), None);
         assert_eq!(
-            nearest_sdf(&map, [16.0 * s, 0.0, 0.0]),
+            Sampler::new(&map).trilinear_sdf([0.5 * s, 0.5 * s, 0.5 * s]),
+            None
+        );
+        assert_eq!(
+            Sampler::new(&map).nearest_sdf([s, s, s]),
+            NearestSample::Unobserved
+        );
+        // Voxel 15 is the last allocated one along x; a cell reaching 16 has a missing corner.
+        assert_eq!(Sampler::new(&map).trilinear_sdf([15.5 * s, 0.0, 0.0]), None);
+        assert_eq!(
+            Sampler::new(&map).nearest_sdf([16.0 * s, 0.0, 0.0]),
             NearestSample::Unallocated([2, 0, 0])
         );
-        match nearest_sdf(&map, [2.4 * s, 0.0, 0.0]) {
+        match Sampler::new(&map).nearest_sdf([2.4 * s, 0.0, 0.0]) {
             NearestSample::Sdf(v) => assert!((v - 0.02).abs() < 1e-4),
             other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_reused_sampler_answers_like_fresh_ones() {
+        let map = linear_map([0.013, -0.021, 0.017, 0.05]);
+        let s = map.voxel_size_m();
+        let mut reused = Sampler::new(&map);
+        for i in 0..500 {
+            // Points wander across block borders and outside the allocated blocks.
+            let t = i as f32 * 0.137;
+            let p = [
+                (t.sin() * 13.0) * s,
+                (t * 0.7).cos() * 11.0 * s,
+                (t * 0.3 - 7.0) * s,
+            ];
+            assert_eq!(reused.trilinear_sdf(p), Sampler::new(&map).trilinear_sdf(p));
+            assert_eq!(reused.nearest_sdf(p), Sampler::new(&map).nearest_sdf(p));
         }
     }
 }

@@ -10,7 +10,7 @@
 //! a sample in the bracket is unknown): a bracket that starts in the truncated, non-linear part
 //! of the field is otherwise misplaced by millimetres.
 
-use super::interpolate::{nearest_sdf, sdf_normal, trilinear_sdf, NearestSample};
+use super::interpolate::{NearestSample, Sampler};
 use crate::camera::{Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::map::{VoxelMap, BLOCK_SIDE};
@@ -118,8 +118,9 @@ pub fn raycast(
         // SAFETY: each row index is visited once, rows are disjoint and inside the buffers
         // (their length was checked against width × height above).
         let (depth, normals) = unsafe { rows.row(row) };
+        let mut sampler = Sampler::new(map);
         for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
-            let (hit_depth_m, normal_W) = march.pixel(col as f32, row as f32);
+            let (hit_depth_m, normal_W) = march.pixel(&mut sampler, col as f32, row as f32);
             *d = hit_depth_m;
             *n = normal_W;
         }
@@ -170,7 +171,7 @@ struct March<'a> {
 
 impl March<'_> {
     /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none).
-    fn pixel(&self, u: f32, v: f32) -> (f32, [f32; 3]) {
+    fn pixel(&self, sampler: &mut Sampler, u: f32, v: f32) -> (f32, [f32; 3]) {
         let ray_C = self.intrinsics.ray_C(u, v);
         let len = ray_C.norm();
         let d = self.R_W_C * (ray_C / len);
@@ -190,7 +191,7 @@ impl March<'_> {
         let mut last_free: Option<f32> = None;
         while t < t_far {
             let p = at(t);
-            let sdf = match nearest_sdf(self.map, p) {
+            let sdf = match sampler.nearest_sdf(p) {
                 NearestSample::Unallocated(block) => {
                     last_free = None;
                     t = self.block_exit(block, dir_W, t).max(t + 0.01 * voxel_m);
@@ -202,7 +203,7 @@ impl March<'_> {
                     continue;
                 }
                 NearestSample::Sdf(s) if s <= self.trilinear_band => {
-                    trilinear_sdf(self.map, p).unwrap_or(s)
+                    sampler.trilinear_sdf(p).unwrap_or(s)
                 }
                 NearestSample::Sdf(s) => s,
             };
@@ -217,13 +218,13 @@ impl March<'_> {
                 continue;
             };
             let t_hit = self
-                .refine(&at, t_free, t)
+                .refine(sampler, &at, t_free, t)
                 .unwrap_or((t + sdf * self.mu_m).max(t_free));
             let depth_m = t_hit / len;
             if depth_m > self.max_depth_m {
                 break;
             }
-            let normal = sdf_normal(self.map, at(t_hit)).unwrap_or([0.0; 3]);
+            let normal = sampler.normal(at(t_hit)).unwrap_or([0.0; 3]);
             return (depth_m, normal);
         }
         (0.0, [0.0; 3])
@@ -233,17 +234,23 @@ impl March<'_> {
     /// bisection on trilinear samples until the bracket is at most a quarter voxel (the bracket
     /// can start up to a few voxels wide, where the truncated field is not linear), then linear
     /// interpolation. `None` if a sample on the way is unknown.
-    fn refine(&self, at: &impl Fn(f32) -> [f32; 3], t_free: f32, t_occupied: f32) -> Option<f32> {
+    fn refine(
+        &self,
+        sampler: &mut Sampler,
+        at: &impl Fn(f32) -> [f32; 3],
+        t_free: f32,
+        t_occupied: f32,
+    ) -> Option<f32> {
         let (mut t0, mut t1) = (t_free, t_occupied);
-        let mut f0 = trilinear_sdf(self.map, at(t0)).filter(|&f| f > 0.0)?;
-        let mut f1 = trilinear_sdf(self.map, at(t1)).filter(|&f| f <= 0.0)?;
+        let mut f0 = sampler.trilinear_sdf(at(t0)).filter(|&f| f > 0.0)?;
+        let mut f1 = sampler.trilinear_sdf(at(t1)).filter(|&f| f <= 0.0)?;
         let tolerance_m = 0.25 * self.map.voxel_size_m();
         for _ in 0..MAX_BISECTIONS {
             if t1 - t0 <= tolerance_m {
                 break;
             }
             let t_mid = 0.5 * (t0 + t1);
-            let f = trilinear_sdf(self.map, at(t_mid))?;
+            let f = sampler.trilinear_sdf(at(t_mid))?;
             if f > 0.0 {
                 (t0, f0) = (t_mid, f);
             } else {
