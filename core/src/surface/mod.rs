@@ -4,6 +4,7 @@
 pub mod interpolate;
 pub mod marching_cubes;
 pub mod mc_tables;
+pub mod ray_range;
 pub mod raycast;
 #[cfg(test)]
 mod scene_tests;

@@ -11,6 +11,7 @@
 //! of the field is otherwise misplaced by millimetres.
 
 use super::interpolate::{NearestSample, Sampler};
+use super::ray_range::{bound_ray_ranges, tiles_across, TILE_PX};
 use crate::camera::{Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::map::{VoxelMap, BLOCK_SIDE};
@@ -31,6 +32,8 @@ pub struct RaycastImage {
     /// Unit TSDF gradient at the hit in the world frame (toward free space); 0 when there is no
     /// hit or a neighbouring voxel is unobserved.
     normals_W: Vec<[f32; 3]>,
+    /// Camera-z interval of allocated blocks per 16×16 tile (see `ray_range`), scratch.
+    range_m: Vec<[f32; 2]>,
 }
 
 impl RaycastImage {
@@ -42,6 +45,11 @@ impl RaycastImage {
             height: intrinsics.height,
             depth_m: vec![0.0; n],
             normals_W: vec![[0.0; 3]; n],
+            range_m: vec![
+                [0.0; 2];
+                tiles_across(intrinsics.width)
+                    * intrinsics.height.div_ceil(TILE_PX) as usize
+            ],
         }
     }
 
@@ -98,6 +106,14 @@ pub fn raycast(
     if !(min_depth_m >= 0.0 && max_depth_m > min_depth_m && max_depth_m.is_finite()) {
         return Err(Error::InvalidConfig("raycast.min_depth_m/max_depth_m"));
     }
+    bound_ray_ranges(
+        map,
+        intrinsics,
+        T_W_C,
+        min_depth_m,
+        max_depth_m,
+        &mut out.range_m,
+    );
     let march = March {
         map,
         intrinsics,
@@ -105,7 +121,8 @@ pub fn raycast(
         origin_W: [t.x, t.y, t.z],
         mu_m: truncation_m,
         trilinear_band: map.voxel_size_m() / truncation_m,
-        min_depth_m,
+        range_m: &out.range_m,
+        tiles_x: tiles_across(intrinsics.width),
         max_depth_m,
     };
     let width = intrinsics.width as usize;
@@ -165,7 +182,9 @@ struct March<'a> {
     /// metres, since the nearest voxel can be 0.87 voxel from the point. InfiniTAM uses a fixed
     /// 0.1, which is a fifth of a voxel at a 2-voxel truncation and lets the march overshoot.
     trilinear_band: f32,
-    min_depth_m: f32,
+    /// Per-tile camera-z interval where rays can meet allocated blocks.
+    range_m: &'a [[f32; 2]],
+    tiles_x: usize,
     max_depth_m: f32,
 }
 
@@ -185,8 +204,11 @@ impl March<'_> {
             ]
         };
         let voxel_m = self.map.voxel_size_m();
-        let t_far = self.max_depth_m * len;
-        let mut t = self.min_depth_m * len;
+        let tile = (v as usize / TILE_PX as usize) * self.tiles_x + u as usize / TILE_PX as usize;
+        // Already clamped to [min_depth_m, max_depth_m]; empty tiles give t > t_far.
+        let [near_m, far_m] = self.range_m[tile];
+        let t_far = far_m * len;
+        let mut t = near_m * len;
         // Ray length of the last positive sample, reset whenever knowledge is lost.
         let mut last_free: Option<f32> = None;
         while t < t_far {
