@@ -289,6 +289,38 @@ mod tests {
         }
     }
 
+    /// Random signs hit every ambiguous face: the mesh must still be an oriented manifold
+    /// (each directed edge at most once, so no edge has more than two triangles).
+    #[test]
+    fn random_field_gives_an_oriented_manifold() {
+        let mut map = VoxelMap::new(&crate::config::MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 8,
+        })
+        .unwrap();
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        for k in 0..8 {
+            let c = [k & 1, (k >> 1) & 1, k >> 2];
+            let crate::map::BlockSlot::Allocated(index) = map.find_or_allocate(c) else {
+                panic!("block refused");
+            };
+            for v in map.block_mut(index).voxels.iter_mut() {
+                seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                v.tsdf = (seed >> 48) as i16 | 1;
+                v.weight = 1;
+            }
+        }
+        let mesh = marching_cubes(&map, 1);
+        assert!(mesh.triangles.len() > 5000, "{}", mesh.triangles.len());
+        let mut directed: BTreeMap<(u32, u32), u32> = BTreeMap::new();
+        for t in &mesh.triangles {
+            for k in 0..3 {
+                *directed.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        assert!(directed.values().all(|&n| n == 1));
+    }
+
     #[test]
     fn min_weight_excludes_weak_cubes() {
         let sphere = Shape::Sphere {
