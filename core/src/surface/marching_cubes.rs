@@ -6,7 +6,8 @@
 //! that reach into the +x/+y/+z neighbour blocks. A cube counts only when all eight corners have
 //! weight ≥ `min_weight`; vertices sit at the linear zero crossing of their edge and are shared
 //! between cubes by the edge's name (lower voxel, axis), so the output is identical however
-//! blocks are scheduled.
+//! blocks are scheduled. A corner whose sdf is exactly 0 counts as outside; the vertices of its
+//! edges then coincide and may leave zero-area triangles, which are kept.
 
 use super::interpolate::UNOBSERVED;
 use super::mc_tables::{CORNERS, EDGES, EDGE_TABLE, TRI_TABLE};
@@ -131,7 +132,7 @@ fn polygonise(voxel_m: f32, base: VoxelIndex, corners: &[&Voxel; 8], out: &mut B
     if EDGE_TABLE[cube] == 0 {
         return;
     }
-    let mut keys = [((base), 0u8); 12];
+    let mut keys = [(base, 0u8); 12];
     for (e, &(a, b, axis)) in EDGES.iter().enumerate() {
         if EDGE_TABLE[cube] & (1 << e) == 0 {
             continue;
@@ -194,23 +195,12 @@ fn weld(per_block: Vec<BlockMesh>) -> Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surface::test_scenes::{exact_map, fused_scenes, Shape, TRUNCATION_VOX};
+    use crate::surface::test_scenes::{exact_map, vertex_error_m, Shape};
     use alloc::collections::BTreeMap;
     use nalgebra::Vector3;
 
     fn sub(a: [f32; 3], b: [f32; 3]) -> Vector3<f32> {
         Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2])
-    }
-
-    /// Max and mean distance of the mesh vertices to the true surface.
-    fn vertex_error_m(mesh: &Mesh, sdf: impl Fn(Vector3<f32>) -> f32) -> (f32, f32) {
-        let d: Vec<f32> = mesh
-            .positions
-            .iter()
-            .map(|p| sdf(Vector3::from(*p)).abs())
-            .collect();
-        let max = d.iter().cloned().fold(0.0, f32::max);
-        (max, d.iter().sum::<f32>() / d.len().max(1) as f32)
     }
 
     #[test]
@@ -251,9 +241,84 @@ mod tests {
             let out = Vector3::from(a) - centre;
             assert!(n.dot(&out) > 0.0, "triangle {t:?} faces inward");
         }
-        let (max_m, _) = vertex_error_m(&mesh, |p| sphere.sdf(p));
+        let (max_m, _) = vertex_error_m(&mesh.positions, |p| sphere.sdf(p));
         // Linear interpolation of an exact sphere SDF: well under a millimetre at 2 cm voxels.
         assert!(max_m < 0.001, "max vertex error {max_m}");
+    }
+
+    /// A plane x = 3.7 voxels across 2×2×2 blocks: one welded vertex per crossed x-edge, cubes
+    /// across block borders included, colour and label from the nearer voxel (x = 4).
+    #[test]
+    fn plane_across_blocks_is_welded_and_takes_the_nearer_voxel() {
+        let voxel_m = 0.05;
+        let mut map = VoxelMap::new(&crate::config::MapConfig {
+            voxel_size_m: voxel_m,
+            max_blocks: 8,
+        })
+        .unwrap();
+        for k in 0..8 {
+            let c = [k & 1, (k >> 1) & 1, k >> 2];
+            let index = match map.find_or_allocate(c) {
+                crate::map::BlockSlot::Allocated(i) => i,
+                other => panic!("{other:?}"),
+            };
+            for (l, v) in map.block_mut(index).voxels.iter_mut().enumerate() {
+                let x = (Block::local_coords(l)[0] as i32 + 8 * c[0]) as f32;
+                v.tsdf = ((0.2 * (3.7 - x)).clamp(-1.0, 1.0) * crate::map::TSDF_SCALE) as i16;
+                v.weight = 3;
+                v.rgb = [x as u8 * 10, 1, 2];
+                v.label = x as u8 + 1;
+            }
+        }
+        let mesh = marching_cubes(&map, 3);
+        // 16 × 16 crossed edges along x, 15 × 15 cubes with two triangles each.
+        assert_eq!(mesh.positions.len(), 256);
+        assert_eq!(mesh.triangles.len(), 450);
+        for (p, (c, l)) in mesh
+            .positions
+            .iter()
+            .zip(mesh.colours.iter().zip(&mesh.labels))
+        {
+            assert!((p[0] - 3.7 * voxel_m).abs() < 1e-4, "{p:?}");
+            assert_eq!((*c, *l), ([40, 1, 2], 5));
+        }
+        for t in &mesh.triangles {
+            let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+            // Free space (sdf > 0) is at smaller x: triangles face -x.
+            assert!(sub(b, a).cross(&sub(c, a)).x < 0.0, "{t:?}");
+        }
+    }
+
+    /// Random signs hit every ambiguous face: the mesh must still be an oriented manifold
+    /// (each directed edge at most once, so no edge has more than two triangles).
+    #[test]
+    fn random_field_gives_an_oriented_manifold() {
+        let mut map = VoxelMap::new(&crate::config::MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 8,
+        })
+        .unwrap();
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        for k in 0..8 {
+            let c = [k & 1, (k >> 1) & 1, k >> 2];
+            let crate::map::BlockSlot::Allocated(index) = map.find_or_allocate(c) else {
+                panic!("block refused");
+            };
+            for v in map.block_mut(index).voxels.iter_mut() {
+                seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                v.tsdf = (seed >> 48) as i16 | 1;
+                v.weight = 1;
+            }
+        }
+        let mesh = marching_cubes(&map, 1);
+        assert!(mesh.triangles.len() > 5000, "{}", mesh.triangles.len());
+        let mut directed: BTreeMap<(u32, u32), u32> = BTreeMap::new();
+        for t in &mesh.triangles {
+            for k in 0..3 {
+                *directed.entry((t[k], t[(k + 1) % 3])).or_default() += 1;
+            }
+        }
+        assert!(directed.values().all(|&n| n == 1));
     }
 
     #[test]
@@ -268,57 +333,10 @@ mod tests {
         assert!(marching_cubes(&map, 2).positions.is_empty());
     }
 
-    /// Every vertex within half a voxel of the true surface, except within one truncation of a
-    /// sharp edge, where projective fusion's chord bias is allowed up to one voxel (see
-    /// `test_scenes::TRUNCATION_VOX`).
-    fn check_fused_scenes(voxel_cm: usize) {
-        let voxel_m = voxel_cm as f32 * 0.01;
-        let edge_margin_m = TRUNCATION_VOX * voxel_m;
-        for (scene, map) in fused_scenes(voxel_cm) {
-            let mesh = marching_cubes(map, 1);
-            let (faces, edges): (Vec<[f32; 3]>, Vec<[f32; 3]>) = mesh
-                .positions
-                .iter()
-                .partition(|p| !scene.near_edge(Vector3::from(**p), edge_margin_m));
-            let error = |points: Vec<[f32; 3]>| {
-                let m = Mesh {
-                    positions: points,
-                    ..Mesh::default()
-                };
-                vertex_error_m(&m, |p| scene.sdf(p))
-            };
-            let (n_faces, n_edges) = (faces.len(), edges.len());
-            let (face_max_m, face_mean_m) = error(faces);
-            let (edge_max_m, edge_mean_m) = error(edges);
-            eprintln!(
-                "{} @ {voxel_m} m: {} triangles; {n_faces} vertices away from edges: max {:.2} \
-                 mm, mean {:.3} mm; {n_edges} near edges: max {:.2} mm, mean {:.3} mm",
-                scene.name,
-                mesh.triangles.len(),
-                face_max_m * 1e3,
-                face_mean_m * 1e3,
-                edge_max_m * 1e3,
-                edge_mean_m * 1e3
-            );
-            assert!(n_faces > 1000, "{}: too few vertices", scene.name);
-            assert!(face_max_m < 0.5 * voxel_m, "{}: {face_max_m}", scene.name);
-            assert!(edge_max_m < voxel_m, "{}: edge {edge_max_m}", scene.name);
-        }
-    }
-
-    #[test]
-    fn fused_scenes_at_1cm_lie_within_half_a_voxel() {
-        check_fused_scenes(1);
-    }
-
-    #[test]
-    fn fused_scenes_at_2cm_lie_within_half_a_voxel() {
-        check_fused_scenes(2);
-    }
-
     #[cfg(feature = "rayon")]
     #[test]
     fn one_and_two_threads_give_identical_meshes() {
+        use crate::surface::test_scenes::fused_scenes;
         let map = &fused_scenes(2)[2].1;
         let run = |threads| {
             let pool = rayon::ThreadPoolBuilder::new()

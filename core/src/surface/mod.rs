@@ -4,7 +4,10 @@
 pub mod interpolate;
 pub mod marching_cubes;
 pub mod mc_tables;
+pub mod ray_range;
 pub mod raycast;
+#[cfg(test)]
+mod scene_tests;
 #[cfg(test)]
 mod test_scenes;
 

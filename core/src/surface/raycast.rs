@@ -1,7 +1,7 @@
 //! `raycast`: renders the fused TSDF from any pose to a depth image and a world-normal image,
 //! InfiniTAM's march (`castRay` in `ITMVisualisationEngine_Shared.h`): skip unallocated blocks,
-//! step by the stored distance elsewhere, switch to trilinear samples within a voxel of the surface, stop at
-//! the first + → − sign change and place the hit between the last two samples.
+//! step by the stored distance elsewhere, switch to trilinear samples within a voxel of the
+//! surface, stop at the first + → − sign change and place the hit between the last two samples.
 //!
 //! Departures from InfiniTAM, both for robustness: an unallocated block is skipped to the exact
 //! point where the ray leaves it (InfiniTAM steps a fixed block length and can clip an allocated
@@ -10,7 +10,8 @@
 //! a sample in the bracket is unknown): a bracket that starts in the truncated, non-linear part
 //! of the field is otherwise misplaced by millimetres.
 
-use super::interpolate::{nearest_sdf, sdf_normal, trilinear_sdf, NearestSample};
+use super::interpolate::{NearestSample, Sampler};
+use super::ray_range::{bound_ray_ranges, tiles_across, TILE_PX};
 use crate::camera::{Intrinsics, Pose};
 use crate::error::{Error, Result};
 use crate::map::{VoxelMap, BLOCK_SIDE};
@@ -31,6 +32,8 @@ pub struct RaycastImage {
     /// Unit TSDF gradient at the hit in the world frame (toward free space); 0 when there is no
     /// hit or a neighbouring voxel is unobserved.
     normals_W: Vec<[f32; 3]>,
+    /// Camera-z interval of allocated blocks per 16×16 tile (see `ray_range`), scratch.
+    range_m: Vec<[f32; 2]>,
 }
 
 impl RaycastImage {
@@ -42,6 +45,11 @@ impl RaycastImage {
             height: intrinsics.height,
             depth_m: vec![0.0; n],
             normals_W: vec![[0.0; 3]; n],
+            range_m: vec![
+                [0.0; 2];
+                tiles_across(intrinsics.width)
+                    * intrinsics.height.div_ceil(TILE_PX) as usize
+            ],
         }
     }
 
@@ -98,6 +106,14 @@ pub fn raycast(
     if !(min_depth_m >= 0.0 && max_depth_m > min_depth_m && max_depth_m.is_finite()) {
         return Err(Error::InvalidConfig("raycast.min_depth_m/max_depth_m"));
     }
+    bound_ray_ranges(
+        map,
+        intrinsics,
+        T_W_C,
+        min_depth_m,
+        max_depth_m,
+        &mut out.range_m,
+    );
     let march = March {
         map,
         intrinsics,
@@ -105,7 +121,8 @@ pub fn raycast(
         origin_W: [t.x, t.y, t.z],
         mu_m: truncation_m,
         trilinear_band: map.voxel_size_m() / truncation_m,
-        min_depth_m,
+        range_m: &out.range_m,
+        tiles_x: tiles_across(intrinsics.width),
         max_depth_m,
     };
     let width = intrinsics.width as usize;
@@ -118,8 +135,9 @@ pub fn raycast(
         // SAFETY: each row index is visited once, rows are disjoint and inside the buffers
         // (their length was checked against width × height above).
         let (depth, normals) = unsafe { rows.row(row) };
+        let mut sampler = Sampler::new(map);
         for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
-            let (hit_depth_m, normal_W) = march.pixel(col as f32, row as f32);
+            let (hit_depth_m, normal_W) = march.pixel(&mut sampler, col as f32, row as f32);
             *d = hit_depth_m;
             *n = normal_W;
         }
@@ -164,13 +182,15 @@ struct March<'a> {
     /// metres, since the nearest voxel can be 0.87 voxel from the point. InfiniTAM uses a fixed
     /// 0.1, which is a fifth of a voxel at a 2-voxel truncation and lets the march overshoot.
     trilinear_band: f32,
-    min_depth_m: f32,
+    /// Per-tile camera-z interval where rays can meet allocated blocks.
+    range_m: &'a [[f32; 2]],
+    tiles_x: usize,
     max_depth_m: f32,
 }
 
 impl March<'_> {
     /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none).
-    fn pixel(&self, u: f32, v: f32) -> (f32, [f32; 3]) {
+    fn pixel(&self, sampler: &mut Sampler, u: f32, v: f32) -> (f32, [f32; 3]) {
         let ray_C = self.intrinsics.ray_C(u, v);
         let len = ray_C.norm();
         let d = self.R_W_C * (ray_C / len);
@@ -184,13 +204,16 @@ impl March<'_> {
             ]
         };
         let voxel_m = self.map.voxel_size_m();
-        let t_far = self.max_depth_m * len;
-        let mut t = self.min_depth_m * len;
-        // Last known positive sample (ray length, sdf), reset whenever knowledge is lost.
-        let mut last_free: Option<(f32, f32)> = None;
+        let tile = (v as usize / TILE_PX as usize) * self.tiles_x + u as usize / TILE_PX as usize;
+        // Already clamped to [min_depth_m, max_depth_m]; empty tiles give t > t_far.
+        let [near_m, far_m] = self.range_m[tile];
+        let t_far = far_m * len;
+        let mut t = near_m * len;
+        // Ray length of the last positive sample, reset whenever knowledge is lost.
+        let mut last_free: Option<f32> = None;
         while t < t_far {
             let p = at(t);
-            let sdf = match nearest_sdf(self.map, p) {
+            let sdf = match sampler.nearest_sdf(p) {
                 NearestSample::Unallocated(block) => {
                     last_free = None;
                     t = self.block_exit(block, dir_W, t).max(t + 0.01 * voxel_m);
@@ -202,28 +225,28 @@ impl March<'_> {
                     continue;
                 }
                 NearestSample::Sdf(s) if s <= self.trilinear_band => {
-                    trilinear_sdf(self.map, p).unwrap_or(s)
+                    sampler.trilinear_sdf(p).unwrap_or(s)
                 }
                 NearestSample::Sdf(s) => s,
             };
             if sdf > 0.0 {
-                last_free = Some((t, sdf));
+                last_free = Some(t);
                 t += (sdf * self.mu_m).max(voxel_m);
                 continue;
             }
-            let Some((t_free, _)) = last_free else {
+            let Some(t_free) = last_free else {
                 // Inside or behind a surface without having seen its front: keep going.
                 t += voxel_m;
                 continue;
             };
             let t_hit = self
-                .refine(&at, t_free, t)
+                .refine(sampler, &at, t_free, t)
                 .unwrap_or((t + sdf * self.mu_m).max(t_free));
             let depth_m = t_hit / len;
             if depth_m > self.max_depth_m {
                 break;
             }
-            let normal = sdf_normal(self.map, at(t_hit)).unwrap_or([0.0; 3]);
+            let normal = sampler.normal(at(t_hit)).unwrap_or([0.0; 3]);
             return (depth_m, normal);
         }
         (0.0, [0.0; 3])
@@ -233,17 +256,23 @@ impl March<'_> {
     /// bisection on trilinear samples until the bracket is at most a quarter voxel (the bracket
     /// can start up to a few voxels wide, where the truncated field is not linear), then linear
     /// interpolation. `None` if a sample on the way is unknown.
-    fn refine(&self, at: &impl Fn(f32) -> [f32; 3], t_free: f32, t_occupied: f32) -> Option<f32> {
+    fn refine(
+        &self,
+        sampler: &mut Sampler,
+        at: &impl Fn(f32) -> [f32; 3],
+        t_free: f32,
+        t_occupied: f32,
+    ) -> Option<f32> {
         let (mut t0, mut t1) = (t_free, t_occupied);
-        let mut f0 = trilinear_sdf(self.map, at(t0)).filter(|&f| f > 0.0)?;
-        let mut f1 = trilinear_sdf(self.map, at(t1)).filter(|&f| f <= 0.0)?;
+        let mut f0 = sampler.trilinear_sdf(at(t0)).filter(|&f| f > 0.0)?;
+        let mut f1 = sampler.trilinear_sdf(at(t1)).filter(|&f| f <= 0.0)?;
         let tolerance_m = 0.25 * self.map.voxel_size_m();
         for _ in 0..MAX_BISECTIONS {
             if t1 - t0 <= tolerance_m {
                 break;
             }
             let t_mid = 0.5 * (t0 + t1);
-            let f = trilinear_sdf(self.map, at(t_mid))?;
+            let f = sampler.trilinear_sdf(at(t_mid))?;
             if f > 0.0 {
                 (t0, f0) = (t_mid, f);
             } else {
@@ -277,168 +306,7 @@ impl March<'_> {
 mod tests {
     use super::*;
     use crate::config::MapConfig;
-    use crate::surface::test_scenes::{
-        exact_map, fuse, fused_scenes, intrinsics, render, Scene, TRUNCATION_VOX,
-    };
-    use nalgebra::Vector3;
-
-    fn percentile(mut v: Vec<f32>, q: f32) -> f32 {
-        v.sort_by(f32::total_cmp);
-        v.get(((v.len() as f32 - 1.0) * q) as usize)
-            .copied()
-            .unwrap_or(f32::NAN)
-    }
-
-    /// Error figures of a raycast against the exact render, on pixels that see shape 0.
-    struct Figures {
-        hits: usize,
-        missed: usize,
-        normals: usize,
-        depth_median_m: f32,
-        depth_p95_m: f32,
-        angle_median_deg: f32,
-        angle_p95_deg: f32,
-    }
-
-    fn compare(scene: &Scene, map: &VoxelMap, mu_m: f32, pose: &Pose) -> Figures {
-        let k = intrinsics();
-        let mut out = RaycastImage::new(&k);
-        raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut out).unwrap();
-        let (mut depth_err_m, mut angle_deg, mut missed, mut hits) = (vec![], vec![], 0, 0);
-        for (i, &(d_true, n_true, shape)) in render(scene, &k, pose).iter().enumerate() {
-            let d = out.depth_m()[i];
-            if shape != 0 {
-                continue;
-            }
-            hits += 1;
-            if d == 0.0 {
-                missed += 1;
-                continue;
-            }
-            depth_err_m.push((d - d_true).abs());
-            let n = Vector3::from(out.normals_W()[i]);
-            if n != Vector3::zeros() {
-                angle_deg.push(n.dot(&n_true).clamp(-1.0, 1.0).acos().to_degrees());
-            }
-        }
-        let f = Figures {
-            hits,
-            missed,
-            normals: angle_deg.len(),
-            depth_median_m: percentile(depth_err_m.clone(), 0.5),
-            depth_p95_m: percentile(depth_err_m, 0.95),
-            angle_median_deg: percentile(angle_deg.clone(), 0.5),
-            angle_p95_deg: percentile(angle_deg, 0.95),
-        };
-        eprintln!(
-            "{}: {} object pixels, {} missed; |depth error| median {:.2} mm, p95 {:.2} mm; {} \
-             normals, angle median {:.2}°, p95 {:.2}°",
-            scene.name,
-            f.hits,
-            f.missed,
-            f.depth_median_m * 1e3,
-            f.depth_p95_m * 1e3,
-            f.normals,
-            f.angle_median_deg,
-            f.angle_p95_deg
-        );
-        assert!(f.hits > 5_000, "{}", scene.name);
-        f
-    }
-
-    /// On an exact SDF the raycast itself is checked: sub-millimetre depth and normals within
-    /// half a degree, at both truncations the code is used with.
-    #[test]
-    fn exact_sphere_raycasts_to_exact_depth_and_normals() {
-        let scene = &Scene::all()[1];
-        let sphere = Scene {
-            name: "exact sphere",
-            shapes: scene.shapes[..1].to_vec(),
-            poses: vec![],
-        };
-        for mu_vox in [2.0, 4.0] {
-            let mu_m = mu_vox * 0.01;
-            let map = exact_map(&sphere.shapes[0], 0.01, mu_m, 0.4);
-            let f = compare(&sphere, &map, mu_m, &scene.poses[1]);
-            assert!(f.missed * 100 < f.hits, "{} missed", f.missed);
-            assert!(f.depth_median_m < 0.0002, "median {}", f.depth_median_m);
-            assert!(f.depth_p95_m < 0.0005, "p95 {}", f.depth_p95_m);
-            assert!(f.angle_p95_deg < 0.5, "p95 angle {}", f.angle_p95_deg);
-        }
-    }
-
-    /// A sphere fused from one view and raycast from that view gives its depth image back.
-    #[test]
-    fn single_view_fusion_raycasts_to_its_own_depth() {
-        let scene = &Scene::all()[1];
-        let one_view = Scene {
-            name: "sphere, one view",
-            shapes: scene.shapes[..1].to_vec(),
-            poses: scene.poses[1..2].to_vec(),
-        };
-        let map = fuse(&one_view, 0.01);
-        let f = compare(&one_view, &map, TRUNCATION_VOX * 0.01, &one_view.poses[0]);
-        // Near the limb one view leaves the voxels behind the surface unobserved, so ~6 % of
-        // pixels miss and ~40 % have no normal; the rest must match closely.
-        assert!(f.missed * 10 < f.hits, "{} missed", f.missed);
-        assert!(f.normals * 2 > f.hits, "{} normals", f.normals);
-        assert!(f.depth_median_m < 0.0005, "median {}", f.depth_median_m);
-        assert!(f.angle_median_deg < 1.5, "angle {}", f.angle_median_deg);
-    }
-
-    /// Fused scenes seen from their second fusion pose. Depth is within a fifth of a voxel
-    /// (median); normals are as good as the fused field allows: within 1° (median) on the plane,
-    /// but 6-7° on the sphere, whose 13 views meet each point at very different incidence. Each
-    /// view's projective distance is scaled by about 1/cos θ and stops at its own silhouette,
-    /// so neighbouring voxels average different mixtures and the gradient bends (one view gives
-    /// 0.7°, two 1.6°, three 3.4°); the exact-SDF test shows the raycast itself adds < 0.1°.
-    fn check_fused(voxel_cm: usize) {
-        let voxel_m = voxel_cm as f32 * 0.01;
-        for (scene, map) in fused_scenes(voxel_cm) {
-            let f = compare(scene, map, TRUNCATION_VOX * voxel_m, &scene.poses[1]);
-            let name = scene.name;
-            assert!(
-                f.depth_median_m < 0.2 * voxel_m,
-                "{name}: {}",
-                f.depth_median_m
-            );
-            if name == "box" {
-                // Rays along the box's edges meet the edge bias of the fused field (see the
-                // marching-cubes test): about 3 % miss and the p95 error is about 2 voxels.
-                assert!(f.missed * 20 < f.hits, "{name}: {} missed", f.missed);
-                assert!(
-                    f.depth_p95_m < 3.0 * voxel_m,
-                    "{name}: p95 {}",
-                    f.depth_p95_m
-                );
-                continue;
-            }
-            assert!(f.missed * 100 < f.hits, "{name}: {} missed", f.missed);
-            assert!(f.depth_p95_m < voxel_m, "{name}: p95 {}", f.depth_p95_m);
-            assert!(f.normals * 10 > f.hits * 8, "{name}: {} normals", f.normals);
-            let (median_deg, p95_deg) = if name == "plane" {
-                (2.0, 5.0)
-            } else {
-                (8.0, 20.0)
-            };
-            assert!(
-                f.angle_median_deg < median_deg,
-                "{name}: {}",
-                f.angle_median_deg
-            );
-            assert!(f.angle_p95_deg < p95_deg, "{name}: p95 {}", f.angle_p95_deg);
-        }
-    }
-
-    #[test]
-    fn fused_scenes_at_1cm_raycast_to_their_depth_and_normals() {
-        check_fused(1);
-    }
-
-    #[test]
-    fn fused_scenes_at_2cm_raycast_to_their_depth_and_normals() {
-        check_fused(2);
-    }
+    use crate::surface::test_scenes::intrinsics;
 
     #[test]
     fn empty_map_gives_no_hits_and_bad_input_is_rejected() {
@@ -488,6 +356,7 @@ mod tests {
     #[cfg(feature = "rayon")]
     #[test]
     fn one_and_two_threads_give_identical_images() {
+        use crate::surface::test_scenes::fused_scenes;
         let (scene, map) = &fused_scenes(2)[1];
         let k = intrinsics();
         let run = |threads| {
