@@ -18,6 +18,9 @@ enum Command {
     Fuse(cli::fuse::Args),
     /// Score predictions against labelled GT points (ScanNet protocol) and write a report.
     Eval(cli::eval::Args),
+    /// Run the online engine over a stream with its 2D labels; write the labelled mesh and,
+    /// with ground truth, the benchmark file and the evaluation.
+    Run(cli::run::Args),
 }
 
 fn main() -> ExitCode {
@@ -25,6 +28,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Fuse(args) => cli::fuse::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::Run(args) => cli::run::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

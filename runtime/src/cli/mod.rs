@@ -3,6 +3,7 @@
 
 pub mod eval;
 pub mod fuse;
+pub mod run;
 
 /// Result of a subcommand; errors are printed by `main` with their source chain.
 pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;

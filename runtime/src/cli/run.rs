@@ -1,0 +1,267 @@
+//! `svseg run <dataset> --mode maxpool|sf --out DIR`: the online engine over a stream with its
+//! 2D labels, then the labelled mesh, the ScanNet benchmark file and the evaluation when GT
+//! points exist (default `<dataset>/gt_points.ply`, as `svseg synth` writes).
+
+use super::CliResult;
+use crate::dataset::{self, Format, FrameBuffers};
+use crate::eval::label_files::write_benchmark_txt;
+use crate::eval::predict::labels_from_map;
+use crate::eval::report::SceneMetrics;
+use crate::eval::{plots, report, ClassList, Confusion};
+use crate::mesh_io::write_mesh_ply;
+use crate::points::{read_points, LabelledPoints};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use svseg_core::engine::{Engine, FrameReport, StdClock};
+use svseg_core::labels::{LabelFusionMode, LabelImage};
+use svseg_core::surface::marching_cubes;
+use svseg_core::Config;
+
+/// Label-fusion mode of `svseg run`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// The paper's per-voxel max-pooling labels.
+    Maxpool,
+    /// SemanticFusion's Bayesian per-voxel class probabilities.
+    Sf,
+}
+
+/// Arguments of `svseg run`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Dataset folder or `.sens` file; 2D labels come from its `labels2d/` folder unless
+    /// `--labels` is given.
+    pub dataset: PathBuf,
+    /// Output folder: mesh.ply, frames.jsonl, and with GT prediction.txt + the evaluation.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Label-fusion mode.
+    #[arg(long, value_enum, default_value = "maxpool")]
+    pub mode: Mode,
+    /// Folder of 2D label images `<i>.png` (8-bit class ids) and optional `<i>-conf.png`.
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// Ground-truth labelled points (any layout `svseg eval` reads).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Override format detection.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Voxel edge length, metres.
+    #[arg(long, default_value_t = 0.01)]
+    pub voxel_size_m: f32,
+    /// Fuse the labels of every N-th frame (keyframes; motion can add more).
+    #[arg(long, default_value_t = 10)]
+    pub keyframe_every: u32,
+    /// Process at most this many frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// What a run produced, for callers that go on with it (`demo`, tests).
+pub struct RunOutcome {
+    /// Per-frame reports.
+    pub reports: Vec<FrameReport>,
+    /// The evaluation over the final map, when GT was given.
+    pub confusion: Option<Confusion>,
+    /// (frame, mIoU) every 100 frames and at the end, when GT was given.
+    pub miou_over_frames: Vec<(u32, f64)>,
+}
+
+/// Runs the engine and writes every output; returns the figures.
+pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error + Send + Sync>> {
+    let mut config = Config::with_voxel_size(args.voxel_size_m);
+    config.labels.mode = match args.mode {
+        Mode::Maxpool => LabelFusionMode::MaxPool,
+        Mode::Sf => LabelFusionMode::Bayes,
+    };
+    config.labels.keyframes.every_n_frames = args.keyframe_every;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .build()?;
+    let mut sequence = dataset::open(&args.dataset, args.format)?;
+    let gt_path = args.gt.clone().or_else(|| {
+        let p = args.dataset.join("gt_points.ply");
+        p.is_file().then_some(p)
+    });
+    let gt = gt_path.as_deref().map(read_points).transpose()?;
+    std::fs::create_dir_all(&args.out)?;
+    let mut lines = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);
+    let mut engine = Engine::new(config, StdClock::default())?;
+    let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
+    let mut buffers = FrameBuffers::new();
+    let mut external = ExternalLabels::default();
+    let count = args
+        .frames
+        .map_or(sequence.len(), |n| n.min(sequence.len()));
+    let bar = ProgressBar::new(count as u64).with_style(ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} frames {per_sec} eta {eta}",
+    )?);
+    let classes = ClassList::scannet20();
+    let mut outcome = RunOutcome {
+        reports: Vec::with_capacity(count),
+        confusion: None,
+        miou_over_frames: Vec::new(),
+    };
+    for index in 0..count {
+        bar.inc(1);
+        if let Err(e) = sequence.read_frame(index, &mut buffers) {
+            writeln!(
+                lines,
+                "{}",
+                serde_json::json!({"frame": index, "skipped": e.to_string()})
+            )?;
+            continue;
+        }
+        let labels = match &args.labels {
+            Some(dir) => external.read(dir, index, (k.width, k.height))?,
+            None => buffers.labels2d.as_deref().map(|ids| LabelImage {
+                ids,
+                confidence: buffers.labels2d_confidence.as_deref(),
+            }),
+        };
+        let frame = buffers.frame(k, unit);
+        let report = pool.install(|| engine.process(&frame, labels.as_ref()))?;
+        writeln!(lines, "{}", report_json(index, &report))?;
+        outcome.reports.push(report);
+        if let Some(gt) = &gt {
+            if (index + 1) % 100 == 0 {
+                let c = evaluate(&classes, gt, engine.map())?;
+                outcome
+                    .miou_over_frames
+                    .push((index as u32 + 1, c.metrics().miou));
+            }
+        }
+    }
+    bar.finish_and_clear();
+    lines.flush()?;
+    let mesh = marching_cubes(engine.map(), 1);
+    write_mesh_ply(&args.out.join("mesh.ply"), &mesh)?;
+    if let Some(gt) = &gt {
+        let predicted = labels_from_map(engine.map(), &gt.positions_m);
+        write_benchmark_txt(&args.out.join("prediction.txt"), &predicted)?;
+        let confusion = evaluate(&classes, gt, engine.map())?;
+        outcome
+            .miou_over_frames
+            .push((count as u32, confusion.metrics().miou));
+        let scene = SceneMetrics {
+            name: scene_name(&args.dataset),
+            metrics: confusion.metrics(),
+        };
+        report::write_report(&args.out, &confusion, &[scene])?;
+        plots::plot_class_iou(
+            &args.out.join("class_iou.png"),
+            &classes,
+            &confusion.metrics(),
+            (800, 600),
+        )?;
+        plots::plot_miou_over_frames(
+            &args.out.join("miou_over_frames.png"),
+            &outcome.miou_over_frames,
+            (800, 400),
+        )?;
+        outcome.confusion = Some(confusion);
+    }
+    Ok(outcome)
+}
+
+/// Scores the map's labels at the GT points.
+fn evaluate(
+    classes: &ClassList,
+    gt: &LabelledPoints,
+    map: &svseg_core::VoxelMap,
+) -> Result<Confusion, crate::eval::EvalError> {
+    let predicted = labels_from_map(map, &gt.positions_m);
+    let mut confusion = Confusion::new(classes);
+    confusion.accumulate(Path::new("map"), &gt.labels, &predicted)?;
+    Ok(confusion)
+}
+
+fn scene_name(dataset: &Path) -> String {
+    dataset
+        .file_name()
+        .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned())
+}
+
+fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
+    serde_json::json!({
+        "frame": index,
+        "integrate_us": r.integrate_us,
+        "labels_us": r.labels_us,
+        "total_us": r.total_us,
+        "map_blocks": r.map_blocks,
+        "valid_pixels": r.integration.valid_pixels,
+        "touched_blocks": r.integration.touched_blocks,
+        "allocated_blocks": r.integration.allocated_blocks,
+        "refused_blocks": r.integration.refused_blocks,
+        "keyframe": r.labels.keyframe,
+        "label_votes": r.labels.votes,
+        "relabelled": r.labels.relabelled,
+        "label_refused": r.labels.refused,
+    })
+}
+
+/// Label images read from a folder given on the command line, into reused buffers.
+#[derive(Default)]
+struct ExternalLabels {
+    ids: Vec<u8>,
+    confidence: Vec<u8>,
+    scratch: Vec<u8>,
+}
+
+impl ExternalLabels {
+    fn read(
+        &mut self,
+        dir: &Path,
+        index: usize,
+        size: (u32, u32),
+    ) -> Result<Option<LabelImage<'_>>, dataset::DatasetError> {
+        let ids_path = dir.join(format!("{index}.png"));
+        if !ids_path.is_file() {
+            return Ok(None);
+        }
+        dataset::read_file_into(&ids_path, &mut self.scratch)?;
+        dataset::decode_png_u8(&ids_path, &self.scratch, size, &mut self.ids)?;
+        let conf_path = dir.join(format!("{index}-conf.png"));
+        let has_conf = conf_path.is_file();
+        if has_conf {
+            dataset::read_file_into(&conf_path, &mut self.scratch)?;
+            dataset::decode_png_u8(&conf_path, &self.scratch, size, &mut self.confidence)?;
+        }
+        Ok(Some(LabelImage {
+            ids: &self.ids,
+            confidence: has_conf.then_some(self.confidence.as_slice()),
+        }))
+    }
+}
+
+/// Runs the command and prints per-stage medians, fps and the scores.
+pub fn run(args: &Args) -> CliResult {
+    let outcome = run_stream(args)?;
+    print_summary(&outcome);
+    Ok(())
+}
+
+/// Per-stage medians, fps and, with GT, the score table.
+pub fn print_summary(outcome: &RunOutcome) {
+    let median = |f: fn(&FrameReport) -> u64| {
+        let mut v: Vec<u64> = outcome.reports.iter().map(f).collect();
+        v.sort_unstable();
+        v.get(v.len() / 2).copied().unwrap_or(0) as f64 / 1e3
+    };
+    let total = median(|r| r.total_us);
+    println!(
+        "{} frames: median per frame {total:.2} ms ({:.1} fps): integrate {:.2} ms, labels {:.2} ms",
+        outcome.reports.len(),
+        if total > 0.0 { 1e3 / total } else { 0.0 },
+        median(|r| r.integrate_us),
+        median(|r| r.labels_us),
+    );
+    if let Some(c) = &outcome.confusion {
+        print!("{}", report::class_table(c.classes(), &c.metrics()));
+    }
+}
