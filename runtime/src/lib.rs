@@ -3,8 +3,12 @@
 //!
 //! Each area has its own typed error; only the CLI (`src/main.rs`, `src/cli/`) prints.
 
+// Frames in names (`T_W_C`, `p_C`), as in svseg-core.
+#![allow(non_snake_case)]
+
 pub mod cli;
 pub mod points;
+pub mod synth;
 
 use std::path::PathBuf;
 

@@ -12,11 +12,19 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Render a procedural room (named by a seed) to a labelled RGB-D stream.
+    Synth(svseg_runtime::cli::synth::Args),
+    /// Render a labelled scan to a labelled RGB-D stream by surfel splatting.
+    Render(svseg_runtime::cli::render::Args),
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result: svseg_runtime::cli::CliResult = match cli.command {};
+    let result: svseg_runtime::cli::CliResult = match cli.command {
+        Command::Synth(args) => svseg_runtime::cli::synth::run(&args),
+        Command::Render(args) => svseg_runtime::cli::render::run(&args),
+    };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

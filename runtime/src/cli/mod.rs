@@ -3,3 +3,6 @@
 
 /// Result of a subcommand; errors are printed by `main` with their source chain.
 pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+
+pub mod render;
+pub mod synth;

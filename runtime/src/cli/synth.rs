@@ -1,0 +1,62 @@
+//! `svseg synth`: a procedural room named by a seed, rendered to a labelled RGB-D stream.
+
+use super::CliResult;
+use crate::synth::room::generate_room;
+use crate::synth::sample::sample_surface;
+use crate::synth::segmenter::Profile;
+use crate::synth::stream::{room_walk, write_stream, StreamOptions};
+use crate::synth::{raycast::raycast_frame, scannet_depth_intrinsics};
+use std::path::PathBuf;
+
+/// Arguments of `svseg synth`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Seed naming the room, the walk, the sensor noise and the segmenter's errors.
+    #[arg(long)]
+    pub seed: u64,
+    /// Output folder (ScanNet exported-frames layout).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of frames (30 fps).
+    #[arg(long, default_value_t = 300)]
+    pub frames: usize,
+    /// Simulated 2D segmenter profile.
+    #[arg(long, value_enum, default_value_t = Profile::Typical)]
+    pub profile: Profile,
+    /// Spacing of the ground-truth surface points, metres.
+    #[arg(long, default_value_t = 0.02)]
+    pub gt_spacing_m: f32,
+}
+
+/// Builds, renders and writes the stream.
+pub fn run(args: &Args) -> CliResult {
+    let scene = generate_room(args.seed);
+    let poses = room_walk(&scene, args.frames)?;
+    let gt_points = sample_surface(&scene, args.gt_spacing_m);
+    let intrinsics = scannet_depth_intrinsics();
+    let options = StreamOptions {
+        seed: args.seed,
+        profile: args.profile,
+        intrinsics,
+    };
+    let bar = indicatif::ProgressBar::new(poses.len() as u64);
+    let render = |T_W_C: &svseg_core::Pose, frame: &mut crate::synth::RenderedFrame| {
+        raycast_frame(&scene, &intrinsics, T_W_C, frame)
+    };
+    let info = write_stream(&args.out, "procedural", &render, &poses, &gt_points, &options, &mut |_| bar.inc(1))?;
+    bar.finish();
+    println!(
+        "room {} ({:.1} x {:.1} x {:.1} m, {} primitives, {} GT points): {} frames in {}, 2D mIoU {:.1} % ({:?})",
+        args.seed,
+        scene.size_m.x,
+        scene.size_m.y,
+        scene.size_m.z,
+        scene.primitives.len(),
+        gt_points.positions_m.len(),
+        info.frame_count,
+        args.out.display(),
+        info.miou_2d_percent,
+        args.profile
+    );
+    Ok(())
+}

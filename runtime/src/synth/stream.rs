@@ -1,0 +1,100 @@
+//! A whole labelled stream: render each pose, add sensor noise, run the simulated segmenter,
+//! score it, and write everything with [`StreamWriter`]. The procedural-room entry point builds
+//! the room, its free floor grid and the walk from one seed.
+
+use super::noise::add_sensor_noise;
+use super::primitive::Scene;
+use super::segmenter::{accumulate, mean_iou_20, simulate_segmenter, Confusion2d, Prediction, Profile};
+use super::trajectory::{walk, FreeGrid};
+use super::write::{StreamInfo, StreamWriter};
+use super::{RenderedFrame, SynthError};
+use crate::points::LabelledPoints;
+use nalgebra::Vector3;
+use std::path::Path;
+use svseg_core::{Intrinsics, Pose};
+
+/// Frames per second of every synthetic walk.
+pub const FPS: f32 = 30.0;
+
+/// How a stream is made.
+#[derive(Debug, Clone, Copy)]
+pub struct StreamOptions {
+    /// Names the noise and segmenter draws (and, for rooms, the room and the walk).
+    pub seed: u64,
+    /// Simulated segmenter profile.
+    pub profile: Profile,
+    /// Camera intrinsics.
+    pub intrinsics: Intrinsics,
+}
+
+/// Renders, perturbs, segments and writes every pose to `dir`. `render` draws a clean frame;
+/// `on_frame` is told each finished frame index (for a progress bar). Returns what
+/// `stream.json` records.
+pub fn write_stream(
+    dir: &Path,
+    source: &str,
+    render: &(dyn Fn(&Pose, &mut RenderedFrame) + Sync),
+    poses: &[Pose],
+    gt_points: &LabelledPoints,
+    options: &StreamOptions,
+    on_frame: &mut dyn FnMut(usize),
+) -> Result<StreamInfo, SynthError> {
+    let writer = StreamWriter::create(dir, &options.intrinsics)?;
+    writer.write_gt_points(gt_points)?;
+    let mut confusion: Confusion2d = [[0; 41]; 41];
+    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
+    for (index, T_W_C) in poses.iter().enumerate() {
+        render_labelled(render, T_W_C, options, index as u64, &mut frame, &mut prediction);
+        accumulate(&mut confusion, &frame.label, &prediction.label);
+        writer.write_frame(index, &frame, &prediction, T_W_C)?;
+        on_frame(index);
+    }
+    let k = &options.intrinsics;
+    let info = StreamInfo {
+        source: source.into(),
+        seed: options.seed,
+        profile: options.profile,
+        frame_count: poses.len(),
+        intrinsics: [k.fx, k.fy, k.cx, k.cy],
+        image_size: [k.width, k.height],
+        miou_2d_percent: 100.0 * mean_iou_20(&confusion),
+    };
+    writer.finish(&info)?;
+    Ok(info)
+}
+
+/// One frame in memory: clean render, sensor noise, simulated prediction.
+pub fn render_labelled(
+    render: &(dyn Fn(&Pose, &mut RenderedFrame) + Sync),
+    T_W_C: &Pose,
+    options: &StreamOptions,
+    index: u64,
+    frame: &mut RenderedFrame,
+    prediction: &mut Prediction,
+) {
+    render(T_W_C, frame);
+    add_sensor_noise(frame, options.seed, index);
+    simulate_segmenter(frame, options.profile, options.seed, index, prediction);
+}
+
+/// Floor cells of a room at least 0.45 m from every wall and object (the floor and the ceiling
+/// do not block), checked at knee, hip and chest height on a 10 cm grid.
+pub fn room_free_grid(scene: &Scene) -> FreeGrid {
+    let cell_m = 0.1;
+    let nx = (scene.size_m.x / cell_m).ceil() as usize;
+    let ny = (scene.size_m.y / cell_m).ceil() as usize;
+    FreeGrid::from_fn([0.0, 0.0], cell_m, nx, ny, |x, y| {
+        scene.primitives.iter().filter(|p| p.label != 2 && p.label != 0).all(|p| {
+            [0.3, 0.9, 1.5]
+                .iter()
+                .all(|&z| !p.shape.contains(&Vector3::new(x, y, z), 0.45))
+        })
+    })
+}
+
+/// The walk through the room of `scene` for `frames` frames.
+pub fn room_walk(scene: &Scene, frames: usize) -> Result<Vec<Pose>, SynthError> {
+    walk(&room_free_grid(scene), scene.seed, frames, FPS).ok_or_else(|| SynthError::NoFreeSpace {
+        what: format!("procedural room {}", scene.seed),
+    })
+}

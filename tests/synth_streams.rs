@@ -1,0 +1,195 @@
+//! Issue 3's acceptance tests for synthetic labelled streams: labels and geometry agree with
+//! the ground-truth points, segmenter profiles land in their mIoU bands, streams are
+//! deterministic per seed and for any thread count.
+#![allow(non_snake_case)]
+
+use nalgebra::{Point3, Vector3};
+use svseg_core::{Intrinsics, Pose};
+use svseg_runtime::points::LabelledPoints;
+use svseg_runtime::synth::raycast::raycast_frame;
+use svseg_runtime::synth::room::generate_room;
+use svseg_runtime::synth::sample::sample_surface;
+use svseg_runtime::synth::scan::scan_walk;
+use svseg_runtime::synth::segmenter::{accumulate, mean_iou_20, Confusion2d, Prediction, Profile};
+use svseg_runtime::synth::splat::{splat_frame, SplatScene};
+use svseg_runtime::synth::stream::{render_labelled, room_walk, write_stream, StreamOptions};
+use svseg_runtime::synth::{scannet_depth_intrinsics, RenderedFrame};
+
+fn half_resolution() -> Intrinsics {
+    Intrinsics {
+        fx: 577.87 / 2.0,
+        fy: 577.87 / 2.0,
+        cx: 159.5,
+        cy: 119.5,
+        width: 320,
+        height: 240,
+    }
+}
+
+/// Projects GT points into a rendered frame. Returns (points whose pixel depth agrees with
+/// them, of those the ones whose pixel label equals theirs, |depth − point z| in mm of those).
+fn agreement(points: &LabelledPoints, frame: &RenderedFrame, k: &Intrinsics, T_W_C: &Pose) -> (usize, usize, Vec<f32>) {
+    let T_C_W = T_W_C.inverse();
+    let (mut matched, mut agree, mut errors_mm) = (0, 0, Vec::new());
+    for (p, &label) in points.positions_m.iter().zip(&points.labels) {
+        let p_C = T_C_W * Point3::from(Vector3::from(*p));
+        let Some((u, v)) = k.project(&p_C) else { continue };
+        let (u, v) = (u.round(), v.round());
+        if u < 0.0 || v < 0.0 || u >= k.width as f32 || v >= k.height as f32 {
+            continue;
+        }
+        let i = v as usize * k.width as usize + u as usize;
+        let depth_m = frame.depth_mm[i] as f32 / 1000.0;
+        let sigma_m = 0.0012 + 0.0019 * (p_C.z - 0.4).powi(2);
+        if depth_m == 0.0 || (depth_m - p_C.z).abs() > (3.0 * sigma_m).max(0.015) {
+            continue;
+        }
+        matched += 1;
+        agree += usize::from(u32::from(frame.label[i]) == label);
+        errors_mm.push((depth_m - p_C.z).abs() * 1000.0);
+    }
+    (matched, agree, errors_mm)
+}
+
+fn median(mut v: Vec<f32>) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
+}
+
+fn options(seed: u64, profile: Profile, intrinsics: Intrinsics) -> StreamOptions {
+    StreamOptions {
+        seed,
+        profile,
+        intrinsics,
+    }
+}
+
+#[test]
+fn procedural_labels_and_depth_agree_with_gt_points() {
+    let scene = generate_room(11);
+    let gt = sample_surface(&scene, 0.03);
+    let k = half_resolution();
+    let poses = room_walk(&scene, 200).unwrap();
+    let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
+    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
+    let (mut matched, mut agree, mut errors) = (0, 0, Vec::new());
+    for (i, T_W_C) in poses.iter().enumerate().step_by(40) {
+        render_labelled(&render, T_W_C, &options(11, Profile::Clean, k), i as u64, &mut frame, &mut prediction);
+        let (m, a, e) = agreement(&gt, &frame, &k, T_W_C);
+        (matched, agree, errors) = (matched + m, agree + a, [errors, e].concat());
+        assert_eq!(prediction.label, frame.label, "clean profile is exact");
+    }
+    let share = agree as f64 / matched as f64;
+    let median_mm = median(errors);
+    eprintln!("procedural: {agree}/{matched} = {:.2} % labels agree, median depth error {median_mm:.2} mm", 100.0 * share);
+    assert!(matched > 10_000 && share >= 0.98);
+    assert!(median_mm < 6.0);
+}
+
+#[test]
+fn splatted_scannet_labels_and_depth_agree_with_its_vertices() {
+    let Some(data) = svseg_runtime::shared_data_dir() else {
+        eprintln!("skipped: no shared data folder (../shared/data)");
+        return;
+    };
+    let path = data.join("scannet-scene0000/scene0000_00_vert_all.npy");
+    let (points, scene) = SplatScene::read(&path).unwrap();
+    let k = half_resolution();
+    let poses = scan_walk(&scene.positions_m, 3, 150, &path).unwrap();
+    let render = |T_W_C: &Pose, f: &mut RenderedFrame| splat_frame(&scene, &k, T_W_C, f);
+    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
+    let (mut matched, mut agree, mut errors, mut covered) = (0, 0, Vec::new(), 0usize);
+    for (i, T_W_C) in poses.iter().enumerate().step_by(30) {
+        render_labelled(&render, T_W_C, &options(3, Profile::Clean, k), i as u64, &mut frame, &mut prediction);
+        let (m, a, e) = agreement(&points, &frame, &k, T_W_C);
+        (matched, agree, errors) = (matched + m, agree + a, [errors, e].concat());
+        covered += frame.range_m.iter().filter(|&&z| z > 0.0).count();
+    }
+    let share = agree as f64 / matched as f64;
+    let median_mm = median(errors);
+    let coverage = covered as f64 / (5.0 * k.pixel_count() as f64);
+    eprintln!(
+        "scene0000_00 splatted: {agree}/{matched} = {:.2} % labels agree, median depth error {median_mm:.2} mm, {:.1} % pixels covered",
+        100.0 * share,
+        100.0 * coverage
+    );
+    assert!(matched > 5_000 && share >= 0.98);
+    assert!(median_mm < 8.0);
+    assert!(coverage > 0.9);
+}
+
+/// 2D mIoU of a profile over 10 full-resolution frames spread over a 300-frame walk.
+fn profile_miou(profile: Profile) -> f64 {
+    let scene = generate_room(4);
+    let k = scannet_depth_intrinsics();
+    let poses = room_walk(&scene, 300).unwrap();
+    let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
+    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
+    let mut confusion: Confusion2d = [[0; 41]; 41];
+    for (i, T_W_C) in poses.iter().enumerate().step_by(30) {
+        render_labelled(&render, T_W_C, &options(4, profile, k), i as u64, &mut frame, &mut prediction);
+        accumulate(&mut confusion, &frame.label, &prediction.label);
+    }
+    100.0 * mean_iou_20(&confusion)
+}
+
+#[test]
+fn segmenter_profiles_land_in_their_miou_bands() {
+    let clean = profile_miou(Profile::Clean);
+    let typical = profile_miou(Profile::Typical);
+    let hard = profile_miou(Profile::Hard);
+    eprintln!("2D mIoU: clean {clean:.2} %, typical {typical:.2} %, hard {hard:.2} %");
+    assert_eq!(clean, 100.0);
+    assert!((55.0..=60.0).contains(&typical), "typical {typical}");
+    assert!((35.0..=45.0).contains(&hard), "hard {hard}");
+}
+
+/// FNV-1a over every file of a stream folder, in sorted path order.
+fn folder_hash(dir: &std::path::Path) -> u64 {
+    let mut files: Vec<_> = walk_files(dir);
+    files.sort();
+    files.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, f| {
+        std::fs::read(f).unwrap().iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3))
+    })
+}
+
+fn walk_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .flat_map(|e| {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk_files(&p)
+            } else {
+                vec![p]
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn streams_are_identical_per_seed_and_thread_count() {
+    let k = half_resolution();
+    let make = |seed: u64, threads: usize, dir: &std::path::Path| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let scene = generate_room(seed);
+            let poses = room_walk(&scene, 40).unwrap();
+            let gt = sample_surface(&scene, 0.05);
+            let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
+            let poses: Vec<Pose> = poses.into_iter().step_by(10).collect();
+            write_stream(dir, "procedural", &render, &poses, &gt, &options(seed, Profile::Typical, k), &mut |_| ()).unwrap()
+        });
+        folder_hash(dir)
+    };
+    let dirs: Vec<_> = (0..3).map(|_| tempfile::tempdir().unwrap()).collect();
+    let one = make(7, 1, dirs[0].path());
+    let two = make(7, 2, dirs[1].path());
+    let other = make(8, 2, dirs[2].path());
+    assert_eq!(one, two);
+    assert_ne!(one, other);
+    let names = ["color/3.jpg", "depth/3.png", "pose/3.txt", "label-nyu40/0.png", "labels2d/2.png", "labels2d/2-conf.png"];
+    for name in names.iter().chain(&["intrinsic/intrinsic_depth.txt", "intrinsic/extrinsic_color.txt", "gt_points.ply", "stream.json"]) {
+        assert!(dirs[0].path().join(name).is_file(), "{name} missing");
+    }
+}
