@@ -40,14 +40,28 @@ fn bench_sources(c: &mut Criterion) {
     group.bench_function("procedural_labelled", |b| {
         b.iter(|| {
             i = (i + 7) % poses.len();
-            render_labelled(&render, &poses[i], &options, i as u64, &mut frame, &mut prediction);
+            render_labelled(
+                &render,
+                &poses[i],
+                &options,
+                i as u64,
+                &mut frame,
+                &mut prediction,
+            );
             black_box(&prediction.label);
         })
     });
 
-    let scan = svseg_runtime::shared_data_dir().map(|d| d.join("scannet-scene0000/scene0000_00_vert_all.npy"));
+    let scan = svseg_runtime::shared_data_dir()
+        .map(|d| d.join("scannet-scene0000/scene0000_00_vert_all.npy"));
     if let Some(Ok((_, scene))) = scan.as_deref().map(SplatScene::read) {
-        let poses = scan_walk(&scene.positions_m, 1, 300, std::path::Path::new("scene0000_00")).expect("scan walk");
+        let poses = scan_walk(
+            &scene.positions_m,
+            1,
+            300,
+            std::path::Path::new("scene0000_00"),
+        )
+        .expect("scan walk");
         group.bench_function("scannet_splat", |b| {
             b.iter(|| {
                 i = (i + 7) % poses.len();
@@ -59,7 +73,14 @@ fn bench_sources(c: &mut Criterion) {
         group.bench_function("scannet_labelled", |b| {
             b.iter(|| {
                 i = (i + 7) % poses.len();
-                render_labelled(&render, &poses[i], &options, i as u64, &mut frame, &mut prediction);
+                render_labelled(
+                    &render,
+                    &poses[i],
+                    &options,
+                    i as u64,
+                    &mut frame,
+                    &mut prediction,
+                );
                 black_box(&prediction.label);
             })
         });

@@ -27,13 +27,21 @@ fn half_resolution() -> Intrinsics {
 }
 
 /// Projects GT points into a rendered frame. Returns (points whose pixel depth agrees with
-/// them, of those the ones whose pixel label equals theirs, |depth − point z| in mm of those).
-fn agreement(points: &LabelledPoints, frame: &RenderedFrame, k: &Intrinsics, T_W_C: &Pose) -> (usize, usize, Vec<f32>) {
+/// them, of those the ones whose pixel label equals theirs, |clean depth − point z| and
+/// |sensor depth − point z| in mm of those).
+fn agreement(
+    points: &LabelledPoints,
+    frame: &RenderedFrame,
+    k: &Intrinsics,
+    T_W_C: &Pose,
+) -> (usize, usize, Vec<f32>, Vec<f32>) {
     let T_C_W = T_W_C.inverse();
-    let (mut matched, mut agree, mut errors_mm) = (0, 0, Vec::new());
+    let (mut matched, mut agree, mut clean_mm, mut sensor_mm) = (0, 0, Vec::new(), Vec::new());
     for (p, &label) in points.positions_m.iter().zip(&points.labels) {
         let p_C = T_C_W * Point3::from(Vector3::from(*p));
-        let Some((u, v)) = k.project(&p_C) else { continue };
+        let Some((u, v)) = k.project(&p_C) else {
+            continue;
+        };
         let (u, v) = (u.round(), v.round());
         if u < 0.0 || v < 0.0 || u >= k.width as f32 || v >= k.height as f32 {
             continue;
@@ -46,9 +54,10 @@ fn agreement(points: &LabelledPoints, frame: &RenderedFrame, k: &Intrinsics, T_W
         }
         matched += 1;
         agree += usize::from(u32::from(frame.label[i]) == label);
-        errors_mm.push((depth_m - p_C.z).abs() * 1000.0);
+        clean_mm.push((frame.range_m[i] - p_C.z).abs() * 1000.0);
+        sensor_mm.push((depth_m - p_C.z).abs() * 1000.0);
     }
-    (matched, agree, errors_mm)
+    (matched, agree, clean_mm, sensor_mm)
 }
 
 fn median(mut v: Vec<f32>) -> f32 {
@@ -72,18 +81,32 @@ fn procedural_labels_and_depth_agree_with_gt_points() {
     let poses = room_walk(&scene, 200).unwrap();
     let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
     let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
-    let (mut matched, mut agree, mut errors) = (0, 0, Vec::new());
+    let (mut matched, mut agree, mut clean, mut sensor) = (0, 0, Vec::new(), Vec::new());
     for (i, T_W_C) in poses.iter().enumerate().step_by(40) {
-        render_labelled(&render, T_W_C, &options(11, Profile::Clean, k), i as u64, &mut frame, &mut prediction);
-        let (m, a, e) = agreement(&gt, &frame, &k, T_W_C);
-        (matched, agree, errors) = (matched + m, agree + a, [errors, e].concat());
+        render_labelled(
+            &render,
+            T_W_C,
+            &options(11, Profile::Clean, k),
+            i as u64,
+            &mut frame,
+            &mut prediction,
+        );
+        let (m, a, c, s) = agreement(&gt, &frame, &k, T_W_C);
+        (matched, agree) = (matched + m, agree + a);
+        clean.extend(c);
+        sensor.extend(s);
         assert_eq!(prediction.label, frame.label, "clean profile is exact");
     }
     let share = agree as f64 / matched as f64;
-    let median_mm = median(errors);
-    eprintln!("procedural: {agree}/{matched} = {:.2} % labels agree, median depth error {median_mm:.2} mm", 100.0 * share);
+    let (clean_mm, sensor_mm) = (median(clean), median(sensor));
+    eprintln!(
+        "procedural: {agree}/{matched} = {:.2} % labels agree; median depth error {clean_mm:.2} mm clean, {sensor_mm:.2} mm with sensor noise",
+        100.0 * share
+    );
     assert!(matched > 10_000 && share >= 0.98);
-    assert!(median_mm < 6.0);
+    // Clean depth is exact up to the point's offset from the pixel centre on slanted surfaces;
+    // sensor depth adds σ(z) ≈ 3-14 mm at 1.5-3 m (median |error| ≈ 0.67σ).
+    assert!(clean_mm < 4.0 && sensor_mm < 15.0);
 }
 
 #[test]
@@ -98,23 +121,34 @@ fn splatted_scannet_labels_and_depth_agree_with_its_vertices() {
     let poses = scan_walk(&scene.positions_m, 3, 150, &path).unwrap();
     let render = |T_W_C: &Pose, f: &mut RenderedFrame| splat_frame(&scene, &k, T_W_C, f);
     let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
-    let (mut matched, mut agree, mut errors, mut covered) = (0, 0, Vec::new(), 0usize);
+    let (mut matched, mut agree, mut clean, mut sensor, mut covered) =
+        (0, 0, Vec::new(), Vec::new(), 0usize);
     for (i, T_W_C) in poses.iter().enumerate().step_by(30) {
-        render_labelled(&render, T_W_C, &options(3, Profile::Clean, k), i as u64, &mut frame, &mut prediction);
-        let (m, a, e) = agreement(&points, &frame, &k, T_W_C);
-        (matched, agree, errors) = (matched + m, agree + a, [errors, e].concat());
+        render_labelled(
+            &render,
+            T_W_C,
+            &options(3, Profile::Clean, k),
+            i as u64,
+            &mut frame,
+            &mut prediction,
+        );
+        let (m, a, c, s) = agreement(&points, &frame, &k, T_W_C);
+        (matched, agree) = (matched + m, agree + a);
+        clean.extend(c);
+        sensor.extend(s);
         covered += frame.range_m.iter().filter(|&&z| z > 0.0).count();
     }
     let share = agree as f64 / matched as f64;
-    let median_mm = median(errors);
+    let (clean_mm, sensor_mm) = (median(clean), median(sensor));
     let coverage = covered as f64 / (5.0 * k.pixel_count() as f64);
     eprintln!(
-        "scene0000_00 splatted: {agree}/{matched} = {:.2} % labels agree, median depth error {median_mm:.2} mm, {:.1} % pixels covered",
+        "scene0000_00 splatted: {agree}/{matched} = {:.2} % labels agree; median depth error {clean_mm:.2} mm clean, \
+         {sensor_mm:.2} mm with sensor noise; {:.1} % pixels covered",
         100.0 * share,
         100.0 * coverage
     );
     assert!(matched > 5_000 && share >= 0.98);
-    assert!(median_mm < 8.0);
+    assert!(clean_mm < 4.0 && sensor_mm < 15.0);
     assert!(coverage > 0.9);
 }
 
@@ -127,7 +161,14 @@ fn profile_miou(profile: Profile) -> f64 {
     let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
     let mut confusion: Confusion2d = [[0; 41]; 41];
     for (i, T_W_C) in poses.iter().enumerate().step_by(30) {
-        render_labelled(&render, T_W_C, &options(4, profile, k), i as u64, &mut frame, &mut prediction);
+        render_labelled(
+            &render,
+            T_W_C,
+            &options(4, profile, k),
+            i as u64,
+            &mut frame,
+            &mut prediction,
+        );
         accumulate(&mut confusion, &frame.label, &prediction.label);
     }
     100.0 * mean_iou_20(&confusion)
@@ -149,7 +190,10 @@ fn folder_hash(dir: &std::path::Path) -> u64 {
     let mut files: Vec<_> = walk_files(dir);
     files.sort();
     files.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, f| {
-        std::fs::read(f).unwrap().iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3))
+        std::fs::read(f)
+            .unwrap()
+            .iter()
+            .fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3))
     })
 }
 
@@ -171,14 +215,26 @@ fn walk_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
 fn streams_are_identical_per_seed_and_thread_count() {
     let k = half_resolution();
     let make = |seed: u64, threads: usize, dir: &std::path::Path| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let scene = generate_room(seed);
             let poses = room_walk(&scene, 40).unwrap();
             let gt = sample_surface(&scene, 0.05);
             let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
             let poses: Vec<Pose> = poses.into_iter().step_by(10).collect();
-            write_stream(dir, "procedural", &render, &poses, &gt, &options(seed, Profile::Typical, k), &mut |_| ()).unwrap()
+            write_stream(
+                dir,
+                "procedural",
+                &render,
+                &poses,
+                &gt,
+                &options(seed, Profile::Typical, k),
+                &mut |_| (),
+            )
+            .unwrap()
         });
         folder_hash(dir)
     };
@@ -188,8 +244,20 @@ fn streams_are_identical_per_seed_and_thread_count() {
     let other = make(8, 2, dirs[2].path());
     assert_eq!(one, two);
     assert_ne!(one, other);
-    let names = ["color/3.jpg", "depth/3.png", "pose/3.txt", "label-nyu40/0.png", "labels2d/2.png", "labels2d/2-conf.png"];
-    for name in names.iter().chain(&["intrinsic/intrinsic_depth.txt", "intrinsic/extrinsic_color.txt", "gt_points.ply", "stream.json"]) {
+    let names = [
+        "color/3.jpg",
+        "depth/3.png",
+        "pose/3.txt",
+        "label-nyu40/0.png",
+        "labels2d/2.png",
+        "labels2d/2-conf.png",
+    ];
+    for name in names.iter().chain(&[
+        "intrinsic/intrinsic_depth.txt",
+        "intrinsic/extrinsic_color.txt",
+        "gt_points.ply",
+        "stream.json",
+    ]) {
         assert!(dirs[0].path().join(name).is_file(), "{name} missing");
     }
 }

@@ -39,7 +39,12 @@ pub fn run(args: &Args) -> CliResult {
     let scene = SplatScene::from_points(&points);
     let mut poses = match &args.poses {
         Some(path) => read_poses(path)?,
-        None => scan_walk(&scene.positions_m, args.seed, args.frames.unwrap_or(300), &args.scan)?,
+        None => scan_walk(
+            &scene.positions_m,
+            args.seed,
+            args.frames.unwrap_or(300),
+            &args.scan,
+        )?,
     };
     poses.truncate(args.frames.unwrap_or(usize::MAX));
     let intrinsics = scannet_depth_intrinsics();
@@ -49,9 +54,19 @@ pub fn run(args: &Args) -> CliResult {
         intrinsics,
     };
     let bar = indicatif::ProgressBar::new(poses.len() as u64);
-    let render = |T_W_C: &svseg_core::Pose, frame: &mut RenderedFrame| splat_frame(&scene, &intrinsics, T_W_C, frame);
+    let render = |T_W_C: &svseg_core::Pose, frame: &mut RenderedFrame| {
+        splat_frame(&scene, &intrinsics, T_W_C, frame)
+    };
     let source = args.scan.display().to_string();
-    let info = write_stream(&args.out, &source, &render, &poses, &points, &options, &mut |_| bar.inc(1))?;
+    let info = write_stream(
+        &args.out,
+        &source,
+        &render,
+        &poses,
+        &points,
+        &options,
+        &mut |_| bar.inc(1),
+    )?;
     bar.finish();
     println!(
         "{}: {} points, {} frames in {}, 2D mIoU {:.1} % ({:?})",

@@ -43,7 +43,15 @@ pub fn run(args: &Args) -> CliResult {
     let render = |T_W_C: &svseg_core::Pose, frame: &mut crate::synth::RenderedFrame| {
         raycast_frame(&scene, &intrinsics, T_W_C, frame)
     };
-    let info = write_stream(&args.out, "procedural", &render, &poses, &gt_points, &options, &mut |_| bar.inc(1))?;
+    let info = write_stream(
+        &args.out,
+        "procedural",
+        &render,
+        &poses,
+        &gt_points,
+        &options,
+        &mut |_| bar.inc(1),
+    )?;
     bar.finish();
     println!(
         "room {} ({:.1} x {:.1} x {:.1} m, {} primitives, {} GT points): {} frames in {}, 2D mIoU {:.1} % ({:?})",

@@ -30,7 +30,14 @@ impl Builder {
         let (x, y) = (w / 2.0, d / 2.0);
         match class {
             BED => {
-                let bed = self.look(BED, [180, 170, 200], Texture::Stripes { axis: 2, period_m: 0.12 });
+                let bed = self.look(
+                    BED,
+                    [180, 170, 200],
+                    Texture::Stripes {
+                        axis: 2,
+                        period_m: 0.12,
+                    },
+                );
                 self.part(at, [-x, -y, 0.0], [x, y, 0.5], &bed);
                 self.part(at, [-x, -y, 0.5], [x, -y + 0.08, 1.05], &bed);
             }
@@ -46,7 +53,12 @@ impl Builder {
                 self.part(at, [-x, -y, 0.7], [x, y, 0.74], &table);
                 for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
                     let (lx, ly) = (sx * (x - 0.06), sy * (y - 0.06));
-                    self.part(at, [lx - 0.03, ly - 0.03, 0.0], [lx + 0.03, ly + 0.03, 0.7], &table);
+                    self.part(
+                        at,
+                        [lx - 0.03, ly - 0.03, 0.0],
+                        [lx + 0.03, ly + 0.03, 0.7],
+                        &table,
+                    );
                 }
             }
             CHAIR => {
@@ -54,7 +66,14 @@ impl Builder {
                 self.part(at, [-x, -y, 0.43], [x, y, 0.48], &chair);
                 self.part(at, [-x, -y, 0.48], [x, -y + 0.05, 0.92], &chair);
                 for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
-                    self.post(at, sx * (x - 0.03), sy * (y - 0.03), 0.018, [0.0, 0.43], &chair);
+                    self.post(
+                        at,
+                        sx * (x - 0.03),
+                        sy * (y - 0.03),
+                        0.018,
+                        [0.0, 0.43],
+                        &chair,
+                    );
                 }
             }
             DESK => {
@@ -62,10 +81,22 @@ impl Builder {
                 self.part(at, [-x, -y, 0.72], [x, y, 0.76], &desk);
                 self.part(at, [-x, -y, 0.0], [-x + 0.03, y, 0.72], &desk);
                 self.part(at, [x - 0.03, -y, 0.0], [x, y, 0.72], &desk);
-                self.part(at, [-x + 0.03, -y, 0.35], [x - 0.03, -y + 0.02, 0.72], &desk);
+                self.part(
+                    at,
+                    [-x + 0.03, -y, 0.35],
+                    [x - 0.03, -y + 0.02, 0.72],
+                    &desk,
+                );
             }
             CABINET => {
-                let cabinet = self.look(CABINET, [140, 100, 60], Texture::Stripes { axis: 2, period_m: 0.3 });
+                let cabinet = self.look(
+                    CABINET,
+                    [140, 100, 60],
+                    Texture::Stripes {
+                        axis: 2,
+                        period_m: 0.3,
+                    },
+                );
                 self.part(at, [-x, -y, 0.0], [x, y, 0.85], &cabinet);
             }
             BOOKSHELF => {
@@ -75,16 +106,29 @@ impl Builder {
                 self.part(at, [x - 0.02, -y, 0.0], [x, y, 1.8], &shelf);
                 for k in 0..5 {
                     let z = k as f32 * 0.44;
-                    self.part(at, [-x + 0.02, -y + 0.02, z], [x - 0.02, y, z + 0.02], &shelf);
+                    self.part(
+                        at,
+                        [-x + 0.02, -y + 0.02, z],
+                        [x - 0.02, y, z + 0.02],
+                        &shelf,
+                    );
                 }
             }
             COUNTER => {
-                let counter = self.look(COUNTER, [120, 130, 125], Texture::Checker { cell_m: 0.05 });
+                let counter =
+                    self.look(COUNTER, [120, 130, 125], Texture::Checker { cell_m: 0.05 });
                 self.part(at, [-x, -y, 0.0], [x, y - 0.03, 0.86], &counter);
                 self.part(at, [-x, -y, 0.86], [x, y, 0.9], &counter);
             }
             REFRIGERATOR => {
-                let fridge = self.look(REFRIGERATOR, [225, 225, 225], Texture::Stripes { axis: 2, period_m: 0.9 });
+                let fridge = self.look(
+                    REFRIGERATOR,
+                    [225, 225, 225],
+                    Texture::Stripes {
+                        axis: 2,
+                        period_m: 0.9,
+                    },
+                );
                 self.part(at, [-x, -y, 0.0], [x, y, 1.8], &fridge);
             }
             TOILET => {

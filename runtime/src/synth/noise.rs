@@ -4,7 +4,7 @@
 //! at depth edges; faint colour noise. Every random draw is a hash of (seed, frame, pixel), so
 //! rows can run in any order and the frame is bit-identical for a seed.
 
-use super::rng::{hash_gaussian, hash_unit};
+use super::rng::{hash, hash_gaussian, hash_unit};
 use super::RenderedFrame;
 use rayon::prelude::*;
 
@@ -26,9 +26,13 @@ pub fn add_sensor_noise(frame: &mut RenderedFrame, seed: u64, frame_index: u64) 
             for u in 0..width {
                 let i = v * width + u;
                 let key = |channel: u64| [seed, frame_index, i as u64, channel];
+                // Colour noise: per channel the sum of two 8-bit uniforms from one hash (triangular,
+                // ±3 levels), cheaper than three Gaussians.
+                let bits = hash(&key(10));
                 for (c, value) in colour_row[u].iter_mut().enumerate() {
-                    let noisy = *value as f32 + 2.0 * hash_gaussian(&key(10 + c as u64));
-                    *value = noisy.round().clamp(0.0, 255.0) as u8;
+                    let (a, b) = ((bits >> (16 * c)) & 0xFF, (bits >> (16 * c + 8)) & 0xFF);
+                    let offset = ((a + b) as i32 - 255) / 64;
+                    *value = (*value as i32 + offset).clamp(0, 255) as u8;
                 }
                 let z = range[i];
                 depth_row[u] = 0;
@@ -94,7 +98,8 @@ mod tests {
         add_sensor_noise(&mut frame, 1, 0);
         let errors: Vec<f32> = frame.depth_mm.iter().map(|&d| d as f32 - 3000.0).collect();
         let mean = errors.iter().sum::<f32>() / errors.len() as f32;
-        let sd = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f32>() / errors.len() as f32).sqrt();
+        let sd =
+            (errors.iter().map(|e| (e - mean).powi(2)).sum::<f32>() / errors.len() as f32).sqrt();
         assert!(mean.abs() < 0.5, "mean {mean} mm");
         assert!((sd - 14.04).abs() < 0.5, "sd {sd} mm");
     }
@@ -110,8 +115,15 @@ mod tests {
         let mut edge = flat_frame(2.0, 1.0);
         edge.range_m[..5000].fill(1.0);
         add_sensor_noise(&mut edge, 1, 0);
-        let edge_lost = (0..100).filter(|&u| edge.depth_mm[49 * 100 + u] == 0).count();
-        let interior_lost = (0..100).filter(|&u| edge.depth_mm[20 * 100 + u] == 0).count();
-        assert!(edge_lost > 50 && interior_lost == 0, "{edge_lost} {interior_lost}");
+        let edge_lost = (0..100)
+            .filter(|&u| edge.depth_mm[49 * 100 + u] == 0)
+            .count();
+        let interior_lost = (0..100)
+            .filter(|&u| edge.depth_mm[20 * 100 + u] == 0)
+            .count();
+        assert!(
+            edge_lost > 50 && interior_lost == 0,
+            "{edge_lost} {interior_lost}"
+        );
     }
 }

@@ -20,7 +20,10 @@ pub struct LocalGeometry {
 }
 
 /// Radii (and normals where `normals` is `None`) for `positions_m`.
-pub fn estimate_local_geometry(positions_m: &[Vector3<f32>], normals: Option<&[Vector3<f32>]>) -> LocalGeometry {
+pub fn estimate_local_geometry(
+    positions_m: &[Vector3<f32>],
+    normals: Option<&[Vector3<f32>]>,
+) -> LocalGeometry {
     let cell_m = grid_cell(positions_m);
     let key = |p: &Vector3<f32>| [p.x, p.y, p.z].map(|c| libm::floorf(c / cell_m) as i32);
     let mut cells: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
@@ -49,7 +52,9 @@ pub fn estimate_local_geometry(positions_m: &[Vector3<f32>], normals: Option<&[V
             }
             near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             near.truncate(K_NEIGHBOURS);
-            let radius_m = near.last().map_or(cell_m, |&(d2, _)| libm::sqrtf(d2).max(1e-3));
+            let radius_m = near
+                .last()
+                .map_or(cell_m, |&(d2, _)| libm::sqrtf(d2).max(1e-3));
             let normal = match normals.and_then(|n| n.get(i)) {
                 Some(n) if n.norm() > 0.0 => n.normalize(),
                 _ => pca_normal(p, near.iter().map(|&(_, j)| positions_m[j as usize])),
@@ -70,7 +75,9 @@ fn grid_cell(positions_m: &[Vector3<f32>]) -> f32 {
     let probe_m = 0.2;
     let mut occupied: HashMap<[i32; 3], u32> = HashMap::new();
     for p in positions_m {
-        *occupied.entry([p.x, p.y, p.z].map(|c| libm::floorf(c / probe_m) as i32)).or_default() += 1;
+        *occupied
+            .entry([p.x, p.y, p.z].map(|c| libm::floorf(c / probe_m) as i32))
+            .or_default() += 1;
     }
     let per_cell = positions_m.len() as f32 / occupied.len().max(1) as f32;
     (3.0 * probe_m / libm::sqrtf(per_cell.max(1.0))).clamp(0.005, 0.5)

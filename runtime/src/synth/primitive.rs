@@ -137,8 +137,34 @@ impl Shape {
         }
     }
 
+    /// Centre and squared radius of a sphere enclosing the shape, for cheap ray rejection.
+    pub fn bounding_sphere(&self) -> (Vector3<f32>, f32) {
+        match *self {
+            Shape::Box {
+                centre_W, half_m, ..
+            } => (centre_W, half_m.norm_squared()),
+            Shape::Cylinder {
+                x_m,
+                y_m,
+                radius_m,
+                z0_m,
+                z1_m,
+            } => {
+                let half_height = 0.5 * (z1_m - z0_m);
+                (
+                    Vector3::new(x_m, y_m, z0_m + half_height),
+                    radius_m * radius_m + half_height * half_height,
+                )
+            }
+        }
+    }
+
     /// Entry distance and outward normal of a ray from outside (`dir_W` unit length).
-    pub fn intersect(&self, o_W: &Vector3<f32>, dir_W: &Vector3<f32>) -> Option<(f32, Vector3<f32>)> {
+    pub fn intersect(
+        &self,
+        o_W: &Vector3<f32>,
+        dir_W: &Vector3<f32>,
+    ) -> Option<(f32, Vector3<f32>)> {
         match *self {
             Shape::Box {
                 half_m,
@@ -200,7 +226,10 @@ impl Shape {
                     }
                     let t = (z_cap - o_W.z) / dir_W.z;
                     let (px, py) = (ox + t * dir_W.x, oy + t * dir_W.y);
-                    if t > 0.0 && px * px + py * py <= radius_m * radius_m && best.is_none_or(|b| t < b.0) {
+                    if t > 0.0
+                        && px * px + py * py <= radius_m * radius_m
+                        && best.is_none_or(|b| t < b.0)
+                    {
                         best = Some((t, Vector3::new(0.0, 0.0, sign)));
                     }
                 }
@@ -238,10 +267,30 @@ impl Primitive {
 }
 
 impl Scene {
-    /// Casts a ray (unit `dir_W`) and returns the nearest surface it meets.
-    pub fn cast(&self, o_W: &Vector3<f32>, dir_W: &Vector3<f32>) -> Option<SurfaceHit> {
+    /// Casts a ray (unit `dir_W`) against the primitives listed in `candidates` and returns the
+    /// nearest surface it meets. Primitives whose bounding sphere the ray misses, or which lie
+    /// wholly beyond the nearest hit so far, are skipped before the exact test.
+    pub fn cast(
+        &self,
+        o_W: &Vector3<f32>,
+        dir_W: &Vector3<f32>,
+        candidates: &[usize],
+    ) -> Option<SurfaceHit> {
         let mut best: Option<SurfaceHit> = None;
-        for (i, p) in self.primitives.iter().enumerate() {
+        for &i in candidates {
+            let Some(p) = self.primitives.get(i) else {
+                continue;
+            };
+            let (centre, radius2) = p.shape.bounding_sphere();
+            let to_centre = centre - o_W;
+            let along = to_centre.dot(dir_W);
+            if to_centre.norm_squared() - along * along > radius2 {
+                continue;
+            }
+            let beyond = along - best.map_or(f32::INFINITY, |b| b.t);
+            if beyond > 0.0 && beyond * beyond > radius2 {
+                continue;
+            }
             if let Some((t, normal_W)) = p.shape.intersect(o_W, dir_W) {
                 if best.is_none_or(|b| t < b.t) {
                     best = Some(SurfaceHit {
@@ -274,16 +323,23 @@ mod tests {
             core::f32::consts::FRAC_PI_4,
         );
         let (t, _) = cube.intersect(&Vector3::zeros(), &Vector3::x()).unwrap();
-        assert!((t - (3.0 - core::f32::consts::SQRT_2 / 2.0)).abs() < 1e-5, "t = {t}");
+        assert!(
+            (t - (3.0 - core::f32::consts::SQRT_2 / 2.0)).abs() < 1e-5,
+            "t = {t}"
+        );
         let axis_aligned = Shape::turned_box(
             Vector3::new(3.0, 0.0, 0.0),
             Vector3::new(0.5, 0.5, 0.5),
             0.0,
         );
-        let (t, n) = axis_aligned.intersect(&Vector3::zeros(), &Vector3::x()).unwrap();
+        let (t, n) = axis_aligned
+            .intersect(&Vector3::zeros(), &Vector3::x())
+            .unwrap();
         assert!((t - 2.5).abs() < 1e-6);
         assert!((n - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-6);
-        assert!(axis_aligned.intersect(&Vector3::zeros(), &-Vector3::x()).is_none());
+        assert!(axis_aligned
+            .intersect(&Vector3::zeros(), &-Vector3::x())
+            .is_none());
     }
 
     #[test]
@@ -295,10 +351,14 @@ mod tests {
             z0_m: 0.0,
             z1_m: 1.0,
         };
-        let (t, n) = cyl.intersect(&Vector3::new(0.0, 0.0, 0.5), &Vector3::x()).unwrap();
+        let (t, n) = cyl
+            .intersect(&Vector3::new(0.0, 0.0, 0.5), &Vector3::x())
+            .unwrap();
         assert!((t - 1.5).abs() < 1e-6);
         assert!((n - Vector3::new(-1.0, 0.0, 0.0)).norm() < 1e-6);
-        let (t, n) = cyl.intersect(&Vector3::new(2.1, 0.0, 3.0), &-Vector3::z()).unwrap();
+        let (t, n) = cyl
+            .intersect(&Vector3::new(2.1, 0.0, 3.0), &-Vector3::z())
+            .unwrap();
         assert!((t - 2.0).abs() < 1e-6);
         assert_eq!(n, Vector3::z());
         assert!(cyl.contains(&Vector3::new(2.0, 0.4, 0.5), 0.0));

@@ -71,12 +71,12 @@ pub fn hash_unit(words: &[u64]) -> f32 {
     to_unit(hash(words))
 }
 
-/// A standard normal sample from one hash (Box-Muller on its two 32-bit halves).
+/// An approximately standard normal sample from one hash: the sum of four 16-bit uniforms
+/// (Irwin-Hall, rescaled to unit variance; tails cut at ±3.46σ), cheaper than Box-Muller.
 pub fn hash_gaussian(words: &[u64]) -> f32 {
     let h = hash(words);
-    let u1 = ((h >> 32) as f32 + 1.0) * (1.0 / 4_294_967_296.0);
-    let u2 = (h & 0xFFFF_FFFF) as f32 * (1.0 / 4_294_967_296.0);
-    libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
+    let sum: u64 = (0..4).map(|k| (h >> (16 * k)) & 0xFFFF).sum();
+    (sum as f32 * (1.0 / 65_536.0) - 2.0) * 1.732_050_8
 }
 
 /// Smooth 2D value noise in [0, 1): hashed lattice values every `cell` units, bilinearly

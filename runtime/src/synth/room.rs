@@ -40,12 +40,27 @@ pub fn generate_room(seed: u64) -> Scene {
         taken: Vec::new(),
         next_instance: 1,
     };
-    let size_m = Vector3::new(b.rng.range(4.0, 7.0), b.rng.range(4.0, 7.0), b.rng.range(2.5, 3.0));
+    let size_m = Vector3::new(
+        b.rng.range(4.0, 7.0),
+        b.rng.range(4.0, 7.0),
+        b.rng.range(2.5, 3.0),
+    );
     b.shell(&size_m);
     b.wall_items(&size_m);
     let mut furniture: Vec<u8> = vec![
-        BED, SOFA, DESK, CABINET, BOOKSHELF, COUNTER, REFRIGERATOR, TOILET, SINK, BATHTUB,
-        OTHERFURNITURE, CABINET, OTHERFURNITURE,
+        BED,
+        SOFA,
+        DESK,
+        CABINET,
+        BOOKSHELF,
+        COUNTER,
+        REFRIGERATOR,
+        TOILET,
+        SINK,
+        BATHTUB,
+        OTHERFURNITURE,
+        CABINET,
+        OTHERFURNITURE,
     ];
     // Shuffle so that different rooms leave out different objects when space runs out.
     for i in (1..furniture.len()).rev() {
@@ -101,7 +116,12 @@ pub(super) struct Place {
 impl Place {
     pub(super) fn world(&self, local: Vector3<f32>) -> Vector3<f32> {
         let [c, s] = self.cos_sin;
-        self.origin_W + Vector3::new(c * local.x - s * local.y, s * local.x + c * local.y, local.z)
+        self.origin_W
+            + Vector3::new(
+                c * local.x - s * local.y,
+                s * local.x + c * local.y,
+                local.z,
+            )
     }
 }
 
@@ -113,7 +133,9 @@ impl Builder {
     }
 
     pub(super) fn colour(&mut self, base: [u8; 3], spread: f32) -> [u8; 3] {
-        base.map(|c| (c as f32 * self.rng.range(1.0 - spread, 1.0 + spread)).clamp(0.0, 255.0) as u8)
+        base.map(|c| {
+            (c as f32 * self.rng.range(1.0 - spread, 1.0 + spread)).clamp(0.0, 255.0) as u8
+        })
     }
 
     pub(super) fn texture(&mut self) -> Texture {
@@ -152,7 +174,15 @@ impl Builder {
     }
 
     /// Adds a vertical cylinder of `radius_m` from `z[0]` to `z[1]` at local `(x, y)` of an object.
-    pub(super) fn post(&mut self, at: &Place, x: f32, y: f32, radius_m: f32, z: [f32; 2], look: &Look) {
+    pub(super) fn post(
+        &mut self,
+        at: &Place,
+        x: f32,
+        y: f32,
+        radius_m: f32,
+        z: [f32; 2],
+        look: &Look,
+    ) {
         let p = at.world(Vector3::new(x, y, 0.0));
         let shape = Shape::Cylinder {
             x_m: p.x,
@@ -234,7 +264,11 @@ impl Builder {
             if slack <= 0.0 {
                 continue;
             }
-            let at = Self::wall_place(size, wall, 0.05 + width_m / 2.0 + self.rng.range(0.0, slack));
+            let at = Self::wall_place(
+                size,
+                wall,
+                0.05 + width_m / 2.0 + self.rng.range(0.0, slack),
+            );
             let f = Self::footprint(&at, [-width_m / 2.0, 0.0, width_m / 2.0, depth_m]);
             if self.is_free(&f) {
                 self.taken.push(f);
@@ -279,12 +313,19 @@ impl Builder {
         let (w, d) = (self.rng.range(1.1, 1.6), self.rng.range(0.75, 0.9));
         for _ in 0..40 {
             let yaw = self.rng.range(0.0, core::f32::consts::PI);
-            let origin_W = Vector3::new(self.rng.range(1.3, size.x - 1.3), self.rng.range(1.3, size.y - 1.3), 0.0);
+            let origin_W = Vector3::new(
+                self.rng.range(1.3, size.x - 1.3),
+                self.rng.range(1.3, size.y - 1.3),
+                0.0,
+            );
             let at = Place {
                 origin_W,
                 cos_sin: [libm::cosf(yaw), libm::sinf(yaw)],
             };
-            let f = Self::footprint(&at, [-w / 2.0 - 0.1, -d / 2.0 - 0.6, w / 2.0 + 0.1, d / 2.0 + 0.6]);
+            let f = Self::footprint(
+                &at,
+                [-w / 2.0 - 0.1, -d / 2.0 - 0.6, w / 2.0 + 0.1, d / 2.0 + 0.6],
+            );
             if !self.is_free(&f) {
                 continue;
             }
@@ -297,7 +338,15 @@ impl Builder {
                 let p = at.world(Vector3::new(x, side * (d / 2.0 + 0.2), 0.0));
                 let [c, s] = at.cos_sin;
                 let cos_sin = if side < 0.0 { [c, s] } else { [-c, -s] };
-                self.build(CHAIR, &Place { origin_W: p, cos_sin }, 0.45, 0.45);
+                self.build(
+                    CHAIR,
+                    &Place {
+                        origin_W: p,
+                        cos_sin,
+                    },
+                    0.45,
+                    0.45,
+                );
             }
             return;
         }

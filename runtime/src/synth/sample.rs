@@ -82,7 +82,10 @@ fn face_samples(shape: &Shape, spacing_m: f32) -> Vec<(Vector3<f32>, Vector3<f32
                 let n = Vector3::new(libm::cosf(a), libm::sinf(a), 0.0);
                 for j in 0..nz {
                     let z = z0_m + (z1_m - z0_m) * (j as f32 + 0.5) / nz as f32;
-                    out.push((Vector3::new(x_m + radius_m * n.x, y_m + radius_m * n.y, z), n));
+                    out.push((
+                        Vector3::new(x_m + radius_m * n.x, y_m + radius_m * n.y, z),
+                        n,
+                    ));
                 }
             }
             let rings = steps(radius_m);

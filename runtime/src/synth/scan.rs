@@ -40,11 +40,18 @@ pub fn scan_free_grid(positions_m: &[Vector3<f32>]) -> (FreeGrid, f32) {
     }
     let reach = 2isize;
     let grid = FreeGrid::from_fn(lo, cell_m, nx, ny, |x, y| {
-        let (ix, iy) = (((x - lo[0]) / cell_m) as isize, ((y - lo[1]) / cell_m) as isize);
+        let (ix, iy) = (
+            ((x - lo[0]) / cell_m) as isize,
+            ((y - lo[1]) / cell_m) as isize,
+        );
         let near_blocked = (-reach..=reach).any(|dy| {
             (-reach..=reach).any(|dx| {
                 let (cx, cy) = (ix + dx, iy + dy);
-                cx < 0 || cy < 0 || cx >= nx as isize || cy >= ny as isize || blocked[cy as usize * nx + cx as usize]
+                cx < 0
+                    || cy < 0
+                    || cx >= nx as isize
+                    || cy >= ny as isize
+                    || blocked[cy as usize * nx + cx as usize]
             })
         });
         floor[iy as usize * nx + ix as usize] && !near_blocked
@@ -53,7 +60,12 @@ pub fn scan_free_grid(positions_m: &[Vector3<f32>]) -> (FreeGrid, f32) {
 }
 
 /// An automatic walk through the scan at eye height above its floor.
-pub fn scan_walk(positions_m: &[Vector3<f32>], seed: u64, frames: usize, what: &Path) -> Result<Vec<Pose>, SynthError> {
+pub fn scan_walk(
+    positions_m: &[Vector3<f32>],
+    seed: u64,
+    frames: usize,
+    what: &Path,
+) -> Result<Vec<Pose>, SynthError> {
     let (grid, floor_m) = scan_free_grid(positions_m);
     let mut poses = walk(&grid, seed, frames, FPS).ok_or_else(|| SynthError::NoFreeSpace {
         what: what.display().to_string(),
@@ -70,7 +82,11 @@ pub fn read_poses(path: &Path) -> Result<Vec<Pose>, SynthError> {
         path: path.into(),
         message,
     };
-    let folder = if path.join("pose").is_dir() { path.join("pose") } else { path.to_path_buf() };
+    let folder = if path.join("pose").is_dir() {
+        path.join("pose")
+    } else {
+        path.to_path_buf()
+    };
     let mut texts = Vec::new();
     if folder.is_dir() {
         while let Ok(text) = std::fs::read_to_string(folder.join(format!("{}.txt", texts.len()))) {
@@ -85,7 +101,10 @@ pub fn read_poses(path: &Path) -> Result<Vec<Pose>, SynthError> {
         .map(|s| s.parse::<f32>().map_err(|e| fail(format!("'{s}': {e}"))))
         .collect::<Result<_, _>>()?;
     if numbers.is_empty() || numbers.len() % 16 != 0 {
-        return Err(fail(format!("{} numbers, expected a non-zero multiple of 16", numbers.len())));
+        return Err(fail(format!(
+            "{} numbers, expected a non-zero multiple of 16",
+            numbers.len()
+        )));
     }
     numbers
         .chunks_exact(16)
@@ -97,7 +116,10 @@ pub fn read_poses(path: &Path) -> Result<Vec<Pose>, SynthError> {
             let m = Matrix4::from_row_slice(m);
             let r: Matrix3<f32> = m.fixed_view::<3, 3>(0, 0).into_owned();
             let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-            Ok(Pose::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rotation))
+            Ok(Pose::from_parts(
+                Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+                rotation,
+            ))
         })
         .collect()
 }

@@ -38,27 +38,28 @@ impl Profile {
     fn rates(self) -> Option<Rates> {
         match self {
             Profile::Clean => None,
+            // Calibrated on room 4 (10 frames at 640x480) to 58 % and 41 % 2D mIoU.
             Profile::Typical => Some(Rates {
-                frame_confusion: 0.12,
-                persistent: 0.15,
+                frame_confusion: 0.05,
+                persistent: 0.07,
                 bleed_px: 4.0,
                 bleed_edge_px: 9.0,
                 swallow_px: 500,
-                blob_fraction: 0.10,
+                blob_fraction: 0.05,
                 blob_cell_px: 90.0,
-                grazing: 0.5,
-                far: 0.3,
+                grazing: 0.15,
+                far: 0.08,
             }),
             Profile::Hard => Some(Rates {
-                frame_confusion: 0.25,
-                persistent: 0.3,
+                frame_confusion: 0.1,
+                persistent: 0.14,
                 bleed_px: 7.0,
                 bleed_edge_px: 14.0,
                 swallow_px: 1500,
-                blob_fraction: 0.2,
+                blob_fraction: 0.1,
                 blob_cell_px: 110.0,
-                grazing: 0.8,
-                far: 0.5,
+                grazing: 0.3,
+                far: 0.18,
             }),
         }
     }
@@ -103,11 +104,20 @@ fn confusable(class: u8) -> &'static [u8] {
 /// The class `class` is mistaken for, chosen by the random word `h`.
 fn confuse(class: u8, h: u64) -> u8 {
     let options = confusable(class);
-    options.get((h % options.len().max(1) as u64) as usize).copied().unwrap_or(class)
+    options
+        .get((h % options.len().max(1) as u64) as usize)
+        .copied()
+        .unwrap_or(class)
 }
 
 /// Predicts labels and confidences for `frame` (the `frame_index`-th of a stream named by `seed`).
-pub fn simulate_segmenter(frame: &RenderedFrame, profile: Profile, seed: u64, frame_index: u64, out: &mut Prediction) {
+pub fn simulate_segmenter(
+    frame: &RenderedFrame,
+    profile: Profile,
+    seed: u64,
+    frame_index: u64,
+    out: &mut Prediction,
+) {
     let (w, h) = (frame.width as usize, frame.height as usize);
     out.label.clone_from(&frame.label);
     out.confidence.clear();
@@ -139,7 +149,9 @@ pub fn simulate_segmenter(frame: &RenderedFrame, profile: Profile, seed: u64, fr
                 let shift = libm::hypotf(dx, dy);
                 let (z, zj) = (frame.range_m[i], frame.range_m[j]);
                 let across_edge = (z - zj).abs() > 0.05 * z.max(zj);
-                if base[j] != label && (shift <= rates.bleed_px || (across_edge && shift <= rates.bleed_edge_px)) {
+                if base[j] != label
+                    && (shift <= rates.bleed_px || (across_edge && shift <= rates.bleed_edge_px))
+                {
                     label = base[j];
                     doubt += 0.4;
                 }
@@ -147,12 +159,15 @@ pub fn simulate_segmenter(frame: &RenderedFrame, profile: Profile, seed: u64, fr
             // Low-frequency blobs of a wrong class.
             if value_noise(key(3), uf, vf, rates.blob_cell_px) > 1.0 - rates.blob_fraction {
                 let cell = 2.0 * rates.blob_cell_px;
-                label = confuse(label, hash(&[seed, frame_index, 4, (uf / cell) as u64, (vf / cell) as u64]));
+                label = confuse(
+                    label,
+                    hash(&[seed, frame_index, 4, (uf / cell) as u64, (vf / cell) as u64]),
+                );
                 doubt += 0.3;
             }
             // More error at grazing angles and long range, in 8-pixel patches.
             let z = frame.range_m[i];
-            let far = ((z - 2.5) / 2.0).clamp(0.0, 1.0);
+            let far = ((z - 3.0) / 2.0).clamp(0.0, 1.0);
             let grazing = (1.0 - frame.cos_incidence[i]).powi(2);
             let p_err = rates.grazing * grazing + rates.far * far;
             let patch = hash(&[seed, frame_index, 5, (u / 8) as u64, (v / 8) as u64]);
@@ -213,7 +228,12 @@ fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index
     for id in 1..=max_id {
         if area_px[id] > 0 && area_px[id] < rates.swallow_px {
             let counts = &border[id];
-            if let Some((class, _)) = counts.iter().enumerate().filter(|(_, &c)| c > 0).max_by_key(|(c, &n)| (n, usize::MAX - c)) {
+            if let Some((class, _)) = counts
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0)
+                .max_by_key(|(c, &n)| (n, usize::MAX - c))
+            {
                 class_of[id] = class as u8;
             }
         }
@@ -233,8 +253,10 @@ pub fn accumulate(confusion: &mut Confusion2d, gt: &[u8], predicted: &[u8]) {
     }
 }
 
-/// Mean IoU over the 20 ScanNet classes present (in ground truth or prediction), as a fraction.
-/// Pixels whose ground truth is no ScanNet class are ignored. The only place the simulator
+/// Mean IoU over the 20 ScanNet classes present in the ground truth, as a fraction (a class
+/// only predicted, never seen, does not count: per-stream scores would otherwise depend on
+/// which classes the walk happened to see). Pixels whose ground truth is no ScanNet class are
+/// ignored. The only place the simulator
 /// scores itself, so it can later be routed through the evaluator's confusion matrix.
 pub fn mean_iou_20(confusion: &Confusion2d) -> f64 {
     let classes = crate::points::SCANNET20_NYU40.map(|c| c as usize);
@@ -244,9 +266,11 @@ pub fn mean_iou_20(confusion: &Confusion2d) -> f64 {
         .filter_map(|&c| {
             let tp = confusion[c][c];
             let fn_ = confusion[c].iter().sum::<u64>() - tp;
-            let fp = (0..41).filter(|&g| g != c && scored(g)).map(|g| confusion[g][c]).sum::<u64>();
-            let union = tp + fn_ + fp;
-            (union > 0).then(|| tp as f64 / union as f64)
+            let fp = (0..41)
+                .filter(|&g| g != c && scored(g))
+                .map(|g| confusion[g][c])
+                .sum::<u64>();
+            (tp + fn_ > 0).then(|| tp as f64 / (tp + fn_ + fp) as f64)
         })
         .collect();
     if ious.is_empty() {

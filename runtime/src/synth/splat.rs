@@ -1,16 +1,16 @@
 //! Renders a labelled scan by surfel splatting: every point is an oriented disc (normal from
 //! the scan or PCA, radius from local spacing, see [`super::normals`]) rasterised into a
 //! z-buffer by exact ray-disc intersection per covered pixel. Row bands render in parallel, each
-//! visiting the points in the same order with a strict depth test, so frames are identical for
-//! any thread count. Simplification: no blending between overlapping discs (nearest wins).
+//! visiting the points in the same order, so frames are identical for any thread count.
+//! Simplification: no blending between overlapping discs; an ε-z-buffer picks one disc per pixel.
 
 use super::normals::estimate_local_geometry;
 use super::rng::hash;
 use super::{RenderedFrame, SynthError};
 use crate::points::{read_points, LabelledPoints};
-use std::path::Path;
 use nalgebra::Vector3;
 use rayon::prelude::*;
+use std::path::Path;
 use svseg_core::{Intrinsics, Pose};
 
 /// Rows per parallel band.
@@ -49,13 +49,21 @@ impl SplatScene {
 
     /// Estimates radii (and missing normals) and pseudo-instances for `points`.
     pub fn from_points(points: &LabelledPoints) -> Self {
-        let positions_m: Vec<Vector3<f32>> = points.positions_m.iter().map(|p| Vector3::from(*p)).collect();
+        let positions_m: Vec<Vector3<f32>> = points
+            .positions_m
+            .iter()
+            .map(|p| Vector3::from(*p))
+            .collect();
         let given: Option<Vec<Vector3<f32>>> = points
             .normals
             .as_ref()
             .map(|n| n.iter().map(|v| Vector3::from(*v)).collect());
         let geometry = estimate_local_geometry(&positions_m, given.as_deref());
-        let labels: Vec<u8> = points.labels.iter().map(|&l| u8::try_from(l).unwrap_or(0)).collect();
+        let labels: Vec<u8> = points
+            .labels
+            .iter()
+            .map(|&l| u8::try_from(l).unwrap_or(0))
+            .collect();
         let instances = positions_m
             .iter()
             .zip(&labels)
@@ -88,7 +96,12 @@ struct Projected {
 }
 
 /// Splats `scene` from `T_W_C` into `out` (resized to the intrinsics).
-pub fn splat_frame(scene: &SplatScene, intrinsics: &Intrinsics, T_W_C: &Pose, out: &mut RenderedFrame) {
+pub fn splat_frame(
+    scene: &SplatScene,
+    intrinsics: &Intrinsics,
+    T_W_C: &Pose,
+    out: &mut RenderedFrame,
+) {
     out.resize(intrinsics);
     let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
     let T_C_W = T_W_C.inverse();
@@ -126,36 +139,57 @@ pub fn splat_frame(scene: &SplatScene, intrinsics: &Intrinsics, T_W_C: &Pose, ou
         .zip(out.colour.par_chunks_mut(BAND_ROWS * w))
         .zip(out.label.par_chunks_mut(BAND_ROWS * w))
         .zip(out.instance.par_chunks_mut(BAND_ROWS * w));
-    bands.enumerate().for_each(|(band, ((((range, cos_inc), colour), label), instance))| {
-        let first_row = band * BAND_ROWS;
-        let last_row = first_row + range.len() / w.max(1);
-        for disc in &projected {
-            let (r0, r1) = (disc.rows.0.max(first_row), disc.rows.1.min(last_row.saturating_sub(1)));
-            for v in r0..=r1 {
-                if v < first_row || v >= last_row {
-                    continue;
-                }
-                for u in disc.cols.0..=disc.cols.1 {
-                    let ray = intrinsics.ray_C(u as f32, v as f32);
-                    let n_dot_ray = disc.n_C.dot(&ray);
-                    let cos_i = n_dot_ray.abs() / ray.norm();
-                    // Depth where the ray meets the disc plane (ray z = 1, so t is depth).
-                    let z = if cos_i > 0.05 { disc.n_C.dot(&disc.p_C) / n_dot_ray } else { disc.p_C.z };
-                    if z <= 0.0 || (ray * z - disc.p_C).norm() > disc.radius_m {
+    bands
+        .enumerate()
+        .for_each(|(band, ((((range, cos_inc), colour), label), instance))| {
+            let first_row = band * BAND_ROWS;
+            let last_row = first_row + range.len() / w.max(1);
+            // Squared distance of each pixel's ray hit from the winning disc's centre, over its radius².
+            let mut centrality = vec![f32::INFINITY; range.len()];
+            for disc in &projected {
+                let (r0, r1) = (
+                    disc.rows.0.max(first_row),
+                    disc.rows.1.min(last_row.saturating_sub(1)),
+                );
+                for v in r0..=r1 {
+                    if v < first_row || v >= last_row {
                         continue;
                     }
-                    let i = (v - first_row) * w + u;
-                    if range[i] == 0.0 || z < range[i] {
-                        range[i] = z;
-                        cos_inc[i] = cos_i;
-                        colour[i] = scene.colours[disc.index];
-                        label[i] = scene.labels[disc.index];
-                        instance[i] = scene.instances[disc.index];
+                    for u in disc.cols.0..=disc.cols.1 {
+                        let ray = intrinsics.ray_C(u as f32, v as f32);
+                        let n_dot_ray = disc.n_C.dot(&ray);
+                        let cos_i = n_dot_ray.abs() / ray.norm();
+                        // Depth where the ray meets the disc plane (ray z = 1, so t is depth).
+                        let z = if cos_i > 0.05 {
+                            disc.n_C.dot(&disc.p_C) / n_dot_ray
+                        } else {
+                            disc.p_C.z
+                        };
+                        let offset2 =
+                            (ray * z - disc.p_C).norm_squared() / (disc.radius_m * disc.radius_m);
+                        if z <= 0.0 || offset2 > 1.0 {
+                            continue;
+                        }
+                        let i = (v - first_row) * w + u;
+                        // ε-z-buffer: a disc clearly in front wins; among discs of the same surface
+                        // (within ε in depth) the one centred nearest the pixel wins, so labels and
+                        // colours follow the points rather than the drawing order.
+                        let epsilon_m = (0.01 * z).max(0.01);
+                        let in_front = range[i] == 0.0 || z < range[i] - epsilon_m;
+                        let same_surface =
+                            (z - range[i]).abs() <= epsilon_m && offset2 < centrality[i];
+                        if in_front || same_surface {
+                            centrality[i] = offset2;
+                            range[i] = z;
+                            cos_inc[i] = cos_i;
+                            colour[i] = scene.colours[disc.index];
+                            label[i] = scene.labels[disc.index];
+                            instance[i] = scene.instances[disc.index];
+                        }
                     }
                 }
             }
-        }
-    });
+        });
 }
 
 #[cfg(test)]
@@ -165,7 +199,8 @@ mod tests {
 
     /// A minimal version-1.0 .npy file.
     fn write_npy(path: &Path, descr: &str, shape: &str, data: &[u8]) {
-        let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        let mut header =
+            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
         while (10 + header.len() + 1) % 64 != 0 {
             header.push(' ');
         }
@@ -185,20 +220,35 @@ mod tests {
         write_npy(&labels, "<u4", "(2,)", &[0; 8]);
         write_npy(&verts, "<i8", "(2, 6)", &[0; 96]);
         let err = SplatScene::read(&verts).unwrap_err();
-        assert!(matches!(err, SynthError::Points(PointsError::Dtype { .. })), "{err}");
+        assert!(
+            matches!(err, SynthError::Points(PointsError::Dtype { .. })),
+            "{err}"
+        );
         write_npy(&verts, "<f4", "(2, 4)", &[0; 32]);
         let err = SplatScene::read(&verts).unwrap_err();
-        assert!(matches!(err, SynthError::Points(PointsError::Shape { .. })), "{err}");
+        assert!(
+            matches!(err, SynthError::Points(PointsError::Shape { .. })),
+            "{err}"
+        );
         write_npy(&verts, "<f4", "(0, 6)", &[]);
         write_npy(&labels, "<u4", "(0,)", &[]);
         let err = SplatScene::read(&verts).unwrap_err();
-        assert!(matches!(err, SynthError::Points(PointsError::Empty { .. })), "{err}");
+        assert!(
+            matches!(err, SynthError::Points(PointsError::Empty { .. })),
+            "{err}"
+        );
         let ply = dir.path().join("no_label.ply");
         let text = "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n";
         std::fs::write(&ply, text).unwrap();
         let err = SplatScene::read(&ply).unwrap_err();
         assert!(
-            matches!(err, SynthError::Points(PointsError::MissingProperty { property: "label", .. })),
+            matches!(
+                err,
+                SynthError::Points(PointsError::MissingProperty {
+                    property: "label",
+                    ..
+                })
+            ),
             "{err}"
         );
         assert!(err.to_string().contains("no_label.ply"));

@@ -4,7 +4,9 @@
 
 use super::noise::add_sensor_noise;
 use super::primitive::Scene;
-use super::segmenter::{accumulate, mean_iou_20, simulate_segmenter, Confusion2d, Prediction, Profile};
+use super::segmenter::{
+    accumulate, mean_iou_20, simulate_segmenter, Confusion2d, Prediction, Profile,
+};
 use super::trajectory::{walk, FreeGrid};
 use super::write::{StreamInfo, StreamWriter};
 use super::{RenderedFrame, SynthError};
@@ -44,7 +46,14 @@ pub fn write_stream(
     let mut confusion: Confusion2d = [[0; 41]; 41];
     let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
     for (index, T_W_C) in poses.iter().enumerate() {
-        render_labelled(render, T_W_C, options, index as u64, &mut frame, &mut prediction);
+        render_labelled(
+            render,
+            T_W_C,
+            options,
+            index as u64,
+            &mut frame,
+            &mut prediction,
+        );
         accumulate(&mut confusion, &frame.label, &prediction.label);
         writer.write_frame(index, &frame, &prediction, T_W_C)?;
         on_frame(index);
@@ -84,11 +93,15 @@ pub fn room_free_grid(scene: &Scene) -> FreeGrid {
     let nx = (scene.size_m.x / cell_m).ceil() as usize;
     let ny = (scene.size_m.y / cell_m).ceil() as usize;
     FreeGrid::from_fn([0.0, 0.0], cell_m, nx, ny, |x, y| {
-        scene.primitives.iter().filter(|p| p.label != 2 && p.label != 0).all(|p| {
-            [0.3, 0.9, 1.5]
-                .iter()
-                .all(|&z| !p.shape.contains(&Vector3::new(x, y, z), 0.45))
-        })
+        scene
+            .primitives
+            .iter()
+            .filter(|p| p.label != 2 && p.label != 0)
+            .all(|p| {
+                [0.3, 0.9, 1.5]
+                    .iter()
+                    .all(|&z| !p.shape.contains(&Vector3::new(x, y, z), 0.45))
+            })
     })
 }
 

@@ -28,7 +28,13 @@ pub struct FreeGrid {
 
 impl FreeGrid {
     /// A grid over `[origin, origin + (nx, ny) * cell]` with `is_free(x_m, y_m)` at cell centres.
-    pub fn from_fn(origin_m: [f32; 2], cell_m: f32, nx: usize, ny: usize, is_free: impl Fn(f32, f32) -> bool) -> Self {
+    pub fn from_fn(
+        origin_m: [f32; 2],
+        cell_m: f32,
+        nx: usize,
+        ny: usize,
+        is_free: impl Fn(f32, f32) -> bool,
+    ) -> Self {
         let free = (0..nx * ny)
             .map(|i| {
                 let (x, y) = cell_centre(origin_m, cell_m, i % nx, i / nx);
@@ -51,7 +57,10 @@ impl FreeGrid {
         if gx < 0.0 || gy < 0.0 || gx >= self.nx as f32 || gy >= self.ny as f32 {
             return false;
         }
-        self.free.get(gy as usize * self.nx + gx as usize).copied().unwrap_or(false)
+        self.free
+            .get(gy as usize * self.nx + gx as usize)
+            .copied()
+            .unwrap_or(false)
     }
 
     fn segment_is_free(&self, a: [f32; 2], b: [f32; 2]) -> bool {
@@ -65,7 +74,10 @@ impl FreeGrid {
 }
 
 fn cell_centre(origin_m: [f32; 2], cell_m: f32, ix: usize, iy: usize) -> (f32, f32) {
-    (origin_m[0] + (ix as f32 + 0.5) * cell_m, origin_m[1] + (iy as f32 + 0.5) * cell_m)
+    (
+        origin_m[0] + (ix as f32 + 0.5) * cell_m,
+        origin_m[1] + (iy as f32 + 0.5) * cell_m,
+    )
 }
 
 /// `frames` camera-to-world poses (camera x right, y down, z forward; world z up) of a walk
@@ -86,12 +98,10 @@ pub fn walk(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<P
     let mut length_m = 0.0;
     while length_m < needed_m && waypoints.len() < 10_000 {
         let last = waypoints[waypoints.len() - 1];
-        let next = (0..60)
-            .map(|_| pick(&mut rng))
-            .find(|p| {
-                let d = libm::hypotf(p[0] - last[0], p[1] - last[1]);
-                d > 0.8 && grid.segment_is_free(last, *p)
-            });
+        let next = (0..60).map(|_| pick(&mut rng)).find(|p| {
+            let d = libm::hypotf(p[0] - last[0], p[1] - last[1]);
+            d > 0.8 && grid.segment_is_free(last, *p)
+        });
         match next {
             Some(p) => {
                 length_m += libm::hypotf(p[0] - last[0], p[1] - last[1]);
@@ -125,7 +135,12 @@ pub fn walk(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<P
 /// Camera-to-world pose at `position_W` looking along yaw/pitch (radians, pitch up positive),
 /// rolled by `roll` about the viewing direction.
 pub fn look_pose(position_W: Vector3<f32>, yaw: f32, pitch: f32, roll: f32) -> Pose {
-    let (cy, sy, cp, sp) = (libm::cosf(yaw), libm::sinf(yaw), libm::cosf(pitch), libm::sinf(pitch));
+    let (cy, sy, cp, sp) = (
+        libm::cosf(yaw),
+        libm::sinf(yaw),
+        libm::cosf(pitch),
+        libm::sinf(pitch),
+    );
     let forward = Vector3::new(cp * cy, cp * sy, sp);
     let right0 = Vector3::new(sy, -cy, 0.0);
     let down0 = forward.cross(&right0);
@@ -133,7 +148,10 @@ pub fn look_pose(position_W: Vector3<f32>, yaw: f32, pitch: f32, roll: f32) -> P
     let right = right0 * cr + down0 * sr;
     let down = forward.cross(&right);
     let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[right, down, forward]));
-    Pose::from_parts(Translation3::from(position_W), UnitQuaternion::from_rotation_matrix(&rotation))
+    Pose::from_parts(
+        Translation3::from(position_W),
+        UnitQuaternion::from_rotation_matrix(&rotation),
+    )
 }
 
 /// A Catmull-Rom spline through waypoints, tabulated by arc length.
@@ -176,12 +194,19 @@ impl ArcLengthPath {
     }
 
     fn at(&self, s_m: f32) -> [f32; 2] {
-        let i = self.cumulative_m.partition_point(|&c| c <= s_m).clamp(1, self.samples.len().max(2) - 1);
+        let i = self
+            .cumulative_m
+            .partition_point(|&c| c <= s_m)
+            .clamp(1, self.samples.len().max(2) - 1);
         let (Some(a), Some(b)) = (self.samples.get(i - 1), self.samples.get(i)) else {
             return self.samples[0];
         };
         let span = self.cumulative_m[i] - self.cumulative_m[i - 1];
-        let t = if span > 0.0 { ((s_m - self.cumulative_m[i - 1]) / span).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if span > 0.0 {
+            ((s_m - self.cumulative_m[i - 1]) / span).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t]
     }
 }
@@ -194,7 +219,12 @@ mod tests {
     #[test]
     fn look_pose_has_camera_axes_as_documented() {
         // Yaw 90° looks along world +y; camera x (right) is then world +x, camera y (down) is -z.
-        let pose = look_pose(Vector3::new(1.0, 2.0, 1.5), core::f32::consts::FRAC_PI_2, 0.0, 0.0);
+        let pose = look_pose(
+            Vector3::new(1.0, 2.0, 1.5),
+            core::f32::consts::FRAC_PI_2,
+            0.0,
+            0.0,
+        );
         let ahead = pose * Point3::new(0.0, 0.0, 1.0);
         assert!((ahead.coords - Vector3::new(1.0, 3.0, 1.5)).norm() < 1e-5);
         let right = pose * Point3::new(1.0, 0.0, 0.0);
@@ -207,7 +237,9 @@ mod tests {
     fn walk_stays_in_free_cells_and_moves_smoothly() {
         // A 4 x 4 m floor with a blocked 1 m square in the middle.
         let grid = FreeGrid::from_fn([0.0, 0.0], 0.1, 40, 40, |x, y| {
-            (0.5..3.5).contains(&x) && (0.5..3.5).contains(&y) && !((1.5..2.5).contains(&x) && (1.5..2.5).contains(&y))
+            (0.5..3.5).contains(&x)
+                && (0.5..3.5).contains(&y)
+                && !((1.5..2.5).contains(&x) && (1.5..2.5).contains(&y))
         });
         let poses = walk(&grid, 5, 300, 30.0).unwrap();
         assert_eq!(poses.len(), 300);
@@ -215,7 +247,10 @@ mod tests {
             let step_m = (pair[1].translation.vector - pair[0].translation.vector).norm();
             assert!(step_m < 0.03, "jump of {step_m} m between frames");
         }
-        let inside = poses.iter().filter(|p| grid.is_free(p.translation.x, p.translation.y)).count();
+        let inside = poses
+            .iter()
+            .filter(|p| grid.is_free(p.translation.x, p.translation.y))
+            .count();
         assert!(inside >= 297, "{inside} of 300 poses in free cells");
         assert!(poses.iter().all(|p| (1.2..=1.7).contains(&p.translation.z)));
     }

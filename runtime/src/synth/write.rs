@@ -52,7 +52,14 @@ fn matrix_text(m: &nalgebra::Matrix4<f32>) -> String {
 impl StreamWriter {
     /// Creates the folder layout and the intrinsics files.
     pub fn create(dir: &Path, intrinsics: &Intrinsics) -> Result<Self> {
-        for sub in ["color", "depth", "pose", "intrinsic", "label-nyu40", "labels2d"] {
+        for sub in [
+            "color",
+            "depth",
+            "pose",
+            "intrinsic",
+            "label-nyu40",
+            "labels2d",
+        ] {
             let path = dir.join(sub);
             std::fs::create_dir_all(&path).map_err(io(&path))?;
         }
@@ -75,7 +82,13 @@ impl StreamWriter {
     }
 
     /// Writes frame `index`: colour, depth, pose, GT labels, prediction and confidence.
-    pub fn write_frame(&self, index: usize, frame: &RenderedFrame, prediction: &Prediction, T_W_C: &Pose) -> Result<()> {
+    pub fn write_frame(
+        &self,
+        index: usize,
+        frame: &RenderedFrame,
+        prediction: &Prediction,
+        T_W_C: &Pose,
+    ) -> Result<()> {
         let (w, h) = (frame.width, frame.height);
         let colour_path = self.dir.join(format!("color/{index}.jpg"));
         let rgb: Vec<u8> = frame.colour.iter().flatten().copied().collect();
@@ -83,16 +96,47 @@ impl StreamWriter {
             path: colour_path.clone(),
             message,
         };
-        let (w16, h16) = (u16::try_from(w).map_err(|e| encode(e.to_string()))?, u16::try_from(h).map_err(|e| encode(e.to_string()))?);
+        let (w16, h16) = (
+            u16::try_from(w).map_err(|e| encode(e.to_string()))?,
+            u16::try_from(h).map_err(|e| encode(e.to_string()))?,
+        );
         jpeg_encoder::Encoder::new_file(&colour_path, 90)
             .map_err(|e| encode(e.to_string()))?
             .encode(&rgb, w16, h16, jpeg_encoder::ColorType::Rgb)
             .map_err(|e| encode(e.to_string()))?;
-        let depth_bytes: Vec<u8> = frame.depth_mm.iter().flat_map(|d| d.to_be_bytes()).collect();
-        write_png(&self.dir.join(format!("depth/{index}.png")), w, h, png::BitDepth::Sixteen, &depth_bytes)?;
-        write_png(&self.dir.join(format!("label-nyu40/{index}.png")), w, h, png::BitDepth::Eight, &frame.label)?;
-        write_png(&self.dir.join(format!("labels2d/{index}.png")), w, h, png::BitDepth::Eight, &prediction.label)?;
-        write_png(&self.dir.join(format!("labels2d/{index}-conf.png")), w, h, png::BitDepth::Eight, &prediction.confidence)?;
+        let depth_bytes: Vec<u8> = frame
+            .depth_mm
+            .iter()
+            .flat_map(|d| d.to_be_bytes())
+            .collect();
+        write_png(
+            &self.dir.join(format!("depth/{index}.png")),
+            w,
+            h,
+            png::BitDepth::Sixteen,
+            &depth_bytes,
+        )?;
+        write_png(
+            &self.dir.join(format!("label-nyu40/{index}.png")),
+            w,
+            h,
+            png::BitDepth::Eight,
+            &frame.label,
+        )?;
+        write_png(
+            &self.dir.join(format!("labels2d/{index}.png")),
+            w,
+            h,
+            png::BitDepth::Eight,
+            &prediction.label,
+        )?;
+        write_png(
+            &self.dir.join(format!("labels2d/{index}-conf.png")),
+            w,
+            h,
+            png::BitDepth::Eight,
+            &prediction.confidence,
+        )?;
         let pose_path = self.dir.join(format!("pose/{index}.txt"));
         std::fs::write(&pose_path, matrix_text(&T_W_C.to_homogeneous())).map_err(io(&pose_path))
     }
