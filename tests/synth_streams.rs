@@ -152,24 +152,27 @@ fn splatted_scannet_labels_and_depth_agree_with_its_vertices() {
     assert!(coverage > 0.9);
 }
 
-/// 2D mIoU of a profile over 10 full-resolution frames spread over a 300-frame walk.
+/// 2D mIoU of a profile over 12 full-resolution frames: 4 spread over a 300-frame walk in each
+/// of rooms 1, 2 and 3 (several layouts, so the figure does not hinge on one room).
 fn profile_miou(profile: Profile) -> f64 {
-    let scene = generate_room(4);
     let k = scannet_depth_intrinsics();
-    let poses = room_walk(&scene, 300).unwrap();
-    let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
     let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
     let mut confusion: Confusion2d = [[0; 41]; 41];
-    for (i, T_W_C) in poses.iter().enumerate().step_by(30) {
-        render_labelled(
-            &render,
-            T_W_C,
-            &options(4, profile, k),
-            i as u64,
-            &mut frame,
-            &mut prediction,
-        );
-        accumulate(&mut confusion, &frame.label, &prediction.label);
+    for seed in 1..=3 {
+        let scene = generate_room(seed);
+        let poses = room_walk(&scene, 300).unwrap();
+        let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
+        for (i, T_W_C) in poses.iter().enumerate().step_by(75) {
+            render_labelled(
+                &render,
+                T_W_C,
+                &options(seed, profile, k),
+                i as u64,
+                &mut frame,
+                &mut prediction,
+            );
+            accumulate(&mut confusion, &frame.label, &prediction.label);
+        }
     }
     100.0 * mean_iou_20(&confusion)
 }

@@ -105,7 +105,7 @@ impl Shape {
     }
 
     /// World point to the shape's own frame (box: centred, unturned; cylinder: unchanged).
-    fn to_local(&self, p_W: &Vector3<f32>) -> Vector3<f32> {
+    fn local_point(&self, p_W: &Vector3<f32>) -> Vector3<f32> {
         match *self {
             Shape::Box {
                 centre_W,
@@ -120,7 +120,7 @@ impl Shape {
     pub fn contains(&self, p_W: &Vector3<f32>, margin_m: f32) -> bool {
         match *self {
             Shape::Box { half_m, .. } => {
-                let p = self.to_local(p_W);
+                let p = self.local_point(p_W);
                 (0..3).all(|i| p[i].abs() <= half_m[i] + margin_m)
             }
             Shape::Cylinder {
@@ -171,7 +171,7 @@ impl Shape {
                 cos_sin_yaw: [c, s],
                 ..
             } => {
-                let o = self.to_local(o_W);
+                let o = self.local_point(o_W);
                 let d = rotate_cs(dir_W, c, -s);
                 let (mut t_near, mut t_far, mut axis) = (f32::NEG_INFINITY, f32::INFINITY, 0);
                 for i in 0..3 {

@@ -41,33 +41,35 @@ pub fn generate_room(seed: u64) -> Scene {
         next_instance: 1,
     };
     let size_m = Vector3::new(
-        b.rng.range(4.0, 7.0),
-        b.rng.range(4.0, 7.0),
+        b.rng.range(4.5, 7.0),
+        b.rng.range(4.5, 7.0),
         b.rng.range(2.5, 3.0),
     );
     b.shell(&size_m);
     b.wall_items(&size_m);
-    let mut furniture: Vec<u8> = vec![
-        BED,
-        SOFA,
-        DESK,
+    // Large wall pieces first (shuffled, so different rooms leave out different ones when space
+    // runs out), then the table group in the middle, then the small pieces.
+    let mut large = vec![BED, SOFA, BATHTUB, COUNTER, DESK];
+    let mut small = vec![
         CABINET,
         BOOKSHELF,
-        COUNTER,
         REFRIGERATOR,
         TOILET,
         SINK,
-        BATHTUB,
         OTHERFURNITURE,
         CABINET,
         OTHERFURNITURE,
     ];
-    // Shuffle so that different rooms leave out different objects when space runs out.
-    for i in (1..furniture.len()).rev() {
-        furniture.swap(i, b.rng.below(i + 1));
+    for list in [&mut large, &mut small] {
+        for i in (1..list.len()).rev() {
+            list.swap(i, b.rng.below(i + 1));
+        }
+    }
+    for class in large {
+        b.against_wall(class, &size_m);
     }
     b.table_group(&size_m);
-    for class in furniture {
+    for class in small {
         b.against_wall(class, &size_m);
     }
     Scene {
@@ -257,7 +259,7 @@ impl Builder {
 
     /// Finds a free spot against a wall for a `width_m` × `depth_m` object and reserves it.
     fn wall_spot(&mut self, size: &Vector3<f32>, width_m: f32, depth_m: f32) -> Option<Place> {
-        for _ in 0..40 {
+        for _ in 0..80 {
             let wall = self.rng.below(4);
             let length = if wall % 2 == 0 { size.x } else { size.y };
             let slack = length - width_m - 0.1;
@@ -314,8 +316,8 @@ impl Builder {
         for _ in 0..40 {
             let yaw = self.rng.range(0.0, core::f32::consts::PI);
             let origin_W = Vector3::new(
-                self.rng.range(1.3, size.x - 1.3),
-                self.rng.range(1.3, size.y - 1.3),
+                self.rng.range(1.1, size.x - 1.1),
+                self.rng.range(1.1, size.y - 1.1),
                 0.0,
             );
             let at = Place {
@@ -324,7 +326,7 @@ impl Builder {
             };
             let f = Self::footprint(
                 &at,
-                [-w / 2.0 - 0.1, -d / 2.0 - 0.6, w / 2.0 + 0.1, d / 2.0 + 0.6],
+                [-w / 2.0 - 0.1, -d / 2.0 - 0.5, w / 2.0 + 0.1, d / 2.0 + 0.5],
             );
             if !self.is_free(&f) {
                 continue;
@@ -361,6 +363,72 @@ impl Builder {
                 ..at
             };
             self.build(class, &at, w, d);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::points::SCANNET20_NYU40;
+
+    #[test]
+    fn rooms_are_seeded_and_cover_the_scannet_classes() {
+        assert_eq!(generate_room(3), generate_room(3));
+        assert_ne!(generate_room(3), generate_room(4));
+        let mut seen = std::collections::BTreeSet::new();
+        for seed in 0..30 {
+            let room = generate_room(seed);
+            let classes: std::collections::BTreeSet<u8> =
+                room.primitives.iter().map(|p| p.label).collect();
+            let scannet = SCANNET20_NYU40
+                .iter()
+                .filter(|&&c| classes.contains(&(c as u8)))
+                .count();
+            assert!(
+                scannet >= 14,
+                "room {seed} has only {scannet} of the 20 classes"
+            );
+            assert!((4.5..=7.0).contains(&room.size_m.x) && (2.5..=3.0).contains(&room.size_m.z));
+            seen.extend(classes);
+        }
+        let missing: Vec<u32> = SCANNET20_NYU40
+            .into_iter()
+            .filter(|&c| !seen.contains(&(c as u8)))
+            .collect();
+        assert!(missing.is_empty(), "classes never placed: {missing:?}");
+    }
+
+    #[test]
+    fn objects_do_not_overlap() {
+        // Sample points of every object, shrunk 1 cm inwards, must not lie inside another object.
+        for seed in 0..4 {
+            let room = generate_room(seed);
+            let points = crate::synth::sample::sample_surface(&room, 0.05);
+            let owner: Vec<u16> = points
+                .positions_m
+                .iter()
+                .map(|p| {
+                    let p = Vector3::from(*p);
+                    let inside = room
+                        .primitives
+                        .iter()
+                        .filter(|q| q.label > 2 && q.shape.contains(&p, 0.0));
+                    inside.map(|q| q.instance).min().unwrap_or(0)
+                })
+                .collect();
+            for (p, &id) in points.positions_m.iter().zip(&owner) {
+                let p = Vector3::from(*p);
+                let clash = room
+                    .primitives
+                    .iter()
+                    .filter(|q| q.label > 2 && q.instance != id && id != 0)
+                    .any(|q| q.shape.contains(&p, -0.01));
+                assert!(
+                    !clash,
+                    "room {seed}: point {p:?} of instance {id} inside another object"
+                );
+            }
         }
     }
 }
