@@ -21,6 +21,10 @@ enum Command {
     /// Run the online engine over a stream with its 2D labels; write the labelled mesh and,
     /// with ground truth, the benchmark file and the evaluation.
     Run(cli::run::Args),
+    /// Render a procedural room (named by a seed) to a labelled RGB-D stream.
+    Synth(cli::synth::Args),
+    /// Render a labelled scan to a labelled RGB-D stream by surfel splatting.
+    Render(cli::render::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +33,8 @@ fn main() -> ExitCode {
         Command::Fuse(args) => cli::fuse::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Run(args) => cli::run::run(args),
+        Command::Synth(args) => cli::synth::run(args),
+        Command::Render(args) => cli::render::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,7 +3,9 @@
 
 pub mod eval;
 pub mod fuse;
+pub mod render;
 pub mod run;
+pub mod synth;
 
 /// Result of a subcommand; errors are printed by `main` with their source chain.
 pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
