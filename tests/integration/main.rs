@@ -4,3 +4,4 @@
 #![allow(non_snake_case)]
 
 mod fusion;
+mod semantic;

@@ -5,7 +5,7 @@
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
 use crate::eval::label_files::write_benchmark_txt;
-use crate::eval::predict::labels_from_map;
+use crate::eval::predict::{labels_from_map, observed_from_map};
 use crate::eval::report::SceneMetrics;
 use crate::eval::{plots, report, ClassList, Confusion};
 use crate::mesh_io::write_mesh_ply;
@@ -66,9 +66,13 @@ pub struct Args {
 pub struct RunOutcome {
     /// Per-frame reports.
     pub reports: Vec<FrameReport>,
-    /// The evaluation over the final map, when GT was given.
+    /// The evaluation over the final map, when GT was given: all GT points (ScanNet protocol:
+    /// points never reconstructed are misses).
     pub confusion: Option<Confusion>,
-    /// (frame, mIoU) every 100 frames and at the end, when GT was given.
+    /// The same, on the GT points of the reconstructed part only (within 2 voxels of an
+    /// observed surface voxel): what fusion and scoring allow for what was seen.
+    pub confusion_observed: Option<Confusion>,
+    /// (frame, mIoU on the part reconstructed so far) every 100 frames and at the end.
     pub miou_over_frames: Vec<(u32, f64)>,
 }
 
@@ -105,6 +109,7 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
     let mut outcome = RunOutcome {
         reports: Vec::with_capacity(count),
         confusion: None,
+        confusion_observed: None,
         miou_over_frames: Vec::new(),
     };
     for index in 0..count {
@@ -130,10 +135,10 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
         outcome.reports.push(report);
         if let Some(gt) = &gt {
             if (index + 1) % 100 == 0 {
-                let c = evaluate(&classes, gt, engine.map())?;
+                let (_, observed) = evaluate(&classes, gt, engine.map())?;
                 outcome
                     .miou_over_frames
-                    .push((index as u32 + 1, c.metrics().miou));
+                    .push((index as u32 + 1, observed.metrics().miou));
             }
         }
     }
@@ -144,10 +149,10 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
     if let Some(gt) = &gt {
         let predicted = labels_from_map(engine.map(), &gt.positions_m);
         write_benchmark_txt(&args.out.join("prediction.txt"), &predicted)?;
-        let confusion = evaluate(&classes, gt, engine.map())?;
+        let (confusion, observed) = evaluate(&classes, gt, engine.map())?;
         outcome
             .miou_over_frames
-            .push((count as u32, confusion.metrics().miou));
+            .push((count as u32, observed.metrics().miou));
         let scene = SceneMetrics {
             name: scene_name(&args.dataset),
             metrics: confusion.metrics(),
@@ -164,21 +169,33 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
             &outcome.miou_over_frames,
             (800, 400),
         )?;
+        report::write_report(&args.out.join("reconstructed"), &observed, &[])?;
         outcome.confusion = Some(confusion);
+        outcome.confusion_observed = Some(observed);
     }
     Ok(outcome)
 }
 
-/// Scores the map's labels at the GT points.
+/// Scores the map's labels at all GT points and at those of the reconstructed part.
 fn evaluate(
     classes: &ClassList,
     gt: &LabelledPoints,
     map: &svseg_core::VoxelMap,
-) -> Result<Confusion, crate::eval::EvalError> {
+) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
     let predicted = labels_from_map(map, &gt.positions_m);
-    let mut confusion = Confusion::new(classes);
-    confusion.accumulate(Path::new("map"), &gt.labels, &predicted)?;
-    Ok(confusion)
+    let mut all = Confusion::new(classes);
+    all.accumulate(Path::new("map"), &gt.labels, &predicted)?;
+    let observed = observed_from_map(map, &gt.positions_m);
+    let keep = |v: &[u32]| -> Vec<u32> {
+        v.iter()
+            .zip(&observed)
+            .filter(|(_, &o)| o)
+            .map(|(&l, _)| l)
+            .collect()
+    };
+    let mut seen = Confusion::new(classes);
+    seen.accumulate(Path::new("map"), &keep(&gt.labels), &keep(&predicted))?;
+    Ok((all, seen))
 }
 
 fn scene_name(dataset: &Path) -> String {
@@ -261,7 +278,12 @@ pub fn print_summary(outcome: &RunOutcome) {
         median(|r| r.integrate_us),
         median(|r| r.labels_us),
     );
-    if let Some(c) = &outcome.confusion {
-        print!("{}", report::class_table(c.classes(), &c.metrics()));
+    if let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) {
+        print!("{}", report::class_table(all.classes(), &all.metrics()));
+        let m = seen.metrics();
+        println!(
+            "reconstructed part only ({} GT points): mIoU {:.4} · mAcc {:.4}",
+            m.valid_points, m.miou, m.macc
+        );
     }
 }

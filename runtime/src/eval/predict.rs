@@ -24,18 +24,41 @@ pub fn labels_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<u32> {
     let inv_voxel = 1.0 / map.voxel_size_m();
     points_m
         .par_iter()
-        .map(|p_m| nearest_voxel_label(map, p_m.map(|c| c * inv_voxel)))
+        .map(|p_m| {
+            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |v| v.label != 0)
+                .map_or(0, |v| u32::from(v.label))
+        })
         .collect()
 }
 
-fn nearest_voxel_label(map: &VoxelMap, p_vox: [f32; 3]) -> u32 {
+/// Whether each point lies within 2 voxel sizes of an observed voxel near the fused surface
+/// (weight > 0, |sdf| < 0.5: within half a truncation of the zero crossing), labelled or not:
+/// the part of the scene reconstructed so far, which online figures are scored on
+/// (`evaluation.md`, "Online curves").
+pub fn observed_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<bool> {
+    let inv_voxel = 1.0 / map.voxel_size_m();
+    points_m
+        .par_iter()
+        .map(|p_m| {
+            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |v| v.sdf().abs() < 0.5).is_some()
+        })
+        .collect()
+}
+
+/// The nearest surface voxel (weight > 0, |sdf| < 1) within the search radius that `accept`
+/// takes; ties go to the first in x-fastest scan order.
+fn nearest_voxel(
+    map: &VoxelMap,
+    p_vox: [f32; 3],
+    accept: impl Fn(&svseg_core::Voxel) -> bool,
+) -> Option<&svseg_core::Voxel> {
     if !p_vox.iter().all(|c| c.is_finite()) {
-        return 0;
+        return None;
     }
     let r = MAP_SEARCH_RADIUS_VOX as f32;
     let lo = p_vox.map(|c| (c - r).ceil() as i32);
     let hi = p_vox.map(|c| (c + r).floor() as i32);
-    let mut best: Option<(f32, u8)> = None;
+    let mut best: Option<(f32, &svseg_core::Voxel)> = None;
     for z in lo[2]..=hi[2] {
         for y in lo[1]..=hi[1] {
             for x in lo[0]..=hi[0] {
@@ -43,17 +66,17 @@ fn nearest_voxel_label(map: &VoxelMap, p_vox: [f32; 3]) -> u32 {
                 let Some(voxel) = map.voxel(v) else {
                     continue;
                 };
-                if voxel.label == 0 || voxel.weight == 0 || voxel.sdf().abs() >= 1.0 {
+                if voxel.weight == 0 || voxel.sdf().abs() >= 1.0 || !accept(voxel) {
                     continue;
                 }
                 let d2: f32 = (0..3).map(|a| (v[a] as f32 - p_vox[a]).powi(2)).sum();
                 if d2 <= r * r && best.is_none_or(|(bd, _)| d2 < bd) {
-                    best = Some((d2, voxel.label));
+                    best = Some((d2, voxel));
                 }
             }
         }
     }
-    best.map_or(0, |(_, label)| u32::from(label))
+    best.map(|(_, v)| v)
 }
 
 /// Each target takes the label of the nearest source point with a non-zero label within
