@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::labels::LabelConfig;
+use crate::supervoxel::SupervoxelConfig;
 
 /// Engine configuration. Build with `Config::default()` and override fields.
 #[derive(Debug, Clone, PartialEq)]
@@ -13,6 +14,8 @@ pub struct Config {
     pub integration: IntegrationConfig,
     /// 2D label fusion.
     pub labels: LabelConfig,
+    /// Surface tracking and supervoxel clustering.
+    pub supervoxel: SupervoxelConfig,
 }
 
 /// Voxel map geometry and its fixed capacity.
@@ -58,6 +61,7 @@ impl Default for Config {
                 colour_band: 0.25,
             },
             labels: LabelConfig::default(),
+            supervoxel: SupervoxelConfig::default(),
         }
     }
 }
@@ -93,6 +97,6 @@ impl Config {
         if !(0.0..=1.0).contains(&i.colour_band) {
             return Err(Error::InvalidConfig("integration.colour_band"));
         }
-        Ok(())
+        self.supervoxel.validate()
     }
 }

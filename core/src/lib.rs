@@ -23,6 +23,7 @@ pub mod integrate;
 pub mod labels;
 pub mod map;
 pub mod par;
+pub mod supervoxel;
 
 pub use camera::{Frame, Intrinsics, Pose};
 pub use config::Config;

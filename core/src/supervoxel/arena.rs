@@ -1,0 +1,245 @@
+//! The supervoxel arena: a fixed number of slots, each with the statistics later stages read
+//! (centroid, mean normal and colour, voxel count, label histogram), a K-neighbour array and a
+//! generation counter. `Voxel::supervoxel` = slot + 1.
+//!
+//! Ids: the slot is the stable id. A slot is reused only after it was freed, and then the
+//! smallest free slot is taken (SVNet's rule); `generation` counts reuses so a later stage can
+//! tell a reused slot from the supervoxel it held before.
+//!
+//! Members are an intrinsic singly linked list through a side array indexed by surface slot, so
+//! iterating a supervoxel's voxels is O(|s|) and never allocates.
+//!
+//! Neighbour padding rule [DESIGN, §1.12]: the first `neighbour_count` entries are adjacent
+//! supervoxels by increasing centroid distance (ties by slot); the rest of the K entries repeat
+//! the slot itself, so a fixed-size gather stays valid and adds the centre's own features.
+
+use alloc::vec;
+use alloc::vec::Vec;
+
+const NONE: u32 = u32::MAX;
+
+/// Fixed-capacity supervoxel storage.
+pub struct SupervoxelArena {
+    k: usize,
+    classes: usize,
+    count: Vec<u32>,
+    centroid_m: Vec<[f32; 3]>,
+    normal: Vec<[f32; 3]>,
+    rgb: Vec<[f32; 3]>,
+    histogram: Vec<u32>,
+    neighbours: Vec<u32>,
+    neighbour_count: Vec<u8>,
+    generation: Vec<u32>,
+    head: Vec<u32>,
+    member_next: Vec<u32>,
+    free_bits: Vec<u64>,
+    live: usize,
+}
+
+impl SupervoxelArena {
+    /// `capacity` slots with `k` neighbours and `classes` histogram bins each, over a surface
+    /// set of `surface_capacity` voxels.
+    pub fn new(capacity: usize, k: usize, classes: usize, surface_capacity: usize) -> Self {
+        let mut free_bits = vec![0u64; capacity.div_ceil(64)];
+        for s in 0..capacity {
+            free_bits[s / 64] |= 1 << (s % 64);
+        }
+        SupervoxelArena {
+            k,
+            classes,
+            count: vec![0; capacity],
+            centroid_m: vec![[0.0; 3]; capacity],
+            normal: vec![[0.0; 3]; capacity],
+            rgb: vec![[0.0; 3]; capacity],
+            histogram: vec![0; capacity * classes],
+            neighbours: vec![0; capacity * k],
+            neighbour_count: vec![0; capacity],
+            generation: vec![0; capacity],
+            head: vec![NONE; capacity],
+            member_next: vec![NONE; surface_capacity],
+            free_bits,
+            live: 0,
+        }
+    }
+
+    /// Slots in total.
+    pub fn capacity(&self) -> usize {
+        self.count.len()
+    }
+
+    /// Neighbours stored per slot (K).
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Slots in use.
+    pub fn live_count(&self) -> usize {
+        self.live
+    }
+
+    /// True when `slot` holds a supervoxel.
+    #[inline]
+    pub fn is_live(&self, slot: u32) -> bool {
+        let s = slot as usize;
+        s < self.capacity() && self.free_bits[s / 64] & (1 << (s % 64)) == 0
+    }
+
+    /// Live slots in ascending order.
+    pub fn live_slots(&self) -> impl Iterator<Item = u32> + '_ {
+        (0..self.capacity() as u32).filter(|&s| self.is_live(s))
+    }
+
+    /// Voxels in `slot`.
+    pub fn count(&self, slot: u32) -> u32 {
+        self.count[slot as usize]
+    }
+
+    /// Mean voxel position, metres, world frame.
+    pub fn centroid_m(&self, slot: u32) -> [f32; 3] {
+        self.centroid_m[slot as usize]
+    }
+
+    /// Normalised mean of the members' normals.
+    pub fn normal(&self, slot: u32) -> [f32; 3] {
+        self.normal[slot as usize]
+    }
+
+    /// Mean colour, RGB 0..255.
+    pub fn rgb(&self, slot: u32) -> [f32; 3] {
+        self.rgb[slot as usize]
+    }
+
+    /// Members per class index (`ClassMap` order); unlabelled members are not counted.
+    pub fn histogram(&self, slot: u32) -> &[u32] {
+        let s = slot as usize * self.classes;
+        &self.histogram[s..s + self.classes]
+    }
+
+    /// The K-entry neighbour array (padded, see the module doc).
+    #[inline]
+    pub fn neighbours(&self, slot: u32) -> &[u32] {
+        let s = slot as usize * self.k;
+        &self.neighbours[s..s + self.k]
+    }
+
+    /// Real (unpadded) neighbours in [`SupervoxelArena::neighbours`].
+    #[inline]
+    pub fn neighbour_count(&self, slot: u32) -> usize {
+        self.neighbour_count[slot as usize] as usize
+    }
+
+    /// Times `slot` was (re)allocated.
+    pub fn generation(&self, slot: u32) -> u32 {
+        self.generation[slot as usize]
+    }
+
+    /// Surface slots of the members of `slot`.
+    pub fn members(&self, slot: u32) -> Members<'_> {
+        Members {
+            next: &self.member_next,
+            at: self.head.get(slot as usize).copied().unwrap_or(NONE),
+        }
+    }
+
+    /// Takes `slot` if it is free.
+    pub(crate) fn claim(&mut self, slot: u32) -> bool {
+        let s = slot as usize;
+        if s >= self.capacity() || self.is_live(slot) {
+            return false;
+        }
+        self.free_bits[s / 64] &= !(1 << (s % 64));
+        self.generation[s] = self.generation[s].wrapping_add(1);
+        self.head[s] = NONE;
+        self.count[s] = 0;
+        self.neighbour_count[s] = 0;
+        self.live += 1;
+        true
+    }
+
+    /// Takes the smallest free slot.
+    pub(crate) fn allocate(&mut self) -> Option<u32> {
+        let w = self.free_bits.iter().position(|&w| w != 0)?;
+        let slot = (w * 64) as u32 + self.free_bits[w].trailing_zeros();
+        self.claim(slot).then_some(slot)
+    }
+
+    /// Frees `slot` and empties its member list.
+    pub(crate) fn release(&mut self, slot: u32) {
+        let s = slot as usize;
+        if self.is_live(slot) {
+            self.free_bits[s / 64] |= 1 << (s % 64);
+            self.head[s] = NONE;
+            self.count[s] = 0;
+            self.live -= 1;
+        }
+    }
+
+    /// Empties `slot`'s member list.
+    pub(crate) fn clear_members(&mut self, slot: u32) {
+        self.head[slot as usize] = NONE;
+    }
+
+    /// Prepends surface slot `member` to `slot`'s list.
+    pub(crate) fn push_member(&mut self, slot: u32, member: u32) {
+        self.member_next[member as usize] = self.head[slot as usize];
+        self.head[slot as usize] = member;
+    }
+
+    /// Drops the members for which `keep` is false, in one pass over the list.
+    pub(crate) fn retain_members(&mut self, slot: u32, mut keep: impl FnMut(u32) -> bool) {
+        let mut prev = NONE;
+        let mut at = self.head[slot as usize];
+        while at != NONE {
+            let next = self.member_next[at as usize];
+            if keep(at) {
+                prev = at;
+            } else if prev == NONE {
+                self.head[slot as usize] = next;
+            } else {
+                self.member_next[prev as usize] = next;
+            }
+            at = next;
+        }
+    }
+
+    /// Writes the statistics of `slot` from member sums: position, normal and colour sums,
+    /// the member count and the class histogram.
+    pub(crate) fn set_stats(&mut self, slot: u32, sums: &[[f32; 3]; 3], count: u32, hist: &[u32]) {
+        let s = slot as usize;
+        let n = count.max(1) as f32;
+        self.count[s] = count;
+        self.centroid_m[s] = sums[0].map(|x| x / n);
+        let len = libm::sqrtf(sums[1].iter().map(|x| x * x).sum::<f32>()).max(1e-12);
+        self.normal[s] = sums[1].map(|x| x / len);
+        self.rgb[s] = sums[2].map(|x| x / n);
+        let h = s * self.classes;
+        self.histogram[h..h + self.classes].copy_from_slice(&hist[..self.classes]);
+    }
+
+    /// Stores the neighbour array of `slot` from `adjacent` (already sorted, at most K used).
+    pub(crate) fn set_neighbours(&mut self, slot: u32, adjacent: &[u32]) {
+        let n = adjacent.len().min(self.k);
+        let s = slot as usize * self.k;
+        self.neighbours[s..s + n].copy_from_slice(&adjacent[..n]);
+        self.neighbours[s + n..s + self.k].fill(slot);
+        self.neighbour_count[slot as usize] = n as u8;
+    }
+}
+
+/// Iterator over a supervoxel's member surface slots.
+pub struct Members<'a> {
+    next: &'a [u32],
+    at: u32,
+}
+
+impl Iterator for Members<'_> {
+    type Item = u32;
+    fn next(&mut self) -> Option<u32> {
+        if self.at == NONE {
+            return None;
+        }
+        let s = self.at;
+        self.at = self.next.get(s as usize).copied().unwrap_or(NONE);
+        Some(s)
+    }
+}

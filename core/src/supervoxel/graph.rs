@@ -1,0 +1,265 @@
+//! The working set of one clustering call and its voxel adjacency graph: the 26-neighbourhood
+//! of on-surface voxels found through the block hash (no kd-tree: the grid is the index).
+//! Rows have a fixed stride of 26: in-set neighbours (local indices) from the front, supervoxel
+//! slots of out-of-set neighbours from the back; rows are written in parallel, one per voxel.
+
+use super::surface::SurfaceSet;
+use crate::map::VoxelMap;
+use crate::par;
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// Neighbours of a voxel in the 26-neighbourhood.
+pub(crate) const DEGREE: usize = 26;
+
+/// The distance of algorithms.md §1.2 (SVNet's colour-aware metric):
+/// d = w_n (1 − |n_a·n_b|) + w_s ‖p_a − p_b‖ / R + w_c ‖c_a − c_b‖.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Metric {
+    pub normal: f32,
+    pub spatial_per_m: f32,
+    pub colour: f32,
+}
+
+impl Metric {
+    #[inline]
+    pub fn between(&self, p: [&[f32; 3]; 2], n: [&[f32; 3]; 2], c: [&[f32; 3]; 2]) -> f32 {
+        let dot = n[0][0] * n[1][0] + n[0][1] * n[1][1] + n[0][2] * n[1][2];
+        let sq = |a: &[f32; 3], b: &[f32; 3]| {
+            let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+            libm::sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        };
+        self.normal * (1.0 - libm::fabsf(dot))
+            + self.spatial_per_m * sq(p[0], p[1])
+            + self.colour * sq(c[0], c[1])
+    }
+
+    /// Distance between working voxels `a` and `b`.
+    #[inline]
+    pub fn voxels(&self, g: &WorkGraph, a: usize, b: usize) -> f32 {
+        self.between(
+            [&g.pos_m[a], &g.pos_m[b]],
+            [&g.normal[a], &g.normal[b]],
+            [&g.rgb[a], &g.rgb[b]],
+        )
+    }
+}
+
+/// Working voxels with features and adjacency rows.
+pub(crate) struct WorkGraph {
+    pub slot: Vec<u32>,
+    pub pos_m: Vec<[f32; 3]>,
+    pub normal: Vec<[f32; 3]>,
+    pub rgb: Vec<[f32; 3]>,
+    pub tsdf: Vec<i16>,
+    pub label: Vec<u8>,
+    /// In-set neighbours per voxel (front of the row).
+    pub degree: Vec<u8>,
+    /// Out-of-set supervoxel neighbours per voxel (back of the row).
+    pub outside: Vec<u8>,
+    pub rows: Vec<u32>,
+    local_of_slot: Vec<u32>,
+    stamp_of_slot: Vec<u32>,
+    stamp: u32,
+}
+
+/// Pointer for disjoint per-voxel row writes from parallel tasks.
+#[derive(Clone, Copy)]
+struct RowsPtr(*mut u32, *mut u8, *mut u8);
+// SAFETY: each task writes only the row and counts of its own voxel index.
+unsafe impl Send for RowsPtr {}
+unsafe impl Sync for RowsPtr {}
+
+impl WorkGraph {
+    /// Room for `capacity` voxels drawn from a surface set of `surface_capacity` slots.
+    pub fn new(capacity: usize, surface_capacity: usize) -> Self {
+        WorkGraph {
+            slot: Vec::with_capacity(capacity),
+            pos_m: vec![[0.0; 3]; capacity],
+            normal: vec![[0.0; 3]; capacity],
+            rgb: vec![[0.0; 3]; capacity],
+            tsdf: vec![0; capacity],
+            label: vec![0; capacity],
+            degree: vec![0; capacity],
+            outside: vec![0; capacity],
+            rows: vec![0; capacity * DEGREE],
+            local_of_slot: vec![0; surface_capacity],
+            stamp_of_slot: vec![0; surface_capacity],
+            stamp: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.slot.len()
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.slot.capacity()
+    }
+
+    /// Empties the set (O(1): membership is stamped).
+    pub fn clear(&mut self) {
+        self.slot.clear();
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.stamp_of_slot.iter_mut().for_each(|s| *s = 0);
+            self.stamp = 1;
+        }
+    }
+
+    /// Local index of surface slot `slot`, if in the set.
+    #[inline]
+    pub fn local(&self, slot: u32) -> Option<u32> {
+        let i = slot as usize;
+        (self.stamp_of_slot.get(i) == Some(&self.stamp)).then(|| self.local_of_slot[i])
+    }
+
+    /// Adds `slot`; false when full (already present counts as added).
+    pub fn push(&mut self, slot: u32) -> bool {
+        if self.local(slot).is_some() {
+            return true;
+        }
+        if self.slot.len() >= self.slot.capacity() {
+            return false;
+        }
+        let i = slot as usize;
+        self.stamp_of_slot[i] = self.stamp;
+        self.local_of_slot[i] = self.slot.len() as u32;
+        self.slot.push(slot);
+        true
+    }
+
+    /// In-set neighbours of `u`.
+    #[inline]
+    pub fn neighbours(&self, u: usize) -> &[u32] {
+        &self.rows[u * DEGREE..u * DEGREE + self.degree[u] as usize]
+    }
+
+    /// Supervoxel slots of `u`'s out-of-set surface neighbours (may repeat).
+    #[inline]
+    pub fn outside_neighbours(&self, u: usize) -> &[u32] {
+        let end = (u + 1) * DEGREE;
+        &self.rows[end - self.outside[u] as usize..end]
+    }
+
+    /// Fills features and adjacency rows for every voxel in the set.
+    pub fn build_graph(&mut self, map: &VoxelMap, surface: &SurfaceSet) {
+        let s = map.voxel_size_m();
+        for u in 0..self.slot.len() {
+            let slot = self.slot[u];
+            let v = surface.voxel_index(slot);
+            let (b, l) = surface.map_position(slot);
+            let voxel = &map.block(b).voxels[l];
+            self.pos_m[u] = [v[0] as f32 * s, v[1] as f32 * s, v[2] as f32 * s];
+            self.normal[u] = surface.normal(slot);
+            self.rgb[u] = voxel.rgb.map(|c| c as f32);
+            self.tsdf[u] = voxel.tsdf;
+            self.label[u] = voxel.label;
+        }
+        let ptr = RowsPtr(
+            self.rows.as_mut_ptr(),
+            self.degree.as_mut_ptr(),
+            self.outside.as_mut_ptr(),
+        );
+        let lookup = Lookup {
+            slot: &self.slot,
+            local_of_slot: &self.local_of_slot,
+            stamp_of_slot: &self.stamp_of_slot,
+            stamp: self.stamp,
+        };
+        par::for_each_index(lookup.slot.len(), 256, &|u| {
+            let mut row = [0u32; DEGREE];
+            let (d, o) = lookup.neighbour_row(map, surface, u, &mut row);
+            // SAFETY: task u writes only row u and counts u, all in bounds (u < len ≤ cap),
+            // and the lookup borrows other fields.
+            unsafe { ptr.write(u, &row, d, o) };
+        });
+    }
+
+    /// One voxel's row (see [`Lookup::neighbour_row`]).
+    pub fn neighbour_row(
+        &self,
+        map: &VoxelMap,
+        surface: &SurfaceSet,
+        u: usize,
+        row: &mut [u32; DEGREE],
+    ) -> (u8, u8) {
+        Lookup {
+            slot: &self.slot,
+            local_of_slot: &self.local_of_slot,
+            stamp_of_slot: &self.stamp_of_slot,
+            stamp: self.stamp,
+        }
+        .neighbour_row(map, surface, u, row)
+    }
+}
+
+impl RowsPtr {
+    /// # Safety
+    /// `u` must be below the capacity and written by one task only.
+    unsafe fn write(&self, u: usize, row: &[u32; DEGREE], d: u8, o: u8) {
+        unsafe {
+            core::ptr::copy_nonoverlapping(row.as_ptr(), self.0.add(u * DEGREE), DEGREE);
+            *self.1.add(u) = d;
+            *self.2.add(u) = o;
+        }
+    }
+}
+
+/// Read-only view of the set membership, shared by the row tasks.
+struct Lookup<'a> {
+    slot: &'a [u32],
+    local_of_slot: &'a [u32],
+    stamp_of_slot: &'a [u32],
+    stamp: u32,
+}
+
+impl Lookup<'_> {
+    #[inline]
+    fn local(&self, slot: u32) -> Option<u32> {
+        let i = slot as usize;
+        (self.stamp_of_slot.get(i) == Some(&self.stamp)).then(|| self.local_of_slot[i])
+    }
+
+    /// One voxel's row; returns (in-set count, out-of-set count).
+    fn neighbour_row(
+        &self,
+        map: &VoxelMap,
+        surface: &SurfaceSet,
+        u: usize,
+        row: &mut [u32; DEGREE],
+    ) -> (u8, u8) {
+        let v = surface.voxel_index(self.slot[u]);
+        let (mut front, mut back) = (0usize, DEGREE);
+        let mut cache: ([i32; 3], Option<u32>) = ([i32::MIN; 3], None);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if dx == 0 && dy == 0 && dz == 0 {
+                        continue;
+                    }
+                    let w = [v[0] + dx, v[1] + dy, v[2] + dz];
+                    let (bc, l) = VoxelMap::split_voxel_index(w);
+                    if bc != cache.0 {
+                        cache = (bc, map.find_block(bc));
+                    }
+                    let Some(b) = cache.1 else { continue };
+                    let Some(slot) = surface.slot_at(b, l) else {
+                        continue;
+                    };
+                    if let Some(local) = self.local(slot) {
+                        row[front] = local;
+                        front += 1;
+                    } else {
+                        let sv = map.block(b).voxels[l].supervoxel;
+                        if sv != 0 {
+                            back -= 1;
+                            row[back] = sv - 1;
+                        }
+                    }
+                }
+            }
+        }
+        (front as u8, (DEGREE - back) as u8)
+    }
+}

@@ -1,0 +1,224 @@
+//! Stages 3-4: surface tracking and progressive supervoxel clustering (algorithms.md §1).
+//!
+//! [`Supervoxels::update`] runs, per frame, [`track`] (on-surface test and change detection over
+//! the blocks the frame touched) and then [`cluster`] (re-cluster the changed voxels and the
+//! supervoxels they touch, keep ids, refresh the [`SupervoxelArena`]). Every buffer is sized at
+//! construction from [`SupervoxelConfig`]; a frame never allocates.
+
+pub mod arena;
+mod assign;
+mod bp;
+pub mod cluster;
+mod graph;
+mod surface;
+pub mod track;
+mod vccs;
+
+pub use arena::SupervoxelArena;
+pub use cluster::ClusterReport;
+pub use surface::SurfaceSet;
+pub use track::TrackReport;
+
+use crate::error::{Error, Result};
+use crate::labels::ClassMap;
+use crate::map::VoxelMap;
+use alloc::vec::Vec;
+
+/// Which clustering algorithm re-clusters the working set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClusterMethod {
+    /// Lin et al. 2018 fusion + exchange with SVNet's changes (the paper's method).
+    BoundaryPreserving,
+    /// Papon et al. 2013 VCCS seeded region growing (the paper's "w/o BP" ablation).
+    Vccs,
+}
+
+/// Supervoxel settings; `Default` follows the paper (R = 0.25 m, K = 10, 2000 exchanges).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SupervoxelConfig {
+    /// Clustering algorithm.
+    pub method: ClusterMethod,
+    /// Supervoxel size R, metres: the target count is the number of occupied R-cells [paper §5.6].
+    pub supervoxel_size_m: f32,
+    /// Neighbours stored per supervoxel (the SVConv neighbourhood) [paper §3.1].
+    pub k_neighbours: usize,
+    /// Exchange sweeps stop once fewer voxels than this change in one sweep [paper §3.1].
+    pub exchange_min_changes: u32,
+    /// λ₀ (median nearest-neighbour distance) is multiplied by this [paper: "8× larger"].
+    pub lambda_scale: f32,
+    /// Size rule [DESIGN, §1.8]: a merge or exchange move is refused when the supervoxel would
+    /// exceed this many times the mean size N/K of the working set. Keeps sizes nearly equal.
+    pub max_size_ratio: f32,
+    /// Weight of ‖p_a − p_b‖ / R in the distance (SVNet's engine: 0.2).
+    pub spatial_weight: f32,
+    /// Weight of ‖c_a − c_b‖ with RGB in 0..255 (SVNet's engine: 0.002).
+    pub colour_weight: f32,
+    /// A clustered voxel counts as moved when its normal turned by more than this (cosine).
+    pub normal_change_cos: f32,
+    /// ... or when its normalised SDF moved by more than this (0.1 = 0.4 voxel at μ = 4 voxels).
+    pub sdf_change: f32,
+    /// ... or when its colour moved by more than this L1 distance (sum over RGB, 0..765).
+    pub colour_change: u16,
+    /// Surface voxels tracked at once (about 44 bytes each); further ones are refused and counted.
+    pub max_surface_voxels: u32,
+    /// Changed voxels recorded per frame; the rest are deferred (see [`track`]).
+    pub max_changed_voxels: u32,
+    /// Voxels re-clustered per frame (about 400 bytes each of scratch).
+    pub max_working_voxels: u32,
+    /// Supervoxel arena capacity; further clusters are refused and counted.
+    pub max_supervoxels: u32,
+}
+
+impl Default for SupervoxelConfig {
+    fn default() -> Self {
+        SupervoxelConfig {
+            method: ClusterMethod::BoundaryPreserving,
+            supervoxel_size_m: 0.25,
+            k_neighbours: 10,
+            exchange_min_changes: 2000,
+            lambda_scale: 8.0,
+            max_size_ratio: 2.0,
+            spatial_weight: 0.2,
+            colour_weight: 0.002,
+            normal_change_cos: 0.95,
+            sdf_change: 0.1,
+            colour_change: 30,
+            max_surface_voxels: 1 << 20,
+            max_changed_voxels: 1 << 15,
+            max_working_voxels: 1 << 16,
+            max_supervoxels: 1 << 14,
+        }
+    }
+}
+
+impl SupervoxelConfig {
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |x: f32| x.is_finite() && x > 0.0;
+        if !positive(self.supervoxel_size_m) {
+            return Err(Error::InvalidConfig("supervoxel.supervoxel_size_m"));
+        }
+        if self.k_neighbours == 0 || self.k_neighbours > 64 {
+            return Err(Error::InvalidConfig("supervoxel.k_neighbours"));
+        }
+        if !(positive(self.lambda_scale) && self.max_size_ratio >= 1.0) {
+            return Err(Error::InvalidConfig("supervoxel.lambda_scale/max_size_ratio"));
+        }
+        if !(self.spatial_weight >= 0.0 && self.colour_weight >= 0.0) {
+            return Err(Error::InvalidConfig("supervoxel.spatial_weight/colour_weight"));
+        }
+        if !((-1.0..=1.0).contains(&self.normal_change_cos) && self.sdf_change >= 0.0) {
+            return Err(Error::InvalidConfig("supervoxel.normal_change_cos/sdf_change"));
+        }
+        if self.max_surface_voxels == 0
+            || self.max_surface_voxels >= u32::MAX / 2
+            || self.max_changed_voxels == 0
+            || self.max_working_voxels == 0
+            || self.max_working_voxels >= (1 << 26)
+            || self.max_supervoxels == 0
+            || self.max_supervoxels >= u32::MAX / 2
+        {
+            return Err(Error::InvalidConfig("supervoxel.max_*"));
+        }
+        Ok(())
+    }
+}
+
+/// Stage state: the tracked surface, the per-frame scratch and the arena.
+pub struct Supervoxels {
+    config: SupervoxelConfig,
+    classes: ClassMap,
+    surface: SurfaceSet,
+    tracker: track::SurfaceTracker,
+    clusterer: cluster::Clusterer,
+    arena: SupervoxelArena,
+}
+
+/// What one [`Supervoxels::update`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SupervoxelReport {
+    /// Surface tracking.
+    pub track: TrackReport,
+    /// Clustering.
+    pub cluster: ClusterReport,
+}
+
+impl Supervoxels {
+    /// Allocates every buffer for a map of `map_capacity_blocks` blocks. Histograms count the
+    /// classes of `classes`.
+    pub fn new(
+        config: &SupervoxelConfig,
+        map_capacity_blocks: usize,
+        classes: &ClassMap,
+    ) -> Result<Self> {
+        config.validate()?;
+        let surface = SurfaceSet::new(config.max_surface_voxels as usize, map_capacity_blocks)?;
+        Ok(Supervoxels {
+            tracker: track::SurfaceTracker::new(config.max_changed_voxels as usize),
+            clusterer: cluster::Clusterer::new(config)?,
+            arena: SupervoxelArena::new(
+                config.max_supervoxels as usize,
+                config.k_neighbours,
+                classes.len(),
+                config.max_surface_voxels as usize,
+            ),
+            surface,
+            classes: classes.clone(),
+            config: config.clone(),
+        })
+    }
+
+    /// Tracks the surface over `touched_blocks` (e.g. `Integrator::touched_blocks()`) and
+    /// re-clusters what changed. Writes `Voxel::supervoxel` (slot + 1, 0 = none).
+    pub fn update(&mut self, map: &mut VoxelMap, touched_blocks: &[u32]) -> SupervoxelReport {
+        let track = self.tracker.track_surface(
+            map,
+            touched_blocks,
+            &mut self.surface,
+            &self.config,
+        );
+        let cluster = self.clusterer.cluster(
+            map,
+            self.tracker.changes(),
+            &mut self.surface,
+            &mut self.arena,
+            &self.classes,
+            &self.config,
+        );
+        SupervoxelReport { track, cluster }
+    }
+
+    /// The supervoxels.
+    pub fn arena(&self) -> &SupervoxelArena {
+        &self.arena
+    }
+
+    /// The tracked surface voxels.
+    pub fn surface(&self) -> &SurfaceSet {
+        &self.surface
+    }
+
+    /// Slots whose members, statistics or neighbour arrays changed in the last update, each
+    /// once, for the feature and SVConv stages.
+    pub fn dirty(&self) -> &[u32] {
+        self.clusterer.dirty()
+    }
+
+    /// The last frame's recorded changes (surface slot and kind), in block-scan order.
+    pub fn changes(&self) -> &[track::Change] {
+        self.tracker.changes()
+    }
+
+    /// World voxel indices of the members of supervoxel `slot` (empty for a free slot).
+    pub fn members(&self, slot: u32) -> impl Iterator<Item = crate::map::VoxelIndex> + '_ {
+        self.arena
+            .members(slot)
+            .map(|s| self.surface.voxel_index(s))
+    }
+
+    /// Live supervoxel slots in ascending order, collected into `out` (cleared first).
+    pub fn live_slots(&self, out: &mut Vec<u32>) {
+        out.clear();
+        out.extend(self.arena.live_slots());
+    }
+}

@@ -1,0 +1,153 @@
+//! The tracked surface voxels: a dense slot per on-surface voxel holding its index, normal and
+//! the snapshot taken when it was last clustered. A side table (one `u32` per map voxel,
+//! allocated zeroed so only pages of used blocks are backed) maps a voxel to its slot in O(1).
+
+use crate::error::{Error, Result};
+use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// Slot status: free, on the surface, or left the surface this frame (released by clustering).
+pub(crate) const FREE: u8 = 0;
+pub(crate) const LIVE: u8 = 1;
+pub(crate) const REMOVED: u8 = 2;
+
+/// A voxel's state when it was last clustered, for change detection.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct Snapshot {
+    /// Normal × 127.
+    pub normal_q: [i8; 3],
+    pub tsdf: i16,
+    pub rgb: [u8; 3],
+    pub label: u8,
+}
+
+/// Dense storage of on-surface voxels with a free list (lowest slots first).
+pub struct SurfaceSet {
+    slot_of_voxel: Vec<u32>,
+    index: Vec<VoxelIndex>,
+    map_pos: Vec<u32>,
+    normal: Vec<[f32; 3]>,
+    pub(crate) snapshot: Vec<Snapshot>,
+    status: Vec<u8>,
+    free: Vec<u32>,
+    live: usize,
+}
+
+impl SurfaceSet {
+    /// Room for `capacity` surface voxels in a map of `map_blocks` blocks.
+    pub fn new(capacity: usize, map_blocks: usize) -> Result<Self> {
+        let table = map_blocks
+            .checked_mul(VOXELS_PER_BLOCK)
+            .filter(|&n| n <= u32::MAX as usize)
+            .ok_or(Error::InvalidConfig("supervoxel.max_surface_voxels"))?;
+        Ok(SurfaceSet {
+            slot_of_voxel: vec![0; table],
+            index: vec![[0; 3]; capacity],
+            map_pos: vec![0; capacity],
+            normal: vec![[0.0; 3]; capacity],
+            snapshot: vec![Snapshot::default(); capacity],
+            status: vec![FREE; capacity],
+            free: (0..capacity as u32).rev().collect(),
+            live: 0,
+        })
+    }
+
+    /// Surface voxels currently tracked (including those released at the next clustering).
+    pub fn len(&self) -> usize {
+        self.live
+    }
+
+    /// True when no voxel is tracked.
+    pub fn is_empty(&self) -> bool {
+        self.live == 0
+    }
+
+    /// Slots available.
+    pub fn capacity(&self) -> usize {
+        self.index.len()
+    }
+
+    /// Slot of the voxel at local index `local` of block `block`, if tracked.
+    #[inline]
+    pub fn slot_at(&self, block: u32, local: usize) -> Option<u32> {
+        let s = *self
+            .slot_of_voxel
+            .get(block as usize * VOXELS_PER_BLOCK + local)?;
+        s.checked_sub(1)
+    }
+
+    /// Slot of world voxel `v`, if tracked.
+    #[inline]
+    pub fn slot_of(&self, map: &VoxelMap, v: VoxelIndex) -> Option<u32> {
+        let (b, l) = VoxelMap::split_voxel_index(v);
+        self.slot_at(map.find_block(b)?, l)
+    }
+
+    /// World voxel index of `slot`.
+    #[inline]
+    pub fn voxel_index(&self, slot: u32) -> VoxelIndex {
+        self.index[slot as usize]
+    }
+
+    /// Block index and local index of `slot`'s voxel in the map.
+    #[inline]
+    pub fn map_position(&self, slot: u32) -> (u32, usize) {
+        let p = self.map_pos[slot as usize];
+        (p / VOXELS_PER_BLOCK as u32, (p % VOXELS_PER_BLOCK as u32) as usize)
+    }
+
+    /// Unit normal (TSDF gradient, pointing to free space) from the last tracking.
+    #[inline]
+    pub fn normal(&self, slot: u32) -> [f32; 3] {
+        self.normal[slot as usize]
+    }
+
+    #[inline]
+    pub(crate) fn set_normal(&mut self, slot: u32, n: [f32; 3]) {
+        self.normal[slot as usize] = n;
+    }
+
+    #[inline]
+    pub(crate) fn status(&self, slot: u32) -> u8 {
+        self.status[slot as usize]
+    }
+
+    /// Tracks the voxel at (`block`, `local`) whose block has coordinates `coord`; `None` when
+    /// the set is full.
+    pub(crate) fn insert(&mut self, block: u32, coord: [i32; 3], local: usize) -> Option<u32> {
+        let slot = self.free.pop()?;
+        let s = BLOCK_SIDE as i32;
+        let [x, y, z] = crate::map::Block::local_coords(local);
+        let i = slot as usize;
+        self.index[i] = [
+            coord[0] * s + x as i32,
+            coord[1] * s + y as i32,
+            coord[2] * s + z as i32,
+        ];
+        let p = block as usize * VOXELS_PER_BLOCK + local;
+        self.map_pos[i] = p as u32;
+        self.status[i] = LIVE;
+        self.snapshot[i] = Snapshot::default();
+        self.slot_of_voxel[p] = slot + 1;
+        self.live += 1;
+        Some(slot)
+    }
+
+    /// Marks `slot` as having left the surface; [`SurfaceSet::release`] frees it later.
+    pub(crate) fn mark_removed(&mut self, slot: u32) {
+        let i = slot as usize;
+        self.status[i] = REMOVED;
+        self.slot_of_voxel[self.map_pos[i] as usize] = 0;
+    }
+
+    /// Frees a removed slot.
+    pub(crate) fn release(&mut self, slot: u32) {
+        let i = slot as usize;
+        if self.status[i] == REMOVED {
+            self.status[i] = FREE;
+            self.free.push(slot);
+            self.live -= 1;
+        }
+    }
+}

@@ -1,0 +1,215 @@
+//! Stage 3, `track_surface`: which voxels of the touched blocks lie on the surface, their
+//! normals, and which of them changed since they were last clustered.
+//!
+//! A voxel `v` is on the surface when the marching-cubes cube with corners `v + {0,1}³` has all
+//! eight corners observed and a zero crossing (cube index neither 0 nor 255, i.e.
+//! `edgeTable[index] != 0`), as SVNet's `pointOnSurface`. The normal is the TSDF gradient by
+//! central differences at the cube centre (mean of the four parallel edge differences per axis),
+//! so it needs no voxel outside the cube. Simplification: only voxels of touched blocks are
+//! examined, although a cube reaches one voxel into the +x/+y/+z neighbour blocks; integration
+//! touches whole ray segments, so those neighbours are almost always touched too.
+//!
+//! Overflow policy: changes are recorded in block-scan order up to `max_changed_voxels`; further
+//! changed voxels are counted as `deferred` and left as they are (new voxels untracked, moved
+//! voxels with their old snapshot), so the next frame that touches their block finds them again.
+
+use super::surface::{SurfaceSet, LIVE};
+use super::SupervoxelConfig;
+use crate::map::{Block, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
+use alloc::vec::Vec;
+
+/// Why a voxel is re-examined by clustering.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChangeKind {
+    /// Newly on the surface, or on the surface without a supervoxel.
+    New,
+    /// Normal or SDF moved beyond the configured thresholds.
+    Geometry,
+    /// Colour moved beyond the threshold.
+    Colour,
+    /// Only the semantic label changed (statistics refresh, no re-clustering).
+    Label,
+    /// Left the surface; `Voxel::supervoxel` was reset to 0.
+    Removed,
+}
+
+/// One recorded change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Change {
+    /// Surface slot.
+    pub slot: u32,
+    /// Kind.
+    pub kind: ChangeKind,
+    /// `Voxel::supervoxel` before this frame (slot + 1, 0 = none).
+    pub old_supervoxel: u32,
+}
+
+/// Counts of one tracking pass.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrackReport {
+    /// On-surface voxels seen in the touched blocks.
+    pub on_surface: u32,
+    /// Changes recorded (all kinds).
+    pub changed: u32,
+    /// Changes beyond the buffer, left for a later frame (overflow policy).
+    pub deferred: u32,
+    /// New surface voxels refused because the surface set was full.
+    pub refused: u32,
+}
+
+/// Reusable state: the bounded change buffer.
+pub struct SurfaceTracker {
+    changes: Vec<Change>,
+}
+
+impl SurfaceTracker {
+    /// A tracker recording at most `capacity` changes per frame.
+    pub fn new(capacity: usize) -> Self {
+        SurfaceTracker {
+            changes: Vec::with_capacity(capacity),
+        }
+    }
+
+    /// The last frame's changes.
+    pub fn changes(&self) -> &[Change] {
+        &self.changes
+    }
+
+    /// Scans every voxel of `touched` blocks; updates `surface` and records changes.
+    pub fn track_surface(
+        &mut self,
+        map: &mut VoxelMap,
+        touched: &[u32],
+        surface: &mut SurfaceSet,
+        config: &SupervoxelConfig,
+    ) -> TrackReport {
+        self.changes.clear();
+        let mut report = TrackReport::default();
+        let cap = self.changes.capacity();
+        for &b in touched {
+            if b as usize >= map.block_count() {
+                continue;
+            }
+            let coord = map.block_coord(b);
+            let mut corner_blocks = [None; 8];
+            for (k, cb) in corner_blocks.iter_mut().enumerate() {
+                let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
+                *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
+            }
+            for local in 0..VOXELS_PER_BLOCK {
+                let cube = surface_cube(map, &corner_blocks, local);
+                let slot = surface.slot_at(b, local);
+                let voxel = map.block(b).voxels[local];
+                let change = match (cube, slot) {
+                    (None, None) => None,
+                    (Some(_), None) => Some((ChangeKind::New, None)),
+                    (None, Some(s)) => Some((ChangeKind::Removed, Some(s))),
+                    (Some(n), Some(s)) => {
+                        surface.set_normal(s, n);
+                        classify(&voxel, n, &surface.snapshot[s as usize], config)
+                            .map(|k| (k, Some(s)))
+                    }
+                };
+                if cube.is_some() {
+                    report.on_surface += 1;
+                }
+                let Some((kind, slot)) = change else { continue };
+                if self.changes.len() >= cap {
+                    report.deferred += 1;
+                    continue;
+                }
+                let slot = match slot {
+                    Some(s) => s,
+                    None => match surface.insert(b, coord, local) {
+                        Some(s) => {
+                            if let Some(n) = cube {
+                                surface.set_normal(s, n);
+                            }
+                            s
+                        }
+                        None => {
+                            report.refused += 1;
+                            continue;
+                        }
+                    },
+                };
+                if kind == ChangeKind::Removed {
+                    if surface.status(slot) != LIVE {
+                        continue;
+                    }
+                    surface.mark_removed(slot);
+                    map.block_mut(b).voxels[local].supervoxel = 0;
+                }
+                self.changes.push(Change {
+                    slot,
+                    kind,
+                    old_supervoxel: voxel.supervoxel,
+                });
+            }
+        }
+        report.changed = self.changes.len() as u32;
+        report
+    }
+}
+
+/// Decides whether a tracked on-surface voxel changed since its snapshot.
+fn classify(
+    voxel: &crate::map::Voxel,
+    n: [f32; 3],
+    snap: &super::surface::Snapshot,
+    config: &SupervoxelConfig,
+) -> Option<ChangeKind> {
+    if voxel.supervoxel == 0 {
+        return Some(ChangeKind::New);
+    }
+    let q = snap.normal_q;
+    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / 127.0;
+    let dsdf = (voxel.tsdf as i32 - snap.tsdf as i32).unsigned_abs() as f32 / TSDF_SCALE;
+    if cos < config.normal_change_cos || dsdf > config.sdf_change {
+        return Some(ChangeKind::Geometry);
+    }
+    let dc: u16 = (0..3)
+        .map(|i| voxel.rgb[i].abs_diff(snap.rgb[i]) as u16)
+        .sum();
+    if dc > config.colour_change {
+        return Some(ChangeKind::Colour);
+    }
+    (voxel.label != snap.label).then_some(ChangeKind::Label)
+}
+
+/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
+/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface.
+#[inline]
+fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Option<[f32; 3]> {
+    let [x, y, z] = Block::local_coords(local);
+    let mut sdf = [0.0f32; 8];
+    let mut index = 0u8;
+    for (k, s) in sdf.iter_mut().enumerate() {
+        let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
+        let side = BLOCK_SIDE;
+        let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
+        let block = map.block(blocks[kb]?);
+        let v = &block.voxels[Block::local_index(cx % side, cy % side, cz % side)];
+        if v.weight == 0 {
+            return None;
+        }
+        *s = v.sdf();
+        if *s < 0.0 {
+            index |= 1 << k;
+        }
+    }
+    if index == 0 || index == 255 {
+        return None;
+    }
+    // Corner k has offsets (k&1, k>>1&1, k>>2&1): each axis difference averages 4 edges.
+    let g = [
+        (sdf[1] - sdf[0] + sdf[3] - sdf[2] + sdf[5] - sdf[4] + sdf[7] - sdf[6]) * 0.25,
+        (sdf[2] - sdf[0] + sdf[3] - sdf[1] + sdf[6] - sdf[4] + sdf[7] - sdf[5]) * 0.25,
+        (sdf[4] - sdf[0] + sdf[5] - sdf[1] + sdf[6] - sdf[2] + sdf[7] - sdf[3]) * 0.25,
+    ];
+    let len = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+    if len <= 1e-6 {
+        return None;
+    }
+    Some([g[0] / len, g[1] / len, g[2] / len])
+}

@@ -1,0 +1,196 @@
+//! VCCS baseline (Papon et al. 2013, PCL `SupervoxelClustering`; algorithms.md §1.10) on the
+//! same working graph, for the paper's "w/o BP" ablation.
+//!
+//! Seeds: one per occupied R-cell holding at least `0.05·π·(R/2)²/voxel²` voxels (PCL's
+//! min_points rule; simplification: counted in the cell rather than by a 0.5·R radius search),
+//! at the voxel nearest the cell centre. Expansion: `⌈1.8·R/voxel⌉` rounds; in each round every
+//! voxel that joined a supervoxel in the previous round offers that supervoxel to its
+//! neighbours, which accept when their distance to its centroid is below their current one;
+//! centroids (mean position and colour, normalised mean normal) are updated after each round.
+//! Simplification: PCL expands supervoxel by supervoxel; here frontier voxels go in index order.
+//! Distance with PCL's class defaults: 1.0·(1 − |n·n|) + 0.4·‖Δp‖/R + 0.1·‖Δrgb‖/255. Voxels
+//! no seed reaches become one supervoxel per connected component.
+
+use super::graph::{Metric, WorkGraph};
+use alloc::vec;
+use alloc::vec::Vec;
+
+const NONE: u32 = u32::MAX;
+
+/// VCCS metric weights (PCL `SupervoxelClustering` defaults).
+pub(crate) fn vccs_metric(supervoxel_size_m: f32) -> Metric {
+    Metric {
+        normal: 1.0,
+        spatial_per_m: 0.4 / supervoxel_size_m,
+        colour: 0.1 / 255.0,
+    }
+}
+
+/// Scratch for VCCS, sized at construction.
+pub(crate) struct VccsScratch {
+    best: Vec<f32>,
+    frontier: Vec<u32>,
+    next: Vec<u32>,
+    seen: Vec<u32>,
+    stamp: u32,
+    centroid: Vec<[[f32; 3]; 3]>,
+    sums: Vec<[f32; 10]>,
+    remap: Vec<u32>,
+}
+
+impl VccsScratch {
+    pub fn new(capacity: usize) -> Self {
+        VccsScratch {
+            best: vec![0.0; capacity],
+            frontier: Vec::with_capacity(capacity),
+            next: Vec::with_capacity(capacity),
+            seen: vec![0; capacity],
+            stamp: 0,
+            centroid: vec![[[0.0; 3]; 3]; capacity],
+            sums: vec![[0.0; 10]; capacity],
+            remap: vec![0; capacity],
+        }
+    }
+
+    fn next_stamp(&mut self) -> u32 {
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.seen.iter_mut().for_each(|v| *v = 0);
+            self.stamp = 1;
+        }
+        self.stamp
+    }
+}
+
+/// Clusters by seeded region growing; `cells` holds (R-cell key, voxel) sorted by key (from
+/// the caller's grid sampling). Writes a compact cluster index per voxel; returns the count.
+pub(crate) fn cluster_vccs(
+    g: &WorkGraph,
+    cells: &[(u64, u32)],
+    supervoxel_size_m: f32,
+    voxel_size_m: f32,
+    sc: &mut VccsScratch,
+    labels: &mut [u32],
+) -> usize {
+    let n = g.len();
+    let m = vccs_metric(supervoxel_size_m);
+    let r_vox = supervoxel_size_m / voxel_size_m;
+    let min_points = (0.05 * core::f32::consts::PI * 0.25 * r_vox * r_vox) as usize;
+    labels[..n].iter_mut().for_each(|l| *l = NONE);
+    sc.frontier.clear();
+    let mut seeds = 0u32;
+    let mut i = 0;
+    while i < cells.len() {
+        let key = cells[i].0;
+        let mut j = i;
+        let mut centre = [0.0f32; 3];
+        while j < cells.len() && cells[j].0 == key {
+            let p = g.pos_m[cells[j].1 as usize];
+            (0..3).for_each(|a| centre[a] += p[a]);
+            j += 1;
+        }
+        if j - i >= min_points.max(1) {
+            let c = centre.map(|x| x / (j - i) as f32);
+            let d2 = |u: u32| {
+                let p = g.pos_m[u as usize];
+                (0..3).map(|a| (p[a] - c[a]) * (p[a] - c[a])).sum::<f32>()
+            };
+            let seed = cells[i..j]
+                .iter()
+                .map(|&(_, u)| u)
+                .min_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(a.cmp(&b)))
+                .unwrap_or(cells[i].1);
+            labels[seed as usize] = seeds;
+            sc.best[seed as usize] = 0.0;
+            let s = seed as usize;
+            sc.centroid[seeds as usize] = [g.pos_m[s], g.normal[s], g.rgb[s]];
+            sc.frontier.push(seed);
+            seeds += 1;
+        }
+        i = j;
+    }
+    sc.frontier.sort_unstable();
+    let rounds = libm::ceilf(1.8 * r_vox) as usize;
+    for _ in 0..rounds {
+        if sc.frontier.is_empty() {
+            break;
+        }
+        let stamp = sc.next_stamp();
+        sc.next.clear();
+        for fi in 0..sc.frontier.len() {
+            let u = sc.frontier[fi] as usize;
+            let c = labels[u];
+            let [cp, cn, cc] = &sc.centroid[c as usize];
+            for &v in g.neighbours(u) {
+                let vi = v as usize;
+                if labels[vi] == c {
+                    continue;
+                }
+                let d = m.between([&g.pos_m[vi], cp], [&g.normal[vi], cn], [&g.rgb[vi], cc]);
+                if labels[vi] == NONE || d < sc.best[vi] {
+                    labels[vi] = c;
+                    sc.best[vi] = d;
+                    if sc.seen[vi] != stamp {
+                        sc.seen[vi] = stamp;
+                        sc.next.push(v);
+                    }
+                }
+            }
+        }
+        update_centroids(g, labels, seeds as usize, sc);
+        sc.next.sort_unstable();
+        core::mem::swap(&mut sc.frontier, &mut sc.next);
+    }
+    label_leftovers(g, labels, seeds, sc);
+    super::bp::compact(labels, n, &mut sc.remap)
+}
+
+/// Mean position, colour and normalised mean normal of each supervoxel.
+fn update_centroids(g: &WorkGraph, labels: &[u32], count: usize, sc: &mut VccsScratch) {
+    sc.sums[..count].iter_mut().for_each(|s| *s = [0.0; 10]);
+    for u in 0..g.len() {
+        let l = labels[u];
+        if l == NONE {
+            continue;
+        }
+        let s = &mut sc.sums[l as usize];
+        for a in 0..3 {
+            s[a] += g.pos_m[u][a];
+            s[3 + a] += g.normal[u][a];
+            s[6 + a] += g.rgb[u][a];
+        }
+        s[9] += 1.0;
+    }
+    for (c, s) in sc.centroid[..count].iter_mut().zip(&sc.sums[..count]) {
+        if s[9] == 0.0 {
+            continue;
+        }
+        let len = libm::sqrtf(s[3] * s[3] + s[4] * s[4] + s[5] * s[5]).max(1e-12);
+        *c = [
+            [s[0] / s[9], s[1] / s[9], s[2] / s[9]],
+            [s[3] / len, s[4] / len, s[5] / len],
+            [s[6] / s[9], s[7] / s[9], s[8] / s[9]],
+        ];
+    }
+}
+
+/// Gives each connected component of unreached voxels its own label.
+fn label_leftovers(g: &WorkGraph, labels: &mut [u32], mut next: u32, sc: &mut VccsScratch) {
+    for start in 0..g.len() {
+        if labels[start] != NONE {
+            continue;
+        }
+        labels[start] = next;
+        sc.frontier.clear();
+        sc.frontier.push(start as u32);
+        while let Some(u) = sc.frontier.pop() {
+            for &v in g.neighbours(u as usize) {
+                if labels[v as usize] == NONE {
+                    labels[v as usize] = next;
+                    sc.frontier.push(v);
+                }
+            }
+        }
+        next += 1;
+    }
+}

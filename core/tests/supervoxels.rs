@@ -1,0 +1,168 @@
+#![allow(non_snake_case)]
+//! Supervoxel-stage behaviour on a fused analytic room: arena invariants, allocation-free
+//! frames, thread-count independence, id stability away from new data, and the full-arena
+//! policy. Tests share a counting allocator, so they run one at a time (SERIAL).
+
+#[path = "../../tests/common/room.rs"]
+mod room;
+
+use nalgebra::Isometry3;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use svseg_core::config::Config;
+use svseg_core::integrate::Integrator;
+use svseg_core::labels::ClassMap;
+use svseg_core::supervoxel::{SupervoxelReport, Supervoxels};
+use svseg_core::{Frame, VoxelMap};
+
+struct CountingAlloc;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Map, integrator and supervoxel stage for the room at 2 cm.
+struct Pipeline {
+    config: Config,
+    map: VoxelMap,
+    integrator: Integrator,
+    sv: Supervoxels,
+}
+
+fn pipeline(edit: impl FnOnce(&mut Config)) -> Pipeline {
+    let mut config = Config::with_voxel_size(0.02);
+    config.map.max_blocks = 1 << 14;
+    config.supervoxel.max_surface_voxels = 1 << 18;
+    config.supervoxel.max_working_voxels = 1 << 17;
+    config.supervoxel.max_changed_voxels = 1 << 17;
+    config.supervoxel.max_supervoxels = 4096;
+    edit(&mut config);
+    let map = VoxelMap::new(&config.map).unwrap();
+    let integrator = Integrator::new(map.capacity());
+    let sv = Supervoxels::new(&config.supervoxel, map.capacity(), &ClassMap::scannet20()).unwrap();
+    Pipeline {
+        config,
+        map,
+        integrator,
+        sv,
+    }
+}
+
+impl Pipeline {
+    /// Integrates one rendered frame, labels the map exactly, and updates the supervoxels.
+    fn step(&mut self, image: &(Vec<u16>, Vec<[u8; 3]>), T_W_C: Isometry3<f32>) -> SupervoxelReport {
+        let frame = Frame {
+            depth: &image.0,
+            depth_unit_m: 0.001,
+            colour: Some(&image.1),
+            T_W_C,
+            intrinsics: room::K,
+        };
+        self.integrator
+            .integrate_depth(&mut self.map, &frame, &self.config.integration)
+            .unwrap();
+        self.sv.update(&mut self.map, self.integrator.touched_blocks())
+    }
+
+    /// Supervoxels 26-adjacent to the members `m` of slot `s`.
+    fn adjacent(&self, s: u32, m: &[[i32; 3]]) -> std::collections::BTreeSet<u32> {
+        let mut out = std::collections::BTreeSet::new();
+        for v in m {
+            for d in 0..27 {
+                let w = [v[0] + d % 3 - 1, v[1] + (d / 3) % 3 - 1, v[2] + d / 9 - 1];
+                let on_surface = self.sv.surface().slot_of(&self.map, w).is_some();
+                match self.map.voxel(w) {
+                    Some(x) if on_surface && x.supervoxel != 0 && x.supervoxel != s + 1 => {
+                        out.insert(x.supervoxel - 1);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        out
+    }
+
+    /// slot → sorted member voxel indices.
+    fn memberships(&self) -> BTreeMap<u32, Vec<[i32; 3]>> {
+        let arena = self.sv.arena();
+        arena
+            .live_slots()
+            .map(|s| {
+                let mut m: Vec<_> = self.sv.members(s).collect();
+                m.sort();
+                (s, m)
+            })
+            .collect()
+    }
+}
+
+fn frames(n: usize) -> Vec<(Isometry3<f32>, (Vec<u16>, Vec<[u8; 3]>))> {
+    room::trajectory(n)
+        .into_iter()
+        .map(|p| (p, room::render(&p)))
+        .collect()
+}
+
+#[test]
+fn arena_matches_the_voxels_after_a_stream() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut p = pipeline(|_| {});
+    let mut reports = Vec::new();
+    for (pose, image) in frames(5) {
+        reports.push(p.step(&image, pose));
+    }
+    eprintln!("{reports:#?}");
+    let arena = p.sv.arena();
+    let members = p.memberships();
+    assert!(members.len() > 20, "{} supervoxels", members.len());
+    let (mut total, mut exact) = (0, 0);
+    for (&s, m) in &members {
+        assert_eq!(m.len() as u32, arena.count(s), "slot {s}");
+        for v in m {
+            assert_eq!(p.map.voxel(*v).unwrap().supervoxel, s + 1);
+        }
+        let k = arena.neighbour_count(s);
+        let adjacent = p.adjacent(s, m);
+        if k == 0 {
+            assert!(adjacent.is_empty(), "slot {s} has no neighbour but touches {adjacent:?}");
+        }
+        if k == adjacent.len().min(arena.k())
+            && arena.neighbours(s)[..k].iter().all(|t| adjacent.contains(t))
+        {
+            exact += 1;
+        }
+        for (i, &t) in arena.neighbours(s).iter().enumerate() {
+            if i < k {
+                assert!(arena.is_live(t) && t != s, "slot {s} neighbour {t}");
+            } else {
+                assert_eq!(t, s, "padding repeats self");
+            }
+        }
+        total += m.len();
+    }
+    assert_eq!(total, p.sv.surface().len(), "every surface voxel is in one supervoxel");
+    // Arrays away from re-clustered regions are refreshed incrementally (assign.rs), so a few
+    // may list a former neighbour; the rest hold exactly the nearest adjacent supervoxels.
+    let share = exact as f64 / members.len() as f64;
+    eprintln!("neighbour arrays exact: {exact} of {} ({share:.3})", members.len());
+    assert!(share > 0.9, "only {share:.3} of neighbour arrays are exact");
+}
