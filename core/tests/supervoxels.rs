@@ -130,7 +130,7 @@ fn arena_matches_the_voxels_after_a_stream() {
     for (pose, image) in frames(5) {
         reports.push(p.step(&image, pose));
     }
-    eprintln!("{reports:#?}");
+    assert!(reports.iter().all(|r| r.track.deferred == 0 && r.cluster.refused_clusters == 0));
     let arena = p.sv.arena();
     let members = p.memberships();
     assert!(members.len() > 20, "{} supervoxels", members.len());
@@ -165,4 +165,127 @@ fn arena_matches_the_voxels_after_a_stream() {
     let share = exact as f64 / members.len() as f64;
     eprintln!("neighbour arrays exact: {exact} of {} ({share:.3})", members.len());
     assert!(share > 0.9, "only {share:.3} of neighbour arrays are exact");
+}
+
+#[test]
+fn frames_after_warm_up_allocate_nothing() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut p = pipeline(|_| {});
+    let stream = frames(5);
+    p.step(&stream[0].1, stream[0].0);
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let mut working = 0;
+    for (pose, image) in &stream[1..] {
+        working += p.step(image, *pose).cluster.working_voxels;
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(working > 10_000, "frames must re-cluster something: {working}");
+    assert_eq!(after - before, 0, "{} allocations in 4 frames", after - before);
+}
+
+/// Fingerprint of the map (incl. `Voxel::supervoxel`) and of every arena slot.
+fn fingerprint(p: &Pipeline) -> (u64, Vec<(u32, u32, u32, [u32; 3], Vec<u32>)>) {
+    let arena = p.sv.arena();
+    let slots = arena
+        .live_slots()
+        .map(|s| {
+            let c = arena.centroid_m(s).map(f32::to_bits);
+            (s, arena.count(s), arena.generation(s), c, arena.neighbours(s).to_vec())
+        })
+        .collect();
+    (p.map.content_hash(), slots)
+}
+
+#[cfg(feature = "rayon")]
+#[test]
+fn one_and_two_threads_give_identical_supervoxels() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let stream = frames(4);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut p = pipeline(|_| {});
+            for (pose, image) in &stream {
+                p.step(image, *pose);
+            }
+            fingerprint(&p)
+        })
+    };
+    let (one, two) = (run(1), run(2));
+    assert!(one.1.len() > 20);
+    assert_eq!(one, two);
+}
+
+#[test]
+fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut p = pipeline(|_| {});
+    for (pose, image) in frames(5) {
+        p.step(&image, pose);
+    }
+    let before = p.memberships();
+    let centroids: BTreeMap<u32, [f32; 3]> = before
+        .keys()
+        .map(|&s| (s, p.sv.arena().centroid_m(s)))
+        .collect();
+    // A close look at the cylinder in the corner x ≈ 2, y ≈ 0.7 from a new viewpoint.
+    let pose = room::look_at([2.3, 1.5, 1.1], [2.0, 0.6, 0.3]);
+    let report = p.step(&room::render(&pose), pose);
+    assert!(report.track.changed > 100, "{report:?}");
+    let after = p.memberships();
+    let dirty: std::collections::BTreeSet<u32> = p.sv.dirty().iter().copied().collect();
+    let (mut far, mut kept) = (0, 0);
+    for (s, m) in &before {
+        let c = centroids[s];
+        if !dirty.contains(s) {
+            assert_eq!(after.get(s), Some(m), "slot {s} not dirty but changed");
+        }
+        if ((c[0] - 2.0).powi(2) + (c[1] - 0.7).powi(2)).sqrt() > 1.5 {
+            far += 1;
+            kept += usize::from(after.get(s) == Some(m));
+        }
+    }
+    eprintln!("far supervoxels: {far}, unchanged: {kept}, dirty: {}", dirty.len());
+    assert!(far > 100, "{far} far supervoxels");
+    assert_eq!(kept, far, "far supervoxels must keep id and members");
+}
+
+#[test]
+fn a_full_arena_refuses_clusters_and_keeps_running() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut p = pipeline(|c| c.supervoxel.max_supervoxels = 8);
+    let mut refused = 0;
+    for (pose, image) in frames(3) {
+        refused += p.step(&image, pose).cluster.refused_clusters;
+    }
+    let arena = p.sv.arena();
+    assert!(refused > 0);
+    assert_eq!(arena.live_count(), 8);
+    let members: usize = p.memberships().values().map(Vec::len).sum();
+    let (mut assigned, mut unassigned) = (0, 0);
+    for b in p.map.blocks() {
+        for v in &b.voxels {
+            match v.supervoxel {
+                0 => {}
+                s => {
+                    assert!(arena.is_live(s - 1), "voxel points to free slot {}", s - 1);
+                    assigned += 1;
+                }
+            }
+        }
+    }
+    for (c, b) in p.map.block_coords().iter().zip(p.map.blocks()) {
+        for (i, v) in b.voxels.iter().enumerate() {
+            let [x, y, z] = svseg_core::Block::local_coords(i);
+            let w = [c[0] * 8 + x as i32, c[1] * 8 + y as i32, c[2] * 8 + z as i32];
+            if v.supervoxel == 0 && p.sv.surface().slot_of(&p.map, w).is_some() {
+                unassigned += 1;
+            }
+        }
+    }
+    assert_eq!(assigned, members);
+    assert!(unassigned > 1000, "refused clusters leave voxels unassigned: {unassigned}");
 }
