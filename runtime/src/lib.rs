@@ -5,6 +5,7 @@
 
 pub mod cli;
 pub mod points;
+pub mod sv_metrics;
 
 use std::path::PathBuf;
 

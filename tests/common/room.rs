@@ -105,16 +105,21 @@ fn cast(o: Vector3<f32>, d: Vector3<f32>) -> Option<(f32, usize)> {
     best
 }
 
-/// Depth (mm) and colour images of the room seen from `T_W_C`.
+/// Depth (mm) and colour images of the room seen from `T_W_C` by the test camera [`K`].
 pub fn render(T_W_C: &Isometry3<f32>) -> (Vec<u16>, Vec<[u8; 3]>) {
-    let n = K.pixel_count();
+    render_with(&K, T_W_C)
+}
+
+/// Depth (mm) and colour images of the room seen from `T_W_C` through `k`.
+pub fn render_with(k: &Intrinsics, T_W_C: &Isometry3<f32>) -> (Vec<u16>, Vec<[u8; 3]>) {
+    let n = k.pixel_count();
     let (mut depth, mut colour) = (vec![0u16; n], vec![[0u8; 3]; n]);
     let o = T_W_C.translation.vector;
-    for v in 0..K.height {
-        for u in 0..K.width {
-            let d = T_W_C.rotation * K.ray_C(u as f32, v as f32);
+    for v in 0..k.height {
+        for u in 0..k.width {
+            let d = T_W_C.rotation * k.ray_C(u as f32, v as f32);
             if let Some((t, obj)) = cast(o, d) {
-                let i = (v * K.width + u) as usize;
+                let i = (v * k.width + u) as usize;
                 depth[i] = (t * 1000.0).round().min(65535.0) as u16;
                 colour[i] = OBJECTS[obj].1;
             }

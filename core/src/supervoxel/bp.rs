@@ -297,3 +297,95 @@ pub(crate) fn compact(labels: &mut [u32], n: usize, map: &mut [u32]) -> usize {
     }
     m as usize
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::supervoxel::vccs::{cluster_vccs, VccsScratch};
+
+    /// An L of 2·`half` voxels 1 cm apart: a floor run (normal +z) then a wall run (normal +x),
+    /// each voxel linked to its chain neighbours.
+    fn l_shape(half: usize) -> WorkGraph {
+        let n = 2 * half;
+        let mut g = WorkGraph::new(n, n);
+        g.clear();
+        for u in 0..n {
+            assert!(g.push(u as u32));
+            let (p, nrm) = if u < half {
+                ([(half - u) as f32 * 0.01, 0.0, 0.0], [0.0, 0.0, 1.0])
+            } else {
+                ([0.0, 0.0, (u - half) as f32 * 0.01], [1.0, 0.0, 0.0])
+            };
+            g.pos_m[u] = p;
+            g.normal[u] = nrm;
+            g.rgb[u] = [100.0; 3];
+            let mut d = 0;
+            for v in [u.wrapping_sub(1), u + 1] {
+                if v < n {
+                    g.rows[u * DEGREE + d] = v as u32;
+                    d += 1;
+                }
+            }
+            g.degree[u] = d as u8;
+        }
+        g
+    }
+
+    #[test]
+    fn two_clusters_split_exactly_at_the_crease() {
+        let g = l_shape(10);
+        let metric = Metric {
+            normal: 1.0,
+            spatial_per_m: 0.2 / 0.25,
+            colour: 0.002,
+        };
+        let p = BpParams {
+            k_target: 2,
+            s_max: 20,
+            lambda_scale: 8.0,
+            exchange_min_changes: 1,
+        };
+        let mut sc = BpScratch::new(20);
+        let mut labels = vec![0; 20];
+        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels);
+        assert_eq!(m, 2);
+        assert_eq!(labels, [[0; 10], [1; 10]].concat());
+        // λ₀ is the median nearest-neighbour distance: 0.8 · 0.01 m on both runs.
+        assert!((sc.min_dist[3] - 0.008).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_size_rule_refuses_oversized_merges() {
+        let g = l_shape(10);
+        let metric = Metric {
+            normal: 1.0,
+            spatial_per_m: 0.8,
+            colour: 0.0,
+        };
+        let p = BpParams {
+            k_target: 1,
+            s_max: 5,
+            lambda_scale: 8.0,
+            exchange_min_changes: 1,
+        };
+        let mut sc = BpScratch::new(20);
+        let mut labels = vec![0; 20];
+        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels);
+        // K = 1 is unreachable under s_max = 5: fusion stops with 4 clusters of 5.
+        assert_eq!(m, 4);
+        let mut sizes = [0; 4];
+        labels.iter().for_each(|&l| sizes[l as usize] += 1);
+        assert_eq!(sizes, [5; 4]);
+    }
+
+    #[test]
+    fn vccs_grows_one_supervoxel_per_seed_cell() {
+        let g = l_shape(10);
+        // Cells of R = 0.25 m hold the whole L: one seed, so everything joins it.
+        let cells: Vec<(u64, u32)> = (0..20).map(|u| (0, u)).collect();
+        let mut sc = VccsScratch::new(20);
+        let mut labels = vec![0; 20];
+        assert_eq!(cluster_vccs(&g, &cells, 0.25, 0.01, &mut sc, &mut labels), 1);
+        assert!(labels.iter().all(|&l| l == 0));
+    }
+}

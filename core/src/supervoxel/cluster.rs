@@ -205,7 +205,11 @@ impl Clusterer {
         report: &mut ClusterReport,
     ) {
         for c in changes {
-            let old = c.old_supervoxel.checked_sub(1);
+            // A stale id (e.g. a map clustered by another stage instance) is ignored.
+            let old = c
+                .old_supervoxel
+                .checked_sub(1)
+                .filter(|&s| arena.is_live(s));
             match c.kind {
                 ChangeKind::New | ChangeKind::Geometry | ChangeKind::Colour => {
                     if !self.graph.push(c.slot) {
@@ -235,7 +239,9 @@ impl Clusterer {
             let (_, o) = self.graph.neighbour_row(map, surface, u, &mut self.row);
             for i in DEGREE - o as usize..DEGREE {
                 let s = self.row[i];
-                self.mark(s, ABSORBED);
+                if arena.is_live(s) {
+                    self.mark(s, ABSORBED);
+                }
             }
         }
         for ci in 0..self.candidates.len() {

@@ -22,7 +22,6 @@ pub use track::TrackReport;
 use crate::error::{Error, Result};
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
-use alloc::vec::Vec;
 
 /// Which clustering algorithm re-clusters the working set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -214,11 +213,5 @@ impl Supervoxels {
         self.arena
             .members(slot)
             .map(|s| self.surface.voxel_index(s))
-    }
-
-    /// Live supervoxel slots in ascending order, collected into `out` (cleared first).
-    pub fn live_slots(&self, out: &mut Vec<u32>) {
-        out.clear();
-        out.extend(self.arena.live_slots());
     }
 }

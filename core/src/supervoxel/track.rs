@@ -213,3 +213,84 @@ fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Opti
     }
     Some([g[0] / len, g[1] / len, g[2] / len])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+
+    /// One 1 cm block holding the plane z = 3.5 voxels (free space above), μ = 4 voxels.
+    fn plane_map() -> VoxelMap {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 4,
+        })
+        .unwrap();
+        map.find_or_allocate([0, 0, 0]);
+        for (i, v) in map.block_mut(0).voxels.iter_mut().enumerate() {
+            let z = Block::local_coords(i)[2] as f32;
+            v.weight = 1;
+            v.tsdf = libm::roundf((z - 3.5) / 4.0 * TSDF_SCALE) as i16;
+            v.rgb = [100, 100, 100];
+        }
+        map
+    }
+
+    #[test]
+    fn plane_voxels_are_found_with_exact_normals_and_changes_are_classified() {
+        let mut map = plane_map();
+        let config = SupervoxelConfig::default();
+        let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
+        let mut tracker = SurfaceTracker::new(1024);
+        let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
+        // Cubes at z = 3 cross the plane; x = 7 or y = 7 would need the missing +x/+y block.
+        assert_eq!((r.on_surface, r.changed, r.deferred), (49, 49, 0));
+        for c in tracker.changes() {
+            assert_eq!(c.kind, ChangeKind::New);
+            let v = surface.voxel_index(c.slot);
+            assert!(v[0] < 7 && v[1] < 7 && v[2] == 3, "{v:?}");
+            assert_eq!(surface.normal(c.slot), [0.0, 0.0, 1.0]);
+        }
+        // Pretend clustering took a snapshot of everything: nothing changes on a rescan.
+        for c in tracker.changes().to_vec() {
+            let (b, l) = surface.map_position(c.slot);
+            let v = &mut map.block_mut(b).voxels[l];
+            v.supervoxel = 1;
+            surface.snapshot[c.slot as usize] = super::super::surface::Snapshot {
+                normal_q: [0, 0, 127],
+                tsdf: v.tsdf,
+                rgb: v.rgb,
+                label: v.label,
+            };
+        }
+        let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
+        assert_eq!((r.on_surface, r.changed), (49, 0));
+        // One colour change, one label change, and an unobserved voxel that removes 4 cubes.
+        map.voxel_mut([1, 1, 3]).unwrap().rgb = [140, 100, 100];
+        map.voxel_mut([5, 5, 3]).unwrap().label = 7;
+        map.voxel_mut([3, 3, 4]).unwrap().weight = 0;
+        let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
+        let kinds: Vec<_> = tracker.changes().iter().map(|c| c.kind).collect();
+        let count = |k| kinds.iter().filter(|&&x| x == k).count();
+        assert_eq!((r.on_surface, r.changed), (45, 6));
+        assert_eq!(count(ChangeKind::Colour), 1);
+        assert_eq!(count(ChangeKind::Label), 1);
+        assert_eq!(count(ChangeKind::Removed), 4);
+        assert_eq!(map.voxel([2, 2, 3]).unwrap().supervoxel, 0, "removed voxel leaves");
+    }
+
+    #[test]
+    fn a_full_change_buffer_defers_the_rest() {
+        let mut map = plane_map();
+        let config = SupervoxelConfig::default();
+        let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
+        let mut tracker = SurfaceTracker::new(10);
+        let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
+        assert_eq!((r.changed, r.deferred), (10, 39));
+        assert_eq!(surface.len(), 10, "deferred voxels are not tracked yet");
+        let mut small = SurfaceSet::new(5, map.capacity()).unwrap();
+        let mut tracker = SurfaceTracker::new(100);
+        let r = tracker.track_surface(&mut map, &[0], &mut small, &config);
+        assert_eq!((r.changed, r.refused), (5, 44));
+    }
+}
