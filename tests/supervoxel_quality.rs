@@ -60,7 +60,11 @@ fn cluster_all(map: &mut VoxelMap, config: &Config) -> Supervoxels {
     let mut sv = Supervoxels::new(&config.supervoxel, map.capacity(), &classes).unwrap();
     let all: Vec<u32> = (0..map.block_count() as u32).collect();
     let r = sv.update(map, &all);
-    assert_eq!((r.track.deferred, r.cluster.skipped_voxels), (0, 0), "{r:?}");
+    assert_eq!(
+        (r.track.deferred, r.cluster.skipped_voxels),
+        (0, 0),
+        "{r:?}"
+    );
     sv
 }
 
@@ -80,8 +84,14 @@ fn boundary_preserving_beats_vccs_at_the_same_size() {
     eprintln!("BP   {bp:?}\nVCCS {vccs:?}");
     assert!(bp.count > 100 && vccs.count > 50);
     assert!(bp.label_purity >= vccs.label_purity, "purity");
-    assert!(bp.boundary_recall >= vccs.boundary_recall, "boundary recall");
-    assert!(bp.undersegmentation_error <= vccs.undersegmentation_error, "UE");
+    assert!(
+        bp.boundary_recall >= vccs.boundary_recall,
+        "boundary recall"
+    );
+    assert!(
+        bp.undersegmentation_error <= vccs.undersegmentation_error,
+        "UE"
+    );
     assert!(bp.size_cv < 0.6, "size CV {}", bp.size_cv);
 }
 

@@ -69,7 +69,11 @@ fn pipeline(edit: impl FnOnce(&mut Config)) -> Pipeline {
 
 impl Pipeline {
     /// Integrates one rendered frame, labels the map exactly, and updates the supervoxels.
-    fn step(&mut self, image: &(Vec<u16>, Vec<[u8; 3]>), T_W_C: Isometry3<f32>) -> SupervoxelReport {
+    fn step(
+        &mut self,
+        image: &(Vec<u16>, Vec<[u8; 3]>),
+        T_W_C: Isometry3<f32>,
+    ) -> SupervoxelReport {
         let frame = Frame {
             depth: &image.0,
             depth_unit_m: 0.001,
@@ -80,7 +84,8 @@ impl Pipeline {
         self.integrator
             .integrate_depth(&mut self.map, &frame, &self.config.integration)
             .unwrap();
-        self.sv.update(&mut self.map, self.integrator.touched_blocks())
+        self.sv
+            .update(&mut self.map, self.integrator.touched_blocks())
     }
 
     /// Supervoxels 26-adjacent to the members `m` of slot `s`.
@@ -130,7 +135,9 @@ fn arena_matches_the_voxels_after_a_stream() {
     for (pose, image) in frames(5) {
         reports.push(p.step(&image, pose));
     }
-    assert!(reports.iter().all(|r| r.track.deferred == 0 && r.cluster.refused_clusters == 0));
+    assert!(reports
+        .iter()
+        .all(|r| r.track.deferred == 0 && r.cluster.refused_clusters == 0));
     let arena = p.sv.arena();
     let members = p.memberships();
     assert!(members.len() > 20, "{} supervoxels", members.len());
@@ -143,10 +150,15 @@ fn arena_matches_the_voxels_after_a_stream() {
         let k = arena.neighbour_count(s);
         let adjacent = p.adjacent(s, m);
         if k == 0 {
-            assert!(adjacent.is_empty(), "slot {s} has no neighbour but touches {adjacent:?}");
+            assert!(
+                adjacent.is_empty(),
+                "slot {s} has no neighbour but touches {adjacent:?}"
+            );
         }
         if k == adjacent.len().min(arena.k())
-            && arena.neighbours(s)[..k].iter().all(|t| adjacent.contains(t))
+            && arena.neighbours(s)[..k]
+                .iter()
+                .all(|t| adjacent.contains(t))
         {
             exact += 1;
         }
@@ -159,11 +171,18 @@ fn arena_matches_the_voxels_after_a_stream() {
         }
         total += m.len();
     }
-    assert_eq!(total, p.sv.surface().len(), "every surface voxel is in one supervoxel");
+    assert_eq!(
+        total,
+        p.sv.surface().len(),
+        "every surface voxel is in one supervoxel"
+    );
     // Arrays away from re-clustered regions are refreshed incrementally (assign.rs), so a few
     // may list a former neighbour; the rest hold exactly the nearest adjacent supervoxels.
     let share = exact as f64 / members.len() as f64;
-    eprintln!("neighbour arrays exact: {exact} of {} ({share:.3})", members.len());
+    eprintln!(
+        "neighbour arrays exact: {exact} of {} ({share:.3})",
+        members.len()
+    );
     assert!(share > 0.9, "only {share:.3} of neighbour arrays are exact");
 }
 
@@ -179,8 +198,16 @@ fn frames_after_warm_up_allocate_nothing() {
         working += p.step(image, *pose).cluster.working_voxels;
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
-    assert!(working > 10_000, "frames must re-cluster something: {working}");
-    assert_eq!(after - before, 0, "{} allocations in 4 frames", after - before);
+    assert!(
+        working > 10_000,
+        "frames must re-cluster something: {working}"
+    );
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in 4 frames",
+        after - before
+    );
 }
 
 /// Fingerprint of the map (incl. `Voxel::supervoxel`) and of every arena slot.
@@ -190,7 +217,13 @@ fn fingerprint(p: &Pipeline) -> (u64, Vec<(u32, u32, u32, [u32; 3], Vec<u32>)>) 
         .live_slots()
         .map(|s| {
             let c = arena.centroid_m(s).map(f32::to_bits);
-            (s, arena.count(s), arena.generation(s), c, arena.neighbours(s).to_vec())
+            (
+                s,
+                arena.count(s),
+                arena.generation(s),
+                c,
+                arena.neighbours(s).to_vec(),
+            )
         })
         .collect();
     (p.map.content_hash(), slots)
@@ -248,7 +281,10 @@ fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
             kept += usize::from(after.get(s) == Some(m));
         }
     }
-    eprintln!("far supervoxels: {far}, unchanged: {kept}, dirty: {}", dirty.len());
+    eprintln!(
+        "far supervoxels: {far}, unchanged: {kept}, dirty: {}",
+        dirty.len()
+    );
     assert!(far > 100, "{far} far supervoxels");
     assert_eq!(kept, far, "far supervoxels must keep id and members");
 }
@@ -280,12 +316,19 @@ fn a_full_arena_refuses_clusters_and_keeps_running() {
     for (c, b) in p.map.block_coords().iter().zip(p.map.blocks()) {
         for (i, v) in b.voxels.iter().enumerate() {
             let [x, y, z] = svseg_core::Block::local_coords(i);
-            let w = [c[0] * 8 + x as i32, c[1] * 8 + y as i32, c[2] * 8 + z as i32];
+            let w = [
+                c[0] * 8 + x as i32,
+                c[1] * 8 + y as i32,
+                c[2] * 8 + z as i32,
+            ];
             if v.supervoxel == 0 && p.sv.surface().slot_of(&p.map, w).is_some() {
                 unassigned += 1;
             }
         }
     }
     assert_eq!(assigned, members);
-    assert!(unassigned > 1000, "refused clusters leave voxels unassigned: {unassigned}");
+    assert!(
+        unassigned > 1000,
+        "refused clusters leave voxels unassigned: {unassigned}"
+    );
 }

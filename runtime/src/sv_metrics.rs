@@ -51,7 +51,11 @@ pub fn supervoxel_metrics(
                 continue;
             }
             let [x, y, z] = svseg_core::Block::local_coords(i);
-            let w = [c[0] * 8 + x as i32, c[1] * 8 + y as i32, c[2] * 8 + z as i32];
+            let w = [
+                c[0] * 8 + x as i32,
+                c[1] * 8 + y as i32,
+                c[2] * 8 + z as i32,
+            ];
             let label = gt(w, v);
             if label != 0 {
                 voxels.insert(w, (v.supervoxel, label));
@@ -125,7 +129,11 @@ pub fn supervoxel_points(map: &VoxelMap) -> LabelledPoints {
                 continue;
             }
             let [x, y, z] = svseg_core::Block::local_coords(i);
-            let w = [c[0] * 8 + x as i32, c[1] * 8 + y as i32, c[2] * 8 + z as i32];
+            let w = [
+                c[0] * 8 + x as i32,
+                c[1] * 8 + y as i32,
+                c[2] * 8 + z as i32,
+            ];
             out.positions_m.push(w.map(|k| k as f32 * s));
             let h = v.supervoxel.wrapping_mul(0x9E37_79B9);
             out.colours

@@ -40,7 +40,10 @@ pub fn look_at(eye: [f32; 3], target: [f32; 3]) -> Isometry3<f32> {
     let x = z.cross(&Vector3::z()).normalize();
     let y = z.cross(&x);
     let R = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
-    Isometry3::from_parts(Translation3::from(e), UnitQuaternion::from_rotation_matrix(&R))
+    Isometry3::from_parts(
+        Translation3::from(e),
+        UnitQuaternion::from_rotation_matrix(&R),
+    )
 }
 
 /// Ray parameter and object index of the first hit along `o + t d`.

@@ -240,7 +240,10 @@ fn exchange(
     }
     sc.active.clear();
     for u in 0..n {
-        if g.neighbours(u).iter().any(|&v| labels[v as usize] != labels[u]) {
+        if g.neighbours(u)
+            .iter()
+            .any(|&v| labels[v as usize] != labels[u])
+        {
             sc.active.push(u as u32);
         }
     }
@@ -385,7 +388,10 @@ mod tests {
         let cells: Vec<(u64, u32)> = (0..20).map(|u| (0, u)).collect();
         let mut sc = VccsScratch::new(20);
         let mut labels = vec![0; 20];
-        assert_eq!(cluster_vccs(&g, &cells, 0.25, 0.01, &mut sc, &mut labels), 1);
+        assert_eq!(
+            cluster_vccs(&g, &cells, 0.25, 0.01, &mut sc, &mut labels),
+            1
+        );
         assert!(labels.iter().all(|&l| l == 0));
     }
 }

@@ -101,13 +101,19 @@ impl SupervoxelConfig {
             return Err(Error::InvalidConfig("supervoxel.k_neighbours"));
         }
         if !(positive(self.lambda_scale) && self.max_size_ratio >= 1.0) {
-            return Err(Error::InvalidConfig("supervoxel.lambda_scale/max_size_ratio"));
+            return Err(Error::InvalidConfig(
+                "supervoxel.lambda_scale/max_size_ratio",
+            ));
         }
         if !(self.spatial_weight >= 0.0 && self.colour_weight >= 0.0) {
-            return Err(Error::InvalidConfig("supervoxel.spatial_weight/colour_weight"));
+            return Err(Error::InvalidConfig(
+                "supervoxel.spatial_weight/colour_weight",
+            ));
         }
         if !((-1.0..=1.0).contains(&self.normal_change_cos) && self.sdf_change >= 0.0) {
-            return Err(Error::InvalidConfig("supervoxel.normal_change_cos/sdf_change"));
+            return Err(Error::InvalidConfig(
+                "supervoxel.normal_change_cos/sdf_change",
+            ));
         }
         if self.max_surface_voxels == 0
             || self.max_surface_voxels >= u32::MAX / 2
@@ -170,12 +176,9 @@ impl Supervoxels {
     /// Tracks the surface over `touched_blocks` (e.g. `Integrator::touched_blocks()`) and
     /// re-clusters what changed. Writes `Voxel::supervoxel` (slot + 1, 0 = none).
     pub fn update(&mut self, map: &mut VoxelMap, touched_blocks: &[u32]) -> SupervoxelReport {
-        let track = self.tracker.track_surface(
-            map,
-            touched_blocks,
-            &mut self.surface,
-            &self.config,
-        );
+        let track =
+            self.tracker
+                .track_surface(map, touched_blocks, &mut self.surface, &self.config);
         let cluster = self.clusterer.cluster(
             map,
             self.tracker.changes(),

@@ -94,7 +94,10 @@ impl SurfaceSet {
     #[inline]
     pub fn map_position(&self, slot: u32) -> (u32, usize) {
         let p = self.map_pos[slot as usize];
-        (p / VOXELS_PER_BLOCK as u32, (p % VOXELS_PER_BLOCK as u32) as usize)
+        (
+            p / VOXELS_PER_BLOCK as u32,
+            (p % VOXELS_PER_BLOCK as u32) as usize,
+        )
     }
 
     /// Unit normal (TSDF gradient, pointing to free space) from the last tracking.

@@ -276,7 +276,11 @@ mod tests {
         assert_eq!(count(ChangeKind::Colour), 1);
         assert_eq!(count(ChangeKind::Label), 1);
         assert_eq!(count(ChangeKind::Removed), 4);
-        assert_eq!(map.voxel([2, 2, 3]).unwrap().supervoxel, 0, "removed voxel leaves");
+        assert_eq!(
+            map.voxel([2, 2, 3]).unwrap().supervoxel,
+            0,
+            "removed voxel leaves"
+        );
     }
 
     #[test]
