@@ -120,7 +120,12 @@ impl Pipeline {
     }
 }
 
-fn frames(n: usize) -> Vec<(Isometry3<f32>, (Vec<u16>, Vec<[u8; 3]>))> {
+/// Depth (mm) and colour of one rendered frame.
+type Image = (Vec<u16>, Vec<[u8; 3]>);
+/// One arena slot's fingerprint: slot, count, generation, centroid bits, neighbours.
+type SlotPrint = (u32, u32, u32, [u32; 3], Vec<u32>);
+
+fn frames(n: usize) -> Vec<(Isometry3<f32>, Image)> {
     room::trajectory(n)
         .into_iter()
         .map(|p| (p, room::render(&p)))
@@ -211,7 +216,7 @@ fn frames_after_warm_up_allocate_nothing() {
 }
 
 /// Fingerprint of the map (incl. `Voxel::supervoxel`) and of every arena slot.
-fn fingerprint(p: &Pipeline) -> (u64, Vec<(u32, u32, u32, [u32; 3], Vec<u32>)>) {
+fn fingerprint(p: &Pipeline) -> (u64, Vec<SlotPrint>) {
     let arena = p.sv.arena();
     let slots = arena
         .live_slots()
@@ -227,6 +232,22 @@ fn fingerprint(p: &Pipeline) -> (u64, Vec<(u32, u32, u32, [u32; 3], Vec<u32>)>) 
         })
         .collect();
     (p.map.content_hash(), slots)
+}
+
+#[test]
+fn two_runs_give_identical_supervoxels() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let stream = frames(3);
+    let run = || {
+        let mut p = pipeline(|_| {});
+        for (pose, image) in &stream {
+            p.step(image, *pose);
+        }
+        fingerprint(&p)
+    };
+    let (a, b) = (run(), run());
+    assert!(a.1.len() > 20);
+    assert_eq!(a, b);
 }
 
 #[cfg(feature = "rayon")]

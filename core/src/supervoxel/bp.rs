@@ -233,9 +233,9 @@ fn exchange(
     labels: &mut [u32],
 ) {
     let n = g.len();
-    for u in 0..n {
+    for (u, label) in labels[..n].iter_mut().enumerate() {
         let r = sc.find(u as u32);
-        labels[u] = r;
+        *label = r;
         sc.dist[u] = m.voxels(g, u, r as usize);
     }
     sc.active.clear();

@@ -266,11 +266,9 @@ impl Clusterer {
     /// Records slot `s` as a candidate with `role`; ABSORBED wins over TOUCHED.
     fn mark(&mut self, s: u32, role: u8) {
         match self.role(s) {
-            0 => {
-                if self.candidates.len() < self.candidates.capacity() {
-                    self.candidates.push(s);
-                    self.set_role(s, role);
-                }
+            0 if self.candidates.len() < self.candidates.capacity() => {
+                self.candidates.push(s);
+                self.set_role(s, role);
             }
             TOUCHED if role == ABSORBED => self.set_role(s, ABSORBED),
             _ => {}

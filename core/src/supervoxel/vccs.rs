@@ -148,8 +148,7 @@ pub(crate) fn cluster_vccs(
 /// Mean position, colour and normalised mean normal of each supervoxel.
 fn update_centroids(g: &WorkGraph, labels: &[u32], count: usize, sc: &mut VccsScratch) {
     sc.sums[..count].iter_mut().for_each(|s| *s = [0.0; 10]);
-    for u in 0..g.len() {
-        let l = labels[u];
+    for (u, &l) in labels[..g.len()].iter().enumerate() {
         if l == NONE {
             continue;
         }
