@@ -91,6 +91,7 @@ fn progressive(c: &mut Criterion) {
             sv.update(&mut s.map, &touched);
         }
         let mut next = 3;
+        let (mut frames, mut changed, mut working) = (0u64, 0u64, 0u64);
         c.bench_function(name, |b| {
             b.iter_custom(|iters| {
                 let mut total = Duration::ZERO;
@@ -98,12 +99,20 @@ fn progressive(c: &mut Criterion) {
                     s.integrate(next);
                     next += 1;
                     let t0 = Instant::now();
-                    sv.update(&mut s.map, s.integrator.touched_blocks());
+                    let r = sv.update(&mut s.map, s.integrator.touched_blocks());
                     total += t0.elapsed();
+                    frames += 1;
+                    changed += r.track.changed as u64;
+                    working += r.cluster.working_voxels as u64;
                 }
                 total
             })
         });
+        eprintln!(
+            "{name}: per frame {} changed, {} re-clustered voxels (mean of {frames})",
+            changed / frames.max(1),
+            working / frames.max(1)
+        );
     }
 }
 

@@ -1,7 +1,8 @@
 //! Stage 4, `cluster`: progressive re-clustering, SVNet's code version (algorithms.md §1.11).
 //!
 //! Each frame the working set is the new and moved voxels plus every member of the supervoxels
-//! they belong to or touch (26-neighbourhood); it is re-clustered from scratch with the chosen
+//! the moved voxels belong to and the new voxels touch (26-neighbourhood), the paper's S ∪ U′
+//! (§3.1); it is re-clustered from scratch with the chosen
 //! method and a target count from grid sampling (occupied R-cells), so a small isolated
 //! leftover becomes one new supervoxel. Ids then follow SVNet: a cluster keeps the old slot
 //! holding most of its voxels if no other cluster took it, else the smallest free slot.
@@ -194,8 +195,8 @@ impl Clusterer {
         }
     }
 
-    /// Builds the working set: changed voxels, then the members of the supervoxels they
-    /// belong to or touch, in discovery order, while they fit.
+    /// Builds the working set: changed voxels, then the members of the supervoxels the moved
+    /// ones belong to and the new ones touch, in discovery order, while they fit.
     fn gather(
         &mut self,
         map: &VoxelMap,
@@ -204,38 +205,48 @@ impl Clusterer {
         arena: &SupervoxelArena,
         report: &mut ClusterReport,
     ) {
-        for c in changes {
-            // A stale id (e.g. a map clustered by another stage instance) is ignored.
-            let old = c
-                .old_supervoxel
-                .checked_sub(1)
-                .filter(|&s| arena.is_live(s));
-            match c.kind {
-                ChangeKind::New | ChangeKind::Geometry | ChangeKind::Colour => {
-                    if !self.graph.push(c.slot) {
-                        report.skipped_voxels += 1;
+        // New voxels first, so that `0..new` below are exactly the new ones (U′).
+        let mut new = 0;
+        for pass_new in [true, false] {
+            for c in changes {
+                // A stale id (e.g. a map clustered by another stage instance) is ignored.
+                let old = c
+                    .old_supervoxel
+                    .checked_sub(1)
+                    .filter(|&s| arena.is_live(s));
+                match c.kind {
+                    ChangeKind::New | ChangeKind::Geometry | ChangeKind::Colour => {
+                        if (c.kind == ChangeKind::New) != pass_new {
+                            continue;
+                        }
+                        if !self.graph.push(c.slot) {
+                            report.skipped_voxels += 1;
+                            if let Some(s) = old {
+                                self.mark(s, TOUCHED);
+                            }
+                            continue;
+                        }
+                        if let Some(s) = old {
+                            self.mark(s, ABSORBED);
+                        }
+                    }
+                    ChangeKind::Label | ChangeKind::Removed if !pass_new => {
+                        if c.kind == ChangeKind::Label {
+                            let (b, l) = surface.map_position(c.slot);
+                            surface.snapshot[c.slot as usize].label = map.block(b).voxels[l].label;
+                        }
                         if let Some(s) = old {
                             self.mark(s, TOUCHED);
                         }
-                        continue;
                     }
-                    if let Some(s) = old {
-                        self.mark(s, ABSORBED);
-                    }
-                }
-                ChangeKind::Label | ChangeKind::Removed => {
-                    if c.kind == ChangeKind::Label {
-                        let (b, l) = surface.map_position(c.slot);
-                        surface.snapshot[c.slot as usize].label = map.block(b).voxels[l].label;
-                    }
-                    if let Some(s) = old {
-                        self.mark(s, TOUCHED);
-                    }
+                    ChangeKind::Label | ChangeKind::Removed => {}
                 }
             }
+            if pass_new {
+                new = self.graph.len();
+            }
         }
-        let changed = self.graph.len();
-        for u in 0..changed {
+        for u in 0..new {
             let (_, o) = self.graph.neighbour_row(map, surface, u, &mut self.row);
             for i in DEGREE - o as usize..DEGREE {
                 let s = self.row[i];
