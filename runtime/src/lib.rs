@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod eval;
 pub mod mesh_io;
 pub mod points;
+pub mod sv_metrics;
 pub mod synth;
 
 use std::path::PathBuf;
