@@ -14,6 +14,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The built-in default: render a procedural room and run the engine over it (offline).
+    Demo(cli::demo::Args),
     /// TSDF-fuse an RGB-D sequence; write mesh.ply and frames.jsonl.
     Fuse(cli::fuse::Args),
     /// Score predictions against labelled GT points (ScanNet protocol) and write a report.
@@ -30,6 +32,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Demo(args) => cli::demo::run(args),
         Command::Fuse(args) => cli::fuse::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Run(args) => cli::run::run(args),
