@@ -27,6 +27,24 @@ pub enum Error {
     InvalidConfig(&'static str),
     /// The allocator could not provide the fixed-capacity storage asked for at construction.
     OutOfMemory,
+    /// A caller buffer (model input/output, CRF graph) has the wrong number of elements.
+    BufferSize {
+        /// Which buffer ("displacements", "features", "probabilities", ...).
+        buffer: &'static str,
+        /// Elements expected from the model's sizes and the batch.
+        expected: usize,
+        /// Elements given.
+        actual: usize,
+    },
+    /// A batch larger than the workspace was sized for at construction.
+    BatchTooLarge {
+        /// Rows (supervoxels) asked for.
+        batch: usize,
+        /// Rows the workspace holds.
+        capacity: usize,
+    },
+    /// A weights file could not be loaded.
+    Weights(crate::model::format::WeightsError),
 }
 
 impl fmt::Display for Error {
@@ -43,9 +61,35 @@ impl fmt::Display for Error {
             Error::InvalidIntrinsics => write!(f, "intrinsics are not finite and positive"),
             Error::NonFinitePose => write!(f, "pose has a NaN or infinite component"),
             Error::InvalidConfig(field) => write!(f, "configuration value out of range: {field}"),
-            Error::OutOfMemory => write!(f, "could not allocate the map's fixed-capacity storage"),
+            Error::OutOfMemory => write!(f, "could not allocate the fixed-capacity storage"),
+            Error::BufferSize {
+                buffer,
+                expected,
+                actual,
+            } => write!(
+                f,
+                "{buffer} buffer has {actual} elements but {expected} are needed"
+            ),
+            Error::BatchTooLarge { batch, capacity } => write!(
+                f,
+                "batch of {batch} supervoxels exceeds the workspace capacity {capacity}"
+            ),
+            Error::Weights(e) => write!(f, "weights: {e}"),
         }
     }
 }
 
-impl core::error::Error for Error {}
+impl core::error::Error for Error {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            Error::Weights(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+impl From<crate::model::format::WeightsError> for Error {
+    fn from(e: crate::model::format::WeightsError) -> Self {
+        Error::Weights(e)
+    }
+}

@@ -91,7 +91,7 @@ impl Integrator {
         let mu = config.truncation_m;
         let inv_block = 1.0 / map.block_size_m();
         let half_block = 0.5 * map.block_size_m();
-        let steps = ((2.0 * mu / half_block).ceil() as usize + 1).clamp(2, MAX_RAY_STEPS);
+        let steps = (libm::ceilf(2.0 * mu / half_block) as usize + 1).clamp(2, MAX_RAY_STEPS);
         let R = frame.T_W_C.rotation.to_rotation_matrix();
         let t = frame.T_W_C.translation.vector;
         let mut last = [[i32::MIN; 3]; MAX_RAY_STEPS];
@@ -265,9 +265,9 @@ impl VoxelUpdate<'_, '_> {
                         if f.abs() <= cfg.colour_band {
                             let c = colour[pixel];
                             let wc = voxel.colour_weight as f32;
-                            for ch in 0..3 {
-                                let avg = (voxel.rgb[ch] as f32 * wc + c[ch] as f32) / (wc + 1.0);
-                                voxel.rgb[ch] = libm::roundf(avg) as u8;
+                            for (rgb, &new) in voxel.rgb.iter_mut().zip(&c) {
+                                let avg = (*rgb as f32 * wc + new as f32) / (wc + 1.0);
+                                *rgb = libm::roundf(avg) as u8;
                             }
                             voxel.colour_weight = (wc + 1.0).min(max_w) as u8;
                         }

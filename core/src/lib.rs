@@ -18,12 +18,14 @@ extern crate alloc;
 
 pub mod camera;
 pub mod config;
+pub mod crf;
 pub mod error;
 pub mod integrate;
 pub mod map;
+pub mod model;
 pub mod par;
 
 pub use camera::{Frame, Intrinsics, Pose};
 pub use config::Config;
 pub use error::{Error, Result};
-pub use map::{Block, BlockCoord, VoxelMap, Voxel, BLOCK_SIDE, VOXELS_PER_BLOCK};
+pub use map::{Block, BlockCoord, Voxel, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};

@@ -70,6 +70,10 @@ impl Block {
     /// Local `(x, y, z)` of linear index `i`.
     #[inline]
     pub fn local_coords(i: usize) -> [usize; 3] {
-        [i % BLOCK_SIDE, (i / BLOCK_SIDE) % BLOCK_SIDE, i / (BLOCK_SIDE * BLOCK_SIDE)]
+        [
+            i % BLOCK_SIDE,
+            (i / BLOCK_SIDE) % BLOCK_SIDE,
+            i / (BLOCK_SIDE * BLOCK_SIDE),
+        ]
     }
 }

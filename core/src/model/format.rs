@@ -1,0 +1,295 @@
+//! The svseg weights file: `MAGIC` (8 bytes), then a postcard [`Header`] (format version first),
+//! then the postcard [`Layers`] payload whose length and FNV-1a 64 checksum the header records.
+//!
+//! Everything the forward needs is in the file: layer widths, K, M, the class map to NYU40 ids,
+//! the per-channel feature normalisation and the CRF parameters. Dense weights are stored
+//! `inputs × outputs` row-major (`weight[i * outputs + o]`) with BatchNorm already folded in.
+//! Inputs to the model (see [`super`]): displacement `centroid_0 − centroid_k` in metres (the
+//! paper's `sc_0 − sc_k`), and per-neighbour features `[position xyz (m), colour rgb (0..1),
+//! normal xyz, label distribution (M)]`.
+
+use super::architecture::Architecture;
+use crate::crf::CrfParams;
+use alloc::vec::Vec;
+use core::fmt;
+use serde::{Deserialize, Serialize};
+
+/// First bytes of every svseg weights file.
+pub const MAGIC: [u8; 8] = *b"SVSEGWTS";
+
+/// Version written by this build; loading refuses any other.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// What can be wrong with a weights file.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum WeightsError {
+    /// The bytes end before the header or the payload does.
+    Truncated,
+    /// The file does not start with [`MAGIC`].
+    BadMagic,
+    /// The file has another format version.
+    UnsupportedVersion {
+        /// Version in the file.
+        found: u32,
+        /// Version this build reads.
+        expected: u32,
+    },
+    /// A tensor or header field disagrees with the architecture; the string names it.
+    ShapeMismatch {
+        /// Which field ("weight_net[2].weight", "class_map_nyu40", ...).
+        what: &'static str,
+        /// Elements the architecture needs.
+        expected: usize,
+        /// Elements found.
+        actual: usize,
+    },
+    /// The payload checksum differs from the header's.
+    BadChecksum {
+        /// Checksum in the header.
+        expected: u64,
+        /// Checksum of the payload bytes.
+        actual: u64,
+    },
+    /// The bytes are not a valid postcard encoding, or the values are out of range (negative or
+    /// non-finite std, zero widths); the string says which.
+    Malformed(&'static str),
+}
+
+impl fmt::Display for WeightsError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            WeightsError::Truncated => write!(f, "file is truncated"),
+            WeightsError::BadMagic => write!(f, "not an svseg weights file (bad magic)"),
+            WeightsError::UnsupportedVersion { found, expected } => {
+                write!(f, "format version {found}, this build reads {expected}")
+            }
+            WeightsError::ShapeMismatch {
+                what,
+                expected,
+                actual,
+            } => write!(f, "{what} has {actual} elements, expected {expected}"),
+            WeightsError::BadChecksum { expected, actual } => {
+                write!(
+                    f,
+                    "payload checksum {actual:#018x} != header {expected:#018x}"
+                )
+            }
+            WeightsError::Malformed(what) => write!(f, "malformed: {what}"),
+        }
+    }
+}
+
+impl core::error::Error for WeightsError {}
+
+/// Per-channel feature normalisation `(x − mean) / std`, applied by the model.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct Normalisation {
+    /// Mean per feature channel (F = 9 + M values).
+    pub mean: Vec<f32>,
+    /// Standard deviation per feature channel (positive).
+    pub std: Vec<f32>,
+}
+
+/// The file header (after the magic).
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct Header {
+    /// [`FORMAT_VERSION`] when written.
+    pub version: u32,
+    /// Layer widths, K and M.
+    pub architecture: Architecture,
+    /// NYU40 id of each of the M output classes.
+    pub class_map_nyu40: Vec<u8>,
+    /// Feature normalisation.
+    pub normalisation: Normalisation,
+    /// CRF parameters.
+    pub crf: CrfParams,
+    /// Bytes of the payload that follows the header.
+    pub payload_len: u64,
+    /// FNV-1a 64 of the payload bytes.
+    pub payload_fnv1a64: u64,
+}
+
+/// One dense layer with BatchNorm folded in.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct Dense {
+    /// `inputs × outputs` row-major.
+    pub weight: Vec<f32>,
+    /// One per output.
+    pub bias: Vec<f32>,
+}
+
+/// The payload: every layer in forward order.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct Layers {
+    /// Weight-net layers (all followed by ReLU).
+    pub weight_net: Vec<Dense>,
+    /// MLP layers (ReLU after all but the last, the classifier).
+    pub mlp: Vec<Dense>,
+}
+
+/// A whole weights file in memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelWeights {
+    /// Layer widths, K and M.
+    pub architecture: Architecture,
+    /// NYU40 id of each output class.
+    pub class_map_nyu40: Vec<u8>,
+    /// Feature normalisation.
+    pub normalisation: Normalisation,
+    /// CRF parameters.
+    pub crf: CrfParams,
+    /// The layers.
+    pub layers: Layers,
+}
+
+/// FNV-1a 64-bit hash (the payload checksum).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+fn decode_error(e: postcard::Error) -> WeightsError {
+    match e {
+        postcard::Error::DeserializeUnexpectedEnd => WeightsError::Truncated,
+        _ => WeightsError::Malformed("postcard decoding failed"),
+    }
+}
+
+impl ModelWeights {
+    /// Checks every size against the architecture and the value ranges.
+    pub fn validate(&self) -> Result<(), WeightsError> {
+        let arch = &self.architecture;
+        arch.validate()?;
+        let f = arch.features();
+        shape(
+            "class_map_nyu40",
+            arch.classes(),
+            self.class_map_nyu40.len(),
+        )?;
+        shape("normalisation.mean", f, self.normalisation.mean.len())?;
+        shape("normalisation.std", f, self.normalisation.std.len())?;
+        let std_ok = self
+            .normalisation
+            .std
+            .iter()
+            .all(|s| s.is_finite() && *s > 0.0);
+        if !std_ok || !self.normalisation.mean.iter().all(|m| m.is_finite()) {
+            return Err(WeightsError::Malformed(
+                "normalisation not finite and positive",
+            ));
+        }
+        self.crf.validate()?;
+        check_layers(
+            "weight_net",
+            &arch.weight_net_widths,
+            &self.layers.weight_net,
+        )?;
+        check_layers("mlp", &arch.mlp_widths, &self.layers.mlp)
+    }
+
+    /// Encodes the file (validated first).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, WeightsError> {
+        self.validate()?;
+        self.encode_unchecked()
+    }
+
+    /// Encodes without validation (tests write corrupt files with it).
+    fn encode_unchecked(&self) -> Result<Vec<u8>, WeightsError> {
+        let payload = postcard::to_allocvec(&self.layers)
+            .map_err(|_| WeightsError::Malformed("postcard encoding failed"))?;
+        let header = Header {
+            version: FORMAT_VERSION,
+            architecture: self.architecture.clone(),
+            class_map_nyu40: self.class_map_nyu40.clone(),
+            normalisation: self.normalisation.clone(),
+            crf: self.crf,
+            payload_len: payload.len() as u64,
+            payload_fnv1a64: fnv1a64(&payload),
+        };
+        let mut out = Vec::from(MAGIC);
+        out.extend(
+            postcard::to_allocvec(&header)
+                .map_err(|_| WeightsError::Malformed("postcard encoding failed"))?,
+        );
+        out.extend(payload);
+        Ok(out)
+    }
+
+    /// Reads only the header (for inspection) and returns it with the payload bytes.
+    pub fn read_header(bytes: &[u8]) -> Result<(Header, &[u8]), WeightsError> {
+        let body = match bytes.split_at_checked(MAGIC.len()) {
+            Some((magic, body)) if magic == MAGIC => body,
+            Some(_) => return Err(WeightsError::BadMagic),
+            None if MAGIC.starts_with(bytes) => return Err(WeightsError::Truncated),
+            None => return Err(WeightsError::BadMagic),
+        };
+        let (version, _) = postcard::take_from_bytes::<u32>(body).map_err(decode_error)?;
+        if version != FORMAT_VERSION {
+            return Err(WeightsError::UnsupportedVersion {
+                found: version,
+                expected: FORMAT_VERSION,
+            });
+        }
+        let (header, payload) = postcard::take_from_bytes::<Header>(body).map_err(decode_error)?;
+        Ok((header, payload))
+    }
+
+    /// Decodes and validates a file from bytes (no `std` needed).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, WeightsError> {
+        let (header, payload) = Self::read_header(bytes)?;
+        let len = usize::try_from(header.payload_len).map_err(|_| WeightsError::Truncated)?;
+        let payload = match payload.len().cmp(&len) {
+            core::cmp::Ordering::Less => return Err(WeightsError::Truncated),
+            core::cmp::Ordering::Greater => {
+                return Err(WeightsError::Malformed("bytes after the payload"))
+            }
+            core::cmp::Ordering::Equal => payload,
+        };
+        let actual = fnv1a64(payload);
+        if actual != header.payload_fnv1a64 {
+            return Err(WeightsError::BadChecksum {
+                expected: header.payload_fnv1a64,
+                actual,
+            });
+        }
+        let layers = postcard::from_bytes::<Layers>(payload).map_err(decode_error)?;
+        let weights = ModelWeights {
+            architecture: header.architecture,
+            class_map_nyu40: header.class_map_nyu40,
+            normalisation: header.normalisation,
+            crf: header.crf,
+            layers,
+        };
+        weights.validate()?;
+        Ok(weights)
+    }
+}
+
+fn shape(what: &'static str, expected: usize, actual: usize) -> Result<(), WeightsError> {
+    if expected == actual {
+        Ok(())
+    } else {
+        Err(WeightsError::ShapeMismatch {
+            what,
+            expected,
+            actual,
+        })
+    }
+}
+
+/// Each layer `i` maps `widths[i]` to `widths[i + 1]`.
+fn check_layers(what: &'static str, widths: &[u32], layers: &[Dense]) -> Result<(), WeightsError> {
+    shape(what, widths.len().saturating_sub(1), layers.len())?;
+    for (pair, layer) in widths.windows(2).zip(layers) {
+        let (inputs, outputs) = (pair[0] as usize, pair[1] as usize);
+        shape(what, inputs * outputs, layer.weight.len())?;
+        shape(what, outputs, layer.bias.len())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+#[path = "format_tests.rs"]
+mod tests;

@@ -1,0 +1,116 @@
+use super::*;
+
+fn small() -> ModelWeights {
+    let arch = Architecture {
+        k_neighbours: 3,
+        classes: 4,
+        weight_net_widths: alloc::vec![3, 8, 5],
+        mlp_widths: alloc::vec![13 * 5, 7, 4],
+    };
+    ModelWeights::seeded(arch, 11)
+}
+
+#[test]
+fn bytes_round_trip_exactly() {
+    let w = small();
+    let bytes = w.to_bytes().unwrap();
+    assert_eq!(&bytes[..8], b"SVSEGWTS");
+    assert_eq!(bytes[8], 1, "version varint follows the magic");
+    assert_eq!(ModelWeights::from_bytes(&bytes).unwrap(), w);
+    assert_eq!(
+        ModelWeights::read_header(&bytes).unwrap().0.architecture,
+        w.architecture
+    );
+}
+
+#[test]
+fn fnv1a64_known_values() {
+    assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
+    assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+}
+
+#[test]
+fn every_truncation_is_reported_as_truncated() {
+    let bytes = small().to_bytes().unwrap();
+    for cut in [0, 3, 8, 9, 20, bytes.len() / 2, bytes.len() - 1] {
+        assert_eq!(
+            ModelWeights::from_bytes(&bytes[..cut]),
+            Err(WeightsError::Truncated),
+            "cut at {cut}"
+        );
+    }
+}
+
+#[test]
+fn corrupt_files_give_their_typed_errors() {
+    let w = small();
+    let bytes = w.to_bytes().unwrap();
+
+    let mut magic = bytes.clone();
+    magic[0] = b'X';
+    assert_eq!(
+        ModelWeights::from_bytes(&magic),
+        Err(WeightsError::BadMagic)
+    );
+    assert_eq!(
+        ModelWeights::from_bytes(b"PK\x03\x04"),
+        Err(WeightsError::BadMagic)
+    );
+
+    let mut version = bytes.clone();
+    version[8] = 2;
+    assert_eq!(
+        ModelWeights::from_bytes(&version),
+        Err(WeightsError::UnsupportedVersion {
+            found: 2,
+            expected: 1
+        })
+    );
+
+    let mut flipped = bytes.clone();
+    let last = flipped.len() - 1;
+    flipped[last] ^= 0x40;
+    assert!(matches!(
+        ModelWeights::from_bytes(&flipped),
+        Err(WeightsError::BadChecksum { .. })
+    ));
+
+    let mut trailing = bytes.clone();
+    trailing.push(0);
+    assert!(matches!(
+        ModelWeights::from_bytes(&trailing),
+        Err(WeightsError::Malformed(_))
+    ));
+
+    let mut short_bias = w.clone();
+    short_bias.layers.mlp[1].bias.pop();
+    let bad = short_bias.encode_unchecked().unwrap();
+    assert_eq!(
+        ModelWeights::from_bytes(&bad),
+        Err(WeightsError::ShapeMismatch {
+            what: "mlp",
+            expected: 4,
+            actual: 3
+        })
+    );
+    assert_eq!(
+        short_bias.to_bytes(),
+        ModelWeights::from_bytes(&bad).map(|_| Vec::new())
+    );
+
+    let mut classes = w.clone();
+    classes.class_map_nyu40.push(40);
+    let bad = classes.encode_unchecked().unwrap();
+    assert_eq!(
+        ModelWeights::from_bytes(&bad),
+        Err(WeightsError::ShapeMismatch {
+            what: "class_map_nyu40",
+            expected: 4,
+            actual: 5
+        })
+    );
+
+    let mut std = w;
+    std.normalisation.std[2] = 0.0;
+    assert!(matches!(std.to_bytes(), Err(WeightsError::Malformed(_))));
+}
