@@ -18,11 +18,18 @@ fn wave(i: usize, p: usize) -> f32 {
 }
 
 fn pool(threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
 }
 
 fn forward(c: &mut Criterion) {
-    let model = Model::new(&ModelWeights::seeded(Architecture::paper(K as u32, M as u32), 1)).unwrap();
+    let model = Model::new(&ModelWeights::seeded(
+        Architecture::paper(K as u32, M as u32),
+        1,
+    ))
+    .unwrap();
     let d: Vec<f32> = (0..N * K * 3).map(|i| wave(i, 31) * 0.5).collect();
     let x: Vec<f32> = (0..N * K * (9 + M)).map(|i| wave(i, 57) + 0.5).collect();
     let mut ws = Workspace::new(&model, N).unwrap();
@@ -32,9 +39,10 @@ fn forward(c: &mut Criterion) {
     group.throughput(Throughput::Elements(flops as u64));
     for threads in [1, 2] {
         let pool = pool(threads);
-        group.bench_function(format!("{}_{threads}_threads", model.kernel().name()), |b| {
-            b.iter(|| pool.install(|| model.forward(&mut ws, &d, &x, &mut p).unwrap()))
-        });
+        group.bench_function(
+            format!("{}_{threads}_threads", model.kernel().name()),
+            |b| b.iter(|| pool.install(|| model.forward(&mut ws, &d, &x, &mut p).unwrap())),
+        );
     }
     group.finish();
 }
@@ -52,7 +60,11 @@ fn layers(c: &mut Criterion) {
         for kernel in [Kernel::best(), Kernel::scalar()] {
             group.bench_function(format!("svseg_{}_{m}x{k}x{n}", kernel.name()), |b| {
                 b.iter(|| {
-                    single.install(|| kernel.dense(&layer, Activation::Relu, &a, &mut out, m).unwrap())
+                    single.install(|| {
+                        kernel
+                            .dense(&layer, Activation::Relu, &a, &mut out, m)
+                            .unwrap()
+                    })
                 })
             });
         }
@@ -77,13 +89,17 @@ fn layers(c: &mut Criterion) {
 }
 
 fn crf(c: &mut Criterion) {
-    let centroids: Vec<[f32; 3]> = (0..N).map(|i| [(i % 32) as f32 * 0.2, (i / 32) as f32 * 0.2, 0.0]).collect();
+    let centroids: Vec<[f32; 3]> = (0..N)
+        .map(|i| [(i % 32) as f32 * 0.2, (i / 32) as f32 * 0.2, 0.0])
+        .collect();
     let colours: Vec<[f32; 3]> = (0..N).map(|i| [wave(i, 3) + 0.5, 0.5, 0.2]).collect();
     let normals = vec![[0.0f32, 0.0, 1.0]; N];
     let neighbours: Vec<u32> = (0..N)
         .flat_map(|i| (0..K).map(move |k| ((i + k * 31) % N) as u32))
         .collect();
-    let probs: Vec<f32> = (0..N * M).map(|i| (wave(i, 11) + 0.6) / (M as f32 * 0.6)).collect();
+    let probs: Vec<f32> = (0..N * M)
+        .map(|i| (wave(i, 11) + 0.6) / (M as f32 * 0.6))
+        .collect();
     let graph = CrfGraph {
         neighbours: &neighbours,
         centroids_m: &centroids,

@@ -64,7 +64,10 @@ fn inputs() -> Inputs {
 
 /// Forward + CRF on a pool of `threads`; returns (allocations during the second run, output).
 fn run(threads: usize, model: &Model, x: &Inputs) -> (usize, Vec<u32>) {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
     let mut ws = Workspace::new(model, N).unwrap();
     let mut crf = Crf::new(CrfParams::default(), K, M, N).unwrap();
     let (mut probs, mut smoothed) = (vec![0.0f32; N * M], vec![0.0f32; N * M]);
@@ -75,7 +78,9 @@ fn run(threads: usize, model: &Model, x: &Inputs) -> (usize, Vec<u32>) {
         normals: &x.normals,
     };
     let mut step = || {
-        model.forward(&mut ws, &x.displacements, &x.features, &mut probs).unwrap();
+        model
+            .forward(&mut ws, &x.displacements, &x.features, &mut probs)
+            .unwrap();
         crf.refine(&graph, &probs, &mut smoothed).unwrap();
     };
     pool.install(&mut step); // warm-up: rayon's own lazy state
@@ -89,7 +94,11 @@ fn run(threads: usize, model: &Model, x: &Inputs) -> (usize, Vec<u32>) {
 #[test]
 fn forward_and_crf_allocate_nothing_and_ignore_the_thread_count() {
     let _serial = SERIAL.lock().unwrap();
-    let model = Model::new(&ModelWeights::seeded(Architecture::paper(K as u32, M as u32), 9)).unwrap();
+    let model = Model::new(&ModelWeights::seeded(
+        Architecture::paper(K as u32, M as u32),
+        9,
+    ))
+    .unwrap();
     let x = inputs();
     let (alloc_1, out_1) = run(1, &model, &x);
     let (alloc_2, out_2) = run(2, &model, &x);

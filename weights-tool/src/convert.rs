@@ -46,7 +46,11 @@ fn vector<'m>(map: &'m TensorMap, name: &str, len: usize) -> Result<&'m [f64]> {
 
 /// One layer `prefix.linear` (+ `prefix.bn` when `bn`), folded; returns (inputs, outputs, layer).
 fn fold(map: &TensorMap, prefix: &str, bn: bool, eps: f64) -> Result<(usize, usize, Dense)> {
-    let linear = if bn { format!("{prefix}.linear") } else { prefix.to_string() };
+    let linear = if bn {
+        format!("{prefix}.linear")
+    } else {
+        prefix.to_string()
+    };
     let w_name = format!("{linear}.weight");
     let w = map.get(&w_name)?;
     let (outputs, inputs) = linear_shape(map, &w_name, w)?;
@@ -108,7 +112,12 @@ pub fn convert_state_dict(map: &TensorMap, options: &ConvertOptions) -> Result<M
     let (_, classes, classifier) = fold(map, "classifier", false, eps)?;
     mlp_widths.push(classes as u32);
     mlp.push(classifier);
-    let k = map.get("k_neighbours")?.values.first().copied().unwrap_or(0.0);
+    let k = map
+        .get("k_neighbours")?
+        .values
+        .first()
+        .copied()
+        .unwrap_or(0.0);
     let features = 9 + classes;
     let class_map = vector(map, "class_map_nyu40", classes)?;
     if class_map.iter().any(|&c| !(0.0..=255.0).contains(&c)) {
@@ -137,4 +146,32 @@ pub fn convert_state_dict(map: &TensorMap, options: &ConvertOptions) -> Result<M
 
 fn to_f32(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&x| x as f32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn batchnorm_folds_to_hand_computed_values() {
+        let t = |shape: Vec<usize>, values: Vec<f64>| Tensor { shape, values };
+        let mut tensors = BTreeMap::new();
+        // Linear 2 -> 1: w = [2, -1], b = 0.5; BN γ = 3, β = 0.25, mean = 1.5, var = 3.99.
+        tensors.insert("l.linear.weight".into(), t(vec![1, 2], vec![2.0, -1.0]));
+        tensors.insert("l.linear.bias".into(), t(vec![1], vec![0.5]));
+        tensors.insert("l.bn.weight".into(), t(vec![1], vec![3.0]));
+        tensors.insert("l.bn.bias".into(), t(vec![1], vec![0.25]));
+        tensors.insert("l.bn.running_mean".into(), t(vec![1], vec![1.5]));
+        tensors.insert("l.bn.running_var".into(), t(vec![1], vec![3.99]));
+        let map = TensorMap {
+            path: "mem".into(),
+            tensors,
+        };
+        let (inputs, outputs, dense) = fold(&map, "l", true, 0.01).unwrap();
+        assert_eq!((inputs, outputs), (2, 1));
+        // s = 3 / sqrt(4) = 1.5; W' = [3, -1.5]; b' = 1.5 · (0.5 − 1.5) + 0.25 = −1.25.
+        assert_eq!(dense.weight, [3.0, -1.5]);
+        assert_eq!(dense.bias, [-1.25]);
+    }
 }

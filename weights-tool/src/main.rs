@@ -86,7 +86,11 @@ fn run(command: Command) -> Result<bool> {
                 source,
             })?;
             let params = weights.architecture.parameter_count();
-            println!("{}: {params} parameters, {} bytes", output.display(), bytes.len());
+            println!(
+                "{}: {params} parameters, {} bytes",
+                output.display(),
+                bytes.len()
+            );
             Ok(true)
         }
         Command::Inspect { weights } => {

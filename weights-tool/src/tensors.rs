@@ -27,7 +27,9 @@ pub struct TensorMap {
 impl TensorMap {
     /// The tensor `name`, or an error naming the file.
     pub fn get(&self, name: &str) -> Result<&Tensor> {
-        self.tensors.get(name).ok_or_else(|| self.error(name, "missing"))
+        self.tensors
+            .get(name)
+            .ok_or_else(|| self.error(name, "missing"))
     }
 
     /// An error about tensor `name` of this file.
@@ -70,21 +72,27 @@ pub fn read_safetensors(path: &Path) -> Result<TensorMap> {
     for (name, view) in file.iter() {
         let data = view.data();
         let values: Vec<f64> = match view.dtype() {
-            Dtype::F32 => le::<4>(data).map(|b| f32::from_le_bytes(b) as f64).collect(),
+            Dtype::F32 => le::<4>(data)
+                .map(|b| f32::from_le_bytes(b) as f64)
+                .collect(),
             Dtype::F64 => le::<8>(data).map(f64::from_le_bytes).collect(),
-            Dtype::I64 => le::<8>(data).map(|b| i64::from_le_bytes(b) as f64).collect(),
-            Dtype::I32 => le::<4>(data).map(|b| i32::from_le_bytes(b) as f64).collect(),
+            Dtype::I64 => le::<8>(data)
+                .map(|b| i64::from_le_bytes(b) as f64)
+                .collect(),
+            Dtype::I32 => le::<4>(data)
+                .map(|b| i32::from_le_bytes(b) as f64)
+                .collect(),
             other => return Err(map.error(name, format!("unsupported dtype {other:?}"))),
         };
         let shape = view.shape().to_vec();
-        map.tensors.insert(name.to_string(), Tensor { shape, values });
+        map.tensors
+            .insert(name.to_string(), Tensor { shape, values });
     }
     Ok(map)
 }
 
 fn le<const N: usize>(data: &[u8]) -> impl Iterator<Item = [u8; N]> + '_ {
-    data.chunks_exact(N)
-        .map(|c| c.try_into().unwrap_or([0; N]))
+    data.chunks_exact(N).map(|c| c.try_into().unwrap_or([0; N]))
 }
 
 /// Reads every array of a `.npz` archive (C order; f32, f64, i64, i32).

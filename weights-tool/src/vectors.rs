@@ -76,7 +76,10 @@ pub fn compare(model: &Model, vectors: &Vectors, path: &Path) -> Result<Comparis
         max_relative_error: 0.0,
         argmax_mismatches: 0,
     };
-    for (g, e) in got.chunks_exact(m).zip(vectors.probabilities.chunks_exact(m)) {
+    for (g, e) in got
+        .chunks_exact(m)
+        .zip(vectors.probabilities.chunks_exact(m))
+    {
         for (&g, &e) in g.iter().zip(e) {
             let rel = (g as f64 - e).abs() / e.abs().max(f64::MIN_POSITIVE);
             cmp.max_relative_error = cmp.max_relative_error.max(rel);

@@ -6,7 +6,9 @@ use svseg_core::model::{Model, ModelWeights, Workspace};
 use svseg_weights::{compare, convert_state_dict, read_tensors, read_vectors, ConvertOptions};
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
 }
 
 fn converted(file: &str) -> ModelWeights {
@@ -63,12 +65,18 @@ fn missing_and_misshapen_tensors_name_file_and_tensor() {
     map.tensors.remove("mlp.1.bn.running_var");
     let err = convert_state_dict(&map, &ConvertOptions::default()).unwrap_err();
     let msg = err.to_string();
-    assert!(msg.contains("small_state_dict.npz") && msg.contains("mlp.1.bn.running_var"), "{msg}");
+    assert!(
+        msg.contains("small_state_dict.npz") && msg.contains("mlp.1.bn.running_var"),
+        "{msg}"
+    );
 
     let mut map = read_tensors(&path).unwrap();
     map.tensors.get_mut("feature_std").unwrap().values.pop();
     let msg = convert_state_dict(&map, &ConvertOptions::default())
         .unwrap_err()
         .to_string();
-    assert!(msg.contains("feature_std") && msg.contains("28 values, expected 29"), "{msg}");
+    assert!(
+        msg.contains("feature_std") && msg.contains("28 values, expected 29"),
+        "{msg}"
+    );
 }
