@@ -18,11 +18,13 @@ extern crate alloc;
 
 pub mod camera;
 pub mod config;
+pub mod crf;
 pub mod engine;
 pub mod error;
 pub mod integrate;
 pub mod labels;
 pub mod map;
+pub mod model;
 pub mod par;
 pub mod supervoxel;
 pub mod surface;
