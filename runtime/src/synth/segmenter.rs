@@ -47,8 +47,8 @@ impl Profile {
                 swallow_px: 500,
                 blob_fraction: 0.07,
                 blob_cell_px: 90.0,
-                grazing: 0.22,
-                far: 0.12,
+                grazing: 0.45,
+                far: 0.28,
             }),
             Profile::Hard => Some(Rates {
                 frame_confusion: 0.14,
@@ -58,8 +58,8 @@ impl Profile {
                 swallow_px: 1500,
                 blob_fraction: 0.14,
                 blob_cell_px: 110.0,
-                grazing: 0.45,
-                far: 0.28,
+                grazing: 0.6,
+                far: 0.38,
             }),
         }
     }
@@ -165,14 +165,16 @@ pub fn simulate_segmenter(
                 );
                 doubt += 0.3;
             }
-            // More error at grazing angles and long range, in 8-pixel patches.
+            // More error at grazing angles and long range, in smooth 20-pixel patches.
             let z = frame.range_m[i];
             let far = ((z - 3.0) / 2.0).clamp(0.0, 1.0);
             let grazing = (1.0 - frame.cos_incidence[i]).powi(2);
             let p_err = rates.grazing * grazing + rates.far * far;
-            let patch = hash(&[seed, frame_index, 5, (u / 8) as u64, (v / 8) as u64]);
-            if to_unit(patch) < p_err {
-                label = confuse(label, patch >> 7);
+            if value_noise(key(5), uf, vf, 20.0) < p_err {
+                label = confuse(
+                    label,
+                    hash(&[seed, frame_index, 5, u as u64 / 40, v as u64 / 40]),
+                );
                 doubt += 0.3;
             }
             out.label[i] = label;
