@@ -4,10 +4,12 @@
 //! from a structured confusion table, persistent per-instance mislabels (the same in every
 //! view), boundary bleeding (more across depth edges), small objects swallowed by their
 //! surroundings, low-frequency blobs of a wrong class, more error at grazing angles and long
-//! range, and a per-pixel confidence. Every draw is a hash of (seed, frame, instance or pixel).
+//! range, and a per-pixel confidence. Every draw is a hash of (seed, frame, instance or pixel),
+//! so rows run in parallel with identical results.
 
 use super::rng::{hash, hash_unit, to_unit, value_noise};
 use super::RenderedFrame;
+use rayon::prelude::*;
 
 /// How good the simulated segmenter is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -132,58 +134,64 @@ pub fn simulate_segmenter(
             id => class_of.get(id as usize).copied().unwrap_or(frame.label[i]),
         })
         .collect();
-    for v in 0..h {
-        for u in 0..w {
-            let i = v * w + u;
-            let (uf, vf) = (u as f32, v as f32);
-            let key = |k: u64| hash(&[seed, frame_index, k]);
-            // Boundary bleeding: read the label at a smoothly varying offset; short offsets
-            // always, long ones only across a depth edge (labels leak over silhouettes).
-            let dx = (2.0 * value_noise(key(1), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
-            let dy = (2.0 * value_noise(key(2), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
-            let (su, sv) = ((uf + dx).round(), (vf + dy).round());
-            let mut label = base[i];
-            let mut doubt = 0.0f32;
-            if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
-                let j = sv as usize * w + su as usize;
-                let shift = libm::hypotf(dx, dy);
-                let (z, zj) = (frame.range_m[i], frame.range_m[j]);
-                let across_edge = (z - zj).abs() > 0.05 * z.max(zj);
-                if base[j] != label
-                    && (shift <= rates.bleed_px || (across_edge && shift <= rates.bleed_edge_px))
-                {
-                    label = base[j];
-                    doubt += 0.4;
+    let rows = out
+        .label
+        .par_chunks_mut(w.max(1))
+        .zip(out.confidence.par_chunks_mut(w.max(1)));
+    rows.enumerate()
+        .for_each(|(v, (label_row, confidence_row))| {
+            for u in 0..w {
+                let i = v * w + u;
+                let (uf, vf) = (u as f32, v as f32);
+                let key = |k: u64| hash(&[seed, frame_index, k]);
+                // Boundary bleeding: read the label at a smoothly varying offset; short offsets
+                // always, long ones only across a depth edge (labels leak over silhouettes).
+                let dx = (2.0 * value_noise(key(1), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
+                let dy = (2.0 * value_noise(key(2), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
+                let (su, sv) = ((uf + dx).round(), (vf + dy).round());
+                let mut label = base[i];
+                let mut doubt = 0.0f32;
+                if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
+                    let j = sv as usize * w + su as usize;
+                    let shift = libm::hypotf(dx, dy);
+                    let (z, zj) = (frame.range_m[i], frame.range_m[j]);
+                    let across_edge = (z - zj).abs() > 0.05 * z.max(zj);
+                    if base[j] != label
+                        && (shift <= rates.bleed_px
+                            || (across_edge && shift <= rates.bleed_edge_px))
+                    {
+                        label = base[j];
+                        doubt += 0.4;
+                    }
                 }
+                // Low-frequency blobs of a wrong class.
+                if value_noise(key(3), uf, vf, rates.blob_cell_px) > 1.0 - rates.blob_fraction {
+                    let cell = 2.0 * rates.blob_cell_px;
+                    label = confuse(
+                        label,
+                        hash(&[seed, frame_index, 4, (uf / cell) as u64, (vf / cell) as u64]),
+                    );
+                    doubt += 0.3;
+                }
+                // More error at grazing angles and long range, in smooth 20-pixel patches.
+                let z = frame.range_m[i];
+                let far = ((z - 3.0) / 2.0).clamp(0.0, 1.0);
+                let grazing = (1.0 - frame.cos_incidence[i]).powi(2);
+                let p_err = rates.grazing * grazing + rates.far * far;
+                if value_noise(key(5), uf, vf, 20.0) < p_err {
+                    label = confuse(
+                        label,
+                        hash(&[seed, frame_index, 5, u as u64 / 40, v as u64 / 40]),
+                    );
+                    doubt += 0.3;
+                }
+                label_row[u] = label;
+                let wrong = if label != frame.label[i] { 0.35 } else { 0.0 };
+                let jitter = hash_unit(&[seed, frame_index, 6, i as u64]);
+                let confidence = 0.95 - wrong - doubt - 0.2 * far - 0.15 * grazing - 0.15 * jitter;
+                confidence_row[u] = (confidence.clamp(0.02, 1.0) * 255.0).round() as u8;
             }
-            // Low-frequency blobs of a wrong class.
-            if value_noise(key(3), uf, vf, rates.blob_cell_px) > 1.0 - rates.blob_fraction {
-                let cell = 2.0 * rates.blob_cell_px;
-                label = confuse(
-                    label,
-                    hash(&[seed, frame_index, 4, (uf / cell) as u64, (vf / cell) as u64]),
-                );
-                doubt += 0.3;
-            }
-            // More error at grazing angles and long range, in smooth 20-pixel patches.
-            let z = frame.range_m[i];
-            let far = ((z - 3.0) / 2.0).clamp(0.0, 1.0);
-            let grazing = (1.0 - frame.cos_incidence[i]).powi(2);
-            let p_err = rates.grazing * grazing + rates.far * far;
-            if value_noise(key(5), uf, vf, 20.0) < p_err {
-                label = confuse(
-                    label,
-                    hash(&[seed, frame_index, 5, u as u64 / 40, v as u64 / 40]),
-                );
-                doubt += 0.3;
-            }
-            out.label[i] = label;
-            let wrong = if label != frame.label[i] { 0.35 } else { 0.0 };
-            let jitter = hash_unit(&[seed, frame_index, 6, i as u64]);
-            let confidence = 0.95 - wrong - doubt - 0.2 * far - 0.15 * grazing - 0.15 * jitter;
-            out.confidence[i] = (confidence.clamp(0.02, 1.0) * 255.0).round() as u8;
-        }
-    }
+        });
 }
 
 /// Predicted class per instance id: persistent or per-frame confusion, then small instances
