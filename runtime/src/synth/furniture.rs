@@ -1,10 +1,12 @@
-//! The furniture of the procedural rooms, one recipe per class: a few boxes and cylinders in the
-//! object's own frame (x across, y from back −d/2 to front +d/2, z up from the floor). Shapes
-//! are simplified to what a depth camera and a 2D segmenter can tell apart.
+//! The furniture of the procedural rooms: wall items, the table group in the middle, and one
+//! recipe per class, a few boxes and cylinders in the object's own frame (x across, y from back
+//! −d/2 to front +d/2, z up from the floor). Shapes are simplified to what a depth camera and a
+//! 2D segmenter can tell apart.
 
 use super::primitive::Texture;
 use super::rng::Rng;
 use super::room::*;
+use nalgebra::Vector3;
 
 /// Width (across) and depth (back to front) of an object of `class`, metres.
 pub(super) fn footprint_size(class: u8, rng: &mut Rng) -> (f32, f32) {
@@ -25,6 +27,80 @@ pub(super) fn footprint_size(class: u8, rng: &mut Rng) -> (f32, f32) {
 }
 
 impl Builder {
+    /// Door, window with a curtain beside it, and a picture: thin boxes flush with the walls,
+    /// standing 3 cm into the room and 2 cm into the wall so the wall behind them is hidden.
+    pub(super) fn wall_items(&mut self, size: &Vector3<f32>) {
+        if let Some(at) = self.wall_spot(size, 1.2, 1.0) {
+            let door = self.look(DOOR, [120, 80, 50], Texture::Wood);
+            self.part(&at, [-0.45, -0.02, 0.0], [0.45, 0.03, 2.05], &door);
+        }
+        if let Some(at) = self.wall_spot(size, 2.3, 0.2) {
+            let panes = Texture::Stripes {
+                axis: 2,
+                period_m: 0.6,
+            };
+            let window = self.look(WINDOW, [170, 200, 230], panes);
+            self.part(&at, [-0.6, -0.02, 0.9], [0.6, 0.03, 2.1], &window);
+            let folds = Texture::Stripes {
+                axis: (at.cos_sin[0].abs() < 0.5) as usize,
+                period_m: 0.08,
+            };
+            let curtain = self.look(CURTAIN, [160, 60, 70], folds);
+            self.part(&at, [0.62, 0.0, 0.05], [1.12, 0.1, 2.3], &curtain);
+        }
+        for _ in 0..2 {
+            if let Some(at) = self.wall_spot(size, 0.7, 0.05) {
+                let z0 = self.rng.range(1.2, 1.5);
+                let picture = self.look(PICTURE, [90, 140, 90], Texture::Checker { cell_m: 0.07 });
+                self.part(&at, [-0.3, -0.02, z0], [0.3, 0.02, z0 + 0.45], &picture);
+            }
+        }
+    }
+
+    /// A table in the middle of the room, turned freely, with chairs around it.
+    pub(super) fn table_group(&mut self, size: &Vector3<f32>) {
+        let (w, d) = (self.rng.range(1.1, 1.6), self.rng.range(0.75, 0.9));
+        for _ in 0..40 {
+            let yaw = self.rng.range(0.0, core::f32::consts::PI);
+            let origin_W = Vector3::new(
+                self.rng.range(1.1, size.x - 1.1),
+                self.rng.range(1.1, size.y - 1.1),
+                0.0,
+            );
+            let at = Place {
+                origin_W,
+                cos_sin: [libm::cosf(yaw), libm::sinf(yaw)],
+            };
+            let f = Self::footprint(
+                &at,
+                [-w / 2.0 - 0.1, -d / 2.0 - 0.5, w / 2.0 + 0.1, d / 2.0 + 0.5],
+            );
+            if !self.is_free(&f) {
+                continue;
+            }
+            self.taken.push(f);
+            self.build(TABLE, &at, w, d);
+            let chairs = 2 + self.rng.below(3);
+            for k in 0..chairs {
+                let side = if k % 2 == 0 { -1.0 } else { 1.0 };
+                let x = if k < 2 { -w / 4.0 } else { w / 4.0 };
+                let p = at.world(Vector3::new(x, side * (d / 2.0 + 0.2), 0.0));
+                let [c, s] = at.cos_sin;
+                let cos_sin = if side < 0.0 { [c, s] } else { [-c, -s] };
+                self.build(
+                    CHAIR,
+                    &Place {
+                        origin_W: p,
+                        cos_sin,
+                    },
+                    0.45,
+                    0.45,
+                );
+            }
+            return;
+        }
+    }
+
     /// Adds one object of `class`, `w` × `d`, in frame `at`.
     pub(super) fn build(&mut self, class: u8, at: &Place, w: f32, d: f32) {
         let (x, y) = (w / 2.0, d / 2.0);

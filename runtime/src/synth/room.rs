@@ -82,7 +82,7 @@ pub fn generate_room(seed: u64) -> Scene {
 pub(super) struct Builder {
     pub(super) rng: Rng,
     primitives: Vec<Primitive>,
-    taken: Vec<Footprint>,
+    pub(super) taken: Vec<Footprint>,
     next_instance: u16,
 }
 
@@ -242,7 +242,7 @@ impl Builder {
     }
 
     /// World footprint of the local rectangle `[x0, y0, x1, y1]` of `at`.
-    fn footprint(at: &Place, r: [f32; 4]) -> Footprint {
+    pub(super) fn footprint(at: &Place, r: [f32; 4]) -> Footprint {
         let corners = [[r[0], r[1]], [r[2], r[1]], [r[0], r[3]], [r[2], r[3]]]
             .map(|[x, y]| at.world(Vector3::new(x, y, 0.0)));
         let (xs, ys) = (corners.map(|p| p.x), corners.map(|p| p.y));
@@ -251,14 +251,19 @@ impl Builder {
         [min(xs), min(ys), max(xs), max(ys)]
     }
 
-    fn is_free(&self, f: &Footprint) -> bool {
+    pub(super) fn is_free(&self, f: &Footprint) -> bool {
         self.taken
             .iter()
             .all(|t| f[2] <= t[0] || f[0] >= t[2] || f[3] <= t[1] || f[1] >= t[3])
     }
 
     /// Finds a free spot against a wall for a `width_m` × `depth_m` object and reserves it.
-    fn wall_spot(&mut self, size: &Vector3<f32>, width_m: f32, depth_m: f32) -> Option<Place> {
+    pub(super) fn wall_spot(
+        &mut self,
+        size: &Vector3<f32>,
+        width_m: f32,
+        depth_m: f32,
+    ) -> Option<Place> {
         for _ in 0..80 {
             let wall = self.rng.below(4);
             let length = if wall % 2 == 0 { size.x } else { size.y };
@@ -278,80 +283,6 @@ impl Builder {
             }
         }
         None
-    }
-
-    /// Door, window with a curtain beside it, and a picture: thin boxes flush with the walls,
-    /// standing 3 cm into the room and 2 cm into the wall so the wall behind them is hidden.
-    fn wall_items(&mut self, size: &Vector3<f32>) {
-        if let Some(at) = self.wall_spot(size, 1.2, 1.0) {
-            let door = self.look(DOOR, [120, 80, 50], Texture::Wood);
-            self.part(&at, [-0.45, -0.02, 0.0], [0.45, 0.03, 2.05], &door);
-        }
-        if let Some(at) = self.wall_spot(size, 2.3, 0.2) {
-            let panes = Texture::Stripes {
-                axis: 2,
-                period_m: 0.6,
-            };
-            let window = self.look(WINDOW, [170, 200, 230], panes);
-            self.part(&at, [-0.6, -0.02, 0.9], [0.6, 0.03, 2.1], &window);
-            let folds = Texture::Stripes {
-                axis: (at.cos_sin[0].abs() < 0.5) as usize,
-                period_m: 0.08,
-            };
-            let curtain = self.look(CURTAIN, [160, 60, 70], folds);
-            self.part(&at, [0.62, 0.0, 0.05], [1.12, 0.1, 2.3], &curtain);
-        }
-        for _ in 0..2 {
-            if let Some(at) = self.wall_spot(size, 0.7, 0.05) {
-                let z0 = self.rng.range(1.2, 1.5);
-                let picture = self.look(PICTURE, [90, 140, 90], Texture::Checker { cell_m: 0.07 });
-                self.part(&at, [-0.3, -0.02, z0], [0.3, 0.02, z0 + 0.45], &picture);
-            }
-        }
-    }
-
-    /// A table in the middle of the room, turned freely, with chairs around it.
-    fn table_group(&mut self, size: &Vector3<f32>) {
-        let (w, d) = (self.rng.range(1.1, 1.6), self.rng.range(0.75, 0.9));
-        for _ in 0..40 {
-            let yaw = self.rng.range(0.0, core::f32::consts::PI);
-            let origin_W = Vector3::new(
-                self.rng.range(1.1, size.x - 1.1),
-                self.rng.range(1.1, size.y - 1.1),
-                0.0,
-            );
-            let at = Place {
-                origin_W,
-                cos_sin: [libm::cosf(yaw), libm::sinf(yaw)],
-            };
-            let f = Self::footprint(
-                &at,
-                [-w / 2.0 - 0.1, -d / 2.0 - 0.5, w / 2.0 + 0.1, d / 2.0 + 0.5],
-            );
-            if !self.is_free(&f) {
-                continue;
-            }
-            self.taken.push(f);
-            self.build(TABLE, &at, w, d);
-            let chairs = 2 + self.rng.below(3);
-            for k in 0..chairs {
-                let side = if k % 2 == 0 { -1.0 } else { 1.0 };
-                let x = if k < 2 { -w / 4.0 } else { w / 4.0 };
-                let p = at.world(Vector3::new(x, side * (d / 2.0 + 0.2), 0.0));
-                let [c, s] = at.cos_sin;
-                let cos_sin = if side < 0.0 { [c, s] } else { [-c, -s] };
-                self.build(
-                    CHAIR,
-                    &Place {
-                        origin_W: p,
-                        cos_sin,
-                    },
-                    0.45,
-                    0.45,
-                );
-            }
-            return;
-        }
     }
 
     /// One object of `class` against a wall, if a free spot is found.

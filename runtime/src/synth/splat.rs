@@ -59,10 +59,14 @@ impl SplatScene {
             .as_ref()
             .map(|n| n.iter().map(|v| Vector3::from(*v)).collect());
         let geometry = estimate_local_geometry(&positions_m, given.as_deref());
-        let labels: Vec<u8> = points
-            .labels
-            .iter()
-            .map(|&l| u8::try_from(l).unwrap_or(0))
+        let labels: Vec<u8> = (0..positions_m.len())
+            .map(|i| {
+                points
+                    .labels
+                    .get(i)
+                    .and_then(|&l| u8::try_from(l).ok())
+                    .unwrap_or(0)
+            })
             .collect();
         let instances = positions_m
             .iter()
