@@ -15,14 +15,16 @@ use svseg_runtime::synth::splat::{splat_frame, SplatScene};
 use svseg_runtime::synth::stream::{render_labelled, room_walk, write_stream, StreamOptions};
 use svseg_runtime::synth::{scannet_depth_intrinsics, RenderedFrame};
 
+/// ScanNet's depth camera at 320 × 240.
 fn half_resolution() -> Intrinsics {
+    let k = scannet_depth_intrinsics();
     Intrinsics {
-        fx: 577.87 / 2.0,
-        fy: 577.87 / 2.0,
-        cx: 159.5,
-        cy: 119.5,
-        width: 320,
-        height: 240,
+        fx: k.fx / 2.0,
+        fy: k.fy / 2.0,
+        cx: (k.cx + 0.5) / 2.0 - 0.5,
+        cy: (k.cy + 0.5) / 2.0 - 0.5,
+        width: k.width / 2,
+        height: k.height / 2,
     }
 }
 
@@ -152,17 +154,18 @@ fn splatted_scannet_labels_and_depth_agree_with_its_vertices() {
     assert!(coverage > 0.9);
 }
 
-/// 2D mIoU of a profile over 12 full-resolution frames: 4 spread over a 300-frame walk in each
-/// of rooms 1, 2 and 3 (several layouts, so the figure does not hinge on one room).
+/// 2D mIoU of a profile over 36 half-resolution frames: 12 spread over a 300-frame walk in each
+/// of rooms 1, 2 and 3 (several layouts, so the figure does not hinge on one room; the
+/// segmenter's error sizes are relative to the image, so resolution does not change them).
 fn profile_miou(profile: Profile) -> f64 {
-    let k = scannet_depth_intrinsics();
+    let k = half_resolution();
     let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
     let mut confusion: Confusion2d = [[0; 41]; 41];
     for seed in 1..=3 {
         let scene = generate_room(seed);
         let poses = room_walk(&scene, 300).unwrap();
         let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
-        for (i, T_W_C) in poses.iter().enumerate().step_by(75) {
+        for (i, T_W_C) in poses.iter().enumerate().step_by(25) {
             render_labelled(
                 &render,
                 T_W_C,

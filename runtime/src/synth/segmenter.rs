@@ -40,28 +40,28 @@ impl Profile {
     fn rates(self) -> Option<Rates> {
         match self {
             Profile::Clean => None,
-            // Calibrated on rooms 1-3 (12 frames at 640x480, the test in tests/synth_streams.rs).
+            // Calibrated on rooms 1-3 (36 frames at 320x240, the test in tests/synth_streams.rs).
             Profile::Typical => Some(Rates {
-                frame_confusion: 0.08,
-                persistent: 0.10,
+                frame_confusion: 0.065,
+                persistent: 0.08,
                 bleed_px: 4.0,
                 bleed_edge_px: 9.0,
                 swallow_px: 500,
-                blob_fraction: 0.07,
+                blob_fraction: 0.055,
                 blob_cell_px: 90.0,
-                grazing: 0.45,
-                far: 0.28,
+                grazing: 0.38,
+                far: 0.22,
             }),
             Profile::Hard => Some(Rates {
-                frame_confusion: 0.14,
-                persistent: 0.2,
+                frame_confusion: 0.12,
+                persistent: 0.17,
                 bleed_px: 7.0,
                 bleed_edge_px: 14.0,
                 swallow_px: 1500,
-                blob_fraction: 0.14,
+                blob_fraction: 0.12,
                 blob_cell_px: 110.0,
-                grazing: 0.6,
-                far: 0.38,
+                grazing: 0.52,
+                far: 0.32,
             }),
         }
     }
@@ -127,7 +127,10 @@ pub fn simulate_segmenter(
     let Some(rates) = profile.rates() else {
         return;
     };
-    let class_of = instance_classes(frame, &rates, seed, frame_index);
+    // Sizes are given for 640-pixel-wide frames; other resolutions see the same image-relative
+    // errors (noise fields are evaluated in 640-wide reference pixels).
+    let scale = w as f32 / 640.0;
+    let class_of = instance_classes(frame, &rates, seed, frame_index, scale);
     let base: Vec<u8> = (0..w * h)
         .map(|i| match frame.instance[i] {
             0 => frame.label[i],
@@ -142,13 +145,16 @@ pub fn simulate_segmenter(
         .for_each(|(v, (label_row, confidence_row))| {
             for u in 0..w {
                 let i = v * w + u;
-                let (uf, vf) = (u as f32, v as f32);
+                let (uf, vf) = (u as f32 / scale, v as f32 / scale);
                 let key = |k: u64| hash(&[seed, frame_index, k]);
                 // Boundary bleeding: read the label at a smoothly varying offset; short offsets
                 // always, long ones only across a depth edge (labels leak over silhouettes).
                 let dx = (2.0 * value_noise(key(1), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
                 let dy = (2.0 * value_noise(key(2), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
-                let (su, sv) = ((uf + dx).round(), (vf + dy).round());
+                let (su, sv) = (
+                    (u as f32 + dx * scale).round(),
+                    (v as f32 + dy * scale).round(),
+                );
                 let mut label = base[i];
                 let mut doubt = 0.0f32;
                 if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
@@ -181,7 +187,7 @@ pub fn simulate_segmenter(
                 if value_noise(key(5), uf, vf, 20.0) < p_err {
                     label = confuse(
                         label,
-                        hash(&[seed, frame_index, 5, u as u64 / 40, v as u64 / 40]),
+                        hash(&[seed, frame_index, 5, (uf / 40.0) as u64, (vf / 40.0) as u64]),
                     );
                     doubt += 0.3;
                 }
@@ -196,7 +202,14 @@ pub fn simulate_segmenter(
 
 /// Predicted class per instance id: persistent or per-frame confusion, then small instances
 /// swallowed by the class most common around them.
-fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index: u64) -> Vec<u8> {
+fn instance_classes(
+    frame: &RenderedFrame,
+    rates: &Rates,
+    seed: u64,
+    frame_index: u64,
+    scale: f32,
+) -> Vec<u8> {
+    let swallow_px = (rates.swallow_px as f32 * scale * scale) as u32;
     let max_id = frame.instance.iter().copied().max().unwrap_or(0) as usize;
     let mut gt = vec![0u8; max_id + 1];
     let mut area_px = vec![0u32; max_id + 1];
@@ -227,7 +240,7 @@ fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index
                     continue;
                 }
                 for (small, other) in [(ia, ib), (ib, ia)] {
-                    if area_px[small as usize] < rates.swallow_px {
+                    if area_px[small as usize] < swallow_px {
                         let class = class_of[other as usize].min(40) as usize;
                         border[small as usize][class] += 1;
                     }
@@ -236,7 +249,7 @@ fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index
         }
     }
     for id in 1..=max_id {
-        if area_px[id] > 0 && area_px[id] < rates.swallow_px {
+        if area_px[id] > 0 && area_px[id] < swallow_px {
             let counts = &border[id];
             if let Some((class, _)) = counts
                 .iter()
