@@ -44,18 +44,33 @@ pub fn write_stream(
     let writer = StreamWriter::create(dir, &options.intrinsics)?;
     writer.write_gt_points(gt_points)?;
     let mut confusion: Confusion2d = [[0; 41]; 41];
-    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
+    // Two buffers: frame i is encoded and written while frame i + 1 renders.
+    let (mut current, mut next) = (
+        (RenderedFrame::default(), Prediction::default()),
+        (RenderedFrame::default(), Prediction::default()),
+    );
+    if let Some(first) = poses.first() {
+        render_labelled(render, first, options, 0, &mut current.0, &mut current.1);
+    }
     for (index, T_W_C) in poses.iter().enumerate() {
-        render_labelled(
-            render,
-            T_W_C,
-            options,
-            index as u64,
-            &mut frame,
-            &mut prediction,
+        accumulate(&mut confusion, &current.0.label, &current.1.label);
+        let (written, ()) = rayon::join(
+            || writer.write_frame(index, &current.0, &current.1, T_W_C),
+            || {
+                if let Some(pose) = poses.get(index + 1) {
+                    render_labelled(
+                        render,
+                        pose,
+                        options,
+                        index as u64 + 1,
+                        &mut next.0,
+                        &mut next.1,
+                    );
+                }
+            },
         );
-        accumulate(&mut confusion, &frame.label, &prediction.label);
-        writer.write_frame(index, &frame, &prediction, T_W_C)?;
+        written?;
+        std::mem::swap(&mut current, &mut next);
         on_frame(index);
     }
     let k = &options.intrinsics;
