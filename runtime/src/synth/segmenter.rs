@@ -4,10 +4,12 @@
 //! from a structured confusion table, persistent per-instance mislabels (the same in every
 //! view), boundary bleeding (more across depth edges), small objects swallowed by their
 //! surroundings, low-frequency blobs of a wrong class, more error at grazing angles and long
-//! range, and a per-pixel confidence. Every draw is a hash of (seed, frame, instance or pixel).
+//! range, and a per-pixel confidence. Every draw is a hash of (seed, frame, instance or pixel),
+//! so rows run in parallel with identical results.
 
 use super::rng::{hash, hash_unit, to_unit, value_noise};
 use super::RenderedFrame;
+use rayon::prelude::*;
 
 /// How good the simulated segmenter is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -38,28 +40,28 @@ impl Profile {
     fn rates(self) -> Option<Rates> {
         match self {
             Profile::Clean => None,
-            // Calibrated on rooms 1-3 (12 frames at 640x480, the test in tests/synth_streams.rs).
+            // Calibrated on rooms 1-3 (36 frames at 320x240, the test in tests/synth_streams.rs).
             Profile::Typical => Some(Rates {
-                frame_confusion: 0.08,
-                persistent: 0.10,
+                frame_confusion: 0.065,
+                persistent: 0.08,
                 bleed_px: 4.0,
                 bleed_edge_px: 9.0,
                 swallow_px: 500,
-                blob_fraction: 0.07,
+                blob_fraction: 0.055,
                 blob_cell_px: 90.0,
-                grazing: 0.22,
-                far: 0.12,
+                grazing: 0.38,
+                far: 0.22,
             }),
             Profile::Hard => Some(Rates {
-                frame_confusion: 0.14,
-                persistent: 0.2,
+                frame_confusion: 0.12,
+                persistent: 0.17,
                 bleed_px: 7.0,
                 bleed_edge_px: 14.0,
                 swallow_px: 1500,
-                blob_fraction: 0.14,
+                blob_fraction: 0.12,
                 blob_cell_px: 110.0,
-                grazing: 0.45,
-                far: 0.28,
+                grazing: 0.52,
+                far: 0.32,
             }),
         }
     }
@@ -125,68 +127,89 @@ pub fn simulate_segmenter(
     let Some(rates) = profile.rates() else {
         return;
     };
-    let class_of = instance_classes(frame, &rates, seed, frame_index);
+    // Sizes are given for 640-pixel-wide frames; other resolutions see the same image-relative
+    // errors (noise fields are evaluated in 640-wide reference pixels).
+    let scale = w as f32 / 640.0;
+    let class_of = instance_classes(frame, &rates, seed, frame_index, scale);
     let base: Vec<u8> = (0..w * h)
         .map(|i| match frame.instance[i] {
             0 => frame.label[i],
             id => class_of.get(id as usize).copied().unwrap_or(frame.label[i]),
         })
         .collect();
-    for v in 0..h {
-        for u in 0..w {
-            let i = v * w + u;
-            let (uf, vf) = (u as f32, v as f32);
-            let key = |k: u64| hash(&[seed, frame_index, k]);
-            // Boundary bleeding: read the label at a smoothly varying offset; short offsets
-            // always, long ones only across a depth edge (labels leak over silhouettes).
-            let dx = (2.0 * value_noise(key(1), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
-            let dy = (2.0 * value_noise(key(2), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
-            let (su, sv) = ((uf + dx).round(), (vf + dy).round());
-            let mut label = base[i];
-            let mut doubt = 0.0f32;
-            if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
-                let j = sv as usize * w + su as usize;
-                let shift = libm::hypotf(dx, dy);
-                let (z, zj) = (frame.range_m[i], frame.range_m[j]);
-                let across_edge = (z - zj).abs() > 0.05 * z.max(zj);
-                if base[j] != label
-                    && (shift <= rates.bleed_px || (across_edge && shift <= rates.bleed_edge_px))
-                {
-                    label = base[j];
-                    doubt += 0.4;
-                }
-            }
-            // Low-frequency blobs of a wrong class.
-            if value_noise(key(3), uf, vf, rates.blob_cell_px) > 1.0 - rates.blob_fraction {
-                let cell = 2.0 * rates.blob_cell_px;
-                label = confuse(
-                    label,
-                    hash(&[seed, frame_index, 4, (uf / cell) as u64, (vf / cell) as u64]),
+    let rows = out
+        .label
+        .par_chunks_mut(w.max(1))
+        .zip(out.confidence.par_chunks_mut(w.max(1)));
+    rows.enumerate()
+        .for_each(|(v, (label_row, confidence_row))| {
+            for u in 0..w {
+                let i = v * w + u;
+                let (uf, vf) = (u as f32 / scale, v as f32 / scale);
+                let key = |k: u64| hash(&[seed, frame_index, k]);
+                // Boundary bleeding: read the label at a smoothly varying offset; short offsets
+                // always, long ones only across a depth edge (labels leak over silhouettes).
+                let dx = (2.0 * value_noise(key(1), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
+                let dy = (2.0 * value_noise(key(2), uf, vf, 7.0) - 1.0) * 2.0 * rates.bleed_edge_px;
+                let (su, sv) = (
+                    (u as f32 + dx * scale).round(),
+                    (v as f32 + dy * scale).round(),
                 );
-                doubt += 0.3;
+                let mut label = base[i];
+                let mut doubt = 0.0f32;
+                if su >= 0.0 && sv >= 0.0 && (su as usize) < w && (sv as usize) < h {
+                    let j = sv as usize * w + su as usize;
+                    let shift = libm::hypotf(dx, dy);
+                    let (z, zj) = (frame.range_m[i], frame.range_m[j]);
+                    let across_edge = (z - zj).abs() > 0.05 * z.max(zj);
+                    if base[j] != label
+                        && (shift <= rates.bleed_px
+                            || (across_edge && shift <= rates.bleed_edge_px))
+                    {
+                        label = base[j];
+                        doubt += 0.4;
+                    }
+                }
+                // Low-frequency blobs of a wrong class.
+                if value_noise(key(3), uf, vf, rates.blob_cell_px) > 1.0 - rates.blob_fraction {
+                    let cell = 2.0 * rates.blob_cell_px;
+                    label = confuse(
+                        label,
+                        hash(&[seed, frame_index, 4, (uf / cell) as u64, (vf / cell) as u64]),
+                    );
+                    doubt += 0.3;
+                }
+                // More error at grazing angles and long range, in smooth 20-pixel patches.
+                let z = frame.range_m[i];
+                let far = ((z - 3.0) / 2.0).clamp(0.0, 1.0);
+                let grazing = (1.0 - frame.cos_incidence[i]).powi(2);
+                let p_err = rates.grazing * grazing + rates.far * far;
+                if value_noise(key(5), uf, vf, 20.0) < p_err {
+                    label = confuse(
+                        label,
+                        hash(&[seed, frame_index, 5, (uf / 40.0) as u64, (vf / 40.0) as u64]),
+                    );
+                    doubt += 0.3;
+                }
+                label_row[u] = label;
+                let wrong = if label != frame.label[i] { 0.35 } else { 0.0 };
+                let jitter = hash_unit(&[seed, frame_index, 6, i as u64]);
+                let confidence = 0.95 - wrong - doubt - 0.2 * far - 0.15 * grazing - 0.15 * jitter;
+                confidence_row[u] = (confidence.clamp(0.02, 1.0) * 255.0).round() as u8;
             }
-            // More error at grazing angles and long range, in 8-pixel patches.
-            let z = frame.range_m[i];
-            let far = ((z - 3.0) / 2.0).clamp(0.0, 1.0);
-            let grazing = (1.0 - frame.cos_incidence[i]).powi(2);
-            let p_err = rates.grazing * grazing + rates.far * far;
-            let patch = hash(&[seed, frame_index, 5, (u / 8) as u64, (v / 8) as u64]);
-            if to_unit(patch) < p_err {
-                label = confuse(label, patch >> 7);
-                doubt += 0.3;
-            }
-            out.label[i] = label;
-            let wrong = if label != frame.label[i] { 0.35 } else { 0.0 };
-            let jitter = hash_unit(&[seed, frame_index, 6, i as u64]);
-            let confidence = 0.95 - wrong - doubt - 0.2 * far - 0.15 * grazing - 0.15 * jitter;
-            out.confidence[i] = (confidence.clamp(0.02, 1.0) * 255.0).round() as u8;
-        }
-    }
+        });
 }
 
 /// Predicted class per instance id: persistent or per-frame confusion, then small instances
 /// swallowed by the class most common around them.
-fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index: u64) -> Vec<u8> {
+fn instance_classes(
+    frame: &RenderedFrame,
+    rates: &Rates,
+    seed: u64,
+    frame_index: u64,
+    scale: f32,
+) -> Vec<u8> {
+    let swallow_px = (rates.swallow_px as f32 * scale * scale) as u32;
     let max_id = frame.instance.iter().copied().max().unwrap_or(0) as usize;
     let mut gt = vec![0u8; max_id + 1];
     let mut area_px = vec![0u32; max_id + 1];
@@ -217,7 +240,7 @@ fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index
                     continue;
                 }
                 for (small, other) in [(ia, ib), (ib, ia)] {
-                    if area_px[small as usize] < rates.swallow_px {
+                    if area_px[small as usize] < swallow_px {
                         let class = class_of[other as usize].min(40) as usize;
                         border[small as usize][class] += 1;
                     }
@@ -226,7 +249,7 @@ fn instance_classes(frame: &RenderedFrame, rates: &Rates, seed: u64, frame_index
         }
     }
     for id in 1..=max_id {
-        if area_px[id] > 0 && area_px[id] < rates.swallow_px {
+        if area_px[id] > 0 && area_px[id] < swallow_px {
             let counts = &border[id];
             if let Some((class, _)) = counts
                 .iter()
