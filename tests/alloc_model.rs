@@ -2,34 +2,12 @@
 //! this binary holds only these tests, serialised by a mutex) and bit-identical results for 1
 //! and 2 rayon threads, at the paper's sizes (K = 10, M = 20).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 use svseg_core::crf::{Crf, CrfGraph, CrfParams};
 use svseg_core::model::{Architecture, Model, ModelWeights, Workspace};
 
-/// Counts every allocation of every thread (rayon's workers included).
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-static SERIAL: Mutex<()> = Mutex::new(());
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations, serial};
 
 const N: usize = 300;
 const K: usize = 10;
@@ -84,16 +62,16 @@ fn run(threads: usize, model: &Model, x: &Inputs) -> (usize, Vec<u32>) {
         crf.refine(&graph, &probs, &mut smoothed).unwrap();
     };
     pool.install(&mut step); // warm-up: rayon's own lazy state
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     pool.install(&mut step);
-    let allocations = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    let allocations = allocations() - before;
     let bits = probs.iter().chain(&smoothed).map(|v| v.to_bits()).collect();
     (allocations, bits)
 }
 
 #[test]
 fn forward_and_crf_allocate_nothing_and_ignore_the_thread_count() {
-    let _serial = SERIAL.lock().unwrap();
+    let _serial = serial();
     let model = Model::new(&ModelWeights::seeded(
         Architecture::paper(K as u32, M as u32),
         9,
@@ -110,9 +88,9 @@ fn forward_and_crf_allocate_nothing_and_ignore_the_thread_count() {
 
 #[test]
 fn the_counter_sees_an_allocation() {
-    let _serial = SERIAL.lock().unwrap();
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let _serial = serial();
+    let before = allocations();
     let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst) - before, 1);
+    assert_eq!(allocations() - before, 1);
     drop(v);
 }

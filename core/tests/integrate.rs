@@ -3,38 +3,13 @@
 //! policy, empty and invalid frames, and thread-count independence.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
 use svseg_core::{Error, Frame, Intrinsics, VoxelMap};
 
-/// Counts every allocation in this test binary (global: rayon workers included).
-struct CountingAlloc;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
-
-/// Tests in this binary share the allocation counter, so they run one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
+#[path = "../../tests/common/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations, serial};
 
 const K: Intrinsics = Intrinsics {
     fx: 290.0,
@@ -80,7 +55,7 @@ fn frame<'a>(depth: &'a [u16], colour: &'a [[u8; 3]], T_W_C: Isometry3<f32>) -> 
 
 #[test]
 fn integration_allocates_nothing_after_the_first_frame() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
     let mut integrator = Integrator::new(map.capacity());
@@ -97,7 +72,7 @@ fn integration_allocates_nothing_after_the_first_frame() {
             &config.integration,
         )
         .unwrap();
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut updates = 0;
     for (d, p) in depths.iter().zip(&poses).skip(1) {
         let r = integrator
@@ -105,7 +80,7 @@ fn integration_allocates_nothing_after_the_first_frame() {
             .unwrap();
         updates += r.voxel_updates;
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     assert!(
         updates > 100_000,
         "frames must do real work: {updates} updates"
@@ -120,7 +95,7 @@ fn integration_allocates_nothing_after_the_first_frame() {
 
 #[test]
 fn fused_floor_has_its_zero_crossing_at_z_zero() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
     let mut integrator = Integrator::new(map.capacity());
@@ -166,7 +141,7 @@ fn fused_floor_has_its_zero_crossing_at_z_zero() {
 
 #[test]
 fn a_tiny_capacity_refuses_and_counts_new_blocks() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let mut config = Config::with_voxel_size(0.02);
     config.map.max_blocks = 10;
     let mut map = VoxelMap::new(&config.map).unwrap();
@@ -188,7 +163,7 @@ fn a_tiny_capacity_refuses_and_counts_new_blocks() {
 
 #[test]
 fn empty_and_invalid_frames_leave_the_map_unchanged() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
     let mut integrator = Integrator::new(map.capacity());
@@ -231,7 +206,7 @@ fn empty_and_invalid_frames_leave_the_map_unchanged() {
 #[cfg(feature = "rayon")]
 #[test]
 fn one_and_two_threads_give_bit_identical_maps() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -301,7 +276,7 @@ mod labels {
 
     #[test]
     fn every_voted_floor_voxel_carries_the_floor_label() {
-        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let _guard = serial();
         for mode in [LabelFusionMode::MaxPool, LabelFusionMode::Bayes] {
             let ids = vec![2u8; K.pixel_count()];
             let (map, votes) = fuse_floor(mode, &ids, 3);
@@ -328,7 +303,7 @@ mod labels {
 
     #[test]
     fn unknown_ids_count_as_unlabelled_and_bad_sizes_change_nothing() {
-        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let _guard = serial();
         let ids = vec![77u8; K.pixel_count()]; // not a ScanNet-20 class
         let (mut map, votes) = fuse_floor(LabelFusionMode::MaxPool, &ids, 2);
         assert_eq!(votes, vec![0, 0]);
@@ -364,7 +339,7 @@ mod labels {
 
     #[test]
     fn label_fusion_allocates_nothing_after_the_first_keyframe() {
-        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let _guard = serial();
         for mode in [LabelFusionMode::MaxPool, LabelFusionMode::Bayes] {
             let mut config = Config::with_voxel_size(0.02);
             config.labels.mode = mode;
@@ -383,7 +358,7 @@ mod labels {
             let mut before = 0;
             for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
                 if i == 1 {
-                    before = ALLOCATIONS.load(Ordering::SeqCst);
+                    before = allocations();
                 }
                 let f = frame(d, &colour, *p);
                 integrator
@@ -399,7 +374,7 @@ mod labels {
                     )
                     .unwrap();
             }
-            let after = ALLOCATIONS.load(Ordering::SeqCst);
+            let after = allocations();
             assert_eq!(after - before, 0, "{mode:?} allocated");
         }
     }
@@ -407,7 +382,7 @@ mod labels {
     #[cfg(feature = "rayon")]
     #[test]
     fn label_fusion_is_identical_for_one_and_two_threads() {
-        let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let _guard = serial();
         let ids: Vec<u8> = (0..K.pixel_count())
             .map(|i| [1, 2, 5, 7][(i / 7) % 4])
             .collect();
@@ -427,7 +402,7 @@ mod labels {
 #[test]
 fn scalar_and_simd_kernels_give_bit_identical_maps() {
     use svseg_core::integrate::Kernel;
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let run = |kernel: Kernel| {
         let config = Config::with_voxel_size(0.01);
         let mut map = VoxelMap::new(&config.map).unwrap();

@@ -7,38 +7,16 @@
 mod room;
 
 use nalgebra::Isometry3;
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
 use svseg_core::labels::ClassMap;
 use svseg_core::supervoxel::{SupervoxelReport, Supervoxels};
 use svseg_core::{Frame, VoxelMap};
 
-struct CountingAlloc;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
-static SERIAL: Mutex<()> = Mutex::new(());
+#[path = "../../tests/common/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations, serial};
 
 /// Map, integrator and supervoxel stage for the room at 2 cm.
 struct Pipeline {
@@ -134,7 +112,7 @@ fn frames(n: usize) -> Vec<(Isometry3<f32>, Image)> {
 
 #[test]
 fn arena_matches_the_voxels_after_a_stream() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let mut p = pipeline(|_| {});
     let mut reports = Vec::new();
     for (pose, image) in frames(5) {
@@ -193,16 +171,16 @@ fn arena_matches_the_voxels_after_a_stream() {
 
 #[test]
 fn frames_after_warm_up_allocate_nothing() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let mut p = pipeline(|_| {});
     let stream = frames(5);
     p.step(&stream[0].1, stream[0].0);
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut working = 0;
     for (pose, image) in &stream[1..] {
         working += p.step(image, *pose).cluster.working_voxels;
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     assert!(
         working > 10_000,
         "frames must re-cluster something: {working}"
@@ -236,7 +214,7 @@ fn fingerprint(p: &Pipeline) -> (u64, Vec<SlotPrint>) {
 
 #[test]
 fn two_runs_give_identical_supervoxels() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let stream = frames(3);
     let run = || {
         let mut p = pipeline(|_| {});
@@ -253,7 +231,7 @@ fn two_runs_give_identical_supervoxels() {
 #[cfg(feature = "rayon")]
 #[test]
 fn one_and_two_threads_give_identical_supervoxels() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let stream = frames(4);
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -275,7 +253,7 @@ fn one_and_two_threads_give_identical_supervoxels() {
 
 #[test]
 fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let mut p = pipeline(|_| {});
     for (pose, image) in frames(5) {
         p.step(&image, pose);
@@ -312,7 +290,7 @@ fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
 
 #[test]
 fn a_full_arena_refuses_clusters_and_keeps_running() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _guard = serial();
     let mut p = pipeline(|c| c.supervoxel.max_supervoxels = 8);
     let mut refused = 0;
     for (pose, image) in frames(3) {
