@@ -1,50 +1,59 @@
-//! Label fusion end to end on a procedural room: render a stream with clean 2D labels, run the
-//! engine in both label-fusion modes, and score the map against the room's GT points.
+//! Label fusion end to end on a procedural room: render a stream whose 2D labels come from the
+//! `typical` simulated segmenter, run the engine in both label-fusion modes with the per-pixel
+//! ground truth as 2D input (the clean case) and with the simulated labels, and score the maps
+//! against the room's GT points.
 
-use svseg::runtime::cli::run::{run_stream, Args as RunArgs, Mode};
+use svseg::runtime::cli::run::{run_stream, Args as RunArgs, Mode, RunOutcome};
 use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
 use svseg::runtime::synth::segmenter::Profile;
 
+fn run(
+    stream: &std::path::Path,
+    out: std::path::PathBuf,
+    mode: Mode,
+    labels_gt: bool,
+) -> RunOutcome {
+    run_stream(&RunArgs {
+        dataset: stream.to_path_buf(),
+        out,
+        mode,
+        labels: None,
+        labels_gt,
+        label_map: None,
+        gt: None,
+        format: None,
+        voxel_size_m: 0.02,
+        keyframe_every: 1,
+        frames: None,
+        threads: Some(2),
+    })
+    .unwrap()
+}
+
 #[test]
-fn clean_labels_reach_the_fusion_ceiling_in_both_modes() {
+fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
     let tmp = tempfile::tempdir().unwrap();
     let stream = tmp.path().join("room");
     synth(&SynthArgs {
         seed: 1,
         out: stream.clone(),
         frames: 45,
-        profile: Profile::Clean,
+        profile: Profile::Typical,
         gt_spacing_m: 0.02,
     })
     .unwrap();
     for mode in [Mode::Maxpool, Mode::Sf] {
-        let out = tmp.path().join(format!("{mode:?}"));
-        let outcome = run_stream(&RunArgs {
-            dataset: stream.clone(),
-            out: out.clone(),
-            mode,
-            labels: None,
-            gt: None,
-            format: None,
-            voxel_size_m: 0.02,
-            keyframe_every: 1,
-            frames: None,
-            threads: Some(2),
-        })
-        .unwrap();
-        assert_eq!(outcome.reports.len(), 45);
-        let seen = outcome.confusion_observed.unwrap().metrics();
-        let all = outcome.confusion.unwrap().metrics();
-        eprintln!(
-            "{mode:?}: reconstructed-part mIoU {:.4} over {} points; whole-room mIoU {:.4}",
-            seen.miou, seen.valid_points, all.miou
-        );
+        let out = tmp.path().join(format!("{mode:?}-clean"));
+        let clean = run(&stream, out.clone(), mode, true);
+        assert_eq!(clean.reports.len(), 45);
+        let seen = clean.confusion_observed.unwrap().metrics();
+        let all = clean.confusion.unwrap().metrics();
         assert!(
             seen.valid_points > 10_000,
             "{mode:?}: {} points seen",
             seen.valid_points
         );
-        assert!(seen.miou >= 0.90, "{mode:?}: mIoU {}", seen.miou);
+        assert!(seen.miou >= 0.90, "{mode:?}: clean mIoU {}", seen.miou);
         // The whole-room figure counts never-seen points as misses, so it is lower.
         assert!(all.miou < seen.miou);
         for file in [
@@ -56,5 +65,22 @@ fn clean_labels_reach_the_fusion_ceiling_in_both_modes() {
         ] {
             assert!(out.join(file).is_file(), "{mode:?}: {file} missing");
         }
+        let typical = run(
+            &stream,
+            tmp.path().join(format!("{mode:?}-typical")),
+            mode,
+            false,
+        );
+        let noisy = typical.confusion_observed.unwrap().metrics();
+        eprintln!(
+            "{mode:?}: reconstructed-part mIoU clean {:.4}, typical {:.4} ({} points); whole room clean {:.4}",
+            seen.miou, noisy.miou, seen.valid_points, all.miou
+        );
+        assert!(
+            noisy.miou < seen.miou - 0.05,
+            "{mode:?}: typical {} vs clean {}",
+            noisy.miou,
+            seen.miou
+        );
     }
 }

@@ -41,6 +41,8 @@ pub fn run(args: &Args) -> CliResult {
         out: args.out.clone(),
         mode: Mode::Maxpool,
         labels: None,
+        labels_gt: false,
+        label_map: None,
         gt: None,
         format: None,
         voxel_size_m: 0.01,

@@ -42,6 +42,14 @@ pub struct Args {
     /// Folder of 2D label images `<i>.png` (8-bit class ids) and optional `<i>-conf.png`.
     #[arg(long)]
     pub labels: Option<PathBuf>,
+    /// Use the per-pixel ground truth (`label-nyu40/`, or `label-filt/` with `--label-map`) as
+    /// the 2D labels: the `clean` case on real data.
+    #[arg(long, conflicts_with = "labels")]
+    pub labels_gt: bool,
+    /// ScanNet `scannetv2-labels.combined.tsv`: read a ScanNet export's `label-filt/` (ScanNet
+    /// label ids) as NYU40 ground truth through it. Never guessed without it.
+    #[arg(long)]
+    pub label_map: Option<PathBuf>,
     /// Ground-truth labelled points (any layout `svseg eval` reads).
     #[arg(long)]
     pub gt: Option<PathBuf>,
@@ -87,7 +95,13 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0))
         .build()?;
-    let mut sequence = dataset::open(&args.dataset, args.format)?;
+    let mut sequence: Box<dyn dataset::Sequence> = match &args.label_map {
+        Some(tsv) => Box::new(
+            dataset::ScanNetExport::open(&args.dataset)?
+                .with_label_mapping(dataset::LabelMapping::from_scannet_tsv(tsv)?),
+        ),
+        None => dataset::open(&args.dataset, args.format)?,
+    };
     let gt_path = args.gt.clone().or_else(|| {
         let p = args.dataset.join("gt_points.ply");
         p.is_file().then_some(p)
@@ -124,6 +138,10 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
         }
         let labels = match &args.labels {
             Some(dir) => external.read(dir, index, (k.width, k.height))?,
+            None if args.labels_gt => buffers.labels_gt.as_deref().map(|ids| LabelImage {
+                ids,
+                confidence: None,
+            }),
             None => buffers.labels2d.as_deref().map(|ids| LabelImage {
                 ids,
                 confidence: buffers.labels2d_confidence.as_deref(),
