@@ -12,6 +12,7 @@ fn run(
     out: std::path::PathBuf,
     mode: Mode,
     labels_gt: bool,
+    simulate: Option<Profile>,
 ) -> RunOutcome {
     run_stream(&RunArgs {
         dataset: stream.to_path_buf(),
@@ -19,6 +20,8 @@ fn run(
         mode,
         labels: None,
         labels_gt,
+        simulate,
+        seed: 7,
         label_map: None,
         gt: None,
         format: None,
@@ -44,7 +47,7 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
     .unwrap();
     for mode in [Mode::Maxpool, Mode::Sf] {
         let out = tmp.path().join(format!("{mode:?}-clean"));
-        let clean = run(&stream, out.clone(), mode, true);
+        let clean = run(&stream, out.clone(), mode, true, None);
         assert_eq!(clean.reports.len(), 45);
         let seen = clean.confusion_observed.unwrap().metrics();
         let all = clean.confusion.unwrap().metrics();
@@ -70,6 +73,7 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
             tmp.path().join(format!("{mode:?}-typical")),
             mode,
             false,
+            None,
         );
         let noisy = typical.confusion_observed.unwrap().metrics();
         eprintln!(
@@ -81,6 +85,19 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
             "{mode:?}: typical {} vs clean {}",
             noisy.miou,
             seen.miou
+        );
+        // The same profile simulated afresh on the recorded frames' per-pixel GT labels.
+        let sim_dir = tmp.path().join(format!("{mode:?}-sim"));
+        let resim = run(&stream, sim_dir, mode, false, Some(Profile::Typical));
+        let resim = resim.confusion_observed.unwrap().metrics();
+        eprintln!(
+            "{mode:?}: --simulate typical on the recorded frames: mIoU {:.4}",
+            resim.miou
+        );
+        assert!(
+            resim.miou < seen.miou - 0.05 && resim.miou > 0.2,
+            "{mode:?}: {}",
+            resim.miou
         );
     }
 }

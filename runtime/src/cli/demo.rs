@@ -42,6 +42,8 @@ pub fn run(args: &Args) -> CliResult {
         mode: Mode::Maxpool,
         labels: None,
         labels_gt: false,
+        simulate: None,
+        seed: 0,
         label_map: None,
         gt: None,
         format: None,

@@ -10,6 +10,9 @@ use crate::eval::report::SceneMetrics;
 use crate::eval::{plots, report, ClassList, Confusion};
 use crate::mesh_io::write_mesh_ply;
 use crate::points::{read_points, LabelledPoints};
+use crate::synth::recorded::simulate_on_recorded;
+use crate::synth::segmenter::{Prediction, Profile};
+use crate::synth::RenderedFrame;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -46,6 +49,13 @@ pub struct Args {
     /// the 2D labels: the `clean` case on real data.
     #[arg(long, conflicts_with = "labels")]
     pub labels_gt: bool,
+    /// Simulate the 2D segmenter with this profile on each frame's per-pixel GT labels (needs
+    /// `label-nyu40/`, or `label-filt/` with `--label-map`); see `synth::recorded`.
+    #[arg(long, value_enum, conflicts_with_all = ["labels", "labels_gt"])]
+    pub simulate: Option<Profile>,
+    /// Seed of the simulated segmenter's errors.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
     /// ScanNet `scannetv2-labels.combined.tsv`: read a ScanNet export's `label-filt/` (ScanNet
     /// label ids) as NYU40 ground truth through it. Never guessed without it.
     #[arg(long)]
@@ -113,6 +123,7 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
     let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
     let mut buffers = FrameBuffers::new();
     let mut external = ExternalLabels::default();
+    let (mut scratch, mut simulated) = (RenderedFrame::default(), Prediction::default());
     let count = args
         .frames
         .map_or(sequence.len(), |n| n.min(sequence.len()));
@@ -136,13 +147,32 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
             )?;
             continue;
         }
-        let labels = match &args.labels {
-            Some(dir) => external.read(dir, index, (k.width, k.height))?,
-            None if args.labels_gt => buffers.labels_gt.as_deref().map(|ids| LabelImage {
+        let labels = match (&args.labels, args.simulate) {
+            (Some(dir), _) => external.read(dir, index, (k.width, k.height))?,
+            (None, Some(profile)) => match buffers.labels_gt.as_deref() {
+                Some(gt) => {
+                    let frame = buffers.frame(k, unit);
+                    simulate_on_recorded(
+                        &frame,
+                        gt,
+                        profile,
+                        args.seed,
+                        index as u64,
+                        &mut scratch,
+                        &mut simulated,
+                    );
+                    Some(LabelImage {
+                        ids: &simulated.label,
+                        confidence: Some(&simulated.confidence),
+                    })
+                }
+                None => None,
+            },
+            (None, None) if args.labels_gt => buffers.labels_gt.as_deref().map(|ids| LabelImage {
                 ids,
                 confidence: None,
             }),
-            None => buffers.labels2d.as_deref().map(|ids| LabelImage {
+            (None, None) => buffers.labels2d.as_deref().map(|ids| LabelImage {
                 ids,
                 confidence: buffers.labels2d_confidence.as_deref(),
             }),

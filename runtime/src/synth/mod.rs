@@ -15,6 +15,7 @@ pub mod noise;
 pub mod normals;
 pub mod primitive;
 pub mod raycast;
+pub mod recorded;
 pub mod rng;
 pub mod room;
 pub mod sample;

@@ -21,6 +21,12 @@ const BAND_ROWS: usize = 16;
 /// every view as real instances are.
 const INSTANCE_CELL_M: f32 = 1.0;
 
+/// The pseudo-instance of a surface point of class `label` at world position `p_W`.
+pub fn pseudo_instance(label: u8, p_W: [f32; 3]) -> u16 {
+    let cell = p_W.map(|c| libm::floorf(c / INSTANCE_CELL_M) as i64 as u64);
+    1 + (hash(&[u64::from(label), cell[0], cell[1], cell[2]]) % 65_000) as u16
+}
+
 /// A scan prepared for splatting.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SplatScene {
@@ -71,10 +77,7 @@ impl SplatScene {
         let instances = positions_m
             .iter()
             .zip(&labels)
-            .map(|(p, &l)| {
-                let cell = [p.x, p.y, p.z].map(|c| libm::floorf(c / INSTANCE_CELL_M) as i64 as u64);
-                1 + (hash(&[u64::from(l), cell[0], cell[1], cell[2]]) % 65_000) as u16
-            })
+            .map(|(p, &l)| pseudo_instance(l, [p.x, p.y, p.z]))
             .collect();
         SplatScene {
             colours: (0..positions_m.len())
