@@ -23,6 +23,9 @@ enum Command {
     /// Run the online engine over a stream with its 2D labels; write the labelled mesh and,
     /// with ground truth, the benchmark file and the evaluation.
     Run(cli::run::Args),
+    /// Fuse a stream and cluster its surface into supervoxels; write a PLY coloured by
+    /// supervoxel and the quality metrics.
+    Supervoxels(cli::supervoxels::Args),
     /// Render a procedural room (named by a seed) to a labelled RGB-D stream.
     Synth(cli::synth::Args),
     /// Render a labelled scan to a labelled RGB-D stream by surfel splatting.
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
         Command::Fuse(args) => cli::fuse::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Run(args) => cli::run::run(args),
+        Command::Supervoxels(args) => cli::supervoxels::run(args),
         Command::Synth(args) => cli::synth::run(args),
         Command::Render(args) => cli::render::run(args),
     };

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod fuse;
 pub mod render;
 pub mod run;
+pub mod supervoxels;
 pub mod synth;
 
 /// Result of a subcommand; errors are printed by `main` with their source chain.

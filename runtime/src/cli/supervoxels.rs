@@ -1,0 +1,124 @@
+//! `svseg supervoxels <dataset> --out DIR`: fuse a stream, cluster its surface progressively,
+//! and write a PLY coloured by supervoxel and the quality metrics as JSON. Ground truth for
+//! purity, boundary recall and under-segmentation is the per-pixel GT (`label-nyu40/`) fused
+//! into the voxels by max-pooling; without it only count and sizes are meaningful.
+
+use super::CliResult;
+use crate::dataset::{self, Format, FrameBuffers};
+use crate::points::write_points_ply;
+use crate::sv_metrics::{supervoxel_metrics, supervoxel_points};
+use std::path::PathBuf;
+use svseg_core::integrate::Integrator;
+use svseg_core::labels::{LabelFuser, LabelImage};
+use svseg_core::supervoxel::{ClusterMethod, Supervoxels};
+use svseg_core::{Config, VoxelMap};
+
+/// Clustering method of `svseg supervoxels`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// Lin et al. 2018 boundary-preserving clustering (the paper's).
+    Bp,
+    /// VCCS (Papon et al. 2013), the "w/o BP" ablation.
+    Vccs,
+}
+
+/// Arguments of `svseg supervoxels`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Dataset folder or `.sens` file.
+    pub dataset: PathBuf,
+    /// Output folder: `supervoxels.ply`, `metrics.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Clustering method.
+    #[arg(long, value_enum, default_value = "bp")]
+    pub method: Method,
+    /// Supervoxel size R, metres.
+    #[arg(long, default_value_t = 0.25)]
+    pub supervoxel_size_m: f32,
+    /// Voxel edge length, metres.
+    #[arg(long, default_value_t = 0.02)]
+    pub voxel_size_m: f32,
+    /// Override format detection.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Process at most this many frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+}
+
+/// Runs the command.
+pub fn run(args: &Args) -> CliResult {
+    let mut config = Config::with_voxel_size(args.voxel_size_m);
+    config.supervoxel.supervoxel_size_m = args.supervoxel_size_m;
+    config.supervoxel.method = match args.method {
+        Method::Bp => ClusterMethod::BoundaryPreserving,
+        Method::Vccs => ClusterMethod::Vccs,
+    };
+    config.labels.keyframes.every_n_frames = 1;
+    config.validate()?;
+    let mut sequence = dataset::open(&args.dataset, args.format)?;
+    let mut map = VoxelMap::new(&config.map)?;
+    let mut integrator = Integrator::new(map.capacity());
+    let mut labels = LabelFuser::new(&config.labels)?;
+    let mut supervoxels = Supervoxels::new(&config.supervoxel, map.capacity(), labels.classes())?;
+    let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
+    let mut buffers = FrameBuffers::new();
+    let count = args
+        .frames
+        .map_or(sequence.len(), |n| n.min(sequence.len()));
+    let bar = indicatif::ProgressBar::new(count as u64);
+    let mut times_ms = Vec::with_capacity(count);
+    for index in 0..count {
+        bar.inc(1);
+        if sequence.read_frame(index, &mut buffers).is_err() {
+            continue;
+        }
+        let frame = buffers.frame(k, unit);
+        integrator.integrate_depth(&mut map, &frame, &config.integration)?;
+        let gt = buffers.labels_gt.as_deref().map(|ids| LabelImage {
+            ids,
+            confidence: None,
+        });
+        labels.fuse_labels(
+            &mut map,
+            &frame,
+            gt.as_ref(),
+            &config.labels,
+            &config.integration,
+        )?;
+        let start = std::time::Instant::now();
+        supervoxels.update(&mut map, integrator.touched_blocks());
+        times_ms.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    bar.finish_and_clear();
+    std::fs::create_dir_all(&args.out)?;
+    write_points_ply(&args.out.join("supervoxels.ply"), &supervoxel_points(&map))?;
+    let metrics = supervoxel_metrics(&map, |_, v| v.label);
+    times_ms.sort_by(f64::total_cmp);
+    let median_ms = times_ms.get(times_ms.len() / 2).copied().unwrap_or(0.0);
+    let json = serde_json::json!({
+        "method": format!("{:?}", args.method),
+        "supervoxel_size_m": args.supervoxel_size_m,
+        "voxel_size_m": args.voxel_size_m,
+        "frames": count,
+        "median_update_ms": median_ms,
+        "metrics": metrics,
+    });
+    std::fs::write(
+        args.out.join("metrics.json"),
+        serde_json::to_string_pretty(&json)? + "\n",
+    )?;
+    println!(
+        "{count} frames, {:?}: {} supervoxels, purity {:.4}, boundary recall {:.4}, \
+         under-segmentation {:.4}, size CV {:.3}; median update {median_ms:.1} ms -> {}",
+        args.method,
+        metrics.count,
+        metrics.label_purity,
+        metrics.boundary_recall,
+        metrics.undersegmentation_error,
+        metrics.size_cv,
+        args.out.display()
+    );
+    Ok(())
+}
