@@ -183,7 +183,8 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
         outcome.reports.push(report);
         if let Some(gt) = &gt {
             if (index + 1) % 100 == 0 {
-                let (_, observed) = evaluate(&classes, gt, engine.map())?;
+                let predicted = labels_from_map(engine.map(), &gt.positions_m);
+                let (_, observed) = evaluate(&classes, gt, engine.map(), &predicted)?;
                 outcome
                     .miou_over_frames
                     .push((index as u32 + 1, observed.metrics().miou));
@@ -197,7 +198,7 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
     if let Some(gt) = &gt {
         let predicted = labels_from_map(engine.map(), &gt.positions_m);
         write_benchmark_txt(&args.out.join("prediction.txt"), &predicted)?;
-        let (confusion, observed) = evaluate(&classes, gt, engine.map())?;
+        let (confusion, observed) = evaluate(&classes, gt, engine.map(), &predicted)?;
         outcome
             .miou_over_frames
             .push((count as u32, observed.metrics().miou));
@@ -224,15 +225,16 @@ pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error +
     Ok(outcome)
 }
 
-/// Scores the map's labels at all GT points and at those of the reconstructed part.
+/// Scores `predicted` (the map's labels at the GT points) at all GT points and at those of the
+/// reconstructed part of `map`.
 fn evaluate(
     classes: &ClassList,
     gt: &LabelledPoints,
     map: &svseg_core::VoxelMap,
+    predicted: &[u32],
 ) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
-    let predicted = labels_from_map(map, &gt.positions_m);
     let mut all = Confusion::new(classes);
-    all.accumulate(Path::new("map"), &gt.labels, &predicted)?;
+    all.accumulate(Path::new("map"), &gt.labels, predicted)?;
     let observed = observed_from_map(map, &gt.positions_m);
     let keep = |v: &[u32]| -> Vec<u32> {
         v.iter()
@@ -242,7 +244,7 @@ fn evaluate(
             .collect()
     };
     let mut seen = Confusion::new(classes);
-    seen.accumulate(Path::new("map"), &keep(&gt.labels), &keep(&predicted))?;
+    seen.accumulate(Path::new("map"), &keep(&gt.labels), &keep(predicted))?;
     Ok((all, seen))
 }
 
