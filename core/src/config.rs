@@ -3,6 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::labels::LabelConfig;
+use crate::segment::SegmentConfig;
 use crate::supervoxel::SupervoxelConfig;
 
 /// Engine configuration. Build with `Config::default()` and override fields.
@@ -16,6 +17,8 @@ pub struct Config {
     pub labels: LabelConfig,
     /// Surface tracking and supervoxel clustering.
     pub supervoxel: SupervoxelConfig,
+    /// The segmentation mode and the prediction, CRF and commit stages.
+    pub segment: SegmentConfig,
 }
 
 /// Voxel map geometry and its fixed capacity.
@@ -62,6 +65,7 @@ impl Default for Config {
             },
             labels: LabelConfig::default(),
             supervoxel: SupervoxelConfig::default(),
+            segment: SegmentConfig::default(),
         }
     }
 }
@@ -98,6 +102,7 @@ impl Config {
             return Err(Error::InvalidConfig("integration.colour_band"));
         }
         crate::labels::ClassMap::new(&self.labels.class_ids)?;
-        self.supervoxel.validate()
+        self.supervoxel.validate()?;
+        self.segment.validate()
     }
 }

@@ -1,15 +1,28 @@
-//! The online engine: one call per frame runs the stages in order and reports what each cost.
+//! The online engine: one call per frame runs the stages of `architecture.md` in order and
+//! reports what each cost.
 //!
-//! `Engine::process` reads as the pipeline of `architecture.md`; stages not yet built into this
-//! version (surface tracking, supervoxel clustering, SVConv, CRF) are not part of the loop, so
-//! today the engine is TSDF fusion plus per-voxel label fusion (modes `maxpool` and `sf`).
+//! `process`: integrate → fuse labels → track surface + cluster supervoxels → select →
+//! predict (SVConv, or supervoxel Bayes for `psf`) → CRF → commit. The per-voxel modes
+//! (`maxpool`, `sf`) stop after label fusion. Every buffer is sized in [`Engine::new`]; after
+//! the first frames `process` allocates nothing and its result does not depend on the rayon
+//! thread count.
 
 use crate::camera::Frame;
 use crate::config::Config;
-use crate::error::Result;
+use crate::crf::{Crf, CrfParams};
+use crate::error::{Error, Result};
 use crate::integrate::{IntegrationReport, Integrator};
-use crate::labels::{LabelFuser, LabelFusionReport, LabelImage};
-use crate::map::VoxelMap;
+use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
+use crate::map::{Voxel, VoxelMap};
+use crate::model::Model;
+use crate::segment::commit::Committed;
+use crate::segment::predict::Predictor;
+use crate::segment::psf::fuse_supervoxel_probabilities;
+use crate::segment::select::{SelectReport, Selection};
+use crate::segment::Mode;
+use crate::supervoxel::{SupervoxelReport, Supervoxels};
+use alloc::vec;
+use alloc::vec::Vec;
 
 /// A monotonic clock in microseconds. The core has no clock of its own (no_std); the runtime
 /// passes [`StdClock`], firmware its own timer.
@@ -37,7 +50,7 @@ impl Clock for StdClock {
     }
 }
 
-/// What one frame cost and did.
+/// What one frame cost and did. Stage times are 0 for stages the mode does not run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FrameReport {
     /// Index of the frame in the stream (0-based count of `process` calls).
@@ -46,14 +59,48 @@ pub struct FrameReport {
     pub integrate_us: u64,
     /// Microseconds in label fusion.
     pub labels_us: u64,
+    /// Microseconds in surface tracking and supervoxel clustering.
+    pub supervoxels_us: u64,
+    /// Microseconds selecting the supervoxels to predict.
+    pub select_us: u64,
+    /// Microseconds in features + SVConv (or the `psf` supervoxel fusion).
+    pub predict_us: u64,
+    /// Microseconds in the CRF.
+    pub crf_us: u64,
+    /// Microseconds committing labels.
+    pub commit_us: u64,
     /// Microseconds for the whole call.
     pub total_us: u64,
     /// Blocks in the map after the frame.
     pub map_blocks: u32,
+    /// Tracked surface voxels after the frame.
+    pub surface_voxels: u32,
+    /// Live supervoxels after the frame.
+    pub supervoxels: u32,
+    /// Supervoxel labels that changed at commit.
+    pub relabelled_supervoxels: u32,
     /// Depth integration counts (its `refused_blocks` is the block-capacity event count).
     pub integration: IntegrationReport,
     /// Label fusion counts (its `refused` is the semantic-arena capacity event count).
     pub labels: LabelFusionReport,
+    /// Tracking and clustering counts (capacity events: `track.refused`,
+    /// `cluster.refused_clusters`, `cluster.skipped_voxels`).
+    pub supervoxel: SupervoxelReport,
+    /// Supervoxels predicted (`selected`) and dirty ones deferred to the next frame.
+    pub selection: SelectReport,
+}
+
+/// State of the supervoxel stages (absent in the per-voxel modes).
+struct SupervoxelStages {
+    supervoxels: Supervoxels,
+    selection: Selection,
+    predictor: Option<Predictor>,
+    crf: Option<Crf>,
+    probabilities: Vec<f32>,
+    refined: Vec<f32>,
+    evidence: Vec<bool>,
+    scratch: Vec<f32>,
+    committed: Committed,
 }
 
 /// The engine: the map and every stage's reusable state, sized at construction.
@@ -62,29 +109,47 @@ pub struct Engine<C: Clock> {
     map: VoxelMap,
     integrator: Integrator,
     labels: LabelFuser,
+    stages: Option<SupervoxelStages>,
     clock: C,
     frames: u64,
 }
 
 impl<C: Clock> Engine<C> {
-    /// Allocates everything the loop needs; `process` allocates nothing after its first frame.
-    pub fn new(config: Config, clock: C) -> Result<Self> {
+    /// Allocates everything the loop needs for `config.segment.mode`; the SVConv modes need
+    /// `model`. The mode decides the label-fusion rule and the clusterer (overriding
+    /// `config.labels.mode` and `config.supervoxel.method`).
+    pub fn new(mut config: Config, model: Option<Model>, clock: C) -> Result<Self> {
+        let mode = config.segment.mode;
+        config.labels.mode = mode.label_fusion();
+        if let Some(method) = mode.cluster_method() {
+            config.supervoxel.method = method;
+        }
         config.validate()?;
         let map = VoxelMap::new(&config.map)?;
         let integrator = Integrator::new(map.capacity());
         let labels = LabelFuser::new(&config.labels)?;
+        let stages = match mode.cluster_method() {
+            Some(_) => Some(SupervoxelStages::new(
+                &config,
+                map.capacity(),
+                labels.classes(),
+                model,
+            )?),
+            None => None,
+        };
         Ok(Engine {
             config,
             map,
             integrator,
             labels,
+            stages,
             clock,
             frames: 0,
         })
     }
 
-    /// Fuses one frame and, on keyframes, its 2D labels. A bad frame returns an error and
-    /// changes nothing.
+    /// Runs every stage of the mode on one frame and, on keyframes, its 2D labels. A frame that
+    /// fails validation returns an error and changes nothing.
     pub fn process(
         &mut self,
         frame: &Frame<'_>,
@@ -94,11 +159,12 @@ impl<C: Clock> Engine<C> {
         if let Some(l) = labels {
             l.validate(frame.intrinsics.pixel_count())?;
         }
-        let t0 = self.clock.now_us();
+        let mut t = [0u64; 8];
+        t[0] = self.clock.now_us();
         let integration =
             self.integrator
                 .integrate_depth(&mut self.map, frame, &self.config.integration)?;
-        let t1 = self.clock.now_us();
+        t[1] = self.clock.now_us();
         let label_report = self.labels.fuse_labels(
             &mut self.map,
             frame,
@@ -106,27 +172,206 @@ impl<C: Clock> Engine<C> {
             &self.config.labels,
             &self.config.integration,
         )?;
-        let t2 = self.clock.now_us();
-        let report = FrameReport {
+        t[2] = self.clock.now_us();
+        let mut report = FrameReport {
             frame: self.frames,
-            integrate_us: t1.saturating_sub(t0),
-            labels_us: t2.saturating_sub(t1),
-            total_us: t2.saturating_sub(t0),
             map_blocks: self.map.block_count() as u32,
             integration,
             labels: label_report,
+            ..FrameReport::default()
         };
+        if let Some(stages) = &mut self.stages {
+            let touched = self.integrator.touched_blocks();
+            report.supervoxel = stages.supervoxels.update(&mut self.map, touched);
+            t[3] = self.clock.now_us();
+            report.selection = stages
+                .selection
+                .select_supervoxels(stages.supervoxels.dirty(), stages.supervoxels.arena());
+            t[4] = self.clock.now_us();
+            stages.predict(&self.labels)?;
+            t[5] = self.clock.now_us();
+            stages.smooth()?;
+            t[6] = self.clock.now_us();
+            report.relabelled_supervoxels = stages.commit(self.labels.classes());
+            t[7] = self.clock.now_us();
+            report.surface_voxels = stages.supervoxels.surface().len() as u32;
+            report.supervoxels = stages.supervoxels.arena().live_count() as u32;
+        } else {
+            let end = t[2];
+            t[3..].fill(end);
+        }
+        let span = |a: usize| t[a + 1].saturating_sub(t[a]);
+        report.integrate_us = span(0);
+        report.labels_us = span(1);
+        report.supervoxels_us = span(2);
+        report.select_us = span(3);
+        report.predict_us = span(4);
+        report.crf_us = span(5);
+        report.commit_us = span(6);
+        report.total_us = t[7].saturating_sub(t[0]);
         self.frames += 1;
         Ok(report)
     }
 
-    /// The voxel map (labels per voxel: `Voxel::label`).
+    /// The output label of a voxel of this map (NYU40 id, 0 = none): its supervoxel's committed
+    /// label in the supervoxel modes, else (and for voxels outside any predicted supervoxel)
+    /// the voxel's fused 2D label.
+    pub fn voxel_label(&self, voxel: &Voxel) -> u8 {
+        voxel
+            .supervoxel
+            .checked_sub(1)
+            .and_then(|slot| self.supervoxel_label(slot))
+            .unwrap_or(voxel.label)
+    }
+
+    /// The committed label of supervoxel `slot`, if it has one.
+    pub fn supervoxel_label(&self, slot: u32) -> Option<u8> {
+        let stages = self.stages.as_ref()?;
+        let arena = stages.supervoxels.arena();
+        if !arena.is_live(slot) {
+            return None;
+        }
+        stages.committed.label(slot, arena.generation(slot))
+    }
+
+    /// The output label at world point `p_W` (the voxel containing it; 0 when unobserved).
+    pub fn label_at(&self, p_W: [f32; 3]) -> u8 {
+        let s = self.map.voxel_size_m();
+        let index = p_W.map(|c| libm::roundf(c / s) as i32);
+        match self.map.voxel(index) {
+            Some(v) if v.is_observed() => self.voxel_label(v),
+            _ => 0,
+        }
+    }
+
+    /// The voxel map (fused 2D labels per voxel: `Voxel::label`; output labels:
+    /// [`Engine::voxel_label`]).
     pub fn map(&self) -> &VoxelMap {
         &self.map
     }
 
-    /// The configuration the engine was built with.
+    /// The supervoxel stage, in the supervoxel modes.
+    pub fn supervoxels(&self) -> Option<&Supervoxels> {
+        self.stages.as_ref().map(|s| &s.supervoxels)
+    }
+
+    /// The configuration the engine runs (with the mode's derived choices applied).
     pub fn config(&self) -> &Config {
         &self.config
     }
+
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.config.segment.mode
+    }
+}
+
+impl SupervoxelStages {
+    fn new(
+        config: &Config,
+        map_blocks: usize,
+        classes: &ClassMap,
+        model: Option<Model>,
+    ) -> Result<Self> {
+        let mode = config.segment.mode;
+        let (k, m) = (config.supervoxel.k_neighbours, classes.len());
+        let max_selected = config.segment.max_predicted as usize;
+        let slots = config.supervoxel.max_supervoxels as usize;
+        let predictor = match (mode.needs_model(), model) {
+            (false, _) => None,
+            (true, None) => return Err(Error::ModelRequired(mode.name())),
+            (true, Some(model)) => {
+                check_model(&model, k, classes)?;
+                let batch = (config.segment.batch as usize).min(max_selected);
+                Some(Predictor::new(model, batch, mode.features())?)
+            }
+        };
+        let crf_params = predictor
+            .as_ref()
+            .map_or_else(CrfParams::default, |p| p.model().crf_params());
+        let crf = match mode.uses_crf() {
+            true => Some(Crf::new(crf_params, k, m, max_selected)?),
+            false => None,
+        };
+        Ok(SupervoxelStages {
+            supervoxels: Supervoxels::new(&config.supervoxel, map_blocks, classes)?,
+            selection: Selection::new(max_selected, k, slots),
+            predictor,
+            crf,
+            probabilities: vec![0.0; max_selected * m],
+            refined: vec![0.0; max_selected * m],
+            evidence: vec![true; max_selected],
+            scratch: vec![0.0; m],
+            committed: Committed::new(slots, config.segment.temporal_window as usize),
+        })
+    }
+
+    /// Class probabilities of the selection into `probabilities`.
+    fn predict(&mut self, labels: &LabelFuser) -> Result<()> {
+        let n = self.selection.slots().len();
+        let m = self.scratch.len();
+        let (slots, probabilities) = (self.selection.slots(), &mut self.probabilities[..n * m]);
+        match (&mut self.predictor, labels.arena()) {
+            (Some(p), _) => {
+                self.evidence[..n].fill(true);
+                p.predict_svconv(self.supervoxels.arena(), slots, probabilities)
+            }
+            (None, Some(semantic)) => {
+                fuse_supervoxel_probabilities(
+                    &self.supervoxels,
+                    semantic,
+                    slots,
+                    &mut self.scratch,
+                    probabilities,
+                    &mut self.evidence[..n],
+                );
+                Ok(())
+            }
+            (None, None) => Err(Error::InvalidConfig(
+                "segment.mode (psf needs Bayes labels)",
+            )),
+        }
+    }
+
+    /// CRF over the selection into `refined` (a copy without CRF).
+    fn smooth(&mut self) -> Result<()> {
+        let n = self.selection.slots().len() * self.scratch.len();
+        match &mut self.crf {
+            Some(crf) => crf.refine(
+                &self.selection.crf_graph(),
+                &self.probabilities[..n],
+                &mut self.refined[..n],
+            ),
+            None => {
+                self.refined[..n].copy_from_slice(&self.probabilities[..n]);
+                Ok(())
+            }
+        }
+    }
+
+    fn commit(&mut self, classes: &ClassMap) -> u32 {
+        let n = self.selection.slots().len();
+        self.committed.commit_labels(
+            self.supervoxels.arena(),
+            self.selection.slots(),
+            &self.refined[..n * classes.len()],
+            &self.evidence[..n],
+            classes.ids(),
+        )
+    }
+}
+
+/// The model must predict the configured classes over K neighbours.
+fn check_model(model: &Model, k: usize, classes: &ClassMap) -> Result<()> {
+    if model.architecture().k() != k {
+        return Err(Error::ModelMismatch(
+            "K differs from supervoxel.k_neighbours",
+        ));
+    }
+    if model.class_map_nyu40() != classes.ids() {
+        return Err(Error::ModelMismatch(
+            "class map differs from labels.class_ids",
+        ));
+    }
+    Ok(())
 }

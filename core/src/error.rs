@@ -45,6 +45,10 @@ pub enum Error {
     },
     /// A weights file could not be loaded.
     Weights(crate::model::format::WeightsError),
+    /// The mode runs the Supervoxel-CNN but no model was given; the string names the mode.
+    ModelRequired(&'static str),
+    /// The model does not fit the configuration; the string says what differs.
+    ModelMismatch(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -75,6 +79,8 @@ impl fmt::Display for Error {
                 "batch of {batch} supervoxels exceeds the workspace capacity {capacity}"
             ),
             Error::Weights(e) => write!(f, "weights: {e}"),
+            Error::ModelRequired(mode) => write!(f, "mode {mode} needs a Supervoxel-CNN model"),
+            Error::ModelMismatch(what) => write!(f, "model does not fit the configuration: {what}"),
         }
     }
 }

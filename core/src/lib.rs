@@ -26,6 +26,7 @@ pub mod labels;
 pub mod map;
 pub mod model;
 pub mod par;
+pub mod segment;
 pub mod supervoxel;
 pub mod surface;
 

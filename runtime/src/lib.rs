@@ -10,6 +10,7 @@ pub mod cli;
 pub mod dataset;
 pub mod eval;
 pub mod mesh_io;
+pub mod online;
 pub mod points;
 pub mod sv_metrics;
 pub mod synth;

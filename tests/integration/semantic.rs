@@ -3,34 +3,24 @@
 //! ground truth as 2D input (the clean case) and with the simulated labels, and score the maps
 //! against the room's GT points.
 
-use svseg::runtime::cli::run::{run_stream, Args as RunArgs, Mode, RunOutcome};
+use svseg::core::segment::Mode;
+use svseg::runtime::cli::run::{run_stream, RunOutcome};
 use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
+use svseg::runtime::online::{LabelSource, RunSpec};
 use svseg::runtime::synth::segmenter::Profile;
 
 fn run(
     stream: &std::path::Path,
     out: std::path::PathBuf,
     mode: Mode,
-    labels_gt: bool,
-    simulate: Option<Profile>,
+    labels: LabelSource,
 ) -> RunOutcome {
-    run_stream(&RunArgs {
-        dataset: stream.to_path_buf(),
-        out,
-        mode,
-        labels: None,
-        labels_gt,
-        simulate,
-        seed: 7,
-        label_map: None,
-        gt: None,
-        format: None,
-        voxel_size_m: 0.02,
-        keyframe_every: 1,
-        frames: None,
-        threads: Some(2),
-    })
-    .unwrap()
+    let mut spec = RunSpec::new(stream.to_path_buf(), mode);
+    spec.labels = labels;
+    spec.voxel_size_m = 0.02;
+    spec.keyframe_every = 1;
+    spec.threads = Some(2);
+    run_stream(&spec, &out).unwrap()
 }
 
 #[test]
@@ -45,10 +35,10 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
         gt_spacing_m: 0.02,
     })
     .unwrap();
-    for mode in [Mode::Maxpool, Mode::Sf] {
+    for mode in [Mode::MaxPool, Mode::Sf, Mode::Psf] {
         let out = tmp.path().join(format!("{mode:?}-clean"));
-        let clean = run(&stream, out.clone(), mode, true, None);
-        assert_eq!(clean.reports.len(), 45);
+        let clean = run(&stream, out.clone(), mode, LabelSource::GroundTruth);
+        assert_eq!(clean.run.reports.len(), 45);
         let seen = clean.confusion_observed.unwrap().metrics();
         let all = clean.confusion.unwrap().metrics();
         assert!(
@@ -72,8 +62,7 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
             &stream,
             tmp.path().join(format!("{mode:?}-typical")),
             mode,
-            false,
-            None,
+            LabelSource::Dataset,
         );
         let noisy = typical.confusion_observed.unwrap().metrics();
         eprintln!(
@@ -88,7 +77,11 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
         );
         // The same profile simulated afresh on the recorded frames' per-pixel GT labels.
         let sim_dir = tmp.path().join(format!("{mode:?}-sim"));
-        let resim = run(&stream, sim_dir, mode, false, Some(Profile::Typical));
+        let simulate = LabelSource::Simulate {
+            profile: Profile::Typical,
+            seed: 7,
+        };
+        let resim = run(&stream, sim_dir, mode, simulate);
         let resim = resim.confusion_observed.unwrap().metrics();
         eprintln!(
             "{mode:?}: --simulate typical on the recorded frames: mIoU {:.4}",

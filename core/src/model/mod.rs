@@ -14,6 +14,7 @@
 //! flattened block (as in the authors' Jittor code). Sizes come from the weights header.
 
 pub mod architecture;
+pub mod features;
 pub mod format;
 mod forward;
 pub mod kernels;

@@ -72,6 +72,11 @@ impl SupervoxelArena {
         self.k
     }
 
+    /// Histogram bins per slot (M, the class count).
+    pub fn classes(&self) -> usize {
+        self.classes
+    }
+
     /// Slots in use.
     pub fn live_count(&self) -> usize {
         self.live

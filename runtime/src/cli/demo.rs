@@ -1,13 +1,16 @@
 //! `svseg demo`: the built-in default, offline. Renders procedural room 0 to a labelled stream
-//! with the `typical` simulated 2D segmenter, runs the engine over it with max-pooling label
-//! fusion (the most complete mode of this version: supervoxels, SVConv and CRF are not yet in
-//! the engine loop), and writes the labelled mesh, the evaluation and the plots.
+//! with the `typical` simulated 2D segmenter and runs the full pipeline over it: SVConv with the
+//! shipped default weights when they exist, else the best mode available without weights
+//! (`psf`: supervoxels, supervoxel Bayes fusion and the CRF), said on screen. Writes the
+//! labelled mesh, the evaluation and the plots.
 
-use super::run::{print_summary, run_stream, Args as RunArgs, Mode};
+use super::run::{print_summary, run_stream};
 use super::synth::{run as synth, Args as SynthArgs};
 use super::CliResult;
+use crate::online::{self, RunSpec};
 use crate::synth::segmenter::Profile;
 use std::path::PathBuf;
+use svseg_core::segment::Mode;
 
 /// Arguments of `svseg demo` (all optional).
 #[derive(clap::Args, Debug)]
@@ -22,12 +25,24 @@ pub struct Args {
 
 /// Runs the demo.
 pub fn run(args: &Args) -> CliResult {
-    println!(
-        "svseg demo: procedural room 0, {} frames, 'typical' 2D labels; engine mode 'maxpool' \
-         (TSDF fusion + max-pooling label fusion; the supervoxel/SVConv modes are not in the \
-         engine yet)",
-        args.frames
-    );
+    let weights = online::default_weights();
+    let mode = if weights.is_some() {
+        Mode::SvConv
+    } else {
+        Mode::Psf
+    };
+    match &weights {
+        Some(w) => println!(
+            "svseg demo: procedural room 0, {} frames, 'typical' 2D labels; mode svconv with {}",
+            args.frames,
+            w.display()
+        ),
+        None => println!(
+            "svseg demo: procedural room 0, {} frames, 'typical' 2D labels; no default weights \
+             (weights/svconv-default.svw), so mode psf (supervoxel Bayes fusion + CRF)",
+            args.frames
+        ),
+    }
     let stream = args.out.join("stream");
     synth(&SynthArgs {
         seed: 0,
@@ -36,22 +51,10 @@ pub fn run(args: &Args) -> CliResult {
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
     })?;
-    let outcome = run_stream(&RunArgs {
-        dataset: stream,
-        out: args.out.clone(),
-        mode: Mode::Maxpool,
-        labels: None,
-        labels_gt: false,
-        simulate: None,
-        seed: 0,
-        label_map: None,
-        gt: None,
-        format: None,
-        voxel_size_m: 0.01,
-        keyframe_every: 10,
-        frames: None,
-        threads: None,
-    })?;
+    let mut spec = RunSpec::new(stream, mode);
+    spec.weights = weights;
+    spec.frames = Some(args.frames);
+    let outcome = run_stream(&spec, &args.out)?;
     print_summary(&outcome);
     println!(
         "outputs in {}: mesh.ply (labelled), prediction.txt, classes.md, confusion.csv, \

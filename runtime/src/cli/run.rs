@@ -1,47 +1,38 @@
-//! `svseg run <dataset> --mode maxpool|sf --out DIR`: the online engine over a stream with its
-//! 2D labels, then the labelled mesh, the ScanNet benchmark file and the evaluation when GT
-//! points exist (default `<dataset>/gt_points.ply`, as `svseg synth` writes).
+//! `svseg run <dataset> --mode M --out DIR`: the online engine over a stream with its 2D
+//! labels; writes `frames.jsonl` (one FrameReport per line), the labelled mesh and, with GT
+//! points (default `<dataset>/gt_points.ply`, as `svseg synth` writes), the ScanNet benchmark
+//! file, the evaluation and its plots; prints per-stage medians and fps.
 
 use super::CliResult;
-use crate::dataset::{self, Format, FrameBuffers};
+use crate::dataset::Format;
 use crate::eval::label_files::write_benchmark_txt;
-use crate::eval::predict::{labels_from_map, observed_from_map};
 use crate::eval::report::SceneMetrics;
 use crate::eval::{plots, report, ClassList, Confusion};
 use crate::mesh_io::write_mesh_ply;
-use crate::points::{read_points, LabelledPoints};
-use crate::synth::recorded::simulate_on_recorded;
-use crate::synth::segmenter::{Prediction, Profile};
-use crate::synth::RenderedFrame;
+use crate::online::{self, LabelSource, RunError, RunResult, RunSpec};
+use crate::synth::segmenter::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use svseg_core::engine::{Engine, FrameReport, StdClock};
-use svseg_core::labels::{LabelFusionMode, LabelImage};
+use svseg_core::engine::FrameReport;
+use svseg_core::segment::Mode;
 use svseg_core::surface::marching_cubes;
-use svseg_core::Config;
 
-/// Label-fusion mode of `svseg run`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// The paper's per-voxel max-pooling labels.
-    Maxpool,
-    /// SemanticFusion's Bayesian per-voxel class probabilities.
-    Sf,
+/// Parses a mode name (`svconv`, `svconv-no-bp`, `svconv-no-2d`, `svconv-no-3d`,
+/// `svconv-no-crf`, `maxpool`, `sf`, `psf`).
+pub fn parse_mode(name: &str) -> Result<Mode, String> {
+    Mode::from_name(name).ok_or_else(|| {
+        let names: Vec<&str> = Mode::ALL.iter().map(|m| m.name()).collect();
+        format!("unknown mode '{name}' (one of {})", names.join(", "))
+    })
 }
 
-/// Arguments of `svseg run`.
-#[derive(clap::Args, Debug)]
-pub struct Args {
+/// The stream and engine options shared by `run`, `compare` and `collect`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StreamArgs {
     /// Dataset folder or `.sens` file; 2D labels come from its `labels2d/` folder unless
-    /// `--labels` is given.
+    /// `--labels`, `--labels-gt` or `--simulate` says otherwise.
     pub dataset: PathBuf,
-    /// Output folder: mesh.ply, frames.jsonl, and with GT prediction.txt + the evaluation.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Label-fusion mode.
-    #[arg(long, value_enum, default_value = "maxpool")]
-    pub mode: Mode,
     /// Folder of 2D label images `<i>.png` (8-bit class ids) and optional `<i>-conf.png`.
     #[arg(long)]
     pub labels: Option<PathBuf>,
@@ -49,15 +40,13 @@ pub struct Args {
     /// the 2D labels: the `clean` case on real data.
     #[arg(long, conflicts_with = "labels")]
     pub labels_gt: bool,
-    /// Simulate the 2D segmenter with this profile on each frame's per-pixel GT labels (needs
-    /// `label-nyu40/`, or `label-filt/` with `--label-map`); see `synth::recorded`.
+    /// Simulate the 2D segmenter with this profile on each frame's per-pixel GT labels.
     #[arg(long, value_enum, conflicts_with_all = ["labels", "labels_gt"])]
     pub simulate: Option<Profile>,
     /// Seed of the simulated segmenter's errors.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// ScanNet `scannetv2-labels.combined.tsv`: read a ScanNet export's `label-filt/` (ScanNet
-    /// label ids) as NYU40 ground truth through it. Never guessed without it.
+    /// ScanNet `scannetv2-labels.combined.tsv`: read `label-filt/` through it. Never guessed.
     #[arg(long)]
     pub label_map: Option<PathBuf>,
     /// Ground-truth labelled points (any layout `svseg eval` reads).
@@ -66,6 +55,10 @@ pub struct Args {
     /// Override format detection.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
+    /// Supervoxel-CNN weights for the SVConv modes (default: the shipped
+    /// `weights/svconv-default.svw` when present).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
     /// Voxel edge length, metres.
     #[arg(long, default_value_t = 0.01)]
     pub voxel_size_m: f32,
@@ -80,172 +73,131 @@ pub struct Args {
     pub threads: Option<usize>,
 }
 
-/// What a run produced, for callers that go on with it (`demo`, tests).
-pub struct RunOutcome {
-    /// Per-frame reports.
-    pub reports: Vec<FrameReport>,
-    /// The evaluation over the final map, when GT was given: all GT points (ScanNet protocol:
-    /// points never reconstructed are misses).
-    pub confusion: Option<Confusion>,
-    /// The same, on the GT points of the reconstructed part only (within 2 voxels of an
-    /// observed surface voxel): what fusion and scoring allow for what was seen.
-    pub confusion_observed: Option<Confusion>,
-    /// (frame, mIoU on the part reconstructed so far) every 100 frames and at the end.
-    pub miou_over_frames: Vec<(u32, f64)>,
-}
-
-/// Runs the engine and writes every output; returns the figures.
-pub fn run_stream(args: &Args) -> Result<RunOutcome, Box<dyn std::error::Error + Send + Sync>> {
-    let mut config = Config::with_voxel_size(args.voxel_size_m);
-    config.labels.mode = match args.mode {
-        Mode::Maxpool => LabelFusionMode::MaxPool,
-        Mode::Sf => LabelFusionMode::Bayes,
-    };
-    config.labels.keyframes.every_n_frames = args.keyframe_every;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads.unwrap_or(0))
-        .build()?;
-    let mut sequence: Box<dyn dataset::Sequence> = match &args.label_map {
-        Some(tsv) => Box::new(
-            dataset::ScanNetExport::open(&args.dataset)?
-                .with_label_mapping(dataset::LabelMapping::from_scannet_tsv(tsv)?),
-        ),
-        None => dataset::open(&args.dataset, args.format)?,
-    };
-    let gt_path = args.gt.clone().or_else(|| {
-        let p = args.dataset.join("gt_points.ply");
-        p.is_file().then_some(p)
-    });
-    let gt = gt_path.as_deref().map(read_points).transpose()?;
-    std::fs::create_dir_all(&args.out)?;
-    let mut lines = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);
-    let mut engine = Engine::new(config, StdClock::default())?;
-    let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
-    let mut buffers = FrameBuffers::new();
-    let mut external = ExternalLabels::default();
-    let (mut scratch, mut simulated) = (RenderedFrame::default(), Prediction::default());
-    let count = args
-        .frames
-        .map_or(sequence.len(), |n| n.min(sequence.len()));
-    let bar = ProgressBar::new(count as u64).with_style(ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} frames {per_sec} eta {eta}",
-    )?);
-    let classes = ClassList::scannet20();
-    let mut outcome = RunOutcome {
-        reports: Vec::with_capacity(count),
-        confusion: None,
-        confusion_observed: None,
-        miou_over_frames: Vec::new(),
-    };
-    for index in 0..count {
-        bar.inc(1);
-        if let Err(e) = sequence.read_frame(index, &mut buffers) {
-            writeln!(
-                lines,
-                "{}",
-                serde_json::json!({"frame": index, "skipped": e.to_string()})
-            )?;
-            continue;
-        }
-        let labels = match (&args.labels, args.simulate) {
-            (Some(dir), _) => external.read(dir, index, (k.width, k.height))?,
-            (None, Some(profile)) => match buffers.labels_gt.as_deref() {
-                Some(gt) => {
-                    let frame = buffers.frame(k, unit);
-                    simulate_on_recorded(
-                        &frame,
-                        gt,
-                        profile,
-                        args.seed,
-                        index as u64,
-                        &mut scratch,
-                        &mut simulated,
-                    );
-                    Some(LabelImage {
-                        ids: &simulated.label,
-                        confidence: Some(&simulated.confidence),
-                    })
-                }
-                None => None,
+impl StreamArgs {
+    /// The run spec for `mode`.
+    pub fn spec(&self, mode: Mode) -> RunSpec {
+        let labels = match (&self.labels, self.labels_gt, self.simulate) {
+            (Some(dir), _, _) => LabelSource::Folder(dir.clone()),
+            (None, true, _) => LabelSource::GroundTruth,
+            (None, false, Some(profile)) => LabelSource::Simulate {
+                profile,
+                seed: self.seed,
             },
-            (None, None) if args.labels_gt => buffers.labels_gt.as_deref().map(|ids| LabelImage {
-                ids,
-                confidence: None,
-            }),
-            (None, None) => buffers.labels2d.as_deref().map(|ids| LabelImage {
-                ids,
-                confidence: buffers.labels2d_confidence.as_deref(),
-            }),
+            (None, false, None) => LabelSource::Dataset,
         };
-        let frame = buffers.frame(k, unit);
-        let report = pool.install(|| engine.process(&frame, labels.as_ref()))?;
-        writeln!(lines, "{}", report_json(index, &report))?;
-        outcome.reports.push(report);
-        if let Some(gt) = &gt {
-            if (index + 1) % 100 == 0 {
-                let predicted = labels_from_map(engine.map(), &gt.positions_m);
-                let (_, observed) = evaluate(&classes, gt, engine.map(), &predicted)?;
-                outcome
-                    .miou_over_frames
-                    .push((index as u32 + 1, observed.metrics().miou));
-            }
+        RunSpec {
+            dataset: self.dataset.clone(),
+            format: self.format,
+            label_map: self.label_map.clone(),
+            labels,
+            gt: self.gt.clone(),
+            mode,
+            weights: self
+                .weights
+                .clone()
+                .or_else(|| mode.needs_model().then(online::default_weights).flatten()),
+            voxel_size_m: self.voxel_size_m,
+            keyframe_every: self.keyframe_every,
+            frames: self.frames,
+            threads: self.threads,
         }
     }
+}
+
+/// Arguments of `svseg run`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    #[command(flatten)]
+    pub stream: StreamArgs,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The system: svconv, svconv-no-bp, svconv-no-2d, svconv-no-3d, svconv-no-crf, maxpool,
+    /// sf, psf.
+    #[arg(long, value_parser = parse_mode, default_value = "maxpool")]
+    pub mode: Mode,
+}
+
+/// What a run produced, for callers that go on with it (`demo`, `compare`, tests).
+pub struct RunOutcome {
+    /// The run (engine, reports, GT).
+    pub run: RunResult,
+    /// Scores at all GT points, when GT was given.
+    pub confusion: Option<Confusion>,
+    /// Scores at the GT points of the reconstructed part only.
+    pub confusion_observed: Option<Confusion>,
+}
+
+/// Runs the engine with a progress bar, writes every output into `out`, returns the figures.
+pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
+    std::fs::create_dir_all(out)?;
+    let mut lines = std::io::BufWriter::new(std::fs::File::create(out.join("frames.jsonl"))?);
+    let bar = ProgressBar::new(spec.frames.unwrap_or(0) as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos} frames {per_sec} {msg}")?,
+    );
+    bar.set_message(spec.mode.name());
+    let mut hook = |_: &_, index: usize, report: &FrameReport| -> Result<(), RunError> {
+        bar.inc(1);
+        writeln!(lines, "{}", report_json(index, report))?;
+        Ok(())
+    };
+    let run = online::run_stream(spec, &mut hook)?;
     bar.finish_and_clear();
+    for (index, reason) in &run.skipped {
+        writeln!(
+            lines,
+            "{}",
+            serde_json::json!({"frame": index, "skipped": reason})
+        )?;
+    }
     lines.flush()?;
-    let mesh = marching_cubes(engine.map(), 1);
-    write_mesh_ply(&args.out.join("mesh.ply"), &mesh)?;
-    if let Some(gt) = &gt {
-        let predicted = labels_from_map(engine.map(), &gt.positions_m);
-        write_benchmark_txt(&args.out.join("prediction.txt"), &predicted)?;
-        let (confusion, observed) = evaluate(&classes, gt, engine.map(), &predicted)?;
+    drop(lines);
+    let engine = &run.engine;
+    let mut mesh = marching_cubes(engine.map(), 1);
+    // Vertex labels: the engine's output label of the nearest voxel where it has one.
+    for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
+        match engine.label_at(*p_W) {
+            0 => {}
+            l => *label = l,
+        }
+    }
+    write_mesh_ply(&out.join("mesh.ply"), &mesh)?;
+    let mut outcome = RunOutcome {
+        confusion: None,
+        confusion_observed: None,
+        run,
+    };
+    if let Some(gt) = &outcome.run.gt {
+        let classes = ClassList::scannet20();
+        let predicted = online::predicted_at(gt, &outcome.run.engine);
+        write_benchmark_txt(&out.join("prediction.txt"), &predicted)?;
+        let (all, seen) = online::score_labels(&classes, gt, &outcome.run.engine, &predicted)?;
+        let frames = outcome.run.reports.len() as u32;
         outcome
+            .run
             .miou_over_frames
-            .push((count as u32, observed.metrics().miou));
+            .push((frames, seen.metrics().miou));
         let scene = SceneMetrics {
-            name: scene_name(&args.dataset),
-            metrics: confusion.metrics(),
+            name: scene_name(&spec.dataset),
+            metrics: all.metrics(),
         };
-        report::write_report(&args.out, &confusion, &[scene])?;
+        report::write_report(out, &all, &[scene])?;
         plots::plot_class_iou(
-            &args.out.join("class_iou.png"),
+            &out.join("class_iou.png"),
             &classes,
-            &confusion.metrics(),
+            &all.metrics(),
             (800, 600),
         )?;
         plots::plot_miou_over_frames(
-            &args.out.join("miou_over_frames.png"),
-            &outcome.miou_over_frames,
+            &out.join("miou_over_frames.png"),
+            &outcome.run.miou_over_frames,
             (800, 400),
         )?;
-        report::write_report(&args.out.join("reconstructed"), &observed, &[])?;
-        outcome.confusion = Some(confusion);
-        outcome.confusion_observed = Some(observed);
+        report::write_report(&out.join("reconstructed"), &seen, &[])?;
+        outcome.confusion = Some(all);
+        outcome.confusion_observed = Some(seen);
     }
     Ok(outcome)
-}
-
-/// Scores `predicted` (the map's labels at the GT points) at all GT points and at those of the
-/// reconstructed part of `map`.
-fn evaluate(
-    classes: &ClassList,
-    gt: &LabelledPoints,
-    map: &svseg_core::VoxelMap,
-    predicted: &[u32],
-) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
-    let mut all = Confusion::new(classes);
-    all.accumulate(Path::new("map"), &gt.labels, predicted)?;
-    let observed = observed_from_map(map, &gt.positions_m);
-    let keep = |v: &[u32]| -> Vec<u32> {
-        v.iter()
-            .zip(&observed)
-            .filter(|(_, &o)| o)
-            .map(|(&l, _)| l)
-            .collect()
-    };
-    let mut seen = Confusion::new(classes);
-    seen.accumulate(Path::new("map"), &keep(&gt.labels), &keep(predicted))?;
-    Ok((all, seen))
 }
 
 fn scene_name(dataset: &Path) -> String {
@@ -254,13 +206,24 @@ fn scene_name(dataset: &Path) -> String {
         .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned())
 }
 
+/// One `frames.jsonl` line.
 fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
     serde_json::json!({
         "frame": index,
         "integrate_us": r.integrate_us,
         "labels_us": r.labels_us,
+        "supervoxels_us": r.supervoxels_us,
+        "select_us": r.select_us,
+        "predict_us": r.predict_us,
+        "crf_us": r.crf_us,
+        "commit_us": r.commit_us,
         "total_us": r.total_us,
         "map_blocks": r.map_blocks,
+        "surface_voxels": r.surface_voxels,
+        "supervoxels": r.supervoxels,
+        "predicted": r.selection.selected,
+        "deferred": r.selection.deferred,
+        "relabelled_supervoxels": r.relabelled_supervoxels,
         "valid_pixels": r.integration.valid_pixels,
         "touched_blocks": r.integration.touched_blocks,
         "allocated_blocks": r.integration.allocated_blocks,
@@ -269,65 +232,55 @@ fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
         "label_votes": r.labels.votes,
         "relabelled": r.labels.relabelled,
         "label_refused": r.labels.refused,
+        "surface_refused": r.supervoxel.track.refused,
+        "supervoxels_refused": r.supervoxel.cluster.refused_clusters,
+        "changed_voxels_deferred": r.supervoxel.cluster.skipped_voxels,
     })
-}
-
-/// Label images read from a folder given on the command line, into reused buffers.
-#[derive(Default)]
-struct ExternalLabels {
-    ids: Vec<u8>,
-    confidence: Vec<u8>,
-    scratch: Vec<u8>,
-}
-
-impl ExternalLabels {
-    fn read(
-        &mut self,
-        dir: &Path,
-        index: usize,
-        size: (u32, u32),
-    ) -> Result<Option<LabelImage<'_>>, dataset::DatasetError> {
-        let ids_path = dir.join(format!("{index}.png"));
-        if !ids_path.is_file() {
-            return Ok(None);
-        }
-        dataset::read_file_into(&ids_path, &mut self.scratch)?;
-        dataset::decode_png_u8(&ids_path, &self.scratch, size, &mut self.ids)?;
-        let conf_path = dir.join(format!("{index}-conf.png"));
-        let has_conf = conf_path.is_file();
-        if has_conf {
-            dataset::read_file_into(&conf_path, &mut self.scratch)?;
-            dataset::decode_png_u8(&conf_path, &self.scratch, size, &mut self.confidence)?;
-        }
-        Ok(Some(LabelImage {
-            ids: &self.ids,
-            confidence: has_conf.then_some(self.confidence.as_slice()),
-        }))
-    }
 }
 
 /// Runs the command and prints per-stage medians, fps and the scores.
 pub fn run(args: &Args) -> CliResult {
-    let outcome = run_stream(args)?;
+    let outcome = run_stream(&args.stream.spec(args.mode), &args.out)?;
     print_summary(&outcome);
     Ok(())
 }
 
+/// Median and 99th percentile of a per-frame figure, milliseconds.
+pub fn stage_ms(reports: &[FrameReport], f: fn(&FrameReport) -> u64) -> (f64, f64) {
+    let mut v: Vec<u64> = reports.iter().map(f).collect();
+    v.sort_unstable();
+    let at = |q: f64| {
+        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    (at(0.5) as f64 / 1e3, at(0.99) as f64 / 1e3)
+}
+
 /// Per-stage medians, fps and, with GT, the score table.
 pub fn print_summary(outcome: &RunOutcome) {
-    let median = |f: fn(&FrameReport) -> u64| {
-        let mut v: Vec<u64> = outcome.reports.iter().map(f).collect();
-        v.sort_unstable();
-        v.get(v.len() / 2).copied().unwrap_or(0) as f64 / 1e3
-    };
-    let total = median(|r| r.total_us);
+    let reports = &outcome.run.reports;
+    let (total, p99) = stage_ms(reports, |r| r.total_us);
     println!(
-        "{} frames: median per frame {total:.2} ms ({:.1} fps): integrate {:.2} ms, labels {:.2} ms",
-        outcome.reports.len(),
+        "{} ({} frames): median {total:.2} ms per frame ({:.1} fps), p99 {p99:.2} ms",
+        outcome.run.engine.mode().name(),
+        reports.len(),
         if total > 0.0 { 1e3 / total } else { 0.0 },
-        median(|r| r.integrate_us),
-        median(|r| r.labels_us),
     );
+    let stages: [(&str, fn(&FrameReport) -> u64); 7] = [
+        ("integrate", |r| r.integrate_us),
+        ("labels", |r| r.labels_us),
+        ("supervoxels", |r| r.supervoxels_us),
+        ("select", |r| r.select_us),
+        ("predict", |r| r.predict_us),
+        ("crf", |r| r.crf_us),
+        ("commit", |r| r.commit_us),
+    ];
+    let parts: Vec<String> = stages
+        .iter()
+        .map(|(name, f)| format!("{name} {:.2}", stage_ms(reports, *f).0))
+        .collect();
+    println!("  median ms per stage: {}", parts.join(" · "));
     if let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) {
         print!("{}", report::class_table(all.classes(), &all.metrics()));
         let m = seen.metrics();

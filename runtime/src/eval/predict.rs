@@ -14,19 +14,25 @@ use svseg_core::VoxelMap;
 /// Search radius of the map transfer, in voxel sizes (ScanNet-style scoring in `evaluation.md`).
 pub const MAP_SEARCH_RADIUS_VOX: i32 = 2;
 
-/// Each point takes the label of the nearest labelled surface voxel (label ≠ 0, weight > 0,
-/// |sdf| < 1, i.e. inside the truncation band) whose sample position `index · voxel_size_m` is
-/// within 2 voxel sizes; else 0. Ties go to the first voxel in x-fastest scan order.
+/// Each point takes the label `label_of(voxel)` of the nearest surface voxel (weight > 0,
+/// |sdf| < 1, i.e. inside the truncation band) with a label ≠ 0 whose sample position
+/// `index · voxel_size_m` is within 2 voxel sizes; else 0. Ties go to the first voxel in
+/// x-fastest scan order. `label_of` is `|v| v.label` for the fused 2D labels, or
+/// `Engine::voxel_label` for an engine's output labels.
 ///
 /// Simplification: "surface" is the truncation band, not a zero-crossing test; the band is
 /// where max-pooled labels are written, so it is what the map claims to know.
-pub fn labels_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<u32> {
+pub fn labels_from_map(
+    map: &VoxelMap,
+    points_m: &[[f32; 3]],
+    label_of: impl Fn(&svseg_core::Voxel) -> u8 + Sync,
+) -> Vec<u32> {
     let inv_voxel = 1.0 / map.voxel_size_m();
     points_m
         .par_iter()
         .map(|p_m| {
-            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |v| v.label != 0)
-                .map_or(0, |v| u32::from(v.label))
+            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |v| label_of(v) != 0)
+                .map_or(0, |v| u32::from(label_of(v)))
         })
         .collect()
 }
@@ -207,7 +213,7 @@ mod tests {
         ];
         let points: Vec<[f32; 3]> = cases.iter().map(|c| c.0).collect();
         let expected: Vec<u32> = cases.iter().map(|c| c.1).collect();
-        assert_eq!(labels_from_map(&map, &points), expected);
+        assert_eq!(labels_from_map(&map, &points, |v| v.label), expected);
     }
 
     #[test]
@@ -234,7 +240,7 @@ mod tests {
             let voxel = map.voxel_mut(v).unwrap();
             (voxel.label, voxel.weight) = (label as u8, 1);
         }
-        let pred = labels_from_map(&map, &gt.positions_m);
+        let pred = labels_from_map(&map, &gt.positions_m, |v| v.label);
         let mut confusion = crate::eval::Confusion::new(&classes);
         confusion
             .accumulate(Path::new("map"), &gt.labels, &pred)

@@ -1,0 +1,158 @@
+//! Stage 8: commit. Each predicted supervoxel's class goes into its history (the last
+//! `temporal_window` predictions) and its label becomes the majority of that history, ties to
+//! the most recent; with a window of 1 this is the paper's "latest prediction". Labels live per
+//! arena slot and are read per voxel through `Voxel::supervoxel` (O(1), no per-voxel write); a
+//! slot's label is valid only for the arena generation it was committed for, so a reused slot
+//! never shows its previous occupant's label.
+
+use crate::supervoxel::SupervoxelArena;
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// Longest temporal vote window.
+pub const MAX_WINDOW: usize = 16;
+
+/// Per-slot committed labels and prediction histories.
+pub struct Committed {
+    window: usize,
+    /// NYU40 id per slot (0 = none).
+    label: Vec<u8>,
+    /// Arena generation the label belongs to.
+    generation: Vec<u32>,
+    /// Ring of class indices, `window` per slot.
+    history: Vec<u8>,
+    /// Predictions in the ring (≤ window) and the next write position.
+    filled: Vec<u8>,
+    head: Vec<u8>,
+}
+
+impl Committed {
+    /// Storage for `slots` arena slots and a vote over `window` predictions.
+    pub fn new(slots: usize, window: usize) -> Self {
+        let window = window.clamp(1, MAX_WINDOW);
+        Committed {
+            window,
+            label: vec![0; slots],
+            generation: vec![u32::MAX; slots],
+            history: vec![0; slots * window],
+            filled: vec![0; slots],
+            head: vec![0; slots],
+        }
+    }
+
+    /// Commits the argmax of each row of `probabilities` (`slots.len() × M`) for `slots`; rows
+    /// whose `evidence` is false clear the slot's label. Returns the labels that changed.
+    pub fn commit_labels(
+        &mut self,
+        arena: &SupervoxelArena,
+        slots: &[u32],
+        probabilities: &[f32],
+        evidence: &[bool],
+        class_ids: &[u8],
+    ) -> u32 {
+        let m = class_ids.len();
+        let mut changed = 0;
+        for ((&s, row), &has) in slots
+            .iter()
+            .zip(probabilities.chunks_exact(m))
+            .zip(evidence)
+        {
+            let i = s as usize;
+            if i >= self.label.len() {
+                continue;
+            }
+            let generation = arena.generation(s);
+            if self.generation[i] != generation {
+                self.generation[i] = generation;
+                self.filled[i] = 0;
+                self.head[i] = 0;
+                self.label[i] = 0;
+            }
+            let before = self.label[i];
+            self.label[i] = if has {
+                let class = argmax(row) as u8;
+                self.push(i, class);
+                class_ids.get(self.vote(i)).copied().unwrap_or(0)
+            } else {
+                0
+            };
+            changed += u32::from(before != self.label[i]);
+        }
+        changed
+    }
+
+    /// The committed NYU40 label of `slot` if it was committed for the slot's current
+    /// occupant (`generation`).
+    pub fn label(&self, slot: u32, generation: u32) -> Option<u8> {
+        let i = slot as usize;
+        (self.generation.get(i) == Some(&generation) && self.label[i] != 0).then(|| self.label[i])
+    }
+
+    fn push(&mut self, i: usize, class: u8) {
+        let w = self.window;
+        self.history[i * w + self.head[i] as usize] = class;
+        self.head[i] = ((self.head[i] as usize + 1) % w) as u8;
+        self.filled[i] = (self.filled[i] as usize + 1).min(w) as u8;
+    }
+
+    /// Majority class index of slot `i`'s history; ties go to the most recent prediction.
+    fn vote(&self, i: usize) -> usize {
+        let w = self.window;
+        let ring = &self.history[i * w..(i + 1) * w];
+        let n = self.filled[i] as usize;
+        let mut best = (0usize, 0usize);
+        // Walk from the newest back, so among equal counts the newest class wins.
+        for age in 0..n {
+            let class = ring[(self.head[i] as usize + w - 1 - age) % w];
+            let count = (0..n)
+                .filter(|&a| ring[(self.head[i] as usize + w - 1 - a) % w] == class)
+                .count();
+            if count > best.1 {
+                best = (class as usize, count);
+            }
+        }
+        best.0
+    }
+}
+
+/// Index of the largest value (first on ties).
+pub fn argmax(row: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in row.iter().enumerate() {
+        if v > row[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vote_takes_the_majority_and_breaks_ties_by_recency() {
+        let mut c = Committed::new(1, 3);
+        for class in [2u8, 1, 2] {
+            c.push(0, class);
+        }
+        assert_eq!(c.vote(0), 2);
+        c.push(0, 1); // ring now 1, 2, 1 (oldest 2 dropped)
+        assert_eq!(c.vote(0), 1);
+        let mut tie = Committed::new(1, 4);
+        for class in [3u8, 4, 3, 4] {
+            tie.push(0, class);
+        }
+        assert_eq!(tie.vote(0), 4);
+        let mut latest = Committed::new(1, 1);
+        latest.push(0, 5);
+        latest.push(0, 6);
+        assert_eq!(latest.vote(0), 6);
+    }
+
+    #[test]
+    fn argmax_is_first_on_ties() {
+        assert_eq!(argmax(&[0.1, 0.4, 0.4, 0.1]), 1);
+        assert_eq!(argmax(&[1.0]), 0);
+    }
+}

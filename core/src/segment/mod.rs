@@ -1,0 +1,162 @@
+//! Stages 5-8: from supervoxels to labels. Which supervoxels are predicted this frame
+//! ([`select`]), their class probabilities (SVConv in [`predict`], or ProgressiveFusion-style
+//! supervoxel Bayes in [`psf`]), the CRF over the selection (`crate::crf`), and the commit with
+//! an optional temporal vote ([`commit`]).
+//!
+//! [`Mode`] names the comparison systems of the paper's Tables 1 and 4 on one code path; each
+//! mode picks the label-fusion rule, the clusterer, the feature groups and whether the CRF runs.
+
+pub mod commit;
+pub mod predict;
+pub mod psf;
+pub mod select;
+
+use crate::error::{Error, Result};
+use crate::labels::LabelFusionMode;
+use crate::model::features::FeatureMask;
+use crate::supervoxel::ClusterMethod;
+
+/// A segmentation system, selectable on the same stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Mode {
+    /// The paper's system: max-pooled voxel labels, boundary-preserving supervoxels, SVConv on
+    /// 2D + 3D features, CRF.
+    SvConv,
+    /// Ablation "w/o BP": SVConv on VCCS supervoxels [paper §5.4].
+    SvConvNoBp,
+    /// Ablation "w/o 2D": SVConv on geometric features only.
+    SvConvNo2d,
+    /// Ablation "w/o 3D": SVConv on the label distribution only.
+    SvConvNo3d,
+    /// Ablation "w/o CRFasRNN": SVConv without the CRF.
+    SvConvNoCrf,
+    /// Per-voxel max-pooling of the 2D labels only (no supervoxels, no network).
+    MaxPool,
+    /// SemanticFusion: per-voxel Bayesian fusion (no supervoxels, no network).
+    Sf,
+    /// ProgressiveFusion-style (our reading, see [`psf`]): VCCS supervoxels, per-supervoxel
+    /// Bayesian fusion, CRF.
+    Psf,
+}
+
+impl Mode {
+    /// Every mode, in the order of the comparison tables.
+    pub const ALL: [Mode; 8] = [
+        Mode::Sf,
+        Mode::Psf,
+        Mode::MaxPool,
+        Mode::SvConv,
+        Mode::SvConvNoBp,
+        Mode::SvConvNo2d,
+        Mode::SvConvNo3d,
+        Mode::SvConvNoCrf,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::SvConv => "svconv",
+            Mode::SvConvNoBp => "svconv-no-bp",
+            Mode::SvConvNo2d => "svconv-no-2d",
+            Mode::SvConvNo3d => "svconv-no-3d",
+            Mode::SvConvNoCrf => "svconv-no-crf",
+            Mode::MaxPool => "maxpool",
+            Mode::Sf => "sf",
+            Mode::Psf => "psf",
+        }
+    }
+
+    /// The mode called `name` (see [`Mode::name`]).
+    pub fn from_name(name: &str) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// How 2D labels land on voxels: Bayes for SF and PsF, max-pooling otherwise.
+    pub fn label_fusion(self) -> LabelFusionMode {
+        match self {
+            Mode::Sf | Mode::Psf => LabelFusionMode::Bayes,
+            _ => LabelFusionMode::MaxPool,
+        }
+    }
+
+    /// The supervoxel clusterer, or `None` for the per-voxel modes.
+    pub fn cluster_method(self) -> Option<ClusterMethod> {
+        match self {
+            Mode::MaxPool | Mode::Sf => None,
+            Mode::Psf | Mode::SvConvNoBp => Some(ClusterMethod::Vccs),
+            _ => Some(ClusterMethod::BoundaryPreserving),
+        }
+    }
+
+    /// True for the SVConv modes (they need weights).
+    pub fn needs_model(self) -> bool {
+        matches!(
+            self,
+            Mode::SvConv
+                | Mode::SvConvNoBp
+                | Mode::SvConvNo2d
+                | Mode::SvConvNo3d
+                | Mode::SvConvNoCrf
+        )
+    }
+
+    /// Feature groups fed to the network.
+    pub fn features(self) -> FeatureMask {
+        match self {
+            Mode::SvConvNo2d => FeatureMask {
+                geometry: true,
+                labels: false,
+            },
+            Mode::SvConvNo3d => FeatureMask {
+                geometry: false,
+                labels: true,
+            },
+            _ => FeatureMask::ALL,
+        }
+    }
+
+    /// True when the CRF smooths the supervoxel probabilities.
+    pub fn uses_crf(self) -> bool {
+        self.cluster_method().is_some() && self != Mode::SvConvNoCrf
+    }
+}
+
+/// Settings of stages 5-8.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentConfig {
+    /// The system to run. The engine derives the label-fusion rule and the clusterer from it
+    /// (overriding `labels.mode` and `supervoxel.method`).
+    pub mode: Mode,
+    /// Predictions per supervoxel in the temporal vote (1 = the latest only, as the paper; its
+    /// §6 names the last-N vote as the remedy for flicker). At most [`commit::MAX_WINDOW`].
+    pub temporal_window: u8,
+    /// Supervoxels predicted per frame at most (dirty ones plus their neighbours); dirty ones
+    /// beyond it wait for the next frame, oldest first.
+    pub max_predicted: u32,
+    /// Supervoxels per network batch (the forward's workspace size).
+    pub batch: u32,
+}
+
+impl Default for SegmentConfig {
+    fn default() -> Self {
+        SegmentConfig {
+            mode: Mode::SvConv,
+            temporal_window: 1,
+            max_predicted: 4096,
+            batch: 256,
+        }
+    }
+}
+
+impl SegmentConfig {
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<()> {
+        if self.temporal_window == 0 || self.temporal_window as usize > commit::MAX_WINDOW {
+            return Err(Error::InvalidConfig("segment.temporal_window"));
+        }
+        if self.max_predicted == 0 || self.batch == 0 || self.max_predicted >= (1 << 24) {
+            return Err(Error::InvalidConfig("segment.max_predicted/batch"));
+        }
+        Ok(())
+    }
+}

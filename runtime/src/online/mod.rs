@@ -1,0 +1,202 @@
+//! One online run: open a stream, build the engine for a mode, feed it every frame with its 2D
+//! labels, and score the output labels against GT points when there are some. Shared by
+//! `svseg run`, `compare`, `collect` and `demo`.
+
+pub mod source;
+
+pub use source::{FrameLabels, LabelSource};
+
+use crate::dataset::{self, Format, FrameBuffers};
+use crate::eval::predict::{labels_from_map, observed_from_map};
+use crate::eval::{ClassList, Confusion};
+use crate::points::{read_points, LabelledPoints};
+use std::path::{Path, PathBuf};
+use svseg_core::engine::{Engine, FrameReport, StdClock};
+use svseg_core::model::Model;
+use svseg_core::segment::Mode;
+use svseg_core::Config;
+
+/// Errors of a run (any stage's typed error, boxed with its context).
+pub type RunError = Box<dyn std::error::Error + Send + Sync>;
+
+/// What to run on which stream.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Dataset folder or `.sens` file.
+    pub dataset: PathBuf,
+    /// Override format detection.
+    pub format: Option<Format>,
+    /// ScanNet `scannetv2-labels.combined.tsv` for `label-filt/`.
+    pub label_map: Option<PathBuf>,
+    /// Where the 2D labels come from.
+    pub labels: LabelSource,
+    /// GT points (default `<dataset>/gt_points.ply` when present).
+    pub gt: Option<PathBuf>,
+    /// The system to run.
+    pub mode: Mode,
+    /// Supervoxel-CNN weights (postcard file) for the SVConv modes.
+    pub weights: Option<PathBuf>,
+    /// Voxel edge length, metres.
+    pub voxel_size_m: f32,
+    /// Fuse the labels of every N-th frame (motion can add keyframes).
+    pub keyframe_every: u32,
+    /// Process at most this many frames.
+    pub frames: Option<usize>,
+    /// Worker threads (None: all cores).
+    pub threads: Option<usize>,
+}
+
+impl RunSpec {
+    /// A spec with the paper's settings (1 cm, keyframe every 10) for `dataset` and `mode`.
+    pub fn new(dataset: PathBuf, mode: Mode) -> Self {
+        RunSpec {
+            dataset,
+            format: None,
+            label_map: None,
+            labels: LabelSource::Dataset,
+            gt: None,
+            mode,
+            weights: None,
+            voxel_size_m: 0.01,
+            keyframe_every: 10,
+            frames: None,
+            threads: None,
+        }
+    }
+
+    /// The engine configuration of this spec.
+    pub fn config(&self) -> Config {
+        let mut config = Config::with_voxel_size(self.voxel_size_m);
+        config.labels.keyframes.every_n_frames = self.keyframe_every;
+        config.segment.mode = self.mode;
+        config
+    }
+}
+
+/// A finished run: the engine with its map, the per-frame reports, the GT points and the
+/// scores over frames.
+pub struct RunResult {
+    /// The engine after the last frame.
+    pub engine: Engine<StdClock>,
+    /// One report per processed frame.
+    pub reports: Vec<FrameReport>,
+    /// Frames the reader could not decode (index, reason); they were skipped.
+    pub skipped: Vec<(usize, String)>,
+    /// GT points, when given or found.
+    pub gt: Option<LabelledPoints>,
+    /// (frame, mIoU on the part reconstructed so far) every 100 frames.
+    pub miou_over_frames: Vec<(u32, f64)>,
+}
+
+/// Called after each processed frame with the engine, the frame index and its report.
+pub type FrameHook<'a> =
+    dyn FnMut(&Engine<StdClock>, usize, &FrameReport) -> Result<(), RunError> + 'a;
+
+/// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame.
+pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunResult, RunError> {
+    let model = spec.weights.as_deref().map(read_model).transpose()?;
+    let engine = Engine::new(spec.config(), model, StdClock::default())?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(spec.threads.unwrap_or(0))
+        .build()?;
+    let mut sequence = open_sequence(spec)?;
+    let gt_path = spec.gt.clone().or_else(|| {
+        let p = spec.dataset.join("gt_points.ply");
+        p.is_file().then_some(p)
+    });
+    let gt = gt_path.as_deref().map(read_points).transpose()?;
+    let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
+    let count = spec
+        .frames
+        .map_or(sequence.len(), |n| n.min(sequence.len()));
+    let (mut buffers, mut labels) = (FrameBuffers::new(), FrameLabels::default());
+    let classes = ClassList::scannet20();
+    let mut result = RunResult {
+        engine,
+        reports: Vec::with_capacity(count),
+        skipped: Vec::new(),
+        gt,
+        miou_over_frames: Vec::new(),
+    };
+    for index in 0..count {
+        if let Err(e) = sequence.read_frame(index, &mut buffers) {
+            result.skipped.push((index, e.to_string()));
+            continue;
+        }
+        let image = labels.labels_for(&spec.labels, index, &buffers, k, unit)?;
+        let frame = buffers.frame(k, unit);
+        let engine = &mut result.engine;
+        let report = pool.install(|| engine.process(&frame, image.as_ref()))?;
+        on_frame(&result.engine, index, &report)?;
+        result.reports.push(report);
+        if let (Some(gt), true) = (&result.gt, (index + 1) % 100 == 0) {
+            let (_, observed) = score(&classes, gt, &result.engine)?;
+            result
+                .miou_over_frames
+                .push((index as u32 + 1, observed.metrics().miou));
+        }
+    }
+    Ok(result)
+}
+
+/// The engine's output labels at the GT points, scored at all of them (ScanNet protocol:
+/// never-reconstructed points are misses) and at those of the reconstructed part (within 2
+/// voxels of an observed surface voxel). Returns (all, reconstructed).
+pub fn score(
+    classes: &ClassList,
+    gt: &LabelledPoints,
+    engine: &Engine<StdClock>,
+) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
+    let predicted = predicted_at(gt, engine);
+    score_labels(classes, gt, engine, &predicted)
+}
+
+/// The engine's output label at each GT point (0 = none).
+pub fn predicted_at(gt: &LabelledPoints, engine: &Engine<StdClock>) -> Vec<u32> {
+    labels_from_map(engine.map(), &gt.positions_m, |v| engine.voxel_label(v))
+}
+
+/// [`score`] for labels already computed with [`predicted_at`].
+pub fn score_labels(
+    classes: &ClassList,
+    gt: &LabelledPoints,
+    engine: &Engine<StdClock>,
+    predicted: &[u32],
+) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
+    let mut all = Confusion::new(classes);
+    all.accumulate(Path::new("map"), &gt.labels, predicted)?;
+    let observed = observed_from_map(engine.map(), &gt.positions_m);
+    let keep = |v: &[u32]| -> Vec<u32> {
+        v.iter()
+            .zip(&observed)
+            .filter(|(_, &o)| o)
+            .map(|(&l, _)| l)
+            .collect()
+    };
+    let mut seen = Confusion::new(classes);
+    seen.accumulate(Path::new("map"), &keep(&gt.labels), &keep(predicted))?;
+    Ok((all, seen))
+}
+
+/// Opens the dataset, through the ScanNet label map when one is given.
+fn open_sequence(spec: &RunSpec) -> Result<Box<dyn dataset::Sequence>, RunError> {
+    Ok(match &spec.label_map {
+        Some(tsv) => Box::new(
+            dataset::ScanNetExport::open(&spec.dataset)?
+                .with_label_mapping(dataset::LabelMapping::from_scannet_tsv(tsv)?),
+        ),
+        None => dataset::open(&spec.dataset, spec.format)?,
+    })
+}
+
+/// Reads and packs a weights file.
+pub fn read_model(path: &Path) -> Result<Model, RunError> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Model::from_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()).into())
+}
+
+/// The shipped default weights (`weights/svconv-default.svw` in the repository), if present.
+pub fn default_weights() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../weights/svconv-default.svw");
+    p.is_file().then_some(p)
+}
