@@ -245,8 +245,22 @@ pub fn run(args: &Args) -> CliResult {
     Ok(())
 }
 
+/// A per-frame figure of a report, microseconds.
+pub type StageField = fn(&FrameReport) -> u64;
+
+/// The engine's stages and their report fields, in pipeline order.
+pub const STAGES: [(&str, StageField); 7] = [
+    ("integrate", |r| r.integrate_us),
+    ("labels", |r| r.labels_us),
+    ("supervoxels", |r| r.supervoxels_us),
+    ("select", |r| r.select_us),
+    ("predict", |r| r.predict_us),
+    ("crf", |r| r.crf_us),
+    ("commit", |r| r.commit_us),
+];
+
 /// Median and 99th percentile of a per-frame figure, milliseconds.
-pub fn stage_ms(reports: &[FrameReport], f: fn(&FrameReport) -> u64) -> (f64, f64) {
+pub fn stage_ms(reports: &[FrameReport], f: StageField) -> (f64, f64) {
     let mut v: Vec<u64> = reports.iter().map(f).collect();
     v.sort_unstable();
     let at = |q: f64| {
@@ -267,16 +281,7 @@ pub fn print_summary(outcome: &RunOutcome) {
         reports.len(),
         if total > 0.0 { 1e3 / total } else { 0.0 },
     );
-    let stages: [(&str, fn(&FrameReport) -> u64); 7] = [
-        ("integrate", |r| r.integrate_us),
-        ("labels", |r| r.labels_us),
-        ("supervoxels", |r| r.supervoxels_us),
-        ("select", |r| r.select_us),
-        ("predict", |r| r.predict_us),
-        ("crf", |r| r.crf_us),
-        ("commit", |r| r.commit_us),
-    ];
-    let parts: Vec<String> = stages
+    let parts: Vec<String> = STAGES
         .iter()
         .map(|(name, f)| format!("{name} {:.2}", stage_ms(reports, *f).0))
         .collect();
