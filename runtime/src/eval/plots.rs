@@ -44,69 +44,111 @@ pub fn plot_class_iou(
     metrics: &Metrics,
     size_px: (u32, u32),
 ) -> Result<()> {
-    font_registered(path)?;
-    let err = |e: &dyn std::fmt::Display| plot_error(path, e);
     if classes.is_empty() {
         return Err(plot_error(path, "the class list is empty"));
     }
-    let n = classes.len() as i32;
-    let labels: Vec<String> = classes
+    let bars: Vec<Bar> = classes
         .classes()
         .iter()
         .zip(&metrics.per_class)
-        .map(|(c, m)| match m.iou {
-            Some(iou) => format!("{} {:.2}", c.name, iou),
-            None => format!("{} n/a", c.name),
+        .map(|(c, m)| Bar {
+            label: match m.iou {
+                Some(iou) => format!("{} {:.2}", c.name, iou),
+                None => format!("{} n/a", c.name),
+            },
+            value: m.iou,
+            rgb: c.rgb,
         })
         .collect();
+    let title = format!("Per-class IoU, mIoU {:.3}", metrics.miou);
+    plot_bars(path, &title, "IoU", &bars, size_px)
+}
+
+/// Horizontal bars of mIoU per segmentation mode (the shape of the paper's Tables 1 and 4),
+/// labelled with mIoU and mAcc; `rows` are (mode, mIoU, mAcc).
+pub fn plot_mode_comparison(
+    path: &Path,
+    rows: &[(String, f64, f64)],
+    size_px: (u32, u32),
+) -> Result<()> {
+    if rows.is_empty() {
+        return Err(plot_error(path, "no modes to compare"));
+    }
+    let bars: Vec<Bar> = rows
+        .iter()
+        .map(|(name, miou, macc)| Bar {
+            label: format!("{name} {miou:.3} / {macc:.3}"),
+            value: Some(*miou),
+            rgb: [70, 110, 180],
+        })
+        .collect();
+    plot_bars(
+        path,
+        "mIoU per mode (label: mIoU / mAcc)",
+        "mIoU",
+        &bars,
+        size_px,
+    )
+}
+
+/// One row of a bar chart; `None` draws no bar.
+struct Bar {
+    label: String,
+    value: Option<f64>,
+    rgb: [u8; 3],
+}
+
+/// Horizontal bars on 0..1, first bar on top.
+fn plot_bars(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    bars: &[Bar],
+    size_px: (u32, u32),
+) -> Result<()> {
+    font_registered(path)?;
+    let err = |e: &dyn std::fmt::Display| plot_error(path, e);
+    let n = bars.len() as i32;
     let root = BitMapBackend::new(path, size_px).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("Per-class IoU, mIoU {:.3}", metrics.miou),
-            (FONT_FAMILY, 20),
-        )
+        .caption(title, (FONT_FAMILY, 20))
         .margin(12)
         .x_label_area_size(36)
-        .y_label_area_size(150)
+        .y_label_area_size(170)
         .build_cartesian_2d(0f64..1f64, (0..n - 1).into_segmented())
         .map_err(|e| err(&e))?;
-    // `0..n - 1` segments into n rows; row 0 is at the bottom, so class i sits in row n - 1 - i.
+    // `0..n - 1` segments into n rows; row 0 is at the bottom, so bar i sits in row n - 1 - i.
     let label_of = |v: &SegmentValue<i32>| match v {
         SegmentValue::CenterOf(s) => usize::try_from(n - 1 - s)
             .ok()
-            .and_then(|i| labels.get(i))
-            .cloned()
+            .and_then(|i| bars.get(i))
+            .map(|b| b.label.clone())
             .unwrap_or_default(),
         _ => String::new(),
     };
     chart
         .configure_mesh()
         .disable_y_mesh()
-        .y_labels(classes.len())
+        .y_labels(bars.len())
         .y_label_formatter(&label_of)
-        .x_desc("IoU")
+        .x_desc(x_desc)
         .label_style((FONT_FAMILY, 13))
         .draw()
         .map_err(|e| err(&e))?;
-    let bars = classes
-        .classes()
-        .iter()
-        .zip(&metrics.per_class)
-        .enumerate()
-        .filter_map(|(i, (c, m))| {
-            let s = n - 1 - i as i32;
-            let mut bar = Rectangle::new(
-                [
-                    (0.0, SegmentValue::Exact(s)),
-                    (m.iou?, SegmentValue::Exact(s + 1)),
-                ],
-                RGBColor(c.rgb[0], c.rgb[1], c.rgb[2]).filled(),
-            );
-            bar.set_margin(2, 2, 0, 0);
-            Some(bar)
-        });
-    chart.draw_series(bars).map_err(|e| err(&e))?;
+    let rects = bars.iter().enumerate().filter_map(|(i, b)| {
+        let s = n - 1 - i as i32;
+        let mut rect = Rectangle::new(
+            [
+                (0.0, SegmentValue::Exact(s)),
+                (b.value?, SegmentValue::Exact(s + 1)),
+            ],
+            RGBColor(b.rgb[0], b.rgb[1], b.rgb[2]).filled(),
+        );
+        rect.set_margin(2, 2, 0, 0);
+        Some(rect)
+    });
+    chart.draw_series(rects).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))
 }
 
@@ -173,6 +215,18 @@ mod tests {
         let series = [(0, 0.1), (100, 0.35), (200, f64::NAN), (300, 0.6)];
         plot_miou_over_frames(&curve, &series, (640, 360)).unwrap();
         assert_eq!(png_size(&curve), (640, 360));
+
+        let modes = dir.path().join("modes.png");
+        let rows = [
+            ("sf".to_string(), 0.42, 0.47),
+            ("svconv".to_string(), 0.68, 0.79),
+        ];
+        plot_mode_comparison(&modes, &rows, (700, 300)).unwrap();
+        assert_eq!(png_size(&modes), (700, 300));
+        assert!(matches!(
+            plot_mode_comparison(&modes, &[], (700, 300)),
+            Err(EvalError::Plot { .. })
+        ));
 
         let missing = dir.path().join("no/such/dir/x.png");
         assert!(matches!(

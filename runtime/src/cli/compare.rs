@@ -1,0 +1,131 @@
+//! `svseg compare <dataset> --modes sf,psf,svconv,... --out DIR`: several modes on one stream,
+//! one table (mAcc, mIoU, fps per mode, scored on the reconstructed part and on the whole GT)
+//! as `compare.md`, `compare.csv`, `compare.json` and `compare.png`; each mode's own outputs go
+//! to `DIR/<mode>/`. The shape of the paper's Tables 1 and 4.
+
+use super::run::{parse_mode, run_stream, stage_ms, StreamArgs};
+use super::CliResult;
+use crate::eval::plots::plot_mode_comparison;
+use crate::online::RunError;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use svseg_core::segment::Mode;
+
+/// Arguments of `svseg compare`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub stream: StreamArgs,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Comma-separated modes (see `svseg run --mode`).
+    #[arg(long, value_delimiter = ',', value_parser = parse_mode, default_value = "sf,psf,maxpool,svconv")]
+    pub modes: Vec<Mode>,
+}
+
+/// One row of the comparison table.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ModeRow {
+    /// Mode name.
+    pub mode: String,
+    /// mAcc / mIoU over the GT points of the reconstructed part.
+    pub macc: f64,
+    /// See `macc`.
+    pub miou: f64,
+    /// mAcc / mIoU over all GT points (never-seen points are misses).
+    pub macc_all: f64,
+    /// See `macc_all`.
+    pub miou_all: f64,
+    /// Median ms per frame of the whole loop and its fps.
+    pub median_ms: f64,
+    /// 1000 / median_ms.
+    pub fps: f64,
+    /// 99th percentile ms per frame.
+    pub p99_ms: f64,
+}
+
+/// Runs every mode and writes the table; returns its rows.
+pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
+    let mut rows = Vec::new();
+    for &mode in &args.modes {
+        let outcome = run_stream(&args.stream.spec(mode), &args.out.join(mode.name()))?;
+        let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) else {
+            return Err(format!(
+                "{}: no GT points to score against",
+                args.stream.dataset.display()
+            )
+            .into());
+        };
+        let (median_ms, p99_ms) = stage_ms(&outcome.run.reports, |r| r.total_us);
+        let (a, s) = (all.metrics(), seen.metrics());
+        rows.push(ModeRow {
+            mode: mode.name().into(),
+            macc: s.macc,
+            miou: s.miou,
+            macc_all: a.macc,
+            miou_all: a.miou,
+            median_ms,
+            fps: if median_ms > 0.0 {
+                1e3 / median_ms
+            } else {
+                0.0
+            },
+            p99_ms,
+        });
+    }
+    write_table(&args.out, &rows)?;
+    Ok(rows)
+}
+
+/// `compare.md`, `compare.csv`, `compare.json`, `compare.png`.
+fn write_table(out: &Path, rows: &[ModeRow]) -> Result<(), RunError> {
+    let mut md = String::from(
+        "| mode | mAcc | mIoU | mAcc (all GT) | mIoU (all GT) | median ms | fps | p99 ms |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    let mut csv = String::from("mode,macc,miou,macc_all,miou_all,median_ms,fps,p99_ms\n");
+    for r in rows {
+        writeln!(
+            md,
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} | {:.2} |",
+            r.mode,
+            100.0 * r.macc,
+            100.0 * r.miou,
+            100.0 * r.macc_all,
+            100.0 * r.miou_all,
+            r.median_ms,
+            r.fps,
+            r.p99_ms
+        )?;
+        writeln!(
+            csv,
+            "{},{:.6},{:.6},{:.6},{:.6},{:.3},{:.2},{:.3}",
+            r.mode, r.macc, r.miou, r.macc_all, r.miou_all, r.median_ms, r.fps, r.p99_ms
+        )?;
+    }
+    md.push_str("\nmAcc/mIoU in %, on the GT points of the reconstructed part; \"all GT\" counts never-seen points as misses.\n");
+    std::fs::write(out.join("compare.md"), md)?;
+    std::fs::write(out.join("compare.csv"), csv)?;
+    std::fs::write(
+        out.join("compare.json"),
+        serde_json::to_string_pretty(rows)?,
+    )?;
+    let plot: Vec<(String, f64, f64)> = rows
+        .iter()
+        .map(|r| (r.mode.clone(), r.miou, r.macc))
+        .collect();
+    plot_mode_comparison(
+        &out.join("compare.png"),
+        &plot,
+        (800, 120 + 40 * rows.len() as u32),
+    )?;
+    Ok(())
+}
+
+/// Runs the command and prints the table.
+pub fn run(args: &Args) -> CliResult {
+    compare_modes(args)?;
+    print!("{}", std::fs::read_to_string(args.out.join("compare.md"))?);
+    Ok(())
+}
