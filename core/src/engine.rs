@@ -5,7 +5,9 @@
 //! predict (SVConv, or supervoxel Bayes for `psf`) → CRF → commit. The per-voxel modes
 //! (`maxpool`, `sf`) stop after label fusion. Every buffer is sized in [`Engine::new`]; after
 //! the first frames `process` allocates nothing and its result does not depend on the rayon
-//! thread count.
+//! thread count. With the `rayon` feature, run the loop inside the pool (`pool.install` around
+//! it): a call from outside a pool hands its jobs to rayon's global injector queue, which
+//! allocates a small block every 63 jobs.
 
 use crate::camera::Frame;
 use crate::config::Config;
@@ -192,7 +194,7 @@ impl<C: Clock> Engine<C> {
             t[5] = self.clock.now_us();
             stages.smooth()?;
             t[6] = self.clock.now_us();
-            report.relabelled_supervoxels = stages.commit(self.labels.classes());
+            report.relabelled_supervoxels = stages.commit(&mut self.map, self.labels.classes());
             t[7] = self.clock.now_us();
             report.surface_voxels = stages.supervoxels.surface().len() as u32;
             report.supervoxels = stages.supervoxels.arena().live_count() as u32;
@@ -213,15 +215,14 @@ impl<C: Clock> Engine<C> {
         Ok(report)
     }
 
-    /// The output label of a voxel of this map (NYU40 id, 0 = none): its supervoxel's committed
-    /// label in the supervoxel modes, else (and for voxels outside any predicted supervoxel)
-    /// the voxel's fused 2D label.
+    /// The output label of a voxel of this map (NYU40 id, 0 = none): the label last committed
+    /// to it by the supervoxel modes, else (per-voxel modes, voxels never in a predicted
+    /// supervoxel) its fused 2D label.
     pub fn voxel_label(&self, voxel: &Voxel) -> u8 {
-        voxel
-            .supervoxel
-            .checked_sub(1)
-            .and_then(|slot| self.supervoxel_label(slot))
-            .unwrap_or(voxel.label)
+        match voxel.output_label {
+            0 => voxel.label,
+            l => l,
+        }
     }
 
     /// The committed label of supervoxel `slot`, if it has one.
@@ -349,10 +350,11 @@ impl SupervoxelStages {
         }
     }
 
-    fn commit(&mut self, classes: &ClassMap) -> u32 {
+    fn commit(&mut self, map: &mut VoxelMap, classes: &ClassMap) -> u32 {
         let n = self.selection.slots().len();
         self.committed.commit_labels(
-            self.supervoxels.arena(),
+            map,
+            &self.supervoxels,
             self.selection.slots(),
             &self.refined[..n * classes.len()],
             &self.evidence[..n],

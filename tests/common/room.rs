@@ -192,3 +192,15 @@ pub fn trajectory(n: usize) -> Vec<Isometry3<f32>> {
         })
         .collect()
 }
+
+/// Per-pixel NYU40 labels of the room seen from `T_W_C` by [`K`] (0 where nothing is hit).
+pub fn render_labels(T_W_C: &Isometry3<f32>) -> Vec<u8> {
+    let o = T_W_C.translation.vector;
+    (0..K.height)
+        .flat_map(|v| (0..K.width).map(move |u| (u, v)))
+        .map(|(u, v)| {
+            let d = T_W_C.rotation * K.ray_C(u as f32, v as f32);
+            cast(o, d).map_or(0, |(_, obj)| OBJECTS[obj].0)
+        })
+        .collect()
+}

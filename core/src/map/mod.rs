@@ -204,7 +204,7 @@ impl VoxelMap {
                     v.rgb[2],
                     v.label,
                     v.flags,
-                    v.reserved,
+                    v.output_label,
                 ]);
             }
         }

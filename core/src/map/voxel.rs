@@ -36,8 +36,10 @@ pub struct Voxel {
     pub label: u8,
     /// Bit flags owned by the surface-tracking stage.
     pub flags: u8,
-    /// Reserved, keeps the size at 16 bytes; always 0.
-    pub reserved: u8,
+    /// Output label committed by the supervoxel modes (its supervoxel's prediction when it was
+    /// last predicted; NYU40 id, 0 = none). Kept when the voxel later leaves its supervoxel, so
+    /// an exhausted arena loses no committed label.
+    pub output_label: u8,
 }
 
 const _: () = assert!(core::mem::size_of::<Voxel>() == 16);

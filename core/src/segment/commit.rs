@@ -1,11 +1,13 @@
 //! Stage 8: commit. Each predicted supervoxel's class goes into its history (the last
 //! `temporal_window` predictions) and its label becomes the majority of that history, ties to
-//! the most recent; with a window of 1 this is the paper's "latest prediction". Labels live per
-//! arena slot and are read per voxel through `Voxel::supervoxel` (O(1), no per-voxel write); a
-//! slot's label is valid only for the arena generation it was committed for, so a reused slot
-//! never shows its previous occupant's label.
+//! the most recent; with a window of 1 this is the paper's "latest prediction". The label is
+//! written back to every member voxel (`Voxel::output_label`), which keeps it when the voxel
+//! later leaves its supervoxel (e.g. re-clustered while the arena is full), and is kept per
+//! slot for per-supervoxel queries; a slot's label is valid only for the arena generation it
+//! was committed for, so a reused slot never shows its previous occupant's label.
 
-use crate::supervoxel::SupervoxelArena;
+use crate::map::VoxelMap;
+use crate::supervoxel::Supervoxels;
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -40,17 +42,20 @@ impl Committed {
         }
     }
 
-    /// Commits the argmax of each row of `probabilities` (`slots.len() × M`) for `slots`; rows
-    /// whose `evidence` is false clear the slot's label. Returns the labels that changed.
+    /// Commits the argmax of each row of `probabilities` (`slots.len() × M`) for `slots` and
+    /// writes it to their member voxels; rows whose `evidence` is false clear the slot's label
+    /// and leave the voxels' labels as they were. Returns the slot labels that changed.
     pub fn commit_labels(
         &mut self,
-        arena: &SupervoxelArena,
+        map: &mut VoxelMap,
+        supervoxels: &Supervoxels,
         slots: &[u32],
         probabilities: &[f32],
         evidence: &[bool],
         class_ids: &[u8],
     ) -> u32 {
         let m = class_ids.len();
+        let (arena, surface) = (supervoxels.arena(), supervoxels.surface());
         let mut changed = 0;
         for ((&s, row), &has) in slots
             .iter()
@@ -77,6 +82,13 @@ impl Committed {
                 0
             };
             changed += u32::from(before != self.label[i]);
+            let label = self.label[i];
+            if label != 0 {
+                for member in arena.members(s) {
+                    let (block, local) = surface.map_position(member);
+                    map.block_mut(block).voxels[local].output_label = label;
+                }
+            }
         }
         changed
     }

@@ -144,7 +144,7 @@ pub(crate) static UNOBSERVED: Voxel = Voxel {
     rgb: [0; 3],
     label: 0,
     flags: 0,
-    reserved: 0,
+    output_label: 0,
 };
 
 #[cfg(test)]

@@ -1,0 +1,289 @@
+#![allow(non_snake_case)]
+//! The whole online loop on the analytic room: zero allocations after warm-up in every mode,
+//! bit-identical labels and TSDF for 1 and 2 threads and across runs, typed errors for a
+//! missing or mismatched model, accuracy with exact 2D labels, and capacity exhaustion
+//! mid-stream. Tests share a counting allocator, so they run one at a time (SERIAL).
+
+#[path = "../../tests/common/room.rs"]
+mod room;
+
+#[path = "../../tests/common/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations, serial};
+
+use nalgebra::{Isometry3, Point3};
+use svseg_core::engine::{Clock, Engine, FrameReport};
+use svseg_core::labels::LabelImage;
+use svseg_core::model::{Architecture, Model, ModelWeights};
+use svseg_core::segment::Mode;
+use svseg_core::{Config, Error, Frame};
+
+/// A clock that never moves: reports stay comparable across runs.
+struct Frozen;
+impl Clock for Frozen {
+    fn now_us(&self) -> u64 {
+        0
+    }
+}
+
+struct Shot {
+    pose: Isometry3<f32>,
+    depth: Vec<u16>,
+    colour: Vec<[u8; 3]>,
+    labels: Vec<u8>,
+}
+
+fn stream(n: usize) -> Vec<Shot> {
+    room::trajectory(n)
+        .into_iter()
+        .map(|pose| {
+            let (depth, colour) = room::render(&pose);
+            Shot {
+                labels: room::render_labels(&pose),
+                pose,
+                depth,
+                colour,
+            }
+        })
+        .collect()
+}
+
+fn config(mode: Mode) -> Config {
+    let mut c = Config::with_voxel_size(0.02);
+    c.map.max_blocks = 1 << 13;
+    c.labels.keyframes.every_n_frames = 1;
+    c.supervoxel.max_surface_voxels = 1 << 17;
+    c.supervoxel.max_working_voxels = 1 << 16;
+    c.supervoxel.max_changed_voxels = 1 << 16;
+    c.supervoxel.max_supervoxels = 2048;
+    c.segment.mode = mode;
+    c.segment.temporal_window = 3;
+    c
+}
+
+/// Random weights over the ScanNet-20 classes (enough to exercise every stage).
+fn seeded(k: u32, classes: u32, seed: u32) -> Model {
+    let mut w = ModelWeights::seeded(Architecture::paper(k, classes), seed);
+    let ids = &svseg_core::labels::SCANNET20_NYU40;
+    w.class_map_nyu40 = ids.iter().copied().cycle().take(classes as usize).collect();
+    Model::new(&w).unwrap()
+}
+
+fn model() -> Model {
+    seeded(10, 20, 4)
+}
+
+fn engine(c: Config) -> Engine<Frozen> {
+    let m = c.segment.mode.needs_model().then(model);
+    Engine::new(c, m, Frozen).unwrap()
+}
+
+fn step(e: &mut Engine<Frozen>, s: &Shot) -> FrameReport {
+    let frame = Frame {
+        depth: &s.depth,
+        depth_unit_m: 0.001,
+        colour: Some(&s.colour),
+        T_W_C: s.pose,
+        intrinsics: room::K,
+    };
+    let labels = LabelImage {
+        ids: &s.labels,
+        confidence: None,
+    };
+    e.process(&frame, Some(&labels)).unwrap()
+}
+
+/// Output label of every observed voxel near the surface, in map order, with its position.
+fn output_labels(e: &Engine<Frozen>) -> Vec<([i32; 3], u8)> {
+    let map = e.map();
+    let mut out = Vec::new();
+    for b in 0..map.block_count() as u32 {
+        let c = map.block_coord(b);
+        for (i, v) in map.block(b).voxels.iter().enumerate() {
+            if v.weight > 0 && v.sdf().abs() < 0.5 {
+                let [x, y, z] = svseg_core::Block::local_coords(i);
+                let idx = [
+                    c[0] * 8 + x as i32,
+                    c[1] * 8 + y as i32,
+                    c[2] * 8 + z as i32,
+                ];
+                out.push((idx, e.voxel_label(v)));
+            }
+        }
+    }
+    out
+}
+
+/// Runs `f` inside a 2-thread rayon pool when the `rayon` feature is on (calls from outside a
+/// pool go through rayon's global injector queue, which allocates a block every 63 jobs).
+fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    #[cfg(feature = "rayon")]
+    {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        pool.install(f)
+    }
+    #[cfg(not(feature = "rayon"))]
+    f()
+}
+
+#[test]
+fn every_mode_allocates_nothing_after_warm_up() {
+    let _guard = serial();
+    let shots = stream(8);
+    let mut failures = Vec::new();
+    for mode in Mode::ALL {
+        let (n, predicted) = in_pool(|| {
+            let mut e = engine(config(mode));
+            step(&mut e, &shots[0]);
+            step(&mut e, &shots[1]);
+            let before = allocations();
+            let predicted: u32 = shots[2..]
+                .iter()
+                .map(|s| step(&mut e, s).selection.selected)
+                .sum();
+            (allocations() - before, predicted)
+        });
+        if n != 0 {
+            failures.push(format!("{}: {n} allocations in 6 frames", mode.name()));
+        }
+        if mode.cluster_method().is_some() {
+            assert!(
+                predicted > 50,
+                "{}: predicted only {predicted}",
+                mode.name()
+            );
+        }
+    }
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
+#[cfg(feature = "rayon")]
+#[test]
+fn one_and_two_threads_and_two_runs_give_identical_labels_and_tsdf() {
+    let _guard = serial();
+    let shots = stream(10);
+    let run = |threads: usize, mode: Mode| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut e = engine(config(mode));
+            let reports: Vec<FrameReport> = shots.iter().map(|s| step(&mut e, s)).collect();
+            (e.map().content_hash(), output_labels(&e), reports)
+        })
+    };
+    for mode in [Mode::SvConv, Mode::Psf] {
+        let one = run(1, mode);
+        assert!(
+            one.1.len() > 10_000,
+            "{}: {} voxels",
+            mode.name(),
+            one.1.len()
+        );
+        assert!(one.1.iter().any(|&(_, l)| l != 0));
+        let two = run(2, mode);
+        assert!(one == two, "{}: 1 and 2 threads differ", mode.name());
+        assert!(one == run(2, mode), "{}: two runs differ", mode.name());
+    }
+}
+
+#[test]
+fn svconv_without_or_with_a_mismatched_model_is_a_typed_error() {
+    let _guard = serial();
+    let c = config(Mode::SvConv);
+    assert_eq!(
+        Engine::new(c.clone(), None, Frozen).err(),
+        Some(Error::ModelRequired("svconv"))
+    );
+    let k8 = seeded(8, 20, 1);
+    assert!(matches!(
+        Engine::new(c.clone(), Some(k8), Frozen).err(),
+        Some(Error::ModelMismatch(_))
+    ));
+    let m5 = seeded(10, 5, 1);
+    assert!(matches!(
+        Engine::new(c, Some(m5), Frozen).err(),
+        Some(Error::ModelMismatch(_))
+    ));
+}
+
+#[test]
+fn exact_2d_labels_give_accurate_output_labels_in_every_label_mode() {
+    let _guard = serial();
+    let shots = stream(12);
+    for mode in [Mode::MaxPool, Mode::Sf, Mode::Psf] {
+        let mut e = engine(config(mode));
+        shots.iter().for_each(|s| {
+            step(&mut e, s);
+        });
+        let s = e.map().voxel_size_m();
+        let labels = output_labels(&e);
+        let labelled: Vec<_> = labels.iter().filter(|(_, l)| *l != 0).collect();
+        let correct = labelled
+            .iter()
+            .filter(|(i, l)| {
+                let p = Point3::new(i[0] as f32 * s, i[1] as f32 * s, i[2] as f32 * s);
+                room::gt_label(p) == *l
+            })
+            .count();
+        let accuracy = correct as f64 / labelled.len().max(1) as f64;
+        let coverage = labelled.len() as f64 / labels.len().max(1) as f64;
+        eprintln!(
+            "{}: accuracy {accuracy:.4} over {} labelled voxels (coverage {coverage:.3})",
+            mode.name(),
+            labelled.len()
+        );
+        // Votes land on the one voxel nearest each depth point, so per-voxel modes label about
+        // a third of the |sdf| < 0.5 band at 2 cm; psf spreads labels over whole supervoxels.
+        // psf spreads labels over whole supervoxels (the on-surface voxels, about half the band).
+        let min_coverage = if mode == Mode::Psf { 0.5 } else { 0.25 };
+        assert!(
+            accuracy > 0.95 && coverage > min_coverage,
+            "{}: accuracy {accuracy}, coverage {coverage}",
+            mode.name()
+        );
+    }
+}
+
+#[test]
+fn exhausted_capacity_mid_stream_keeps_running_and_keeps_committed_labels() {
+    let _guard = serial();
+    let shots = stream(12);
+    let mut c = config(Mode::Psf);
+    c.supervoxel.max_supervoxels = 64;
+    let mut e = engine(c.clone());
+    let mut refused_clusters = 0;
+    for s in &shots[..4] {
+        refused_clusters += step(&mut e, s).supervoxel.cluster.refused_clusters;
+    }
+    // Block capacity: a map only as large as what the first frames allocated.
+    let full_blocks = e.map().block_count() as u32;
+    let mut small = c;
+    small.map.max_blocks = full_blocks;
+    let mut e2 = engine(small);
+    for s in &shots[..4] {
+        step(&mut e2, s);
+    }
+    let before: Vec<_> = output_labels(&e2);
+    let mut refused_blocks = 0;
+    for s in &shots[4..] {
+        let r = step(&mut e2, s);
+        refused_blocks += r.integration.refused_blocks;
+        refused_clusters += r.supervoxel.cluster.refused_clusters;
+    }
+    assert!(refused_blocks > 0, "later frames must need new blocks");
+    assert!(refused_clusters > 0, "64 slots must run out");
+    let after: std::collections::HashMap<_, _> = output_labels(&e2).into_iter().collect();
+    let lost = before
+        .iter()
+        .filter(|(i, l)| *l != 0 && after.get(i) == Some(&0))
+        .count();
+    assert_eq!(
+        lost, 0,
+        "{lost} committed labels lost after the map filled up"
+    );
+}
