@@ -92,6 +92,35 @@ pub struct FrameReport {
     pub selection: SelectReport,
 }
 
+/// Stage timer: microseconds since the previous lap and since the start.
+struct Laps<'a, C: Clock> {
+    clock: &'a C,
+    start_us: u64,
+    last_us: u64,
+}
+
+impl<'a, C: Clock> Laps<'a, C> {
+    fn start(clock: &'a C) -> Self {
+        let now = clock.now_us();
+        Laps {
+            clock,
+            start_us: now,
+            last_us: now,
+        }
+    }
+
+    fn next(&mut self) -> u64 {
+        let now = self.clock.now_us();
+        let lap = now.saturating_sub(self.last_us);
+        self.last_us = now;
+        lap
+    }
+
+    fn total(&self) -> u64 {
+        self.clock.now_us().saturating_sub(self.start_us)
+    }
+}
+
 /// State of the supervoxel stages (absent in the per-voxel modes).
 struct SupervoxelStages {
     supervoxels: Supervoxels,
@@ -161,56 +190,43 @@ impl<C: Clock> Engine<C> {
         if let Some(l) = labels {
             l.validate(frame.intrinsics.pixel_count())?;
         }
-        let mut t = [0u64; 8];
-        t[0] = self.clock.now_us();
-        let integration =
+        let mut lap = Laps::start(&self.clock);
+        let mut report = FrameReport {
+            frame: self.frames,
+            ..FrameReport::default()
+        };
+        report.integration =
             self.integrator
                 .integrate_depth(&mut self.map, frame, &self.config.integration)?;
-        t[1] = self.clock.now_us();
-        let label_report = self.labels.fuse_labels(
+        report.integrate_us = lap.next();
+        report.labels = self.labels.fuse_labels(
             &mut self.map,
             frame,
             labels,
             &self.config.labels,
             &self.config.integration,
         )?;
-        t[2] = self.clock.now_us();
-        let mut report = FrameReport {
-            frame: self.frames,
-            map_blocks: self.map.block_count() as u32,
-            integration,
-            labels: label_report,
-            ..FrameReport::default()
-        };
+        report.labels_us = lap.next();
+        report.map_blocks = self.map.block_count() as u32;
         if let Some(stages) = &mut self.stages {
             let touched = self.integrator.touched_blocks();
             report.supervoxel = stages.supervoxels.update(&mut self.map, touched);
-            t[3] = self.clock.now_us();
-            report.selection = stages
-                .selection
-                .select_supervoxels(stages.supervoxels.dirty(), stages.supervoxels.arena());
-            t[4] = self.clock.now_us();
-            stages.predict(&self.labels)?;
-            t[5] = self.clock.now_us();
-            stages.smooth()?;
-            t[6] = self.clock.now_us();
-            report.relabelled_supervoxels = stages.commit(&mut self.map, self.labels.classes());
-            t[7] = self.clock.now_us();
+            report.supervoxels_us = lap.next();
+            if stages.predicts() {
+                report.selection = stages.select();
+                report.select_us = lap.next();
+                stages.predict(&self.labels)?;
+                report.predict_us = lap.next();
+                stages.smooth()?;
+                report.crf_us = lap.next();
+                let classes = self.labels.classes();
+                report.relabelled_supervoxels = stages.commit(&mut self.map, classes);
+                report.commit_us = lap.next();
+            }
             report.surface_voxels = stages.supervoxels.surface().len() as u32;
             report.supervoxels = stages.supervoxels.arena().live_count() as u32;
-        } else {
-            let end = t[2];
-            t[3..].fill(end);
         }
-        let span = |a: usize| t[a + 1].saturating_sub(t[a]);
-        report.integrate_us = span(0);
-        report.labels_us = span(1);
-        report.supervoxels_us = span(2);
-        report.select_us = span(3);
-        report.predict_us = span(4);
-        report.crf_us = span(5);
-        report.commit_us = span(6);
-        report.total_us = t[7].saturating_sub(t[0]);
+        report.total_us = lap.total();
         self.frames += 1;
         Ok(report)
     }
@@ -278,7 +294,8 @@ impl SupervoxelStages {
         let (k, m) = (config.supervoxel.k_neighbours, classes.len());
         let max_selected = config.segment.max_predicted as usize;
         let slots = config.supervoxel.max_supervoxels as usize;
-        let predictor = match (mode.needs_model(), model) {
+        let network = mode.needs_model() && config.segment.run_network;
+        let predictor = match (network, model) {
             (false, _) => None,
             (true, None) => return Err(Error::ModelRequired(mode.name())),
             (true, Some(model)) => {
@@ -290,7 +307,7 @@ impl SupervoxelStages {
         let crf_params = predictor
             .as_ref()
             .map_or_else(CrfParams::default, |p| p.model().crf_params());
-        let crf = match mode.uses_crf() {
+        let crf = match mode.uses_crf() && (network || !mode.needs_model()) {
             true => Some(Crf::new(crf_params, k, m, max_selected)?),
             false => None,
         };
@@ -305,6 +322,17 @@ impl SupervoxelStages {
             scratch: vec![0.0; m],
             committed: Committed::new(slots, config.segment.temporal_window as usize),
         })
+    }
+
+    /// Stage 5: the dirty supervoxels and their neighbours.
+    fn select(&mut self) -> SelectReport {
+        let sv = &self.supervoxels;
+        self.selection.select_supervoxels(sv.dirty(), sv.arena())
+    }
+
+    /// False for an SVConv mode run without its network (`SegmentConfig::run_network`).
+    fn predicts(&self) -> bool {
+        self.predictor.is_some() || self.crf.is_some()
     }
 
     /// Class probabilities of the selection into `probabilities`.

@@ -135,6 +135,10 @@ pub struct SegmentConfig {
     pub max_predicted: u32,
     /// Supervoxels per network batch (the forward's workspace size).
     pub batch: u32,
+    /// False runs an SVConv mode without its network: the map and its supervoxels are built,
+    /// nothing is predicted (the paper's "SV-SemanticFusion" for collecting training samples,
+    /// §4.3). The per-voxel and `psf` modes ignore it.
+    pub run_network: bool,
 }
 
 impl Default for SegmentConfig {
@@ -144,6 +148,7 @@ impl Default for SegmentConfig {
             temporal_window: 1,
             max_predicted: 4096,
             batch: 256,
+            run_network: true,
         }
     }
 }
