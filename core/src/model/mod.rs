@@ -17,11 +17,13 @@ pub mod architecture;
 pub mod format;
 mod forward;
 pub mod kernels;
+pub mod samples;
 mod seeded;
 
 pub use architecture::Architecture;
 pub use format::{ModelWeights, WeightsError};
 pub use kernels::Kernel;
+pub use samples::{SampleHeader, SamplesError};
 
 use crate::crf::CrfParams;
 use crate::error::{Error, Result};

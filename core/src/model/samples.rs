@@ -1,0 +1,445 @@
+//! The training-sample file written by `svseg collect` and read by `svseg-weights train`.
+//!
+//! All integers and floats little-endian. A file is a header, fixed-size records, a trailer:
+//!
+//! | part | bytes | content |
+//! | --- | --- | --- |
+//! | header | 8 | magic `SVSEGSMP` |
+//! | | 4 | format version u32 = 1 |
+//! | | 4 + 4 + 4 | K u32 (neighbours incl. self), F u32 (= 9 + M), M u32 (classes) |
+//! | | M | NYU40 id of each class index (u8) |
+//! | record | 12·K | displacements `centroid_0 − centroid_k` f32 (m), K × 3, row 0 = self = zeros |
+//! | | 4·K·F | raw (unnormalised) features f32, K × F, in the model's order `[position xyz (m, world), colour rgb (0..1), normal xyz, label distribution (M; sums to 1, or all zeros when unlabelled)]` |
+//! | | 2 | label u16, class index `0..M` |
+//! | | 4 | weight f32, finite and ≥ 0 |
+//! | trailer | 8 | magic `SVSEGEND` |
+//! | | 8 | record count u64 |
+//! | | 8 | FNV-1a 64 of all record bytes, in order |
+//!
+//! Because row 0 of every record's displacements is zero, a record can never begin with the
+//! trailer magic, so a reader streams records until it meets the trailer. Encoding and decoding
+//! work on byte slices without `std`; [`SampleWriter`] and [`SampleReader`] stream one record at
+//! a time over `std::io` with a buffer of one record.
+
+use super::architecture::{Architecture, GEOMETRY_CHANNELS};
+use alloc::vec::Vec;
+use core::fmt;
+
+#[cfg(feature = "std")]
+#[path = "samples_stream.rs"]
+mod stream;
+#[cfg(feature = "std")]
+pub use stream::{SampleReader, SampleWriter};
+
+/// First bytes of every samples file.
+pub const MAGIC: [u8; 8] = *b"SVSEGSMP";
+/// First bytes of the trailer.
+pub const END_MAGIC: [u8; 8] = *b"SVSEGEND";
+/// Version written by this build; reading refuses any other.
+pub const FORMAT_VERSION: u32 = 1;
+/// Bytes of the header before the class map.
+pub const FIXED_HEADER_LEN: usize = 24;
+/// Bytes of the trailer.
+pub const TRAILER_LEN: usize = 24;
+/// FNV-1a 64 offset basis: the checksum of no records.
+pub const FNV1A64_EMPTY: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// What can be wrong with a samples file or with a record given to the writer.
+#[derive(Debug)]
+#[non_exhaustive]
+pub enum SamplesError {
+    /// The file does not start with [`MAGIC`] or the trailer with [`END_MAGIC`].
+    BadMagic,
+    /// The file has another format version.
+    UnsupportedVersion {
+        /// Version in the file.
+        found: u32,
+        /// Version this build reads.
+        expected: u32,
+    },
+    /// The bytes end inside the header, inside a record or before the trailer.
+    Truncated,
+    /// The trailer's record count differs from the records read.
+    CountMismatch {
+        /// Count in the trailer.
+        trailer: u64,
+        /// Records read.
+        records: u64,
+    },
+    /// The trailer's checksum differs from the records' FNV-1a 64.
+    BadChecksum {
+        /// Checksum in the trailer.
+        expected: u64,
+        /// Checksum of the records read.
+        actual: u64,
+    },
+    /// A record's label is not a class index.
+    LabelOutOfRange {
+        /// The label.
+        label: u16,
+        /// M.
+        classes: u32,
+    },
+    /// A NaN or infinite value (or a negative weight); the string says where.
+    NonFinite(&'static str),
+    /// Row 0 of the displacements (the supervoxel itself) is not zero.
+    SelfDisplacementNotZero,
+    /// A slice given to the encoder or decoder has the wrong length.
+    BufferSize {
+        /// Which slice.
+        buffer: &'static str,
+        /// Elements the header needs.
+        expected: usize,
+        /// Elements given.
+        actual: usize,
+    },
+    /// The header disagrees with itself or with a model architecture; the string names the field.
+    HeaderMismatch {
+        /// Which field ("K", "M", "F = 9 + M", "class_map_nyu40").
+        what: &'static str,
+        /// Value expected.
+        expected: u64,
+        /// Value found.
+        actual: u64,
+    },
+    /// The header is out of range (K or M zero, M above 255) or bytes follow the trailer.
+    Malformed(&'static str),
+    /// Reading or writing failed.
+    #[cfg(feature = "std")]
+    Io(std::io::Error),
+}
+
+impl fmt::Display for SamplesError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::BadMagic => write!(f, "not an svseg samples file (bad magic)"),
+            Self::UnsupportedVersion { found, expected } => {
+                write!(
+                    f,
+                    "samples format version {found}, this build reads {expected}"
+                )
+            }
+            Self::Truncated => write!(
+                f,
+                "samples file is truncated (partial record or no trailer)"
+            ),
+            Self::CountMismatch { trailer, records } => {
+                write!(
+                    f,
+                    "trailer counts {trailer} records, the file holds {records}"
+                )
+            }
+            Self::BadChecksum { expected, actual } => {
+                write!(
+                    f,
+                    "records checksum {actual:#018x} != trailer {expected:#018x}"
+                )
+            }
+            Self::LabelOutOfRange { label, classes } => {
+                write!(f, "label {label} is not below the {classes} classes")
+            }
+            Self::NonFinite(what) => write!(f, "non-finite or negative value in {what}"),
+            Self::SelfDisplacementNotZero => write!(f, "displacement row 0 (self) is not zero"),
+            Self::BufferSize {
+                buffer,
+                expected,
+                actual,
+            } => write!(
+                f,
+                "{buffer} has {actual} values, the header needs {expected}"
+            ),
+            Self::HeaderMismatch {
+                what,
+                expected,
+                actual,
+            } => write!(f, "samples header {what} is {actual}, expected {expected}"),
+            Self::Malformed(what) => write!(f, "malformed samples file: {what}"),
+            #[cfg(feature = "std")]
+            Self::Io(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl core::error::Error for SamplesError {}
+
+/// Sizes and class map shared by every record of a file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SampleHeader {
+    /// Neighbours per supervoxel including itself (K).
+    pub k: u32,
+    /// Classes (M).
+    pub classes: u32,
+    /// NYU40 id of each class index (M values).
+    pub class_map_nyu40: Vec<u8>,
+}
+
+/// The end of a file: how many records and their checksum.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Trailer {
+    /// Records in the file.
+    pub count: u64,
+    /// FNV-1a 64 of the record bytes.
+    pub records_fnv1a64: u64,
+}
+
+/// Continues an FNV-1a 64 hash over `bytes` (start from [`FNV1A64_EMPTY`]).
+pub fn fnv1a64_extend(hash: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(hash, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+fn u32_at(bytes: &[u8], at: usize) -> u32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&bytes[at..at + 4]);
+    u32::from_le_bytes(b)
+}
+
+fn finite(what: &'static str, values: &[f32]) -> Result<(), SamplesError> {
+    match values.iter().all(|v| v.is_finite()) {
+        true => Ok(()),
+        false => Err(SamplesError::NonFinite(what)),
+    }
+}
+
+fn length(buffer: &'static str, expected: usize, actual: usize) -> Result<(), SamplesError> {
+    match expected == actual {
+        true => Ok(()),
+        false => Err(SamplesError::BufferSize {
+            buffer,
+            expected,
+            actual,
+        }),
+    }
+}
+
+fn mismatch(what: &'static str, expected: usize, actual: usize) -> Result<(), SamplesError> {
+    match expected == actual {
+        true => Ok(()),
+        false => Err(SamplesError::HeaderMismatch {
+            what,
+            expected: expected as u64,
+            actual: actual as u64,
+        }),
+    }
+}
+
+impl SampleHeader {
+    /// Feature channels per neighbour, F = 9 + M.
+    pub fn features(&self) -> usize {
+        GEOMETRY_CHANNELS + self.classes as usize
+    }
+
+    /// f32 values of one record's displacements, K × 3.
+    pub fn displacement_len(&self) -> usize {
+        self.k as usize * 3
+    }
+
+    /// f32 values of one record's features, K × F.
+    pub fn feature_len(&self) -> usize {
+        self.k as usize * self.features()
+    }
+
+    /// Bytes of one record.
+    pub fn record_len(&self) -> usize {
+        4 * (self.displacement_len() + self.feature_len()) + 6
+    }
+
+    /// Bytes of the encoded header.
+    pub fn encoded_len(&self) -> usize {
+        FIXED_HEADER_LEN + self.class_map_nyu40.len()
+    }
+
+    /// Checks K, M and the class map length.
+    pub fn validate(&self) -> Result<(), SamplesError> {
+        if self.k == 0 || self.k > 1 << 16 {
+            return Err(SamplesError::Malformed("K is 0 or above 65536"));
+        }
+        if self.classes == 0 || self.classes > 255 {
+            return Err(SamplesError::Malformed("M is 0 or above 255"));
+        }
+        let m = self.classes as usize;
+        mismatch("class_map_nyu40 length", m, self.class_map_nyu40.len())
+    }
+
+    /// Checks that records of this file fit `arch` (same K and M).
+    pub fn check_architecture(&self, arch: &Architecture) -> Result<(), SamplesError> {
+        mismatch("K", arch.k(), self.k as usize)?;
+        mismatch("M", arch.classes(), self.classes as usize)
+    }
+
+    /// The header bytes (validated first).
+    pub fn encode(&self) -> Result<Vec<u8>, SamplesError> {
+        self.validate()?;
+        let mut out = Vec::with_capacity(self.encoded_len());
+        out.extend_from_slice(&MAGIC);
+        for v in [FORMAT_VERSION, self.k, self.features() as u32, self.classes] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&self.class_map_nyu40);
+        Ok(out)
+    }
+
+    /// Decodes a header from the start of `bytes`; returns it and the bytes it used.
+    pub fn decode(bytes: &[u8]) -> Result<(Self, usize), SamplesError> {
+        let fixed = bytes.get(..FIXED_HEADER_LEN);
+        let Some(fixed) = fixed else {
+            return Err(
+                match MAGIC.starts_with(bytes) || bytes.starts_with(&MAGIC) {
+                    true => SamplesError::Truncated,
+                    false => SamplesError::BadMagic,
+                },
+            );
+        };
+        if fixed[..8] != MAGIC {
+            return Err(SamplesError::BadMagic);
+        }
+        let version = u32_at(fixed, 8);
+        if version != FORMAT_VERSION {
+            return Err(SamplesError::UnsupportedVersion {
+                found: version,
+                expected: FORMAT_VERSION,
+            });
+        }
+        let (k, f, classes) = (u32_at(fixed, 12), u32_at(fixed, 16), u32_at(fixed, 20));
+        let m = classes as usize;
+        let end = FIXED_HEADER_LEN + m.min(256);
+        let class_map = bytes.get(FIXED_HEADER_LEN..end);
+        let header = Self {
+            k,
+            classes,
+            class_map_nyu40: class_map.map(<[u8]>::to_vec).unwrap_or_default(),
+        };
+        if classes <= 255 && class_map.is_none() {
+            return Err(SamplesError::Truncated);
+        }
+        header.validate()?;
+        mismatch("F = 9 + M", header.features(), f as usize)?;
+        Ok((header, end))
+    }
+
+    /// Appends one record to `out`, checking lengths, finiteness, label and row 0.
+    pub fn encode_record(
+        &self,
+        displacements_m: &[f32],
+        features: &[f32],
+        label: u16,
+        weight: f32,
+        out: &mut Vec<u8>,
+    ) -> Result<(), SamplesError> {
+        self.check_record(displacements_m, features, label, weight)?;
+        for v in displacements_m.iter().chain(features) {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&label.to_le_bytes());
+        out.extend_from_slice(&weight.to_le_bytes());
+        Ok(())
+    }
+
+    /// Decodes one record of exactly [`Self::record_len`] bytes into the caller's slices;
+    /// returns `(label, weight)` after the same checks as the encoder.
+    pub fn decode_record(
+        &self,
+        bytes: &[u8],
+        displacements_m: &mut [f32],
+        features: &mut [f32],
+    ) -> Result<(u16, f32), SamplesError> {
+        length("record bytes", self.record_len(), bytes.len())?;
+        length(
+            "displacements",
+            self.displacement_len(),
+            displacements_m.len(),
+        )?;
+        length("features", self.feature_len(), features.len())?;
+        let mut words = bytes.chunks_exact(4);
+        for v in displacements_m.iter_mut().chain(features.iter_mut()) {
+            let mut b = [0u8; 4];
+            b.copy_from_slice(words.next().unwrap_or(&[0; 4]));
+            *v = f32::from_le_bytes(b);
+        }
+        let tail = &bytes[bytes.len() - 6..];
+        let label = u16::from_le_bytes([tail[0], tail[1]]);
+        let weight = f32::from_le_bytes([tail[2], tail[3], tail[4], tail[5]]);
+        self.check_record(displacements_m, features, label, weight)?;
+        Ok((label, weight))
+    }
+
+    fn check_record(
+        &self,
+        displacements_m: &[f32],
+        features: &[f32],
+        label: u16,
+        weight: f32,
+    ) -> Result<(), SamplesError> {
+        length(
+            "displacements",
+            self.displacement_len(),
+            displacements_m.len(),
+        )?;
+        length("features", self.feature_len(), features.len())?;
+        if u32::from(label) >= self.classes {
+            return Err(SamplesError::LabelOutOfRange {
+                label,
+                classes: self.classes,
+            });
+        }
+        finite("displacements", displacements_m)?;
+        finite("features", features)?;
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(SamplesError::NonFinite("weight"));
+        }
+        match displacements_m.iter().take(3).all(|&d| d == 0.0) {
+            true => Ok(()),
+            false => Err(SamplesError::SelfDisplacementNotZero),
+        }
+    }
+}
+
+impl Trailer {
+    /// The trailer bytes.
+    pub fn encode(&self) -> [u8; TRAILER_LEN] {
+        let mut out = [0u8; TRAILER_LEN];
+        out[..8].copy_from_slice(&END_MAGIC);
+        out[8..16].copy_from_slice(&self.count.to_le_bytes());
+        out[16..].copy_from_slice(&self.records_fnv1a64.to_le_bytes());
+        out
+    }
+
+    /// Decodes a trailer of exactly [`TRAILER_LEN`] bytes.
+    pub fn decode(bytes: &[u8]) -> Result<Self, SamplesError> {
+        let bytes: &[u8; TRAILER_LEN] = bytes.try_into().map_err(|_| SamplesError::Truncated)?;
+        if bytes[..8] != END_MAGIC {
+            return Err(SamplesError::BadMagic);
+        }
+        let word = |at: usize| {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&bytes[at..at + 8]);
+            u64::from_le_bytes(b)
+        };
+        Ok(Self {
+            count: word(8),
+            records_fnv1a64: word(16),
+        })
+    }
+
+    /// Checks this trailer against the records read.
+    pub fn check(&self, records: u64, records_fnv1a64: u64) -> Result<(), SamplesError> {
+        if self.count != records {
+            return Err(SamplesError::CountMismatch {
+                trailer: self.count,
+                records,
+            });
+        }
+        match self.records_fnv1a64 == records_fnv1a64 {
+            true => Ok(()),
+            false => Err(SamplesError::BadChecksum {
+                expected: self.records_fnv1a64,
+                actual: records_fnv1a64,
+            }),
+        }
+    }
+}
+
+#[cfg(test)]
+#[path = "samples_tests.rs"]
+mod tests;
