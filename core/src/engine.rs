@@ -277,6 +277,11 @@ impl<C: Clock> Engine<C> {
         &self.config
     }
 
+    /// The classes the engine predicts (class index → NYU40 id).
+    pub fn classes(&self) -> &ClassMap {
+        self.labels.classes()
+    }
+
     /// The mode.
     pub fn mode(&self) -> Mode {
         self.config.segment.mode

@@ -7,6 +7,7 @@
 #![allow(non_snake_case)]
 
 pub mod cli;
+pub mod collect;
 pub mod dataset;
 pub mod eval;
 pub mod mesh_io;

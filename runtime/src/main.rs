@@ -23,6 +23,8 @@ enum Command {
     /// Run the online engine over a stream with its 2D labels; write the labelled mesh and,
     /// with ground truth, the benchmark file and the evaluation.
     Run(cli::run::Args),
+    /// Write SVConv training samples from a labelled stream (the engine without its network).
+    Collect(cli::collect::Args),
     /// Run several modes on one stream; write one table (mAcc, mIoU, fps per mode) and a plot.
     Compare(cli::compare::Args),
     /// Fuse a stream and cluster its surface into supervoxels; write a PLY coloured by
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cli::eval::run(args),
         Command::Run(args) => cli::run::run(args),
         Command::Compare(args) => cli::compare::run(args),
+        Command::Collect(args) => cli::collect::run(args),
         Command::Supervoxels(args) => cli::supervoxels::run(args),
         Command::Synth(args) => cli::synth::run(args),
         Command::Render(args) => cli::render::run(args),

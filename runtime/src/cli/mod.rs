@@ -1,6 +1,7 @@
 //! One file per `svseg` subcommand: each has an `Args` (clap) and a `run` that returns a
 //! [`CliResult`]; `main.rs` only dispatches.
 
+pub mod collect;
 pub mod compare;
 pub mod demo;
 pub mod eval;

@@ -100,6 +100,7 @@ impl StreamArgs {
             keyframe_every: self.keyframe_every,
             frames: self.frames,
             threads: self.threads,
+            run_network: true,
         }
     }
 }

@@ -44,6 +44,8 @@ pub struct RunSpec {
     pub frames: Option<usize>,
     /// Worker threads (None: all cores).
     pub threads: Option<usize>,
+    /// False runs an SVConv mode without its network (`svseg collect`).
+    pub run_network: bool,
 }
 
 impl RunSpec {
@@ -61,6 +63,7 @@ impl RunSpec {
             keyframe_every: 10,
             frames: None,
             threads: None,
+            run_network: true,
         }
     }
 
@@ -69,6 +72,7 @@ impl RunSpec {
         let mut config = Config::with_voxel_size(self.voxel_size_m);
         config.labels.keyframes.every_n_frames = self.keyframe_every;
         config.segment.mode = self.mode;
+        config.segment.run_network = self.run_network;
         config
     }
 }
