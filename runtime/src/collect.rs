@@ -185,9 +185,21 @@ impl GtGrid {
         GtGrid { cell_m, cells }
     }
 
+    /// The class of `p_m`'s cell, else of the first of its 26 neighbours (z, y, x order) that
+    /// has one: surface voxels sit up to a voxel off the GT surface.
     fn class_at(&self, p_m: [f32; 3]) -> Option<usize> {
-        self.cells
-            .get(&p_m.map(|c| (c / self.cell_m).floor() as i32))
+        let key = p_m.map(|c| (c / self.cell_m).floor() as i32);
+        if let Some(&class) = self.cells.get(&key) {
+            return Some(class);
+        }
+        let offsets =
+            (-1..=1).flat_map(|z| (-1..=1).flat_map(move |y| (-1..=1).map(move |x| [x, y, z])));
+        offsets
+            .filter_map(|o: [i32; 3]| {
+                let cell = [key[0] + o[0], key[1] + o[1], key[2] + o[2]];
+                self.cells.get(&cell)
+            })
             .copied()
+            .next()
     }
 }

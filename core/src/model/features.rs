@@ -2,8 +2,8 @@
 //! (`segment`) and training-sample collection (`svseg collect`) use, so a trained model sees
 //! exactly the inputs it was trained on.
 //!
-//! Per supervoxel `s_0` and each of its K neighbour entries `s_k` (entry 0 is `s_0` itself, the
-//! arena pads missing neighbours with `s_0`):
+//! Per supervoxel `s_0` and K entries `s_k`: `s_0` itself, then the first K − 1 of its arena
+//! neighbours (nearest adjacent first; the arena pads missing ones with `s_0`):
 //! - displacement `centroid(s_0) − centroid(s_k)`, metres;
 //! - features `[centroid xyz (m, world), mean colour rgb (0..1), mean normal xyz, label
 //!   distribution (M)]`, raw (the model normalises).
@@ -65,7 +65,8 @@ pub fn build_inputs(
         .zip(features.chunks_exact_mut(k * f));
     for (&s0, (d_rows, f_rows)) in slots.iter().zip(rows) {
         let c0 = arena.centroid_m(s0);
-        let entries = arena.neighbours(s0).iter();
+        // Entry 0 is the supervoxel itself, then its K − 1 nearest adjacent ones.
+        let entries = core::iter::once(&s0).chain(arena.neighbours(s0).iter().take(k - 1));
         for ((&sk, d), x) in entries
             .zip(d_rows.chunks_exact_mut(3))
             .zip(f_rows.chunks_exact_mut(f))
