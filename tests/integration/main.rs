@@ -5,3 +5,4 @@
 
 mod fusion;
 mod semantic;
+mod training;
