@@ -306,7 +306,8 @@ impl SupervoxelStages {
             (true, Some(model)) => {
                 check_model(&model, k, classes)?;
                 let batch = (config.segment.batch as usize).min(max_selected);
-                Some(Predictor::new(model, batch, mode.features())?)
+                let (neighbourhood, mask) = (mode.neighbourhood(), mode.features());
+                Some(Predictor::new(model, batch, neighbourhood, mask)?)
             }
         };
         let crf_params = predictor

@@ -120,7 +120,7 @@ impl Collector {
             return Ok(());
         };
         let s = engine.map().voxel_size_m();
-        let mask = engine.mode().features();
+        let (neighbourhood, mask) = (engine.mode().neighbourhood(), engine.mode().features());
         for &slot in slots.iter().filter(|&&slot| sv.arena().is_live(slot)) {
             self.votes.fill(0);
             for v in sv.members(slot) {
@@ -144,6 +144,7 @@ impl Collector {
             build_inputs(
                 sv.arena(),
                 &[slot],
+                neighbourhood,
                 mask,
                 &mut self.displacements,
                 &mut self.features,

@@ -27,6 +27,17 @@ pub struct FeatureMask {
     pub labels: bool,
 }
 
+/// Which supervoxels fill entries 1..K of a supervoxel's inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Neighbourhood {
+    /// The arena's adjacent supervoxels, nearest first (SVConv: on-surface neighbours).
+    Adjacent,
+    /// The nearest live supervoxels by centroid distance, adjacent or not (the paper's
+    /// PointConv-Uniform, §5.3: centroids as uniformly sampled points, Euclidean kNN). Ties go to
+    /// the lower slot; when fewer exist the rest repeat the supervoxel itself.
+    Nearest,
+}
+
 impl FeatureMask {
     /// Both groups (the full model).
     pub const ALL: FeatureMask = FeatureMask {
@@ -40,6 +51,7 @@ impl FeatureMask {
 pub fn build_inputs(
     arena: &SupervoxelArena,
     slots: &[u32],
+    neighbourhood: Neighbourhood,
     mask: FeatureMask,
     displacements_m: &mut [f32],
     features: &mut [f32],
@@ -65,8 +77,13 @@ pub fn build_inputs(
         .zip(features.chunks_exact_mut(k * f));
     for (&s0, (d_rows, f_rows)) in slots.iter().zip(rows) {
         let c0 = arena.centroid_m(s0);
-        // Entry 0 is the supervoxel itself, then its K − 1 nearest adjacent ones.
-        let entries = core::iter::once(&s0).chain(arena.neighbours(s0).iter().take(k - 1));
+        // Entry 0 is the supervoxel itself, then K − 1 neighbours.
+        let mut nearest = [s0; MAX_K];
+        let others = match neighbourhood {
+            Neighbourhood::Adjacent => arena.neighbours(s0),
+            Neighbourhood::Nearest => nearest_slots(arena, s0, &mut nearest[..k - 1]),
+        };
+        let entries = core::iter::once(&s0).chain(others.iter().take(k - 1));
         for ((&sk, d), x) in entries
             .zip(d_rows.chunks_exact_mut(3))
             .zip(f_rows.chunks_exact_mut(f))
@@ -79,6 +96,33 @@ pub fn build_inputs(
         }
     }
     Ok(())
+}
+
+/// K is at most this (`SupervoxelConfig::validate`).
+const MAX_K: usize = 64;
+
+/// Fills `out` with the live slots nearest to `s0`'s centroid (excluding `s0`), nearest first;
+/// unfilled entries keep `s0`. O(live slots · K), no allocation.
+fn nearest_slots<'a>(arena: &SupervoxelArena, s0: u32, out: &'a mut [u32]) -> &'a [u32] {
+    let c0 = arena.centroid_m(s0);
+    let mut d2 = [f32::INFINITY; MAX_K];
+    let n = out.len();
+    for s in arena.live_slots().filter(|&s| s != s0) {
+        let c = arena.centroid_m(s);
+        let d: f32 = (0..3).map(|a| (c[a] - c0[a]) * (c[a] - c0[a])).sum();
+        if n == 0 || d >= d2[n - 1] {
+            continue;
+        }
+        let mut i = n - 1;
+        while i > 0 && d < d2[i - 1] {
+            d2[i] = d2[i - 1];
+            out[i] = out[i - 1];
+            i -= 1;
+        }
+        d2[i] = d;
+        out[i] = s;
+    }
+    out
 }
 
 /// The `9 + M` raw features of one supervoxel.

@@ -13,7 +13,7 @@ pub mod select;
 
 use crate::error::{Error, Result};
 use crate::labels::LabelFusionMode;
-use crate::model::features::FeatureMask;
+use crate::model::features::{FeatureMask, Neighbourhood};
 use crate::supervoxel::ClusterMethod;
 
 /// A segmentation system, selectable on the same stream.
@@ -30,6 +30,9 @@ pub enum Mode {
     SvConvNo3d,
     /// Ablation "w/o CRFasRNN": SVConv without the CRF.
     SvConvNoCrf,
+    /// The paper's PointConv-Uniform (§5.3): supervoxel centroids as uniformly sampled points,
+    /// Euclidean K nearest neighbours instead of on-surface ones, label distribution only.
+    PointConvUniform,
     /// Per-voxel max-pooling of the 2D labels only (no supervoxels, no network).
     MaxPool,
     /// SemanticFusion: per-voxel Bayesian fusion (no supervoxels, no network).
@@ -41,7 +44,7 @@ pub enum Mode {
 
 impl Mode {
     /// Every mode, in the order of the comparison tables.
-    pub const ALL: [Mode; 8] = [
+    pub const ALL: [Mode; 9] = [
         Mode::Sf,
         Mode::Psf,
         Mode::MaxPool,
@@ -50,6 +53,7 @@ impl Mode {
         Mode::SvConvNo2d,
         Mode::SvConvNo3d,
         Mode::SvConvNoCrf,
+        Mode::PointConvUniform,
     ];
 
     /// The name used on the command line and in reports.
@@ -60,6 +64,7 @@ impl Mode {
             Mode::SvConvNo2d => "svconv-no-2d",
             Mode::SvConvNo3d => "svconv-no-3d",
             Mode::SvConvNoCrf => "svconv-no-crf",
+            Mode::PointConvUniform => "pointconv-uniform",
             Mode::MaxPool => "maxpool",
             Mode::Sf => "sf",
             Mode::Psf => "psf",
@@ -97,6 +102,7 @@ impl Mode {
                 | Mode::SvConvNo2d
                 | Mode::SvConvNo3d
                 | Mode::SvConvNoCrf
+                | Mode::PointConvUniform
         )
     }
 
@@ -107,11 +113,19 @@ impl Mode {
                 geometry: true,
                 labels: false,
             },
-            Mode::SvConvNo3d => FeatureMask {
+            Mode::SvConvNo3d | Mode::PointConvUniform => FeatureMask {
                 geometry: false,
                 labels: true,
             },
             _ => FeatureMask::ALL,
+        }
+    }
+
+    /// Where a supervoxel's K − 1 input neighbours come from.
+    pub fn neighbourhood(self) -> Neighbourhood {
+        match self {
+            Mode::PointConvUniform => Neighbourhood::Nearest,
+            _ => Neighbourhood::Adjacent,
         }
     }
 

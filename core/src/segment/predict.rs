@@ -2,7 +2,7 @@
 //! in batches of the workspace size.
 
 use crate::error::Result;
-use crate::model::features::{build_inputs, FeatureMask};
+use crate::model::features::{build_inputs, FeatureMask, Neighbourhood};
 use crate::model::{Model, Workspace};
 use crate::supervoxel::SupervoxelArena;
 use alloc::vec;
@@ -12,6 +12,7 @@ use alloc::vec::Vec;
 pub struct Predictor {
     model: Model,
     workspace: Workspace,
+    neighbourhood: Neighbourhood,
     mask: FeatureMask,
     displacements_m: Vec<f32>,
     features: Vec<f32>,
@@ -19,7 +20,12 @@ pub struct Predictor {
 
 impl Predictor {
     /// Buffers for batches of `batch` supervoxels.
-    pub fn new(model: Model, batch: usize, mask: FeatureMask) -> Result<Self> {
+    pub fn new(
+        model: Model,
+        batch: usize,
+        neighbourhood: Neighbourhood,
+        mask: FeatureMask,
+    ) -> Result<Self> {
         let arch = model.architecture();
         let (k, f) = (arch.k(), arch.features());
         Ok(Predictor {
@@ -27,6 +33,7 @@ impl Predictor {
             displacements_m: vec![0.0; batch * k * 3],
             features: vec![0.0; batch * k * f],
             model,
+            neighbourhood,
             mask,
         })
     }
@@ -50,7 +57,7 @@ impl Predictor {
             let n = chunk.len();
             let d = &mut self.displacements_m[..n * k * 3];
             let x = &mut self.features[..n * k * f];
-            build_inputs(arena, chunk, self.mask, d, x)?;
+            build_inputs(arena, chunk, self.neighbourhood, self.mask, d, x)?;
             self.model
                 .forward(&mut self.workspace, d, x, &mut out[..n * m])?;
         }
