@@ -71,6 +71,9 @@ pub struct StreamArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Supervoxel modes: the label is the majority of the last N predictions (1 = latest).
+    #[arg(long, default_value_t = 1)]
+    pub temporal_window: u8,
 }
 
 impl StreamArgs {
@@ -101,6 +104,7 @@ impl StreamArgs {
             frames: self.frames,
             threads: self.threads,
             run_network: true,
+            temporal_window: self.temporal_window,
         }
     }
 }

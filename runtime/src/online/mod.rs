@@ -46,6 +46,8 @@ pub struct RunSpec {
     pub threads: Option<usize>,
     /// False runs an SVConv mode without its network (`svseg collect`).
     pub run_network: bool,
+    /// Predictions per supervoxel in the temporal vote (1 = the latest).
+    pub temporal_window: u8,
 }
 
 impl RunSpec {
@@ -64,6 +66,7 @@ impl RunSpec {
             frames: None,
             threads: None,
             run_network: true,
+            temporal_window: 1,
         }
     }
 
@@ -73,6 +76,7 @@ impl RunSpec {
         config.labels.keyframes.every_n_frames = self.keyframe_every;
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
+        config.segment.temporal_window = self.temporal_window;
         config
     }
 }
