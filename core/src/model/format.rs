@@ -17,8 +17,19 @@ use serde::{Deserialize, Serialize};
 /// First bytes of every svseg weights file.
 pub const MAGIC: [u8; 8] = *b"SVSEGWTS";
 
-/// Version written by this build; loading refuses any other.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version written by this build; loading refuses any other. Version 2 added [`Precision`].
+pub const FORMAT_VERSION: u32 = 2;
+
+/// How dense weights are stored. Biases, normalisation and CRF parameters are always f32.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// 32-bit floats.
+    #[default]
+    F32,
+    /// IEEE half floats (half the file size; weights are widened to f32 on load, so the forward
+    /// is unchanged apart from the rounding of each weight to 11 significant bits).
+    F16,
+}
 
 /// What can be wrong with a weights file.
 #[derive(Debug, Clone, PartialEq)]
@@ -108,6 +119,8 @@ pub struct Header {
     pub payload_len: u64,
     /// FNV-1a 64 of the payload bytes.
     pub payload_fnv1a64: u64,
+    /// Storage of the dense weights in the payload.
+    pub precision: Precision,
 }
 
 /// One dense layer with BatchNorm folded in.
@@ -126,6 +139,53 @@ pub struct Layers {
     pub weight_net: Vec<Dense>,
     /// MLP layers (ReLU after all but the last, the classifier).
     pub mlp: Vec<Dense>,
+}
+
+/// [`Dense`] with the weights stored as IEEE half floats, two little-endian bytes each (bytes,
+/// because postcard would write `u16` as a varint of up to 3 bytes).
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+struct DenseF16 {
+    weight_le: Vec<u8>,
+    bias: Vec<f32>,
+}
+
+/// [`Layers`] in [`Precision::F16`].
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+struct LayersF16 {
+    weight_net: Vec<DenseF16>,
+    mlp: Vec<DenseF16>,
+}
+
+impl LayersF16 {
+    fn narrow(layers: &Layers) -> Self {
+        let narrow = |d: &Dense| DenseF16 {
+            weight_le: d
+                .weight
+                .iter()
+                .flat_map(|&w| half::f16::from_f32(w).to_le_bytes())
+                .collect(),
+            bias: d.bias.clone(),
+        };
+        LayersF16 {
+            weight_net: layers.weight_net.iter().map(narrow).collect(),
+            mlp: layers.mlp.iter().map(narrow).collect(),
+        }
+    }
+
+    fn widen(self) -> Layers {
+        let widen = |d: DenseF16| Dense {
+            weight: d
+                .weight_le
+                .chunks_exact(2)
+                .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+                .collect(),
+            bias: d.bias,
+        };
+        Layers {
+            weight_net: self.weight_net.into_iter().map(widen).collect(),
+            mlp: self.mlp.into_iter().map(widen).collect(),
+        }
+    }
 }
 
 /// A whole weights file in memory.
@@ -189,16 +249,24 @@ impl ModelWeights {
         check_layers("mlp", &arch.mlp_widths, &self.layers.mlp)
     }
 
-    /// Encodes the file (validated first).
+    /// Encodes the file with f32 weights (validated first).
     pub fn to_bytes(&self) -> Result<Vec<u8>, WeightsError> {
+        self.to_bytes_with(Precision::F32)
+    }
+
+    /// Encodes the file with the dense weights in `precision` (validated first).
+    pub fn to_bytes_with(&self, precision: Precision) -> Result<Vec<u8>, WeightsError> {
         self.validate()?;
-        self.encode_unchecked()
+        self.encode_unchecked(precision)
     }
 
     /// Encodes without validation (tests write corrupt files with it).
-    fn encode_unchecked(&self) -> Result<Vec<u8>, WeightsError> {
-        let payload = postcard::to_allocvec(&self.layers)
-            .map_err(|_| WeightsError::Malformed("postcard encoding failed"))?;
+    fn encode_unchecked(&self, precision: Precision) -> Result<Vec<u8>, WeightsError> {
+        let payload = match precision {
+            Precision::F32 => postcard::to_allocvec(&self.layers),
+            Precision::F16 => postcard::to_allocvec(&LayersF16::narrow(&self.layers)),
+        }
+        .map_err(|_| WeightsError::Malformed("postcard encoding failed"))?;
         let header = Header {
             version: FORMAT_VERSION,
             architecture: self.architecture.clone(),
@@ -207,6 +275,7 @@ impl ModelWeights {
             crf: self.crf,
             payload_len: payload.len() as u64,
             payload_fnv1a64: fnv1a64(&payload),
+            precision,
         };
         let mut out = Vec::from(MAGIC);
         out.extend(
@@ -254,7 +323,12 @@ impl ModelWeights {
                 actual,
             });
         }
-        let layers = postcard::from_bytes::<Layers>(payload).map_err(decode_error)?;
+        let layers = match header.precision {
+            Precision::F32 => postcard::from_bytes::<Layers>(payload).map_err(decode_error)?,
+            Precision::F16 => postcard::from_bytes::<LayersF16>(payload)
+                .map_err(decode_error)?
+                .widen(),
+        };
         let weights = ModelWeights {
             architecture: header.architecture,
             class_map_nyu40: header.class_map_nyu40,

@@ -15,12 +15,38 @@ fn bytes_round_trip_exactly() {
     let w = small();
     let bytes = w.to_bytes().unwrap();
     assert_eq!(&bytes[..8], b"SVSEGWTS");
-    assert_eq!(bytes[8], 1, "version varint follows the magic");
+    assert_eq!(bytes[8], 2, "version varint follows the magic");
     assert_eq!(ModelWeights::from_bytes(&bytes).unwrap(), w);
     assert_eq!(
         ModelWeights::read_header(&bytes).unwrap().0.architecture,
         w.architecture
     );
+}
+
+#[test]
+fn f16_files_are_about_half_the_size_and_round_each_weight_to_half_precision() {
+    let arch = Architecture::paper(10, 20);
+    let w = ModelWeights::seeded(arch, 5);
+    let (full, half) = (
+        w.to_bytes().unwrap(),
+        w.to_bytes_with(Precision::F16).unwrap(),
+    );
+    let ratio = half.len() as f64 / full.len() as f64;
+    assert!((0.49..0.52).contains(&ratio), "size ratio {ratio}");
+    let back = ModelWeights::from_bytes(&half).unwrap();
+    assert_eq!(
+        ModelWeights::read_header(&half).unwrap().0.precision,
+        Precision::F16
+    );
+    assert_eq!(back.normalisation, w.normalisation);
+    let pairs = back.layers.mlp.iter().zip(&w.layers.mlp);
+    for (b, a) in pairs {
+        assert_eq!(b.bias, a.bias);
+        for (&x, &y) in b.weight.iter().zip(&a.weight) {
+            // Half floats keep 11 significant bits: relative error ≤ 2^-11 (normal range).
+            assert!((x - y).abs() <= y.abs() * 4.9e-4 + 6e-8, "{x} vs {y}");
+        }
+    }
 }
 
 #[test]
@@ -58,12 +84,12 @@ fn corrupt_files_give_their_typed_errors() {
     );
 
     let mut version = bytes.clone();
-    version[8] = 2;
+    version[8] = 1;
     assert_eq!(
         ModelWeights::from_bytes(&version),
         Err(WeightsError::UnsupportedVersion {
-            found: 2,
-            expected: 1
+            found: 1,
+            expected: 2
         })
     );
 
@@ -84,7 +110,7 @@ fn corrupt_files_give_their_typed_errors() {
 
     let mut short_bias = w.clone();
     short_bias.layers.mlp[1].bias.pop();
-    let bad = short_bias.encode_unchecked().unwrap();
+    let bad = short_bias.encode_unchecked(Precision::F32).unwrap();
     assert_eq!(
         ModelWeights::from_bytes(&bad),
         Err(WeightsError::ShapeMismatch {
@@ -100,7 +126,7 @@ fn corrupt_files_give_their_typed_errors() {
 
     let mut classes = w.clone();
     classes.class_map_nyu40.push(40);
-    let bad = classes.encode_unchecked().unwrap();
+    let bad = classes.encode_unchecked(Precision::F32).unwrap();
     assert_eq!(
         ModelWeights::from_bytes(&bad),
         Err(WeightsError::ShapeMismatch {
