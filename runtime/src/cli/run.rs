@@ -55,10 +55,14 @@ pub struct StreamArgs {
     /// Override format detection.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
-    /// Supervoxel-CNN weights for the SVConv modes (default: the shipped
-    /// `weights/svconv-default.svw` when present).
+    /// Supervoxel-CNN weights for the SVConv modes (default: `--weights-dir`, else for mode
+    /// `svconv` the shipped `weights/svconv-default.svw` when present).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// Folder of per-mode weights `<mode>.svw` (e.g. `svconv-no-bp.svw`), for comparing the
+    /// ablations, each with the model trained for it.
+    #[arg(long)]
+    pub weights_dir: Option<PathBuf>,
     /// Voxel edge length, metres.
     #[arg(long, default_value_t = 0.01)]
     pub voxel_size_m: f32,
@@ -77,6 +81,21 @@ pub struct StreamArgs {
 }
 
 impl StreamArgs {
+    /// `--weights`, else `<weights-dir>/<mode>.svw`, else the default weights for `svconv`.
+    fn weights_for(&self, mode: Mode) -> Option<PathBuf> {
+        if !mode.needs_model() {
+            return None;
+        }
+        let in_dir = self
+            .weights_dir
+            .as_ref()
+            .map(|d| d.join(format!("{}.svw", mode.name())));
+        self.weights.clone().or(in_dir).or_else(|| match mode {
+            Mode::SvConv => online::default_weights(),
+            _ => None,
+        })
+    }
+
     /// The run spec for `mode`.
     pub fn spec(&self, mode: Mode) -> RunSpec {
         let labels = match (&self.labels, self.labels_gt, self.simulate) {
@@ -95,10 +114,7 @@ impl StreamArgs {
             labels,
             gt: self.gt.clone(),
             mode,
-            weights: self
-                .weights
-                .clone()
-                .or_else(|| mode.needs_model().then(online::default_weights).flatten()),
+            weights: self.weights_for(mode),
             voxel_size_m: self.voxel_size_m,
             keyframe_every: self.keyframe_every,
             frames: self.frames,
