@@ -45,4 +45,18 @@ pub enum ToolError {
         /// The core error.
         source: svseg_core::Error,
     },
+    /// A samples file is unreadable, truncated, corrupt or does not fit the model.
+    #[error("{path}: {source}")]
+    Samples {
+        /// The file.
+        path: PathBuf,
+        /// The samples error.
+        source: svseg_core::model::SamplesError,
+    },
+    /// A tensor operation of the trainer failed.
+    #[error("training: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// Training options or data that cannot train a model.
+    #[error("training: {0}")]
+    InvalidTraining(String),
 }

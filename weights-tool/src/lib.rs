@@ -12,3 +12,4 @@ pub use convert::{convert_state_dict, ConvertOptions};
 pub use error::{Result, ToolError};
 pub use tensors::{read_tensors, Tensor, TensorMap};
 pub use vectors::{compare, read_vectors, Comparison, Vectors};
+pub mod train;

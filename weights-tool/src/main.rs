@@ -1,10 +1,14 @@
 //! `svseg-weights`: convert a PyTorch `state_dict` (safetensors or `.npz`) of the reference
-//! Supervoxel-CNN into svseg's postcard weights file, inspect a file, verify it on test vectors.
+//! Supervoxel-CNN into svseg's postcard weights file, inspect a file, verify it on test vectors,
+//! train a model on samples files.
 
 use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use svseg_core::model::{Model, ModelWeights};
+use svseg_core::model::{Architecture, Model, ModelWeights};
+use svseg_weights::train::{export, label_distribution_accuracy, Dataset, EpochReport};
+use svseg_weights::train::{Loss, Progress, TrainOptions};
 use svseg_weights::{compare, convert_state_dict, read_tensors, read_vectors, ConvertOptions};
 use svseg_weights::{Result, ToolError};
 
@@ -37,6 +41,8 @@ enum Command {
         /// Weights file.
         weights: PathBuf,
     },
+    /// Train the Supervoxel-CNN (the paper's network for the samples' K and M) on samples files.
+    Train(TrainArgs),
     /// Run stored test vectors and compare (exit code 1 on mismatch).
     Verify {
         /// Weights file.
@@ -47,6 +53,117 @@ enum Command {
         #[arg(long, default_value_t = 1e-4)]
         tolerance: f64,
     },
+}
+
+/// Arguments of `svseg-weights train` (defaults follow the paper, §4.3).
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Samples files written by `svseg collect`, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    samples: Vec<PathBuf>,
+    /// Output weights file (postcard).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write a safetensors state_dict (convert.rs's tensor names).
+    #[arg(long)]
+    safetensors: Option<PathBuf>,
+    /// Passes over the training split.
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    /// Records per Adam step.
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Loss on the softmax output.
+    #[arg(long, value_enum, default_value_t = Loss::Hinge)]
+    loss: Loss,
+    /// Clamp each gradient element to [-clip, clip].
+    #[arg(long, default_value_t = 0.5)]
+    clip: f64,
+    /// Seed of the split, initialisation, shuffles and rotations.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Fraction of records kept for validation.
+    #[arg(long, default_value_t = 0.1)]
+    val_fraction: f64,
+    /// Directory for a checkpoint `epoch-NN.svw` after each epoch.
+    #[arg(long)]
+    checkpoint_dir: Option<PathBuf>,
+    /// Threads of the tensor kernels (1 makes runs reproducible bit for bit).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// Draws the trainer's progress with indicatif and prints one line per epoch.
+struct Bar(ProgressBar);
+
+impl Progress for Bar {
+    fn batch(&mut self, epoch: usize, done: usize, total: usize, loss: f32) {
+        self.0.set_length(total as u64);
+        self.0.set_position(done as u64);
+        self.0.set_message(format!("epoch {epoch} loss {loss:.4}"));
+    }
+
+    fn epoch(&mut self, r: &EpochReport) {
+        // `println` of a hidden bar (output not a terminal) prints nothing; suspend always does.
+        self.0.suspend(|| {
+            println!(
+                "epoch {:>2}: train loss {:.4}, validation accuracy {:.2} %, {:.0} samples/s",
+                r.epoch,
+                r.train_loss,
+                100.0 * r.validation_accuracy,
+                r.samples_per_s
+            )
+        });
+    }
+}
+
+fn train_command(args: TrainArgs) -> Result<bool> {
+    let dataset = Dataset::load(&args.samples)?;
+    let header = &dataset.header;
+    let architecture = Architecture::paper(header.k, header.classes);
+    let options = TrainOptions {
+        epochs: args.epochs,
+        batch: args.batch,
+        lr: args.lr,
+        loss: args.loss,
+        clip: args.clip,
+        seed: args.seed,
+        val_fraction: args.val_fraction,
+        checkpoint_dir: args.checkpoint_dir,
+    };
+    if let Some(dir) = &options.checkpoint_dir {
+        std::fs::create_dir_all(dir).map_err(|source| ToolError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+    }
+    println!(
+        "{} samples, K = {}, M = {}, {} parameters",
+        dataset.len(),
+        header.k,
+        header.classes,
+        architecture.parameter_count()
+    );
+    let style = ProgressStyle::with_template("{bar:40} {pos}/{len} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    let mut bar = Bar(ProgressBar::new(0).with_style(style));
+    let trained = svseg_weights::train::train(&dataset, &architecture, &options, &mut bar)?;
+    bar.0.finish_and_clear();
+    let baseline = label_distribution_accuracy(&dataset, &trained.validation);
+    println!(
+        "label-distribution argmax on the validation split: {:.2} %",
+        100.0 * baseline
+    );
+    let bytes = export::write_model(&args.out, &trained.weights)?;
+    println!("{}: {bytes} bytes", args.out.display());
+    if let Some(path) = &args.safetensors {
+        export::write_safetensors(path, &trained.weights)?;
+        println!("{}", path.display());
+    }
+    Ok(true)
 }
 
 fn read(path: &Path) -> Result<Vec<u8>> {
@@ -93,6 +210,7 @@ fn run(command: Command) -> Result<bool> {
             );
             Ok(true)
         }
+        Command::Train(args) => train_command(args),
         Command::Inspect { weights } => {
             let w = load(&weights)?;
             let a = &w.architecture;
@@ -136,7 +254,15 @@ fn run(command: Command) -> Result<bool> {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse().command) {
+    let cli = Cli::parse();
+    if let Command::Train(TrainArgs {
+        threads: Some(n), ..
+    }) = &cli.command
+    {
+        // Before any thread starts: rayon's pool and candle's kernels read this variable.
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
+    match run(cli.command) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(e) => {
