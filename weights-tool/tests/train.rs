@@ -178,7 +178,7 @@ fn mismatched_samples_are_typed_errors() {
     );
     let bytes = std::fs::read(&a).unwrap();
     std::fs::write(&b, &bytes[..bytes.len() - 30]).unwrap();
-    let err = Dataset::load(&[b.clone()]).unwrap_err();
+    let err = Dataset::load(std::slice::from_ref(&b)).unwrap_err();
     assert!(
         matches!(
             err,

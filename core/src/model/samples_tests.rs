@@ -9,8 +9,11 @@ fn header() -> SampleHeader {
     }
 }
 
+/// Displacements, features, label, weight.
+type Record = (Vec<f32>, Vec<f32>, u16, f32);
+
 /// Record `i` of the test files: K = 2, F = 12.
-fn record(i: usize) -> (Vec<f32>, Vec<f32>, u16, f32) {
+fn record(i: usize) -> Record {
     let d = vec![0.0, 0.0, 0.0, 0.1 * i as f32, -0.2, 0.05];
     let x = (0..24).map(|j| (i * 24 + j) as f32 * 0.01).collect();
     (d, x, (i % 3) as u16, 0.5 + i as f32)
@@ -52,7 +55,7 @@ fn file(records: usize) -> Vec<u8> {
 }
 
 #[cfg(feature = "std")]
-fn read_all(bytes: &[u8]) -> Result<Vec<(Vec<f32>, Vec<f32>, u16, f32)>, SamplesError> {
+fn read_all(bytes: &[u8]) -> Result<Vec<Record>, SamplesError> {
     let mut r = SampleReader::new(bytes)?;
     let (mut d, mut x) = (vec![0.0; 6], vec![0.0; 24]);
     let mut out = Vec::new();

@@ -38,7 +38,7 @@ pub fn train(
     progress: &mut dyn Progress,
 ) -> Result<Trained> {
     let invalid = |what: &str| Err(ToolError::InvalidTraining(what.to_string()));
-    if options.batch == 0 || options.epochs == 0 || !(options.clip > 0.0) {
+    if options.batch == 0 || options.epochs == 0 || options.clip.is_nan() || options.clip <= 0.0 {
         return invalid("--batch and --epochs must be positive and --clip above 0");
     }
     let in_samples = |source| ToolError::Samples {
