@@ -23,13 +23,19 @@
 
 use super::architecture::{Architecture, GEOMETRY_CHANNELS};
 use alloc::vec::Vec;
-use core::fmt;
 
+#[path = "samples_error.rs"]
+mod error;
 #[cfg(feature = "std")]
 #[path = "samples_stream.rs"]
 mod stream;
+#[path = "samples_trailer.rs"]
+mod trailer;
+
+pub use error::SamplesError;
 #[cfg(feature = "std")]
 pub use stream::{SampleReader, SampleWriter};
+pub use trailer::{fnv1a64_extend, Trailer};
 
 /// First bytes of every samples file.
 pub const MAGIC: [u8; 8] = *b"SVSEGSMP";
@@ -44,124 +50,6 @@ pub const TRAILER_LEN: usize = 24;
 /// FNV-1a 64 offset basis: the checksum of no records.
 pub const FNV1A64_EMPTY: u64 = 0xcbf2_9ce4_8422_2325;
 
-/// What can be wrong with a samples file or with a record given to the writer.
-#[derive(Debug)]
-#[non_exhaustive]
-pub enum SamplesError {
-    /// The file does not start with [`MAGIC`] or the trailer with [`END_MAGIC`].
-    BadMagic,
-    /// The file has another format version.
-    UnsupportedVersion {
-        /// Version in the file.
-        found: u32,
-        /// Version this build reads.
-        expected: u32,
-    },
-    /// The bytes end inside the header, inside a record or before the trailer.
-    Truncated,
-    /// The trailer's record count differs from the records read.
-    CountMismatch {
-        /// Count in the trailer.
-        trailer: u64,
-        /// Records read.
-        records: u64,
-    },
-    /// The trailer's checksum differs from the records' FNV-1a 64.
-    BadChecksum {
-        /// Checksum in the trailer.
-        expected: u64,
-        /// Checksum of the records read.
-        actual: u64,
-    },
-    /// A record's label is not a class index.
-    LabelOutOfRange {
-        /// The label.
-        label: u16,
-        /// M.
-        classes: u32,
-    },
-    /// A NaN or infinite value (or a negative weight); the string says where.
-    NonFinite(&'static str),
-    /// Row 0 of the displacements (the supervoxel itself) is not zero.
-    SelfDisplacementNotZero,
-    /// A slice given to the encoder or decoder has the wrong length.
-    BufferSize {
-        /// Which slice.
-        buffer: &'static str,
-        /// Elements the header needs.
-        expected: usize,
-        /// Elements given.
-        actual: usize,
-    },
-    /// The header disagrees with itself or with a model architecture; the string names the field.
-    HeaderMismatch {
-        /// Which field ("K", "M", "F = 9 + M", "class_map_nyu40").
-        what: &'static str,
-        /// Value expected.
-        expected: u64,
-        /// Value found.
-        actual: u64,
-    },
-    /// The header is out of range (K or M zero, M above 255) or bytes follow the trailer.
-    Malformed(&'static str),
-    /// Reading or writing failed.
-    #[cfg(feature = "std")]
-    Io(std::io::Error),
-}
-
-impl fmt::Display for SamplesError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::BadMagic => write!(f, "not an svseg samples file (bad magic)"),
-            Self::UnsupportedVersion { found, expected } => {
-                write!(
-                    f,
-                    "samples format version {found}, this build reads {expected}"
-                )
-            }
-            Self::Truncated => write!(
-                f,
-                "samples file is truncated (partial record or no trailer)"
-            ),
-            Self::CountMismatch { trailer, records } => {
-                write!(
-                    f,
-                    "trailer counts {trailer} records, the file holds {records}"
-                )
-            }
-            Self::BadChecksum { expected, actual } => {
-                write!(
-                    f,
-                    "records checksum {actual:#018x} != trailer {expected:#018x}"
-                )
-            }
-            Self::LabelOutOfRange { label, classes } => {
-                write!(f, "label {label} is not below the {classes} classes")
-            }
-            Self::NonFinite(what) => write!(f, "non-finite or negative value in {what}"),
-            Self::SelfDisplacementNotZero => write!(f, "displacement row 0 (self) is not zero"),
-            Self::BufferSize {
-                buffer,
-                expected,
-                actual,
-            } => write!(
-                f,
-                "{buffer} has {actual} values, the header needs {expected}"
-            ),
-            Self::HeaderMismatch {
-                what,
-                expected,
-                actual,
-            } => write!(f, "samples header {what} is {actual}, expected {expected}"),
-            Self::Malformed(what) => write!(f, "malformed samples file: {what}"),
-            #[cfg(feature = "std")]
-            Self::Io(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-impl core::error::Error for SamplesError {}
-
 /// Sizes and class map shared by every record of a file.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SampleHeader {
@@ -171,22 +59,6 @@ pub struct SampleHeader {
     pub classes: u32,
     /// NYU40 id of each class index (M values).
     pub class_map_nyu40: Vec<u8>,
-}
-
-/// The end of a file: how many records and their checksum.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Trailer {
-    /// Records in the file.
-    pub count: u64,
-    /// FNV-1a 64 of the record bytes.
-    pub records_fnv1a64: u64,
-}
-
-/// Continues an FNV-1a 64 hash over `bytes` (start from [`FNV1A64_EMPTY`]).
-pub fn fnv1a64_extend(hash: u64, bytes: &[u8]) -> u64 {
-    bytes.iter().fold(hash, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
 }
 
 fn u32_at(bytes: &[u8], at: usize) -> u32 {
@@ -391,51 +263,6 @@ impl SampleHeader {
         match displacements_m.iter().take(3).all(|&d| d == 0.0) {
             true => Ok(()),
             false => Err(SamplesError::SelfDisplacementNotZero),
-        }
-    }
-}
-
-impl Trailer {
-    /// The trailer bytes.
-    pub fn encode(&self) -> [u8; TRAILER_LEN] {
-        let mut out = [0u8; TRAILER_LEN];
-        out[..8].copy_from_slice(&END_MAGIC);
-        out[8..16].copy_from_slice(&self.count.to_le_bytes());
-        out[16..].copy_from_slice(&self.records_fnv1a64.to_le_bytes());
-        out
-    }
-
-    /// Decodes a trailer of exactly [`TRAILER_LEN`] bytes.
-    pub fn decode(bytes: &[u8]) -> Result<Self, SamplesError> {
-        let bytes: &[u8; TRAILER_LEN] = bytes.try_into().map_err(|_| SamplesError::Truncated)?;
-        if bytes[..8] != END_MAGIC {
-            return Err(SamplesError::BadMagic);
-        }
-        let word = |at: usize| {
-            let mut b = [0u8; 8];
-            b.copy_from_slice(&bytes[at..at + 8]);
-            u64::from_le_bytes(b)
-        };
-        Ok(Self {
-            count: word(8),
-            records_fnv1a64: word(16),
-        })
-    }
-
-    /// Checks this trailer against the records read.
-    pub fn check(&self, records: u64, records_fnv1a64: u64) -> Result<(), SamplesError> {
-        if self.count != records {
-            return Err(SamplesError::CountMismatch {
-                trailer: self.count,
-                records,
-            });
-        }
-        match self.records_fnv1a64 == records_fnv1a64 {
-            true => Ok(()),
-            false => Err(SamplesError::BadChecksum {
-                expected: self.records_fnv1a64,
-                actual: records_fnv1a64,
-            }),
         }
     }
 }

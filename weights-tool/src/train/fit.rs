@@ -1,6 +1,7 @@
 //! The training loop: Adam, per-element gradient clipping, rotation augmentation, validation
 //! accuracy and a checkpoint per epoch.
 
+use super::adam::Adam;
 use super::augment::{assemble, Batch};
 use super::data::{split, Dataset};
 use super::loss::weighted_loss;
@@ -8,7 +9,6 @@ use super::model::Network;
 use super::normalise::{displacement_scale_m, feature_normalisation};
 use super::{EpochReport, Progress, TrainOptions, Trained};
 use crate::error::{Result, ToolError};
-use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -64,13 +64,7 @@ pub fn train(
         architecture,
         &mut StdRng::seed_from_u64(options.seed ^ INIT_STREAM),
     )?;
-    let params = ParamsAdamW {
-        lr: options.lr,
-        weight_decay: 0.0,
-        ..ParamsAdamW::default()
-    };
-    let variables = network.variables();
-    let mut adam = AdamW::new(variables.clone(), params)?;
+    let mut adam = Adam::new(&network.variables(), options.lr, options.clip)?;
     let mut rng = StdRng::seed_from_u64(options.seed ^ EPOCH_STREAM);
     let (mut batch, mut epochs) = (Batch::default(), Vec::new());
     let batches = training.len().div_ceil(options.batch);
@@ -101,13 +95,7 @@ pub fn train(
                     "loss is {value} in epoch {epoch}"
                 )));
             }
-            let mut grads = loss.backward()?;
-            for var in &variables {
-                if let Some(g) = grads.get(var) {
-                    let clipped = g.clamp(-options.clip, options.clip)?;
-                    grads.insert(var, clipped);
-                }
-            }
+            let grads = loss.backward()?;
             adam.step(&grads)?;
             let w = f64::from(batch.weights.iter().sum::<f32>());
             loss_sum += f64::from(value) * w;

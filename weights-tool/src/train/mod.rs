@@ -3,8 +3,9 @@
 //! (§4.3): Adam (lr 1e-3), batch 16, 10 epochs, categorical hinge loss with gradient clipping
 //! 0.5, a 90/10 split; plus rotation about the up axis, sample weights, a seed and a checkpoint
 //! per epoch. Stages: [`data`] (load, split), [`normalise`], [`augment`], [`model`], [`loss`],
-//! [`fit`] (the loop), [`export`].
+//! [`adam`], [`fit`] (the loop), [`export`].
 
+pub mod adam;
 pub mod augment;
 pub mod data;
 pub mod export;
