@@ -1,10 +1,10 @@
 //! Adam with the paper's gradient clipping, fused into one pass over each parameter.
 //!
-//! candle-nn's `AdamW` builds about ten temporary tensors of every parameter per step; with the
-//! paper's batch of 16 and the 1.9 M-weight first MLP layer that dominated the step (measured:
-//! 89 samples/s at batch 16 against 262 at batch 64, one thread). This keeps the moments and a
-//! copy of each parameter in plain vectors and writes the parameter back once per step. The
-//! update is Adam's (Kingma & Ba 2015) with candle's / PyTorch's constants.
+//! candle-nn's `AdamW` builds about ten temporary tensors of every parameter per step, a large
+//! share of a step at the paper's batch of 16 with the 1.9 M-weight first MLP layer (one
+//! thread, K = 10, M = 20, same loaded machine: 89 samples/s with it, 130 with this). This
+//! keeps the moments and a copy of each parameter in plain vectors and writes the parameter
+//! back once per step. The update is Adam's (Kingma & Ba 2015) with candle's / PyTorch's constants.
 
 use candle_core::backprop::GradStore;
 use candle_core::{Tensor, Var};
