@@ -153,3 +153,24 @@ pub fn write_safetensors(path: &Path, weights: &ModelWeights) -> Result<()> {
     let bytes = safetensors::tensor::serialize(views, None).map_err(safetensors_error)?;
     write_atomic(path, &bytes)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_writes_replace_whole_files_and_leave_no_partial() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.svw");
+        std::fs::write(&path, b"a much longer previous model").unwrap();
+        write_atomic(&path, b"new").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        // A target inside a missing directory fails without creating anything.
+        let missing = dir.path().join("no/such/m.svw");
+        assert!(
+            matches!(write_atomic(&missing, b"x"), Err(ToolError::Io { path, .. }) if path == missing)
+        );
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+}
