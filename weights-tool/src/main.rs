@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use svseg_core::model::format::Precision;
 use svseg_core::model::{Architecture, Model, ModelWeights};
 use svseg_weights::train::{export, label_distribution_accuracy, Dataset, EpochReport};
 use svseg_weights::train::{Loss, Progress, TrainOptions};
@@ -94,6 +95,33 @@ struct TrainArgs {
     /// Threads of the tensor kernels (1 makes runs reproducible bit for bit).
     #[arg(long)]
     threads: Option<usize>,
+    /// Weight each record by the inverse square root of its class frequency.
+    #[arg(long)]
+    balance_classes: bool,
+    /// Keep the epoch with the best validation accuracy (not the last).
+    #[arg(long)]
+    keep_best: bool,
+    /// Storage of the dense weights in the output file (f16 halves its size).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    precision: PrecisionArg,
+}
+
+/// `--precision` values.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum PrecisionArg {
+    /// 32-bit floats.
+    F32,
+    /// IEEE half floats.
+    F16,
+}
+
+impl From<PrecisionArg> for Precision {
+    fn from(p: PrecisionArg) -> Self {
+        match p {
+            PrecisionArg::F32 => Precision::F32,
+            PrecisionArg::F16 => Precision::F16,
+        }
+    }
 }
 
 /// Draws the trainer's progress with indicatif and prints one line per epoch.
@@ -121,7 +149,11 @@ impl Progress for Bar {
 }
 
 fn train_command(args: TrainArgs) -> Result<bool> {
-    let dataset = Dataset::load(&args.samples)?;
+    let mut dataset = Dataset::load(&args.samples)?;
+    if args.balance_classes {
+        let factors = dataset.balance_classes();
+        println!("class weights: {factors:.2?}");
+    }
     let header = &dataset.header;
     let architecture = Architecture::paper(header.k, header.classes);
     let options = TrainOptions {
@@ -133,6 +165,7 @@ fn train_command(args: TrainArgs) -> Result<bool> {
         seed: args.seed,
         val_fraction: args.val_fraction,
         checkpoint_dir: args.checkpoint_dir,
+        keep_best: args.keep_best,
     };
     if let Some(dir) = &options.checkpoint_dir {
         std::fs::create_dir_all(dir).map_err(|source| ToolError::Io {
@@ -157,7 +190,7 @@ fn train_command(args: TrainArgs) -> Result<bool> {
         "label-distribution argmax on the validation split: {:.2} %",
         100.0 * baseline
     );
-    let bytes = export::write_model(&args.out, &trained.weights)?;
+    let bytes = export::write_model(&args.out, &trained.weights, args.precision.into())?;
     println!("{}: {bytes} bytes", args.out.display());
     if let Some(path) = &args.safetensors {
         export::write_safetensors(path, &trained.weights)?;

@@ -122,12 +122,13 @@ fn a_small_run_lowers_the_loss_and_beats_the_label_argmax() {
     assert!(accuracy > baseline + 0.2, "{accuracy} vs {baseline}");
 }
 
-#[test]
-fn the_engine_forward_matches_the_trainer_on_validation_samples() {
-    let (_dir, dataset, trained) = trained_on(400, 1);
-    let bytes = trained.weights.to_bytes().unwrap();
-    let model = Model::from_bytes(&bytes).unwrap();
-    let v = &trained.validation;
+/// The engine's probabilities (`Model::forward` on the postcard file) for records `v`.
+fn engine_probabilities(
+    dataset: &Dataset,
+    weights: &svseg_core::model::ModelWeights,
+    v: &[usize],
+) -> Vec<f32> {
+    let model = Model::from_bytes(&weights.to_bytes().unwrap()).unwrap();
     let (nd, nx) = (
         dataset.header.displacement_len(),
         dataset.header.feature_len(),
@@ -140,9 +141,17 @@ fn the_engine_forward_matches_the_trainer_on_validation_samples() {
         .iter()
         .flat_map(|&i| dataset.features[i * nx..(i + 1) * nx].to_vec())
         .collect();
-    let mut engine = vec![0.0; v.len() * M as usize];
+    let mut p = vec![0.0; v.len() * dataset.header.classes as usize];
     let mut ws = Workspace::new(&model, v.len()).unwrap();
-    model.forward(&mut ws, &d, &x, &mut engine).unwrap();
+    model.forward(&mut ws, &d, &x, &mut p).unwrap();
+    p
+}
+
+#[test]
+fn the_engine_forward_matches_the_trainer_on_validation_samples() {
+    let (_dir, dataset, trained) = trained_on(400, 1);
+    let v = &trained.validation;
+    let engine = engine_probabilities(&dataset, &trained.weights, v);
     let trainer = trained.probabilities(&dataset, v).unwrap();
     let worst = engine
         .iter()
@@ -283,4 +292,58 @@ fn a_failed_training_leaves_the_existing_model_alone() {
     assert_eq!(std::fs::read(&out).unwrap(), b"previous model");
     let entries = std::fs::read_dir(dir.path()).unwrap().count();
     assert_eq!(entries, 2, "no temporary file is left behind");
+}
+
+#[test]
+fn class_balancing_weights_rare_classes_by_inverse_square_root_frequency() {
+    let mut set = Dataset {
+        header: SampleHeader {
+            k: 1,
+            classes: 3,
+            class_map_nyu40: vec![1, 2, 3],
+        },
+        displacements_m: vec![0.0; 4 * 3],
+        features: vec![0.0; 4 * 12],
+        labels: vec![0, 0, 0, 1],
+        weights: vec![1.0, 0.5, 1.0, 1.0],
+    };
+    let factors = set.balance_classes();
+    // n = 4 records, 2 classes present: class 0 → √(4 / (2·3)), class 1 → √(4 / 2).
+    assert!((factors[0] - (4.0f32 / 6.0).sqrt()).abs() < 1e-6);
+    assert!((factors[1] - 2.0f32.sqrt()).abs() < 1e-6);
+    assert_eq!(factors[2], 0.0);
+    assert!((set.weights[1] - 0.5 * factors[0]).abs() < 1e-6);
+    assert!((set.weights[3] - factors[1]).abs() < 1e-6);
+}
+
+#[test]
+fn keep_best_returns_the_best_validation_epoch() {
+    let (dir, dataset, _) = trained_on(600, 1);
+    let options = TrainOptions {
+        epochs: 3,
+        seed: 5,
+        keep_best: true,
+        ..TrainOptions::default()
+    };
+    let best = train(&dataset, &small_architecture(), &options, &mut Quiet).unwrap();
+    let top = best
+        .epochs
+        .iter()
+        .map(|e| e.validation_accuracy)
+        .fold(0.0, f64::max);
+    let v = &best.validation;
+    let p = engine_probabilities(&dataset, &best.weights, v);
+    let m = dataset.header.classes as usize;
+    let argmax = |row: &[f32]| (0..m).fold(0, |b, i| if row[i] > row[b] { i } else { b });
+    let hits = p
+        .chunks_exact(m)
+        .zip(v)
+        .filter(|(row, &i)| argmax(row) == usize::from(dataset.labels[i]))
+        .count();
+    let accuracy = hits as f64 / v.len() as f64;
+    assert!(
+        (accuracy - top).abs() < 1e-9,
+        "{accuracy} vs best epoch {top}"
+    );
+    drop(dir);
 }

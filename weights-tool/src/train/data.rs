@@ -73,6 +73,33 @@ impl Dataset {
         dataset.ok_or_else(|| ToolError::InvalidTraining("no samples file given".into()))
     }
 
+    /// Multiplies each record's weight by `(n / (C · n_c))^½` for its class c (n records, C
+    /// classes present, n_c records of c), so rare classes weigh more. A square root, not full
+    /// inverse frequency, because the rarest classes have a handful of samples here; the
+    /// authors' code also weights its loss by class [algorithms.md §3.6]. Returns the factors.
+    pub fn balance_classes(&mut self) -> Vec<f32> {
+        let m = self.header.classes as usize;
+        let mut count = vec![0usize; m];
+        for &l in &self.labels {
+            if let Some(c) = count.get_mut(usize::from(l)) {
+                *c += 1;
+            }
+        }
+        let present = count.iter().filter(|&&c| c > 0).count().max(1);
+        let n = self.labels.len() as f64;
+        let factor: Vec<f32> = count
+            .iter()
+            .map(|&c| match c {
+                0 => 0.0,
+                c => (n / (present as f64 * c as f64)).sqrt() as f32,
+            })
+            .collect();
+        for (w, &l) in self.weights.iter_mut().zip(&self.labels) {
+            *w *= factor.get(usize::from(l)).copied().unwrap_or(0.0);
+        }
+        factor
+    }
+
     fn empty(header: SampleHeader) -> Self {
         Self {
             header,

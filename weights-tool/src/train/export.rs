@@ -7,7 +7,7 @@ use safetensors::tensor::TensorView;
 use safetensors::Dtype;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use svseg_core::model::format::Dense;
+use svseg_core::model::format::{Dense, Precision};
 use svseg_core::model::ModelWeights;
 
 /// BatchNorm ε assumed by `svseg-weights convert` (its default); the exported identity
@@ -39,11 +39,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Encodes `weights` (validated) and writes them atomically to `path`.
-pub fn write_model(path: &Path, weights: &ModelWeights) -> Result<usize> {
-    let bytes = weights.to_bytes().map_err(|e| ToolError::Core {
-        path: path.to_path_buf(),
-        source: e.into(),
-    })?;
+pub fn write_model(path: &Path, weights: &ModelWeights, precision: Precision) -> Result<usize> {
+    let bytes = weights
+        .to_bytes_with(precision)
+        .map_err(|e| ToolError::Core {
+            path: path.to_path_buf(),
+            source: e.into(),
+        })?;
     write_atomic(path, &bytes)?;
     Ok(bytes.len())
 }

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use std::time::Instant;
 use svseg_core::crf::CrfParams;
 use svseg_core::model::format::Normalisation;
+use svseg_core::model::format::Precision;
 use svseg_core::model::{Architecture, ModelWeights};
 
 /// Seed streams of the initialisation and of the shuffles and rotations.
@@ -69,6 +70,7 @@ pub fn train(
     let (mut batch, mut epochs) = (Batch::default(), Vec::new());
     let batches = training.len().div_ceil(options.batch);
     let mut trained = Trained::new(network, scaling, validation, dataset, architecture)?;
+    let mut best: Option<(f64, svseg_core::model::format::Layers)> = None;
     for epoch in 1..=options.epochs {
         let start = Instant::now();
         let mut order = training.clone();
@@ -107,9 +109,12 @@ pub fn train(
         trained.weights.layers = trained
             .network
             .to_layers(trained.scaling.displacement_scale_m)?;
+        if options.keep_best && best.as_ref().is_none_or(|(a, _)| validation_accuracy > *a) {
+            best = Some((validation_accuracy, trained.weights.layers.clone()));
+        }
         if let Some(dir) = &options.checkpoint_dir {
             let path = dir.join(format!("epoch-{epoch:02}.svw"));
-            super::export::write_model(&path, &trained.weights)?;
+            super::export::write_model(&path, &trained.weights, Precision::F32)?;
         }
         let report = EpochReport {
             epoch,
@@ -121,6 +126,9 @@ pub fn train(
         epochs.push(report);
     }
     trained.epochs = epochs;
+    if let Some((_, layers)) = best {
+        trained.weights.layers = layers;
+    }
     Ok(trained)
 }
 

@@ -43,6 +43,8 @@ pub struct TrainOptions {
     pub val_fraction: f64,
     /// Where `epoch-NN.svw` is written after each epoch, if anywhere.
     pub checkpoint_dir: Option<PathBuf>,
+    /// Return the epoch with the best validation accuracy instead of the last one.
+    pub keep_best: bool,
 }
 
 impl Default for TrainOptions {
@@ -56,6 +58,7 @@ impl Default for TrainOptions {
             seed: 0,
             val_fraction: 0.1,
             checkpoint_dir: None,
+            keep_best: false,
         }
     }
 }
