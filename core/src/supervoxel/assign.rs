@@ -1,14 +1,16 @@
-//! Writing one clustering result back: slots with stable ids (old slot kept if unused, else the
-//! smallest free one), member lists, voxel `supervoxel` fields and snapshots, statistics, and
-//! the K-neighbour arrays of the new clusters and of the supervoxels around them.
+//! Writing one clustering result back: slots with stable ids (an anchor keeps its slot and old
+//! members and gains the new ones; a new cluster takes the smallest free slot), member lists,
+//! voxel `supervoxel` fields and snapshots, statistics, and the K-neighbour arrays of the new
+//! clusters and of the old supervoxels around them.
 //!
-//! Neighbour refresh outside the working set is incremental: a supervoxel next to the region
-//! keeps its previous neighbours that still exist and were not re-clustered, gains the new
+//! A new cluster's neighbour array is computed from all its voxels' rows. An old supervoxel's
+//! is refreshed incrementally: it keeps its previous neighbours that still exist, gains the new
 //! adjacent clusters, and is re-sorted by centroid distance. An adjacent supervoxel it had
 //! already dropped beyond K stays dropped (it was farther than the K kept).
 
 use super::arena::SupervoxelArena;
-use super::cluster::{ClusterReport, Clusterer, ABSORBED, CLAIMED, FRESH, RELEASED, TOUCHED};
+use super::cluster::{ClusterReport, Clusterer, FRESH, RELEASED};
+use super::graph::DEGREE;
 use super::surface::{Snapshot, SurfaceSet};
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
@@ -24,7 +26,6 @@ pub(crate) struct AssignScratch {
     order: Vec<u32>,
     start: Vec<u32>,
     cluster_slot: Vec<u32>,
-    vote: Vec<u32>,
     mark: Vec<u32>,
     mark_stamp: u32,
     dirty_mark: Vec<u32>,
@@ -41,7 +42,6 @@ impl AssignScratch {
             order: vec![0; working],
             start: vec![0; working + 1],
             cluster_slot: vec![NONE; working],
-            vote: vec![0; slots],
             mark: vec![0; slots],
             mark_stamp: 0,
             dirty_mark: vec![0; slots],
@@ -115,7 +115,8 @@ impl AssignScratch {
 }
 
 impl Clusterer {
-    /// Gives each of the `m` clusters a slot and writes members, voxels, snapshots and stats.
+    /// Gives each of the `m` clusters a slot (its anchor's, or the smallest free one) and
+    /// writes members, voxels, snapshots and statistics.
     pub(super) fn assign_slots(
         &mut self,
         map: &mut VoxelMap,
@@ -143,48 +144,11 @@ impl Clusterer {
             sc.start[c] = sc.start[c - 1];
         }
         sc.start[0] = 0;
-        // Pass 1: each cluster claims the absorbed slot holding most of its voxels, if free.
         for c in 0..m {
-            let stamp = self.scratch.next_mark();
-            let (mut best, mut best_votes) = (NONE, 0u32);
-            let (lo, hi) = (self.scratch.start[c], self.scratch.start[c + 1]);
-            for i in lo..hi {
-                let u = self.scratch.order[i as usize] as usize;
-                let (b, l) = surface.map_position(self.graph.slot[u]);
-                let Some(old) = map.block(b).voxels[l].supervoxel.checked_sub(1) else {
-                    continue;
-                };
-                if self.role(old) != ABSORBED {
-                    continue;
-                }
-                let sc = &mut self.scratch;
-                if sc.mark[old as usize] != stamp {
-                    sc.mark[old as usize] = stamp;
-                    sc.vote[old as usize] = 0;
-                }
-                sc.vote[old as usize] += 1;
-                let v = sc.vote[old as usize];
-                if v > best_votes || (v == best_votes && old < best) {
-                    (best, best_votes) = (old, v);
-                }
-            }
-            self.scratch.cluster_slot[c] = best;
-            if best != NONE {
-                self.set_role(best, CLAIMED);
-            }
-        }
-        for ci in 0..self.candidates.len() {
-            let s = self.candidates[ci];
-            if self.role(s) == ABSORBED {
-                self.release_slot(arena, s);
-                report.released += 1;
-            }
-        }
-        // Pass 2: unclaimed clusters take the smallest free slot; write everything.
-        for c in 0..m {
-            let mut s = self.scratch.cluster_slot[c];
-            if s == NONE {
-                s = match arena.allocate() {
+            let anchor = self.graph.anchor_slot(self.roots[c] as usize);
+            let s = match anchor {
+                Some(s) => s,
+                None => match arena.allocate() {
                     Some(s) => {
                         self.set_role(s, FRESH);
                         s
@@ -193,24 +157,27 @@ impl Clusterer {
                         report.refused_clusters += 1;
                         NONE
                     }
-                };
-                self.scratch.cluster_slot[c] = s;
-            }
-            self.write_cluster(c, s, map, surface, arena, classes);
+                },
+            };
+            self.scratch.cluster_slot[c] = s;
+            self.write_cluster(c, s, anchor.is_none(), map, surface, arena, classes);
         }
     }
 
-    /// Writes cluster `c` into slot `s` (or clears its voxels when `s` is NONE).
+    /// Writes cluster `c` into slot `s` (or clears its voxels when `s` is NONE); a `fresh` slot
+    /// starts an empty member list, an anchor's keeps its old members.
+    #[allow(clippy::too_many_arguments)]
     fn write_cluster(
         &mut self,
         c: usize,
         s: u32,
+        fresh: bool,
         map: &mut VoxelMap,
         surface: &mut SurfaceSet,
         arena: &mut SupervoxelArena,
         classes: &ClassMap,
     ) {
-        if s != NONE {
+        if s != NONE && fresh {
             arena.clear_members(s);
         }
         let (lo, hi) = (self.scratch.start[c], self.scratch.start[c + 1]);
@@ -252,39 +219,66 @@ impl Clusterer {
         arena.release(s);
     }
 
-    /// Neighbour arrays of the new clusters, then of the supervoxels around them.
+    /// Slot holding graph node `v` after assignment (a voxel's cluster, or an anchor).
+    #[inline]
+    fn node_slot(&self, v: usize) -> u32 {
+        match self.graph.anchor_slot(v) {
+            Some(s) => s,
+            None => self.scratch.cluster_slot[self.labels[v] as usize],
+        }
+    }
+
+    /// Neighbour arrays: a new cluster's from all its voxels' rows; an old supervoxel (anchor
+    /// or outside neighbour) keeps its surviving neighbours and gains the new adjacent ones.
     pub(super) fn refresh_neighbours(&mut self, arena: &mut SupervoxelArena, m: usize) {
         for c in 0..m {
             let s = self.scratch.cluster_slot[c];
             if s == NONE {
                 continue;
             }
+            let fresh = self.graph.anchor_slot(self.roots[c] as usize).is_none();
             let stamp = self.scratch.next_mark();
             self.scratch.adjacent.clear();
             let (lo, hi) = (self.scratch.start[c], self.scratch.start[c + 1]);
             for i in lo..hi {
                 let u = self.scratch.order[i as usize] as usize;
-                for &v in self.graph.neighbours(u) {
-                    let t = self.scratch.cluster_slot[self.labels[v as usize] as usize];
-                    self.scratch.add_adjacent(s, t, stamp);
+                for k in 0..self.graph.degree[u] as usize {
+                    let v = self.graph.rows[u * DEGREE + k] as usize;
+                    let t = self.node_slot(v);
+                    let old = self.graph.anchor_slot(v).is_some() || !fresh;
+                    self.link(arena, s, t, stamp, old);
                 }
-                for &t in self.graph.outside_neighbours(u) {
-                    let live = arena.is_live(t) && self.role(t) != RELEASED;
-                    let room = self.scratch.pairs.len() < self.scratch.pairs.capacity();
-                    if live && self.scratch.add_adjacent(s, t, stamp) && room {
-                        self.scratch.pairs.push((t, s));
-                    }
+                for k in 0..self.graph.outside[u] as usize {
+                    let t = self.graph.rows[(u + 1) * DEGREE - 1 - k];
+                    self.link(arena, s, t, stamp, true);
                 }
             }
-            let mut adjacent = core::mem::take(&mut self.scratch.adjacent);
-            sort_by_distance(arena, s, &mut adjacent);
-            arena.set_neighbours(s, &adjacent);
-            self.scratch.adjacent = adjacent;
+            if fresh {
+                let mut adjacent = core::mem::take(&mut self.scratch.adjacent);
+                sort_by_distance(arena, s, &mut adjacent);
+                arena.set_neighbours(s, &adjacent);
+                self.scratch.adjacent = adjacent;
+            }
         }
         self.refresh_outside(arena);
     }
 
-    /// Supervoxels next to the re-clustered region: keep surviving neighbours, add new ones.
+    /// Notes that `s` and `t` are adjacent: into `s`'s list when `s` is new, and as a pair for
+    /// the old side's incremental refresh when `old`.
+    fn link(&mut self, arena: &SupervoxelArena, s: u32, t: u32, stamp: u32, old: bool) {
+        let live = t != NONE && arena.is_live(t) && self.role(t) != RELEASED;
+        if !live || !self.scratch.add_adjacent(s, t, stamp) || !old {
+            return;
+        }
+        let room = self.scratch.pairs.len() + 2 <= self.scratch.pairs.capacity();
+        if room {
+            self.scratch.pairs.push((t, s));
+            self.scratch.pairs.push((s, t));
+        }
+    }
+
+    /// Old supervoxels next to the clustered region or to a freed slot: keep surviving
+    /// neighbours, add new ones, re-sort by centroid distance.
     fn refresh_outside(&mut self, arena: &mut SupervoxelArena) {
         for i in 0..self.scratch.refresh.len() {
             let t = self.scratch.refresh[i];
@@ -300,14 +294,12 @@ impl Clusterer {
             while j < self.scratch.pairs.len() && self.scratch.pairs[j].0 == t {
                 j += 1;
             }
-            let role = self.role(t);
-            if arena.is_live(t) && (role == 0 || role == TOUCHED) {
+            if arena.is_live(t) && !matches!(self.role(t), FRESH | RELEASED) {
                 let stamp = self.scratch.next_mark();
                 self.scratch.adjacent.clear();
                 for k in 0..arena.neighbour_count(t) {
                     let e = arena.neighbours(t)[k];
-                    let r = self.role(e);
-                    if arena.is_live(e) && (r == 0 || r == TOUCHED) {
+                    if arena.is_live(e) && !matches!(self.role(e), FRESH | RELEASED) {
                         self.scratch.add_adjacent(t, e, stamp);
                     }
                 }

@@ -4,9 +4,29 @@
 //! Departures, each from the paper or a [DESIGN] gap: λ starts at 8·λ₀ (paper §3.1); exchange
 //! sweeps stop once fewer than `exchange_min_changes` voxels move (paper); the graph is the
 //! 26-neighbourhood, not a kNN graph; a merge or exchange move is refused when the supervoxel
-//! would exceed `max_size_ratio · N/K` voxels (the size rule of §1.8); fusion stops at K, or
-//! after a pass in which only the size rule refused merges (K unreachable), or after
-//! [`MAX_PASSES`] passes (Lin caps λ for the same reason, issue #6).
+//! would exceed `s_max` voxels (the size rule of §1.8), except a merge of a region smaller
+//! than `s_min` into one of at most `s_max` (so no supervoxel exceeds `s_max + s_min`):
+//! without that exception, voxels at creases and edges (normals between two
+//! faces, far from every neighbour) were left as one- to three-voxel regions between regions
+//! already at `s_max`, a fifth of all supervoxels on the procedural rooms; fusion stops at K,
+//! or after a pass in which only the size rule refused merges (K unreachable), or after
+//! [`MAX_PASSES`] passes (Lin caps λ for the same reason, issue #6). Exchange measures a
+//! voxel's distance to each region's mean (position, normalised normal, colour), not to its
+//! root voxel: the root is the voxel that started the region's search, usually on its rim, and
+//! anchors are represented by their means too.
+//!
+//! Anchors (the paper's "transfer the previous cluster centres", §3.1 and algorithms.md §1.11):
+//! graph nodes `n..n + a` stand for old supervoxels next to the new voxels, with their centroid,
+//! mean normal and colour as representative and their member count as size. They never start
+//! a search and never merge with each other; a new region meeting one is merged into it (the
+//! anchor stays the root, so the old id survives) under Lin's rule with the roles swapped,
+//! λ > size(region) · d(anchor, region). The target K counts new regions only.
+//!
+//! λ cap: a progressive call stops fusion once λ exceeds `lambda_max`, the λ at which the
+//! full clustering that fixed the nominal size stopped. Both then minimise the same energy
+//! (λ per supervoxel against the assignment distances), so a small new patch across a boundary
+//! stays a small supervoxel instead of being forced into an anchor to reach K (with Lin's
+//! stop-at-K alone, K = 0 new supervoxels would merge everything into anchors).
 
 use super::graph::{Metric, WorkGraph, DEGREE};
 use alloc::vec;
@@ -18,7 +38,7 @@ pub(crate) const MAX_PASSES: usize = 48;
 const MAX_SWEEPS: usize = 32;
 const NONE: u32 = u32::MAX;
 
-/// Scratch for fusion and exchange, sized for the working set at construction.
+/// Scratch for fusion and exchange, sized for the working set (voxels and anchors).
 pub(crate) struct BpScratch {
     parent: Vec<u32>,
     size: Vec<u32>,
@@ -34,6 +54,10 @@ pub(crate) struct BpScratch {
     active: Vec<u32>,
     next: Vec<u32>,
     pub min_dist: Vec<f32>,
+    /// Per node: sums, then means (position, normal, colour) of its region.
+    rep: Vec<[[f32; 3]; 3]>,
+    /// λ of the last fusion pass of the last call.
+    pub lambda_end: f32,
     /// Adjacency entries dropped because a pool was full (never seen in tests; counted).
     pub truncated: u32,
 }
@@ -42,25 +66,28 @@ pub(crate) struct BpScratch {
 const GRAPH: u8 = 2;
 
 impl BpScratch {
-    pub fn new(capacity: usize) -> Self {
+    /// Room for `voxels` working voxels and `nodes` ≥ `voxels` graph nodes.
+    pub fn new(voxels: usize, nodes: usize) -> Self {
         BpScratch {
-            parent: vec![0; capacity],
-            size: vec![0; capacity],
-            visited: vec![0; capacity],
+            parent: vec![0; nodes],
+            size: vec![0; nodes],
+            visited: vec![0; nodes],
             stamp: 0,
-            queue: Vec::with_capacity(capacity),
-            reps: Vec::with_capacity(capacity),
-            list_start: vec![0; capacity],
-            list_len: vec![0; capacity],
-            list_pool: vec![GRAPH; capacity],
+            queue: Vec::with_capacity(nodes),
+            reps: Vec::with_capacity(voxels),
+            list_start: vec![0; voxels],
+            list_len: vec![0; voxels],
+            list_pool: vec![GRAPH; voxels],
             pools: [
-                Vec::with_capacity(capacity * DEGREE),
-                Vec::with_capacity(capacity * DEGREE),
+                Vec::with_capacity(voxels * DEGREE),
+                Vec::with_capacity(voxels * DEGREE),
             ],
-            dist: vec![0.0; capacity],
-            active: Vec::with_capacity(capacity),
-            next: Vec::with_capacity(capacity),
-            min_dist: Vec::with_capacity(capacity),
+            dist: vec![0.0; voxels],
+            active: Vec::with_capacity(voxels),
+            next: Vec::with_capacity(voxels),
+            min_dist: Vec::with_capacity(voxels),
+            rep: vec![[[0.0; 3]; 3]; nodes],
+            lambda_end: 0.0,
             truncated: 0,
         }
     }
@@ -84,7 +111,7 @@ impl BpScratch {
         self.stamp
     }
 
-    /// Pushes the roots of `x`'s adjacency list not yet visited onto the queue.
+    /// Pushes the roots of voxel `x`'s adjacency list not yet visited onto the queue.
     fn push_list(&mut self, g: &WorkGraph, x: u32, stamp: u32) {
         let i = x as usize;
         for k in 0..self.list_len[i] as usize {
@@ -104,41 +131,50 @@ impl BpScratch {
 /// Parameters of one clustering call.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BpParams {
-    /// Target count K (occupied R-cells).
+    /// Target count K of new regions (anchors are not counted).
     pub k_target: usize,
     /// Size cap, voxels.
     pub s_max: u32,
-    /// λ = λ₀ · this.
+    /// Regions smaller than this may merge beyond the cap.
+    pub s_min: u32,
+    /// λ = λ₀ · this at the first pass.
     pub lambda_scale: f32,
+    /// No fusion pass runs with a larger λ (infinite for a full clustering).
+    pub lambda_max: f32,
     /// Exchange stops below this many moves per sweep.
     pub exchange_min_changes: u32,
 }
 
-/// Clusters the working graph into about `k_target` supervoxels; writes a compact cluster index
-/// per voxel into `labels` and returns the number of clusters.
+/// Clusters the working graph into its anchors plus about `k_target` new supervoxels; writes a
+/// compact cluster index per voxel into `labels`, the root node of cluster `c` into `roots[c]`
+/// (a node `>= g.len()` is an anchor), and returns the number of clusters.
 pub(crate) fn cluster_boundary_preserving(
     g: &WorkGraph,
     metric: &Metric,
     p: &BpParams,
     sc: &mut BpScratch,
     labels: &mut [u32],
+    roots: &mut [u32],
 ) -> usize {
     let n = g.len();
     if n == 0 {
         return 0;
     }
-    fuse(g, metric, p.k_target.max(1), p.s_max, p.lambda_scale, sc);
+    fuse(g, metric, p, sc);
     exchange(g, metric, p.s_max, p.exchange_min_changes, sc, labels);
-    compact(labels, n, &mut sc.parent)
+    compact(labels, n, g.nodes(), &mut sc.parent, roots)
 }
 
 /// Step 0 and 1: λ₀ from the median nearest-neighbour distance, then fusion passes.
-fn fuse(g: &WorkGraph, m: &Metric, k: usize, s_max: u32, scale: f32, sc: &mut BpScratch) {
-    let n = g.len();
+fn fuse(g: &WorkGraph, m: &Metric, p: &BpParams, sc: &mut BpScratch) {
+    let (k, s_max, s_min) = (p.k_target, p.s_max, p.s_min);
+    let (n, nodes) = (g.len(), g.nodes());
     sc.min_dist.clear();
-    for u in 0..n {
+    for u in 0..nodes {
         sc.parent[u] = u as u32;
-        sc.size[u] = 1;
+        sc.size[u] = g.node_size(u);
+    }
+    for u in 0..n {
         sc.list_pool[u] = GRAPH;
         sc.list_len[u] = g.degree[u] as u32;
         let best = g
@@ -156,11 +192,17 @@ fn fuse(g: &WorkGraph, m: &Metric, k: usize, s_max: u32, scale: f32, sc: &mut Bp
         let mid = sc.min_dist.len() / 2;
         *sc.min_dist.select_nth_unstable_by(mid, f32::total_cmp).1
     };
-    let mut lambda = lambda0.max(f32::EPSILON) * scale;
-    let mut count = n;
+    let mut lambda = lambda0.max(f32::EPSILON) * p.lambda_scale;
+    sc.lambda_end = lambda;
+    let target = k + (nodes - n);
+    let mut count = nodes;
     sc.reps.clear();
     sc.reps.extend(0..n as u32);
     for pass in 0..MAX_PASSES {
+        if count <= target || lambda > p.lambda_max {
+            return;
+        }
+        sc.lambda_end = lambda;
         let pool = pass % 2;
         sc.pools[pool].clear();
         let (mut merges, mut lambda_refusals) = (0usize, 0usize);
@@ -175,19 +217,32 @@ fn fuse(g: &WorkGraph, m: &Metric, k: usize, s_max: u32, scale: f32, sc: &mut Bp
             sc.push_list(g, r, stamp);
             let start = sc.pools[pool].len() as u32;
             let mut head = 0;
-            while head < sc.queue.len() && count > k {
+            let mut anchored = false;
+            while head < sc.queue.len() && count > target {
                 let j = sc.queue[head];
                 head += 1;
                 let (ru, ju) = (r as usize, j as usize);
-                let cost = sc.size[ju] as f32 * m.voxels(g, ru, ju);
-                let fits = sc.size[ru] + sc.size[ju] <= s_max;
+                let (a, b) = (sc.size[ru].min(sc.size[ju]), sc.size[ru].max(sc.size[ju]));
+                let fits = a + b <= s_max || (a < s_min && b <= 2 * s_max);
+                // An anchor keeps its root: the region moves into it (roles swapped).
+                let (cost, into_anchor) = if ju >= n {
+                    (sc.size[ru] as f32 * m.voxels(g, ju, ru), true)
+                } else {
+                    (sc.size[ju] as f32 * m.voxels(g, ru, ju), false)
+                };
                 if lambda - cost > 0.0 && fits {
+                    count -= 1;
+                    merges += 1;
+                    if into_anchor {
+                        sc.parent[ru] = j;
+                        sc.size[ju] += sc.size[ru];
+                        anchored = true;
+                        break;
+                    }
                     sc.parent[ju] = r;
                     sc.size[ru] += sc.size[ju];
                     sc.push_list(g, j, stamp);
                     sc.list_len[ju] = 0;
-                    count -= 1;
-                    merges += 1;
                 } else {
                     lambda_refusals += usize::from(fits);
                     if sc.pools[pool].len() < sc.pools[pool].capacity() {
@@ -200,8 +255,12 @@ fn fuse(g: &WorkGraph, m: &Metric, k: usize, s_max: u32, scale: f32, sc: &mut Bp
             let ri_ = r as usize;
             sc.list_pool[ri_] = pool as u8;
             sc.list_start[ri_] = start;
-            sc.list_len[ri_] = sc.pools[pool].len() as u32 - start;
-            if count <= k {
+            sc.list_len[ri_] = if anchored {
+                0
+            } else {
+                sc.pools[pool].len() as u32 - start
+            };
+            if count <= target {
                 return;
             }
         }
@@ -221,9 +280,9 @@ fn fuse(g: &WorkGraph, m: &Metric, k: usize, s_max: u32, scale: f32, sc: &mut Bp
     }
 }
 
-/// Step 2: each boundary voxel moves to the neighbouring supervoxel whose representative is
-/// nearer than its own, in index order (Gauss-Seidel), sweep after sweep over the voxels next
-/// to a move.
+/// Step 2: each boundary voxel moves to the neighbouring supervoxel (or anchor) whose
+/// representative is nearer than its own, in index order (Gauss-Seidel), sweep after sweep over
+/// the voxels next to a move. Anchors' old members are not in the graph and never move.
 fn exchange(
     g: &WorkGraph,
     m: &Metric,
@@ -232,11 +291,29 @@ fn exchange(
     sc: &mut BpScratch,
     labels: &mut [u32],
 ) {
-    let n = g.len();
-    for (u, label) in labels[..n].iter_mut().enumerate() {
+    let (n, nodes) = (g.len(), g.nodes());
+    sc.rep[..n].iter_mut().for_each(|r| *r = [[0.0; 3]; 3]);
+    for u in 0..n {
         let r = sc.find(u as u32);
-        *label = r;
-        sc.dist[u] = m.voxels(g, u, r as usize);
+        labels[u] = r;
+        let (rep, f) = (&mut sc.rep[r as usize], [g.pos_m[u], g.normal[u], g.rgb[u]]);
+        for (sum, x) in rep.iter_mut().zip(f) {
+            (0..3).for_each(|a| sum[a] += x[a]);
+        }
+    }
+    for u in 0..nodes {
+        if u >= n {
+            labels[u] = u as u32;
+            sc.rep[u] = [g.pos_m[u], g.normal[u], g.rgb[u]];
+        } else if labels[u] == u as u32 {
+            let inv = 1.0 / sc.size[u] as f32;
+            let [p, q, c] = &mut sc.rep[u];
+            let len = libm::sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).max(1e-12);
+            (0..3).for_each(|a| (p[a], q[a], c[a]) = (p[a] * inv, q[a] / len, c[a] * inv));
+        }
+    }
+    for u in 0..n {
+        sc.dist[u] = to_rep(g, m, u, &sc.rep[labels[u] as usize]);
     }
     sc.active.clear();
     for u in 0..n {
@@ -257,7 +334,7 @@ fn exchange(
             for &v in g.neighbours(u) {
                 let b = labels[v as usize];
                 if b != labels[u] && b != best && sc.size[b as usize] < s_max {
-                    let d = m.voxels(g, u, b as usize);
+                    let d = to_rep(g, m, u, &sc.rep[b as usize]);
                     if d < best_d {
                         (best, best_d) = (b, d);
                     }
@@ -272,7 +349,7 @@ fn exchange(
             sc.dist[u] = best_d;
             changes += 1;
             for &v in g.neighbours(u) {
-                if sc.visited[v as usize] != stamp {
+                if (v as usize) < n && sc.visited[v as usize] != stamp {
                     sc.visited[v as usize] = stamp;
                     sc.next.push(v);
                 }
@@ -286,14 +363,32 @@ fn exchange(
     }
 }
 
-/// Step 3: representative indices → 0..m in order of first appearance; `map` is scratch.
-pub(crate) fn compact(labels: &mut [u32], n: usize, map: &mut [u32]) -> usize {
-    map[..n].iter_mut().for_each(|x| *x = NONE);
+/// Distance from voxel `u` to a region mean.
+#[inline]
+fn to_rep(g: &WorkGraph, m: &Metric, u: usize, rep: &[[f32; 3]; 3]) -> f32 {
+    m.between(
+        [&g.pos_m[u], &rep[0]],
+        [&g.normal[u], &rep[1]],
+        [&g.rgb[u], &rep[2]],
+    )
+}
+
+/// Step 3: the node labels of voxels `0..n` (each below `bound`) → 0..m in order of first
+/// appearance; `roots[c]` receives the node label of cluster `c`; `map` is scratch.
+pub(crate) fn compact(
+    labels: &mut [u32],
+    n: usize,
+    bound: usize,
+    map: &mut [u32],
+    roots: &mut [u32],
+) -> usize {
+    map[..bound].iter_mut().for_each(|x| *x = NONE);
     let mut m = 0;
     for l in labels[..n].iter_mut() {
         let slot = &mut map[*l as usize];
         if *slot == NONE {
             *slot = m;
+            roots[m as usize] = *l;
             m += 1;
         }
         *l = *slot;
@@ -310,7 +405,7 @@ mod tests {
     /// each voxel linked to its chain neighbours.
     fn l_shape(half: usize) -> WorkGraph {
         let n = 2 * half;
-        let mut g = WorkGraph::new(n, n);
+        let mut g = WorkGraph::new(n, 2, n);
         g.clear();
         for u in 0..n {
             assert!(g.push(u as u32));
@@ -345,14 +440,18 @@ mod tests {
         let p = BpParams {
             k_target: 2,
             s_max: 20,
+            s_min: 1,
             lambda_scale: 8.0,
+            lambda_max: f32::INFINITY,
             exchange_min_changes: 1,
         };
-        let mut sc = BpScratch::new(20);
-        let mut labels = vec![0; 20];
-        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels);
+        let mut sc = BpScratch::new(20, 22);
+        let mut labels = vec![0; 22];
+        let mut roots = vec![0; 20];
+        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
         assert_eq!(m, 2);
-        assert_eq!(labels, [[0; 10], [1; 10]].concat());
+        assert_eq!(labels[..20], [[0; 10], [1; 10]].concat());
+        assert_eq!(roots[..2], [0, 10]);
         // λ₀ is the median nearest-neighbour distance: 0.8 · 0.01 m on both runs.
         assert!((sc.min_dist[3] - 0.008).abs() < 1e-6);
     }
@@ -368,17 +467,86 @@ mod tests {
         let p = BpParams {
             k_target: 1,
             s_max: 5,
+            s_min: 1,
             lambda_scale: 8.0,
+            lambda_max: f32::INFINITY,
             exchange_min_changes: 1,
         };
-        let mut sc = BpScratch::new(20);
-        let mut labels = vec![0; 20];
-        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels);
+        let mut sc = BpScratch::new(20, 22);
+        let mut labels = vec![0; 22];
+        let mut roots = vec![0; 20];
+        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
         // K = 1 is unreachable under s_max = 5: fusion stops with 4 clusters of 5.
         assert_eq!(m, 4);
         let mut sizes = [0; 4];
-        labels.iter().for_each(|&l| sizes[l as usize] += 1);
+        labels[..20].iter().for_each(|&l| sizes[l as usize] += 1);
         assert_eq!(sizes, [5; 4]);
+    }
+
+    /// A floor run of 10 new voxels between anchor A (floor-like, slot 7, next to voxel 0) and
+    /// anchor B (wall-like, slot 8, next to voxel 9), linked through `link_anchors`.
+    fn run_between_anchors() -> WorkGraph {
+        let mut g = WorkGraph::new(10, 2, 10);
+        g.clear();
+        for u in 0..10 {
+            assert!(g.push(u as u32));
+            g.pos_m[u] = [u as f32 * 0.01, 0.0, 0.0];
+            g.normal[u] = [0.0, 0.0, 1.0];
+            g.rgb[u] = [100.0; 3];
+            let mut d = 0;
+            for v in [u.wrapping_sub(1), u + 1] {
+                if v < 10 {
+                    g.rows[u * DEGREE + d] = v as u32;
+                    d += 1;
+                }
+            }
+            g.degree[u] = d as u8;
+        }
+        for (u, slot) in [(0, 7), (9, 8)] {
+            g.rows[(u + 1) * DEGREE - 1] = slot;
+            g.outside[u] = 1;
+        }
+        let floor = [[-0.015, 0.0, 0.0], [0.0, 0.0, 1.0], [100.0; 3]];
+        let wall = [[0.1, 0.0, 0.05], [1.0, 0.0, 0.0], [100.0; 3]];
+        assert_eq!(g.push_anchor(7, 50, floor), Some(10));
+        assert_eq!(g.push_anchor(8, 50, wall), Some(11));
+        assert!(!g.push(20), "no voxel after an anchor");
+        g.link_anchors(|t| [(7, 10), (8, 11)].iter().find(|p| p.0 == t).map(|p| p.1));
+        g
+    }
+
+    #[test]
+    fn new_voxels_grow_the_similar_anchor_and_keep_its_root() {
+        let g = run_between_anchors();
+        assert_eq!((g.neighbours(0), g.outside[0]), (&[1, 10][..], 0));
+        assert_eq!((g.neighbours(9), g.node_size(11)), (&[8, 11][..], 50));
+        let metric = Metric {
+            normal: 1.0,
+            spatial_per_m: 0.8,
+            colour: 0.0,
+        };
+        let mut p = BpParams {
+            k_target: 0,
+            s_max: 100,
+            s_min: 1,
+            lambda_scale: 8.0,
+            lambda_max: f32::INFINITY,
+            exchange_min_changes: 1,
+        };
+        let mut sc = BpScratch::new(10, 12);
+        let (mut labels, mut roots) = (vec![0; 12], vec![0; 10]);
+        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
+        // K = 0 new supervoxels: every voxel joins the floor anchor, none the wall anchor.
+        assert_eq!((m, roots[0]), (1, 10));
+        assert_eq!(labels[..10], [0; 10]);
+        // With A nearly full the size rule stops fusion at 50 + 5; under the λ cap voxels 5-9
+        // become a new region (root 5) rather than join the wall anchor B. Exchange then hands
+        // voxels 3 and 4 to it: they are nearer its mean (x = 7 cm) than A's (x = -1.5 cm).
+        p.s_max = 55;
+        p.lambda_max = 1.0;
+        let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
+        assert_eq!(roots[..m], [10, 5]);
+        assert_eq!(labels[..10], [0, 0, 0, 1, 1, 1, 1, 1, 1, 1]);
     }
 
     #[test]
@@ -386,12 +554,13 @@ mod tests {
         let g = l_shape(10);
         // Cells of R = 0.25 m hold the whole L: one seed, so everything joins it.
         let cells: Vec<(u64, u32)> = (0..20).map(|u| (0, u)).collect();
-        let mut sc = VccsScratch::new(20);
-        let mut labels = vec![0; 20];
+        let mut sc = VccsScratch::new(20, 20);
+        let mut labels = vec![0; 22];
+        let mut roots = vec![0; 20];
         assert_eq!(
-            cluster_vccs(&g, &cells, 0.25, 0.01, &mut sc, &mut labels),
+            cluster_vccs(&g, &cells, 0.25, 0.01, &mut sc, &mut labels, &mut roots),
             1
         );
-        assert!(labels.iter().all(|&l| l == 0));
+        assert!(labels[..20].iter().all(|&l| l == 0));
     }
 }

@@ -1,25 +1,36 @@
-//! Stage 4, `cluster`: progressive re-clustering, SVNet's code version (algorithms.md §1.11).
+//! Stage 4, `cluster`: progressive clustering with transferred centres (the paper's §3.1
+//! variant of SVNet's progressive scheme, algorithms.md §1.11).
 //!
-//! Each frame the working set is the new and moved voxels plus every member of the supervoxels
-//! the moved voxels belong to and the new voxels touch (26-neighbourhood), the paper's S ∪ U′
-//! (§3.1); it is re-clustered from scratch with the chosen
-//! method and a target count from grid sampling (occupied R-cells), so a small isolated
-//! leftover becomes one new supervoxel. Ids then follow SVNet: a cluster keeps the old slot
-//! holding most of its voxels if no other cluster took it, else the smallest free slot.
-//! Supervoxels outside the working set are untouched, except that those losing voxels (left
-//! the surface, or moved into the working set) drop them and refresh their statistics.
+//! Each frame clusters only the new voxels U′ (newly on the surface, or without a supervoxel).
+//! The old supervoxels they touch (26-neighbourhood) join the graph as anchors, one node each
+//! with their centroid, mean normal and colour as representative (the paper's "transfer the
+//! previous cluster centres to S"), so a new voxel either grows an old supervoxel, whose id is
+//! kept, or joins a new one (`bp.rs`, `vccs.rs`). Old supervoxels are never dissolved: a voxel
+//! whose geometry or colour moved past the thresholds stays where it is, its snapshot is
+//! renewed (it fires again only after moving further) and its supervoxel's statistics are
+//! refreshed. Why: re-clustering every supervoxel a changed voxel belongs to (SVNet's code)
+//! re-clustered most of the view every frame while the TSDF of a young map converges (≈ 1.3e5
+//! voxels and 360 ms per frame at 1 cm, BENCHMARKS.md); now the cost follows the new surface.
+//! Simplification: a supervoxel whose members moved is not re-split.
 //!
-//! Capacity policies (all counted in [`ClusterReport`], none panics): a supervoxel whose
-//! members do not fit the working set is not re-clustered (only refreshed); changed voxels
-//! beyond the working set wait for a later frame; a cluster finding the arena full is refused
-//! and its voxels keep `supervoxel = 0` until a later frame re-clusters them.
+//! Target count: a clustering with no live supervoxel (the first frame, a full re-clustering)
+//! uses Lin's GridSample over R-cells, counting only cells with at least VCCS's min_points
+//! voxels so that both methods derive their count from the same cells; it also fixes the
+//! nominal size s_nom = N / K and the λ its fusion ended at. Later frames ask for
+//! round(|U′| / s_nom) new supervoxels beyond the anchors, with fusion capped at that λ
+//! (`bp.rs`). The size rule caps every supervoxel at `max_size_ratio · s_nom` voxels.
+//!
+//! Capacity policies (all counted in [`ClusterReport`], none panics): new voxels beyond the
+//! working set wait for a later frame; old supervoxels beyond the anchor capacity are only
+//! neighbours; a cluster finding the arena full is refused and its voxels keep
+//! `supervoxel = 0` until a later frame clusters them.
 
 use super::arena::SupervoxelArena;
 use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::graph::{Metric, WorkGraph, DEGREE};
-use super::surface::{SurfaceSet, LIVE};
+use super::surface::{Snapshot, SurfaceSet, LIVE};
 use super::track::{Change, ChangeKind};
-use super::vccs::{cluster_vccs, VccsScratch};
+use super::vccs::{cluster_vccs, min_points, VccsScratch};
 use super::{ClusterMethod, SupervoxelConfig};
 use crate::error::Result;
 use crate::labels::ClassMap;
@@ -27,27 +38,31 @@ use crate::map::VoxelMap;
 use alloc::vec;
 use alloc::vec::Vec;
 
+const LAMBDA_CAP: f32 = 4.0;
 /// Per-slot roles within one clustering call.
-pub(super) const ABSORBED: u8 = 1;
+pub(super) const ANCHOR: u8 = 1;
 pub(super) const TOUCHED: u8 = 2;
-pub(super) const CLAIMED: u8 = 3;
 pub(super) const FRESH: u8 = 4;
 pub(super) const RELEASED: u8 = 5;
+/// An old supervoxel next to the working voxels that found the anchor capacity exhausted.
+pub(super) const SKIPPED: u8 = 6;
 
 /// Counts of one clustering call.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ClusterReport {
-    /// Voxels re-clustered.
+    /// New voxels clustered.
     pub working_voxels: u32,
-    /// Target count K from grid sampling.
+    /// Old supervoxels taking part as anchors.
+    pub anchors: u32,
+    /// Target count K of new supervoxels.
     pub target_clusters: u32,
-    /// Clusters formed.
+    /// Clusters formed or grown (anchors that gained voxels and new supervoxels).
     pub clusters: u32,
-    /// Old supervoxels re-clustered.
-    pub absorbed: u32,
-    /// Old supervoxels that did not fit the working set (refreshed only).
+    /// Old supervoxels whose statistics were refreshed because members moved or left.
+    pub refreshed: u32,
+    /// Old supervoxels beyond the anchor capacity (neighbours only).
     pub skipped_supervoxels: u32,
-    /// Changed voxels that did not fit the working set (deferred).
+    /// New voxels that did not fit the working set (deferred).
     pub skipped_voxels: u32,
     /// Clusters refused because the arena was full.
     pub refused_clusters: u32,
@@ -63,14 +78,18 @@ pub struct Clusterer {
     bp: BpScratch,
     vccs: VccsScratch,
     pub(super) labels: Vec<u32>,
+    pub(super) roots: Vec<u32>,
     cells: Vec<(u64, u32)>,
     pub(super) candidates: Vec<u32>,
     state: Vec<u8>,
     state_stamp: Vec<u32>,
+    anchor_node: Vec<u32>,
     stamp: u32,
+    /// Of the largest full (GridSample) clustering so far: voxels N, s_nom = N / K, and the λ
+    /// its fusion stopped at.
+    nominal: Option<(usize, f32, f32)>,
     pub(super) scratch: super::assign::AssignScratch,
     pub(super) dirty: Vec<u32>,
-    row: [u32; DEGREE],
 }
 
 impl Clusterer {
@@ -78,19 +97,22 @@ impl Clusterer {
     pub fn new(config: &SupervoxelConfig) -> Result<Self> {
         let w = config.max_working_voxels as usize;
         let a = config.max_supervoxels as usize;
+        let anchors = a.min(w);
         Ok(Clusterer {
-            graph: WorkGraph::new(w, config.max_surface_voxels as usize),
-            bp: BpScratch::new(w),
-            vccs: VccsScratch::new(w),
-            labels: vec![0; w],
+            graph: WorkGraph::new(w, anchors, config.max_surface_voxels as usize),
+            bp: BpScratch::new(w, w + anchors),
+            vccs: VccsScratch::new(w, w + anchors),
+            labels: vec![0; w + anchors],
+            roots: vec![0; w],
             cells: Vec::with_capacity(w),
             candidates: Vec::with_capacity(a),
             state: vec![0; a],
             state_stamp: vec![0; a],
+            anchor_node: vec![0; a],
             stamp: 0,
+            nominal: None,
             scratch: super::assign::AssignScratch::new(w, a),
             dirty: Vec::with_capacity(a),
-            row: [0; DEGREE],
         })
     }
 
@@ -119,7 +141,8 @@ impl Clusterer {
         }
     }
 
-    /// Re-clusters what `changes` touched; see the module doc.
+    /// Clusters the new voxels of `changes` and refreshes what else they touched; see the
+    /// module doc.
     pub fn cluster(
         &mut self,
         map: &mut VoxelMap,
@@ -132,24 +155,45 @@ impl Clusterer {
         let mut report = ClusterReport::default();
         self.begin();
         self.gather(map, changes, surface, arena, &mut report);
+        self.refresh_touched(map, surface, arena, classes, &mut report);
         let n = self.graph.len();
         report.working_voxels = n as u32;
         if n > 0 {
             self.graph.build_graph(map, surface);
-            let k = self.grid_sample(config.supervoxel_size_m);
+            self.add_anchors(arena, &mut report);
+            let r_m = config.supervoxel_size_m;
+            let cells = self.grid_sample(r_m, min_points(r_m, map.voxel_size_m()));
+            // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
+            let progressive = self.nominal.filter(|_| arena.live_count() > 0);
+            let (k, s_nom, lambda_max) = match progressive {
+                Some((_, s_nom, lambda)) => {
+                    // Anchors below s_nom take new voxels first; the rest forms new ones.
+                    let room: f32 = (0..self.graph.anchor_count())
+                        .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
+                        .sum();
+                    let k = libm::roundf((n as f32 - room).max(0.0) / s_nom) as usize;
+                    (k, s_nom, lambda * LAMBDA_CAP)
+                }
+                None => {
+                    let k = (cells + self.unseeded_components(min_points(r_m, map.voxel_size_m())))
+                        .max(1);
+                    (k, n as f32 / k as f32, f32::INFINITY)
+                }
+            };
             report.target_clusters = k as u32;
             let m = match config.method {
                 ClusterMethod::BoundaryPreserving => {
                     let params = BpParams {
                         k_target: k,
-                        s_max: libm::ceilf(config.max_size_ratio * n as f32 / k.max(1) as f32)
-                            as u32,
+                        s_max: libm::ceilf(config.max_size_ratio * s_nom) as u32,
+                        s_min: libm::ceilf(config.min_size_ratio * s_nom) as u32,
                         lambda_scale: config.lambda_scale,
+                        lambda_max,
                         exchange_min_changes: config.exchange_min_changes,
                     };
                     let metric = Metric {
                         normal: 1.0,
-                        spatial_per_m: config.spatial_weight / config.supervoxel_size_m,
+                        spatial_per_m: config.spatial_weight / r_m,
                         colour: config.colour_weight,
                     };
                     cluster_boundary_preserving(
@@ -158,21 +202,26 @@ impl Clusterer {
                         &params,
                         &mut self.bp,
                         &mut self.labels,
+                        &mut self.roots,
                     )
                 }
                 ClusterMethod::Vccs => cluster_vccs(
                     &self.graph,
                     &self.cells,
-                    config.supervoxel_size_m,
+                    r_m,
                     map.voxel_size_m(),
                     &mut self.vccs,
                     &mut self.labels,
+                    &mut self.roots,
                 ),
             };
+            // The largest full clustering so far fixes s_nom and the λ cap.
+            if progressive.is_none() && self.nominal.is_none_or(|(big, _, _)| n > big) {
+                self.nominal = Some((n, s_nom, self.bp.lambda_end));
+            }
             report.clusters = m as u32;
             self.assign_slots(map, surface, arena, classes, m, &mut report);
         }
-        self.refresh_touched(map, surface, arena, classes, &mut report);
         for c in changes {
             if c.kind == ChangeKind::Removed {
                 surface.release(c.slot);
@@ -195,8 +244,8 @@ impl Clusterer {
         }
     }
 
-    /// Builds the working set: changed voxels, then the members of the supervoxels the moved
-    /// ones belong to and the new ones touch, in discovery order, while they fit.
+    /// New voxels into the working set; supervoxels whose members moved, were relabelled or
+    /// left are marked for a refresh, and moved voxels get a new snapshot.
     fn gather(
         &mut self,
         map: &VoxelMap,
@@ -205,89 +254,139 @@ impl Clusterer {
         arena: &SupervoxelArena,
         report: &mut ClusterReport,
     ) {
-        // New voxels first, so that `0..new` below are exactly the new ones (U′).
-        let mut new = 0;
-        for pass_new in [true, false] {
-            for c in changes {
-                // A stale id (e.g. a map clustered by another stage instance) is ignored.
-                let old = c
-                    .old_supervoxel
-                    .checked_sub(1)
-                    .filter(|&s| arena.is_live(s));
-                match c.kind {
-                    ChangeKind::New | ChangeKind::Geometry | ChangeKind::Colour => {
-                        if (c.kind == ChangeKind::New) != pass_new {
-                            continue;
-                        }
-                        if !self.graph.push(c.slot) {
-                            report.skipped_voxels += 1;
-                            if let Some(s) = old {
-                                self.mark(s, TOUCHED);
-                            }
-                            continue;
-                        }
-                        if let Some(s) = old {
-                            self.mark(s, ABSORBED);
-                        }
+        for c in changes {
+            // A stale id (e.g. a map clustered by another stage instance) counts as none.
+            let old = c
+                .old_supervoxel
+                .checked_sub(1)
+                .filter(|&s| arena.is_live(s));
+            let (b, l) = surface.map_position(c.slot);
+            let voxel = &map.block(b).voxels[l];
+            match (c.kind, old) {
+                (ChangeKind::Removed, None) => {}
+                (ChangeKind::New, _) | (_, None) => {
+                    if !self.graph.push(c.slot) {
+                        report.skipped_voxels += 1;
                     }
-                    ChangeKind::Label | ChangeKind::Removed if !pass_new => {
-                        if c.kind == ChangeKind::Label {
-                            let (b, l) = surface.map_position(c.slot);
-                            surface.snapshot[c.slot as usize].label = map.block(b).voxels[l].label;
-                        }
-                        if let Some(s) = old {
-                            self.mark(s, TOUCHED);
-                        }
-                    }
-                    ChangeKind::Label | ChangeKind::Removed => {}
                 }
-            }
-            if pass_new {
-                new = self.graph.len();
-            }
-        }
-        for u in 0..new {
-            let (_, o) = self.graph.neighbour_row(map, surface, u, &mut self.row);
-            for i in DEGREE - o as usize..DEGREE {
-                let s = self.row[i];
-                if arena.is_live(s) {
-                    self.mark(s, ABSORBED);
+                (ChangeKind::Label, Some(s)) => {
+                    surface.snapshot[c.slot as usize].label = voxel.label;
+                    self.mark(s, TOUCHED);
                 }
-            }
-        }
-        for ci in 0..self.candidates.len() {
-            let s = self.candidates[ci];
-            if self.role(s) != ABSORBED || !arena.is_live(s) {
-                continue;
-            }
-            if self.graph.len() + arena.count(s) as usize > self.graph.capacity() {
-                self.set_role(s, TOUCHED);
-                report.skipped_supervoxels += 1;
-                continue;
-            }
-            report.absorbed += 1;
-            for m in arena.members(s) {
-                if surface.status(m) == LIVE {
-                    self.graph.push(m);
+                (ChangeKind::Geometry | ChangeKind::Colour, Some(s)) => {
+                    surface.snapshot[c.slot as usize] = Snapshot {
+                        normal_q: surface
+                            .normal(c.slot)
+                            .map(|x| libm::roundf(x * 127.0) as i8),
+                        tsdf: voxel.tsdf,
+                        rgb: voxel.rgb,
+                        label: voxel.label,
+                    };
+                    self.mark(s, TOUCHED);
                 }
+                (ChangeKind::Removed, Some(s)) => self.mark(s, TOUCHED),
             }
         }
     }
 
-    /// Records slot `s` as a candidate with `role`; ABSORBED wins over TOUCHED.
+    /// Every live supervoxel next to a working voxel becomes an anchor node (in order of first
+    /// contact), and rows are relinked to the anchor nodes.
+    fn add_anchors(&mut self, arena: &SupervoxelArena, report: &mut ClusterReport) {
+        let mut row = [0u32; DEGREE];
+        for u in 0..self.graph.len() {
+            let outside = self.graph.outside_neighbours(u);
+            let o = outside.len();
+            row[..o].copy_from_slice(outside);
+            for &t in &row[..o] {
+                if !arena.is_live(t) || matches!(self.role(t), ANCHOR | RELEASED | SKIPPED) {
+                    continue;
+                }
+                let features = [arena.centroid_m(t), arena.normal(t), arena.rgb(t)];
+                match self.graph.push_anchor(t, arena.count(t), features) {
+                    Some(node) => {
+                        self.mark(t, ANCHOR);
+                        self.set_role(t, ANCHOR);
+                        self.anchor_node[t as usize] = node;
+                        report.anchors += 1;
+                    }
+                    None => {
+                        // Counted once per slot: the next contact finds it marked.
+                        self.mark(t, SKIPPED);
+                        self.set_role(t, SKIPPED);
+                        report.skipped_supervoxels += 1;
+                    }
+                }
+            }
+        }
+        let (state, stamp, nodes) = (&self.state, &self.state_stamp, &self.anchor_node);
+        let current = self.stamp;
+        self.graph.link_anchors(|t| {
+            let i = t as usize;
+            (stamp.get(i) == Some(&current) && state[i] == ANCHOR).then(|| nodes[i])
+        });
+    }
+
+    /// Records slot `s` as a candidate with `role`; ANCHOR wins over TOUCHED.
     fn mark(&mut self, s: u32, role: u8) {
         match self.role(s) {
             0 if self.candidates.len() < self.candidates.capacity() => {
                 self.candidates.push(s);
                 self.set_role(s, role);
             }
-            TOUCHED if role == ABSORBED => self.set_role(s, ABSORBED),
+            TOUCHED if role == ANCHOR => self.set_role(s, ANCHOR),
             _ => {}
         }
     }
 
-    /// Occupied R-cells of the working set (Lin's GridSample count); leaves `cells` sorted.
-    fn grid_sample(&mut self, r_m: f32) -> usize {
+    /// Connected components of the working voxels without a voxel in an R-cell of at least
+    /// `min_points` voxels: VCCS gives each its own supervoxel (no seed reaches it), and so
+    /// must the BP count, or these would eat into the K supervoxels of the seeded surface.
+    /// Uses `labels` (bit 0: in such a cell, bit 1: visited) and `roots` (stack) as scratch.
+    fn unseeded_components(&mut self, min_points: usize) -> usize {
+        let n = self.graph.len();
+        self.labels[..n].fill(0);
+        let mut i = 0;
+        while i < self.cells.len() {
+            let mut j = i;
+            while j < self.cells.len() && self.cells[j].0 == self.cells[i].0 {
+                j += 1;
+            }
+            if j - i >= min_points.max(1) {
+                self.cells[i..j]
+                    .iter()
+                    .for_each(|&(_, u)| self.labels[u as usize] = 1);
+            }
+            i = j;
+        }
+        let mut count = 0;
+        for start in 0..n {
+            if self.labels[start] & 2 != 0 {
+                continue;
+            }
+            self.labels[start] |= 2;
+            let (mut top, mut seeded) = (1, false);
+            self.roots[0] = start as u32;
+            while top > 0 {
+                top -= 1;
+                let u = self.roots[top] as usize;
+                seeded |= self.labels[u] & 1 != 0;
+                for &v in self.graph.neighbours(u) {
+                    let v = v as usize;
+                    if v < n && self.labels[v] & 2 == 0 {
+                        self.labels[v] |= 2;
+                        self.roots[top] = v as u32;
+                        top += 1;
+                    }
+                }
+            }
+            count += usize::from(!seeded);
+        }
+        count
+    }
+
+    /// Lin's GridSample over the working voxels: the R-cells holding at least `min_points`
+    /// of them (at least one). Leaves `cells` sorted by key for VCCS seeding.
+    fn grid_sample(&mut self, r_m: f32, min_points: usize) -> usize {
         self.cells.clear();
         let inv = 1.0 / r_m;
         for u in 0..self.graph.len() {
@@ -299,19 +398,20 @@ impl Clusterer {
             self.cells.push((key, u as u32));
         }
         self.cells.sort_unstable();
-        let mut k = 0;
-        let mut last = None;
-        for &(key, _) in &self.cells {
-            if last != Some(key) {
-                k += 1;
-                last = Some(key);
+        let (mut k, mut i) = (0, 0);
+        while i < self.cells.len() {
+            let mut j = i;
+            while j < self.cells.len() && self.cells[j].0 == self.cells[i].0 {
+                j += 1;
             }
+            k += usize::from(j - i >= min_points.max(1));
+            i = j;
         }
         k
     }
 
-    /// Supervoxels that lost voxels but were not re-clustered: drop the members now elsewhere,
-    /// refresh statistics, free the slot if it emptied.
+    /// Supervoxels whose members moved, were relabelled or left: drop the members now
+    /// elsewhere, refresh statistics, free the slot if it emptied.
     fn refresh_touched(
         &mut self,
         map: &VoxelMap,
@@ -329,6 +429,7 @@ impl Clusterer {
                 let (b, l) = surface.map_position(m);
                 surface.status(m) == LIVE && map.block(b).voxels[l].supervoxel == s + 1
             });
+            report.refreshed += 1;
             if self.scratch.restat(s, map, surface, arena, classes) == 0 {
                 self.release_slot(arena, s);
                 report.released += 1;

@@ -1,7 +1,12 @@
 //! The working set of one clustering call and its voxel adjacency graph: the 26-neighbourhood
 //! of on-surface voxels found through the block hash (no kd-tree: the grid is the index).
-//! Rows have a fixed stride of 26: in-set neighbours (local indices) from the front, supervoxel
+//! Rows have a fixed stride of 26: in-set neighbours (node indices) from the front, supervoxel
 //! slots of out-of-set neighbours from the back; rows are written in parallel, one per voxel.
+//!
+//! Nodes `0..len()` are the working voxels; nodes `len()..nodes()` are anchors, old supervoxels
+//! next to them that stand in as one node each (centroid, mean normal and colour, member count;
+//! see `bp.rs`). [`WorkGraph::link_anchors`] moves a row's out-of-set entries that belong to an
+//! anchor into its in-set front.
 
 use super::surface::SurfaceSet;
 use crate::map::VoxelMap;
@@ -51,13 +56,13 @@ pub(crate) struct WorkGraph {
     pub pos_m: Vec<[f32; 3]>,
     pub normal: Vec<[f32; 3]>,
     pub rgb: Vec<[f32; 3]>,
-    pub tsdf: Vec<i16>,
-    pub label: Vec<u8>,
-    /// In-set neighbours per voxel (front of the row).
+    /// In-set neighbours per voxel (front of the row); 0 for anchors.
     pub degree: Vec<u8>,
     /// Out-of-set supervoxel neighbours per voxel (back of the row).
     pub outside: Vec<u8>,
     pub rows: Vec<u32>,
+    /// Arena slot and member count of each anchor.
+    anchors: Vec<(u32, u32)>,
     local_of_slot: Vec<u32>,
     stamp_of_slot: Vec<u32>,
     stamp: u32,
@@ -71,18 +76,19 @@ unsafe impl Send for RowsPtr {}
 unsafe impl Sync for RowsPtr {}
 
 impl WorkGraph {
-    /// Room for `capacity` voxels drawn from a surface set of `surface_capacity` slots.
-    pub fn new(capacity: usize, surface_capacity: usize) -> Self {
+    /// Room for `capacity` voxels and `anchors` anchors drawn from a surface set of
+    /// `surface_capacity` slots.
+    pub fn new(capacity: usize, anchors: usize, surface_capacity: usize) -> Self {
+        let nodes = capacity + anchors;
         WorkGraph {
             slot: Vec::with_capacity(capacity),
-            pos_m: vec![[0.0; 3]; capacity],
-            normal: vec![[0.0; 3]; capacity],
-            rgb: vec![[0.0; 3]; capacity],
-            tsdf: vec![0; capacity],
-            label: vec![0; capacity],
-            degree: vec![0; capacity],
+            pos_m: vec![[0.0; 3]; nodes],
+            normal: vec![[0.0; 3]; nodes],
+            rgb: vec![[0.0; 3]; nodes],
+            degree: vec![0; nodes],
             outside: vec![0; capacity],
             rows: vec![0; capacity * DEGREE],
+            anchors: Vec::with_capacity(anchors),
             local_of_slot: vec![0; surface_capacity],
             stamp_of_slot: vec![0; surface_capacity],
             stamp: 0,
@@ -93,13 +99,75 @@ impl WorkGraph {
         self.slot.len()
     }
 
-    pub fn capacity(&self) -> usize {
-        self.slot.capacity()
+    /// Anchors.
+    pub fn anchor_count(&self) -> usize {
+        self.anchors.len()
+    }
+
+    /// Voxels and anchors.
+    pub fn nodes(&self) -> usize {
+        self.slot.len() + self.anchors.len()
+    }
+
+    /// Voxels a node stands for: 1, or an anchor's member count.
+    #[inline]
+    pub fn node_size(&self, u: usize) -> u32 {
+        u.checked_sub(self.slot.len())
+            .map_or(1, |a| self.anchors[a].1)
+    }
+
+    /// Arena slot of anchor node `u`, if `u` is an anchor.
+    #[inline]
+    pub fn anchor_slot(&self, u: usize) -> Option<u32> {
+        let a = u.checked_sub(self.slot.len())?;
+        self.anchors.get(a).map(|&(s, _)| s)
+    }
+
+    /// Adds an anchor for arena slot `slot` after the voxels; its node index, or `None` when
+    /// full. `features` = centroid (m), unit normal, RGB.
+    pub fn push_anchor(&mut self, slot: u32, count: u32, features: [[f32; 3]; 3]) -> Option<u32> {
+        if self.anchors.len() >= self.anchors.capacity() {
+            return None;
+        }
+        let u = self.nodes();
+        [self.pos_m[u], self.normal[u], self.rgb[u]] = features;
+        self.degree[u] = 0;
+        self.anchors.push((slot, count));
+        Some(u as u32)
+    }
+
+    /// Moves each row's out-of-set entries for which `node_of(slot)` names an anchor node into
+    /// the row's in-set front (repeats are kept; they are harmless to fusion and exchange).
+    pub fn link_anchors(&mut self, node_of: impl Fn(u32) -> Option<u32>) {
+        for u in 0..self.slot.len() {
+            let row = &mut self.rows[u * DEGREE..(u + 1) * DEGREE];
+            let (mut front, o) = (self.degree[u] as usize, self.outside[u] as usize);
+            let mut back = [0u32; DEGREE];
+            back[..o].copy_from_slice(&row[DEGREE - o..]);
+            let mut kept = 0;
+            for i in 0..o {
+                let t = back[i];
+                match node_of(t) {
+                    Some(node) => {
+                        row[front] = node;
+                        front += 1;
+                    }
+                    None => {
+                        back[kept] = t;
+                        kept += 1;
+                    }
+                }
+            }
+            row[DEGREE - kept..].copy_from_slice(&back[..kept]);
+            self.degree[u] = front as u8;
+            self.outside[u] = kept as u8;
+        }
     }
 
     /// Empties the set (O(1): membership is stamped).
     pub fn clear(&mut self) {
         self.slot.clear();
+        self.anchors.clear();
         self.stamp = self.stamp.wrapping_add(1);
         if self.stamp == 0 {
             self.stamp_of_slot.iter_mut().for_each(|s| *s = 0);
@@ -114,12 +182,13 @@ impl WorkGraph {
         (self.stamp_of_slot.get(i) == Some(&self.stamp)).then(|| self.local_of_slot[i])
     }
 
-    /// Adds `slot`; false when full (already present counts as added).
+    /// Adds `slot`; false when full (already present counts as added). Voxels come before
+    /// anchors: none is added once an anchor is.
     pub fn push(&mut self, slot: u32) -> bool {
         if self.local(slot).is_some() {
             return true;
         }
-        if self.slot.len() >= self.slot.capacity() {
+        if self.slot.len() >= self.slot.capacity() || !self.anchors.is_empty() {
             return false;
         }
         let i = slot as usize;
@@ -153,8 +222,6 @@ impl WorkGraph {
             self.pos_m[u] = [v[0] as f32 * s, v[1] as f32 * s, v[2] as f32 * s];
             self.normal[u] = surface.normal(slot);
             self.rgb[u] = voxel.rgb.map(|c| c as f32);
-            self.tsdf[u] = voxel.tsdf;
-            self.label[u] = voxel.label;
         }
         let ptr = RowsPtr(
             self.rows.as_mut_ptr(),
@@ -174,23 +241,6 @@ impl WorkGraph {
             // and the lookup borrows other fields.
             unsafe { ptr.write(u, &row, d, o) };
         });
-    }
-
-    /// One voxel's row (see [`Lookup::neighbour_row`]).
-    pub fn neighbour_row(
-        &self,
-        map: &VoxelMap,
-        surface: &SurfaceSet,
-        u: usize,
-        row: &mut [u32; DEGREE],
-    ) -> (u8, u8) {
-        Lookup {
-            slot: &self.slot,
-            local_of_slot: &self.local_of_slot,
-            stamp_of_slot: &self.stamp_of_slot,
-            stamp: self.stamp,
-        }
-        .neighbour_row(map, surface, u, row)
     }
 }
 

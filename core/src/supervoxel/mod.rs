@@ -46,8 +46,11 @@ pub struct SupervoxelConfig {
     /// λ₀ (median nearest-neighbour distance) is multiplied by this [paper: "8× larger"].
     pub lambda_scale: f32,
     /// Size rule [DESIGN, §1.8]: a merge or exchange move is refused when the supervoxel would
-    /// exceed this many times the mean size N/K of the working set. Keeps sizes nearly equal.
+    /// exceed this many times the nominal size s_nom (`cluster.rs`). Keeps sizes nearly equal.
     pub max_size_ratio: f32,
+    /// ... except when one side is smaller than this many times s_nom (crease and edge
+    /// stragglers; `bp.rs`).
+    pub min_size_ratio: f32,
     /// Weight of ‖p_a − p_b‖ / R in the distance (SVNet's engine: 0.2).
     pub spatial_weight: f32,
     /// Weight of ‖c_a − c_b‖ with RGB in 0..255 (SVNet's engine: 0.002).
@@ -62,7 +65,7 @@ pub struct SupervoxelConfig {
     pub max_surface_voxels: u32,
     /// Changed voxels recorded per frame; the rest are deferred (see [`track`]).
     pub max_changed_voxels: u32,
-    /// Voxels re-clustered per frame (about 400 bytes each of scratch).
+    /// New voxels clustered per frame (about 400 bytes each of scratch); further ones wait.
     pub max_working_voxels: u32,
     /// Supervoxel arena capacity; further clusters are refused and counted.
     pub max_supervoxels: u32,
@@ -77,6 +80,7 @@ impl Default for SupervoxelConfig {
             exchange_min_changes: 2000,
             lambda_scale: 8.0,
             max_size_ratio: 2.0,
+            min_size_ratio: 0.25,
             spatial_weight: 0.2,
             colour_weight: 0.002,
             normal_change_cos: 0.95,
@@ -100,7 +104,8 @@ impl SupervoxelConfig {
         if self.k_neighbours == 0 || self.k_neighbours > 64 {
             return Err(Error::InvalidConfig("supervoxel.k_neighbours"));
         }
-        if !(positive(self.lambda_scale) && self.max_size_ratio >= 1.0) {
+        let ratios = (0.0..=1.0).contains(&self.min_size_ratio) && self.max_size_ratio >= 1.0;
+        if !(positive(self.lambda_scale) && ratios) {
             return Err(Error::InvalidConfig(
                 "supervoxel.lambda_scale/max_size_ratio",
             ));

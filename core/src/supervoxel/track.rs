@@ -55,6 +55,15 @@ pub struct TrackReport {
     pub deferred: u32,
     /// New surface voxels refused because the surface set was full.
     pub refused: u32,
+    /// Geometry changes whose normal turned past `normal_change_cos` (which threshold fires
+    /// on a stream, for tuning).
+    pub normal_moved: u32,
+    /// Geometry changes by the SDF alone.
+    pub sdf_moved: u32,
+    /// Colour changes.
+    pub colour_moved: u32,
+    /// Label-only changes.
+    pub relabelled: u32,
 }
 
 /// Reusable state: the bounded change buffer.
@@ -106,8 +115,8 @@ impl SurfaceTracker {
                     (None, Some(s)) => Some((ChangeKind::Removed, Some(s))),
                     (Some(n), Some(s)) => {
                         surface.set_normal(s, n);
-                        classify(&voxel, n, &surface.snapshot[s as usize], config)
-                            .map(|k| (k, Some(s)))
+                        let snap = &surface.snapshot[s as usize];
+                        classify(&voxel, n, snap, config).map(|k| (k, Some(s)))
                     }
                 };
                 if cube.is_some() {
@@ -140,6 +149,19 @@ impl SurfaceTracker {
                     surface.mark_removed(slot);
                     map.block_mut(b).voxels[local].supervoxel = 0;
                 }
+                match kind {
+                    ChangeKind::Geometry
+                        if cube.is_some_and(|n| {
+                            normal_turned(n, &surface.snapshot[slot as usize], config)
+                        }) =>
+                    {
+                        report.normal_moved += 1
+                    }
+                    ChangeKind::Geometry => report.sdf_moved += 1,
+                    ChangeKind::Colour => report.colour_moved += 1,
+                    ChangeKind::Label => report.relabelled += 1,
+                    _ => {}
+                }
                 self.changes.push(Change {
                     slot,
                     kind,
@@ -162,10 +184,8 @@ fn classify(
     if voxel.supervoxel == 0 {
         return Some(ChangeKind::New);
     }
-    let q = snap.normal_q;
-    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / 127.0;
     let dsdf = (voxel.tsdf as i32 - snap.tsdf as i32).unsigned_abs() as f32 / TSDF_SCALE;
-    if cos < config.normal_change_cos || dsdf > config.sdf_change {
+    if normal_turned(n, snap, config) || dsdf > config.sdf_change {
         return Some(ChangeKind::Geometry);
     }
     let dc: u16 = (0..3)
@@ -175,6 +195,14 @@ fn classify(
         return Some(ChangeKind::Colour);
     }
     (voxel.label != snap.label).then_some(ChangeKind::Label)
+}
+
+/// True when unit normal `n` turned past the threshold from the snapshot's.
+#[inline]
+fn normal_turned(n: [f32; 3], snap: &super::surface::Snapshot, config: &SupervoxelConfig) -> bool {
+    let q = snap.normal_q;
+    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / 127.0;
+    cos < config.normal_change_cos
 }
 
 /// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are

@@ -10,6 +10,10 @@
 //! Simplification: PCL expands supervoxel by supervoxel; here frontier voxels go in index order.
 //! Distance with PCL's class defaults: 1.0·(1 − |n·n|) + 0.4·‖Δp‖/R + 0.1·‖Δrgb‖/255. Voxels
 //! no seed reaches become one supervoxel per connected component.
+//!
+//! Anchors (old supervoxels next to the new voxels, see `cluster.rs`) are supervoxels already
+//! grown, with fixed centroids: before the first round each voxel next to one takes the nearest
+//! anchor (unless it is a seed) and joins the frontier, so old supervoxels keep growing.
 
 use super::graph::{Metric, WorkGraph};
 use alloc::vec;
@@ -26,6 +30,12 @@ pub(crate) fn vccs_metric(supervoxel_size_m: f32) -> Metric {
     }
 }
 
+/// PCL's min_points for seeds, 0.05·π·(R/2)²/voxel² (1/20 of a planar R-disc).
+pub(crate) fn min_points(supervoxel_size_m: f32, voxel_size_m: f32) -> usize {
+    let r_vox = supervoxel_size_m / voxel_size_m;
+    (0.05 * core::f32::consts::PI * 0.25 * r_vox * r_vox) as usize
+}
+
 /// Scratch for VCCS, sized at construction.
 pub(crate) struct VccsScratch {
     best: Vec<f32>,
@@ -39,7 +49,8 @@ pub(crate) struct VccsScratch {
 }
 
 impl VccsScratch {
-    pub fn new(capacity: usize) -> Self {
+    /// Room for `capacity` voxels and `nodes` ≥ `capacity` graph nodes.
+    pub fn new(capacity: usize, nodes: usize) -> Self {
         VccsScratch {
             best: vec![0.0; capacity],
             frontier: Vec::with_capacity(capacity),
@@ -48,7 +59,7 @@ impl VccsScratch {
             stamp: 0,
             centroid: vec![[[0.0; 3]; 3]; capacity],
             sums: vec![[0.0; 10]; capacity],
-            remap: vec![0; capacity],
+            remap: vec![0; nodes],
         }
     }
 
@@ -63,7 +74,8 @@ impl VccsScratch {
 }
 
 /// Clusters by seeded region growing; `cells` holds (R-cell key, voxel) sorted by key (from
-/// the caller's grid sampling). Writes a compact cluster index per voxel; returns the count.
+/// the caller's grid sampling). Writes a compact cluster index per voxel and the root node of
+/// each cluster into `roots` (as `bp.rs`: a node `>= g.len()` is an anchor); returns the count.
 pub(crate) fn cluster_vccs(
     g: &WorkGraph,
     cells: &[(u64, u32)],
@@ -71,11 +83,12 @@ pub(crate) fn cluster_vccs(
     voxel_size_m: f32,
     sc: &mut VccsScratch,
     labels: &mut [u32],
+    roots: &mut [u32],
 ) -> usize {
     let n = g.len();
     let m = vccs_metric(supervoxel_size_m);
     let r_vox = supervoxel_size_m / voxel_size_m;
-    let min_points = (0.05 * core::f32::consts::PI * 0.25 * r_vox * r_vox) as usize;
+    let min_points = min_points(supervoxel_size_m, voxel_size_m);
     labels[..n].iter_mut().for_each(|l| *l = NONE);
     sc.frontier.clear();
     let mut seeds = 0u32;
@@ -109,6 +122,24 @@ pub(crate) fn cluster_vccs(
         }
         i = j;
     }
+    for u in 0..n {
+        if labels[u] != NONE {
+            continue;
+        }
+        for &v in g.neighbours(u) {
+            let a = v as usize;
+            if a < n {
+                continue;
+            }
+            let d = m.voxels(g, u, a);
+            if labels[u] == NONE || d < sc.best[u] {
+                (labels[u], sc.best[u]) = (v, d);
+            }
+        }
+        if labels[u] != NONE {
+            sc.frontier.push(u as u32);
+        }
+    }
     sc.frontier.sort_unstable();
     let rounds = libm::ceilf(1.8 * r_vox) as usize;
     for _ in 0..rounds {
@@ -120,10 +151,16 @@ pub(crate) fn cluster_vccs(
         for fi in 0..sc.frontier.len() {
             let u = sc.frontier[fi] as usize;
             let c = labels[u];
-            let [cp, cn, cc] = &sc.centroid[c as usize];
+            let [cp, cn, cc] = match c as usize {
+                a if a >= n => [&g.pos_m[a], &g.normal[a], &g.rgb[a]],
+                s => {
+                    let [p, q, r] = &sc.centroid[s];
+                    [p, q, r]
+                }
+            };
             for &v in g.neighbours(u) {
                 let vi = v as usize;
-                if labels[vi] == c {
+                if vi >= n || labels[vi] == c {
                     continue;
                 }
                 let d = m.between([&g.pos_m[vi], cp], [&g.normal[vi], cn], [&g.rgb[vi], cc]);
@@ -142,14 +179,14 @@ pub(crate) fn cluster_vccs(
         core::mem::swap(&mut sc.frontier, &mut sc.next);
     }
     label_leftovers(g, labels, seeds, sc);
-    super::bp::compact(labels, n, &mut sc.remap)
+    super::bp::compact(labels, n, g.nodes(), &mut sc.remap, roots)
 }
 
 /// Mean position, colour and normalised mean normal of each supervoxel.
 fn update_centroids(g: &WorkGraph, labels: &[u32], count: usize, sc: &mut VccsScratch) {
     sc.sums[..count].iter_mut().for_each(|s| *s = [0.0; 10]);
     for (u, &l) in labels[..g.len()].iter().enumerate() {
-        if l == NONE {
+        if l as usize >= count {
             continue;
         }
         let s = &mut sc.sums[l as usize];
@@ -184,7 +221,7 @@ fn label_leftovers(g: &WorkGraph, labels: &mut [u32], mut next: u32, sc: &mut Vc
         sc.frontier.push(start as u32);
         while let Some(u) = sc.frontier.pop() {
             for &v in g.neighbours(u as usize) {
-                if labels[v as usize] == NONE {
+                if (v as usize) < g.len() && labels[v as usize] == NONE {
                     labels[v as usize] = next;
                     sc.frontier.push(v);
                 }
