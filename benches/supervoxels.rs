@@ -1,43 +1,64 @@
 #![allow(non_snake_case)]
-//! Supervoxel stage timings on the analytic room (640×480 stream):
-//! - `progressive/{1cm,2cm}`: `Supervoxels::update` per frame (tracking + progressive
-//!   clustering) after the frame was integrated; integration is not timed;
-//! - `full/1cm`: tracking + boundary-preserving clustering of a whole fused map at once.
+//! Supervoxel stage timings on 640×480 streams:
+//! - `progressive/{room,7scenes}/{1cm,2cm}`: `Supervoxels::update` per frame (tracking +
+//!   progressive clustering) after the frame was integrated; integration is not timed. `room`
+//!   is procedural room 1 (`svseg_runtime::synth`, ray-cast with sensor noise, ScanNet camera);
+//!   `7scenes` the 100 real redkitchen frames of `../shared/data` (skipped when absent);
+//! - `full/room/2cm`: tracking + boundary-preserving clustering of a whole fused map at once
+//!   (about 1e5 surface voxels).
 //!
-//! Run briefly: `cargo bench --bench supervoxels -- --warm-up-time 1 --measurement-time 5`.
-
-#[path = "../tests/common/room.rs"]
-mod room;
+//! Per-frame counts (changed voxels, new voxels clustered, anchors) are printed after each
+//! progressive bench. Run briefly:
+//! `cargo bench --bench supervoxels -- --warm-up-time 1 --measurement-time 5`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::Isometry3;
 use std::time::{Duration, Instant};
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
 use svseg_core::labels::ClassMap;
 use svseg_core::supervoxel::Supervoxels;
-use svseg_core::{Frame, Intrinsics, VoxelMap};
+use svseg_core::{Intrinsics, Pose, VoxelMap};
+use svseg_runtime::dataset::{self, FrameBuffers, Sequence};
+use svseg_runtime::synth::noise::add_sensor_noise;
+use svseg_runtime::synth::raycast::raycast_frame;
+use svseg_runtime::synth::room::generate_room;
+use svseg_runtime::synth::stream::room_walk;
+use svseg_runtime::synth::{scannet_depth_intrinsics, RenderedFrame};
 
-const VGA: Intrinsics = Intrinsics {
-    fx: 525.0,
-    fy: 525.0,
-    cx: 319.5,
-    cy: 239.5,
-    width: 640,
-    height: 480,
-};
-
-type Image = (Vec<u16>, Vec<[u8; 3]>);
+/// Where frames come from: rendered in memory, or decoded from a recorded sequence.
+enum Source {
+    Rendered(Vec<(Pose, RenderedFrame)>),
+    Recorded(Box<dyn Sequence>, FrameBuffers),
+}
 
 struct Stream {
     config: Config,
     map: VoxelMap,
     integrator: Integrator,
-    frames: Vec<(Isometry3<f32>, Image)>,
+    source: Source,
+    intrinsics: Intrinsics,
+}
+
+/// Procedural room 1: `frames` poses of its walk, every second one (a brisk hand-held pace).
+fn room_frames(frames: usize) -> Vec<(Pose, RenderedFrame)> {
+    let scene = generate_room(1);
+    let k = scannet_depth_intrinsics();
+    let poses = room_walk(&scene, 2 * frames).unwrap();
+    poses
+        .iter()
+        .step_by(2)
+        .enumerate()
+        .map(|(i, pose)| {
+            let mut f = RenderedFrame::default();
+            raycast_frame(&scene, &k, pose, &mut f);
+            add_sensor_noise(&mut f, 1, i as u64);
+            (*pose, f)
+        })
+        .collect()
 }
 
 impl Stream {
-    fn new(voxel_m: f32, frames: usize) -> Self {
+    fn new(voxel_m: f32, source: Source) -> Self {
         let mut config = Config::with_voxel_size(voxel_m);
         config.map.max_blocks = 1 << 16;
         config.supervoxel.max_surface_voxels = 1 << 21;
@@ -45,29 +66,48 @@ impl Stream {
         config.supervoxel.max_changed_voxels = 1 << 18;
         let map = VoxelMap::new(&config.map).unwrap();
         let integrator = Integrator::new(map.capacity());
-        let frames = room::trajectory(frames)
-            .into_iter()
-            .map(|p| (p, room::render_with(&VGA, &p)))
-            .collect();
+        let intrinsics = match &source {
+            Source::Rendered(_) => scannet_depth_intrinsics(),
+            Source::Recorded(s, _) => s.intrinsics(),
+        };
         Stream {
             config,
             map,
             integrator,
-            frames,
+            source,
+            intrinsics,
         }
     }
 
+    fn len(&self) -> usize {
+        match &self.source {
+            Source::Rendered(f) => f.len(),
+            Source::Recorded(s, _) => s.len(),
+        }
+    }
+
+    /// Integrates frame `i` (modulo the stream length).
     fn integrate(&mut self, i: usize) {
-        let (pose, (depth, colour)) = &self.frames[i % self.frames.len()];
-        let frame = Frame {
-            depth,
-            depth_unit_m: 0.001,
-            colour: Some(colour),
-            T_W_C: *pose,
-            intrinsics: VGA,
+        let i = i % self.len();
+        let (k, cfg) = (self.intrinsics, &self.config.integration);
+        let frame = match &mut self.source {
+            Source::Rendered(frames) => {
+                let (pose, f) = &frames[i];
+                svseg_core::Frame {
+                    depth: &f.depth_mm,
+                    depth_unit_m: 0.001,
+                    colour: Some(&f.colour),
+                    T_W_C: *pose,
+                    intrinsics: k,
+                }
+            }
+            Source::Recorded(seq, buffers) => {
+                seq.read_frame(i, buffers).unwrap();
+                buffers.frame(k, seq.depth_unit_m())
+            }
         };
         self.integrator
-            .integrate_depth(&mut self.map, &frame, &self.config.integration)
+            .integrate_depth(&mut self.map, &frame, cfg)
             .unwrap();
     }
 
@@ -81,54 +121,88 @@ impl Stream {
     }
 }
 
+fn seven_scenes() -> Option<Source> {
+    let Some(data) = svseg_runtime::shared_data_dir() else {
+        eprintln!("skipping 7scenes: ../shared/data not found");
+        return None;
+    };
+    let seq = dataset::open(&data.join("7scenes-redkitchen"), None).unwrap();
+    Some(Source::Recorded(seq, FrameBuffers::new()))
+}
+
 fn progressive(c: &mut Criterion) {
-    for (name, voxel_m) in [("progressive/1cm", 0.01), ("progressive/2cm", 0.02)] {
-        let mut s = Stream::new(voxel_m, 60);
-        let mut sv = s.stage();
-        for i in 0..3 {
-            s.integrate(i);
-            let touched = s.integrator.touched_blocks().to_vec();
-            sv.update(&mut s.map, &touched);
+    let room = room_frames(60);
+    for voxel_m in [0.01, 0.02] {
+        let cm = (voxel_m * 100.0) as u32;
+        let sources = [
+            ("room", Some(Source::Rendered(room.clone()))),
+            ("7scenes", seven_scenes()),
+        ];
+        for (what, source) in sources {
+            let Some(source) = source else { continue };
+            bench_progressive(c, &format!("progressive/{what}/{cm}cm"), voxel_m, source);
         }
-        let mut next = 3;
-        let (mut frames, mut changed, mut working) = (0u64, 0u64, 0u64);
-        c.bench_function(name, |b| {
-            b.iter_custom(|iters| {
-                let mut total = Duration::ZERO;
-                for _ in 0..iters {
-                    s.integrate(next);
-                    next += 1;
-                    let t0 = Instant::now();
-                    let r = sv.update(&mut s.map, s.integrator.touched_blocks());
-                    total += t0.elapsed();
-                    frames += 1;
-                    changed += r.track.changed as u64;
-                    working += r.cluster.working_voxels as u64;
-                }
-                total
-            })
-        });
-        eprintln!(
-            "{name}: per frame {} changed, {} re-clustered voxels (mean of {frames})",
-            changed / frames.max(1),
-            working / frames.max(1)
-        );
     }
 }
 
+fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source) {
+    let mut s = Stream::new(voxel_m, source);
+    let mut sv = s.stage();
+    for i in 0..3 {
+        s.integrate(i);
+        let touched = s.integrator.touched_blocks().to_vec();
+        sv.update(&mut s.map, &touched);
+    }
+    let mut next = 3;
+    let mut sums = [0u64; 5];
+    c.bench_function(name, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                s.integrate(next);
+                next += 1;
+                let t0 = Instant::now();
+                let r = sv.update(&mut s.map, s.integrator.touched_blocks());
+                total += t0.elapsed();
+                let counts = [
+                    1,
+                    r.track.changed,
+                    r.cluster.working_voxels,
+                    r.cluster.anchors,
+                    r.cluster.refreshed,
+                ];
+                sums.iter_mut()
+                    .zip(counts)
+                    .for_each(|(s, c)| *s += c as u64);
+            }
+            total
+        })
+    });
+    let f = sums[0].max(1);
+    eprintln!(
+        "{name}: per frame (mean of {f}) {} changed, {} new voxels clustered, {} anchors, \
+         {} supervoxels refreshed; {} live at the end",
+        sums[1] / f,
+        sums[2] / f,
+        sums[3] / f,
+        sums[4] / f,
+        sv.arena().live_count()
+    );
+}
+
 fn full(c: &mut Criterion) {
-    let mut s = Stream::new(0.01, 8);
-    for i in 0..8 {
+    let mut s = Stream::new(0.02, Source::Rendered(room_frames(30)));
+    for i in 0..30 {
         s.integrate(i);
     }
     let all: Vec<u32> = (0..s.map.block_count() as u32).collect();
     let mut sv = s.stage();
     let r = sv.update(&mut s.map, &all);
     eprintln!(
-        "full/1cm: {} surface voxels, {} supervoxels",
+        "full/room/2cm: {} surface voxels, {} supervoxels",
         r.track.on_surface, r.cluster.clusters
     );
-    c.bench_function("full/1cm", |b| {
+    c.bench_function("full/room/2cm", |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             for _ in 0..iters {

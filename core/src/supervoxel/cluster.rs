@@ -17,8 +17,9 @@
 //! uses Lin's GridSample over R-cells, counting only cells with at least VCCS's min_points
 //! voxels so that both methods derive their count from the same cells; it also fixes the
 //! nominal size s_nom = N / K and the λ its fusion ended at. Later frames ask for
-//! round(|U′| / s_nom) new supervoxels beyond the anchors, with fusion capped at that λ
-//! (`bp.rs`). The size rule caps every supervoxel at `max_size_ratio · s_nom` voxels.
+//! round((|U′| − room) / s_nom) new supervoxels beyond the anchors, room being what the
+//! anchors lack to s_nom (they are filled first), with fusion capped at [`LAMBDA_CAP`] times
+//! that λ (`bp.rs`). The size rule caps every supervoxel at `max_size_ratio · s_nom` voxels.
 //!
 //! Capacity policies (all counted in [`ClusterReport`], none panics): new voxels beyond the
 //! working set wait for a later frame; old supervoxels beyond the anchor capacity are only
@@ -38,6 +39,10 @@ use crate::map::VoxelMap;
 use alloc::vec;
 use alloc::vec::Vec;
 
+/// A progressive call's λ cap, in units of the λ the full clustering stopped at. With 1 (the
+/// same energy trade-off) progressive maps ended with 1.3-1.4× the supervoxels of a full
+/// re-clustering, frontier regions stopping one or two doublings short of joining their
+/// neighbours; with 4 the counts are within 0.98-1.23× and purity stays within 0.4 point.
 const LAMBDA_CAP: f32 = 4.0;
 /// Per-slot roles within one clustering call.
 pub(super) const ANCHOR: u8 = 1;

@@ -105,9 +105,16 @@ impl SurfaceTracker {
                 let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
                 *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
             }
+            let candidates = candidate_rows(map, &corner_blocks);
             for local in 0..VOXELS_PER_BLOCK {
-                let cube = surface_cube(map, &corner_blocks, local);
                 let slot = surface.slot_at(b, local);
+                let candidate = candidates[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
+                if !candidate && slot.is_none() {
+                    continue;
+                }
+                let cube = candidate
+                    .then(|| surface_cube(map, &corner_blocks, local))
+                    .flatten();
                 let voxel = map.block(b).voxels[local];
                 let change = match (cube, slot) {
                     (None, None) => None,
@@ -195,6 +202,46 @@ fn classify(
         return Some(ChangeKind::Colour);
     }
     (voxel.label != snap.label).then_some(ChangeKind::Label)
+}
+
+/// The on-surface test of [`surface_cube`] without the normal, for a whole block at once on
+/// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
+/// neighbour blocks `blocks`), which corners are observed and which negative; a cube at
+/// (x, y, z) is a candidate when its 8 corners are observed and neither all negative nor all
+/// not. Returns one byte per (y, z) row of the block, bit x. Why: it reads each voxel once
+/// instead of eight times, and the full test (with the normal) then runs only on candidates.
+fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16; 64] {
+    const N: usize = BLOCK_SIDE + 1;
+    let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
+    for z in 0..N {
+        for y in 0..N {
+            let (mut o, mut n) = (0u16, 0u16);
+            for x in 0..N {
+                let kb = x / BLOCK_SIDE + 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
+                let Some(block) = blocks[kb] else { continue };
+                let l = Block::local_index(x % BLOCK_SIDE, y % BLOCK_SIDE, z % BLOCK_SIDE);
+                let v = &map.block(block).voxels[l];
+                o |= u16::from(v.weight != 0) << x;
+                n |= u16::from(v.tsdf < 0) << x;
+            }
+            observed[z][y] = o;
+            negative[z][y] = n;
+        }
+    }
+    let mut rows = [0u16; 64];
+    for z in 0..BLOCK_SIDE {
+        for y in 0..BLOCK_SIDE {
+            let four = |m: &[[u16; N]; N], f: fn(u16, u16) -> u16| {
+                f(f(m[z][y], m[z][y + 1]), f(m[z + 1][y], m[z + 1][y + 1]))
+            };
+            let o = four(&observed, |a, b| a & b);
+            let any = four(&negative, |a, b| a | b);
+            let all = four(&negative, |a, b| a & b);
+            let both = (o & (o >> 1)) & (any | (any >> 1)) & !(all & (all >> 1));
+            rows[y + BLOCK_SIDE * z] = both & 0xFF;
+        }
+    }
+    rows
 }
 
 /// True when unit normal `n` turned past the threshold from the snapshot's.
@@ -309,6 +356,49 @@ mod tests {
             0,
             "removed voxel leaves"
         );
+    }
+
+    #[test]
+    fn block_candidates_match_the_per_voxel_cube_test() {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 8,
+        })
+        .unwrap();
+        // Block (0,0,0) and four of its +x/+y/+z neighbours (three missing), pseudo-random
+        // weights (one in five unobserved) and SDF signs.
+        for c in [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]] {
+            map.find_or_allocate(c);
+            let b = map.find_block(c).unwrap();
+            for (i, v) in map.block_mut(b).voxels.iter_mut().enumerate() {
+                let h = (i as u32 ^ (c[0] * 7 + c[1] * 3 + c[2]) as u32).wrapping_mul(2654435761);
+                v.weight = u8::from(h >> 29 != 0);
+                v.tsdf = if h & 0x100 != 0 { 500 } else { -500 };
+            }
+        }
+        let mut blocks = [None; 8];
+        for (k, b) in blocks.iter_mut().enumerate() {
+            *b = map.find_block([(k & 1) as i32, (k >> 1 & 1) as i32, (k >> 2 & 1) as i32]);
+        }
+        let rows = candidate_rows(&map, &blocks);
+        let mut hits = 0;
+        for local in 0..VOXELS_PER_BLOCK {
+            let bit = rows[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
+            // Brute force: the 8 corners through the world index; a normal implies the bit.
+            let [x, y, z] = Block::local_coords(local).map(|c| c as i32);
+            let corners: Vec<_> = (0..8)
+                .map(|k| map.voxel([x + (k & 1), y + (k >> 1 & 1), z + (k >> 2 & 1)]))
+                .collect();
+            let observed = corners.iter().all(|c| c.is_some_and(|v| v.weight != 0));
+            let negative = corners
+                .iter()
+                .filter(|c| c.is_some_and(|v| v.tsdf < 0))
+                .count();
+            assert_eq!(bit, observed && negative % 8 != 0, "{local}");
+            assert!(bit || surface_cube(&map, &blocks, local).is_none());
+            hits += usize::from(bit);
+        }
+        assert!(hits > 20 && hits < 400, "{hits} candidates");
     }
 
     #[test]
