@@ -10,6 +10,7 @@ mod assign;
 mod bp;
 pub mod cluster;
 mod graph;
+mod scan;
 mod surface;
 pub mod track;
 mod vccs;

@@ -1,0 +1,232 @@
+//! The block scan of surface tracking: for a chunk of touched blocks at once, in parallel
+//! (`par::for_each_index`, one output record per block, so the result does not depend on the
+//! thread count), which voxels pass the on-surface test's bit-mask part (candidates) and
+//! which are tracked already. The tracker then visits only those voxels, in index order.
+//! Why: tracking scanned all 512 voxels of every touched block with eight corner reads each,
+//! most of the stage's time per frame.
+
+use super::surface::SurfaceSet;
+use crate::map::{Block, VoxelMap, BLOCK_SIDE};
+use crate::par;
+use alloc::vec;
+use alloc::vec::Vec;
+
+/// Blocks scanned per parallel pass (the output buffer holds this many records).
+pub(crate) const CHUNK: usize = 256;
+
+/// One block's scan: the blocks at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block itself),
+/// and per (y, z) row a bit per x of candidates and of tracked voxels.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BlockScan {
+    pub corners: [Option<u32>; 8],
+    pub candidate: [u8; 64],
+    pub tracked: [u8; 64],
+}
+
+impl BlockScan {
+    const EMPTY: BlockScan = BlockScan {
+        corners: [None; 8],
+        candidate: [0; 64],
+        tracked: [0; 64],
+    };
+}
+
+/// The reusable output buffer.
+pub(crate) struct BlockScanner {
+    out: Vec<BlockScan>,
+}
+
+/// Pointer for disjoint per-block writes from parallel tasks.
+#[derive(Clone, Copy)]
+struct OutPtr(*mut BlockScan);
+// SAFETY: each task writes only the record of its own block index.
+unsafe impl Send for OutPtr {}
+unsafe impl Sync for OutPtr {}
+
+impl BlockScanner {
+    pub fn new() -> Self {
+        BlockScanner {
+            out: vec![BlockScan::EMPTY; CHUNK],
+        }
+    }
+
+    /// Scans `blocks` (at most [`CHUNK`]; indices beyond the map give empty records).
+    pub fn scan_blocks(
+        &mut self,
+        map: &VoxelMap,
+        surface: &SurfaceSet,
+        blocks: &[u32],
+    ) -> &[BlockScan] {
+        let n = blocks.len().min(CHUNK);
+        let out = OutPtr(self.out.as_mut_ptr());
+        par::for_each_index(n, 8, &|i| {
+            let scan = scan_block(map, surface, blocks[i]);
+            // SAFETY: i < n ≤ CHUNK = out.len(), and task i alone writes record i.
+            unsafe { out.write(i, scan) };
+        });
+        &self.out[..n]
+    }
+}
+
+impl OutPtr {
+    /// # Safety
+    /// `i` must be in bounds and written by one task only.
+    unsafe fn write(&self, i: usize, scan: BlockScan) {
+        unsafe { *self.0.add(i) = scan };
+    }
+}
+
+/// Scans one block.
+fn scan_block(map: &VoxelMap, surface: &SurfaceSet, b: u32) -> BlockScan {
+    let mut scan = BlockScan::EMPTY;
+    if b as usize >= map.block_count() {
+        return scan;
+    }
+    let coord = map.block_coord(b);
+    for (k, cb) in scan.corners.iter_mut().enumerate() {
+        let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
+        *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
+    }
+    let rows = candidate_rows(map, &scan.corners);
+    for (row, bits) in rows.iter().enumerate() {
+        scan.candidate[row] = *bits as u8;
+        let mut tracked = 0u8;
+        for x in 0..BLOCK_SIDE {
+            tracked |= u8::from(surface.slot_at(b, row * BLOCK_SIDE + x).is_some()) << x;
+        }
+        scan.tracked[row] = tracked;
+    }
+    scan
+}
+
+/// The on-surface test of [`surface_cube`] without the normal, for a whole block at once on
+/// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
+/// neighbour blocks `blocks`), which corners are observed and which negative; a cube at
+/// (x, y, z) is a candidate when its 8 corners are observed and neither all negative nor all
+/// not. Returns one byte per (y, z) row of the block, bit x. Why: it reads each voxel once
+/// instead of eight times, and the full test (with the normal) then runs only on candidates.
+pub(crate) fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16; 64] {
+    const N: usize = BLOCK_SIDE + 1;
+    let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
+    for z in 0..N {
+        for y in 0..N {
+            let (mut o, mut n) = (0u16, 0u16);
+            for x in 0..N {
+                let kb = x / BLOCK_SIDE + 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
+                let Some(block) = blocks[kb] else { continue };
+                let l = Block::local_index(x % BLOCK_SIDE, y % BLOCK_SIDE, z % BLOCK_SIDE);
+                let v = &map.block(block).voxels[l];
+                o |= u16::from(v.weight != 0) << x;
+                n |= u16::from(v.tsdf < 0) << x;
+            }
+            observed[z][y] = o;
+            negative[z][y] = n;
+        }
+    }
+    let mut rows = [0u16; 64];
+    for z in 0..BLOCK_SIDE {
+        for y in 0..BLOCK_SIDE {
+            let four = |m: &[[u16; N]; N], f: fn(u16, u16) -> u16| {
+                f(f(m[z][y], m[z][y + 1]), f(m[z + 1][y], m[z + 1][y + 1]))
+            };
+            let o = four(&observed, |a, b| a & b);
+            let any = four(&negative, |a, b| a | b);
+            let all = four(&negative, |a, b| a & b);
+            let both = (o & (o >> 1)) & (any | (any >> 1)) & !(all & (all >> 1));
+            rows[y + BLOCK_SIDE * z] = both & 0xFF;
+        }
+    }
+    rows
+}
+
+/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
+/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface.
+#[inline]
+pub(crate) fn surface_cube(
+    map: &VoxelMap,
+    blocks: &[Option<u32>; 8],
+    local: usize,
+) -> Option<[f32; 3]> {
+    let [x, y, z] = Block::local_coords(local);
+    let mut sdf = [0.0f32; 8];
+    let mut index = 0u8;
+    for (k, s) in sdf.iter_mut().enumerate() {
+        let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
+        let side = BLOCK_SIDE;
+        let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
+        let block = map.block(blocks[kb]?);
+        let v = &block.voxels[Block::local_index(cx % side, cy % side, cz % side)];
+        if v.weight == 0 {
+            return None;
+        }
+        *s = v.sdf();
+        if *s < 0.0 {
+            index |= 1 << k;
+        }
+    }
+    if index == 0 || index == 255 {
+        return None;
+    }
+    // Corner k has offsets (k&1, k>>1&1, k>>2&1): each axis difference averages 4 edges.
+    let g = [
+        (sdf[1] - sdf[0] + sdf[3] - sdf[2] + sdf[5] - sdf[4] + sdf[7] - sdf[6]) * 0.25,
+        (sdf[2] - sdf[0] + sdf[3] - sdf[1] + sdf[6] - sdf[4] + sdf[7] - sdf[5]) * 0.25,
+        (sdf[4] - sdf[0] + sdf[5] - sdf[1] + sdf[6] - sdf[2] + sdf[7] - sdf[3]) * 0.25,
+    ];
+    let len = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+    if len <= 1e-6 {
+        return None;
+    }
+    Some([g[0] / len, g[1] / len, g[2] / len])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+    use crate::map::VOXELS_PER_BLOCK;
+    use alloc::vec::Vec;
+
+    #[test]
+    fn block_candidates_match_the_per_voxel_cube_test() {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 8,
+        })
+        .unwrap();
+        // Block (0,0,0) and four of its +x/+y/+z neighbours (three missing), pseudo-random
+        // weights (one in five unobserved) and SDF signs.
+        for c in [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]] {
+            map.find_or_allocate(c);
+            let b = map.find_block(c).unwrap();
+            for (i, v) in map.block_mut(b).voxels.iter_mut().enumerate() {
+                let h = (i as u32 ^ (c[0] * 7 + c[1] * 3 + c[2]) as u32).wrapping_mul(2654435761);
+                v.weight = u8::from(h >> 29 != 0);
+                v.tsdf = if h & 0x100 != 0 { 500 } else { -500 };
+            }
+        }
+        let mut blocks = [None; 8];
+        for (k, b) in blocks.iter_mut().enumerate() {
+            *b = map.find_block([(k & 1) as i32, (k >> 1 & 1) as i32, (k >> 2 & 1) as i32]);
+        }
+        let rows = candidate_rows(&map, &blocks);
+        let mut hits = 0;
+        for local in 0..VOXELS_PER_BLOCK {
+            let bit = rows[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
+            // Brute force: the 8 corners through the world index; a normal implies the bit.
+            let [x, y, z] = Block::local_coords(local).map(|c| c as i32);
+            let corners: Vec<_> = (0..8)
+                .map(|k| map.voxel([x + (k & 1), y + (k >> 1 & 1), z + (k >> 2 & 1)]))
+                .collect();
+            let observed = corners.iter().all(|c| c.is_some_and(|v| v.weight != 0));
+            let negative = corners
+                .iter()
+                .filter(|c| c.is_some_and(|v| v.tsdf < 0))
+                .count();
+            assert_eq!(bit, observed && negative % 8 != 0, "{local}");
+            assert!(bit || surface_cube(&map, &blocks, local).is_none());
+            hits += usize::from(bit);
+        }
+        assert!(hits > 20 && hits < 400, "{hits} candidates");
+    }
+}
