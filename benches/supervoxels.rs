@@ -4,8 +4,8 @@
 //!   progressive clustering) after the frame was integrated; integration is not timed. `room`
 //!   is procedural room 1 (`svseg_runtime::synth`, ray-cast with sensor noise, ScanNet camera);
 //!   `7scenes` the 100 real redkitchen frames of `../shared/data` (skipped when absent);
-//! - `full/room/2cm`: tracking + boundary-preserving clustering of a whole fused map at once
-//!   (about 1e5 surface voxels).
+//! - `full/room/1cm`: tracking + boundary-preserving clustering of a whole fused map at once
+//!   (three frames of the room, about 1e5 surface voxels).
 //!
 //! Per-frame counts (changed voxels, new voxels clustered, anchors) are printed after each
 //! progressive bench. Run briefly:
@@ -191,18 +191,18 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
 }
 
 fn full(c: &mut Criterion) {
-    let mut s = Stream::new(0.02, Source::Rendered(room_frames(30)));
-    for i in 0..30 {
+    let mut s = Stream::new(0.01, Source::Rendered(room_frames(3)));
+    for i in 0..3 {
         s.integrate(i);
     }
     let all: Vec<u32> = (0..s.map.block_count() as u32).collect();
     let mut sv = s.stage();
     let r = sv.update(&mut s.map, &all);
     eprintln!(
-        "full/room/2cm: {} surface voxels, {} supervoxels",
+        "full/room/1cm: {} surface voxels, {} supervoxels",
         r.track.on_surface, r.cluster.clusters
     );
-    c.bench_function("full/room/2cm", |b| {
+    c.bench_function("full/room/1cm", |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             for _ in 0..iters {
