@@ -1,14 +1,17 @@
 //! Stages 3-4: surface tracking and progressive supervoxel clustering (algorithms.md §1).
 //!
 //! [`Supervoxels::update`] runs, per frame, [`track`] (on-surface test and change detection over
-//! the blocks the frame touched) and then [`cluster`] (re-cluster the changed voxels and the
-//! supervoxels they touch, keep ids, refresh the [`SupervoxelArena`]). Every buffer is sized at
+//! the blocks the frame touched) and then [`cluster`] (cluster the new voxels against the old
+//! supervoxels they touch, refresh those whose members moved, keep ids, update the
+//! [`SupervoxelArena`]). Every buffer is sized at
 //! construction from [`SupervoxelConfig`]; a frame never allocates.
 
 pub mod arena;
 mod assign;
 mod bp;
 pub mod cluster;
+mod count;
+mod exchange;
 mod graph;
 mod scan;
 mod surface;

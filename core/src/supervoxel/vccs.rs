@@ -179,7 +179,7 @@ pub(crate) fn cluster_vccs(
         core::mem::swap(&mut sc.frontier, &mut sc.next);
     }
     label_leftovers(g, labels, seeds, sc);
-    super::bp::compact(labels, n, g.nodes(), &mut sc.remap, roots)
+    super::exchange::compact(labels, n, g.nodes(), &mut sc.remap, roots)
 }
 
 /// Mean position, colour and normalised mean normal of each supervoxel.
