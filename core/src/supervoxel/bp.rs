@@ -281,7 +281,7 @@ fn fuse(g: &WorkGraph, m: &Metric, p: &BpParams, sc: &mut BpScratch) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::supervoxel::vccs::{cluster_vccs, VccsScratch};
+    use crate::supervoxel::vccs::{cluster_vccs, VccsParams, VccsScratch};
 
     /// An L of 2·`half` voxels 1 cm apart: a floor run (normal +z) then a wall run (normal +x),
     /// each voxel linked to its chain neighbours.
@@ -437,10 +437,15 @@ mod tests {
         // Cells of R = 0.25 m hold the whole L: one seed, so everything joins it.
         let cells: Vec<(u64, u32)> = (0..20).map(|u| (0, u)).collect();
         let mut sc = VccsScratch::new(20, 20);
+        let params = VccsParams {
+            supervoxel_size_m: 0.25,
+            voxel_size_m: 0.01,
+            min_seed_points: 9,
+        };
         let mut labels = vec![0; 22];
         let mut roots = vec![0; 20];
         assert_eq!(
-            cluster_vccs(&g, &cells, 0.25, 0.01, &mut sc, &mut labels, &mut roots),
+            cluster_vccs(&g, &cells, &params, &mut sc, &mut labels, &mut roots),
             1
         );
         assert!(labels[..20].iter().all(|&l| l == 0));

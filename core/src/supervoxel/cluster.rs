@@ -31,7 +31,7 @@ use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::graph::{Metric, WorkGraph, DEGREE};
 use super::surface::{Snapshot, SurfaceSet, LIVE};
 use super::track::{Change, ChangeKind};
-use super::vccs::{cluster_vccs, min_points, VccsScratch};
+use super::vccs::{cluster_vccs, min_points, VccsParams, VccsScratch};
 use super::{ClusterMethod, SupervoxelConfig};
 use crate::error::Result;
 use crate::labels::ClassMap;
@@ -210,15 +210,25 @@ impl Clusterer {
                         &mut self.roots,
                     )
                 }
-                ClusterMethod::Vccs => cluster_vccs(
-                    &self.graph,
-                    &self.cells,
-                    r_m,
-                    map.voxel_size_m(),
-                    &mut self.vccs,
-                    &mut self.labels,
-                    &mut self.roots,
-                ),
+                ClusterMethod::Vccs => {
+                    let pcl = min_points(r_m, map.voxel_size_m());
+                    let params = VccsParams {
+                        supervoxel_size_m: r_m,
+                        voxel_size_m: map.voxel_size_m(),
+                        min_seed_points: match progressive {
+                            Some(_) => pcl.max(libm::ceilf(s_nom / 2.0) as usize),
+                            None => pcl,
+                        },
+                    };
+                    cluster_vccs(
+                        &self.graph,
+                        &self.cells,
+                        &params,
+                        &mut self.vccs,
+                        &mut self.labels,
+                        &mut self.roots,
+                    )
+                }
             };
             // The largest full clustering so far fixes s_nom and the λ cap.
             if progressive.is_none() && self.nominal.is_none_or(|(big, _, _)| n > big) {

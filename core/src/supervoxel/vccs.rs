@@ -73,22 +73,35 @@ impl VccsScratch {
     }
 }
 
+/// Sizes of one VCCS call.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct VccsParams {
+    /// R (the seed resolution), metres.
+    pub supervoxel_size_m: f32,
+    /// Voxel edge, metres.
+    pub voxel_size_m: f32,
+    /// Voxels an R-cell needs to seed: PCL's [`min_points`] for a full clustering. A
+    /// progressive call asks for half the nominal size instead: with PCL's rule (6 voxels at
+    /// 2 cm) every cell the new band of a frame crosses seeded its own supervoxel, and a
+    /// 40-frame stream ended with 5× the supervoxels of BP and a size CV of 1.4.
+    pub min_seed_points: usize,
+}
+
 /// Clusters by seeded region growing; `cells` holds (R-cell key, voxel) sorted by key (from
 /// the caller's grid sampling). Writes a compact cluster index per voxel and the root node of
 /// each cluster into `roots` (as `bp.rs`: a node `>= g.len()` is an anchor); returns the count.
 pub(crate) fn cluster_vccs(
     g: &WorkGraph,
     cells: &[(u64, u32)],
-    supervoxel_size_m: f32,
-    voxel_size_m: f32,
+    p: &VccsParams,
     sc: &mut VccsScratch,
     labels: &mut [u32],
     roots: &mut [u32],
 ) -> usize {
     let n = g.len();
-    let m = vccs_metric(supervoxel_size_m);
-    let r_vox = supervoxel_size_m / voxel_size_m;
-    let min_points = min_points(supervoxel_size_m, voxel_size_m);
+    let m = vccs_metric(p.supervoxel_size_m);
+    let r_vox = p.supervoxel_size_m / p.voxel_size_m;
+    let min_points = p.min_seed_points;
     labels[..n].iter_mut().for_each(|l| *l = NONE);
     sc.frontier.clear();
     let mut seeds = 0u32;
