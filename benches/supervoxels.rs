@@ -28,7 +28,7 @@ use svseg_runtime::synth::{scannet_depth_intrinsics, RenderedFrame};
 /// Where frames come from: rendered in memory, or decoded from a recorded sequence.
 enum Source {
     Rendered(Vec<(Pose, RenderedFrame)>),
-    Recorded(Box<dyn Sequence>, FrameBuffers),
+    Recorded(Box<dyn Sequence>, Box<FrameBuffers>),
 }
 
 struct Stream {
@@ -127,7 +127,7 @@ fn seven_scenes() -> Option<Source> {
         return None;
     };
     let seq = dataset::open(&data.join("7scenes-redkitchen"), None).unwrap();
-    Some(Source::Recorded(seq, FrameBuffers::new()))
+    Some(Source::Recorded(seq, Box::new(FrameBuffers::new())))
 }
 
 fn progressive(c: &mut Criterion) {

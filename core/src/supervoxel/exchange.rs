@@ -21,27 +21,27 @@ pub(super) fn exchange(
 ) {
     let (n, nodes) = (g.len(), g.nodes());
     sc.rep[..n].iter_mut().for_each(|r| *r = [[0.0; 3]; 3]);
-    for u in 0..n {
+    for (u, label) in labels[..n].iter_mut().enumerate() {
         let r = sc.find(u as u32);
-        labels[u] = r;
+        *label = r;
         let (rep, f) = (&mut sc.rep[r as usize], [g.pos_m[u], g.normal[u], g.rgb[u]]);
         for (sum, x) in rep.iter_mut().zip(f) {
             (0..3).for_each(|a| sum[a] += x[a]);
         }
     }
-    for u in 0..nodes {
+    for (u, label) in labels[..nodes].iter_mut().enumerate() {
         if u >= n {
-            labels[u] = u as u32;
+            *label = u as u32;
             sc.rep[u] = [g.pos_m[u], g.normal[u], g.rgb[u]];
-        } else if labels[u] == u as u32 {
+        } else if *label == u as u32 {
             let inv = 1.0 / sc.size[u] as f32;
             let [p, q, c] = &mut sc.rep[u];
             let len = libm::sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).max(1e-12);
             (0..3).for_each(|a| (p[a], q[a], c[a]) = (p[a] * inv, q[a] / len, c[a] * inv));
         }
     }
-    for u in 0..n {
-        sc.dist[u] = to_rep(g, m, u, &sc.rep[labels[u] as usize]);
+    for (u, &label) in labels[..n].iter().enumerate() {
+        sc.dist[u] = to_rep(g, m, u, &sc.rep[label as usize]);
     }
     sc.active.clear();
     for u in 0..n {

@@ -135,8 +135,8 @@ pub(crate) fn cluster_vccs(
         }
         i = j;
     }
-    for u in 0..n {
-        if labels[u] != NONE {
+    for (u, label) in labels[..n].iter_mut().enumerate() {
+        if *label != NONE {
             continue;
         }
         for &v in g.neighbours(u) {
@@ -145,11 +145,11 @@ pub(crate) fn cluster_vccs(
                 continue;
             }
             let d = m.voxels(g, u, a);
-            if labels[u] == NONE || d < sc.best[u] {
-                (labels[u], sc.best[u]) = (v, d);
+            if *label == NONE || d < sc.best[u] {
+                (*label, sc.best[u]) = (v, d);
             }
         }
-        if labels[u] != NONE {
+        if *label != NONE {
             sc.frontier.push(u as u32);
         }
     }
