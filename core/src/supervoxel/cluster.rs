@@ -47,6 +47,8 @@ const LAMBDA_CAP: f32 = 4.0;
 /// Per-slot roles within one clustering call.
 pub(super) const ANCHOR: u8 = 1;
 pub(super) const TOUCHED: u8 = 2;
+/// Touched, and members left the surface (the member list needs a pass too).
+pub(super) const LOST: u8 = 3;
 pub(super) const FRESH: u8 = 4;
 pub(super) const RELEASED: u8 = 5;
 /// An old supervoxel next to the working voxels that found the anchor capacity exhausted.
@@ -299,7 +301,7 @@ impl Clusterer {
                     };
                     self.mark(s, TOUCHED);
                 }
-                (ChangeKind::Removed, Some(s)) => self.mark(s, TOUCHED),
+                (ChangeKind::Removed, Some(s)) => self.mark(s, LOST),
             }
         }
     }
@@ -341,20 +343,22 @@ impl Clusterer {
         });
     }
 
-    /// Records slot `s` as a candidate with `role`; ANCHOR wins over TOUCHED.
+    /// Records slot `s` as a candidate with `role`; ANCHOR wins over LOST over TOUCHED.
     fn mark(&mut self, s: u32, role: u8) {
         match self.role(s) {
             0 if self.candidates.len() < self.candidates.capacity() => {
                 self.candidates.push(s);
                 self.set_role(s, role);
             }
-            TOUCHED if role == ANCHOR => self.set_role(s, ANCHOR),
+            TOUCHED if matches!(role, ANCHOR | LOST) => self.set_role(s, role),
+            LOST if role == ANCHOR => self.set_role(s, ANCHOR),
             _ => {}
         }
     }
 
-    /// Supervoxels whose members moved, were relabelled or left: drop the members now
-    /// elsewhere, refresh statistics, free the slot if it emptied.
+    /// Supervoxels whose members moved, were relabelled or left: drop the members that left
+    /// (the only way a member changes supervoxel), refresh statistics, free the slot if it
+    /// emptied.
     fn refresh_touched(
         &mut self,
         map: &VoxelMap,
@@ -365,13 +369,16 @@ impl Clusterer {
     ) {
         for ci in 0..self.candidates.len() {
             let s = self.candidates[ci];
-            if self.role(s) != TOUCHED || !arena.is_live(s) {
+            let role = self.role(s);
+            if !matches!(role, TOUCHED | LOST) || !arena.is_live(s) {
                 continue;
             }
-            arena.retain_members(s, |m| {
-                let (b, l) = surface.map_position(m);
-                surface.status(m) == LIVE && map.block(b).voxels[l].supervoxel == s + 1
-            });
+            if role == LOST {
+                arena.retain_members(s, |m| {
+                    let (b, l) = surface.map_position(m);
+                    surface.status(m) == LIVE && map.block(b).voxels[l].supervoxel == s + 1
+                });
+            }
             report.refreshed += 1;
             if self.scratch.restat(s, map, surface, arena, classes) == 0 {
                 self.release_slot(arena, s);
