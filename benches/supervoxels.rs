@@ -7,8 +7,9 @@
 //! - `full/room/1cm`: tracking + boundary-preserving clustering of a whole fused map at once
 //!   (three frames of the room, about 1e5 surface voxels).
 //!
-//! Per-frame counts (changed voxels, new voxels clustered, anchors) are printed after each
-//! progressive bench. Run briefly:
+//! Each timed frame is a first visit of its pose (the stream restarts on an empty map at its
+//! end). Per-frame counts (changed voxels, new voxels clustered, anchors, refreshed
+//! supervoxels) are printed after each progressive bench. Run briefly:
 //! `cargo bench --bench supervoxels -- --warm-up-time 1 --measurement-time 5`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -145,20 +146,31 @@ fn progressive(c: &mut Criterion) {
     }
 }
 
+/// Frames integrated (untimed) before the first timed update of a pass.
+const WARM_UP_FRAMES: usize = 3;
+
 fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source) {
     let mut s = Stream::new(voxel_m, source);
     let mut sv = s.stage();
-    for i in 0..3 {
-        s.integrate(i);
-        let touched = s.integrator.touched_blocks().to_vec();
-        sv.update(&mut s.map, &touched);
-    }
-    let mut next = 3;
+    let mut next = 0;
     let mut sums = [0u64; 5];
     c.bench_function(name, |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             for _ in 0..iters {
+                // Every timed frame is a first visit: at the end of the stream, start over
+                // on an empty map (untimed), so the work per frame does not depend on how
+                // many iterations criterion asks for.
+                if next % s.len() == 0 {
+                    s.map = VoxelMap::new(&s.config.map).unwrap();
+                    sv = s.stage();
+                    for i in 0..WARM_UP_FRAMES {
+                        s.integrate(i);
+                        let touched = s.integrator.touched_blocks().to_vec();
+                        sv.update(&mut s.map, &touched);
+                    }
+                    next = WARM_UP_FRAMES;
+                }
                 s.integrate(next);
                 next += 1;
                 let t0 = Instant::now();
@@ -181,12 +193,11 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     let f = sums[0].max(1);
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} new voxels clustered, {} anchors, \
-         {} supervoxels refreshed; {} live at the end",
+         {} supervoxels refreshed",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,
         sums[4] / f,
-        sv.arena().live_count()
     );
 }
 
