@@ -5,7 +5,8 @@
 //! sweeps stop once fewer than `exchange_min_changes` voxels move (paper); the graph is the
 //! 26-neighbourhood, not a kNN graph; a merge or exchange move is refused when the supervoxel
 //! would exceed `s_max` voxels (the size rule of §1.8), except a merge of a region smaller
-//! than `s_min` into one of at most `s_max` (so no supervoxel exceeds `s_max + s_min`):
+//! than `s_min` into one of at most `2·s_max` (so none exceeds `2·s_max + s_min`; with the
+//! bound at `s_max` stragglers next to full regions stayed, and purity fell up to 0.5 point):
 //! without that exception, voxels at creases and edges (normals between two
 //! faces, far from every neighbour) were left as one- to three-voxel regions between regions
 //! already at `s_max`, a fifth of all supervoxels on the procedural rooms; fusion stops at K,
@@ -22,11 +23,12 @@
 //! anchor stays the root, so the old id survives) under Lin's rule with the roles swapped,
 //! λ > size(region) · d(anchor, region). The target K counts new regions only.
 //!
-//! λ cap: a progressive call stops fusion once λ exceeds `lambda_max`, the λ at which the
-//! full clustering that fixed the nominal size stopped. Both then minimise the same energy
-//! (λ per supervoxel against the assignment distances), so a small new patch across a boundary
-//! stays a small supervoxel instead of being forced into an anchor to reach K (with Lin's
-//! stop-at-K alone, K = 0 new supervoxels would merge everything into anchors).
+//! λ cap: a progressive call stops fusion once λ exceeds `lambda_max`, set by `cluster.rs` a
+//! few doublings above the λ at which the full clustering that fixed the nominal size stopped.
+//! Both then trade λ per supervoxel against assignment distances on about the same scale, so
+//! a small new patch across a boundary stays a small supervoxel instead of being forced into
+//! an anchor to reach K (with Lin's stop-at-K alone, K = 0 new supervoxels would merge
+//! everything into anchors).
 
 use super::exchange::{compact, exchange};
 use super::graph::{Metric, WorkGraph, DEGREE};

@@ -19,7 +19,8 @@
 //! nominal size s_nom = N / K and the λ its fusion ended at. Later frames ask for
 //! round((|U′| − room) / s_nom) new supervoxels beyond the anchors, room being what the
 //! anchors lack to s_nom (they are filled first), with fusion capped at [`LAMBDA_CAP`] times
-//! that λ (`bp.rs`). The size rule caps every supervoxel at `max_size_ratio · s_nom` voxels.
+//! that λ (`bp.rs`). The size rule caps merges at `max_size_ratio · s_nom` voxels, except
+//! that a region below `min_size_ratio · s_nom` may still join one of up to twice that.
 //!
 //! Capacity policies (all counted in [`ClusterReport`], none panics): new voxels beyond the
 //! working set wait for a later frame; old supervoxels beyond the anchor capacity are only
