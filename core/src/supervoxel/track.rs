@@ -13,9 +13,10 @@
 //! changed voxels are counted as `deferred` and left as they are (new voxels untracked, moved
 //! voxels with their old snapshot), so the next frame that touches their block finds them again.
 
+use super::scan::{surface_cube, BlockScan, BlockScanner, CHUNK};
 use super::surface::{SurfaceSet, LIVE};
 use super::SupervoxelConfig;
-use crate::map::{Block, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
+use crate::map::{VoxelMap, BLOCK_SIDE, TSDF_SCALE};
 use alloc::vec::Vec;
 
 /// Why a voxel is re-examined by clustering.
@@ -55,11 +56,21 @@ pub struct TrackReport {
     pub deferred: u32,
     /// New surface voxels refused because the surface set was full.
     pub refused: u32,
+    /// Geometry changes whose normal turned past `normal_change_cos` (which threshold fires
+    /// on a stream, for tuning).
+    pub normal_moved: u32,
+    /// Geometry changes by the SDF alone.
+    pub sdf_moved: u32,
+    /// Colour changes.
+    pub colour_moved: u32,
+    /// Label-only changes.
+    pub relabelled: u32,
 }
 
 /// Reusable state: the bounded change buffer.
 pub struct SurfaceTracker {
     changes: Vec<Change>,
+    scanner: BlockScanner,
 }
 
 impl SurfaceTracker {
@@ -67,6 +78,7 @@ impl SurfaceTracker {
     pub fn new(capacity: usize) -> Self {
         SurfaceTracker {
             changes: Vec::with_capacity(capacity),
+            scanner: BlockScanner::new(),
         }
     }
 
@@ -85,70 +97,103 @@ impl SurfaceTracker {
     ) -> TrackReport {
         self.changes.clear();
         let mut report = TrackReport::default();
-        let cap = self.changes.capacity();
-        for &b in touched {
-            if b as usize >= map.block_count() {
-                continue;
-            }
-            let coord = map.block_coord(b);
-            let mut corner_blocks = [None; 8];
-            for (k, cb) in corner_blocks.iter_mut().enumerate() {
-                let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
-                *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
-            }
-            for local in 0..VOXELS_PER_BLOCK {
-                let cube = surface_cube(map, &corner_blocks, local);
-                let slot = surface.slot_at(b, local);
-                let voxel = map.block(b).voxels[local];
-                let change = match (cube, slot) {
-                    (None, None) => None,
-                    (Some(_), None) => Some((ChangeKind::New, None)),
-                    (None, Some(s)) => Some((ChangeKind::Removed, Some(s))),
-                    (Some(n), Some(s)) => {
-                        surface.set_normal(s, n);
-                        classify(&voxel, n, &surface.snapshot[s as usize], config)
-                            .map(|k| (k, Some(s)))
-                    }
-                };
-                if cube.is_some() {
-                    report.on_surface += 1;
+        for chunk in touched.chunks(CHUNK) {
+            let scans = self.scanner.scan_blocks(map, surface, chunk);
+            for (&b, scan) in chunk.iter().zip(scans) {
+                if (b as usize) < map.block_count() {
+                    let changes = &mut self.changes;
+                    track_block(changes, map, b, scan, surface, config, &mut report);
                 }
-                let Some((kind, slot)) = change else { continue };
-                if self.changes.len() >= cap {
-                    report.deferred += 1;
-                    continue;
-                }
-                let slot = match slot {
-                    Some(s) => s,
-                    None => match surface.insert(b, coord, local) {
-                        Some(s) => {
-                            if let Some(n) = cube {
-                                surface.set_normal(s, n);
-                            }
-                            s
-                        }
-                        None => {
-                            report.refused += 1;
-                            continue;
-                        }
-                    },
-                };
-                if kind == ChangeKind::Removed {
-                    if surface.status(slot) != LIVE {
-                        continue;
-                    }
-                    surface.mark_removed(slot);
-                    map.block_mut(b).voxels[local].supervoxel = 0;
-                }
-                self.changes.push(Change {
-                    slot,
-                    kind,
-                    old_supervoxel: voxel.supervoxel,
-                });
             }
         }
         report.changed = self.changes.len() as u32;
         report
+    }
+}
+
+/// The per-voxel part of [`SurfaceTracker::track_surface`] for block `b`: the candidates and
+/// tracked voxels of its scan, in index order.
+fn track_block(
+    changes: &mut Vec<Change>,
+    map: &mut VoxelMap,
+    b: u32,
+    scan: &BlockScan,
+    surface: &mut SurfaceSet,
+    config: &SupervoxelConfig,
+    report: &mut TrackReport,
+) {
+    let cap = changes.capacity();
+    let coord = map.block_coord(b);
+    for row in 0..BLOCK_SIDE * BLOCK_SIDE {
+        let mut bits = scan.candidate[row] | scan.tracked[row];
+        while bits != 0 {
+            let x = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let local = row * BLOCK_SIDE + x;
+            let slot = surface.slot_at(b, local);
+            let cube = (scan.candidate[row] >> x & 1 != 0)
+                .then(|| surface_cube(map, &scan.corners, local))
+                .flatten();
+            let voxel = map.block(b).voxels[local];
+            let change = match (cube, slot) {
+                (None, None) => None,
+                (Some(_), None) => Some((ChangeKind::New, None)),
+                (None, Some(s)) => Some((ChangeKind::Removed, Some(s))),
+                (Some(n), Some(s)) => {
+                    surface.set_normal(s, n);
+                    let snap = &surface.snapshot[s as usize];
+                    classify(&voxel, n, snap, config).map(|k| (k, Some(s)))
+                }
+            };
+            if cube.is_some() {
+                report.on_surface += 1;
+            }
+            let Some((kind, slot)) = change else { continue };
+            if changes.len() >= cap {
+                report.deferred += 1;
+                continue;
+            }
+            let slot = match slot {
+                Some(s) => s,
+                None => match surface.insert(b, coord, local) {
+                    Some(s) => {
+                        if let Some(n) = cube {
+                            surface.set_normal(s, n);
+                        }
+                        s
+                    }
+                    None => {
+                        report.refused += 1;
+                        continue;
+                    }
+                },
+            };
+            if kind == ChangeKind::Removed {
+                if surface.status(slot) != LIVE {
+                    continue;
+                }
+                surface.mark_removed(slot);
+                map.block_mut(b).voxels[local].supervoxel = 0;
+            }
+            match kind {
+                ChangeKind::Geometry
+                    if cube.is_some_and(|n| {
+                        normal_turned(n, &surface.snapshot[slot as usize], config)
+                    }) =>
+                {
+                    report.normal_moved += 1
+                }
+                ChangeKind::Geometry => report.sdf_moved += 1,
+                ChangeKind::Colour => report.colour_moved += 1,
+                ChangeKind::Label => report.relabelled += 1,
+                _ => {}
+            }
+            changes.push(Change {
+                slot,
+                kind,
+                old_supervoxel: voxel.supervoxel,
+            });
+        }
     }
 }
 
@@ -162,10 +207,8 @@ fn classify(
     if voxel.supervoxel == 0 {
         return Some(ChangeKind::New);
     }
-    let q = snap.normal_q;
-    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / 127.0;
     let dsdf = (voxel.tsdf as i32 - snap.tsdf as i32).unsigned_abs() as f32 / TSDF_SCALE;
-    if cos < config.normal_change_cos || dsdf > config.sdf_change {
+    if normal_turned(n, snap, config) || dsdf > config.sdf_change {
         return Some(ChangeKind::Geometry);
     }
     let dc: u16 = (0..3)
@@ -177,47 +220,19 @@ fn classify(
     (voxel.label != snap.label).then_some(ChangeKind::Label)
 }
 
-/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
-/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface.
+/// True when unit normal `n` turned past the threshold from the snapshot's.
 #[inline]
-fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Option<[f32; 3]> {
-    let [x, y, z] = Block::local_coords(local);
-    let mut sdf = [0.0f32; 8];
-    let mut index = 0u8;
-    for (k, s) in sdf.iter_mut().enumerate() {
-        let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
-        let side = BLOCK_SIDE;
-        let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
-        let block = map.block(blocks[kb]?);
-        let v = &block.voxels[Block::local_index(cx % side, cy % side, cz % side)];
-        if v.weight == 0 {
-            return None;
-        }
-        *s = v.sdf();
-        if *s < 0.0 {
-            index |= 1 << k;
-        }
-    }
-    if index == 0 || index == 255 {
-        return None;
-    }
-    // Corner k has offsets (k&1, k>>1&1, k>>2&1): each axis difference averages 4 edges.
-    let g = [
-        (sdf[1] - sdf[0] + sdf[3] - sdf[2] + sdf[5] - sdf[4] + sdf[7] - sdf[6]) * 0.25,
-        (sdf[2] - sdf[0] + sdf[3] - sdf[1] + sdf[6] - sdf[4] + sdf[7] - sdf[5]) * 0.25,
-        (sdf[4] - sdf[0] + sdf[5] - sdf[1] + sdf[6] - sdf[2] + sdf[7] - sdf[3]) * 0.25,
-    ];
-    let len = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
-    if len <= 1e-6 {
-        return None;
-    }
-    Some([g[0] / len, g[1] / len, g[2] / len])
+fn normal_turned(n: [f32; 3], snap: &super::surface::Snapshot, config: &SupervoxelConfig) -> bool {
+    let q = snap.normal_q;
+    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / 127.0;
+    cos < config.normal_change_cos
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::MapConfig;
+    use crate::map::Block;
 
     /// One 1 cm block holding the plane z = 3.5 voxels (free space above), μ = 4 voxels.
     fn plane_map() -> VoxelMap {
