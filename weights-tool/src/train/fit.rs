@@ -17,6 +17,7 @@ use svseg_core::crf::CrfParams;
 use svseg_core::model::format::Normalisation;
 use svseg_core::model::format::Precision;
 use svseg_core::model::{Architecture, ModelWeights};
+use svseg_core::segment::commit::argmax;
 
 /// Seed streams of the initialisation and of the shuffles and rotations.
 const INIT_STREAM: u64 = 0x1a17_0000_0000_0002;
@@ -207,13 +208,3 @@ pub fn label_distribution_accuracy(dataset: &Dataset, indices: &[usize]) -> f64 
     hits.count() as f64 / indices.len().max(1) as f64
 }
 
-/// Index of the largest value (the first on ties).
-pub fn argmax(row: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, v) in row.iter().enumerate() {
-        if *v > row[best] {
-            best = i;
-        }
-    }
-    best
-}
