@@ -207,4 +207,3 @@ pub fn label_distribution_accuracy(dataset: &Dataset, indices: &[usize]) -> f64 
     });
     hits.count() as f64 / indices.len().max(1) as f64
 }
-
