@@ -17,7 +17,7 @@ use svseg_core::labels::{LabelImage, SCANNET20_NYU40};
 use svseg_core::model::{Architecture, Model, ModelWeights};
 use svseg_core::segment::Mode;
 use svseg_core::{Config, Frame, Intrinsics, Pose};
-use svseg_runtime::cli::run::STAGES;
+use svseg_runtime::cli::run::{stage_ms, STAGES};
 use svseg_runtime::synth::raycast::raycast_frame;
 use svseg_runtime::synth::room::generate_room;
 use svseg_runtime::synth::segmenter::{Prediction, Profile};
@@ -99,20 +99,14 @@ fn step(e: &mut Engine<StdClock>, s: &Shot, k: &Intrinsics) -> FrameReport {
 
 /// Median, p99 and per-stage shares of one pass, printed.
 fn profile(name: &str, reports: &[FrameReport]) {
-    let pick = |f: fn(&FrameReport) -> u64, q: f64| {
-        let mut v: Vec<u64> = reports.iter().map(f).collect();
-        v.sort_unstable();
-        v[((v.len() - 1) as f64 * q).round() as usize] as f64 / 1e3
-    };
-    let total = pick(|r| r.total_us, 0.5);
+    let (total, p99) = stage_ms(reports, |r| r.total_us);
     let shares: Vec<String> = STAGES
         .iter()
-        .map(|(s, f)| format!("{s} {:.2}", pick(*f, 0.5)))
+        .map(|(s, f)| format!("{s} {:.2}", stage_ms(reports, *f).0))
         .collect();
     eprintln!(
-        "{name}: median {total:.2} ms ({:.1} fps), p99 {:.2} ms; stage medians ms: {}",
+        "{name}: median {total:.2} ms ({:.1} fps), p99 {p99:.2} ms; stage medians ms: {}",
         1e3 / total,
-        pick(|r| r.total_us, 0.99),
         shares.join(", ")
     );
 }

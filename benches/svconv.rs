@@ -4,7 +4,6 @@
 //! `cargo bench --bench svconv -- --warm-up-time 1 --measurement-time 3`.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use std::hint::black_box;
 use svseg_core::crf::{Crf, CrfGraph, CrfParams};
 use svseg_core::model::kernels::{Activation, PackedDense};
 use svseg_core::model::{Architecture, Kernel, Model, ModelWeights, Workspace};
@@ -37,12 +36,15 @@ fn forward(c: &mut Criterion) {
     let mut group = c.benchmark_group("forward_1000_supervoxels");
     let flops = 2 * model.architecture().macs_per_supervoxel() * N;
     group.throughput(Throughput::Elements(flops as u64));
-    for threads in [1, 2] {
-        let pool = pool(threads);
-        group.bench_function(
-            format!("{}_{threads}_threads", model.kernel().name()),
-            |b| b.iter(|| pool.install(|| model.forward(&mut ws, &d, &x, &mut p).unwrap())),
-        );
+    // The scalar kernel is left out here: about 15 s per iteration.
+    for kernel in Kernel::available().filter(|k| *k != Kernel::scalar()) {
+        let model = model.clone().with_kernel(kernel);
+        for threads in [1, 2] {
+            let pool = pool(threads);
+            group.bench_function(format!("{}_{threads}_threads", kernel.name()), |b| {
+                b.iter(|| pool.install(|| model.forward(&mut ws, &d, &x, &mut p).unwrap()))
+            });
+        }
     }
     group.finish();
 }
@@ -57,7 +59,9 @@ fn layers(c: &mut Criterion) {
         let layer = PackedDense::pack(k, n, &w, &vec![0.0; n]).unwrap();
         let mut out = vec![0.0f32; m * n];
         group.throughput(Throughput::Elements((2 * m * k * n) as u64));
-        for kernel in [Kernel::best(), Kernel::scalar()] {
+        // The scalar kernel only on the small shape: 21 s per iteration on the largest.
+        let small = k * n <= 256 * 128;
+        for kernel in Kernel::available().filter(|k| small || *k != Kernel::scalar()) {
             group.bench_function(format!("svseg_{}_{m}x{k}x{n}", kernel.name()), |b| {
                 b.iter(|| {
                     single.install(|| {
@@ -68,24 +72,39 @@ fn layers(c: &mut Criterion) {
                 })
             });
         }
-        let fa = faer::Mat::<f32>::from_fn(m, k, |i, j| a[i * k + j]);
-        let fb = faer::Mat::<f32>::from_fn(k, n, |i, j| w[i * n + j]);
-        let mut fc = faer::Mat::<f32>::zeros(m, n);
-        group.bench_function(format!("faer_seq_{m}x{k}x{n}"), |b| {
-            b.iter(|| {
-                faer::linalg::matmul::matmul(
-                    fc.as_mut(),
-                    faer::Accum::Replace,
-                    fa.as_ref(),
-                    fb.as_ref(),
-                    1.0f32,
-                    faer::Par::Seq,
-                );
-                black_box(&fc);
-            })
-        });
+        #[cfg(feature = "faer-compare")]
+        faer_dense(&mut group, &a, &w, m, k, n);
     }
     group.finish();
+}
+
+/// faer's sequential GEMM on the same shape (`--features faer-compare`: faer and its kernels
+/// take about 9 CPU-minutes to compile, so the default build leaves them out).
+#[cfg(feature = "faer-compare")]
+fn faer_dense(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    a: &[f32],
+    w: &[f32],
+    m: usize,
+    k: usize,
+    n: usize,
+) {
+    let fa = faer::Mat::<f32>::from_fn(m, k, |i, j| a[i * k + j]);
+    let fb = faer::Mat::<f32>::from_fn(k, n, |i, j| w[i * n + j]);
+    let mut fc = faer::Mat::<f32>::zeros(m, n);
+    group.bench_function(format!("faer_seq_{m}x{k}x{n}"), |b| {
+        b.iter(|| {
+            faer::linalg::matmul::matmul(
+                fc.as_mut(),
+                faer::Accum::Replace,
+                fa.as_ref(),
+                fb.as_ref(),
+                1.0f32,
+                faer::Par::Seq,
+            );
+            std::hint::black_box(&fc);
+        })
+    });
 }
 
 fn crf(c: &mut Criterion) {

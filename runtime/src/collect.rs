@@ -57,7 +57,7 @@ pub fn collect_samples(
     let mut collector = Collector::new(&spec.config(), &gt, BufWriter::new(file))?;
     let mut hook = |engine: &Engine<StdClock>, index: usize, _: &_| -> Result<(), RunError> {
         match engine.supervoxels() {
-            Some(sv) if (index + 1) % every_n_frames.max(1) == 0 => {
+            Some(sv) if (index + 1).is_multiple_of(every_n_frames.max(1)) => {
                 collector.write_samples(engine, sv.dirty())
             }
             _ => Ok(()),

@@ -266,7 +266,11 @@ impl Builder {
     ) -> Option<Place> {
         for _ in 0..80 {
             let wall = self.rng.below(4);
-            let length = if wall % 2 == 0 { size.x } else { size.y };
+            let length = if wall.is_multiple_of(2) {
+                size.x
+            } else {
+                size.y
+            };
             let slack = length - width_m - 0.1;
             if slack <= 0.0 {
                 continue;

@@ -100,7 +100,7 @@ pub fn read_poses(path: &Path) -> Result<Vec<Pose>, SynthError> {
         .flat_map(|t| t.split_whitespace())
         .map(|s| s.parse::<f32>().map_err(|e| fail(format!("'{s}': {e}"))))
         .collect::<Result<_, _>>()?;
-    if numbers.is_empty() || numbers.len() % 16 != 0 {
+    if numbers.is_empty() || !numbers.len().is_multiple_of(16) {
         return Err(fail(format!(
             "{} numbers, expected a non-zero multiple of 16",
             numbers.len()

@@ -1,15 +1,19 @@
 //! Batched dense layers `C = act(A·B + bias)` for the Supervoxel-CNN, shaped as a GEMM over a
 //! batch of rows (supervoxels, or supervoxel × neighbour pairs for the weight net).
 //!
-//! The weights `B` are packed once at load into column panels of [`PANEL`] floats, so both the
-//! AVX2+FMA kernel and its scalar twin stream one contiguous panel per output tile. Every output
-//! element is accumulated by one fused multiply-add per input, in input order, starting from 0,
-//! then the bias is added and the activation applied: the two kernels follow the same order and
-//! give bit-identical results. Row blocks run in parallel through [`crate::par::for_each_index`]
-//! and write disjoint parts of `C`, so the thread count never changes a bit.
+//! The weights `B` are packed once at load into column panels of [`PANEL`] floats, so the
+//! AVX-512, AVX2+FMA and scalar kernels all stream contiguous panels. Every output element is
+//! accumulated by one fused multiply-add per input, in input order, starting from 0, then the
+//! bias is added and the activation applied: all kernels follow that order and give
+//! bit-identical results. The work is cut into tasks of [`ROW_BLOCK`] rows × [`TASK_PANELS`]
+//! panels, run through [`crate::par::for_each_index`]: a task's rows of `A` stay in L2 while
+//! its panels are read once, small batches still split into enough tasks for every core, and
+//! tasks write disjoint parts of `C`, so the thread count never changes a bit.
 
 #[cfg(target_arch = "x86_64")]
 pub mod avx2;
+#[cfg(target_arch = "x86_64")]
+pub mod avx512;
 pub mod scalar;
 
 use crate::error::{Error, Result};
@@ -18,9 +22,13 @@ use alloc::vec::Vec;
 /// Output columns per packed panel (two 8-lane AVX2 registers).
 pub const PANEL: usize = 16;
 
-/// Rows handed to one parallel task: large enough to reuse a weight panel from cache, small
-/// enough that 1000 supervoxels split into 16 balanced tasks.
-pub const ROW_BLOCK: usize = 64;
+/// Rows of one parallel task: a block of `A` (128 × 1856 floats = 0.95 MB for the first MLP
+/// layer) stays in L2 while the task's panels stream past it.
+pub const ROW_BLOCK: usize = 128;
+
+/// Panels (of [`PANEL`] columns) of one parallel task: the AVX-512 tile's width, so a batch of
+/// 170 supervoxels still makes 2 × 32 tasks on the 1024-wide layer.
+pub const TASK_PANELS: usize = 2;
 
 /// Activation applied after the bias.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -111,14 +119,20 @@ impl PackedDense {
         self.outputs
     }
 
-    /// The packed panels, each `inputs × PANEL`.
-    pub(crate) fn panels(&self) -> core::slice::ChunksExact<'_, f32> {
-        self.panels.chunks_exact((self.inputs * PANEL).max(1))
+    /// Number of packed panels, `ceil(outputs / PANEL)`.
+    pub fn panel_count(&self) -> usize {
+        self.outputs.div_ceil(PANEL)
     }
 
-    /// The bias, zero padded to whole panels.
-    pub(crate) fn bias_panels(&self) -> core::slice::ChunksExact<'_, f32> {
-        self.bias.chunks_exact(PANEL)
+    /// Packed panel `p` (`inputs × PANEL`, row by row); empty past the last panel.
+    pub(crate) fn panel(&self, p: usize) -> &[f32] {
+        let len = self.inputs * PANEL;
+        self.panels.get(p * len..(p + 1) * len).unwrap_or(&[])
+    }
+
+    /// The bias of panel `p`, zero padded to `PANEL` values; empty past the last panel.
+    pub(crate) fn bias_panel(&self, p: usize) -> &[f32] {
+        self.bias.get(p * PANEL..(p + 1) * PANEL).unwrap_or(&[])
     }
 }
 
@@ -132,6 +146,8 @@ enum Kind {
     Scalar,
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
 impl Kernel {
@@ -159,9 +175,35 @@ impl Kernel {
         None
     }
 
+    /// The AVX-512F kernel if this CPU has it (detected at run time with `std`, from the
+    /// compile-time target features without it).
+    pub fn avx512() -> Option<Self> {
+        #[cfg(all(target_arch = "x86_64", feature = "std"))]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return Some(Kernel(Kind::Avx512));
+        }
+        #[cfg(all(
+            target_arch = "x86_64",
+            not(feature = "std"),
+            target_feature = "avx512f"
+        ))]
+        return Some(Kernel(Kind::Avx512));
+        #[allow(unreachable_code)]
+        None
+    }
+
     /// The fastest kernel available here.
     pub fn best() -> Self {
-        Self::avx2().unwrap_or_else(Self::scalar)
+        Self::avx512()
+            .or_else(Self::avx2)
+            .unwrap_or_else(Self::scalar)
+    }
+
+    /// Every kernel this CPU supports, fastest first (for tests and benches).
+    pub fn available() -> impl Iterator<Item = Kernel> {
+        [Self::avx512(), Self::avx2(), Some(Self::scalar())]
+            .into_iter()
+            .flatten()
     }
 
     /// Short name for reports ("scalar", "avx2").
@@ -170,21 +212,25 @@ impl Kernel {
             Kind::Scalar => "scalar",
             #[cfg(target_arch = "x86_64")]
             Kind::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Kind::Avx512 => "avx512",
         }
     }
 
     /// Computes `c = act(a · layer + bias)` for `rows = c.len() / outputs` rows on this thread.
     /// `a` holds `rows × inputs` values; extra values in either buffer are not touched.
     pub fn dense_rows(self, layer: &PackedDense, act: Activation, a: &[f32], c: &mut [f32]) {
-        match self.0 {
-            Kind::Scalar => scalar::dense_rows(layer, act, a, c),
-            // SAFETY: a `Kind::Avx2` kernel exists only when AVX2 and FMA are available.
-            #[cfg(target_arch = "x86_64")]
-            Kind::Avx2 => unsafe { avx2::dense_rows(layer, act, a, c) },
+        let (k, n) = (layer.inputs, layer.outputs);
+        if k == 0 || n == 0 {
+            return;
         }
+        let rows = (a.len() / k).min(c.len() / n);
+        // SAFETY: `c` holds `rows × n` values and is borrowed mutably for the whole call.
+        unsafe { self.dense_block(layer, act, a, rows, c.as_mut_ptr(), 0..layer.panel_count()) };
     }
 
-    /// Computes `c = act(a · layer + bias)` for `rows` rows, parallel over row blocks.
+    /// Computes `c = act(a · layer + bias)` for `rows` rows, parallel over tasks of
+    /// [`ROW_BLOCK`] rows × [`TASK_PANELS`] panels.
     pub fn dense(
         self,
         layer: &PackedDense,
@@ -196,17 +242,58 @@ impl Kernel {
         check_len("dense input", rows * layer.inputs, a.len())?;
         check_len("dense output", rows * layer.outputs, c.len())?;
         let (k, n) = (layer.inputs, layer.outputs);
+        if k == 0 || n == 0 {
+            return Ok(());
+        }
+        let panels = layer.panel_count();
+        let groups = panels.div_ceil(TASK_PANELS);
         let out = SharedOut(c.as_mut_ptr());
-        crate::par::for_each_index(rows.div_ceil(ROW_BLOCK), 1, &|block| {
+        crate::par::for_each_index(rows.div_ceil(ROW_BLOCK) * groups, 1, &|task| {
+            let (block, group) = (task / groups, task % groups);
             let r0 = block * ROW_BLOCK;
             let r1 = (r0 + ROW_BLOCK).min(rows);
+            let p0 = group * TASK_PANELS;
             let a_block = a.get(r0 * k..r1 * k).unwrap_or(&[]);
-            // SAFETY: rows r0..r1 lie inside `c` (checked above) and each block is written by
-            // exactly one task, so the slices never overlap.
-            let c_block = unsafe { core::slice::from_raw_parts_mut(out.at(r0 * n), (r1 - r0) * n) };
-            self.dense_rows(layer, act, a_block, c_block);
+            // SAFETY: rows r0..r1 lie inside `c` (checked above); each (row block, panel
+            // group) is one task, so tasks write disjoint elements.
+            unsafe {
+                self.dense_block(
+                    layer,
+                    act,
+                    a_block,
+                    r1 - r0,
+                    out.at(r0 * n),
+                    p0..(p0 + TASK_PANELS).min(panels),
+                )
+            };
         });
         Ok(())
+    }
+
+    /// Writes the columns of `panels` for `rows` rows of `a` into `c` (row stride `outputs`).
+    ///
+    /// # Safety
+    /// `c` must be valid for writes of `rows × outputs` values and no other thread may access
+    /// those rows' columns of `panels` during the call.
+    unsafe fn dense_block(
+        self,
+        layer: &PackedDense,
+        act: Activation,
+        a: &[f32],
+        rows: usize,
+        c: *mut f32,
+        panels: core::ops::Range<usize>,
+    ) {
+        let rows = rows.min(a.len() / layer.inputs.max(1));
+        match self.0 {
+            // SAFETY (all arms): the caller's contract on `c`; a `Kind::Avx2`/`Kind::Avx512`
+            // kernel exists only when the CPU supports its instructions.
+            Kind::Scalar => unsafe { scalar::dense_block(layer, act, a, rows, c, panels) },
+            #[cfg(target_arch = "x86_64")]
+            Kind::Avx2 => unsafe { avx2::dense_block(layer, act, a, rows, c, panels) },
+            #[cfg(target_arch = "x86_64")]
+            Kind::Avx512 => unsafe { avx512::dense_block(layer, act, a, rows, c, panels) },
+        }
     }
 }
 
@@ -238,5 +325,57 @@ impl SharedOut {
     /// Pointer to element `offset` (a method, so closures capture the whole `Sync` wrapper).
     pub(crate) fn at(&self, offset: usize) -> *mut f32 {
         self.0.wrapping_add(offset)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn values(seed: u32, len: usize) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2_654_435_761).max(1);
+        (0..len)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s as f32 / u32::MAX as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// Every kernel, on one thread and through the parallel tasks, gives the scalar
+        /// kernel's bits on random shapes: partial register tiles, odd panel counts, padded
+        /// last panels, more than one input block (k > 256) and row block (rows > 128).
+        #[test]
+        fn every_kernel_matches_scalar_bit_for_bit(
+            rows in 0usize..300, k in 1usize..600, n in 1usize..70, seed in 1u32..1000,
+            relu in any::<bool>(),
+        ) {
+            let layer = PackedDense::pack(k, n, &values(seed, k * n), &values(seed + 7, n)).unwrap();
+            let a = values(seed + 13, rows * k);
+            let act = if relu { Activation::Relu } else { Activation::Identity };
+            let mut reference = alloc::vec![0.0; rows * n];
+            Kernel::scalar().dense_rows(&layer, act, &a, &mut reference);
+            for kernel in Kernel::available() {
+                let (mut single, mut tasks) = (alloc::vec![7.0; rows * n], alloc::vec![7.0; rows * n]);
+                kernel.dense_rows(&layer, act, &a, &mut single);
+                kernel.dense(&layer, act, &a, &mut tasks, rows).unwrap();
+                prop_assert_eq!(&single, &reference, "{}", kernel.name());
+                prop_assert_eq!(&tasks, &reference, "{} tasks", kernel.name());
+            }
+        }
+    }
+
+    #[test]
+    fn this_cpu_runs_its_fastest_kernel() {
+        let best = Kernel::best();
+        #[cfg(all(target_arch = "x86_64", feature = "std"))]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            assert_eq!(best.name(), "avx512");
+        }
     }
 }
