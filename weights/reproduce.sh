@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Reproduces the shipped Supervoxel-CNN weights (weights/svconv-default.svw) and the ablation
-# models used in ACCURACY.md. Run from the repository root; writes under target/train/.
+# Reproduces the shipped Supervoxel-CNN weights (weights/svconv-default.svw and
+# weights/ablations/) and the ablation models used in ACCURACY.md. Run from the repository
+# root; writes under target/train/.
 # Takes about 30 min on 2 cores (streams ~15 min, collection ~3 min per mode, training ~4 min
 # for svconv, ~2 min for each ablation).
 set -euo pipefail
@@ -47,3 +48,8 @@ done
 # svconv-no-crf runs the svconv model without the CRF.
 cp "$out/w/svconv.svw" "$out/w/svconv-no-crf.svw"
 cp "$out/w/svconv.svw" weights/svconv-default.svw
+# The shipped ablation models: those whose network inputs differ from the full model's.
+mkdir -p weights/ablations
+for mode in svconv-no-2d svconv-no-3d pointconv-uniform; do
+  cp "$out/w/$mode.svw" "weights/ablations/$mode.svw"
+done

@@ -3,11 +3,10 @@
 //! ground truth as 2D input (the clean case) and with the simulated labels, and score the maps
 //! against the room's GT points.
 
-use svseg::core::model::features::{FeatureMask, Neighbourhood};
 use svseg::core::segment::Mode;
 use svseg::runtime::cli::run::{run_stream, RunOutcome};
 use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
-use svseg::runtime::online::{LabelSource, RunSpec};
+use svseg::runtime::online::{shipped_weights, LabelSource, RunSpec};
 use svseg::runtime::synth::segmenter::Profile;
 
 fn run(
@@ -100,18 +99,21 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
 }
 
 /// Runs every mode on `stream` with its per-pixel GT as 2D labels and checks that each mode
-/// that uses 2D labels stays accurate. The SVConv modes run the shipped default weights; the
-/// ablations whose inputs differ from the full model's (`svconv-no-2d`, `svconv-no-3d`,
-/// `pointconv-uniform`) need their own models (`weights/reproduce.sh`, not shipped: 4.4 MB
-/// each), so with the shipped weights they are only checked to run.
+/// that uses 2D labels stays accurate. The SVConv modes run their shipped weights
+/// (`online::shipped_weights`: the default model, or `weights/ablations/<mode>.svw` for the
+/// ablations whose inputs differ from the full model's).
 ///
-/// Scored on the reconstructed part: overall accuracy ≥ 0.9 and mIoU ≥ 0.85 over the classes
-/// present in the GT. The standard mIoU (printed) also averages classes absent from the GT that
-/// a handful of points were predicted as (IoU 0); on a short scan that sees ~4k GT points three
-/// stray points of two absent classes take it from 0.89 to 0.64, which says nothing about the
-/// mode.
-fn every_mode_keeps_clean_labels_accurate(stream: &std::path::Path, frames: usize, what: &str) {
-    let weights = svseg::runtime::online::default_weights().expect("weights/svconv-default.svw");
+/// Scored on the reconstructed part: overall accuracy ≥ 0.9 and mIoU ≥ `min_miou` over the
+/// classes present in the GT. The standard mIoU (printed) also averages classes absent from the
+/// GT that a handful of points were predicted as (IoU 0); on a short scan that sees ~4k GT
+/// points three stray points of two absent classes take it from 0.89 to 0.64, which says
+/// nothing about the mode.
+fn every_mode_keeps_clean_labels_accurate(
+    stream: &std::path::Path,
+    frames: usize,
+    what: &str,
+    min_miou: impl Fn(Mode) -> f64,
+) {
     let tmp = tempfile::tempdir().unwrap();
     for mode in Mode::ALL {
         let mut spec = RunSpec::new(stream.to_path_buf(), mode);
@@ -120,7 +122,13 @@ fn every_mode_keeps_clean_labels_accurate(stream: &std::path::Path, frames: usiz
         spec.keyframe_every = 1;
         spec.threads = Some(2);
         spec.frames = Some(frames);
-        spec.weights = mode.needs_model().then(|| weights.clone());
+        spec.weights = shipped_weights(mode);
+        assert_eq!(
+            spec.weights.is_some(),
+            mode.needs_model(),
+            "{}",
+            mode.name()
+        );
         let outcome = run_stream(&spec, &tmp.path().join(mode.name())).unwrap();
         assert_eq!(outcome.run.reports.len(), frames);
         let seen = outcome.confusion_observed.unwrap().metrics();
@@ -145,17 +153,15 @@ fn every_mode_keeps_clean_labels_accurate(stream: &std::path::Path, frames: usiz
             mode.name(),
             seen.valid_points
         );
-        let inputs_fit_the_shipped_model = !mode.needs_model()
-            || (mode.features() == FeatureMask::ALL
-                && mode.neighbourhood() == Neighbourhood::Adjacent);
-        if mode.features().labels && inputs_fit_the_shipped_model {
+        if mode.features().labels {
             let name = mode.name();
             assert!(
                 seen.overall_acc >= 0.9,
                 "{what} {name}: acc {}",
                 seen.overall_acc
             );
-            assert!(miou_present >= 0.85, "{what} {name}: mIoU {miou_present}");
+            let bound = min_miou(mode);
+            assert!(miou_present >= bound, "{what} {name}: mIoU {miou_present}");
         }
     }
 }
@@ -173,7 +179,7 @@ fn every_mode_keeps_clean_labels_accurate_on_a_procedural_room() {
         gt_spacing_m: 0.02,
     })
     .unwrap();
-    every_mode_keeps_clean_labels_accurate(&stream, 40, "room 1");
+    every_mode_keeps_clean_labels_accurate(&stream, 40, "room 1", |_| 0.85);
 }
 
 /// Every mode on a stream rendered from the ScanNet scan scene0000_00 (ScanNet's train split).
@@ -194,5 +200,12 @@ fn every_mode_keeps_clean_labels_accurate_on_a_rendered_scannet_scene() {
         poses: None,
     })
     .unwrap();
-    every_mode_keeps_clean_labels_accurate(&stream, 60, "scene0000_00");
+    // The two label-using ablations with their own models miss the 0.85 here (0.846
+    // svconv-no-3d, 0.821 pointconv-uniform over the GT classes; 0.902 / 0.882 on room 1):
+    // they are held to 0.8, every other mode to 0.85.
+    let min_miou = |mode: Mode| match mode {
+        Mode::SvConvNo3d | Mode::PointConvUniform => 0.8,
+        _ => 0.85,
+    };
+    every_mode_keeps_clean_labels_accurate(&stream, 60, "scene0000_00", min_miou);
 }

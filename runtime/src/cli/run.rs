@@ -55,8 +55,8 @@ pub struct StreamArgs {
     /// Override format detection.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
-    /// Supervoxel-CNN weights for the SVConv modes (default: `--weights-dir`, else for mode
-    /// `svconv` the shipped `weights/svconv-default.svw` when present).
+    /// Supervoxel-CNN weights for the SVConv modes (default: `--weights-dir`, else the shipped
+    /// `weights/svconv-default.svw` or `weights/ablations/<mode>.svw`).
     #[arg(long)]
     pub weights: Option<PathBuf>,
     /// Folder of per-mode weights `<mode>.svw` (e.g. `svconv-no-bp.svw`), for comparing the
@@ -81,7 +81,7 @@ pub struct StreamArgs {
 }
 
 impl StreamArgs {
-    /// `--weights`, else `<weights-dir>/<mode>.svw`, else the default weights for `svconv`.
+    /// `--weights`, else `<weights-dir>/<mode>.svw`, else the shipped weights for `mode`.
     fn weights_for(&self, mode: Mode) -> Option<PathBuf> {
         if !mode.needs_model() {
             return None;
@@ -90,10 +90,10 @@ impl StreamArgs {
             .weights_dir
             .as_ref()
             .map(|d| d.join(format!("{}.svw", mode.name())));
-        self.weights.clone().or(in_dir).or_else(|| match mode {
-            Mode::SvConv => online::default_weights(),
-            _ => None,
-        })
+        self.weights
+            .clone()
+            .or(in_dir)
+            .or_else(|| online::shipped_weights(mode))
     }
 
     /// The run spec for `mode`.

@@ -12,6 +12,7 @@ use crate::eval::{ClassList, Confusion};
 use crate::points::{read_points, LabelledPoints};
 use std::path::{Path, PathBuf};
 use svseg_core::engine::{Engine, FrameReport, StdClock};
+use svseg_core::model::features::{FeatureMask, Neighbourhood};
 use svseg_core::model::Model;
 use svseg_core::segment::Mode;
 use svseg_core::Config;
@@ -206,5 +207,25 @@ pub fn read_model(path: &Path) -> Result<Model, RunError> {
 /// The shipped default weights (`weights/svconv-default.svw` in the repository), if present.
 pub fn default_weights() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../weights/svconv-default.svw");
+    p.is_file().then_some(p)
+}
+
+/// The shipped weights for `mode`, if present: the default weights for the modes whose network
+/// inputs are the full model's (`svconv`, `svconv-no-crf`, and `svconv-no-bp`, which then runs
+/// the BP-trained model on VCCS supervoxels), `weights/ablations/<mode>.svw` for the ablations
+/// whose inputs differ (`svconv-no-2d`, `svconv-no-3d`, `pointconv-uniform`); `None` for the
+/// modes without a network.
+pub fn shipped_weights(mode: Mode) -> Option<PathBuf> {
+    if !mode.needs_model() {
+        return None;
+    }
+    let full_inputs =
+        mode.features() == FeatureMask::ALL && mode.neighbourhood() == Neighbourhood::Adjacent;
+    if full_inputs {
+        return default_weights();
+    }
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../weights/ablations")
+        .join(format!("{}.svw", mode.name()));
     p.is_file().then_some(p)
 }
