@@ -19,7 +19,7 @@ use crate::map::{Voxel, VoxelMap};
 use crate::model::Model;
 use crate::segment::commit::Committed;
 use crate::segment::predict::Predictor;
-use crate::segment::psf::fuse_supervoxel_probabilities;
+use crate::segment::psf::{self, fuse_supervoxel_probabilities};
 use crate::segment::select::{SelectReport, Selection};
 use crate::segment::Mode;
 use crate::supervoxel::{SupervoxelReport, Supervoxels};
@@ -130,7 +130,8 @@ struct SupervoxelStages {
     probabilities: Vec<f32>,
     refined: Vec<f32>,
     evidence: Vec<bool>,
-    scratch: Vec<f32>,
+    /// Classes M (the width of a probability row).
+    classes: usize,
     committed: Committed,
 }
 
@@ -310,6 +311,9 @@ impl SupervoxelStages {
                 Some(Predictor::new(model, batch, neighbourhood, mask)?)
             }
         };
+        if mode == Mode::Psf && m > psf::MAX_CLASSES {
+            return Err(Error::InvalidConfig("labels: psf fuses at most 64 classes"));
+        }
         let crf_params = predictor
             .as_ref()
             .map_or_else(CrfParams::default, |p| p.model().crf_params());
@@ -325,7 +329,7 @@ impl SupervoxelStages {
             probabilities: vec![0.0; max_selected * m],
             refined: vec![0.0; max_selected * m],
             evidence: vec![true; max_selected],
-            scratch: vec![0.0; m],
+            classes: m,
             committed: Committed::new(slots, config.segment.temporal_window as usize),
         })
     }
@@ -344,7 +348,7 @@ impl SupervoxelStages {
     /// Class probabilities of the selection into `probabilities`.
     fn predict(&mut self, labels: &LabelFuser) -> Result<()> {
         let n = self.selection.slots().len();
-        let m = self.scratch.len();
+        let m = self.classes;
         let (slots, probabilities) = (self.selection.slots(), &mut self.probabilities[..n * m]);
         match (&mut self.predictor, labels.arena()) {
             (Some(p), _) => {
@@ -356,7 +360,7 @@ impl SupervoxelStages {
                     &self.supervoxels,
                     semantic,
                     slots,
-                    &mut self.scratch,
+                    m,
                     probabilities,
                     &mut self.evidence[..n],
                 );
@@ -370,7 +374,7 @@ impl SupervoxelStages {
 
     /// CRF over the selection into `refined` (a copy without CRF).
     fn smooth(&mut self) -> Result<()> {
-        let n = self.selection.slots().len() * self.scratch.len();
+        let n = self.selection.slots().len() * self.classes;
         match &mut self.crf {
             Some(crf) => crf.refine(
                 &self.selection.crf_graph(),

@@ -21,7 +21,7 @@ use alloc::vec::Vec;
 
 const EMPTY: u64 = u64::MAX;
 /// Fixed-point steps per nat.
-const STEPS_PER_NAT: f32 = 256.0;
+pub const STEPS_PER_NAT: f32 = 256.0;
 
 /// Fixed-capacity per-voxel class distributions.
 pub struct SemanticArena {
@@ -84,6 +84,14 @@ impl SemanticArena {
         }
         out.iter_mut().for_each(|o| *o /= sum);
         Some(())
+    }
+
+    /// The stored distribution of voxel (block, local): per class `−ln p · STEPS_PER_NAT` up to
+    /// a per-voxel constant (only differences between classes carry meaning), if it has one.
+    pub fn neg_log_steps(&self, block: u32, local: u16) -> Option<&[u16]> {
+        let slot = self.find(key(block, local)).ok()?;
+        self.neg_log
+            .get(slot * self.classes..(slot + 1) * self.classes)
     }
 
     /// Slot of `k`, or the free table entry where it would go.
