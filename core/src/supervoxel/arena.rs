@@ -6,13 +6,16 @@
 //! smallest free slot is taken (SVNet's rule); `generation` counts reuses so a later stage can
 //! tell a reused slot from the supervoxel it held before.
 //!
-//! Members are an intrinsic singly linked list through a side array indexed by surface slot, so
-//! iterating a supervoxel's voxels is O(|s|) and never allocates.
+//! Members are an intrinsic doubly linked list through side arrays indexed by surface slot, with
+//! each member's owner, so iterating a supervoxel's voxels is O(|s|), a member joins or leaves
+//! in O(1), and nothing allocates. Statistics are kept as exact running sums (`stats.rs`) and
+//! turned into means by [`SupervoxelArena::finish_stats`].
 //!
 //! Neighbour padding rule [DESIGN, §1.12]: the first `neighbour_count` entries are adjacent
 //! supervoxels by increasing centroid distance (ties by slot); the rest of the K entries repeat
 //! the slot itself, so a fixed-size gather stays valid and adds the centre's own features.
 
+use super::stats::{Contribution, Sums};
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -22,7 +25,7 @@ const NONE: u32 = u32::MAX;
 pub struct SupervoxelArena {
     k: usize,
     classes: usize,
-    count: Vec<u32>,
+    sums: Vec<Sums>,
     centroid_m: Vec<[f32; 3]>,
     normal: Vec<[f32; 3]>,
     rgb: Vec<[f32; 3]>,
@@ -32,6 +35,8 @@ pub struct SupervoxelArena {
     generation: Vec<u32>,
     head: Vec<u32>,
     member_next: Vec<u32>,
+    member_prev: Vec<u32>,
+    owner: Vec<u32>,
     free_bits: Vec<u64>,
     live: usize,
 }
@@ -47,7 +52,7 @@ impl SupervoxelArena {
         SupervoxelArena {
             k,
             classes,
-            count: vec![0; capacity],
+            sums: vec![Sums::default(); capacity],
             centroid_m: vec![[0.0; 3]; capacity],
             normal: vec![[0.0; 3]; capacity],
             rgb: vec![[0.0; 3]; capacity],
@@ -57,6 +62,8 @@ impl SupervoxelArena {
             generation: vec![0; capacity],
             head: vec![NONE; capacity],
             member_next: vec![NONE; surface_capacity],
+            member_prev: vec![NONE; surface_capacity],
+            owner: vec![NONE; surface_capacity],
             free_bits,
             live: 0,
         }
@@ -64,7 +71,7 @@ impl SupervoxelArena {
 
     /// Slots in total.
     pub fn capacity(&self) -> usize {
-        self.count.len()
+        self.sums.len()
     }
 
     /// Neighbours stored per slot (K).
@@ -96,7 +103,7 @@ impl SupervoxelArena {
 
     /// Voxels in `slot`.
     pub fn count(&self, slot: u32) -> u32 {
-        self.count[slot as usize]
+        self.sums[slot as usize].count
     }
 
     /// Mean voxel position, metres, world frame.
@@ -155,7 +162,9 @@ impl SupervoxelArena {
         self.free_bits[s / 64] &= !(1 << (s % 64));
         self.generation[s] = self.generation[s].wrapping_add(1);
         self.head[s] = NONE;
-        self.count[s] = 0;
+        self.sums[s] = Sums::default();
+        let h = s * self.classes;
+        self.histogram[h..h + self.classes].fill(0);
         self.neighbour_count[s] = 0;
         self.live += 1;
         true
@@ -168,57 +177,95 @@ impl SupervoxelArena {
         self.claim(slot).then_some(slot)
     }
 
-    /// Frees `slot` and empties its member list.
+    /// Frees `slot` and empties its member list (clustering frees only empty slots).
     pub(crate) fn release(&mut self, slot: u32) {
         let s = slot as usize;
         if self.is_live(slot) {
+            let mut at = self.head[s];
+            while at != NONE {
+                self.owner[at as usize] = NONE;
+                at = self.member_next[at as usize];
+            }
             self.free_bits[s / 64] |= 1 << (s % 64);
             self.head[s] = NONE;
-            self.count[s] = 0;
+            self.sums[s] = Sums::default();
             self.live -= 1;
         }
     }
 
-    /// Empties `slot`'s member list.
-    pub(crate) fn clear_members(&mut self, slot: u32) {
-        self.head[slot as usize] = NONE;
+    /// The supervoxel whose member list holds surface slot `member`.
+    #[inline]
+    pub(crate) fn owner(&self, member: u32) -> Option<u32> {
+        let o = *self.owner.get(member as usize)?;
+        (o != NONE).then_some(o)
     }
 
-    /// Prepends surface slot `member` to `slot`'s list.
-    pub(crate) fn push_member(&mut self, slot: u32, member: u32) {
-        self.member_next[member as usize] = self.head[slot as usize];
-        self.head[slot as usize] = member;
+    /// Prepends surface slot `member` (owned by none) to `slot`'s list and adds `c` to its
+    /// sums and histogram.
+    pub(crate) fn link_member(&mut self, slot: u32, member: u32, c: &Contribution) {
+        let (s, m) = (slot as usize, member as usize);
+        let head = self.head[s];
+        if head != NONE {
+            self.member_prev[head as usize] = member;
+        }
+        self.member_next[m] = head;
+        self.member_prev[m] = NONE;
+        self.head[s] = member;
+        self.owner[m] = slot;
+        self.add(slot, c, 1);
     }
 
-    /// Drops the members for which `keep` is false, in one pass over the list.
-    pub(crate) fn retain_members(&mut self, slot: u32, mut keep: impl FnMut(u32) -> bool) {
-        let mut prev = NONE;
-        let mut at = self.head[slot as usize];
-        while at != NONE {
-            let next = self.member_next[at as usize];
-            if keep(at) {
-                prev = at;
-            } else if prev == NONE {
-                self.head[slot as usize] = next;
+    /// Unlinks `member` from its owner's list, subtracting `c` (what it contributed when
+    /// linked or last restated); returns the former owner.
+    pub(crate) fn unlink_member(&mut self, member: u32, c: &Contribution) -> Option<u32> {
+        let slot = self.owner(member)?;
+        let m = member as usize;
+        let (prev, next) = (self.member_prev[m], self.member_next[m]);
+        match prev {
+            NONE => self.head[slot as usize] = next,
+            p => self.member_next[p as usize] = next,
+        }
+        if next != NONE {
+            self.member_prev[next as usize] = prev;
+        }
+        self.owner[m] = NONE;
+        self.add(slot, c, -1);
+        Some(slot)
+    }
+
+    /// Replaces `member`'s contribution `old` by `new` in its owner's sums; returns the owner.
+    pub(crate) fn restate_member(
+        &mut self,
+        member: u32,
+        old: &Contribution,
+        new: &Contribution,
+    ) -> Option<u32> {
+        let slot = self.owner(member)?;
+        self.add(slot, old, -1);
+        self.add(slot, new, 1);
+        Some(slot)
+    }
+
+    fn add(&mut self, slot: u32, c: &Contribution, sign: i64) {
+        let s = slot as usize;
+        self.sums[s].apply(c, sign);
+        if let Some(k) = c.class.filter(|&k| k < self.classes) {
+            let h = &mut self.histogram[s * self.classes + k];
+            *h = if sign > 0 {
+                h.wrapping_add(1)
             } else {
-                self.member_next[prev as usize] = next;
-            }
-            at = next;
+                h.wrapping_sub(1)
+            };
         }
     }
 
-    /// Writes the statistics of `slot` from member sums: position, normal and colour sums,
-    /// the member count and the class histogram.
-    pub(crate) fn set_stats(&mut self, slot: u32, sums: &[[f32; 3]; 3], count: u32, hist: &[u32]) {
+    /// Turns `slot`'s sums into centroid, mean normal and mean colour (O(1)).
+    pub(crate) fn finish_stats(&mut self, slot: u32, voxel_size_m: f32) {
         let s = slot as usize;
-        let n = count.max(1) as f32;
-        self.count[s] = count;
-        self.centroid_m[s] = sums[0].map(|x| x / n);
-        let len = libm::sqrtf(sums[1].iter().map(|x| x * x).sum::<f32>()).max(1e-12);
-        self.normal[s] = sums[1].map(|x| x / len);
-        self.rgb[s] = sums[2].map(|x| x / n);
-        let h = s * self.classes;
-        self.histogram[h..h + self.classes].copy_from_slice(&hist[..self.classes]);
+        let [centroid, normal, rgb] = self.sums[s].means(voxel_size_m);
+        self.centroid_m[s] = centroid;
+        self.normal[s] = normal;
+        self.rgb[s] = rgb;
     }
 
     /// Stores the neighbour array of `slot` from `adjacent` (already sorted, at most K used).

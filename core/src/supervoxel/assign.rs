@@ -9,8 +9,9 @@
 //! already dropped beyond K stays dropped (it was farther than the K kept).
 
 use super::arena::SupervoxelArena;
-use super::cluster::{ClusterReport, Clusterer, FRESH, RELEASED};
+use super::cluster::{quantise, ClusterReport, Clusterer, FRESH, RELEASED};
 use super::graph::DEGREE;
+use super::stats::Contribution;
 use super::surface::{Snapshot, SurfaceSet};
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
@@ -33,7 +34,6 @@ pub(crate) struct AssignScratch {
     adjacent: Vec<u32>,
     pairs: Vec<(u32, u32)>,
     refresh: Vec<u32>,
-    hist: [u32; 256],
 }
 
 impl AssignScratch {
@@ -49,7 +49,6 @@ impl AssignScratch {
             adjacent: Vec::with_capacity(MAX_ADJACENT),
             pairs: Vec::with_capacity(8 * slots),
             refresh: Vec::with_capacity(slots),
-            hist: [0; 256],
         }
     }
 
@@ -79,38 +78,6 @@ impl AssignScratch {
         let seen = *m == self.dirty_stamp;
         *m = self.dirty_stamp;
         seen
-    }
-
-    /// Recomputes `s`'s statistics from its member list; returns the member count.
-    pub fn restat(
-        &mut self,
-        s: u32,
-        map: &VoxelMap,
-        surface: &SurfaceSet,
-        arena: &mut SupervoxelArena,
-        classes: &ClassMap,
-    ) -> u32 {
-        let mut sums = [[0.0f32; 3]; 3];
-        let mut count = 0;
-        self.hist[..classes.len()].fill(0);
-        let size = map.voxel_size_m();
-        for m in arena.members(s) {
-            let v = surface.voxel_index(m);
-            let (b, l) = surface.map_position(m);
-            let voxel = &map.block(b).voxels[l];
-            let n = surface.normal(m);
-            for a in 0..3 {
-                sums[0][a] += v[a] as f32 * size;
-                sums[1][a] += n[a];
-                sums[2][a] += voxel.rgb[a] as f32;
-            }
-            if let Some(c) = classes.index(voxel.label) {
-                self.hist[c] += 1;
-            }
-            count += 1;
-        }
-        arena.set_stats(s, &sums, count, &self.hist);
-        count
     }
 }
 
@@ -160,48 +127,48 @@ impl Clusterer {
                 },
             };
             self.scratch.cluster_slot[c] = s;
-            self.write_cluster(c, s, anchor.is_none(), map, surface, arena, classes);
+            self.write_cluster(c, s, map, surface, arena, classes);
         }
     }
 
-    /// Writes cluster `c` into slot `s` (or clears its voxels when `s` is NONE); a `fresh` slot
-    /// starts an empty member list, an anchor's keeps its old members.
-    #[allow(clippy::too_many_arguments)]
+    /// Writes cluster `c` into slot `s` (or clears its voxels when `s` is NONE): a fresh slot
+    /// starts empty (`claim`), an anchor's keeps its old members; the new ones are linked with
+    /// their new snapshots' contributions.
     fn write_cluster(
         &mut self,
         c: usize,
         s: u32,
-        fresh: bool,
         map: &mut VoxelMap,
         surface: &mut SurfaceSet,
         arena: &mut SupervoxelArena,
         classes: &ClassMap,
     ) {
-        if s != NONE && fresh {
-            arena.clear_members(s);
-        }
         let (lo, hi) = (self.scratch.start[c], self.scratch.start[c + 1]);
         for i in lo..hi {
             let u = self.scratch.order[i as usize] as usize;
             let slot = self.graph.slot[u];
             let (b, l) = surface.map_position(slot);
+            // A new voxel belongs to no list; unlink defensively so sums stay exact.
+            if arena.owner(slot).is_some() {
+                let before = Contribution::of(surface, slot, classes);
+                arena.unlink_member(slot, &before);
+            }
             let voxel = &mut map.block_mut(b).voxels[l];
             if s == NONE {
                 voxel.supervoxel = 0;
                 continue;
             }
             voxel.supervoxel = s + 1;
-            let nrm = self.graph.normal[u];
             surface.snapshot[slot as usize] = Snapshot {
-                normal_q: nrm.map(|x| libm::roundf(x * 127.0) as i8),
+                normal_q: quantise(self.graph.normal[u]),
                 tsdf: voxel.tsdf,
                 rgb: voxel.rgb,
                 label: voxel.label,
             };
-            arena.push_member(s, slot);
+            arena.link_member(s, slot, &Contribution::of(surface, slot, classes));
         }
         if s != NONE {
-            self.scratch.restat(s, map, surface, arena, classes);
+            arena.finish_stats(s, map.voxel_size_m());
             self.push_dirty(s);
         }
     }

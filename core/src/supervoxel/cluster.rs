@@ -30,7 +30,8 @@
 use super::arena::SupervoxelArena;
 use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::graph::{Metric, WorkGraph, DEGREE};
-use super::surface::{Snapshot, SurfaceSet, LIVE};
+use super::stats::Contribution;
+use super::surface::{Snapshot, SurfaceSet};
 use super::track::{Change, ChangeKind};
 use super::vccs::{cluster_vccs, min_points, VccsParams, VccsScratch};
 use super::{ClusterMethod, SupervoxelConfig};
@@ -48,12 +49,16 @@ const LAMBDA_CAP: f32 = 4.0;
 /// Per-slot roles within one clustering call.
 pub(super) const ANCHOR: u8 = 1;
 pub(super) const TOUCHED: u8 = 2;
-/// Touched, and members left the surface (the member list needs a pass too).
-pub(super) const LOST: u8 = 3;
-pub(super) const FRESH: u8 = 4;
-pub(super) const RELEASED: u8 = 5;
+pub(super) const FRESH: u8 = 3;
+pub(super) const RELEASED: u8 = 4;
 /// An old supervoxel next to the working voxels that found the anchor capacity exhausted.
-pub(super) const SKIPPED: u8 = 6;
+pub(super) const SKIPPED: u8 = 5;
+
+/// A unit normal as stored in snapshots (× 127, rounded).
+#[inline]
+pub(super) fn quantise(n: [f32; 3]) -> [i8; 3] {
+    n.map(|x| libm::roundf(x * 127.0) as i8)
+}
 
 /// Counts of one clustering call.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -162,8 +167,8 @@ impl Clusterer {
     ) -> ClusterReport {
         let mut report = ClusterReport::default();
         self.begin();
-        self.gather(map, changes, surface, arena, &mut report);
-        self.refresh_touched(map, surface, arena, classes, &mut report);
+        self.gather(map, changes, surface, arena, classes, &mut report);
+        self.refresh_touched(map, arena, &mut report);
         let n = self.graph.len();
         report.working_voxels = n as u32;
         if n > 0 {
@@ -262,14 +267,16 @@ impl Clusterer {
         }
     }
 
-    /// New voxels into the working set; supervoxels whose members moved, were relabelled or
-    /// left are marked for a refresh, and moved voxels get a new snapshot.
+    /// New voxels into the working set; a member that moved or was relabelled gets a new
+    /// snapshot and its supervoxel's sums swap its old contribution for the new one; a member
+    /// that left is unlinked. Those supervoxels are marked for a refresh.
     fn gather(
         &mut self,
         map: &VoxelMap,
         changes: &[Change],
         surface: &mut SurfaceSet,
-        arena: &SupervoxelArena,
+        arena: &mut SupervoxelArena,
+        classes: &ClassMap,
         report: &mut ClusterReport,
     ) {
         for c in changes {
@@ -287,22 +294,31 @@ impl Clusterer {
                         report.skipped_voxels += 1;
                     }
                 }
-                (ChangeKind::Label, Some(s)) => {
-                    surface.snapshot[c.slot as usize].label = voxel.label;
-                    self.mark(s, TOUCHED);
+                (ChangeKind::Label | ChangeKind::Geometry | ChangeKind::Colour, Some(_)) => {
+                    let before = Contribution::of(surface, c.slot, classes);
+                    let normal_q = quantise(surface.normal(c.slot));
+                    let snap = &mut surface.snapshot[c.slot as usize];
+                    if c.kind == ChangeKind::Label {
+                        snap.label = voxel.label;
+                    } else {
+                        *snap = Snapshot {
+                            normal_q,
+                            tsdf: voxel.tsdf,
+                            rgb: voxel.rgb,
+                            label: voxel.label,
+                        };
+                    }
+                    let after = Contribution::of(surface, c.slot, classes);
+                    if let Some(s) = arena.restate_member(c.slot, &before, &after) {
+                        self.mark(s, TOUCHED);
+                    }
                 }
-                (ChangeKind::Geometry | ChangeKind::Colour, Some(s)) => {
-                    surface.snapshot[c.slot as usize] = Snapshot {
-                        normal_q: surface
-                            .normal(c.slot)
-                            .map(|x| libm::roundf(x * 127.0) as i8),
-                        tsdf: voxel.tsdf,
-                        rgb: voxel.rgb,
-                        label: voxel.label,
-                    };
-                    self.mark(s, TOUCHED);
+                (ChangeKind::Removed, Some(_)) => {
+                    let before = Contribution::of(surface, c.slot, classes);
+                    if let Some(s) = arena.unlink_member(c.slot, &before) {
+                        self.mark(s, TOUCHED);
+                    }
                 }
-                (ChangeKind::Removed, Some(s)) => self.mark(s, LOST),
             }
         }
     }
@@ -344,44 +360,34 @@ impl Clusterer {
         });
     }
 
-    /// Records slot `s` as a candidate with `role`; ANCHOR wins over LOST over TOUCHED.
+    /// Records slot `s` as a candidate with `role`; ANCHOR wins over TOUCHED.
     fn mark(&mut self, s: u32, role: u8) {
         match self.role(s) {
             0 if self.candidates.len() < self.candidates.capacity() => {
                 self.candidates.push(s);
                 self.set_role(s, role);
             }
-            TOUCHED if matches!(role, ANCHOR | LOST) => self.set_role(s, role),
-            LOST if role == ANCHOR => self.set_role(s, ANCHOR),
+            TOUCHED if role == ANCHOR => self.set_role(s, role),
             _ => {}
         }
     }
 
-    /// Supervoxels whose members moved, were relabelled or left: drop the members that left
-    /// (the only way a member changes supervoxel), refresh statistics, free the slot if it
-    /// emptied.
+    /// Supervoxels whose members moved, were relabelled or left: means from the updated sums
+    /// (O(1) each), and the slot is freed if it emptied.
     fn refresh_touched(
         &mut self,
         map: &VoxelMap,
-        surface: &SurfaceSet,
         arena: &mut SupervoxelArena,
-        classes: &ClassMap,
         report: &mut ClusterReport,
     ) {
         for ci in 0..self.candidates.len() {
             let s = self.candidates[ci];
-            let role = self.role(s);
-            if !matches!(role, TOUCHED | LOST) || !arena.is_live(s) {
+            if self.role(s) != TOUCHED || !arena.is_live(s) {
                 continue;
             }
-            if role == LOST {
-                arena.retain_members(s, |m| {
-                    let (b, l) = surface.map_position(m);
-                    surface.status(m) == LIVE && map.block(b).voxels[l].supervoxel == s + 1
-                });
-            }
             report.refreshed += 1;
-            if self.scratch.restat(s, map, surface, arena, classes) == 0 {
+            arena.finish_stats(s, map.voxel_size_m());
+            if arena.count(s) == 0 {
                 self.release_slot(arena, s);
                 report.released += 1;
             }

@@ -14,6 +14,7 @@ mod count;
 mod exchange;
 mod graph;
 mod scan;
+mod stats;
 mod surface;
 pub mod track;
 mod vccs;
