@@ -1,12 +1,20 @@
 //! The block scan of surface tracking: for a chunk of touched blocks at once, in parallel
 //! (`par::for_each_index`, one output record per block, so the result does not depend on the
-//! thread count), which voxels pass the on-surface test's bit-mask part (candidates) and
-//! which are tracked already. The tracker then visits only those voxels, in index order.
-//! Why: tracking scanned all 512 voxels of every touched block with eight corner reads each,
-//! most of the stage's time per frame.
+//! thread count), which voxels pass the on-surface test's bit-mask part (candidates), which
+//! are tracked already, and for those the full per-voxel test: on-surface normal and change
+//! kind (`track::classify`). The serial tracker then only copies normals and records the
+//! changes, in index order. Why: tracking scanned all 512 voxels of every touched block with
+//! eight corner reads each, most of the stage's time per frame; then the serial per-voxel
+//! test (eight corner reads, a square root and the change test per visited voxel) was.
+//!
+//! The per-voxel test may run in parallel because during tracking it reads only snapshots of
+//! voxels tracked before the frame, and the tracker writes only the snapshots of slots it
+//! inserts this frame (no slot is freed during tracking, so none is reused).
 
 use super::surface::SurfaceSet;
-use crate::map::{Block, VoxelMap, BLOCK_SIDE};
+use super::track::{classify, ChangeKind};
+use super::SupervoxelConfig;
+use crate::map::{Block, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -14,13 +22,22 @@ use alloc::vec::Vec;
 /// Blocks scanned per parallel pass (the output buffer holds this many records).
 pub(crate) const CHUNK: usize = 256;
 
+/// Surface slot entry of an untracked voxel in [`BlockScan::slot`].
+pub(crate) const UNTRACKED: u32 = u32::MAX;
+
 /// One block's scan: the blocks at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block itself),
-/// and per (y, z) row a bit per x of candidates and of tracked voxels.
+/// per (y, z) row a bit per x of candidates, tracked voxels and on-surface voxels, and per
+/// voxel its surface slot; for the visited voxels (candidates or tracked) the normal (where
+/// on the surface) and the change to record, if any.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BlockScan {
     pub corners: [Option<u32>; 8],
     pub candidate: [u8; 64],
     pub tracked: [u8; 64],
+    pub on_surface: [u8; 64],
+    pub slot: [u32; VOXELS_PER_BLOCK],
+    pub normal: [[f32; 3]; VOXELS_PER_BLOCK],
+    pub change: [Option<ChangeKind>; VOXELS_PER_BLOCK],
 }
 
 impl BlockScan {
@@ -28,6 +45,10 @@ impl BlockScan {
         corners: [None; 8],
         candidate: [0; 64],
         tracked: [0; 64],
+        on_surface: [0; 64],
+        slot: [UNTRACKED; VOXELS_PER_BLOCK],
+        normal: [[0.0; 3]; VOXELS_PER_BLOCK],
+        change: [None; VOXELS_PER_BLOCK],
     };
 }
 
@@ -56,13 +77,14 @@ impl BlockScanner {
         map: &VoxelMap,
         surface: &SurfaceSet,
         blocks: &[u32],
+        config: &SupervoxelConfig,
     ) -> &[BlockScan] {
         let n = blocks.len().min(CHUNK);
         let out = OutPtr(self.out.as_mut_ptr());
         par::for_each_index(n, 8, &|i| {
-            let scan = scan_block(map, surface, blocks[i]);
-            // SAFETY: i < n ≤ CHUNK = out.len(), and task i alone writes record i.
-            unsafe { out.write(i, scan) };
+            // SAFETY: i < n ≤ CHUNK = out.len(), and task i alone touches record i.
+            let scan = unsafe { out.record(i) };
+            scan_block(map, surface, blocks[i], config, scan);
         });
         &self.out[..n]
     }
@@ -70,17 +92,27 @@ impl BlockScanner {
 
 impl OutPtr {
     /// # Safety
-    /// `i` must be in bounds and written by one task only.
-    unsafe fn write(&self, i: usize, scan: BlockScan) {
-        unsafe { *self.0.add(i) = scan };
+    /// `i` must be in bounds and touched by one task only.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn record(&self, i: usize) -> &mut BlockScan {
+        unsafe { &mut *self.0.add(i) }
     }
 }
 
-/// Scans one block.
-fn scan_block(map: &VoxelMap, surface: &SurfaceSet, b: u32) -> BlockScan {
-    let mut scan = BlockScan::EMPTY;
+/// Scans block `b` into `scan` (entries of unvisited voxels are left stale).
+fn scan_block(
+    map: &VoxelMap,
+    surface: &SurfaceSet,
+    b: u32,
+    config: &SupervoxelConfig,
+    scan: &mut BlockScan,
+) {
+    scan.corners = [None; 8];
+    scan.candidate = [0; 64];
+    scan.tracked = [0; 64];
+    scan.on_surface = [0; 64];
     if b as usize >= map.block_count() {
-        return scan;
+        return;
     }
     let coord = map.block_coord(b);
     for (k, cb) in scan.corners.iter_mut().enumerate() {
@@ -88,15 +120,39 @@ fn scan_block(map: &VoxelMap, surface: &SurfaceSet, b: u32) -> BlockScan {
         *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
     }
     let rows = candidate_rows(map, &scan.corners);
+    let voxels = &map.block(b).voxels;
     for (row, bits) in rows.iter().enumerate() {
-        scan.candidate[row] = *bits as u8;
+        let candidate = *bits as u8;
         let mut tracked = 0u8;
         for x in 0..BLOCK_SIDE {
-            tracked |= u8::from(surface.slot_at(b, row * BLOCK_SIDE + x).is_some()) << x;
+            let slot = surface.slot_at(b, row * BLOCK_SIDE + x);
+            scan.slot[row * BLOCK_SIDE + x] = slot.unwrap_or(UNTRACKED);
+            tracked |= u8::from(slot.is_some()) << x;
         }
+        let (mut on, mut visit) = (0u8, candidate | tracked);
+        while visit != 0 {
+            let x = visit.trailing_zeros() as usize;
+            visit &= visit - 1;
+            let local = row * BLOCK_SIDE + x;
+            let cube = (candidate >> x & 1 != 0)
+                .then(|| surface_cube(map, &scan.corners, local))
+                .flatten();
+            let slot = scan.slot[local];
+            scan.change[local] = match (cube, slot) {
+                (None, UNTRACKED) => None,
+                (Some(_), UNTRACKED) => Some(ChangeKind::New),
+                (None, _) => Some(ChangeKind::Removed),
+                (Some(n), s) => classify(&voxels[local], n, &surface.snapshot[s as usize], config),
+            };
+            if let Some(n) = cube {
+                on |= 1 << x;
+                scan.normal[local] = n;
+            }
+        }
+        scan.candidate[row] = candidate;
         scan.tracked[row] = tracked;
+        scan.on_surface[row] = on;
     }
-    scan
 }
 
 /// The on-surface test of [`surface_cube`] without the normal, for a whole block at once on

@@ -13,7 +13,7 @@
 //! changed voxels are counted as `deferred` and left as they are (new voxels untracked, moved
 //! voxels with their old snapshot), so the next frame that touches their block finds them again.
 
-use super::scan::{surface_cube, BlockScan, BlockScanner, CHUNK};
+use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
 use super::surface::{SurfaceSet, LIVE};
 use super::SupervoxelConfig;
 use crate::map::{VoxelMap, BLOCK_SIDE, TSDF_SCALE};
@@ -98,7 +98,7 @@ impl SurfaceTracker {
         self.changes.clear();
         let mut report = TrackReport::default();
         for chunk in touched.chunks(CHUNK) {
-            let scans = self.scanner.scan_blocks(map, surface, chunk);
+            let scans = self.scanner.scan_blocks(map, surface, chunk, config);
             for (&b, scan) in chunk.iter().zip(scans) {
                 if (b as usize) < map.block_count() {
                     let changes = &mut self.changes;
@@ -111,8 +111,8 @@ impl SurfaceTracker {
     }
 }
 
-/// The per-voxel part of [`SurfaceTracker::track_surface`] for block `b`: the candidates and
-/// tracked voxels of its scan, in index order.
+/// The serial part of [`SurfaceTracker::track_surface`] for block `b`: copies the normals of
+/// tracked on-surface voxels and records the changes of its scan, in index order.
 fn track_block(
     changes: &mut Vec<Change>,
     map: &mut VoxelMap,
@@ -125,30 +125,22 @@ fn track_block(
     let cap = changes.capacity();
     let coord = map.block_coord(b);
     for row in 0..BLOCK_SIDE * BLOCK_SIDE {
-        let mut bits = scan.candidate[row] | scan.tracked[row];
+        let mut bits = scan.on_surface[row] | scan.tracked[row];
         while bits != 0 {
             let x = bits.trailing_zeros() as usize;
             bits &= bits - 1;
             let local = row * BLOCK_SIDE + x;
-            let slot = surface.slot_at(b, local);
-            let cube = (scan.candidate[row] >> x & 1 != 0)
-                .then(|| surface_cube(map, &scan.corners, local))
-                .flatten();
-            let voxel = map.block(b).voxels[local];
-            let change = match (cube, slot) {
-                (None, None) => None,
-                (Some(_), None) => Some((ChangeKind::New, None)),
-                (None, Some(s)) => Some((ChangeKind::Removed, Some(s))),
-                (Some(n), Some(s)) => {
-                    surface.set_normal(s, n);
-                    let snap = &surface.snapshot[s as usize];
-                    classify(&voxel, n, snap, config).map(|k| (k, Some(s)))
-                }
-            };
-            if cube.is_some() {
+            let slot = Some(scan.slot[local]).filter(|&s| s != UNTRACKED);
+            let cube = (scan.on_surface[row] >> x & 1 != 0).then_some(scan.normal[local]);
+            if let Some(n) = cube {
                 report.on_surface += 1;
+                if let Some(s) = slot {
+                    surface.set_normal(s, n);
+                }
             }
-            let Some((kind, slot)) = change else { continue };
+            let Some(kind) = scan.change[local] else {
+                continue;
+            };
             if changes.len() >= cap {
                 report.deferred += 1;
                 continue;
@@ -168,6 +160,7 @@ fn track_block(
                     }
                 },
             };
+            let old_supervoxel = map.block(b).voxels[local].supervoxel;
             if kind == ChangeKind::Removed {
                 if surface.status(slot) != LIVE {
                     continue;
@@ -191,14 +184,14 @@ fn track_block(
             changes.push(Change {
                 slot,
                 kind,
-                old_supervoxel: voxel.supervoxel,
+                old_supervoxel,
             });
         }
     }
 }
 
 /// Decides whether a tracked on-surface voxel changed since its snapshot.
-fn classify(
+pub(super) fn classify(
     voxel: &crate::map::Voxel,
     n: [f32; 3],
     snap: &super::surface::Snapshot,
