@@ -14,7 +14,7 @@
 use super::surface::SurfaceSet;
 use super::track::{classify, ChangeKind};
 use super::SupervoxelConfig;
-use crate::map::{Block, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
+use crate::map::{Block, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -119,7 +119,8 @@ fn scan_block(
         let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
         *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
     }
-    let rows = candidate_rows(map, &scan.corners);
+    let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
+    let rows = candidate_rows(map, &scan.corners, &mut tsdf);
     let voxels = &map.block(b).voxels;
     for (row, bits) in rows.iter().enumerate() {
         let candidate = *bits as u8;
@@ -135,7 +136,7 @@ fn scan_block(
             visit &= visit - 1;
             let local = row * BLOCK_SIDE + x;
             let cube = (candidate >> x & 1 != 0)
-                .then(|| surface_cube(map, &scan.corners, local))
+                .then(|| cube_normal(&tsdf, local))
                 .flatten();
             let slot = scan.slot[local];
             scan.change[local] = match (cube, slot) {
@@ -155,14 +156,22 @@ fn scan_block(
     }
 }
 
+/// Side of the corner lattice of a block's cubes (the block and one voxel into +x/+y/+z).
+const LATTICE: usize = BLOCK_SIDE + 1;
+
 /// The on-surface test of [`surface_cube`] without the normal, for a whole block at once on
 /// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
 /// neighbour blocks `blocks`), which corners are observed and which negative; a cube at
 /// (x, y, z) is a candidate when its 8 corners are observed and neither all negative nor all
-/// not. Returns one byte per (y, z) row of the block, bit x. Why: it reads each voxel once
-/// instead of eight times, and the full test (with the normal) then runs only on candidates.
-pub(crate) fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16; 64] {
-    const N: usize = BLOCK_SIDE + 1;
+/// not. Returns one byte per (y, z) row of the block, bit x, and copies the lattice's TSDF
+/// into `tsdf` ([z][y][x]; entries of missing blocks are left as they were) for
+/// [`cube_normal`]. Why: it reads each voxel once instead of eight times per cube.
+pub(crate) fn candidate_rows(
+    map: &VoxelMap,
+    blocks: &[Option<u32>; 8],
+    tsdf: &mut [[[i16; LATTICE]; LATTICE]; LATTICE],
+) -> [u16; 64] {
+    const N: usize = LATTICE;
     let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
     for z in 0..N {
         for y in 0..N {
@@ -174,6 +183,7 @@ pub(crate) fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16;
                 let v = &map.block(block).voxels[l];
                 o |= u16::from(v.weight != 0) << x;
                 n |= u16::from(v.tsdf < 0) << x;
+                tsdf[z][y][x] = v.tsdf;
             }
             observed[z][y] = o;
             negative[z][y] = n;
@@ -195,10 +205,25 @@ pub(crate) fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16;
     rows
 }
 
-/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
-/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface.
+/// The normal of [`surface_cube`] for candidate `local` (all 8 corners observed and a zero
+/// crossing, as [`candidate_rows`] found), from the copied lattice: the same arithmetic on the
+/// same values, so the same bits, without the eight block look-ups.
 #[inline]
-pub(crate) fn surface_cube(
+fn cube_normal(tsdf: &[[[i16; LATTICE]; LATTICE]; LATTICE], local: usize) -> Option<[f32; 3]> {
+    let [x, y, z] = Block::local_coords(local);
+    let mut sdf = [0.0f32; 8];
+    for (k, s) in sdf.iter_mut().enumerate() {
+        let t = tsdf[z + ((k >> 2) & 1)][y + ((k >> 1) & 1)][x + (k & 1)];
+        *s = t as f32 / TSDF_SCALE;
+    }
+    gradient_normal(&sdf)
+}
+
+/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
+/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface. The
+/// per-voxel reference for [`candidate_rows`] and [`cube_normal`].
+#[cfg(test)]
+fn surface_cube(
     map: &VoxelMap,
     blocks: &[Option<u32>; 8],
     local: usize,
@@ -223,6 +248,12 @@ pub(crate) fn surface_cube(
     if index == 0 || index == 255 {
         return None;
     }
+    gradient_normal(&sdf)
+}
+
+/// Unit TSDF gradient at a cube's centre from its corner SDFs, `None` when flat.
+#[inline]
+fn gradient_normal(sdf: &[f32; 8]) -> Option<[f32; 3]> {
     // Corner k has offsets (k&1, k>>1&1, k>>2&1): each axis difference averages 4 edges.
     let g = [
         (sdf[1] - sdf[0] + sdf[3] - sdf[2] + sdf[5] - sdf[4] + sdf[7] - sdf[6]) * 0.25,
@@ -265,7 +296,8 @@ mod tests {
         for (k, b) in blocks.iter_mut().enumerate() {
             *b = map.find_block([(k & 1) as i32, (k >> 1 & 1) as i32, (k >> 2 & 1) as i32]);
         }
-        let rows = candidate_rows(&map, &blocks);
+        let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
+        let rows = candidate_rows(&map, &blocks, &mut tsdf);
         let mut hits = 0;
         for local in 0..VOXELS_PER_BLOCK {
             let bit = rows[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
@@ -280,7 +312,11 @@ mod tests {
                 .filter(|c| c.is_some_and(|v| v.tsdf < 0))
                 .count();
             assert_eq!(bit, observed && negative % 8 != 0, "{local}");
-            assert!(bit || surface_cube(&map, &blocks, local).is_none());
+            let reference = surface_cube(&map, &blocks, local);
+            assert!(bit || reference.is_none());
+            if bit {
+                assert_eq!(cube_normal(&tsdf, local), reference, "{local}");
+            }
             hits += usize::from(bit);
         }
         assert!(hits > 20 && hits < 400, "{hits} candidates");
