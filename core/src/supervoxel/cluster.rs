@@ -31,7 +31,7 @@ use super::arena::SupervoxelArena;
 use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::graph::{Metric, WorkGraph, DEGREE};
 use super::stats::Contribution;
-use super::surface::{Snapshot, SurfaceSet};
+use super::surface::{Snapshot, SurfaceSet, NORMAL_SCALE};
 use super::track::{Change, ChangeKind};
 use super::vccs::{cluster_vccs, min_points, VccsParams, VccsScratch};
 use super::{ClusterMethod, SupervoxelConfig};
@@ -54,10 +54,10 @@ pub(super) const RELEASED: u8 = 4;
 /// An old supervoxel next to the working voxels that found the anchor capacity exhausted.
 pub(super) const SKIPPED: u8 = 5;
 
-/// A unit normal as stored in snapshots (× 127, rounded).
+/// A unit normal as stored in snapshots (× [`NORMAL_SCALE`], rounded).
 #[inline]
-pub(super) fn quantise(n: [f32; 3]) -> [i8; 3] {
-    n.map(|x| libm::roundf(x * 127.0) as i8)
+pub(super) fn quantise(n: [f32; 3]) -> [i16; 3] {
+    n.map(|x| libm::roundf(x * NORMAL_SCALE) as i16)
 }
 
 /// Counts of one clustering call.

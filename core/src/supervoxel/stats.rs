@@ -1,7 +1,7 @@
 //! Incremental supervoxel statistics: exact integer running sums of the members' features.
 //!
 //! A member contributes what its surface snapshot holds (the values it had when it was last
-//! clustered or last moved past a change threshold): voxel index, normal × 127 (i8), RGB and
+//! clustered or last moved past a change threshold): voxel index, normal × 32767 (i16), RGB and
 //! label. When a member joins, leaves or moves, its old contribution is subtracted and the new
 //! one added, so a refresh costs O(1) per changed voxel instead of an O(|s|) pass over all
 //! members. Why integers: sums of integers are exact and independent of the order in which
@@ -11,7 +11,7 @@
 //! supervoxel has fewer than 2³¹ members.
 //!
 //! Simplification: statistics use the snapshot colour and the snapshot normal quantised to
-//! 1/127, not the live values; a member only drifts within the thresholds that trigger a new
+//! 1/32767, not the live values; a member only drifts within the thresholds that trigger a new
 //! snapshot (`normal_change_cos`, `colour_change`), so the means lag the map by at most that.
 
 use super::surface::SurfaceSet;
@@ -21,7 +21,7 @@ use crate::labels::ClassMap;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Contribution {
     pub index: [i32; 3],
-    pub normal_q: [i8; 3],
+    pub normal_q: [i16; 3],
     pub rgb: [u8; 3],
     /// Class index in the arena histogram (`ClassMap` order), `None` when unlabelled.
     pub class: Option<usize>,

@@ -12,11 +12,15 @@ pub(crate) const FREE: u8 = 0;
 pub(crate) const LIVE: u8 = 1;
 pub(crate) const REMOVED: u8 = 2;
 
+/// Snapshot normals are stored × this (i16): the change test and the supervoxel normal sums
+/// (`stats.rs`) read them, so they keep 3e-5 of precision.
+pub(crate) const NORMAL_SCALE: f32 = 32767.0;
+
 /// A voxel's state when it was last clustered, for change detection.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub(crate) struct Snapshot {
-    /// Normal × 127.
-    pub normal_q: [i8; 3],
+    /// Normal × [`NORMAL_SCALE`], rounded.
+    pub normal_q: [i16; 3],
     pub tsdf: i16,
     pub rgb: [u8; 3],
     pub label: u8,

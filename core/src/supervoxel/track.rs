@@ -14,7 +14,7 @@
 //! voxels with their old snapshot), so the next frame that touches their block finds them again.
 
 use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
-use super::surface::{SurfaceSet, LIVE};
+use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
 use super::SupervoxelConfig;
 use crate::map::{VoxelMap, BLOCK_SIDE, TSDF_SCALE};
 use alloc::vec::Vec;
@@ -217,7 +217,7 @@ pub(super) fn classify(
 #[inline]
 fn normal_turned(n: [f32; 3], snap: &super::surface::Snapshot, config: &SupervoxelConfig) -> bool {
     let q = snap.normal_q;
-    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / 127.0;
+    let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / NORMAL_SCALE;
     cos < config.normal_change_cos
 }
 
@@ -265,7 +265,7 @@ mod tests {
             let v = &mut map.block_mut(b).voxels[l];
             v.supervoxel = 1;
             surface.snapshot[c.slot as usize] = super::super::surface::Snapshot {
-                normal_q: [0, 0, 127],
+                normal_q: [0, 0, 32767],
                 tsdf: v.tsdf,
                 rgb: v.rgb,
                 label: v.label,
