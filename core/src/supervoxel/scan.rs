@@ -175,15 +175,20 @@ pub(crate) fn candidate_rows(
     let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
     for z in 0..N {
         for y in 0..N {
+            // x 0..8 lie in block kb, x = 8 in the +x block kb + 1: one slice each.
+            let kb = 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
+            let l0 = Block::local_index(0, y % BLOCK_SIDE, z % BLOCK_SIDE);
             let (mut o, mut n) = (0u16, 0u16);
-            for x in 0..N {
-                let kb = x / BLOCK_SIDE + 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
-                let Some(block) = blocks[kb] else { continue };
-                let l = Block::local_index(x % BLOCK_SIDE, y % BLOCK_SIDE, z % BLOCK_SIDE);
-                let v = &map.block(block).voxels[l];
-                o |= u16::from(v.weight != 0) << x;
-                n |= u16::from(v.tsdf < 0) << x;
-                tsdf[z][y][x] = v.tsdf;
+            let parts = [(kb, 0..BLOCK_SIDE), (kb + 1, BLOCK_SIDE..N)];
+            for (k, xs) in parts {
+                let Some(block) = blocks[k] else { continue };
+                let first = xs.start;
+                let row = &map.block(block).voxels[l0..l0 + xs.len()];
+                for (v, x) in row.iter().zip(first..) {
+                    o |= u16::from(v.weight != 0) << x;
+                    n |= u16::from(v.tsdf < 0) << x;
+                    tsdf[z][y][x] = v.tsdf;
+                }
             }
             observed[z][y] = o;
             negative[z][y] = n;
