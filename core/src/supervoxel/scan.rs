@@ -159,7 +159,7 @@ fn scan_block(
 /// Side of the corner lattice of a block's cubes (the block and one voxel into +x/+y/+z).
 const LATTICE: usize = BLOCK_SIDE + 1;
 
-/// The on-surface test of [`surface_cube`] without the normal, for a whole block at once on
+/// The on-surface test of `surface_cube` without the normal, for a whole block at once on
 /// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
 /// neighbour blocks `blocks`), which corners are observed and which negative; a cube at
 /// (x, y, z) is a candidate when its 8 corners are observed and neither all negative nor all
@@ -210,7 +210,7 @@ pub(crate) fn candidate_rows(
     rows
 }
 
-/// The normal of [`surface_cube`] for candidate `local` (all 8 corners observed and a zero
+/// The normal of `surface_cube` for candidate `local` (all 8 corners observed and a zero
 /// crossing, as [`candidate_rows`] found), from the copied lattice: the same arithmetic on the
 /// same values, so the same bits, without the eight block look-ups.
 #[inline]
@@ -228,11 +228,7 @@ fn cube_normal(tsdf: &[[[i16; LATTICE]; LATTICE]; LATTICE], local: usize) -> Opt
 /// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface. The
 /// per-voxel reference for [`candidate_rows`] and [`cube_normal`].
 #[cfg(test)]
-fn surface_cube(
-    map: &VoxelMap,
-    blocks: &[Option<u32>; 8],
-    local: usize,
-) -> Option<[f32; 3]> {
+fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Option<[f32; 3]> {
     let [x, y, z] = Block::local_coords(local);
     let mut sdf = [0.0f32; 8];
     let mut index = 0u8;
