@@ -1,12 +1,20 @@
 //! The block scan of surface tracking: for a chunk of touched blocks at once, in parallel
 //! (`par::for_each_index`, one output record per block, so the result does not depend on the
-//! thread count), which voxels pass the on-surface test's bit-mask part (candidates) and
-//! which are tracked already. The tracker then visits only those voxels, in index order.
-//! Why: tracking scanned all 512 voxels of every touched block with eight corner reads each,
-//! most of the stage's time per frame.
+//! thread count), which voxels pass the on-surface test's bit-mask part (candidates), which
+//! are tracked already, and for those the full per-voxel test: on-surface normal and change
+//! kind (`track::classify`). The serial tracker then only copies normals and records the
+//! changes, in index order. Why: tracking scanned all 512 voxels of every touched block with
+//! eight corner reads each, most of the stage's time per frame; then the serial per-voxel
+//! test (eight corner reads, a square root and the change test per visited voxel) was.
+//!
+//! The per-voxel test may run in parallel because during tracking it reads only snapshots of
+//! voxels tracked before the frame, and the tracker writes only the snapshots of slots it
+//! inserts this frame (no slot is freed during tracking, so none is reused).
 
 use super::surface::SurfaceSet;
-use crate::map::{Block, VoxelMap, BLOCK_SIDE};
+use super::track::{classify, ChangeKind};
+use super::SupervoxelConfig;
+use crate::map::{Block, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -14,13 +22,22 @@ use alloc::vec::Vec;
 /// Blocks scanned per parallel pass (the output buffer holds this many records).
 pub(crate) const CHUNK: usize = 256;
 
+/// Surface slot entry of an untracked voxel in [`BlockScan::slot`].
+pub(crate) const UNTRACKED: u32 = u32::MAX;
+
 /// One block's scan: the blocks at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block itself),
-/// and per (y, z) row a bit per x of candidates and of tracked voxels.
+/// per (y, z) row a bit per x of candidates, tracked voxels and on-surface voxels, and per
+/// voxel its surface slot; for the visited voxels (candidates or tracked) the normal (where
+/// on the surface) and the change to record, if any.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BlockScan {
     pub corners: [Option<u32>; 8],
     pub candidate: [u8; 64],
     pub tracked: [u8; 64],
+    pub on_surface: [u8; 64],
+    pub slot: [u32; VOXELS_PER_BLOCK],
+    pub normal: [[f32; 3]; VOXELS_PER_BLOCK],
+    pub change: [Option<ChangeKind>; VOXELS_PER_BLOCK],
 }
 
 impl BlockScan {
@@ -28,6 +45,10 @@ impl BlockScan {
         corners: [None; 8],
         candidate: [0; 64],
         tracked: [0; 64],
+        on_surface: [0; 64],
+        slot: [UNTRACKED; VOXELS_PER_BLOCK],
+        normal: [[0.0; 3]; VOXELS_PER_BLOCK],
+        change: [None; VOXELS_PER_BLOCK],
     };
 }
 
@@ -56,13 +77,14 @@ impl BlockScanner {
         map: &VoxelMap,
         surface: &SurfaceSet,
         blocks: &[u32],
+        config: &SupervoxelConfig,
     ) -> &[BlockScan] {
         let n = blocks.len().min(CHUNK);
         let out = OutPtr(self.out.as_mut_ptr());
         par::for_each_index(n, 8, &|i| {
-            let scan = scan_block(map, surface, blocks[i]);
-            // SAFETY: i < n ≤ CHUNK = out.len(), and task i alone writes record i.
-            unsafe { out.write(i, scan) };
+            // SAFETY: i < n ≤ CHUNK = out.len(), and task i alone touches record i.
+            let scan = unsafe { out.record(i) };
+            scan_block(map, surface, blocks[i], config, scan);
         });
         &self.out[..n]
     }
@@ -70,54 +92,103 @@ impl BlockScanner {
 
 impl OutPtr {
     /// # Safety
-    /// `i` must be in bounds and written by one task only.
-    unsafe fn write(&self, i: usize, scan: BlockScan) {
-        unsafe { *self.0.add(i) = scan };
+    /// `i` must be in bounds and touched by one task only.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn record(&self, i: usize) -> &mut BlockScan {
+        unsafe { &mut *self.0.add(i) }
     }
 }
 
-/// Scans one block.
-fn scan_block(map: &VoxelMap, surface: &SurfaceSet, b: u32) -> BlockScan {
-    let mut scan = BlockScan::EMPTY;
+/// Scans block `b` into `scan` (entries of unvisited voxels are left stale).
+fn scan_block(
+    map: &VoxelMap,
+    surface: &SurfaceSet,
+    b: u32,
+    config: &SupervoxelConfig,
+    scan: &mut BlockScan,
+) {
+    scan.corners = [None; 8];
+    scan.candidate = [0; 64];
+    scan.tracked = [0; 64];
+    scan.on_surface = [0; 64];
     if b as usize >= map.block_count() {
-        return scan;
+        return;
     }
     let coord = map.block_coord(b);
     for (k, cb) in scan.corners.iter_mut().enumerate() {
         let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
         *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
     }
-    let rows = candidate_rows(map, &scan.corners);
+    let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
+    let rows = candidate_rows(map, &scan.corners, &mut tsdf);
+    let voxels = &map.block(b).voxels;
     for (row, bits) in rows.iter().enumerate() {
-        scan.candidate[row] = *bits as u8;
+        let candidate = *bits as u8;
         let mut tracked = 0u8;
         for x in 0..BLOCK_SIDE {
-            tracked |= u8::from(surface.slot_at(b, row * BLOCK_SIDE + x).is_some()) << x;
+            let slot = surface.slot_at(b, row * BLOCK_SIDE + x);
+            scan.slot[row * BLOCK_SIDE + x] = slot.unwrap_or(UNTRACKED);
+            tracked |= u8::from(slot.is_some()) << x;
         }
+        let (mut on, mut visit) = (0u8, candidate | tracked);
+        while visit != 0 {
+            let x = visit.trailing_zeros() as usize;
+            visit &= visit - 1;
+            let local = row * BLOCK_SIDE + x;
+            let cube = (candidate >> x & 1 != 0)
+                .then(|| cube_normal(&tsdf, local))
+                .flatten();
+            let slot = scan.slot[local];
+            scan.change[local] = match (cube, slot) {
+                (None, UNTRACKED) => None,
+                (Some(_), UNTRACKED) => Some(ChangeKind::New),
+                (None, _) => Some(ChangeKind::Removed),
+                (Some(n), s) => classify(&voxels[local], n, &surface.snapshot[s as usize], config),
+            };
+            if let Some(n) = cube {
+                on |= 1 << x;
+                scan.normal[local] = n;
+            }
+        }
+        scan.candidate[row] = candidate;
         scan.tracked[row] = tracked;
+        scan.on_surface[row] = on;
     }
-    scan
 }
 
-/// The on-surface test of [`surface_cube`] without the normal, for a whole block at once on
+/// Side of the corner lattice of a block's cubes (the block and one voxel into +x/+y/+z).
+const LATTICE: usize = BLOCK_SIDE + 1;
+
+/// The on-surface test of `surface_cube` without the normal, for a whole block at once on
 /// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
 /// neighbour blocks `blocks`), which corners are observed and which negative; a cube at
 /// (x, y, z) is a candidate when its 8 corners are observed and neither all negative nor all
-/// not. Returns one byte per (y, z) row of the block, bit x. Why: it reads each voxel once
-/// instead of eight times, and the full test (with the normal) then runs only on candidates.
-pub(crate) fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16; 64] {
-    const N: usize = BLOCK_SIDE + 1;
+/// not. Returns one byte per (y, z) row of the block, bit x, and copies the lattice's TSDF
+/// into `tsdf` ([z][y][x]; entries of missing blocks are left as they were) for
+/// [`cube_normal`]. Why: it reads each voxel once instead of eight times per cube.
+pub(crate) fn candidate_rows(
+    map: &VoxelMap,
+    blocks: &[Option<u32>; 8],
+    tsdf: &mut [[[i16; LATTICE]; LATTICE]; LATTICE],
+) -> [u16; 64] {
+    const N: usize = LATTICE;
     let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
     for z in 0..N {
         for y in 0..N {
+            // x 0..8 lie in block kb, x = 8 in the +x block kb + 1: one slice each.
+            let kb = 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
+            let l0 = Block::local_index(0, y % BLOCK_SIDE, z % BLOCK_SIDE);
             let (mut o, mut n) = (0u16, 0u16);
-            for x in 0..N {
-                let kb = x / BLOCK_SIDE + 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
-                let Some(block) = blocks[kb] else { continue };
-                let l = Block::local_index(x % BLOCK_SIDE, y % BLOCK_SIDE, z % BLOCK_SIDE);
-                let v = &map.block(block).voxels[l];
-                o |= u16::from(v.weight != 0) << x;
-                n |= u16::from(v.tsdf < 0) << x;
+            let parts = [(kb, 0..BLOCK_SIDE), (kb + 1, BLOCK_SIDE..N)];
+            for (k, xs) in parts {
+                let Some(block) = blocks[k] else { continue };
+                let first = xs.start;
+                let row = &map.block(block).voxels[l0..l0 + xs.len()];
+                for (v, x) in row.iter().zip(first..) {
+                    o |= u16::from(v.weight != 0) << x;
+                    n |= u16::from(v.tsdf < 0) << x;
+                    tsdf[z][y][x] = v.tsdf;
+                }
             }
             observed[z][y] = o;
             negative[z][y] = n;
@@ -139,14 +210,25 @@ pub(crate) fn candidate_rows(map: &VoxelMap, blocks: &[Option<u32>; 8]) -> [u16;
     rows
 }
 
-/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
-/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface.
+/// The normal of `surface_cube` for candidate `local` (all 8 corners observed and a zero
+/// crossing, as [`candidate_rows`] found), from the copied lattice: the same arithmetic on the
+/// same values, so the same bits, without the eight block look-ups.
 #[inline]
-pub(crate) fn surface_cube(
-    map: &VoxelMap,
-    blocks: &[Option<u32>; 8],
-    local: usize,
-) -> Option<[f32; 3]> {
+fn cube_normal(tsdf: &[[[i16; LATTICE]; LATTICE]; LATTICE], local: usize) -> Option<[f32; 3]> {
+    let [x, y, z] = Block::local_coords(local);
+    let mut sdf = [0.0f32; 8];
+    for (k, s) in sdf.iter_mut().enumerate() {
+        let t = tsdf[z + ((k >> 2) & 1)][y + ((k >> 1) & 1)][x + (k & 1)];
+        *s = t as f32 / TSDF_SCALE;
+    }
+    gradient_normal(&sdf)
+}
+
+/// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
+/// `blocks` (index k = dx + 2 dy + 4 dz); returns the unit normal when on the surface. The
+/// per-voxel reference for [`candidate_rows`] and [`cube_normal`].
+#[cfg(test)]
+fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Option<[f32; 3]> {
     let [x, y, z] = Block::local_coords(local);
     let mut sdf = [0.0f32; 8];
     let mut index = 0u8;
@@ -167,6 +249,12 @@ pub(crate) fn surface_cube(
     if index == 0 || index == 255 {
         return None;
     }
+    gradient_normal(&sdf)
+}
+
+/// Unit TSDF gradient at a cube's centre from its corner SDFs, `None` when flat.
+#[inline]
+fn gradient_normal(sdf: &[f32; 8]) -> Option<[f32; 3]> {
     // Corner k has offsets (k&1, k>>1&1, k>>2&1): each axis difference averages 4 edges.
     let g = [
         (sdf[1] - sdf[0] + sdf[3] - sdf[2] + sdf[5] - sdf[4] + sdf[7] - sdf[6]) * 0.25,
@@ -209,7 +297,8 @@ mod tests {
         for (k, b) in blocks.iter_mut().enumerate() {
             *b = map.find_block([(k & 1) as i32, (k >> 1 & 1) as i32, (k >> 2 & 1) as i32]);
         }
-        let rows = candidate_rows(&map, &blocks);
+        let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
+        let rows = candidate_rows(&map, &blocks, &mut tsdf);
         let mut hits = 0;
         for local in 0..VOXELS_PER_BLOCK {
             let bit = rows[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
@@ -224,7 +313,11 @@ mod tests {
                 .filter(|c| c.is_some_and(|v| v.tsdf < 0))
                 .count();
             assert_eq!(bit, observed && negative % 8 != 0, "{local}");
-            assert!(bit || surface_cube(&map, &blocks, local).is_none());
+            let reference = surface_cube(&map, &blocks, local);
+            assert!(bit || reference.is_none());
+            if bit {
+                assert_eq!(cube_normal(&tsdf, local), reference, "{local}");
+            }
             hits += usize::from(bit);
         }
         assert!(hits > 20 && hits < 400, "{hits} candidates");
