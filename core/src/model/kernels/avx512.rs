@@ -40,6 +40,9 @@ pub unsafe fn dense_block(
     }
     let mut p = panels.start;
     while p < panels.end {
+        if layer.panel(p).is_empty() {
+            return;
+        }
         let pair = p + 1 < panels.end && !layer.panel(p + 1).is_empty();
         let mut r0 = 0;
         while r0 < rows {
