@@ -75,8 +75,7 @@ impl SemanticArena {
 
     /// The distribution of voxel (block, local) as probabilities, if it has one.
     pub fn probabilities(&self, block: u32, local: u16, out: &mut [f32]) -> Option<()> {
-        let slot = self.find(key(block, local)).ok()?;
-        let nl = &self.neg_log[slot * self.classes..][..self.classes];
+        let nl = self.neg_log_steps(block, local)?;
         let mut sum = 0.0;
         for (o, &v) in out.iter_mut().zip(nl) {
             *o = libm::expf(-(v as f32) / STEPS_PER_NAT);
