@@ -104,8 +104,10 @@ fn profile(name: &str, reports: &[FrameReport]) {
         .iter()
         .map(|(s, f)| format!("{s} {:.2}", stage_ms(reports, *f).0))
         .collect();
+    let (predicted, _) = stage_ms(reports, |r| 1000 * r.selection.selected as u64);
     eprintln!(
-        "{name}: median {total:.2} ms ({:.1} fps), p99 {p99:.2} ms; stage medians ms: {}",
+        "{name}: median {total:.2} ms ({:.1} fps), p99 {p99:.2} ms; stage medians ms: {}; \
+         predicted per frame (median) {predicted:.0}",
         1e3 / total,
         shares.join(", ")
     );

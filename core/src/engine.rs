@@ -232,13 +232,19 @@ impl<C: Clock> Engine<C> {
         Ok(report)
     }
 
-    /// The output label of a voxel of this map (NYU40 id, 0 = none): the label last committed
-    /// to it by the supervoxel modes, else (per-voxel modes, voxels never in a predicted
-    /// supervoxel) its fused 2D label.
+    /// The output label of a voxel of this map (NYU40 id, 0 = none): its supervoxel's committed
+    /// label (so a voxel that joined a supervoxel not predicted since shows that label), else
+    /// the label last committed to the voxel itself (it left a labelled supervoxel), else
+    /// (per-voxel modes, voxels never in a predicted supervoxel) its fused 2D label.
     pub fn voxel_label(&self, voxel: &Voxel) -> u8 {
-        match voxel.output_label {
-            0 => voxel.label,
-            l => l,
+        let committed = voxel
+            .supervoxel
+            .checked_sub(1)
+            .and_then(|slot| self.supervoxel_label(slot));
+        match (committed, voxel.output_label) {
+            (Some(l), _) => l,
+            (None, 0) => voxel.label,
+            (None, l) => l,
         }
     }
 
@@ -323,7 +329,7 @@ impl SupervoxelStages {
         };
         Ok(SupervoxelStages {
             supervoxels: Supervoxels::new(&config.supervoxel, map_blocks, classes)?,
-            selection: Selection::new(max_selected, k, slots),
+            selection: Selection::new(max_selected, k, m, slots, config.segment.refresh),
             predictor,
             crf,
             probabilities: vec![0.0; max_selected * m],

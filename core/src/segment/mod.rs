@@ -9,6 +9,7 @@
 pub mod commit;
 pub mod predict;
 pub mod psf;
+pub mod refresh;
 pub mod select;
 
 use crate::error::{Error, Result};
@@ -149,6 +150,9 @@ pub struct SegmentConfig {
     pub max_predicted: u32,
     /// Supervoxels per network batch (the forward's workspace size).
     pub batch: u32,
+    /// How far a dirty supervoxel's features must drift before it is predicted again
+    /// ([`refresh`]; [`refresh::RefreshConfig::ALWAYS`] predicts every dirty one).
+    pub refresh: refresh::RefreshConfig,
     /// False runs an SVConv mode without its network: the map and its supervoxels are built,
     /// nothing is predicted (the paper's "SV-SemanticFusion" for collecting training samples,
     /// §4.3). The per-voxel and `psf` modes ignore it.
@@ -162,6 +166,7 @@ impl Default for SegmentConfig {
             temporal_window: 1,
             max_predicted: 4096,
             batch: 256,
+            refresh: refresh::RefreshConfig::default(),
             run_network: true,
         }
     }
@@ -175,6 +180,9 @@ impl SegmentConfig {
         }
         if self.max_predicted == 0 || self.batch == 0 || self.max_predicted >= (1 << 24) {
             return Err(Error::InvalidConfig("segment.max_predicted/batch"));
+        }
+        if !self.refresh.is_valid() {
+            return Err(Error::InvalidConfig("segment.refresh"));
         }
         Ok(())
     }

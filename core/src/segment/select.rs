@@ -1,9 +1,11 @@
 //! Stage 5: which supervoxels are predicted this frame. The dirty supervoxels (new members,
-//! statistics or neighbours) and their K neighbours, whose neighbourhoods changed with them;
+//! statistics or neighbours) whose features drifted since their last prediction (the gate of
+//! [`super::refresh`]) and their K neighbours, whose neighbourhoods changed with them;
 //! at most `max_predicted`, and a dirty supervoxel that does not fit waits for the next frame
 //! (deferred ones go first, so none waits forever). Also builds the CRF graph of the selection
 //! with batch-local indices.
 
+use super::refresh::{PredictedState, RefreshConfig};
 use crate::crf::CrfGraph;
 use crate::supervoxel::SupervoxelArena;
 use alloc::vec;
@@ -19,6 +21,8 @@ pub struct SelectReport {
     pub selected: u32,
     /// Dirty supervoxels deferred to the next frame because the selection was full.
     pub deferred: u32,
+    /// Dirty supervoxels not predicted because their features had not drifted.
+    pub unchanged: u32,
 }
 
 /// The selection and its CRF graph, in buffers sized at construction.
@@ -36,11 +40,19 @@ pub struct Selection {
     centroids_m: Vec<[f32; 3]>,
     colours: Vec<[f32; 3]>,
     normals: Vec<[f32; 3]>,
+    predicted: PredictedState,
 }
 
 impl Selection {
-    /// Buffers for `max_selected` supervoxels of K neighbours out of `slots` arena slots.
-    pub fn new(max_selected: usize, k: usize, slots: usize) -> Self {
+    /// Buffers for `max_selected` supervoxels of K neighbours and M classes out of `slots`
+    /// arena slots.
+    pub fn new(
+        max_selected: usize,
+        k: usize,
+        m: usize,
+        slots: usize,
+        refresh: RefreshConfig,
+    ) -> Self {
         Selection {
             k,
             max_selected,
@@ -55,6 +67,7 @@ impl Selection {
             centroids_m: Vec::with_capacity(max_selected),
             colours: Vec::with_capacity(max_selected),
             normals: Vec::with_capacity(max_selected),
+            predicted: PredictedState::new(refresh, slots, k, m),
         }
     }
 
@@ -62,10 +75,14 @@ impl Selection {
     /// CRF graph over them.
     pub fn select_supervoxels(&mut self, dirty: &[u32], arena: &SupervoxelArena) -> SelectReport {
         self.begin();
-        let mut deferred = 0;
+        let (mut deferred, mut unchanged) = (0, 0);
         let pending = core::mem::take(&mut self.pending);
         for &s in pending.iter().chain(dirty) {
             if !arena.is_live(s) || self.is_selected(s) && self.contains_neighbourhood(s, arena) {
+                continue;
+            }
+            if !self.predicted.needs_prediction(s, arena) {
+                unchanged += 1;
                 continue;
             }
             let missing = 1 + arena
@@ -93,6 +110,7 @@ impl Selection {
         SelectReport {
             selected: self.slots.len() as u32,
             deferred,
+            unchanged,
         }
     }
 
@@ -158,6 +176,7 @@ impl Selection {
             self.centroids_m.push(arena.centroid_m(s));
             self.colours.push(arena.rgb(s).map(|c| c / 255.0));
             self.normals.push(arena.normal(s));
+            self.predicted.record(s, arena);
         }
         debug_assert_eq!(self.neighbours.len(), self.slots.len() * self.k);
     }

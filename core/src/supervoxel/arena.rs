@@ -295,3 +295,28 @@ impl Iterator for Members<'_> {
         Some(s)
     }
 }
+
+/// Test support for later stages, which cannot build members through clustering.
+#[cfg(test)]
+impl SupervoxelArena {
+    /// Links surface slot `member` to `slot` with these snapshot values (voxel index, normal
+    /// × 32767, RGB, class index) and updates the means for 1 cm voxels.
+    pub(crate) fn link_test_member(
+        &mut self,
+        slot: u32,
+        member: u32,
+        index: [i32; 3],
+        normal_q: [i16; 3],
+        rgb: [u8; 3],
+        class: Option<usize>,
+    ) {
+        let c = Contribution {
+            index,
+            normal_q,
+            rgb,
+            class,
+        };
+        self.link_member(slot, member, &c);
+        self.finish_stats(slot, 0.01);
+    }
+}

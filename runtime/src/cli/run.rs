@@ -78,6 +78,10 @@ pub struct StreamArgs {
     /// Supervoxel modes: the label is the majority of the last N predictions (1 = latest).
     #[arg(long, default_value_t = 1)]
     pub temporal_window: u8,
+    /// Supervoxel modes: predict every dirty supervoxel again, not only those whose features
+    /// drifted past the refresh thresholds since their last prediction.
+    #[arg(long)]
+    pub predict_every_dirty: bool,
 }
 
 impl StreamArgs {
@@ -121,6 +125,7 @@ impl StreamArgs {
             threads: self.threads,
             run_network: true,
             temporal_window: self.temporal_window,
+            predict_every_dirty: self.predict_every_dirty,
         }
     }
 }
@@ -244,6 +249,8 @@ fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
         "supervoxels": r.supervoxels,
         "predicted": r.selection.selected,
         "deferred": r.selection.deferred,
+        "dirty": r.supervoxel.cluster.dirty,
+        "dirty_unchanged": r.selection.unchanged,
         "relabelled_supervoxels": r.relabelled_supervoxels,
         "valid_pixels": r.integration.valid_pixels,
         "touched_blocks": r.integration.touched_blocks,

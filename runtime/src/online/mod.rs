@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use svseg_core::engine::{Engine, FrameReport, StdClock};
 use svseg_core::model::features::{FeatureMask, Neighbourhood};
 use svseg_core::model::Model;
+use svseg_core::segment::refresh::RefreshConfig;
 use svseg_core::segment::Mode;
 use svseg_core::Config;
 
@@ -49,6 +50,9 @@ pub struct RunSpec {
     pub run_network: bool,
     /// Predictions per supervoxel in the temporal vote (1 = the latest).
     pub temporal_window: u8,
+    /// Predict every dirty supervoxel, not only those whose features drifted
+    /// (`svseg_core::segment::refresh`).
+    pub predict_every_dirty: bool,
 }
 
 impl RunSpec {
@@ -68,6 +72,7 @@ impl RunSpec {
             threads: None,
             run_network: true,
             temporal_window: 1,
+            predict_every_dirty: false,
         }
     }
 
@@ -78,6 +83,9 @@ impl RunSpec {
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
+        if self.predict_every_dirty {
+            config.segment.refresh = RefreshConfig::ALWAYS;
+        }
         config
     }
 }
