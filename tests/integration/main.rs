@@ -4,5 +4,6 @@
 #![allow(non_snake_case)]
 
 mod fusion;
+mod refresh;
 mod semantic;
 mod training;
