@@ -175,20 +175,25 @@ pub(crate) fn candidate_rows(
     let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
     for z in 0..N {
         for y in 0..N {
-            // x 0..8 lie in block kb, x = 8 in the +x block kb + 1: one slice each.
+            // x 0..8 lie in block kb, x = 8 in the +x block kb + 1. Fixed-size rows: the
+            // loop unrolls with constant shifts and no bounds checks.
             let kb = 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
             let l0 = Block::local_index(0, y % BLOCK_SIDE, z % BLOCK_SIDE);
             let (mut o, mut n) = (0u16, 0u16);
-            let parts = [(kb, 0..BLOCK_SIDE), (kb + 1, BLOCK_SIDE..N)];
-            for (k, xs) in parts {
-                let Some(block) = blocks[k] else { continue };
-                let first = xs.start;
-                let row = &map.block(block).voxels[l0..l0 + xs.len()];
-                for (v, x) in row.iter().zip(first..) {
+            let out = &mut tsdf[z][y];
+            let row =
+                blocks[kb].and_then(|b| map.block(b).voxels[l0..].first_chunk::<BLOCK_SIDE>());
+            if let Some(row) = row {
+                for (x, v) in row.iter().enumerate() {
                     o |= u16::from(v.weight != 0) << x;
                     n |= u16::from(v.tsdf < 0) << x;
-                    tsdf[z][y][x] = v.tsdf;
+                    out[x] = v.tsdf;
                 }
+            }
+            if let Some(v) = blocks[kb + 1].and_then(|b| map.block(b).voxels.get(l0)) {
+                o |= u16::from(v.weight != 0) << BLOCK_SIDE;
+                n |= u16::from(v.tsdf < 0) << BLOCK_SIDE;
+                out[BLOCK_SIDE] = v.tsdf;
             }
             observed[z][y] = o;
             negative[z][y] = n;
