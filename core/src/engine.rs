@@ -232,19 +232,13 @@ impl<C: Clock> Engine<C> {
         Ok(report)
     }
 
-    /// The output label of a voxel of this map (NYU40 id, 0 = none): its supervoxel's committed
-    /// label (so a voxel that joined a supervoxel not predicted since shows that label), else
-    /// the label last committed to the voxel itself (it left a labelled supervoxel), else
+    /// The output label of a voxel of this map (NYU40 id, 0 = none): the label last committed
+    /// to it by the supervoxel modes (its supervoxel's, see `segment::commit`), else
     /// (per-voxel modes, voxels never in a predicted supervoxel) its fused 2D label.
     pub fn voxel_label(&self, voxel: &Voxel) -> u8 {
-        let committed = voxel
-            .supervoxel
-            .checked_sub(1)
-            .and_then(|slot| self.supervoxel_label(slot));
-        match (committed, voxel.output_label) {
-            (Some(l), _) => l,
-            (None, 0) => voxel.label,
-            (None, l) => l,
+        match voxel.output_label {
+            0 => voxel.label,
+            l => l,
         }
     }
 
@@ -396,14 +390,16 @@ impl SupervoxelStages {
 
     fn commit(&mut self, map: &mut VoxelMap, classes: &ClassMap) -> u32 {
         let n = self.selection.slots().len();
-        self.committed.commit_labels(
+        let relabelled = self.committed.commit_labels(
             map,
             &self.supervoxels,
             self.selection.slots(),
             &self.refined[..n * classes.len()],
             &self.evidence[..n],
             classes.ids(),
-        )
+        );
+        self.committed.label_changed_voxels(map, &self.supervoxels);
+        relabelled
     }
 }
 

@@ -287,3 +287,36 @@ fn exhausted_capacity_mid_stream_keeps_running_and_keeps_committed_labels() {
         "{lost} committed labels lost after the map filled up"
     );
 }
+
+/// With the refresh gate most dirty supervoxels are not predicted again, yet every voxel of a
+/// supervoxel with a committed label shows that label, including voxels that joined it after
+/// its last prediction.
+#[test]
+fn members_of_unpredicted_supervoxels_show_their_supervoxels_label() {
+    let _guard = serial();
+    let shots = stream(10);
+    for mode in [Mode::SvConv, Mode::Psf] {
+        let mut e = engine(config(mode));
+        let unchanged: u32 = shots
+            .iter()
+            .map(|s| step(&mut e, s).selection.unchanged)
+            .sum();
+        assert!(
+            unchanged > 100,
+            "{}: {unchanged} dirty not predicted",
+            mode.name()
+        );
+        let (mut checked, mut wrong) = (0, 0);
+        for b in 0..e.map().block_count() as u32 {
+            for v in e.map().block(b).voxels.iter() {
+                let slot = v.supervoxel.checked_sub(1);
+                if let Some(label) = slot.and_then(|s| e.supervoxel_label(s)) {
+                    checked += 1;
+                    wrong += usize::from(e.voxel_label(v) != label);
+                }
+            }
+        }
+        assert!(checked > 5_000, "{}: {checked} voxels checked", mode.name());
+        assert_eq!(wrong, 0, "{}: {wrong} of {checked} voxels", mode.name());
+    }
+}

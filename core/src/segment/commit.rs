@@ -3,7 +3,10 @@
 //! the most recent; with a window of 1 this is the paper's "latest prediction". The label is
 //! written back to every member voxel (`Voxel::output_label`), which keeps it when the voxel
 //! later leaves its supervoxel (e.g. re-clustered while the arena is full), and is kept per
-//! slot for per-supervoxel queries; a slot's label is valid only for the arena generation it
+//! slot for per-supervoxel queries. Supervoxels that are not predicted this frame keep their
+//! label, but voxels that joined them did not carry it yet: [`Committed::label_changed_voxels`]
+//! gives every voxel the clustering re-assigned its supervoxel's label, so a member's output
+//! label is always its supervoxel's; a slot's label is valid only for the arena generation it
 //! was committed for, so a reused slot never shows its previous occupant's label.
 
 use crate::map::VoxelMap;
@@ -91,6 +94,24 @@ impl Committed {
             }
         }
         changed
+    }
+
+    /// Writes to every voxel the last clustering moved or added (the tracker's changes) the
+    /// committed label of the supervoxel it belongs to now, where that has one: O(changes).
+    pub fn label_changed_voxels(&self, map: &mut VoxelMap, supervoxels: &Supervoxels) {
+        let (arena, surface) = (supervoxels.arena(), supervoxels.surface());
+        for change in supervoxels.changes() {
+            let (block, local) = surface.map_position(change.slot);
+            let voxel = &mut map.block_mut(block).voxels[local];
+            let Some(slot) = voxel.supervoxel.checked_sub(1) else {
+                continue;
+            };
+            if arena.is_live(slot) {
+                if let Some(label) = self.label(slot, arena.generation(slot)) {
+                    voxel.output_label = label;
+                }
+            }
+        }
     }
 
     /// The committed NYU40 label of `slot` if it was committed for the slot's current
