@@ -26,15 +26,16 @@ pub(crate) const CHUNK: usize = 256;
 pub(crate) const UNTRACKED: u32 = u32::MAX;
 
 /// One block's scan: the blocks at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block itself),
-/// per (y, z) row a bit per x of candidates, tracked voxels and on-surface voxels, and per
-/// voxel its surface slot; for the visited voxels (candidates or tracked) the normal (where
-/// on the surface) and the change to record, if any.
+/// per (y, z) row a bit per x of candidates, tracked voxels, on-surface voxels and voxels with
+/// a change to record, and per voxel its surface slot; for the visited voxels (candidates or
+/// tracked) the normal (where on the surface) and the change to record, if any.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BlockScan {
     pub corners: [Option<u32>; 8],
     pub candidate: [u8; 64],
     pub tracked: [u8; 64],
     pub on_surface: [u8; 64],
+    pub changed: [u8; 64],
     pub slot: [u32; VOXELS_PER_BLOCK],
     pub normal: [[f32; 3]; VOXELS_PER_BLOCK],
     pub change: [Option<ChangeKind>; VOXELS_PER_BLOCK],
@@ -46,6 +47,7 @@ impl BlockScan {
         candidate: [0; 64],
         tracked: [0; 64],
         on_surface: [0; 64],
+        changed: [0; 64],
         slot: [UNTRACKED; VOXELS_PER_BLOCK],
         normal: [[0.0; 3]; VOXELS_PER_BLOCK],
         change: [None; VOXELS_PER_BLOCK],
@@ -111,6 +113,7 @@ fn scan_block(
     scan.candidate = [0; 64];
     scan.tracked = [0; 64];
     scan.on_surface = [0; 64];
+    scan.changed = [0; 64];
     if b as usize >= map.block_count() {
         return;
     }
@@ -130,7 +133,7 @@ fn scan_block(
             scan.slot[row * BLOCK_SIDE + x] = slot.unwrap_or(UNTRACKED);
             tracked |= u8::from(slot.is_some()) << x;
         }
-        let (mut on, mut visit) = (0u8, candidate | tracked);
+        let (mut on, mut changed, mut visit) = (0u8, 0u8, candidate | tracked);
         while visit != 0 {
             let x = visit.trailing_zeros() as usize;
             visit &= visit - 1;
@@ -145,6 +148,7 @@ fn scan_block(
                 (None, _) => Some(ChangeKind::Removed),
                 (Some(n), s) => classify(&voxels[local], n, &surface.snapshot[s as usize], config),
             };
+            changed |= u8::from(scan.change[local].is_some()) << x;
             if let Some(n) = cube {
                 on |= 1 << x;
                 scan.normal[local] = n;
@@ -153,6 +157,7 @@ fn scan_block(
         scan.candidate[row] = candidate;
         scan.tracked[row] = tracked;
         scan.on_surface[row] = on;
+        scan.changed[row] = changed;
     }
 }
 

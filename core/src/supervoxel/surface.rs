@@ -104,7 +104,8 @@ impl SurfaceSet {
         )
     }
 
-    /// Unit normal (TSDF gradient, pointing to free space) from the last tracking.
+    /// Unit normal (TSDF gradient, pointing to free space) from the last tracking that recorded
+    /// a change of this voxel (its current one whenever clustering reads it).
     #[inline]
     pub fn normal(&self, slot: u32) -> [f32; 3] {
         self.normal[slot as usize]

@@ -111,8 +111,11 @@ impl SurfaceTracker {
     }
 }
 
-/// The serial part of [`SurfaceTracker::track_surface`] for block `b`: copies the normals of
-/// tracked on-surface voxels and records the changes of its scan, in index order.
+/// The serial part of [`SurfaceTracker::track_surface`] for block `b`: records the changes of
+/// its scan in index order, with the current normals of the changed voxels. Unchanged voxels
+/// keep the normal of their last recorded change: only changed voxels are clustered or
+/// snapshotted, so nothing reads a newer one (and copying every on-surface normal each frame
+/// was most of this serial loop).
 fn track_block(
     changes: &mut Vec<Change>,
     map: &mut VoxelMap,
@@ -125,18 +128,16 @@ fn track_block(
     let cap = changes.capacity();
     let coord = map.block_coord(b);
     for row in 0..BLOCK_SIDE * BLOCK_SIDE {
-        let mut bits = scan.on_surface[row] | scan.tracked[row];
+        report.on_surface += scan.on_surface[row].count_ones();
+        let mut bits = scan.changed[row];
         while bits != 0 {
             let x = bits.trailing_zeros() as usize;
             bits &= bits - 1;
             let local = row * BLOCK_SIDE + x;
             let slot = Some(scan.slot[local]).filter(|&s| s != UNTRACKED);
             let cube = (scan.on_surface[row] >> x & 1 != 0).then_some(scan.normal[local]);
-            if let Some(n) = cube {
-                report.on_surface += 1;
-                if let Some(s) = slot {
-                    surface.set_normal(s, n);
-                }
+            if let (Some(n), Some(s)) = (cube, slot) {
+                surface.set_normal(s, n);
             }
             let Some(kind) = scan.change[local] else {
                 continue;
