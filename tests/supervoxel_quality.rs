@@ -4,9 +4,11 @@
 //! when `../shared/data` is absent). Each stream is fused at 2 cm with its per-pixel GT labels
 //! max-pooled into the voxels, then clustered at R = 0.25 m:
 //! - boundary-preserving (BP) against VCCS, both clustering the whole final map at once: at the
-//!   same R (the paper's protocol; BP then makes 5-12 % fewer supervoxels, since VCCS adds one
-//!   per patch no seed reaches), and at matched counts (BP re-run at R·√(count_BP/count_VCCS),
-//!   counts within 5 %), so neither side wins by having more supervoxels;
+//!   same R (the paper's protocol; BP's target count is VCCS's count at that R, `count.rs`, so
+//!   the counts of supervoxels holding a labelled voxel agree within 1-3 %), and at matched
+//!   counts (BP re-run at the R nearest VCCS's count found by a few steps of
+//!   R ← R·√(count_BP/count_VCCS), counts within 5 %), so neither side wins by having more
+//!   supervoxels;
 //! - progressive BP (after every frame) within a point of purity of a full BP re-clustering of
 //!   the final map, with a count within 0.8-1.3× of it;
 //! - the size spread: coefficient of variation below 0.9 (VCCS: 0.62-0.70 on these streams;
@@ -160,14 +162,25 @@ fn figures(name: &str, stream: &[(Pose, RenderedFrame)]) -> Figures {
     let progressive = metrics(&map);
     let bp = cluster_all(&mut map, &bp_config);
     let vccs = cluster_all(&mut map, &config(ClusterMethod::Vccs));
-    // Counts scale with 1/R²: this R gives BP about VCCS's count.
+    // Counts scale with 1/R², but not smoothly (cells and unreached patches come and go):
+    // a few steps towards VCCS's count, keeping the nearest.
     let mut matched = bp_config.clone();
-    matched.supervoxel.supervoxel_size_m *= (bp.count as f32 / vccs.count as f32).sqrt();
-    let bp_matched = cluster_all(&mut map, &matched);
+    let (mut best, mut best_r, mut count) = (bp, matched.supervoxel.supervoxel_size_m, bp.count);
+    for _ in 0..4 {
+        matched.supervoxel.supervoxel_size_m *= (count as f32 / vccs.count as f32).sqrt();
+        let m = cluster_all(&mut map, &matched);
+        if m.count.abs_diff(vccs.count) < best.count.abs_diff(vccs.count) {
+            (best, best_r) = (m, matched.supervoxel.supervoxel_size_m);
+        }
+        count = m.count;
+        if count == vccs.count {
+            break;
+        }
+    }
+    let (bp_matched, matched_r_m) = (best, best_r);
     eprintln!(
         "{name}\n  progressive BP {progressive:?}\n  full BP        {bp:?}\n  \
-         full VCCS      {vccs:?}\n  full BP, R = {:.4} m {bp_matched:?}",
-        matched.supervoxel.supervoxel_size_m
+         full VCCS      {vccs:?}\n  full BP, R = {matched_r_m:.4} m {bp_matched:?}"
     );
     Figures {
         progressive,
@@ -214,15 +227,21 @@ fn check_common(name: &str, f: &Figures, purity_slack: f64) {
     }
 }
 
-/// On the procedural rooms BP also wins at the same R (with fewer supervoxels than VCCS).
-fn check_same_r(name: &str, f: &Figures) {
+/// BP against VCCS at the same R (the paper's protocol), with counts within 3 % (the target
+/// counts are equal; supervoxels holding only unlabelled voxels are not counted), purity down
+/// to `purity_slack` below VCCS's.
+fn check_same_r(name: &str, f: &Figures, purity_slack: f64) {
+    let ratio = f.bp.count as f64 / f.vccs.count as f64;
     assert!(
-        f.bp.count <= f.vccs.count,
+        (0.97..=1.03).contains(&ratio),
         "{name}: BP {} vs VCCS {}",
         f.bp.count,
         f.vccs.count
     );
-    assert!(f.bp.label_purity >= f.vccs.label_purity, "{name}: purity");
+    assert!(
+        f.bp.label_purity >= f.vccs.label_purity - purity_slack,
+        "{name}: purity"
+    );
     assert!(
         f.bp.boundary_recall >= f.vccs.boundary_recall,
         "{name}: recall"
@@ -233,21 +252,29 @@ fn check_same_r(name: &str, f: &Figures) {
 fn procedural_room_1() {
     let f = figures("room 1", &room_stream(1));
     check_common("room 1", &f, 0.0);
-    check_same_r("room 1", &f);
+    check_same_r("room 1", &f, 0.0);
 }
 
 #[test]
 fn procedural_room_2() {
     let f = figures("room 2", &room_stream(2));
     check_common("room 2", &f, 0.0);
-    check_same_r("room 2", &f);
+    check_same_r("room 2", &f, 0.0);
 }
 
-/// On the real scan BP's purity at matched counts stays within 0.25 point of VCCS's but not
-/// above it (0.9890 vs 0.9897 when last measured; boundary recall 0.9959 vs 0.9878): the
-/// acceptance aim "BP purity ≥ VCCS" is not met here, and the figure is checked as it is.
+/// On the real scan BP meets VCCS's boundary recall at the same R and at matched counts, but
+/// its purity stays below VCCS's by up to 0.25 point (when last measured, same R: 0.9880 vs
+/// 0.9897 with 249 vs 247 supervoxels). The acceptance aim "BP purity ≥ VCCS" is not met
+/// here and the figure is checked as it is. Why (a diagnostic over the impure voxels): nearly
+/// all of them lie one voxel from a supervoxel of their own GT class, and most are nearer
+/// their supervoxel's mean on normal, position and colour alike; the largest share is
+/// curtain-labelled voxels with the colour of the cabinet behind them (and wall-labelled ones
+/// with the curtain's), so the GT edge follows geometry where colour disagrees. VCCS's colour
+/// weight is 5× smaller than SVNet's, which BP uses; lowering BP's cost purity on both rooms.
 #[test]
 fn scannet_scene0000() {
     let Some(stream) = scan_stream() else { return };
-    check_common("scene0000", &figures("scene0000", &stream), 0.0025);
+    let f = figures("scene0000", &stream);
+    check_common("scene0000", &f, 0.0025);
+    check_same_r("scene0000", &f, 0.0025);
 }

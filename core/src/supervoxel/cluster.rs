@@ -14,9 +14,13 @@
 //! Simplification: a supervoxel whose members moved is not re-split.
 //!
 //! Target count: a clustering with no live supervoxel (the first frame, a full re-clustering)
-//! uses Lin's GridSample over R-cells, counting only cells with at least VCCS's min_points
-//! voxels so that both methods derive their count from the same cells; it also fixes the
-//! nominal size s_nom = N / K and the λ its fusion ended at. Later frames ask for
+//! asks for VCCS's count at the same R (`count.rs`): Lin's GridSample over R-cells, counting
+//! only cells with at least VCCS's min_points voxels, plus one per patch that VCCS's growth
+//! from those cells' seeds does not reach in its ⌈1.8·R/voxel⌉ rounds. Why: the paper compares
+//! the two at the same R, and with one per unseeded patch only (the previous rule) BP made
+//! 4-12 % fewer supervoxels (scene0000: 217 vs 247 holding a labelled voxel; now 249), so
+//! each was larger and mixed more classes (purity 0.9869 → 0.9880, recall 0.9865 → 0.9946);
+//! it also fixes the nominal size s_nom = N / K and the λ its fusion ended at. Later frames ask for
 //! round((|U′| − room) / s_nom) new supervoxels beyond the anchors, room being what the
 //! anchors lack to s_nom (they are filled first), with fusion capped at [`LAMBDA_CAP`] times
 //! that λ (`bp.rs`). The size rule caps merges at `max_size_ratio · s_nom` voxels, except
@@ -33,7 +37,7 @@ use super::graph::{Metric, WorkGraph, DEGREE};
 use super::stats::Contribution;
 use super::surface::{Snapshot, SurfaceSet, NORMAL_SCALE};
 use super::track::{Change, ChangeKind};
-use super::vccs::{cluster_vccs, min_points, VccsParams, VccsScratch};
+use super::vccs::{cluster_vccs, expansion_rounds, min_points, VccsParams, VccsScratch};
 use super::{ClusterMethod, SupervoxelConfig};
 use crate::error::Result;
 use crate::labels::ClassMap;
@@ -188,8 +192,11 @@ impl Clusterer {
                     (k, s_nom, lambda * LAMBDA_CAP)
                 }
                 None => {
-                    let k = (cells + self.unseeded_components(min_points(r_m, map.voxel_size_m())))
-                        .max(1);
+                    let (pcl, rounds) = (
+                        min_points(r_m, map.voxel_size_m()),
+                        expansion_rounds(r_m, map.voxel_size_m()),
+                    );
+                    let k = (cells + self.unreached_components(pcl, rounds)).max(1);
                     (k, n as f32 / k as f32, f32::INFINITY)
                 }
             };

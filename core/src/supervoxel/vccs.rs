@@ -100,7 +100,6 @@ pub(crate) fn cluster_vccs(
 ) -> usize {
     let n = g.len();
     let m = vccs_metric(p.supervoxel_size_m);
-    let r_vox = p.supervoxel_size_m / p.voxel_size_m;
     let min_points = p.min_seed_points;
     labels[..n].iter_mut().for_each(|l| *l = NONE);
     sc.frontier.clear();
@@ -109,23 +108,11 @@ pub(crate) fn cluster_vccs(
     while i < cells.len() {
         let key = cells[i].0;
         let mut j = i;
-        let mut centre = [0.0f32; 3];
         while j < cells.len() && cells[j].0 == key {
-            let p = g.pos_m[cells[j].1 as usize];
-            (0..3).for_each(|a| centre[a] += p[a]);
             j += 1;
         }
         if j - i >= min_points.max(1) {
-            let c = centre.map(|x| x / (j - i) as f32);
-            let d2 = |u: u32| {
-                let p = g.pos_m[u as usize];
-                (0..3).map(|a| (p[a] - c[a]) * (p[a] - c[a])).sum::<f32>()
-            };
-            let seed = cells[i..j]
-                .iter()
-                .map(|&(_, u)| u)
-                .min_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(a.cmp(&b)))
-                .unwrap_or(cells[i].1);
+            let seed = cell_seed(g, &cells[i..j]);
             labels[seed as usize] = seeds;
             sc.best[seed as usize] = 0.0;
             let s = seed as usize;
@@ -154,7 +141,7 @@ pub(crate) fn cluster_vccs(
         }
     }
     sc.frontier.sort_unstable();
-    let rounds = libm::ceilf(1.8 * r_vox) as usize;
+    let rounds = expansion_rounds(p.supervoxel_size_m, p.voxel_size_m);
     for _ in 0..rounds {
         if sc.frontier.is_empty() {
             break;
@@ -193,6 +180,30 @@ pub(crate) fn cluster_vccs(
     }
     label_leftovers(g, labels, seeds, sc);
     super::exchange::compact(labels, n, g.nodes(), &mut sc.remap, roots)
+}
+
+/// The seed of one R-cell (its (key, voxel) entries): the voxel nearest the cell's centroid,
+/// ties to the lower index.
+pub(super) fn cell_seed(g: &WorkGraph, cell: &[(u64, u32)]) -> u32 {
+    let mut centre = [0.0f32; 3];
+    for &(_, u) in cell {
+        let p = g.pos_m[u as usize];
+        (0..3).for_each(|a| centre[a] += p[a]);
+    }
+    let c = centre.map(|x| x / cell.len().max(1) as f32);
+    let d2 = |u: u32| {
+        let p = g.pos_m[u as usize];
+        (0..3).map(|a| (p[a] - c[a]) * (p[a] - c[a])).sum::<f32>()
+    };
+    cell.iter()
+        .map(|&(_, u)| u)
+        .min_by(|&a, &b| d2(a).total_cmp(&d2(b)).then(a.cmp(&b)))
+        .unwrap_or(0)
+}
+
+/// VCCS's expansion rounds at R: `⌈1.8·R/voxel⌉`.
+pub(crate) fn expansion_rounds(supervoxel_size_m: f32, voxel_size_m: f32) -> usize {
+    libm::ceilf(1.8 * supervoxel_size_m / voxel_size_m) as usize
 }
 
 /// Mean position, colour and normalised mean normal of each supervoxel.
