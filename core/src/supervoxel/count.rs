@@ -100,3 +100,81 @@ impl Clusterer {
         k
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::supervoxel::graph::DEGREE;
+    use crate::supervoxel::vccs::{
+        cluster_vccs, expansion_rounds, min_points, VccsParams, VccsScratch,
+    };
+    use crate::supervoxel::SupervoxelConfig;
+    use alloc::vec;
+
+    /// A chain of 60 voxels (2 cm voxels, R = 0.25 m: 23 VCCS rounds, 6 voxels to seed):
+    /// voxels 0-8 share one R-cell (seed: voxel 4, at its centroid), voxels 9-59 lie one per
+    /// cell; the link 40-41 is cut when `cut`.
+    fn chain(cut: bool) -> Clusterer {
+        let config = SupervoxelConfig {
+            max_surface_voxels: 64,
+            max_working_voxels: 64,
+            max_supervoxels: 64,
+            ..SupervoxelConfig::default()
+        };
+        let mut c = Clusterer::new(&config).unwrap();
+        let g = &mut c.graph;
+        g.clear();
+        for u in 0..60usize {
+            assert!(g.push(u as u32));
+            let x = if u < 9 {
+                0.05 + 0.01 * u as f32
+            } else {
+                1.0 + 0.3 * (u - 9) as f32
+            };
+            g.pos_m[u] = [x, 0.1, 0.1];
+            g.normal[u] = [0.0, 0.0, 1.0];
+            let mut d = 0;
+            for v in [u.wrapping_sub(1), u + 1] {
+                let broken = cut && u.min(v) == 40 && u.max(v) == 41;
+                if v < 60 && !broken {
+                    g.rows[u * DEGREE + d] = v as u32;
+                    d += 1;
+                }
+            }
+            g.degree[u] = d as u8;
+        }
+        c
+    }
+
+    #[test]
+    fn unreached_patches_count_as_vccs_leftovers() {
+        let (r_m, voxel_m) = (0.25, 0.02);
+        let (pcl, rounds) = (min_points(r_m, voxel_m), expansion_rounds(r_m, voxel_m));
+        assert_eq!((pcl, rounds), (6, 23));
+        for (cut, unreached) in [(false, 1), (true, 2)] {
+            let mut c = chain(cut);
+            assert_eq!(c.grid_sample(r_m, pcl), 1);
+            // Voxel 4 reaches 0-27 in 23 rounds; 28-59 (28-40 and 41-59 when cut) is left.
+            assert_eq!(c.unreached_components(pcl, rounds), unreached);
+            // Enough rounds reach the whole chain unless it is cut.
+            assert_eq!(c.unreached_components(pcl, 60), usize::from(cut));
+            // VCCS itself: one seed plus one supervoxel per unreached patch.
+            let params = VccsParams {
+                supervoxel_size_m: r_m,
+                voxel_size_m: voxel_m,
+                min_seed_points: pcl,
+            };
+            let mut sc = VccsScratch::new(64, 64);
+            let (mut labels, mut roots) = (vec![0; 64], vec![0; 64]);
+            let m = cluster_vccs(
+                &c.graph,
+                &c.cells,
+                &params,
+                &mut sc,
+                &mut labels,
+                &mut roots,
+            );
+            assert_eq!(m, 1 + unreached);
+        }
+    }
+}
