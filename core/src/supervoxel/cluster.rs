@@ -18,13 +18,14 @@
 //! only cells with at least VCCS's min_points voxels, plus one per patch that VCCS's growth
 //! from those cells' seeds does not reach in its ⌈1.8·R/voxel⌉ rounds. Why: the paper compares
 //! the two at the same R, and with one per unseeded patch only (the previous rule) BP made
-//! 4-12 % fewer supervoxels (scene0000: 217 vs 247 holding a labelled voxel; now 249), so
-//! each was larger and mixed more classes (purity 0.9869 → 0.9880, recall 0.9865 → 0.9946);
-//! it also fixes the nominal size s_nom = N / K and the λ its fusion ended at. Later frames ask for
-//! round((|U′| − room) / s_nom) new supervoxels beyond the anchors, room being what the
-//! anchors lack to s_nom (they are filled first), with fusion capped at [`LAMBDA_CAP`] times
-//! that λ (`bp.rs`). The size rule caps merges at `max_size_ratio · s_nom` voxels, except
-//! that a region below `min_size_ratio · s_nom` may still join one of up to twice that.
+//! 4-12 % fewer supervoxels (scene0000: 217 vs VCCS's 247 holding a labelled voxel; now 249),
+//! so each was larger and mixed more classes (scene0000 purity 0.9869 → 0.9880, recall 0.9865
+//! → 0.9946; the rooms within 0.02 point). It also fixes the nominal size s_nom = N / K and
+//! the λ its fusion ended at. Later frames ask for round((|U′| − room) / s_nom) new
+//! supervoxels beyond the anchors, room being what the anchors lack to s_nom (they are filled
+//! first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size rule caps
+//! merges at `max_size_ratio · s_nom` voxels, except that a region below
+//! `min_size_ratio · s_nom` may still join one of up to twice that.
 //!
 //! Capacity policies (all counted in [`ClusterReport`], none panics): new voxels beyond the
 //! working set wait for a later frame; old supervoxels beyond the anchor capacity are only

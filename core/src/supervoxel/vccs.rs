@@ -203,7 +203,7 @@ pub(super) fn cell_seed(g: &WorkGraph, cell: &[(u64, u32)]) -> u32 {
 
 /// VCCS's expansion rounds at R: `⌈1.8·R/voxel⌉`.
 pub(crate) fn expansion_rounds(supervoxel_size_m: f32, voxel_size_m: f32) -> usize {
-    libm::ceilf(1.8 * supervoxel_size_m / voxel_size_m) as usize
+    libm::ceilf(1.8 * (supervoxel_size_m / voxel_size_m)) as usize
 }
 
 /// Mean position, colour and normalised mean normal of each supervoxel.
