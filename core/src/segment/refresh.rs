@@ -10,8 +10,11 @@
 //! changed at all.
 //!
 //! [DESIGN] The paper predicts every updated supervoxel; this gate is our addition for speed
-//! (the network is a third of the frame at 1 cm). Its defaults keep the clean-label accuracy
-//! tests and the committed labels within a point of gating off (see `ACCURACY.md`).
+//! (the network was a third of the frame at 1 cm; the gate halves the predictions per frame).
+//! Its defaults keep mIoU within 0.3 point of gating off on the procedural rooms (see
+//! `ACCURACY.md` and `tests/integration/refresh.rs`). In `psf` the label term is the histogram
+//! of the members' argmax labels, so a member distribution that sharpens without changing its
+//! argmax waits for another trigger.
 
 use crate::supervoxel::SupervoxelArena;
 use alloc::vec;
