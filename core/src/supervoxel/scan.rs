@@ -125,13 +125,20 @@ fn scan_block(
     let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
     let rows = candidate_rows(map, &scan.corners, &mut tsdf);
     let voxels = &map.block(b).voxels;
+    // Slot + 1 with 0 for none: subtracting one wraps "none" to UNTRACKED (vectorises).
+    match surface.block_slots(b) {
+        Some(slots) => {
+            for (out, &s) in scan.slot.iter_mut().zip(slots) {
+                *out = s.wrapping_sub(1);
+            }
+        }
+        None => scan.slot = [UNTRACKED; VOXELS_PER_BLOCK],
+    }
     for (row, bits) in rows.iter().enumerate() {
         let candidate = *bits as u8;
         let mut tracked = 0u8;
         for x in 0..BLOCK_SIDE {
-            let slot = surface.slot_at(b, row * BLOCK_SIDE + x);
-            scan.slot[row * BLOCK_SIDE + x] = slot.unwrap_or(UNTRACKED);
-            tracked |= u8::from(slot.is_some()) << x;
+            tracked |= u8::from(scan.slot[row * BLOCK_SIDE + x] != UNTRACKED) << x;
         }
         let (mut on, mut changed, mut visit) = (0u8, 0u8, candidate | tracked);
         while visit != 0 {

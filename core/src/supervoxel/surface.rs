@@ -72,6 +72,14 @@ impl SurfaceSet {
         self.index.len()
     }
 
+    /// Slots + 1 of the 512 voxels of block `block` (0 = untracked), `None` for a block beyond
+    /// the set's map capacity.
+    #[inline]
+    pub(crate) fn block_slots(&self, block: u32) -> Option<&[u32; VOXELS_PER_BLOCK]> {
+        let start = block as usize * VOXELS_PER_BLOCK;
+        self.slot_of_voxel.get(start..)?.first_chunk()
+    }
+
     /// Slot of the voxel at local index `local` of block `block`, if tracked.
     #[inline]
     pub fn slot_at(&self, block: u32, local: usize) -> Option<u32> {
