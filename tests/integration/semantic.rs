@@ -200,11 +200,12 @@ fn every_mode_keeps_clean_labels_accurate_on_a_rendered_scannet_scene() {
         poses: None,
     })
     .unwrap();
-    // The two label-using ablations with their own models miss the issue's 0.85 here (0.846
-    // svconv-no-3d, 0.821 pointconv-uniform over the GT classes; 0.902 / 0.882 on room 1):
-    // they are held to 0.8, every other mode to 0.85.
+    // pointconv-uniform with its shipped model misses the issue's 0.85 here (0.82 over the GT
+    // classes; 0.88 on room 1) and is held to 0.8, every other mode to 0.85. What decides it
+    // is one wall-majority supervoxel among curtain-labelled neighbours (ACCURACY.md, "Clean
+    // labels on scene0000_00"), a configuration the training set holds almost no example of.
     let min_miou = |mode: Mode| match mode {
-        Mode::SvConvNo3d | Mode::PointConvUniform => 0.8,
+        Mode::PointConvUniform => 0.8,
         _ => 0.85,
     };
     every_mode_keeps_clean_labels_accurate(&stream, 60, "scene0000_00", min_miou);
