@@ -42,8 +42,14 @@ for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
   list=$(IFS=,; echo "${files[*]}")
   epochs=8
   [ "$mode" = svconv ] || epochs=4
+  # svconv-no-3d sees label distributions only: class balancing (wall 0.49, curtain 0.83 here)
+  # then acts as a prior against the training set's frequent classes in mixed supervoxels and
+  # cost it the wall slivers of scene0000_00 with clean labels (ACCURACY.md), so it trains
+  # unbalanced.
+  balance="--balance-classes"
+  [ "$mode" = svconv-no-3d ] && balance=""
   $weights train --samples "$list" --out "$out/w/$mode.svw" --epochs "$epochs" --batch 64 \
-    --loss soft-ce --balance-classes --keep-best --precision f16 --threads 2 --seed 1
+    --loss soft-ce $balance --keep-best --precision f16 --threads 2 --seed 1
 done
 # svconv-no-crf runs the svconv model without the CRF.
 cp "$out/w/svconv.svw" "$out/w/svconv-no-crf.svw"
