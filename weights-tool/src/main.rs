@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use svseg_core::model::format::Precision;
 use svseg_core::model::{Architecture, Model, ModelWeights};
+use svseg_weights::train::context::add_context_conflicts;
 use svseg_weights::train::{export, label_distribution_accuracy, Dataset, EpochReport};
 use svseg_weights::train::{Loss, Progress, TrainOptions};
 use svseg_weights::{compare, convert_state_dict, read_tensors, read_vectors, ConvertOptions};
@@ -98,6 +99,10 @@ struct TrainArgs {
     /// Weight each record by the inverse square root of its class frequency.
     #[arg(long)]
     balance_classes: bool,
+    /// Add a context-conflict copy of this fraction of the decisive records (see
+    /// `train::context`; for the label-only ablations). 0 adds none.
+    #[arg(long, default_value_t = 0.0)]
+    context_conflicts: f64,
     /// Keep the epoch with the best validation accuracy (not the last).
     #[arg(long)]
     keep_best: bool,
@@ -150,6 +155,10 @@ impl Progress for Bar {
 
 fn train_command(args: TrainArgs) -> Result<bool> {
     let mut dataset = Dataset::load(&args.samples)?;
+    if args.context_conflicts > 0.0 {
+        let added = add_context_conflicts(&mut dataset, args.context_conflicts, args.seed);
+        println!("{added} context-conflict records added");
+    }
     if args.balance_classes {
         let factors = dataset.balance_classes();
         println!("class weights: {factors:.2?}");

@@ -7,6 +7,7 @@
 
 pub mod adam;
 pub mod augment;
+pub mod context;
 pub mod data;
 pub mod export;
 pub mod fit;
