@@ -103,17 +103,12 @@ fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
 /// (`online::shipped_weights`: the default model, or `weights/ablations/<mode>.svw` for the
 /// ablations whose inputs differ from the full model's).
 ///
-/// Scored on the reconstructed part: overall accuracy ≥ 0.9 and mIoU ≥ `min_miou` over the
-/// classes present in the GT. The standard mIoU (printed) also averages classes absent from the
-/// GT that a handful of points were predicted as (IoU 0); on a short scan that sees ~4k GT
-/// points three stray points of two absent classes take it from 0.89 to 0.64, which says
+/// Scored on the reconstructed part: overall accuracy ≥ 0.9 and mIoU ≥ 0.85 (the issue's bound)
+/// over the classes present in the GT. The standard mIoU (printed) also averages classes absent
+/// from the GT that a handful of points were predicted as (IoU 0); on a short scan that sees
+/// ~4k GT points three stray points of two absent classes take it from 0.89 to 0.64, which says
 /// nothing about the mode.
-fn every_mode_keeps_clean_labels_accurate(
-    stream: &std::path::Path,
-    frames: usize,
-    what: &str,
-    min_miou: impl Fn(Mode) -> f64,
-) {
+fn every_mode_keeps_clean_labels_accurate(stream: &std::path::Path, frames: usize, what: &str) {
     let tmp = tempfile::tempdir().unwrap();
     for mode in Mode::ALL {
         let mut spec = RunSpec::new(stream.to_path_buf(), mode);
@@ -160,8 +155,7 @@ fn every_mode_keeps_clean_labels_accurate(
                 "{what} {name}: acc {}",
                 seen.overall_acc
             );
-            let bound = min_miou(mode);
-            assert!(miou_present >= bound, "{what} {name}: mIoU {miou_present}");
+            assert!(miou_present >= 0.85, "{what} {name}: mIoU {miou_present}");
         }
     }
 }
@@ -179,7 +173,7 @@ fn every_mode_keeps_clean_labels_accurate_on_a_procedural_room() {
         gt_spacing_m: 0.02,
     })
     .unwrap();
-    every_mode_keeps_clean_labels_accurate(&stream, 40, "room 1", |_| 0.85);
+    every_mode_keeps_clean_labels_accurate(&stream, 40, "room 1");
 }
 
 /// Every mode on a stream rendered from the ScanNet scan scene0000_00 (ScanNet's train split).
@@ -200,13 +194,5 @@ fn every_mode_keeps_clean_labels_accurate_on_a_rendered_scannet_scene() {
         poses: None,
     })
     .unwrap();
-    // pointconv-uniform with its shipped model misses the issue's 0.85 here (0.82 over the GT
-    // classes; 0.88 on room 1) and is held to 0.8, every other mode to 0.85. What decides it
-    // is one wall-majority supervoxel among curtain-labelled neighbours (ACCURACY.md, "Clean
-    // labels on scene0000_00"), a configuration the training set holds almost no example of.
-    let min_miou = |mode: Mode| match mode {
-        Mode::PointConvUniform => 0.8,
-        _ => 0.85,
-    };
-    every_mode_keeps_clean_labels_accurate(&stream, 60, "scene0000_00", min_miou);
+    every_mode_keeps_clean_labels_accurate(&stream, 60, "scene0000_00");
 }
