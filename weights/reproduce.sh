@@ -46,10 +46,13 @@ for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
   # then acts as a prior against the training set's frequent classes in mixed supervoxels and
   # cost it the wall slivers of scene0000_00 with clean labels (ACCURACY.md), so it trains
   # unbalanced.
-  balance="--balance-classes"
-  [ "$mode" = svconv-no-3d ] && balance=""
+  # pointconv-uniform (label distributions on Euclidean neighbours) gets a context-conflict copy
+  # of 25 % of its decisive records (svseg-weights train::context), for the same reason.
+  extra="--balance-classes"
+  [ "$mode" = svconv-no-3d ] && extra=""
+  [ "$mode" = pointconv-uniform ] && extra="--balance-classes --context-conflicts 0.25"
   $weights train --samples "$list" --out "$out/w/$mode.svw" --epochs "$epochs" --batch 64 \
-    --loss soft-ce $balance --keep-best --precision f16 --threads 2 --seed 1
+    --loss soft-ce $extra --keep-best --precision f16 --threads 2 --seed 1
 done
 # svconv-no-crf runs the svconv model without the CRF.
 cp "$out/w/svconv.svw" "$out/w/svconv-no-crf.svw"
