@@ -7,3 +7,22 @@ mod fusion;
 mod refresh;
 mod semantic;
 mod training;
+
+use std::path::{Path, PathBuf};
+use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
+use svseg::runtime::synth::segmenter::Profile;
+
+/// Procedural room `seed` as a `frames`-frame stream with `typical` 2D labels and GT points
+/// every 2 cm, written under `dir`.
+fn room_stream(dir: &Path, seed: u64, frames: usize) -> PathBuf {
+    let stream = dir.join(format!("room{seed}"));
+    synth(&SynthArgs {
+        seed,
+        out: stream.clone(),
+        frames,
+        profile: Profile::Typical,
+        gt_spacing_m: 0.02,
+    })
+    .unwrap();
+    stream
+}

@@ -4,22 +4,12 @@
 
 use svseg::core::segment::Mode;
 use svseg::runtime::cli::run::run_stream;
-use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
 use svseg::runtime::online::{shipped_weights, RunSpec};
-use svseg::runtime::synth::segmenter::Profile;
 
 #[test]
 fn the_refresh_gate_predicts_less_for_the_same_labels() {
     let tmp = tempfile::tempdir().unwrap();
-    let stream = tmp.path().join("room");
-    synth(&SynthArgs {
-        seed: 1,
-        out: stream.clone(),
-        frames: 40,
-        profile: Profile::Typical,
-        gt_spacing_m: 0.02,
-    })
-    .unwrap();
+    let stream = crate::room_stream(tmp.path(), 1, 40);
     let run = |every_dirty: bool| {
         let mut spec = RunSpec::new(stream.clone(), Mode::SvConv);
         spec.voxel_size_m = 0.02;

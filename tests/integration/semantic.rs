@@ -5,7 +5,6 @@
 
 use svseg::core::segment::Mode;
 use svseg::runtime::cli::run::{run_stream, RunOutcome};
-use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
 use svseg::runtime::online::{shipped_weights, LabelSource, RunSpec};
 use svseg::runtime::synth::segmenter::Profile;
 
@@ -26,15 +25,7 @@ fn run(
 #[test]
 fn clean_labels_reach_the_fusion_ceiling_and_simulated_errors_cost_accuracy() {
     let tmp = tempfile::tempdir().unwrap();
-    let stream = tmp.path().join("room");
-    synth(&SynthArgs {
-        seed: 1,
-        out: stream.clone(),
-        frames: 45,
-        profile: Profile::Typical,
-        gt_spacing_m: 0.02,
-    })
-    .unwrap();
+    let stream = crate::room_stream(tmp.path(), 1, 45);
     for mode in [Mode::MaxPool, Mode::Sf, Mode::Psf] {
         let out = tmp.path().join(format!("{mode:?}-clean"));
         let clean = run(&stream, out.clone(), mode, LabelSource::GroundTruth);
@@ -164,15 +155,7 @@ fn every_mode_keeps_clean_labels_accurate(stream: &std::path::Path, frames: usiz
 #[test]
 fn every_mode_keeps_clean_labels_accurate_on_a_procedural_room() {
     let tmp = tempfile::tempdir().unwrap();
-    let stream = tmp.path().join("room");
-    synth(&SynthArgs {
-        seed: 1,
-        out: stream.clone(),
-        frames: 40,
-        profile: Profile::Typical,
-        gt_spacing_m: 0.02,
-    })
-    .unwrap();
+    let stream = crate::room_stream(tmp.path(), 1, 40);
     every_mode_keeps_clean_labels_accurate(&stream, 40, "room 1");
 }
 

@@ -3,23 +3,13 @@
 
 use svseg::core::model::samples::SampleReader;
 use svseg::core::segment::Mode;
-use svseg::runtime::cli::synth::{run as synth, Args as SynthArgs};
 use svseg::runtime::collect::collect_samples;
 use svseg::runtime::online::{LabelSource, RunSpec};
-use svseg::runtime::synth::segmenter::Profile;
 
 #[test]
 fn collect_writes_deterministic_samples_in_the_inference_layout() {
     let tmp = tempfile::tempdir().unwrap();
-    let stream = tmp.path().join("room");
-    synth(&SynthArgs {
-        seed: 3,
-        out: stream.clone(),
-        frames: 30,
-        profile: Profile::Typical,
-        gt_spacing_m: 0.02,
-    })
-    .unwrap();
+    let stream = crate::room_stream(tmp.path(), 3, 30);
     let mut spec = RunSpec::new(stream.clone(), Mode::SvConv);
     spec.voxel_size_m = 0.02;
     spec.threads = Some(2);
