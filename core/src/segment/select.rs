@@ -21,7 +21,8 @@ pub struct SelectReport {
     pub selected: u32,
     /// Dirty supervoxels deferred to the next frame because the selection was full.
     pub deferred: u32,
-    /// Dirty supervoxels not predicted because their features had not drifted.
+    /// Dirty supervoxels the refresh gate passed over because their features had not drifted
+    /// (one may still be in the batch as a neighbour of a supervoxel that had).
     pub unchanged: u32,
 }
 
