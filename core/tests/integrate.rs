@@ -430,3 +430,67 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
         eprintln!("AVX2 not available: only the scalar kernel was run");
     }
 }
+
+#[test]
+fn row_masks_kept_by_integration_match_the_voxels() {
+    use svseg_core::integrate::Kernel;
+    use svseg_core::map::RowMasks;
+    let from_voxels = |map: &VoxelMap, b: u32| RowMasks::of(&map.block(b).voxels);
+    for kernel in [Kernel::Scalar, Kernel::best()] {
+        let config = Config::with_voxel_size(0.01);
+        let mut map = VoxelMap::new(&config.map).unwrap();
+        let mut integrator = Integrator::new(map.capacity());
+        integrator.set_kernel(kernel);
+        let colour = vec![[90u8, 90, 90]; K.pixel_count()];
+        let integrate = |map: &mut VoxelMap, integrator: &mut Integrator, i: usize| {
+            let p = pose(0.05 * i as f32, 0.1 * i as f32);
+            let d = floor_depth(&p);
+            let f = frame(&d, &colour, p);
+            integrator
+                .integrate_depth(map, &f, &config.integration)
+                .unwrap();
+        };
+        for i in 0..3 {
+            integrate(&mut map, &mut integrator, i);
+        }
+        let blocks = map.block_count() as u32;
+        let negative: u32 = (0..blocks)
+            .map(|b| {
+                map.row_masks(b)
+                    .negative
+                    .iter()
+                    .map(|m| m.count_ones())
+                    .sum::<u32>()
+            })
+            .sum();
+        assert!(
+            blocks > 100 && negative > 10_000,
+            "{blocks} blocks, {negative} negative"
+        );
+        for b in 0..blocks {
+            assert_eq!(
+                map.row_masks(b),
+                from_voxels(&map, b),
+                "{kernel:?} block {b}"
+            );
+        }
+        // A write through the public `&mut` path: the masks follow the voxels, also after the
+        // next integration, which updates only some of the block's voxels.
+        let b = (0..blocks)
+            .find(|&b| map.row_masks(b).negative.iter().any(|&m| m != 0))
+            .unwrap();
+        for v in map.block_mut(b).voxels.iter_mut().step_by(3) {
+            v.tsdf = -v.tsdf;
+            v.weight = u8::from(v.weight == 0);
+        }
+        assert_eq!(map.row_masks(b), from_voxels(&map, b));
+        integrate(&mut map, &mut integrator, 3);
+        for b in 0..map.block_count() as u32 {
+            assert_eq!(
+                map.row_masks(b),
+                from_voxels(&map, b),
+                "{kernel:?} block {b}"
+            );
+        }
+    }
+}

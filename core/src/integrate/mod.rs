@@ -215,8 +215,8 @@ impl Integrator {
             let index = touched[i];
             // SAFETY: `touched` holds each block index once (stamp de-duplication), so this
             // task is the only one writing this block and this count slot.
-            let block = unsafe { blocks.block_mut(index) };
-            let n = params.update_block(block, origin_of(i));
+            let (block, masks) = unsafe { blocks.block_mut(index) };
+            let n = params.update_block(block, masks, origin_of(i));
             unsafe { updates.set(i, n) };
         });
         self.updates[..touched.len()]

@@ -3,7 +3,7 @@
 use super::march::floor_i32;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
-use crate::map::{Block, BLOCK_SIDE, TSDF_SCALE};
+use crate::map::{Block, RowMasks, BLOCK_SIDE, TSDF_SCALE};
 use nalgebra::{Point3, Vector3};
 
 /// Frame-constant values of the per-voxel update.
@@ -20,31 +20,48 @@ pub(super) struct VoxelUpdate<'a, 'f> {
 impl VoxelUpdate<'_, '_> {
     /// Updates the 512 voxels of one block whose voxel (0,0,0) sits at `origin_C` in the camera
     /// frame; returns how many were updated. Both kernels give bit-identical results: the AVX2
-    /// one evaluates the same operations in the same order, 8 voxels along x at a time.
+    /// one evaluates the same operations in the same order, 8 voxels along x at a time. The
+    /// block's `masks` are kept current for every row written.
     #[inline]
-    pub(super) fn update_block(&self, block: &mut Block, origin_C: Point3<f32>) -> u32 {
+    pub(super) fn update_block(
+        &self,
+        block: &mut Block,
+        masks: &mut RowMasks,
+        origin_C: Point3<f32>,
+    ) -> u32 {
         #[cfg(target_arch = "x86_64")]
         if self.kernel == Kernel::Avx2 {
             // SAFETY: `Kernel::Avx2` is only selected when the CPU supports AVX2.
-            return unsafe { self.update_block_avx2(block, origin_C) };
+            return unsafe { self.update_block_avx2(block, masks, origin_C) };
         }
-        self.update_block_scalar(block, origin_C)
+        self.update_block_scalar(block, masks, origin_C)
     }
 
-    fn update_block_scalar(&self, block: &mut Block, origin_C: Point3<f32>) -> u32 {
+    fn update_block_scalar(
+        &self,
+        block: &mut Block,
+        masks: &mut RowMasks,
+        origin_C: Point3<f32>,
+    ) -> u32 {
         let mut n = 0;
         let mut i = 0;
         for z in 0..BLOCK_SIDE {
             let pz = origin_C + self.e[2] * z as f32;
             for y in 0..BLOCK_SIDE {
                 let py = pz + self.e[1] * y as f32;
+                let (mut updated, mut negative) = (0u8, 0u8);
                 for x in 0..BLOCK_SIDE {
                     let p = py + self.e[0] * x as f32;
                     if let Some((pixel, f)) = self.sample(&p) {
-                        self.apply(&mut block.voxels[i], pixel, f);
+                        let tsdf = self.apply(&mut block.voxels[i], pixel, f);
+                        updated |= 1 << x;
+                        negative |= u8::from(tsdf < 0) << x;
                         n += 1;
                     }
                     i += 1;
+                }
+                if updated != 0 {
+                    masks.note_row(y + BLOCK_SIDE * z, updated, negative);
                 }
             }
         }
@@ -83,9 +100,9 @@ impl VoxelUpdate<'_, '_> {
     }
 
     /// InfiniTAM's running average with weight 1 per sample, capped; colour only near the
-    /// surface (|f| within the colour band).
+    /// surface (|f| within the colour band). Returns the new TSDF (for the row masks).
     #[inline]
-    fn apply(&self, voxel: &mut crate::map::Voxel, pixel: usize, f: f32) {
+    fn apply(&self, voxel: &mut crate::map::Voxel, pixel: usize, f: f32) -> i16 {
         let max_w = self.config.max_weight as f32;
         let w_old = voxel.weight as f32;
         let sdf = (voxel.sdf() * w_old + f) / (w_old + 1.0);
@@ -102,13 +119,19 @@ impl VoxelUpdate<'_, '_> {
                 voxel.colour_weight = (wc + 1.0).min(max_w) as u8;
             }
         }
+        voxel.tsdf
     }
 
     /// [`Self::sample`] for the 8 voxels of each x-row at once; the accepted lanes are then
     /// applied in x order by the scalar [`Self::apply`].
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn update_block_avx2(&self, block: &mut Block, origin_C: Point3<f32>) -> u32 {
+    unsafe fn update_block_avx2(
+        &self,
+        block: &mut Block,
+        masks: &mut RowMasks,
+        origin_C: Point3<f32>,
+    ) -> u32 {
         use core::arch::x86_64::*;
         let k = &self.frame.intrinsics;
         let cfg = self.config;
@@ -200,17 +223,27 @@ impl VoxelUpdate<'_, '_> {
                     continue;
                 }
                 _mm256_storeu_ps(fs.as_mut_ptr(), _mm256_min_ps(f, one));
-                let row = (z * BLOCK_SIDE + y) * BLOCK_SIDE;
+                let row = z * BLOCK_SIDE + y;
+                let updated = bits as u8;
                 while bits != 0 {
                     let lane = bits.trailing_zeros() as usize;
                     bits &= bits - 1;
                     self.apply(
-                        &mut block.voxels[row + lane],
+                        &mut block.voxels[row * BLOCK_SIDE + lane],
                         pixels[lane] as usize,
                         fs[lane],
                     );
                     n += 1;
                 }
+                // The row's TSDF signs: the top bit of byte 5 of each 16-byte voxel (the high
+                // byte of `tsdf`), two voxels per 32-byte load.
+                let p = block.voxels[row * BLOCK_SIDE..].as_ptr() as *const __m256i;
+                let mut negative = 0u32;
+                for q in 0..4 {
+                    let m = _mm256_movemask_epi8(_mm256_loadu_si256(p.add(q))) as u32;
+                    negative |= ((m >> 5) & 1 | (m >> 20) & 2) << (2 * q);
+                }
+                masks.note_row(row, updated, negative as u8);
             }
         }
         n

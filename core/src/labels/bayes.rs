@@ -157,7 +157,7 @@ pub fn fuse_votes_bayes(
             .min()
             .unwrap_or(u16::MAX);
         let id = classes.ids()[best];
-        let voxel = &mut map.block_mut(v.block).voxels[v.local as usize];
+        let voxel = &mut map.block_mut_keep_masks(v.block).voxels[v.local as usize];
         if voxel.label != id {
             relabelled += 1;
         }

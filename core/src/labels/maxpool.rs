@@ -11,7 +11,7 @@ pub fn fuse_votes_maxpool(map: &mut VoxelMap, votes: &[Vote], classes: &ClassMap
     let mut relabelled = 0;
     for v in votes {
         let id = classes.ids()[v.class as usize];
-        let voxel = &mut map.block_mut(v.block).voxels[v.local as usize];
+        let voxel = &mut map.block_mut_keep_masks(v.block).voxels[v.local as usize];
         if voxel.label == id {
             voxel.label_confidence = voxel.label_confidence.saturating_add(1);
         } else {

@@ -57,7 +57,7 @@ impl LabelProjector {
             if block == NO_TARGET {
                 continue;
             }
-            let voxel = &mut map.block_mut(block).voxels[local as usize];
+            let voxel = &mut map.block_mut_keep_masks(block).voxels[local as usize];
             if voxel.flags & FLAG_LABEL_VOTED != 0 {
                 continue;
             }
@@ -72,7 +72,7 @@ impl LabelProjector {
             });
         }
         for v in &self.votes {
-            map.block_mut(v.block).voxels[v.local as usize].flags &= !FLAG_LABEL_VOTED;
+            map.block_mut_keep_masks(v.block).voxels[v.local as usize].flags &= !FLAG_LABEL_VOTED;
         }
         &self.votes
     }

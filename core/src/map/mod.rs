@@ -5,9 +5,11 @@
 //! everything already in the map stays as it is. Nothing here panics on input data.
 
 mod hash;
+mod masks;
 mod voxel;
 
 pub use hash::{spatial_hash, BlockHash};
+pub use masks::{RowMasks, ROWS_PER_BLOCK};
 pub use voxel::{Block, Voxel, BLOCK_SIDE, FLAG_LABEL_VOTED, TSDF_SCALE, VOXELS_PER_BLOCK};
 
 use crate::config::MapConfig;
@@ -37,7 +39,11 @@ pub enum BlockSlot {
 pub struct VoxelMap {
     voxel_size_m: f32,
     hash: BlockHash,
-    arena: BlockArena,
+    arena: ZeroedArray<Block>,
+    /// Per block: its [`RowMasks`], kept by integration, and whether they are stale (the
+    /// voxels were written through a public `&mut` path since; then they are recomputed).
+    masks: ZeroedArray<RowMasks>,
+    masks_stale: ZeroedArray<bool>,
     coords: Vec<BlockCoord>,
 }
 
@@ -51,11 +57,14 @@ impl VoxelMap {
         if config.max_blocks == 0 || config.max_blocks > (1 << 28) {
             return Err(Error::InvalidConfig("map.max_blocks"));
         }
+        let n = config.max_blocks as usize;
         Ok(VoxelMap {
             voxel_size_m: config.voxel_size_m,
             hash: BlockHash::new(config.max_blocks),
-            arena: BlockArena::new_zeroed(config.max_blocks as usize)?,
-            coords: Vec::with_capacity(config.max_blocks as usize),
+            arena: ZeroedArray::new(n)?,
+            masks: ZeroedArray::new(n)?,
+            masks_stale: ZeroedArray::new(n)?,
+            coords: Vec::with_capacity(n),
         })
     }
 
@@ -95,9 +104,32 @@ impl VoxelMap {
         &self.arena.as_slice()[..self.coords.len()][index as usize]
     }
 
-    /// Mutable access to the block at arena index `index`.
+    /// Mutable access to the block at arena index `index`. Its [`RowMasks`] are recomputed
+    /// from the voxels from now on (the caller may write any field), until integration next
+    /// updates the block.
     #[inline]
     pub fn block_mut(&mut self, index: u32) -> &mut Block {
+        let n = self.coords.len();
+        self.masks_stale.as_mut_slice()[..n][index as usize] = true;
+        self.block_mut_keep_masks(index)
+    }
+
+    /// Which voxels of block `index` are observed and which negative.
+    #[inline]
+    pub fn row_masks(&self, index: u32) -> RowMasks {
+        let i = index as usize;
+        let n = self.coords.len();
+        if self.masks_stale.as_slice()[..n][i] {
+            RowMasks::of(&self.block(index).voxels)
+        } else {
+            self.masks.as_slice()[..n][i]
+        }
+    }
+
+    /// [`VoxelMap::block_mut`] for stages that write neither `tsdf` nor `weight` (labels,
+    /// supervoxel ids, flags), so the block's [`RowMasks`] stay valid.
+    #[inline]
+    pub(crate) fn block_mut_keep_masks(&mut self, index: u32) -> &mut Block {
         let n = self.coords.len();
         &mut self.arena.as_mut_slice()[..n][index as usize]
     }
@@ -120,10 +152,12 @@ impl VoxelMap {
         &self.arena.as_slice()[..self.coords.len()]
     }
 
-    /// Mutable blocks in use, in arena order.
+    /// Mutable blocks in use, in arena order (their [`RowMasks`] are then recomputed from the
+    /// voxels, as for [`VoxelMap::block_mut`]).
     #[inline]
     pub fn blocks_mut(&mut self) -> &mut [Block] {
         let n = self.coords.len();
+        self.masks_stale.as_mut_slice()[..n].fill(true);
         &mut self.arena.as_mut_slice()[..n]
     }
 
@@ -163,7 +197,8 @@ impl VoxelMap {
         self.find_block(b).map(|i| &self.block(i).voxels[l])
     }
 
-    /// Mutable voxel at a world voxel index, if its block exists.
+    /// Mutable voxel at a world voxel index, if its block exists (through
+    /// [`VoxelMap::block_mut`]).
     #[inline]
     pub fn voxel_mut(&mut self, v: VoxelIndex) -> Option<&mut Voxel> {
         let (b, l) = Self::split_voxel_index(v);
@@ -178,10 +213,16 @@ impl VoxelMap {
         [v[0] as f32 * s, v[1] as f32 * s, v[2] as f32 * s]
     }
 
-    /// Raw pointer to the first block, for stages that write disjoint blocks in parallel.
+    /// Raw pointers to the blocks and their masks, for stages that write disjoint blocks in
+    /// parallel.
     #[inline]
     pub(crate) fn blocks_ptr(&mut self) -> BlocksPtr {
-        BlocksPtr(self.arena.ptr, self.coords.len())
+        BlocksPtr {
+            blocks: self.arena.ptr,
+            masks: self.masks.ptr,
+            stale: self.masks_stale.ptr,
+            len: self.coords.len(),
+        }
     }
 
     /// FNV-1a hash of every block coordinate and voxel byte in arena order: equal maps give equal
@@ -212,10 +253,15 @@ impl VoxelMap {
     }
 }
 
-/// Pointer to the arena's blocks shared across threads. Safe to use only when every thread
-/// writes a distinct block index below the stored length.
+/// Pointers to the arena's blocks and masks shared across threads. Safe to use only when every
+/// thread writes a distinct block index below the stored length.
 #[derive(Clone, Copy)]
-pub(crate) struct BlocksPtr(NonNull<Block>, usize);
+pub(crate) struct BlocksPtr {
+    blocks: NonNull<Block>,
+    masks: NonNull<RowMasks>,
+    stale: NonNull<bool>,
+    len: usize,
+}
 
 // SAFETY: the pointer is only dereferenced at distinct indices by the parallel stages (each
 // block index appears once in a touched list), so no two threads alias a block.
@@ -223,55 +269,76 @@ unsafe impl Send for BlocksPtr {}
 unsafe impl Sync for BlocksPtr {}
 
 impl BlocksPtr {
-    /// Mutable block at `index`.
+    /// Mutable block at `index` and its row masks, made current first if they were stale
+    /// (the caller keeps them current as it writes voxels).
     ///
     /// # Safety
     /// `index` must be below the length and no other reference to that block may be live.
     #[inline]
     #[allow(clippy::mut_from_ref)]
-    pub(crate) unsafe fn block_mut(&self, index: u32) -> &mut Block {
-        debug_assert!((index as usize) < self.1);
-        unsafe { &mut *self.0.as_ptr().add(index as usize) }
+    pub(crate) unsafe fn block_mut(&self, index: u32) -> (&mut Block, &mut RowMasks) {
+        let i = index as usize;
+        debug_assert!(i < self.len);
+        // SAFETY (caller): i < len, and this task alone touches index i of the three arrays.
+        unsafe {
+            let block = &mut *self.blocks.as_ptr().add(i);
+            let masks = &mut *self.masks.as_ptr().add(i);
+            let stale = &mut *self.stale.as_ptr().add(i);
+            if *stale {
+                *masks = RowMasks::of(&block.voxels);
+                *stale = false;
+            }
+            (block, masks)
+        }
     }
 }
 
-/// Zero-initialised block storage allocated once. `alloc_zeroed` lets the OS back pages lazily,
-/// so a large capacity costs memory only for blocks actually used.
-struct BlockArena {
-    ptr: NonNull<Block>,
+/// Zero-initialised storage allocated once. `alloc_zeroed` lets the OS back pages lazily, so
+/// a large capacity costs memory only for the entries actually used.
+struct ZeroedArray<T: Zeroable> {
+    ptr: NonNull<T>,
     len: usize,
 }
 
-// SAFETY: BlockArena owns its allocation like a Box<[Block]>.
-unsafe impl Send for BlockArena {}
-unsafe impl Sync for BlockArena {}
+/// Types whose all-zero bytes are a valid value (integers, bools and arrays of them).
+///
+/// # Safety
+/// An all-zero bit pattern must be a valid `Self`.
+unsafe trait Zeroable {}
+// SAFETY: every field of these is an integer, a bool or an array of them.
+unsafe impl Zeroable for Block {}
+unsafe impl Zeroable for RowMasks {}
+unsafe impl Zeroable for bool {}
 
-impl BlockArena {
-    fn new_zeroed(len: usize) -> Result<Self> {
-        let layout =
-            Layout::array::<Block>(len).map_err(|_| Error::InvalidConfig("map.max_blocks"))?;
-        // SAFETY: layout has non-zero size (len > 0 checked by the caller); an all-zero Block is
-        // a valid value (every field is an integer).
-        let raw = unsafe { alloc_zeroed(layout) } as *mut Block;
+// SAFETY: ZeroedArray owns its allocation like a Box<[T]>.
+unsafe impl<T: Zeroable + Send> Send for ZeroedArray<T> {}
+unsafe impl<T: Zeroable + Sync> Sync for ZeroedArray<T> {}
+
+impl<T: Zeroable> ZeroedArray<T> {
+    fn new(len: usize) -> Result<Self> {
+        let layout = Layout::array::<T>(len).map_err(|_| Error::InvalidConfig("map.max_blocks"))?;
+        // SAFETY: layout has non-zero size (len > 0 checked by the caller, T is not zero-sized);
+        // an all-zero T is a valid value (`Zeroable`).
+        let raw = unsafe { alloc_zeroed(layout) } as *mut T;
         let ptr = NonNull::new(raw).ok_or(Error::OutOfMemory)?;
-        Ok(BlockArena { ptr, len })
+        Ok(ZeroedArray { ptr, len })
     }
 
-    fn as_slice(&self) -> &[Block] {
-        // SAFETY: ptr is valid for len initialised (zeroed) blocks for the arena's lifetime.
+    fn as_slice(&self) -> &[T] {
+        // SAFETY: ptr is valid for len initialised (zeroed) values for the array's lifetime.
         unsafe { core::slice::from_raw_parts(self.ptr.as_ptr(), self.len) }
     }
 
-    fn as_mut_slice(&mut self) -> &mut [Block] {
+    fn as_mut_slice(&mut self) -> &mut [T] {
         // SAFETY: as above, and &mut self guarantees exclusive access.
         unsafe { core::slice::from_raw_parts_mut(self.ptr.as_ptr(), self.len) }
     }
 }
 
-impl Drop for BlockArena {
+impl<T: Zeroable> Drop for ZeroedArray<T> {
     fn drop(&mut self) {
-        if let Ok(layout) = Layout::array::<Block>(self.len) {
-            // SAFETY: allocated in new_zeroed with this layout.
+        if let Ok(layout) = Layout::array::<T>(self.len) {
+            // SAFETY: allocated in new with this layout.
             unsafe { dealloc(self.ptr.as_ptr() as *mut u8, layout) }
         }
     }

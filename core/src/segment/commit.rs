@@ -89,7 +89,7 @@ impl Committed {
             if label != 0 {
                 for member in arena.members(s) {
                     let (block, local) = surface.map_position(member);
-                    map.block_mut(block).voxels[local].output_label = label;
+                    map.block_mut_keep_masks(block).voxels[local].output_label = label;
                 }
             }
         }
@@ -102,7 +102,7 @@ impl Committed {
         let (arena, surface) = (supervoxels.arena(), supervoxels.surface());
         for change in supervoxels.changes() {
             let (block, local) = surface.map_position(change.slot);
-            let voxel = &mut map.block_mut(block).voxels[local];
+            let voxel = &mut map.block_mut_keep_masks(block).voxels[local];
             let Some(slot) = voxel.supervoxel.checked_sub(1) else {
                 continue;
             };

@@ -153,7 +153,7 @@ impl Clusterer {
                 let before = Contribution::of(surface, slot, classes);
                 arena.unlink_member(slot, &before);
             }
-            let voxel = &mut map.block_mut(b).voxels[l];
+            let voxel = &mut map.block_mut_keep_masks(b).voxels[l];
             if s == NONE {
                 voxel.supervoxel = 0;
                 continue;

@@ -2,10 +2,12 @@
 //! (`par::for_each_index`, one output record per block, so the result does not depend on the
 //! thread count), which voxels pass the on-surface test's bit-mask part (candidates), which
 //! are tracked already, and for those the full per-voxel test: on-surface normal and change
-//! kind (`track::classify`). The serial tracker then only copies normals and records the
-//! changes, in index order. Why: tracking scanned all 512 voxels of every touched block with
-//! eight corner reads each, most of the stage's time per frame; then the serial per-voxel
-//! test (eight corner reads, a square root and the change test per visited voxel) was.
+//! kind (`track::classify`). The serial tracker then only records the changes, in index
+//! order. Why: tracking scanned all 512 voxels of every touched block with eight corner reads
+//! each, most of the stage's time per frame; then the serial per-voxel test was; then reading
+//! the blocks' voxels at all (integration, which ran over every touched block before, has
+//! evicted them from the cache): the bit masks now come from the blocks' [`RowMasks`], kept
+//! by integration, and the tracked bits from the surface set, so only visited voxels are read.
 //!
 //! The per-voxel test may run in parallel because during tracking it reads only snapshots of
 //! voxels tracked before the frame, and the tracker writes only the snapshots of slots it
@@ -14,7 +16,7 @@
 use super::surface::SurfaceSet;
 use super::track::{classify, ChangeKind};
 use super::SupervoxelConfig;
-use crate::map::{Block, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
+use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -22,36 +24,47 @@ use alloc::vec::Vec;
 /// Blocks scanned per parallel pass (the output buffer holds this many records).
 pub(crate) const CHUNK: usize = 256;
 
-/// Surface slot entry of an untracked voxel in [`BlockScan::slot`].
+/// Surface slot of an untracked voxel in [`ScanChange::slot`].
 pub(crate) const UNTRACKED: u32 = u32::MAX;
 
-/// One block's scan: the blocks at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block itself),
-/// per (y, z) row a bit per x of candidates, tracked voxels, on-surface voxels and voxels with
-/// a change to record, and per voxel its surface slot; for the visited voxels (candidates or
-/// tracked) the normal (where on the surface) and the change to record, if any.
+/// A visited voxel with a change to record.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ScanChange {
+    /// Local index in the block.
+    pub local: u16,
+    pub kind: ChangeKind,
+    /// Its surface slot, or [`UNTRACKED`].
+    pub slot: u32,
+    /// Its unit normal when on the surface.
+    pub normal: Option<[f32; 3]>,
+}
+
+/// One block's scan: how many of its voxels are on the surface and, in index order, the
+/// visited voxels (candidates or tracked) with a change to record. Only the first `len`
+/// entries are written, so a chunk's records stay small in the cache.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BlockScan {
-    pub corners: [Option<u32>; 8],
-    pub candidate: [u8; 64],
-    pub tracked: [u8; 64],
-    pub on_surface: [u8; 64],
-    pub changed: [u8; 64],
-    pub slot: [u32; VOXELS_PER_BLOCK],
-    pub normal: [[f32; 3]; VOXELS_PER_BLOCK],
-    pub change: [Option<ChangeKind>; VOXELS_PER_BLOCK],
+    pub on_surface: u32,
+    len: u32,
+    changes: [ScanChange; VOXELS_PER_BLOCK],
 }
 
 impl BlockScan {
     const EMPTY: BlockScan = BlockScan {
-        corners: [None; 8],
-        candidate: [0; 64],
-        tracked: [0; 64],
-        on_surface: [0; 64],
-        changed: [0; 64],
-        slot: [UNTRACKED; VOXELS_PER_BLOCK],
-        normal: [[0.0; 3]; VOXELS_PER_BLOCK],
-        change: [None; VOXELS_PER_BLOCK],
+        on_surface: 0,
+        len: 0,
+        changes: [ScanChange {
+            local: 0,
+            kind: ChangeKind::New,
+            slot: UNTRACKED,
+            normal: None,
+        }; VOXELS_PER_BLOCK],
     };
+
+    /// The changes to record, in index order.
+    pub fn changes(&self) -> &[ScanChange] {
+        &self.changes[..self.len as usize]
+    }
 }
 
 /// The reusable output buffer.
@@ -101,7 +114,10 @@ impl OutPtr {
     }
 }
 
-/// Scans block `b` into `scan` (entries of unvisited voxels are left stale).
+/// The block itself and its neighbours at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block).
+type Corners<'a> = [Option<&'a Block>; 8];
+
+/// Scans block `b` into `scan`.
 fn scan_block(
     map: &VoxelMap,
     surface: &SurfaceSet,
@@ -109,62 +125,52 @@ fn scan_block(
     config: &SupervoxelConfig,
     scan: &mut BlockScan,
 ) {
-    scan.corners = [None; 8];
-    scan.candidate = [0; 64];
-    scan.tracked = [0; 64];
-    scan.on_surface = [0; 64];
-    scan.changed = [0; 64];
+    scan.on_surface = 0;
+    scan.len = 0;
     if b as usize >= map.block_count() {
         return;
     }
     let coord = map.block_coord(b);
-    for (k, cb) in scan.corners.iter_mut().enumerate() {
+    let mut indices = [None; 8];
+    for (k, cb) in indices.iter_mut().enumerate() {
         let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
         *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
     }
-    let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
-    let rows = candidate_rows(map, &scan.corners, &mut tsdf);
+    let masks = indices.map(|c| c.map_or(RowMasks::EMPTY, |i| map.row_masks(i)));
+    let corners: Corners = indices.map(|c| c.map(|i| map.block(i)));
+    let rows = candidate_rows(&masks);
+    let tracked = surface.tracked_rows(b);
     let voxels = &map.block(b).voxels;
-    // Slot + 1 with 0 for none: subtracting one wraps "none" to UNTRACKED (vectorises).
-    match surface.block_slots(b) {
-        Some(slots) => {
-            for (out, &s) in scan.slot.iter_mut().zip(slots) {
-                *out = s.wrapping_sub(1);
-            }
-        }
-        None => scan.slot = [UNTRACKED; VOXELS_PER_BLOCK],
-    }
-    for (row, bits) in rows.iter().enumerate() {
-        let candidate = *bits as u8;
-        let mut tracked = 0u8;
-        for x in 0..BLOCK_SIDE {
-            tracked |= u8::from(scan.slot[row * BLOCK_SIDE + x] != UNTRACKED) << x;
-        }
-        let (mut on, mut changed, mut visit) = (0u8, 0u8, candidate | tracked);
+    for (row, (&candidate, &tracked)) in rows.iter().zip(&tracked).enumerate() {
+        let mut visit = candidate | tracked;
         while visit != 0 {
             let x = visit.trailing_zeros() as usize;
             visit &= visit - 1;
             let local = row * BLOCK_SIDE + x;
-            let cube = (candidate >> x & 1 != 0)
-                .then(|| cube_normal(&tsdf, local))
+            let normal = (candidate >> x & 1 != 0)
+                .then(|| cube_normal(&corners, local))
                 .flatten();
-            let slot = scan.slot[local];
-            scan.change[local] = match (cube, slot) {
+            let slot = match tracked >> x & 1 {
+                0 => UNTRACKED,
+                _ => surface.slot_at(b, local).unwrap_or(UNTRACKED),
+            };
+            scan.on_surface += u32::from(normal.is_some());
+            let kind = match (normal, slot) {
                 (None, UNTRACKED) => None,
                 (Some(_), UNTRACKED) => Some(ChangeKind::New),
                 (None, _) => Some(ChangeKind::Removed),
                 (Some(n), s) => classify(&voxels[local], n, &surface.snapshot[s as usize], config),
             };
-            changed |= u8::from(scan.change[local].is_some()) << x;
-            if let Some(n) = cube {
-                on |= 1 << x;
-                scan.normal[local] = n;
+            if let Some(kind) = kind {
+                scan.changes[scan.len as usize] = ScanChange {
+                    local: local as u16,
+                    kind,
+                    slot,
+                    normal,
+                };
+                scan.len += 1;
             }
         }
-        scan.candidate[row] = candidate;
-        scan.tracked[row] = tracked;
-        scan.on_surface[row] = on;
-        scan.changed[row] = changed;
     }
 }
 
@@ -173,45 +179,24 @@ const LATTICE: usize = BLOCK_SIDE + 1;
 
 /// The on-surface test of `surface_cube` without the normal, for a whole block at once on
 /// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
-/// neighbour blocks `blocks`), which corners are observed and which negative; a cube at
-/// (x, y, z) is a candidate when its 8 corners are observed and neither all negative nor all
-/// not. Returns one byte per (y, z) row of the block, bit x, and copies the lattice's TSDF
-/// into `tsdf` ([z][y][x]; entries of missing blocks are left as they were) for
-/// [`cube_normal`]. Why: it reads each voxel once instead of eight times per cube.
-pub(crate) fn candidate_rows(
-    map: &VoxelMap,
-    blocks: &[Option<u32>; 8],
-    tsdf: &mut [[[i16; LATTICE]; LATTICE]; LATTICE],
-) -> [u16; 64] {
+/// neighbour blocks, whose row masks are `masks`, index dx + 2 dy + 4 dz), which corners are
+/// observed and which negative; a cube at (x, y, z) is a candidate when its 8 corners are
+/// observed and neither all negative nor all not. Returns one byte per (y, z) row of the
+/// block, bit x. Why: it reads 128 bytes per block instead of every voxel eight times.
+pub(crate) fn candidate_rows(masks: &[RowMasks; 8]) -> [u8; 64] {
     const N: usize = LATTICE;
     let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
     for z in 0..N {
         for y in 0..N {
-            // x 0..8 lie in block kb, x = 8 in the +x block kb + 1. Fixed-size rows: the
-            // loop unrolls with constant shifts and no bounds checks.
+            // x 0..8 lie in block kb, x = 8 (bit 0 of the row) in the +x block kb + 1.
             let kb = 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
-            let l0 = Block::local_index(0, y % BLOCK_SIDE, z % BLOCK_SIDE);
-            let (mut o, mut n) = (0u16, 0u16);
-            let out = &mut tsdf[z][y];
-            let row =
-                blocks[kb].and_then(|b| map.block(b).voxels[l0..].first_chunk::<BLOCK_SIDE>());
-            if let Some(row) = row {
-                for (x, v) in row.iter().enumerate() {
-                    o |= u16::from(v.weight != 0) << x;
-                    n |= u16::from(v.tsdf < 0) << x;
-                    out[x] = v.tsdf;
-                }
-            }
-            if let Some(v) = blocks[kb + 1].and_then(|b| map.block(b).voxels.get(l0)) {
-                o |= u16::from(v.weight != 0) << BLOCK_SIDE;
-                n |= u16::from(v.tsdf < 0) << BLOCK_SIDE;
-                out[BLOCK_SIDE] = v.tsdf;
-            }
-            observed[z][y] = o;
-            negative[z][y] = n;
+            let row = y % BLOCK_SIDE + BLOCK_SIDE * (z % BLOCK_SIDE);
+            let (m, px) = (&masks[kb], &masks[kb + 1]);
+            observed[z][y] = u16::from(m.observed[row]) | u16::from(px.observed[row] & 1) << 8;
+            negative[z][y] = u16::from(m.negative[row]) | u16::from(px.negative[row] & 1) << 8;
         }
     }
-    let mut rows = [0u16; 64];
+    let mut rows = [0u8; 64];
     for z in 0..BLOCK_SIDE {
         for y in 0..BLOCK_SIDE {
             let four = |m: &[[u16; N]; N], f: fn(u16, u16) -> u16| {
@@ -221,22 +206,25 @@ pub(crate) fn candidate_rows(
             let any = four(&negative, |a, b| a | b);
             let all = four(&negative, |a, b| a & b);
             let both = (o & (o >> 1)) & (any | (any >> 1)) & !(all & (all >> 1));
-            rows[y + BLOCK_SIDE * z] = both & 0xFF;
+            rows[y + BLOCK_SIDE * z] = both as u8;
         }
     }
     rows
 }
 
 /// The normal of `surface_cube` for candidate `local` (all 8 corners observed and a zero
-/// crossing, as [`candidate_rows`] found), from the copied lattice: the same arithmetic on the
-/// same values, so the same bits, without the eight block look-ups.
+/// crossing, as [`candidate_rows`] found): the same arithmetic on the same values, so the same
+/// bits, with the corner blocks already looked up.
 #[inline]
-fn cube_normal(tsdf: &[[[i16; LATTICE]; LATTICE]; LATTICE], local: usize) -> Option<[f32; 3]> {
+fn cube_normal(corners: &Corners, local: usize) -> Option<[f32; 3]> {
     let [x, y, z] = Block::local_coords(local);
     let mut sdf = [0.0f32; 8];
     for (k, s) in sdf.iter_mut().enumerate() {
-        let t = tsdf[z + ((k >> 2) & 1)][y + ((k >> 1) & 1)][x + (k & 1)];
-        *s = t as f32 / TSDF_SCALE;
+        let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
+        let side = BLOCK_SIDE;
+        let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
+        let v = &corners[kb]?.voxels[Block::local_index(cx % side, cy % side, cz % side)];
+        *s = v.tsdf as f32 / TSDF_SCALE;
     }
     gradient_normal(&sdf)
 }
@@ -314,8 +302,10 @@ mod tests {
         for (k, b) in blocks.iter_mut().enumerate() {
             *b = map.find_block([(k & 1) as i32, (k >> 1 & 1) as i32, (k >> 2 & 1) as i32]);
         }
-        let mut tsdf = [[[0i16; LATTICE]; LATTICE]; LATTICE];
-        let rows = candidate_rows(&map, &blocks, &mut tsdf);
+        // Written through `block_mut`, so the masks come from the voxels (integration's
+        // upkeep of them is tested in integrate/).
+        let corner_blocks: Corners = blocks.map(|b| b.map(|b| map.block(b)));
+        let rows = candidate_rows(&blocks.map(|c| c.map_or(RowMasks::EMPTY, |i| map.row_masks(i))));
         let mut hits = 0;
         for local in 0..VOXELS_PER_BLOCK {
             let bit = rows[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
@@ -333,7 +323,7 @@ mod tests {
             let reference = surface_cube(&map, &blocks, local);
             assert!(bit || reference.is_none());
             if bit {
-                assert_eq!(cube_normal(&tsdf, local), reference, "{local}");
+                assert_eq!(cube_normal(&corner_blocks, local), reference, "{local}");
             }
             hits += usize::from(bit);
         }

@@ -1,6 +1,8 @@
 //! The tracked surface voxels: a dense slot per on-surface voxel holding its index, normal and
 //! the snapshot taken when it was last clustered. A side table (one `u32` per map voxel,
-//! allocated zeroed so only pages of used blocks are backed) maps a voxel to its slot in O(1).
+//! allocated zeroed so only pages of used blocks are backed) maps a voxel to its slot in O(1);
+//! a second one holds per block a bit per tracked voxel, so the block scan reads 64 bytes
+//! instead of the block's 2 KB of slot entries to know which voxels to visit.
 
 use crate::error::{Error, Result};
 use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
@@ -29,6 +31,8 @@ pub(crate) struct Snapshot {
 /// Dense storage of on-surface voxels with a free list (lowest slots first).
 pub struct SurfaceSet {
     slot_of_voxel: Vec<u32>,
+    /// Per map block and (y, z) row of it, bit x: the voxel has a slot.
+    tracked_rows: Vec<[u8; BLOCK_SIDE * BLOCK_SIDE]>,
     index: Vec<VoxelIndex>,
     map_pos: Vec<u32>,
     normal: Vec<[f32; 3]>,
@@ -47,6 +51,7 @@ impl SurfaceSet {
             .ok_or(Error::InvalidConfig("supervoxel.max_surface_voxels"))?;
         Ok(SurfaceSet {
             slot_of_voxel: vec![0; table],
+            tracked_rows: vec![[0; BLOCK_SIDE * BLOCK_SIDE]; map_blocks],
             index: vec![[0; 3]; capacity],
             map_pos: vec![0; capacity],
             normal: vec![[0.0; 3]; capacity],
@@ -72,12 +77,14 @@ impl SurfaceSet {
         self.index.len()
     }
 
-    /// Slots + 1 of the 512 voxels of block `block` (0 = untracked), `None` for a block beyond
-    /// the set's map capacity.
+    /// Per (y, z) row of block `block`, bit x: the voxel is tracked (has a slot); all clear
+    /// for a block beyond the set's map capacity.
     #[inline]
-    pub(crate) fn block_slots(&self, block: u32) -> Option<&[u32; VOXELS_PER_BLOCK]> {
-        let start = block as usize * VOXELS_PER_BLOCK;
-        self.slot_of_voxel.get(start..)?.first_chunk()
+    pub(crate) fn tracked_rows(&self, block: u32) -> [u8; BLOCK_SIDE * BLOCK_SIDE] {
+        self.tracked_rows
+            .get(block as usize)
+            .copied()
+            .unwrap_or([0; BLOCK_SIDE * BLOCK_SIDE])
     }
 
     /// Slot of the voxel at local index `local` of block `block`, if tracked.
@@ -146,6 +153,7 @@ impl SurfaceSet {
         self.status[i] = LIVE;
         self.snapshot[i] = Snapshot::default();
         self.slot_of_voxel[p] = slot + 1;
+        self.tracked_rows[block as usize][local / BLOCK_SIDE] |= 1 << (local % BLOCK_SIDE);
         self.live += 1;
         Some(slot)
     }
@@ -154,7 +162,10 @@ impl SurfaceSet {
     pub(crate) fn mark_removed(&mut self, slot: u32) {
         let i = slot as usize;
         self.status[i] = REMOVED;
-        self.slot_of_voxel[self.map_pos[i] as usize] = 0;
+        let p = self.map_pos[i] as usize;
+        self.slot_of_voxel[p] = 0;
+        let (block, local) = (p / VOXELS_PER_BLOCK, p % VOXELS_PER_BLOCK);
+        self.tracked_rows[block][local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));
     }
 
     /// Frees a removed slot.

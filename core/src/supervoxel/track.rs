@@ -16,7 +16,7 @@
 use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
 use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
 use super::SupervoxelConfig;
-use crate::map::{VoxelMap, BLOCK_SIDE, TSDF_SCALE};
+use crate::map::{VoxelMap, TSDF_SCALE};
 use alloc::vec::Vec;
 
 /// Why a voxel is re-examined by clustering.
@@ -114,8 +114,7 @@ impl SurfaceTracker {
 /// The serial part of [`SurfaceTracker::track_surface`] for block `b`: records the changes of
 /// its scan in index order, with the current normals of the changed voxels. Unchanged voxels
 /// keep the normal of their last recorded change: only changed voxels are clustered or
-/// snapshotted, so nothing reads a newer one (and copying every on-surface normal each frame
-/// was most of this serial loop).
+/// snapshotted, so nothing reads a newer one.
 fn track_block(
     changes: &mut Vec<Change>,
     map: &mut VoxelMap,
@@ -127,67 +126,58 @@ fn track_block(
 ) {
     let cap = changes.capacity();
     let coord = map.block_coord(b);
-    for row in 0..BLOCK_SIDE * BLOCK_SIDE {
-        report.on_surface += scan.on_surface[row].count_ones();
-        let mut bits = scan.changed[row];
-        while bits != 0 {
-            let x = bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            let local = row * BLOCK_SIDE + x;
-            let slot = Some(scan.slot[local]).filter(|&s| s != UNTRACKED);
-            let cube = (scan.on_surface[row] >> x & 1 != 0).then_some(scan.normal[local]);
-            if let (Some(n), Some(s)) = (cube, slot) {
-                surface.set_normal(s, n);
-            }
-            let Some(kind) = scan.change[local] else {
-                continue;
-            };
-            if changes.len() >= cap {
-                report.deferred += 1;
-                continue;
-            }
-            let slot = match slot {
-                Some(s) => s,
-                None => match surface.insert(b, coord, local) {
-                    Some(s) => {
-                        if let Some(n) = cube {
-                            surface.set_normal(s, n);
-                        }
-                        s
+    report.on_surface += scan.on_surface;
+    for change in scan.changes() {
+        let (local, kind, cube) = (change.local as usize, change.kind, change.normal);
+        let slot = Some(change.slot).filter(|&s| s != UNTRACKED);
+        if let (Some(n), Some(s)) = (cube, slot) {
+            surface.set_normal(s, n);
+        }
+        if changes.len() >= cap {
+            report.deferred += 1;
+            continue;
+        }
+        let slot = match slot {
+            Some(s) => s,
+            None => match surface.insert(b, coord, local) {
+                Some(s) => {
+                    if let Some(n) = cube {
+                        surface.set_normal(s, n);
                     }
-                    None => {
-                        report.refused += 1;
-                        continue;
-                    }
-                },
-            };
-            let old_supervoxel = map.block(b).voxels[local].supervoxel;
-            if kind == ChangeKind::Removed {
-                if surface.status(slot) != LIVE {
+                    s
+                }
+                None => {
+                    report.refused += 1;
                     continue;
                 }
-                surface.mark_removed(slot);
-                map.block_mut(b).voxels[local].supervoxel = 0;
+            },
+        };
+        let old_supervoxel = map.block(b).voxels[local].supervoxel;
+        if kind == ChangeKind::Removed {
+            if surface.status(slot) != LIVE {
+                continue;
             }
-            match kind {
-                ChangeKind::Geometry
-                    if cube.is_some_and(|n| {
-                        normal_turned(n, &surface.snapshot[slot as usize], config)
-                    }) =>
-                {
-                    report.normal_moved += 1
-                }
-                ChangeKind::Geometry => report.sdf_moved += 1,
-                ChangeKind::Colour => report.colour_moved += 1,
-                ChangeKind::Label => report.relabelled += 1,
-                _ => {}
-            }
-            changes.push(Change {
-                slot,
-                kind,
-                old_supervoxel,
-            });
+            surface.mark_removed(slot);
+            map.block_mut_keep_masks(b).voxels[local].supervoxel = 0;
         }
+        match kind {
+            ChangeKind::Geometry
+                if cube.is_some_and(|n| {
+                    normal_turned(n, &surface.snapshot[slot as usize], config)
+                }) =>
+            {
+                report.normal_moved += 1
+            }
+            ChangeKind::Geometry => report.sdf_moved += 1,
+            ChangeKind::Colour => report.colour_moved += 1,
+            ChangeKind::Label => report.relabelled += 1,
+            _ => {}
+        }
+        changes.push(Change {
+            slot,
+            kind,
+            old_supervoxel,
+        });
     }
 }
 
