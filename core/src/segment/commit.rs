@@ -3,8 +3,9 @@
 //! the most recent; with a window of 1 this is the paper's "latest prediction". The label is
 //! written back to every member voxel (`Voxel::output_label`), which keeps it when the voxel
 //! later leaves its supervoxel (e.g. re-clustered while the arena is full), and is kept per
-//! slot for per-supervoxel queries. Supervoxels that are not predicted this frame keep their
-//! label, but voxels that joined them did not carry it yet: [`Committed::label_changed_voxels`]
+//! slot for per-supervoxel queries; members are rewritten only when the label changes.
+//! Supervoxels that are not predicted this frame keep their label, but voxels that joined
+//! them did not carry it yet: [`Committed::label_changed_voxels`]
 //! gives every voxel the clustering re-assigned its supervoxel's label, so a member's output
 //! label is always its supervoxel's; a slot's label is valid only for the arena generation it
 //! was committed for, so a reused slot never shows its previous occupant's label.
@@ -84,9 +85,12 @@ impl Committed {
             } else {
                 0
             };
-            changed += u32::from(before != self.label[i]);
             let label = self.label[i];
-            if label != 0 {
+            changed += u32::from(before != label);
+            // Members already carry an unchanged label: they got it when it was committed or,
+            // if they joined later, from `label_changed_voxels`. Rewriting them all each time
+            // was most of this stage.
+            if label != 0 && label != before {
                 for member in arena.members(s) {
                     let (block, local) = surface.map_position(member);
                     map.block_mut_keep_masks(block).voxels[local].output_label = label;
