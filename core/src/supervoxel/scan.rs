@@ -14,7 +14,7 @@
 //! inserts this frame (no slot is freed during tracking, so none is reused).
 
 use super::surface::SurfaceSet;
-use super::track::{classify, ChangeKind};
+use super::track::{classify, normal_turned, ChangeKind};
 use super::SupervoxelConfig;
 use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
 use crate::par;
@@ -37,6 +37,10 @@ pub(crate) struct ScanChange {
     pub slot: u32,
     /// Its unit normal when on the surface.
     pub normal: Option<[f32; 3]>,
+    /// `Voxel::supervoxel` before this frame.
+    pub old_supervoxel: u32,
+    /// A geometry change whose normal turned past the threshold (for the report).
+    pub normal_moved: bool,
 }
 
 /// One block's scan: how many of its voxels are on the surface and, in index order, the
@@ -58,6 +62,8 @@ impl BlockScan {
             kind: ChangeKind::New,
             slot: UNTRACKED,
             normal: None,
+            old_supervoxel: 0,
+            normal_moved: false,
         }; VOXELS_PER_BLOCK],
     };
 
@@ -155,11 +161,18 @@ fn scan_block(
                 _ => surface.slot_at(b, local).unwrap_or(UNTRACKED),
             };
             scan.on_surface += u32::from(normal.is_some());
-            let kind = match (normal, slot) {
-                (None, UNTRACKED) => None,
-                (Some(_), UNTRACKED) => Some(ChangeKind::New),
-                (None, _) => Some(ChangeKind::Removed),
-                (Some(n), s) => classify(&voxels[local], n, &surface.snapshot[s as usize], config),
+            let voxel = &voxels[local];
+            let (kind, normal_moved) = match (normal, slot) {
+                (None, UNTRACKED) => (None, false),
+                (Some(_), UNTRACKED) => (Some(ChangeKind::New), false),
+                (None, _) => (Some(ChangeKind::Removed), false),
+                (Some(n), s) => {
+                    let snap = &surface.snapshot[s as usize];
+                    let kind = classify(voxel, n, snap, config);
+                    let turned =
+                        kind == Some(ChangeKind::Geometry) && normal_turned(n, snap, config);
+                    (kind, turned)
+                }
             };
             if let Some(kind) = kind {
                 scan.changes[scan.len as usize] = ScanChange {
@@ -167,6 +180,8 @@ fn scan_block(
                     kind,
                     slot,
                     normal,
+                    old_supervoxel: voxel.supervoxel,
+                    normal_moved,
                 };
                 scan.len += 1;
             }

@@ -102,7 +102,7 @@ impl SurfaceTracker {
             for (&b, scan) in chunk.iter().zip(scans) {
                 if (b as usize) < map.block_count() {
                     let changes = &mut self.changes;
-                    track_block(changes, map, b, scan, surface, config, &mut report);
+                    track_block(changes, map, b, scan, surface, &mut report);
                 }
             }
         }
@@ -121,7 +121,6 @@ fn track_block(
     b: u32,
     scan: &BlockScan,
     surface: &mut SurfaceSet,
-    config: &SupervoxelConfig,
     report: &mut TrackReport,
 ) {
     let cap = changes.capacity();
@@ -152,7 +151,7 @@ fn track_block(
                 }
             },
         };
-        let old_supervoxel = map.block(b).voxels[local].supervoxel;
+        let old_supervoxel = change.old_supervoxel;
         if kind == ChangeKind::Removed {
             if surface.status(slot) != LIVE {
                 continue;
@@ -161,13 +160,7 @@ fn track_block(
             map.block_mut_keep_masks(b).voxels[local].supervoxel = 0;
         }
         match kind {
-            ChangeKind::Geometry
-                if cube.is_some_and(|n| {
-                    normal_turned(n, &surface.snapshot[slot as usize], config)
-                }) =>
-            {
-                report.normal_moved += 1
-            }
+            ChangeKind::Geometry if change.normal_moved => report.normal_moved += 1,
             ChangeKind::Geometry => report.sdf_moved += 1,
             ChangeKind::Colour => report.colour_moved += 1,
             ChangeKind::Label => report.relabelled += 1,
@@ -206,7 +199,11 @@ pub(super) fn classify(
 
 /// True when unit normal `n` turned past the threshold from the snapshot's.
 #[inline]
-fn normal_turned(n: [f32; 3], snap: &super::surface::Snapshot, config: &SupervoxelConfig) -> bool {
+pub(super) fn normal_turned(
+    n: [f32; 3],
+    snap: &super::surface::Snapshot,
+    config: &SupervoxelConfig,
+) -> bool {
     let q = snap.normal_q;
     let cos = (n[0] * q[0] as f32 + n[1] * q[1] as f32 + n[2] * q[2] as f32) / NORMAL_SCALE;
     cos < config.normal_change_cos
