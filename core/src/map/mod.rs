@@ -114,7 +114,8 @@ impl VoxelMap {
         self.block_mut_keep_masks(index)
     }
 
-    /// Which voxels of block `index` are observed and which negative.
+    /// Which voxels of block `index` (`index < block_count()`) are observed and which
+    /// negative.
     #[inline]
     pub fn row_masks(&self, index: u32) -> RowMasks {
         let i = index as usize;
