@@ -42,14 +42,14 @@ for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
   list=$(IFS=,; echo "${files[*]}")
   epochs=8
   [ "$mode" = svconv ] || epochs=4
-  # svconv-no-3d sees label distributions only: class balancing (wall 0.49, curtain 0.83 here)
-  # then acts as a prior against the training set's frequent classes in mixed supervoxels and
-  # cost it the wall slivers of scene0000_00 with clean labels (ACCURACY.md), so it trains
-  # unbalanced.
-  # pointconv-uniform (label distributions on Euclidean neighbours) gets a context-conflict copy
-  # of 25 % of its decisive records (svseg-weights train::context), for the same reason.
+  # The two label-only ablations extrapolate where a small region's labels disagree with its
+  # neighbours' (the wall slivers of scene0000_00 with clean labels, ACCURACY.md), so each gets
+  # a context-conflict copy of 25 % of its decisive records (svseg-weights train::context).
+  # svconv-no-3d (label distributions on supervoxel neighbours) also trains unbalanced: class
+  # balancing (wall 0.49, curtain 0.83 here) acts as a prior against the frequent classes in
+  # mixed supervoxels. pointconv-uniform (on Euclidean neighbours) keeps the balancing.
   extra="--balance-classes"
-  [ "$mode" = svconv-no-3d ] && extra=""
+  [ "$mode" = svconv-no-3d ] && extra="--context-conflicts 0.25"
   [ "$mode" = pointconv-uniform ] && extra="--balance-classes --context-conflicts 0.25"
   $weights train --samples "$list" --out "$out/w/$mode.svw" --epochs "$epochs" --batch 64 \
     --loss soft-ce $extra --keep-best --precision f16 --threads 2 --seed 1
