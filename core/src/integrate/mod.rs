@@ -11,6 +11,8 @@ use alloc::vec;
 use alloc::vec::Vec;
 use nalgebra::{Point3, Vector3};
 
+#[cfg(target_arch = "x86_64")]
+mod apply_avx2;
 mod march;
 mod update;
 

@@ -1,5 +1,7 @@
 //! The per-voxel projective TSDF and colour update of one block.
 
+#[cfg(target_arch = "x86_64")]
+use super::apply_avx2::{RowApply, LANE_X, X_LANE};
 use super::march::floor_i32;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
@@ -122,8 +124,9 @@ impl VoxelUpdate<'_, '_> {
         voxel.tsdf
     }
 
-    /// [`Self::sample`] for the 8 voxels of each x-row at once; the accepted lanes are then
-    /// applied in x order by the scalar [`Self::apply`].
+    /// [`Self::sample`] for the 8 voxels of each x-row at once, lanes in the voxel order of
+    /// [`LANE_X`]; the accepted lanes are then applied together by [`RowApply::apply`], which
+    /// gives the same bits as [`Self::apply`].
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn update_block_avx2(
@@ -135,7 +138,14 @@ impl VoxelUpdate<'_, '_> {
         use core::arch::x86_64::*;
         let k = &self.frame.intrinsics;
         let cfg = self.config;
-        let xs = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let xs = _mm256_cvtepi32_ps(_mm256_loadu_si256(LANE_X.as_ptr() as *const __m256i));
+        let x_lane = _mm256_loadu_si256(X_LANE.as_ptr() as *const __m256i);
+        let apply = RowApply {
+            colour: self.frame.colour,
+            max_w: cfg.max_weight as f32,
+            colour_band: cfg.colour_band,
+        };
+        let (rows, _) = block.voxels.as_chunks_mut::<BLOCK_SIDE>();
         let [e0x, e0y, e0z] = [self.e[0].x, self.e[0].y, self.e[0].z].map(|v| _mm256_set1_ps(v));
         let (dx, dy, dz) = (
             _mm256_mul_ps(e0x, xs),
@@ -161,7 +171,6 @@ impl VoxelUpdate<'_, '_> {
         let minus_one = _mm256_set1_ps(-1.0);
         let mut pixels = [0i32; 8];
         let mut raws = [0i32; 8];
-        let mut fs = [0f32; 8];
         let mut n = 0;
         for z in 0..BLOCK_SIDE {
             let pz = origin_C + self.e[2] * z as f32;
@@ -218,32 +227,16 @@ impl VoxelUpdate<'_, '_> {
                     mask,
                     _mm256_and_ps(has_depth, _mm256_and_ps(in_range, near)),
                 );
-                let mut bits = _mm256_movemask_ps(mask) as u32;
+                let bits = _mm256_movemask_ps(mask) as u32;
                 if bits == 0 {
                     continue;
                 }
-                _mm256_storeu_ps(fs.as_mut_ptr(), _mm256_min_ps(f, one));
                 let row = z * BLOCK_SIDE + y;
-                let updated = bits as u8;
-                while bits != 0 {
-                    let lane = bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    self.apply(
-                        &mut block.voxels[row * BLOCK_SIDE + lane],
-                        pixels[lane] as usize,
-                        fs[lane],
-                    );
-                    n += 1;
-                }
-                // The row's TSDF signs: the top bit of byte 5 of each 16-byte voxel (the high
-                // byte of `tsdf`), two voxels per 32-byte load.
-                let p = block.voxels[row * BLOCK_SIDE..].as_ptr() as *const __m256i;
-                let mut negative = 0u32;
-                for q in 0..4 {
-                    let m = _mm256_movemask_epi8(_mm256_loadu_si256(p.add(q))) as u32;
-                    negative |= ((m >> 5) & 1 | (m >> 20) & 2) << (2 * q);
-                }
-                masks.note_row(row, updated, negative as u8);
+                // This kernel only runs where AVX2 is available (see `update_block`).
+                let negative = apply.apply(&mut rows[row], mask, _mm256_min_ps(f, one), &pixels);
+                let updated = _mm256_movemask_ps(_mm256_permutevar8x32_ps(mask, x_lane)) as u8;
+                masks.note_row(row, updated, negative);
+                n += bits.count_ones();
             }
         }
         n
