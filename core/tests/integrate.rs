@@ -494,3 +494,111 @@ fn row_masks_kept_by_integration_match_the_voxels() {
         }
     }
 }
+
+/// [`floor_depth`] with ±15 mm of hashed noise and a hole at one pixel in seven, so that the
+/// rows of a block see every count of accepted voxels and both signs of the SDF.
+fn noisy_floor_depth(T_W_C: &Isometry3<f32>, seed: u32) -> Vec<u16> {
+    let mut depth = floor_depth(T_W_C);
+    for (i, d) in depth.iter_mut().enumerate() {
+        let mut h = (i as u32 ^ seed.wrapping_mul(0x9e37_79b9)).wrapping_mul(0x85eb_ca6b);
+        h ^= h >> 13;
+        h = h.wrapping_mul(0xc2b2_ae35);
+        h ^= h >> 16;
+        if h % 7 == 0 {
+            *d = 0;
+        } else if *d != 0 {
+            *d = (*d as i32 + (h >> 8) as i32 % 31 - 15).max(1) as u16;
+        }
+    }
+    depth
+}
+
+#[test]
+fn scalar_and_simd_kernels_agree_on_every_branch() {
+    use svseg_core::integrate::Kernel;
+    let _guard = serial();
+    if Kernel::best() == Kernel::Scalar {
+        eprintln!("AVX2 not available: only the scalar kernel exists here");
+        return;
+    }
+    let mut config = Config::with_voxel_size(0.01);
+    config.integration.max_weight = 3;
+    config.integration.colour_band = 0.3;
+    let colour: Vec<[u8; 3]> = (0..K.pixel_count() as u32)
+        .map(|i| {
+            let h = i.wrapping_mul(0x2545_f491);
+            [(h >> 24) as u8, (h >> 16) as u8, (h >> 8) as u8]
+        })
+        .collect();
+    let poses: Vec<_> = (0..7)
+        .map(|i| pose(0.02 * i as f32, 0.04 * i as f32))
+        .collect();
+    let depths: Vec<_> = (0..7)
+        .map(|i| noisy_floor_depth(&poses[i], i as u32))
+        .collect();
+    // Returns the map and, for the frames before the weight cap (every update raises the
+    // weight), how many rows had 1..=8 voxels updated.
+    let run = |kernel: Kernel| {
+        let mut map = VoxelMap::new(&config.map).unwrap();
+        let mut integrator = Integrator::new(map.capacity());
+        assert!(integrator.set_kernel(kernel));
+        let mut rows_with = [0u32; 9];
+        for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
+            let weights: Vec<u8> = map
+                .blocks()
+                .iter()
+                .flat_map(|b| b.voxels.map(|v| v.weight))
+                .collect();
+            let mut f = frame(d, &colour, *p);
+            f.colour = if i % 3 == 1 { None } else { Some(&colour) };
+            integrator
+                .integrate_depth(&mut map, &f, &config.integration)
+                .unwrap();
+            if i < 2 {
+                let after = map.blocks().iter().flat_map(|b| b.voxels.map(|v| v.weight));
+                let changed: Vec<bool> = after
+                    .enumerate()
+                    .map(|(j, w)| w != weights.get(j).copied().unwrap_or(0))
+                    .collect();
+                for row in changed.chunks_exact(8) {
+                    rows_with[row.iter().filter(|&&c| c).count()] += 1;
+                }
+            }
+        }
+        (map, rows_with)
+    };
+    let (scalar, rows_with) = run(Kernel::Scalar);
+    assert!(
+        rows_with[1..].iter().all(|&n| n > 0),
+        "rows by updated voxel count {rows_with:?}"
+    );
+    let voxels = || scalar.blocks().iter().flat_map(|b| b.voxels.iter());
+    let count = |pred: &dyn Fn(&svseg_core::Voxel) -> bool| voxels().filter(|v| pred(v)).count();
+    let capped = count(&|v| v.weight == 3);
+    let negative = count(&|v| v.weight > 0 && v.tsdf < 0);
+    let positive = count(&|v| v.weight > 0 && v.tsdf > 0);
+    let out_of_band = count(&|v| v.weight > 0 && v.colour_weight == 0);
+    let coloured = count(&|v| v.colour_weight > 0);
+    let fewer_colours = count(&|v| v.colour_weight > 0 && v.colour_weight < v.weight);
+    let seen = [
+        capped,
+        negative,
+        positive,
+        out_of_band,
+        coloured,
+        fewer_colours,
+    ];
+    assert!(seen.iter().all(|&n| n > 1000), "branch counts {seen:?}");
+
+    let (simd, _) = run(Kernel::best());
+    assert_eq!(simd.block_coords(), scalar.block_coords());
+    for (b, (s, v)) in scalar.blocks().iter().zip(simd.blocks()).enumerate() {
+        if let Some(i) = (0..512).find(|&i| s.voxels[i] != v.voxels[i]) {
+            panic!(
+                "block {b} voxel {i}: scalar {:?}, SIMD {:?}",
+                s.voxels[i], v.voxels[i]
+            );
+        }
+    }
+    assert_eq!(simd.content_hash(), scalar.content_hash());
+}

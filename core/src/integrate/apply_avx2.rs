@@ -54,7 +54,8 @@ impl RowApply<'_> {
         let max_w = _mm256_set1_ps(self.max_w);
         let p = row.as_mut_ptr() as *mut __m256i;
         // SAFETY: `row` is 8 voxels of 16 bytes: four unaligned 32-byte loads.
-        let loaded: [__m256i; 4] = core::array::from_fn(|q| unsafe { _mm256_loadu_si256(p.add(q)) });
+        let loaded: [__m256i; 4] =
+            core::array::from_fn(|q| unsafe { _mm256_loadu_si256(p.add(q)) });
         // Words: k0 supervoxel, k1 tsdf | label_confidence << 16, k2 weight | colour_weight << 8
         // | r << 16 | g << 24, k3 b | label << 8 | flags << 16 | output_label << 24.
         let [k0, k1, k2, k3] = transpose(loaded);
@@ -99,7 +100,12 @@ impl RowApply<'_> {
             let r = average(r_old, _mm256_and_si256(s, byte), wc, wc_next);
             let g_sample = _mm256_and_si256(_mm256_srli_epi32::<8>(s), byte);
             let g = average(g_old, g_sample, wc, wc_next);
-            let b = average(_mm256_and_si256(k3, byte), _mm256_srli_epi32::<16>(s), wc, wc_next);
+            let b = average(
+                _mm256_and_si256(k3, byte),
+                _mm256_srli_epi32::<16>(s),
+                wc,
+                wc_next,
+            );
             let wc_new = _mm256_cvttps_epi32(_mm256_min_ps(wc_next, max_w));
             let k2_col = _mm256_or_si256(
                 _mm256_or_si256(w_new, _mm256_slli_epi32::<8>(wc_new)),
