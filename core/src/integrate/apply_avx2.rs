@@ -1,4 +1,5 @@
-//! The AVX2 TSDF and colour update of the accepted voxels of one x-row, 8 voxels at once.
+//! The AVX2 TSDF and colour update of the accepted voxels of one x-row, 8 voxels at once, and
+//! the depth and colour gathers it reads its samples with.
 //!
 //! Why: applying a row's accepted lanes one by one with the scalar
 //! [`super::update::VoxelUpdate`] apply (five divisions per voxel) took most of the kernel's
@@ -37,7 +38,7 @@ impl RowApply<'_> {
     /// returns the row's TSDF sign bits afterwards (bit x: voxel x negative).
     ///
     /// # Safety
-    /// The CPU must support AVX2.
+    /// The CPU must support AVX2 and every lane of `pixels` must index the colour image.
     #[target_feature(enable = "avx2")]
     #[inline]
     pub(super) unsafe fn apply(
@@ -45,7 +46,7 @@ impl RowApply<'_> {
         row: &mut [Voxel; BLOCK_SIDE],
         accept: __m256,
         f: __m256,
-        pixels: &[i32; 8],
+        pixels: __m256i,
     ) -> u8 {
         let byte = _mm256_set1_epi32(0xff);
         let one = _mm256_set1_ps(1.0);
@@ -84,13 +85,8 @@ impl RowApply<'_> {
         let coloured = _mm256_castps_si256(_mm256_and_ps(accept, in_band));
         let any_coloured = _mm256_testz_si256(coloured, coloured) == 0;
         if let Some(colour) = self.colour.filter(|_| any_coloured) {
-            let mut samples = [0i32; 8];
-            for (s, &pixel) in samples.iter_mut().zip(pixels) {
-                let c = colour[pixel as usize];
-                *s = i32::from_le_bytes([c[0], c[1], c[2], 0]);
-            }
-            // SAFETY: `samples` is 8 i32.
-            let s = unsafe { _mm256_loadu_si256(samples.as_ptr() as *const __m256i) };
+            // SAFETY: AVX2 as this function; the caller's pixels index the colour image.
+            let s = unsafe { gather_colour(colour, pixels) };
             let wc = _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32::<8>(k2), byte));
             let wc_next = _mm256_add_ps(wc, one);
             let (r_old, g_old) = (
@@ -102,7 +98,7 @@ impl RowApply<'_> {
             let g = average(g_old, g_sample, wc, wc_next);
             let b = average(
                 _mm256_and_si256(k3, byte),
-                _mm256_srli_epi32::<16>(s),
+                _mm256_and_si256(_mm256_srli_epi32::<16>(s), byte),
                 wc,
                 wc_next,
             );
@@ -129,6 +125,63 @@ impl RowApply<'_> {
         }
         negative as u8
     }
+}
+
+/// `depth[pixel]` of each lane. A 4-byte gather at `2 · pixel` reads the sample and the next
+/// one, so lanes at the image's last pixel (whose next sample would be out of bounds) are left
+/// out of the gather and filled alone.
+///
+/// # Safety
+/// The CPU must support AVX2 and every lane of `pixel` must be in `0..depth.len()`.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(super) unsafe fn gather_depth(depth: &[u16], pixel: __m256i) -> __m256i {
+    let Some(&last_depth) = depth.last() else {
+        return _mm256_setzero_si256();
+    };
+    let at_last = _mm256_cmpeq_epi32(pixel, _mm256_set1_epi32(depth.len() as i32 - 1));
+    let others = _mm256_xor_si256(at_last, _mm256_set1_epi32(-1));
+    // SAFETY: the gathered lanes have pixel + 1 < depth.len(), so both samples they read are
+    // inside `depth`.
+    let pairs = unsafe {
+        _mm256_mask_i32gather_epi32::<2>(
+            _mm256_setzero_si256(),
+            depth.as_ptr() as *const i32,
+            pixel,
+            others,
+        )
+    };
+    let raw = _mm256_and_si256(pairs, _mm256_set1_epi32(0xffff));
+    _mm256_blendv_epi8(raw, _mm256_set1_epi32(last_depth as i32), at_last)
+}
+
+/// `colour[pixel]` of each lane as `r | g << 8 | b << 16` (the top byte is not cleared). A
+/// 4-byte gather at `3 · pixel` reads the pixel and one byte more, so lanes at the image's last
+/// pixel are left out of the gather and filled alone.
+///
+/// # Safety
+/// The CPU must support AVX2 and every lane of `pixel` must be in `0..colour.len()`.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn gather_colour(colour: &[[u8; 3]], pixel: __m256i) -> __m256i {
+    let Some(&[r, g, b]) = colour.last() else {
+        return _mm256_setzero_si256();
+    };
+    let at_last = _mm256_cmpeq_epi32(pixel, _mm256_set1_epi32(colour.len() as i32 - 1));
+    let others = _mm256_xor_si256(at_last, _mm256_set1_epi32(-1));
+    let offset = _mm256_add_epi32(_mm256_add_epi32(pixel, pixel), pixel);
+    // SAFETY: the gathered lanes have pixel + 1 < colour.len(), so the 4 bytes they read at
+    // 3 · pixel are inside `colour`.
+    let rgbx = unsafe {
+        _mm256_mask_i32gather_epi32::<1>(
+            _mm256_setzero_si256(),
+            colour.as_ptr() as *const i32,
+            offset,
+            others,
+        )
+    };
+    let last = i32::from_le_bytes([r, g, b, 0]);
+    _mm256_blendv_epi8(rgbx, _mm256_set1_epi32(last), at_last)
 }
 
 /// `floor_i32(avg + 0.5) as u8` of `avg = (stored * wc + sample) / wc_next`, the scalar colour
@@ -170,4 +223,42 @@ fn transpose([a, b, c, d]: [__m256i; 4]) -> [__m256i; 4] {
         _mm256_unpacklo_epi64(ab_hi, cd_hi),
         _mm256_unpackhi_epi64(ab_hi, cd_hi),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lanes(v: __m256i) -> [i32; 8] {
+        let mut out = [0i32; 8];
+        // SAFETY: `out` is 8 i32.
+        unsafe { _mm256_storeu_si256(out.as_mut_ptr() as *mut __m256i, v) };
+        out
+    }
+
+    const PIXELS: [i32; 8] = [0, 19, 5, 18, 19, 1, 7, 12];
+
+    #[test]
+    fn gathers_read_every_pixel_including_the_last() {
+        if !std::is_x86_feature_detected!("avx2") {
+            eprintln!("AVX2 not available: the gathers are not used here");
+            return;
+        }
+        let mut depth: Vec<u16> = (0..20u16).map(|i| 1000 + 37 * i).collect();
+        depth[18] = 40000;
+        depth[19] = 65535;
+        let colour: Vec<[u8; 3]> = (0..20u8).map(|i| [i, 200 - i, 255 - 3 * i]).collect();
+        // SAFETY: AVX2 was detected; every pixel is below 20.
+        let (d, c) = unsafe {
+            let p = _mm256_loadu_si256(PIXELS.as_ptr() as *const __m256i);
+            (gather_depth(&depth, p), gather_colour(&colour, p))
+        };
+        assert_eq!(lanes(d), PIXELS.map(|p| depth[p as usize] as i32));
+        let rgb = PIXELS.map(|p| {
+            let [r, g, b] = colour[p as usize];
+            i32::from_le_bytes([r, g, b, 0])
+        });
+        assert_eq!(lanes(c).map(|v| v & 0xff_ffff), rgb);
+        assert_eq!(rgb[1], 19 | 181 << 8 | 198 << 16);
+    }
 }

@@ -1,7 +1,7 @@
 //! The per-voxel projective TSDF and colour update of one block.
 
 #[cfg(target_arch = "x86_64")]
-use super::apply_avx2::{RowApply, LANE_X, X_LANE};
+use super::apply_avx2::{gather_depth, RowApply, LANE_X, X_LANE};
 use super::march::floor_i32;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
@@ -169,8 +169,6 @@ impl VoxelUpdate<'_, '_> {
         );
         let inv_mu = _mm256_set1_ps(self.inv_mu);
         let minus_one = _mm256_set1_ps(-1.0);
-        let mut pixels = [0i32; 8];
-        let mut raws = [0i32; 8];
         let mut n = 0;
         for z in 0..BLOCK_SIDE {
             let pz = origin_C + self.e[2] * z as f32;
@@ -207,11 +205,8 @@ impl VoxelUpdate<'_, '_> {
                 let u = _mm256_cvttps_epi32(_mm256_and_ps(uf, mask));
                 let v = _mm256_cvttps_epi32(_mm256_and_ps(vf, mask));
                 let pixel = _mm256_add_epi32(_mm256_mullo_epi32(v, width_i), u);
-                _mm256_storeu_si256(pixels.as_mut_ptr() as *mut __m256i, pixel);
-                for (r, &p) in raws.iter_mut().zip(&pixels) {
-                    *r = self.frame.depth[p as usize] as i32;
-                }
-                let raw = _mm256_loadu_si256(raws.as_ptr() as *const __m256i);
+                // SAFETY: every lane is a pixel inside the image (`inside`, or pixel 0).
+                let raw = unsafe { gather_depth(self.frame.depth, pixel) };
                 let d = _mm256_mul_ps(_mm256_cvtepi32_ps(raw), unit);
                 let has_depth = _mm256_castsi256_ps(_mm256_xor_si256(
                     _mm256_cmpeq_epi32(raw, _mm256_setzero_si256()),
@@ -233,7 +228,7 @@ impl VoxelUpdate<'_, '_> {
                 }
                 let row = z * BLOCK_SIDE + y;
                 // This kernel only runs where AVX2 is available (see `update_block`).
-                let negative = apply.apply(&mut rows[row], mask, _mm256_min_ps(f, one), &pixels);
+                let negative = apply.apply(&mut rows[row], mask, _mm256_min_ps(f, one), pixel);
                 let updated = _mm256_movemask_ps(_mm256_permutevar8x32_ps(mask, x_lane)) as u8;
                 masks.note_row(row, updated, negative);
                 n += bits.count_ones();
