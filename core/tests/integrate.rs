@@ -504,7 +504,7 @@ fn noisy_floor_depth(T_W_C: &Isometry3<f32>, seed: u32) -> Vec<u16> {
         h ^= h >> 13;
         h = h.wrapping_mul(0xc2b2_ae35);
         h ^= h >> 16;
-        if h % 7 == 0 {
+        if h.is_multiple_of(7) {
             *d = 0;
         } else if *d != 0 {
             *d = (*d as i32 + (h >> 8) as i32 % 31 - 15).max(1) as u16;

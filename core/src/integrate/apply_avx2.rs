@@ -22,6 +22,15 @@ pub(super) const LANE_X: [i32; 8] = [0, 2, 4, 6, 1, 3, 5, 7];
 /// Lane holding voxel x, for each x: the inverse of [`LANE_X`].
 pub(super) const X_LANE: [i32; 8] = [0, 4, 1, 5, 2, 6, 3, 7];
 
+// The word layout the apply relies on (little-endian x86_64): tsdf in bytes 4-5, weight,
+// colour_weight, r, g in bytes 8-11, b in byte 12.
+const _: () = {
+    use core::mem::offset_of;
+    assert!(offset_of!(Voxel, tsdf) == 4 && offset_of!(Voxel, label_confidence) == 6);
+    assert!(offset_of!(Voxel, weight) == 8 && offset_of!(Voxel, colour_weight) == 9);
+    assert!(offset_of!(Voxel, rgb) == 10 && core::mem::size_of::<Voxel>() == 16);
+};
+
 /// Frame-constant inputs of [`RowApply::apply`].
 pub(super) struct RowApply<'f> {
     /// The frame's colour image, if it has one.
