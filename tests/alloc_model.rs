@@ -90,7 +90,11 @@ fn forward_and_crf_allocate_nothing_and_ignore_the_thread_count() {
 fn the_counter_sees_an_allocation() {
     let _serial = serial();
     let before = allocations();
-    let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
-    assert_eq!(allocations() - before, 1);
+    let v: Vec<Vec<u8>> = (0..64)
+        .map(|_| Vec::with_capacity(std::hint::black_box(16)))
+        .collect();
+    // At least the 65 allocations made here (the harness's own threads may add some: the
+    // counter is process-wide, so an exact count was flaky).
+    assert!(allocations() - before >= 65, "{}", allocations() - before);
     drop(v);
 }
