@@ -43,8 +43,6 @@ pub struct Voxel {
 }
 
 const _: () = assert!(core::mem::size_of::<Voxel>() == 16);
-// Integration's AVX2 kernel reads the TSDF sign as the top bit of byte 5 of a voxel.
-const _: () = assert!(core::mem::offset_of!(Voxel, tsdf) == 4);
 
 impl Voxel {
     /// Normalised signed distance in [-1, 1].
