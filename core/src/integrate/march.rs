@@ -3,7 +3,7 @@
 use super::{Kernel, MAX_RAY_STEPS};
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
-use crate::map::BlockCoord;
+use crate::map::{spatial_hash, BlockCoord};
 
 /// Frame-constant values of the allocation march.
 pub(super) struct RayMarch<'a, 'f> {
@@ -17,6 +17,32 @@ pub(super) struct RayMarch<'a, 'f> {
 
 /// A candidate that matches no block: marks "previous pixel had no valid depth".
 const NONE: BlockCoord = [i32::MIN; 3];
+
+/// Entries of the table of recently kept candidates in [`drop_repeats`] (a power of two).
+const RECENT: usize = 1024;
+
+/// Removes, in place, every candidate of `list` equal to one kept before it in the list, as
+/// far as a direct-mapped table of recently kept blocks sees (no false drops; a repeat it does
+/// not see stays; no block has the coordinates `NONE`, the march clamps to ±1e9 blocks);
+/// returns the kept count. Only repeats go, so the blocks' order of first
+/// appearance, and with it the order blocks are allocated and touched in, does not change.
+/// Why: the march dedups a ray's steps against the pixel to its left only, so each block
+/// came out about once per image row it spans, and looking all of those up in the block hash
+/// was serial work of its own (≈ 1.3 ms a frame at 1 cm).
+pub(super) fn drop_repeats(list: &mut [BlockCoord]) -> usize {
+    let mut recent = [NONE; RECENT];
+    let mut kept = 0;
+    for i in 0..list.len() {
+        let c = list[i];
+        let seen = &mut recent[spatial_hash(c) as usize & (RECENT - 1)];
+        if *seen != c {
+            *seen = c;
+            list[kept] = c;
+            kept += 1;
+        }
+    }
+    kept
+}
 
 impl RayMarch<'_, '_> {
     /// Writes the blocks crossed by the rays of `rows` into `out`, pixel by pixel and step by
@@ -240,5 +266,47 @@ impl BandOutput {
     /// As [`Self::band`].
     pub(super) unsafe fn set_count(&self, band: usize, counts: (u32, u32)) {
         unsafe { *self.counts.add(band) = counts }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec::Vec;
+
+    #[test]
+    fn drop_repeats_keeps_first_appearances_in_order() {
+        // A pseudo-random walk over 40 blocks, 5000 candidates with many repeats.
+        let mut list: Vec<BlockCoord> = (0..5000u32)
+            .map(|i| {
+                let h = i.wrapping_mul(2654435761) >> 20;
+                [
+                    (h % 5) as i32 - 2,
+                    (h / 5 % 4) as i32,
+                    (h / 20 % 2) as i32 - 7,
+                ]
+            })
+            .collect();
+        let mut firsts: Vec<BlockCoord> = Vec::new();
+        for c in &list {
+            if !firsts.contains(c) {
+                firsts.push(*c);
+            }
+        }
+        let kept = drop_repeats(&mut list);
+        // Every block at most RECENT distinct: the table sees every repeat, so exactly the
+        // first appearances stay, in their order.
+        assert_eq!(firsts.len(), 40);
+        assert_eq!(&list[..kept], &firsts[..]);
+        // More blocks than the table holds, each in runs of 4: the table no longer sees the
+        // repeats of a later lap (it keeps them), but every run shrinks to one entry and no
+        // block is lost.
+        let mut wide: Vec<BlockCoord> = (0..20_000).map(|i| [i / 4 % 3000, 0, 0]).collect();
+        let kept = drop_repeats(&mut wide);
+        let mut seen: Vec<BlockCoord> = wide[..kept].to_vec();
+        assert_eq!(kept, 5000);
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen.len(), 3000);
     }
 }

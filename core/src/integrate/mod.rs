@@ -146,8 +146,9 @@ impl Integrator {
             // SAFETY: band `band` owns candidates[band * band_capacity ..][..band_capacity] and
             // counts[band]; every band index is visited by exactly one task.
             let slice = unsafe { out.band(band, band_capacity) };
-            let counts = march.collect(rows, slice);
-            unsafe { out.set_count(band, counts) };
+            let (n, valid) = march.collect(rows, slice);
+            let kept = march::drop_repeats(&mut slice[..n as usize]);
+            unsafe { out.set_count(band, (kept as u32, valid)) };
         });
         let mut last = [i32::MIN; 3];
         for (band, &(n, valid)) in self.band_counts[..bands].iter().enumerate() {

@@ -9,7 +9,7 @@
 //! anchor into its in-set front.
 
 use super::surface::SurfaceSet;
-use crate::map::VoxelMap;
+use crate::map::{Block, VoxelIndex, VoxelMap, BLOCK_SIDE};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -256,6 +256,34 @@ impl RowsPtr {
     }
 }
 
+/// Arena indices of the blocks around voxel `v` (in block `home`) that its 26-neighbourhood
+/// reaches, at index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)` for block offset `o`; `None` for
+/// blocks absent or not reached. Why: a hash look-up per reached block, at most 7 and none for
+/// voxels inside their block, where walking the neighbours block by block looked blocks up
+/// again each time the walk crossed back (up to 18 times for a corner voxel).
+#[inline]
+fn near_blocks(map: &VoxelMap, v: VoxelIndex, home: u32) -> [Option<u32>; 27] {
+    let last = BLOCK_SIDE as i32 - 1;
+    let reach = v.map(|c| {
+        let l = c & last;
+        (-i32::from(l == 0), i32::from(l == last))
+    });
+    let (b, _) = VoxelMap::split_voxel_index(v);
+    let mut near = [None; 27];
+    for oz in reach[2].0..=reach[2].1 {
+        for oy in reach[1].0..=reach[1].1 {
+            for ox in reach[0].0..=reach[0].1 {
+                let k = (ox + 1 + 3 * (oy + 1) + 9 * (oz + 1)) as usize;
+                near[k] = match [ox, oy, oz] {
+                    [0, 0, 0] => Some(home),
+                    _ => map.find_block([b[0] + ox, b[1] + oy, b[2] + oz]),
+                };
+            }
+        }
+    }
+    near
+}
+
 /// Read-only view of the set membership, shared by the row tasks.
 struct Lookup<'a> {
     slot: &'a [u32],
@@ -279,21 +307,29 @@ impl Lookup<'_> {
         u: usize,
         row: &mut [u32; DEGREE],
     ) -> (u8, u8) {
-        let v = surface.voxel_index(self.slot[u]);
+        let slot = self.slot[u];
+        let v = surface.voxel_index(slot);
+        let near = near_blocks(map, v, surface.map_position(slot).0);
+        let local = v.map(|c| c & (BLOCK_SIDE as i32 - 1));
         let (mut front, mut back) = (0usize, DEGREE);
-        let mut cache: ([i32; 3], Option<u32>) = ([i32::MIN; 3], None);
         for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
                     if dx == 0 && dy == 0 && dz == 0 {
                         continue;
                     }
-                    let w = [v[0] + dx, v[1] + dy, v[2] + dz];
-                    let (bc, l) = VoxelMap::split_voxel_index(w);
-                    if bc != cache.0 {
-                        cache = (bc, map.find_block(bc));
-                    }
-                    let Some(b) = cache.1 else { continue };
+                    let w = [local[0] + dx, local[1] + dy, local[2] + dz];
+                    // Block offset −1, 0 or +1 per axis (arithmetic shift), and the local index.
+                    let o = w.map(|c| c >> 3);
+                    let Some(b) = near[(o[0] + 1 + 3 * (o[1] + 1) + 9 * (o[2] + 1)) as usize]
+                    else {
+                        continue;
+                    };
+                    let l = Block::local_index(
+                        (w[0] & 7) as usize,
+                        (w[1] & 7) as usize,
+                        (w[2] & 7) as usize,
+                    );
                     let Some(slot) = surface.slot_at(b, l) else {
                         continue;
                     };
