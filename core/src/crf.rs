@@ -16,6 +16,9 @@ use crate::model::WeightsError;
 use alloc::vec::Vec;
 use serde::{Deserialize, Serialize};
 
+/// Neighbour slots per node at most (as `supervoxel.k_neighbours`).
+pub const MAX_NEIGHBOURS: usize = 64;
+
 /// CRF parameters, stored in the weights file. Defaults follow algorithms.md §4 for 0.25 m
 /// supervoxels (θ_γ ≈ R, θ_α ≈ 2R, θ_β ≈ 20 RGB levels, normal σ 0.1, 10 iterations) with the
 /// CRFasRNN PyTorch kernel weights (3 spatial, 5 bilateral) and SemanticFusion's 3 for the
@@ -125,6 +128,9 @@ impl Crf {
     /// Allocates every buffer for graphs of up to `max_nodes` nodes.
     pub fn new(params: CrfParams, k: usize, classes: usize, max_nodes: usize) -> Result<Self> {
         params.validate()?;
+        if k > MAX_NEIGHBOURS {
+            return Err(Error::InvalidConfig("crf neighbours per node (at most 64)"));
+        }
         let q = max_nodes * classes;
         Ok(Self {
             params,
@@ -190,46 +196,52 @@ impl Crf {
         Ok(())
     }
 
-    /// Per edge and per self term, `Σ_kernels w · k(i,j) / (1 + Σ_j k(i,j))`.
+    /// Per edge and per self term, `Σ_kernels w · k(i,j) / (1 + Σ_j k(i,j))`, node by node in
+    /// parallel.
     fn weigh_edges(&mut self, g: &CrfGraph<'_>) {
-        let p = self.params;
+        let (p, k) = (self.params, self.k);
         let n = g.centroids_m.len();
-        for (i, (edges, slots)) in self
-            .edges
-            .chunks_exact_mut(self.k + 1)
-            .zip(g.neighbours.chunks_exact(self.k.max(1)))
-            .take(n)
-            .enumerate()
-        {
-            let kernels = |j: usize| -> Option<[f32; 3]> {
-                if j == i {
-                    return None;
-                }
-                let (x_i, x_j) = (g.centroids_m.get(i)?, g.centroids_m.get(j)?);
-                let d2 = dist2(x_i, x_j);
-                let c2 = dist2(g.colours.get(i)?, g.colours.get(j)?);
-                let n2 = dist2(g.normals.get(i)?, g.normals.get(j)?);
-                Some([
-                    gauss(d2, p.theta_spatial_m),
-                    gauss(d2, p.theta_bilateral_m) * gauss(c2, p.theta_colour),
-                    gauss(d2, p.theta_spatial_m) * gauss(n2, p.theta_normal),
-                ])
-            };
-            let mut norm = [1.0f32; 3];
-            for &j in slots {
-                if let Some(kv) = kernels(j as usize) {
-                    norm.iter_mut().zip(kv).for_each(|(s, v)| *s += v);
-                }
+        crate::par::for_each_chunk(&mut self.edges[..n * (k + 1)], k + 1, 16, &|i, edges| {
+            if let Some(slots) = g.neighbours.get(i * k..(i + 1) * k) {
+                weigh_node(g, &p, i, slots, edges);
             }
-            let w = [p.weight_spatial, p.weight_bilateral, p.weight_normal];
-            let combine = |kv: [f32; 3]| (0..3).map(|t| w[t] * kv[t] / norm[t]).sum::<f32>();
-            for (e, &j) in edges.iter_mut().zip(slots) {
-                *e = kernels(j as usize).map_or(0.0, combine);
-            }
-            if let Some(self_edge) = edges.last_mut() {
-                *self_edge = combine([1.0; 3]);
-            }
+        });
+    }
+}
+
+/// [`Crf::weigh_edges`] for node `i`: each kernel value once per slot (5 exponentials), kept
+/// for the normalisation and the weights.
+fn weigh_node(g: &CrfGraph<'_>, p: &CrfParams, i: usize, slots: &[u32], edges: &mut [f32]) {
+    let kernels = |j: usize| -> Option<[f32; 3]> {
+        if j == i {
+            return None;
         }
+        let (x_i, x_j) = (g.centroids_m.get(i)?, g.centroids_m.get(j)?);
+        let d2 = dist2(x_i, x_j);
+        let c2 = dist2(g.colours.get(i)?, g.colours.get(j)?);
+        let n2 = dist2(g.normals.get(i)?, g.normals.get(j)?);
+        let spatial = gauss(d2, p.theta_spatial_m);
+        Some([
+            spatial,
+            gauss(d2, p.theta_bilateral_m) * gauss(c2, p.theta_colour),
+            spatial * gauss(n2, p.theta_normal),
+        ])
+    };
+    let mut values = [None; MAX_NEIGHBOURS];
+    let mut norm = [1.0f32; 3];
+    for (v, &j) in values.iter_mut().zip(slots) {
+        *v = kernels(j as usize);
+        if let Some(kv) = v {
+            norm.iter_mut().zip(kv).for_each(|(s, v)| *s += *v);
+        }
+    }
+    let w = [p.weight_spatial, p.weight_bilateral, p.weight_normal];
+    let combine = |kv: [f32; 3]| (0..3).map(|t| w[t] * kv[t] / norm[t]).sum::<f32>();
+    for (e, v) in edges.iter_mut().zip(&values[..slots.len()]) {
+        *e = v.map_or(0.0, combine);
+    }
+    if let Some(self_edge) = edges.last_mut() {
+        *self_edge = combine([1.0; 3]);
     }
 }
 

@@ -132,4 +132,9 @@ fn wrong_sizes_and_bad_params_are_typed_errors() {
         Crf::new(bad, 2, 3, 2),
         Err(Error::Weights(WeightsError::Malformed(_)))
     ));
+    assert!(Crf::new(CrfParams::default(), MAX_NEIGHBOURS, 3, 2).is_ok());
+    assert!(matches!(
+        Crf::new(CrfParams::default(), MAX_NEIGHBOURS + 1, 3, 2),
+        Err(Error::InvalidConfig(_))
+    ));
 }

@@ -32,6 +32,7 @@
 
 use super::exchange::{compact, exchange};
 use super::graph::{Metric, WorkGraph, DEGREE};
+use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -174,16 +175,19 @@ fn fuse(g: &WorkGraph, m: &Metric, p: &BpParams, sc: &mut BpScratch) {
         sc.parent[u] = u as u32;
         sc.size[u] = g.node_size(u);
     }
+    // Each voxel's nearest-neighbour distance (in parallel: a quarter of the stage's serial
+    // time before), then the finite ones in index order.
+    par::fill(&mut sc.dist[..n], 512, &|u| {
+        g.neighbours(u)
+            .iter()
+            .map(|&v| m.voxels(g, u, v as usize))
+            .fold(f32::INFINITY, f32::min)
+    });
     for u in 0..n {
         sc.list_pool[u] = GRAPH;
         sc.list_len[u] = g.degree[u] as u32;
-        let best = g
-            .neighbours(u)
-            .iter()
-            .map(|&v| m.voxels(g, u, v as usize))
-            .fold(f32::INFINITY, f32::min);
-        if best.is_finite() {
-            sc.min_dist.push(best);
+        if sc.dist[u].is_finite() {
+            sc.min_dist.push(sc.dist[u]);
         }
     }
     let lambda0 = if sc.min_dist.is_empty() {

@@ -3,6 +3,7 @@
 
 use super::bp::BpScratch;
 use super::graph::{Metric, WorkGraph};
+use crate::par;
 
 /// Exchange sweeps at most.
 const MAX_SWEEPS: usize = 32;
@@ -40,9 +41,10 @@ pub(super) fn exchange(
             (0..3).for_each(|a| (p[a], q[a], c[a]) = (p[a] * inv, q[a] / len, c[a] * inv));
         }
     }
-    for (u, &label) in labels[..n].iter().enumerate() {
-        sc.dist[u] = to_rep(g, m, u, &sc.rep[label as usize]);
-    }
+    let rep = &sc.rep;
+    par::fill(&mut sc.dist[..n], 512, &|u| {
+        to_rep(g, m, u, &rep[labels[u] as usize])
+    });
     sc.active.clear();
     for u in 0..n {
         if g.neighbours(u)
