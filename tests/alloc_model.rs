@@ -7,7 +7,7 @@ use svseg_core::model::{Architecture, Model, ModelWeights, Workspace};
 
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;
-use counting_alloc::{allocations, serial};
+use counting_alloc::{allocations, counted_pool, serial};
 
 const N: usize = 300;
 const K: usize = 10;
@@ -42,10 +42,7 @@ fn inputs() -> Inputs {
 
 /// Forward + CRF on a pool of `threads`; returns (allocations during the second run, output).
 fn run(threads: usize, model: &Model, x: &Inputs) -> (usize, Vec<u32>) {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
+    let pool = counted_pool(threads);
     let mut ws = Workspace::new(model, N).unwrap();
     let mut crf = Crf::new(CrfParams::default(), K, M, N).unwrap();
     let (mut probs, mut smoothed) = (vec![0.0f32; N * M], vec![0.0f32; N * M]);
@@ -87,14 +84,36 @@ fn forward_and_crf_allocate_nothing_and_ignore_the_thread_count() {
 }
 
 #[test]
-fn the_counter_sees_an_allocation() {
+fn the_counter_sees_the_allocations_of_counted_threads_only() {
     let _serial = serial();
     let before = allocations();
     let v: Vec<Vec<u8>> = (0..64)
         .map(|_| Vec::with_capacity(std::hint::black_box(16)))
         .collect();
-    // At least the 65 allocations made here (the harness's own threads may add some: the
-    // counter is process-wide, so an exact count was flaky).
+    // Exactly the 65 allocations made here: only counted threads add to the counter.
+    assert_eq!(allocations() - before, 65);
+    drop(v);
+    // A thread that is not counted: its 64 allocations are not seen (spawning it allocates a
+    // few times on this, counted, thread).
+    let before = allocations();
+    let made = std::thread::spawn(|| {
+        let v: Vec<Vec<u8>> = (0..64)
+            .map(|_| Vec::with_capacity(std::hint::black_box(16)))
+            .collect();
+        v.len()
+    })
+    .join()
+    .unwrap();
+    assert_eq!(made, 64);
+    assert!(allocations() - before < 64, "{}", allocations() - before);
+    // The workers of a counted pool are counted.
+    let pool = counted_pool(1);
+    let before = allocations();
+    let v: Vec<Vec<u8>> = pool.install(|| {
+        (0..64)
+            .map(|_| Vec::with_capacity(std::hint::black_box(16)))
+            .collect()
+    });
     assert!(allocations() - before >= 65, "{}", allocations() - before);
     drop(v);
 }

@@ -9,7 +9,7 @@ mod room;
 
 #[path = "../../tests/common/counting_alloc.rs"]
 mod counting_alloc;
-use counting_alloc::{allocations, serial};
+use counting_alloc::{allocations, counted_pool, serial};
 
 use nalgebra::{Isometry3, Point3};
 use svseg_core::engine::{Clock, Engine, FrameReport};
@@ -119,11 +119,7 @@ fn output_labels(e: &Engine<Frozen>) -> Vec<([i32; 3], u8)> {
 fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     #[cfg(feature = "rayon")]
     {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        pool.install(f)
+        counted_pool(2).install(f)
     }
     #[cfg(not(feature = "rayon"))]
     f()

@@ -16,7 +16,7 @@ use svseg_core::{Frame, VoxelMap};
 
 #[path = "../../tests/common/counting_alloc.rs"]
 mod counting_alloc;
-use counting_alloc::{allocations, serial};
+use counting_alloc::{allocations, counted_pool, serial};
 
 /// Map, integrator and supervoxel stage for the room at 2 cm.
 struct Pipeline {
@@ -172,15 +172,19 @@ fn arena_matches_the_voxels_after_a_stream() {
 #[test]
 fn frames_after_warm_up_allocate_nothing() {
     let _guard = serial();
-    let mut p = pipeline(|_| {});
     let stream = frames(5);
-    p.step(&stream[0].1, stream[0].0);
-    let before = allocations();
-    let mut working = 0;
-    for (pose, image) in &stream[1..] {
-        working += p.step(image, *pose).cluster.working_voxels;
-    }
-    let after = allocations();
+    // In a pool: calls from outside one go through rayon's global injector queue, which
+    // allocates a block every 63 jobs.
+    let (working, before, after) = counted_pool(2).install(|| {
+        let mut p = pipeline(|_| {});
+        p.step(&stream[0].1, stream[0].0);
+        let before = allocations();
+        let mut working = 0;
+        for (pose, image) in &stream[1..] {
+            working += p.step(image, *pose).cluster.working_voxels;
+        }
+        (working, before, allocations())
+    });
     assert!(
         working > 10_000,
         "frames must re-cluster something: {working}"

@@ -1,12 +1,16 @@
 //! A counting global allocator shared by the allocation tests (included with `#[path]`).
-//! The counter is one global atomic, so rayon's worker threads are counted too; the tests of a
-//! binary that uses it take [`SERIAL`] so they run one at a time.
+//! It counts the allocations of the threads taking part in a test: the one holding [`serial`]
+//! and the rayon workers of the global pool and of pools from [`counted_pool`]. Why not every
+//! thread: the test harness's own thread allocates too (its "has been running for over 60
+//! seconds" notice about a test waiting for the lock), which made long tests fail at random.
+//! The tests of a binary that uses it take [`serial`] so they run one at a time.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
 
-/// Counts every allocation, zeroed allocation and reallocation of the process.
+/// Counts every allocation, zeroed allocation and reallocation of the counted threads.
 pub struct CountingAlloc;
 
 /// Allocations so far.
@@ -15,20 +19,36 @@ pub static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 /// Serialises the tests of one binary (they share the counter).
 pub static SERIAL: Mutex<()> = Mutex::new(());
 
+thread_local! {
+    /// Whether this thread's allocations count (const-initialised: reading it never allocates).
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Counts the allocations of the calling thread from now on.
+pub fn count_this_thread() {
+    COUNTED.with(|c| c.set(true));
+}
+
+fn note() {
+    if COUNTED.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for CountingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        note();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        note();
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        note();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -41,7 +61,24 @@ pub fn allocations() -> usize {
     ALLOCATIONS.load(Ordering::SeqCst)
 }
 
-/// Takes the serialisation lock (a panicking test does not poison the others).
+/// Takes the serialisation lock (a panicking test does not poison the others) and counts the
+/// calling thread and the global rayon pool's workers (the first call builds that pool).
 pub fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+    let guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    count_this_thread();
+    // Fails harmlessly once the pool exists (built by an earlier call).
+    let _ = rayon::ThreadPoolBuilder::new()
+        .start_handler(|_| count_this_thread())
+        .build_global();
+    guard
+}
+
+/// A rayon pool of `threads` workers whose allocations count.
+#[allow(dead_code)] // not every including test binary builds its own pool
+pub fn counted_pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .start_handler(|_| count_this_thread())
+        .build()
+        .unwrap()
 }
