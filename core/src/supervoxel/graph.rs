@@ -214,15 +214,16 @@ impl WorkGraph {
     /// Fills features and adjacency rows for every voxel in the set.
     pub fn build_graph(&mut self, map: &VoxelMap, surface: &SurfaceSet) {
         let s = map.voxel_size_m();
-        for u in 0..self.slot.len() {
-            let slot = self.slot[u];
-            let v = surface.voxel_index(slot);
-            let (b, l) = surface.map_position(slot);
-            let voxel = &map.block(b).voxels[l];
-            self.pos_m[u] = [v[0] as f32 * s, v[1] as f32 * s, v[2] as f32 * s];
-            self.normal[u] = surface.normal(slot);
-            self.rgb[u] = voxel.rgb.map(|c| c as f32);
-        }
+        let (slots, n) = (&self.slot, self.slot.len());
+        // Features in parallel too, one kind per pass (each reads its own scattered table).
+        par::fill(&mut self.pos_m[..n], 256, &|u| {
+            surface.voxel_index(slots[u]).map(|c| c as f32 * s)
+        });
+        par::fill(&mut self.normal[..n], 256, &|u| surface.normal(slots[u]));
+        par::fill(&mut self.rgb[..n], 256, &|u| {
+            let (b, l) = surface.map_position(slots[u]);
+            map.block(b).voxels[l].rgb.map(|c| c as f32)
+        });
         let ptr = RowsPtr(
             self.rows.as_mut_ptr(),
             self.degree.as_mut_ptr(),
