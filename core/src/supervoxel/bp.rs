@@ -52,6 +52,8 @@ pub(crate) struct BpScratch {
     list_pool: Vec<u8>,
     pools: [Vec<u32>; 2],
     pub(super) dist: Vec<f32>,
+    /// Per voxel: next to another region when exchange starts.
+    pub(super) boundary: Vec<bool>,
     pub(super) active: Vec<u32>,
     pub(super) next: Vec<u32>,
     pub min_dist: Vec<f32>,
@@ -84,6 +86,7 @@ impl BpScratch {
                 Vec::with_capacity(voxels * DEGREE),
             ],
             dist: vec![0.0; voxels],
+            boundary: vec![false; voxels],
             active: Vec::with_capacity(voxels),
             next: Vec::with_capacity(voxels),
             min_dist: Vec::with_capacity(voxels),

@@ -45,12 +45,15 @@ pub(super) fn exchange(
     par::fill(&mut sc.dist[..n], 512, &|u| {
         to_rep(g, m, u, &rep[labels[u] as usize])
     });
+    let labels_now: &[u32] = labels;
+    par::fill(&mut sc.boundary[..n], 512, &|u| {
+        g.neighbours(u)
+            .iter()
+            .any(|&v| labels_now[v as usize] != labels_now[u])
+    });
     sc.active.clear();
     for u in 0..n {
-        if g.neighbours(u)
-            .iter()
-            .any(|&v| labels[v as usize] != labels[u])
-        {
+        if sc.boundary[u] {
             sc.active.push(u as u32);
         }
     }
