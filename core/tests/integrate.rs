@@ -424,11 +424,21 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
     };
     let scalar = run(Kernel::Scalar);
     assert!(scalar.0 > 100_000);
-    if Kernel::best() == Kernel::Avx2 {
-        assert_eq!(run(Kernel::Avx2), scalar);
-    } else {
-        eprintln!("AVX2 not available: only the scalar kernel was run");
+    for kernel in simd_kernels() {
+        assert_eq!(run(kernel), scalar, "{kernel:?}");
     }
+}
+
+/// The SIMD kernels this CPU runs (each reported when it is not).
+fn simd_kernels() -> Vec<svseg_core::integrate::Kernel> {
+    use svseg_core::integrate::Kernel;
+    let (supported, missing): (Vec<_>, Vec<_>) = [Kernel::Avx2, Kernel::Avx512]
+        .into_iter()
+        .partition(|k| k.is_supported());
+    for kernel in missing {
+        eprintln!("{kernel:?} not available on this CPU: not compared");
+    }
+    supported
 }
 
 #[test]
@@ -436,11 +446,12 @@ fn row_masks_kept_by_integration_match_the_voxels() {
     use svseg_core::integrate::Kernel;
     use svseg_core::map::RowMasks;
     let from_voxels = |map: &VoxelMap, b: u32| RowMasks::of(&map.block(b).voxels);
-    for kernel in [Kernel::Scalar, Kernel::best()] {
+    let kernels = [Kernel::Scalar].into_iter().chain(simd_kernels());
+    for kernel in kernels {
         let config = Config::with_voxel_size(0.01);
         let mut map = VoxelMap::new(&config.map).unwrap();
         let mut integrator = Integrator::new(map.capacity());
-        integrator.set_kernel(kernel);
+        assert!(integrator.set_kernel(kernel));
         let colour = vec![[90u8, 90, 90]; K.pixel_count()];
         let integrate = |map: &mut VoxelMap, integrator: &mut Integrator, i: usize| {
             let p = pose(0.05 * i as f32, 0.1 * i as f32);
@@ -517,8 +528,8 @@ fn noisy_floor_depth(T_W_C: &Isometry3<f32>, seed: u32) -> Vec<u16> {
 fn scalar_and_simd_kernels_agree_on_every_branch() {
     use svseg_core::integrate::Kernel;
     let _guard = serial();
-    if Kernel::best() == Kernel::Scalar {
-        eprintln!("AVX2 not available: only the scalar kernel exists here");
+    let kernels = simd_kernels();
+    if kernels.is_empty() {
         return;
     }
     let mut config = Config::with_voxel_size(0.01);
@@ -537,12 +548,14 @@ fn scalar_and_simd_kernels_agree_on_every_branch() {
         .map(|i| noisy_floor_depth(&poses[i], i as u32))
         .collect();
     // Returns the map and, for the frames before the weight cap (every update raises the
-    // weight), how many rows had 1..=8 voxels updated.
+    // weight), how many rows had 0..=8 voxels updated and how many row pairs (the AVX-512
+    // kernel's unit) 0..=16.
     let run = |kernel: Kernel| {
         let mut map = VoxelMap::new(&config.map).unwrap();
         let mut integrator = Integrator::new(map.capacity());
         assert!(integrator.set_kernel(kernel));
         let mut rows_with = [0u32; 9];
+        let mut pairs_with = [0u32; 17];
         for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
             let weights: Vec<u8> = map
                 .blocks()
@@ -563,14 +576,17 @@ fn scalar_and_simd_kernels_agree_on_every_branch() {
                 for row in changed.chunks_exact(8) {
                     rows_with[row.iter().filter(|&&c| c).count()] += 1;
                 }
+                for pair in changed.chunks_exact(16) {
+                    pairs_with[pair.iter().filter(|&&c| c).count()] += 1;
+                }
             }
         }
-        (map, rows_with)
+        (map, rows_with, pairs_with)
     };
-    let (scalar, rows_with) = run(Kernel::Scalar);
+    let (scalar, rows_with, pairs_with) = run(Kernel::Scalar);
     assert!(
-        rows_with[1..].iter().all(|&n| n > 0),
-        "rows by updated voxel count {rows_with:?}"
+        rows_with[1..].iter().all(|&n| n > 0) && pairs_with[1..].iter().all(|&n| n > 0),
+        "rows by updated voxel count {rows_with:?}, row pairs {pairs_with:?}"
     );
     let voxels = || scalar.blocks().iter().flat_map(|b| b.voxels.iter());
     let count = |pred: &dyn Fn(&svseg_core::Voxel) -> bool| voxels().filter(|v| pred(v)).count();
@@ -590,15 +606,17 @@ fn scalar_and_simd_kernels_agree_on_every_branch() {
     ];
     assert!(seen.iter().all(|&n| n > 1000), "branch counts {seen:?}");
 
-    let (simd, _) = run(Kernel::best());
-    assert_eq!(simd.block_coords(), scalar.block_coords());
-    for (b, (s, v)) in scalar.blocks().iter().zip(simd.blocks()).enumerate() {
-        if let Some(i) = (0..512).find(|&i| s.voxels[i] != v.voxels[i]) {
-            panic!(
-                "block {b} voxel {i}: scalar {:?}, SIMD {:?}",
-                s.voxels[i], v.voxels[i]
-            );
+    for kernel in kernels {
+        let (simd, _, _) = run(kernel);
+        assert_eq!(simd.block_coords(), scalar.block_coords(), "{kernel:?}");
+        for (b, (s, v)) in scalar.blocks().iter().zip(simd.blocks()).enumerate() {
+            if let Some(i) = (0..512).find(|&i| s.voxels[i] != v.voxels[i]) {
+                panic!(
+                    "{kernel:?} block {b} voxel {i}: scalar {:?}, SIMD {:?}",
+                    s.voxels[i], v.voxels[i]
+                );
+            }
         }
+        assert_eq!(simd.content_hash(), scalar.content_hash(), "{kernel:?}");
     }
-    assert_eq!(simd.content_hash(), scalar.content_hash());
 }

@@ -1,6 +1,8 @@
 //! The allocation march: which blocks each valid pixel's ray crosses within ±truncation.
 
-use super::{Kernel, MAX_RAY_STEPS};
+#[cfg(target_arch = "x86_64")]
+use super::Kernel;
+use super::MAX_RAY_STEPS;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
 use crate::map::{spatial_hash, BlockCoord};
@@ -11,7 +13,7 @@ pub(super) struct RayMarch<'a, 'f> {
     pub(super) config: &'a IntegrationConfig,
     pub(super) inv_block: f32,
     pub(super) steps: usize,
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    #[cfg(target_arch = "x86_64")]
     pub(super) kernel: Kernel,
 }
 
@@ -57,8 +59,9 @@ impl RayMarch<'_, '_> {
         for row in rows {
             let mut last = [NONE; MAX_RAY_STEPS];
             #[cfg(target_arch = "x86_64")]
-            let col = if self.kernel == Kernel::Avx2 {
-                // SAFETY: `Kernel::Avx2` is only selected when the CPU supports AVX2.
+            let col = if self.kernel != Kernel::Scalar {
+                // SAFETY: `Integrator` only selects a kernel this CPU supports, and AVX-512F
+                // implies AVX2.
                 unsafe { self.collect_row_avx2(row, &mut last, out, &mut n, &mut valid) }
             } else {
                 0

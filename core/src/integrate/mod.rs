@@ -13,11 +13,14 @@ use nalgebra::{Point3, Vector3};
 
 #[cfg(target_arch = "x86_64")]
 mod apply_avx2;
+#[cfg(target_arch = "x86_64")]
+mod apply_avx512;
 mod march;
 mod update;
+#[cfg(target_arch = "x86_64")]
+mod update_avx512;
 
 use march::{BandOutput, RayMarch};
-pub use update::Kernel;
 use update::VoxelUpdate;
 
 /// What one integration did; copied into the engine's frame report.
@@ -45,7 +48,47 @@ pub struct Integrator {
     updates: Vec<u32>,
     candidates: Vec<BlockCoord>,
     band_counts: Vec<(u32, u32)>,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     kernel: Kernel,
+}
+
+/// Which implementation of the per-voxel update and the allocation march runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// Portable scalar code, always available.
+    Scalar,
+    /// AVX2 (x86_64), 8 voxels or pixels at a time.
+    Avx2,
+    /// AVX-512F (x86_64): the voxel update 16 voxels (two x-rows) at a time; the march runs
+    /// the AVX2 code.
+    Avx512,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs.
+    pub fn best() -> Kernel {
+        [Kernel::Avx512, Kernel::Avx2]
+            .into_iter()
+            .find(|k| k.is_supported())
+            .unwrap_or(Kernel::Scalar)
+    }
+
+    /// Whether this CPU runs `self`: detected at run time with `std`, fixed at compile time
+    /// (`-C target-feature=+avx2` / `+avx512f`) without it.
+    pub fn is_supported(self) -> bool {
+        #[cfg(all(target_arch = "x86_64", feature = "std"))]
+        return match self {
+            Kernel::Scalar => true,
+            Kernel::Avx2 => std::is_x86_feature_detected!("avx2"),
+            Kernel::Avx512 => std::is_x86_feature_detected!("avx512f"),
+        };
+        #[cfg(not(all(target_arch = "x86_64", feature = "std")))]
+        match self {
+            Kernel::Scalar => true,
+            Kernel::Avx2 => cfg!(all(target_arch = "x86_64", target_feature = "avx2")),
+            Kernel::Avx512 => cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
+        }
+    }
 }
 
 /// Image rows per allocation band: the unit of parallel work, fixed so results never depend on
@@ -70,10 +113,10 @@ impl Integrator {
         }
     }
 
-    /// Selects the voxel-update kernel (default [`Kernel::best`]); both give identical maps.
-    /// Returns `false` and keeps the current one if this CPU cannot run `kernel`.
+    /// Selects the kernel (default [`Kernel::best`]); all give identical maps. Returns `false`
+    /// and keeps the current one if this CPU cannot run `kernel`.
     pub fn set_kernel(&mut self, kernel: Kernel) -> bool {
-        if kernel == Kernel::Avx2 && Kernel::best() != Kernel::Avx2 {
+        if !kernel.is_supported() {
             return false;
         }
         self.kernel = kernel;
@@ -135,6 +178,7 @@ impl Integrator {
             config,
             inv_block: 1.0 / map.block_size_m(),
             steps,
+            #[cfg(target_arch = "x86_64")]
             kernel: self.kernel,
         };
         let out = BandOutput {
@@ -198,6 +242,7 @@ impl Integrator {
                 R_C_W * Vector3::z() * voxel_size,
             ],
             inv_mu: 1.0 / config.truncation_m,
+            #[cfg(target_arch = "x86_64")]
             kernel: self.kernel,
         };
         let blocks = map.blocks_ptr();

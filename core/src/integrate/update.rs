@@ -3,6 +3,8 @@
 #[cfg(target_arch = "x86_64")]
 use super::apply_avx2::{gather_depth, RowApply, LANE_X, X_LANE};
 use super::march::floor_i32;
+#[cfg(target_arch = "x86_64")]
+use super::Kernel;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
 use crate::map::{Block, RowMasks, BLOCK_SIDE, TSDF_SCALE};
@@ -15,15 +17,15 @@ pub(super) struct VoxelUpdate<'a, 'f> {
     /// Camera-frame displacement of one voxel step along world x, y, z.
     pub(super) e: [Vector3<f32>; 3],
     pub(super) inv_mu: f32,
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    #[cfg(target_arch = "x86_64")]
     pub(super) kernel: Kernel,
 }
 
 impl VoxelUpdate<'_, '_> {
     /// Updates the 512 voxels of one block whose voxel (0,0,0) sits at `origin_C` in the camera
-    /// frame; returns how many were updated. Both kernels give bit-identical results: the AVX2
-    /// one evaluates the same operations in the same order, 8 voxels along x at a time. The
-    /// block's `masks` are kept current for every row written.
+    /// frame; returns how many were updated. All kernels give bit-identical results: the AVX2
+    /// and AVX-512 ones evaluate the same operations in the same order, 8 voxels along x (16:
+    /// two rows) at a time. The block's `masks` are kept current for every row written.
     #[inline]
     pub(super) fn update_block(
         &self,
@@ -32,9 +34,12 @@ impl VoxelUpdate<'_, '_> {
         origin_C: Point3<f32>,
     ) -> u32 {
         #[cfg(target_arch = "x86_64")]
-        if self.kernel == Kernel::Avx2 {
-            // SAFETY: `Kernel::Avx2` is only selected when the CPU supports AVX2.
-            return unsafe { self.update_block_avx2(block, masks, origin_C) };
+        match self.kernel {
+            // SAFETY: `Integrator` only selects a kernel this CPU supports.
+            Kernel::Avx512 => return unsafe { self.update_block_avx512(block, masks, origin_C) },
+            // SAFETY: as above.
+            Kernel::Avx2 => return unsafe { self.update_block_avx2(block, masks, origin_C) },
+            Kernel::Scalar => {}
         }
         self.update_block_scalar(block, masks, origin_C)
     }
@@ -235,29 +240,5 @@ impl VoxelUpdate<'_, '_> {
             }
         }
         n
-    }
-}
-
-/// Which implementation of the per-voxel update runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kernel {
-    /// Portable scalar code, always available.
-    Scalar,
-    /// AVX2 (x86_64), 8 voxels at a time.
-    Avx2,
-}
-
-impl Kernel {
-    /// The fastest kernel this CPU runs: detected at run time with `std`, fixed at compile time
-    /// (`-C target-feature=+avx2`) without it.
-    pub fn best() -> Kernel {
-        #[cfg(all(target_arch = "x86_64", feature = "std"))]
-        if std::is_x86_feature_detected!("avx2") {
-            return Kernel::Avx2;
-        }
-        #[cfg(all(target_arch = "x86_64", not(feature = "std"), target_feature = "avx2"))]
-        return Kernel::Avx2;
-        #[allow(unreachable_code)]
-        Kernel::Scalar
     }
 }
