@@ -18,7 +18,7 @@ pub(super) struct RayMarch<'a, 'f> {
 }
 
 /// A candidate that matches no block: marks "previous pixel had no valid depth".
-const NONE: BlockCoord = [i32::MIN; 3];
+pub(super) const NONE: BlockCoord = [i32::MIN; 3];
 
 /// Entries of the table of recently kept candidates in [`drop_repeats`] (a power of two).
 const RECENT: usize = 1024;
@@ -59,12 +59,16 @@ impl RayMarch<'_, '_> {
         for row in rows {
             let mut last = [NONE; MAX_RAY_STEPS];
             #[cfg(target_arch = "x86_64")]
-            let col = if self.kernel != Kernel::Scalar {
-                // SAFETY: `Integrator` only selects a kernel this CPU supports, and AVX-512F
-                // implies AVX2.
-                unsafe { self.collect_row_avx2(row, &mut last, out, &mut n, &mut valid) }
-            } else {
-                0
+            let col = match self.kernel {
+                // SAFETY: `Integrator` only selects a kernel this CPU supports.
+                Kernel::Avx512 => unsafe {
+                    self.collect_row_avx512(row, &mut last, out, &mut n, &mut valid)
+                },
+                // SAFETY: as above.
+                Kernel::Avx2 => unsafe {
+                    self.collect_row_avx2(row, &mut last, out, &mut n, &mut valid)
+                },
+                Kernel::Scalar => 0,
             };
             #[cfg(not(target_arch = "x86_64"))]
             let col = 0;
@@ -75,7 +79,7 @@ impl RayMarch<'_, '_> {
 
     /// Ray direction (block units per metre of camera depth) of every pixel of `row` is
     /// `(base + col0 · rx) · inv_block`; returns `base` and the per-frame constants.
-    fn row_setup(&self, row: usize) -> RowSetup {
+    pub(super) fn row_setup(&self, row: usize) -> RowSetup {
         let k = &self.frame.intrinsics;
         let R = self.frame.T_W_C.rotation.to_rotation_matrix();
         let R = R.matrix();
@@ -133,7 +137,7 @@ impl RayMarch<'_, '_> {
     /// with `last` holding the state after the processed pixels).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn collect_row_avx2(
+    pub(super) unsafe fn collect_row_avx2(
         &self,
         row: usize,
         last: &mut [BlockCoord; MAX_RAY_STEPS],
@@ -229,12 +233,12 @@ impl RayMarch<'_, '_> {
 }
 
 /// Per-row constants of the march.
-struct RowSetup {
-    base: [f32; 3],
-    col0: [f32; 3],
-    t: [f32; 3],
-    inv_fx: f32,
-    step_scale: f32,
+pub(super) struct RowSetup {
+    pub(super) base: [f32; 3],
+    pub(super) col0: [f32; 3],
+    pub(super) t: [f32; 3],
+    pub(super) inv_fx: f32,
+    pub(super) step_scale: f32,
 }
 
 /// `floor` as an integer without libm (a software routine on every target) and without the

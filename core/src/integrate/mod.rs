@@ -16,6 +16,8 @@ mod apply_avx2;
 #[cfg(target_arch = "x86_64")]
 mod apply_avx512;
 mod march;
+#[cfg(target_arch = "x86_64")]
+mod march_avx512;
 mod update;
 #[cfg(target_arch = "x86_64")]
 mod update_avx512;

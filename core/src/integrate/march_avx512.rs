@@ -1,0 +1,190 @@
+//! The AVX-512 allocation march: the blocks crossed by 16 pixels' rays per pass.
+//!
+//! Why: the AVX2 march handles 8 pixels per pass and then tests every (pixel, step) pair for
+//! an emitted block, a branch each; here 16 pixels share each vector operation, and only the
+//! pixels that emit anything are visited (set bits of the emit masks). It writes the same list
+//! as the scalar `collect_row_scalar`: the same IEEE operations in the same order per pixel
+//! (`(base + col0 · rx) · inv_block`, `max(d − μ, 0)`, `near + step · s`, `t + ray · z`, the
+//! ±1e9 bound and `floor`), the same validity test, and the same emission order (pixel-major,
+//! step-minor, a block skipped when equal to the same step's block of the pixel to its left).
+
+use super::apply_avx512::floor_epi32;
+use super::march::{RayMarch, NONE};
+use super::MAX_RAY_STEPS;
+use crate::map::BlockCoord;
+use core::arch::x86_64::*;
+
+impl RayMarch<'_, '_> {
+    /// [`Self::collect_row_avx2`]'s contract with 16 pixels per pass: returns the first column
+    /// it did not process, `last` holding the state after the processed pixels.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn collect_row_avx512(
+        &self,
+        row: usize,
+        last: &mut [BlockCoord; MAX_RAY_STEPS],
+        out: &mut [BlockCoord],
+        n: &mut usize,
+        valid: &mut u32,
+    ) -> usize {
+        let k = &self.frame.intrinsics;
+        let w = k.width as usize;
+        let (cfg, mu) = (self.config, self.config.truncation_m);
+        let r = self.row_setup(row);
+        let depths = &self.frame.depth[row * w..][..w];
+        let lanes = _mm512_setr_ps(
+            0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0,
+        );
+        let none = _mm512_set1_epi32(NONE[0]);
+        let unit = _mm512_set1_ps(self.frame.depth_unit_m);
+        let (d_min, d_max) = (
+            _mm512_set1_ps(cfg.min_depth_m),
+            _mm512_set1_ps(cfg.max_depth_m),
+        );
+        let (mu_v, zero) = (_mm512_set1_ps(mu), _mm512_setzero_ps());
+        let inv_block = _mm512_set1_ps(self.inv_block);
+        let mut coords = [[[0i32; 16]; 3]; MAX_RAY_STEPS];
+        let mut emit = [0u32; MAX_RAY_STEPS];
+        let mut col = 0;
+        while col + 16 <= w {
+            // SAFETY: col + 16 <= w: 16 depth samples inside the row.
+            let raw = _mm512_cvtepu16_epi32(unsafe {
+                _mm256_loadu_si256(depths.as_ptr().add(col) as *const __m256i)
+            });
+            let d = _mm512_mul_ps(_mm512_cvtepi32_ps(raw), unit);
+            let is_valid = _mm512_test_epi32_mask(raw, raw)
+                & _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(d, d_min)
+                & _mm512_cmp_ps_mask::<_CMP_NGT_UQ>(d, d_max);
+            *valid += is_valid.count_ones();
+            let colf = _mm512_add_ps(_mm512_set1_ps(col as f32), lanes);
+            let rx = _mm512_mul_ps(
+                _mm512_sub_ps(colf, _mm512_set1_ps(k.cx)),
+                _mm512_set1_ps(r.inv_fx),
+            );
+            let ray: [__m512; 3] = core::array::from_fn(|a| {
+                let dir = _mm512_add_ps(
+                    _mm512_set1_ps(r.base[a]),
+                    _mm512_mul_ps(_mm512_set1_ps(r.col0[a]), rx),
+                );
+                _mm512_mul_ps(dir, inv_block)
+            });
+            let near = _mm512_max_ps(_mm512_sub_ps(d, mu_v), zero);
+            let step = _mm512_mul_ps(
+                _mm512_sub_ps(_mm512_add_ps(d, mu_v), near),
+                _mm512_set1_ps(r.step_scale),
+            );
+            let mut emitting = 0u32;
+            for s in 0..self.steps {
+                let z = _mm512_add_ps(near, _mm512_mul_ps(step, _mm512_set1_ps(s as f32)));
+                let mut differ: __mmask16 = 0;
+                for a in 0..3 {
+                    let p = _mm512_add_ps(_mm512_set1_ps(r.t[a]), _mm512_mul_ps(ray[a], z));
+                    let c = _mm512_mask_mov_epi32(none, is_valid, floor_epi32(p));
+                    // Lane i's left neighbour: lane i - 1, or the last pixel of the previous
+                    // pass for lane 0.
+                    let prev = _mm512_alignr_epi32::<15>(c, _mm512_set1_epi32(last[s][a]));
+                    differ |= _mm512_cmpneq_epi32_mask(c, prev);
+                    // SAFETY: `coords[s][a]` is 16 i32.
+                    unsafe { _mm512_storeu_si512(coords[s][a].as_mut_ptr() as *mut __m512i, c) };
+                    last[s][a] = coords[s][a][15];
+                }
+                emit[s] = (differ & is_valid) as u32;
+                emitting |= emit[s];
+            }
+            // Pixel-major, step-minor, as the scalar path emits them.
+            while emitting != 0 {
+                let lane = emitting.trailing_zeros() as usize;
+                emitting &= emitting - 1;
+                for (s, bits) in emit.iter().enumerate().take(self.steps) {
+                    if bits >> lane & 1 != 0 {
+                        out[*n] = [coords[s][0][lane], coords[s][1][lane], coords[s][2][lane]];
+                        *n += 1;
+                    }
+                }
+            }
+            col += 16;
+        }
+        col
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::camera::{Frame, Intrinsics};
+    use crate::config::Config;
+    use crate::integrate::march::RayMarch;
+    use crate::integrate::Kernel;
+    use crate::map::BlockCoord;
+    use alloc::vec;
+    use alloc::vec::Vec;
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn every_kernel_writes_the_scalar_candidate_list() {
+        // 37 columns: two 16-pixel passes (four 8-pixel ones) and a scalar tail.
+        let k = Intrinsics {
+            fx: 30.0,
+            fy: 31.0,
+            cx: 18.0,
+            cy: 11.5,
+            width: 37,
+            height: 23,
+        };
+        let config = Config::with_voxel_size(0.01).integration;
+        // Holes, too near, too far, both range ends exactly, and runs of equal depth (so
+        // neighbours share blocks and the left-neighbour skip matters).
+        let depth: Vec<u16> = (0..k.pixel_count() as u32)
+            .map(|i| {
+                let h = i.wrapping_mul(0x9e37_79b9) >> 22;
+                match h % 11 {
+                    0 => 0,
+                    1 => 150,
+                    2 => 3500,
+                    3 => 200,
+                    4 => 3000,
+                    _ => 400 + (i / 5 % 40) as u16 * 60,
+                }
+            })
+            .collect();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.3);
+        let frame = Frame {
+            depth: &depth,
+            depth_unit_m: 0.001,
+            colour: None,
+            T_W_C: Isometry3::from_parts(Translation3::new(0.31, -0.77, 1.3), turn),
+            intrinsics: k,
+        };
+        for steps in [2, 4, 9] {
+            let list = |kernel: Kernel| {
+                let march = RayMarch {
+                    frame: &frame,
+                    config: &config,
+                    inv_block: 1.0 / 0.08,
+                    steps,
+                    kernel,
+                };
+                let mut out: Vec<BlockCoord> = vec![[0; 3]; k.pixel_count() * steps];
+                let (n, valid) = march.collect(0..k.height as usize, &mut out);
+                out.truncate(n as usize);
+                (out, valid)
+            };
+            let scalar = list(Kernel::Scalar);
+            let in_range = |&&raw: &&u16| {
+                let d_m = raw as f32 * 0.001;
+                raw != 0 && d_m >= config.min_depth_m && d_m <= config.max_depth_m
+            };
+            let valid = depth.iter().filter(in_range).count();
+            assert!(valid > 300 && valid < depth.len() - 200, "{valid} valid");
+            assert_eq!(scalar.1 as usize, valid);
+            assert!(scalar.0.len() > valid, "{} candidates", scalar.0.len());
+            for kernel in [Kernel::Avx2, Kernel::Avx512] {
+                if kernel.is_supported() {
+                    assert_eq!(list(kernel), scalar, "{kernel:?}, {steps} steps");
+                }
+            }
+        }
+    }
+}
