@@ -61,8 +61,7 @@ pub enum Kernel {
     Scalar,
     /// AVX2 (x86_64), 8 voxels or pixels at a time.
     Avx2,
-    /// AVX-512F (x86_64): the voxel update 16 voxels (two x-rows) at a time; the march runs
-    /// the AVX2 code.
+    /// AVX-512F (x86_64): 16 voxels (two x-rows) or pixels at a time.
     Avx512,
 }
 
