@@ -1,8 +1,9 @@
 //! The AVX-512 allocation march: the blocks crossed by 16 pixels' rays per pass.
 //!
 //! Why: the AVX2 march handles 8 pixels per pass and then tests every (pixel, step) pair for
-//! an emitted block, a branch each; here 16 pixels share each vector operation, and only the
-//! pixels that emit anything are visited (set bits of the emit masks). It writes the same list
+//! an emitted block, a branch each; here 16 pixels share each vector operation, and the
+//! emitted blocks are visited as the set bits of one 64-bit mask (bit 4 · pixel + step; up to
+//! 4 steps, the default settings' 3 included; longer segments visit each emitting pixel). It writes the same list
 //! as the scalar `collect_row_scalar`: the same IEEE operations in the same order per pixel
 //! (`(base + col0 · rx) · inv_block`, `max(d − μ, 0)`, `near + step · s`, `t + ray · z`, the
 //! ±1e9 bound and `floor`), the same validity test, and the same emission order (pixel-major,
@@ -15,7 +16,7 @@ use crate::map::BlockCoord;
 use core::arch::x86_64::*;
 
 impl RayMarch<'_, '_> {
-    /// [`Self::collect_row_avx2`]'s contract with 16 pixels per pass: returns the first column
+    /// `collect_row_avx2`'s contract with 16 pixels per pass: returns the first column
     /// it did not process, `last` holding the state after the processed pixels.
     ///
     /// # Safety
@@ -94,13 +95,31 @@ impl RayMarch<'_, '_> {
                 emitting |= emit[s];
             }
             // Pixel-major, step-minor, as the scalar path emits them.
-            while emitting != 0 {
-                let lane = emitting.trailing_zeros() as usize;
-                emitting &= emitting - 1;
-                for (s, bits) in emit.iter().enumerate().take(self.steps) {
-                    if bits >> lane & 1 != 0 {
-                        out[*n] = [coords[s][0][lane], coords[s][1][lane], coords[s][2][lane]];
-                        *n += 1;
+            if self.steps <= 4 {
+                // Bit 4 · lane + s of `pending`: pixel `lane` emits its step `s`; ascending
+                // bits are the emission order, one loop pass per emitted block.
+                let mut pending = emit[..self.steps]
+                    .iter()
+                    .enumerate()
+                    .fold(0u64, |acc, (s, &bits)| acc | spread_by_4(bits) << s);
+                while pending != 0 {
+                    let bit = pending.trailing_zeros() as usize;
+                    pending &= pending - 1;
+                    let (lane, s) = (bit / 4, bit % 4);
+                    out[*n] = [coords[s][0][lane], coords[s][1][lane], coords[s][2][lane]];
+                    *n += 1;
+                }
+            } else {
+                // Longer segments: each pixel that emits anything, its steps in order.
+                while emitting != 0 {
+                    let lane = emitting.trailing_zeros() as usize;
+                    emitting &= emitting - 1;
+                    for (s, bits) in emit.iter().enumerate().take(self.steps) {
+                        if bits >> lane & 1 != 0 {
+                            let c = [coords[s][0][lane], coords[s][1][lane], coords[s][2][lane]];
+                            out[*n] = c;
+                            *n += 1;
+                        }
                     }
                 }
             }
@@ -108,6 +127,16 @@ impl RayMarch<'_, '_> {
         }
         col
     }
+}
+
+/// Moves bit i of the 16-bit `bits` to bit 4 i.
+#[inline]
+fn spread_by_4(bits: u32) -> u64 {
+    let x = bits as u64 & 0xffff;
+    let x = (x | x << 24) & 0x0000_00ff_0000_00ff;
+    let x = (x | x << 12) & 0x000f_000f_000f_000f;
+    let x = (x | x << 6) & 0x0303_0303_0303_0303;
+    (x | x << 3) & 0x1111_1111_1111_1111
 }
 
 #[cfg(test)]
@@ -120,6 +149,14 @@ mod tests {
     use alloc::vec;
     use alloc::vec::Vec;
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn spreading_moves_bit_i_to_bit_4i() {
+        for bits in 0..=u16::MAX as u32 {
+            let expected = (0..16).fold(0u64, |acc, i| acc | ((bits >> i & 1) as u64) << (4 * i));
+            assert_eq!(super::spread_by_4(bits), expected, "{bits:#06x}");
+        }
+    }
 
     #[test]
     fn every_kernel_writes_the_scalar_candidate_list() {

@@ -17,6 +17,8 @@ mod apply_avx2;
 mod apply_avx512;
 mod march;
 #[cfg(target_arch = "x86_64")]
+mod march_avx2;
+#[cfg(target_arch = "x86_64")]
 mod march_avx512;
 mod update;
 #[cfg(target_arch = "x86_64")]

@@ -28,7 +28,8 @@ impl VoxelUpdate<'_, '_> {
     ) -> u32 {
         let k = &self.frame.intrinsics;
         let cfg = self.config;
-        let lane_voxel = _mm512_loadu_si512(LANE_VOXEL.as_ptr() as *const __m512i);
+        // SAFETY: `LANE_VOXEL` is 16 i32.
+        let lane_voxel = unsafe { _mm512_loadu_si512(LANE_VOXEL.as_ptr() as *const __m512i) };
         let xs = _mm512_cvtepi32_ps(_mm512_and_si512(lane_voxel, _mm512_set1_epi32(7)));
         let row_of_lane = _mm512_cvtepi32_ps(_mm512_srli_epi32::<3>(lane_voxel));
         let apply = RowPairApply {
