@@ -49,7 +49,7 @@ pub(super) fn drop_repeats(list: &mut [BlockCoord]) -> usize {
 impl RayMarch<'_, '_> {
     /// Writes the blocks crossed by the rays of `rows` into `out`, pixel by pixel and step by
     /// step, skipping a block equal to the same step's block of the pixel just left of it;
-    /// returns (written, valid pixels). The AVX2 and scalar paths write identical lists.
+    /// returns (written, valid pixels). All kernels write identical lists.
     pub(super) fn collect(
         &self,
         rows: core::ops::Range<usize>,
