@@ -224,4 +224,58 @@ mod tests {
             }
         }
     }
+
+    /// Full 640×480 frames at four poses: a one-ulp change in a block coordinate (e.g. an FMA
+    /// in `t + ray·z`) moves a `floor` somewhere among their 2.8 M coordinates, which the
+    /// small image above almost never shows (checked: such an FMA fails this test).
+    #[test]
+    fn every_kernel_writes_the_scalar_list_of_full_frames() {
+        let k = Intrinsics {
+            fx: 577.87,
+            fy: 577.87,
+            cx: 319.5,
+            cy: 239.5,
+            width: 640,
+            height: 480,
+        };
+        let config = Config::with_voxel_size(0.01).integration;
+        let depth: Vec<u16> = (0..k.pixel_count() as u32)
+            .map(|i| 700 + (i.wrapping_mul(0x9e37_79b9) >> 20) as u16)
+            .collect();
+        for pose in 0..4 {
+            let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4 + 0.1 * pose as f32)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.3);
+            let frame = Frame {
+                depth: &depth,
+                depth_unit_m: 0.001,
+                colour: None,
+                T_W_C: Isometry3::from_parts(
+                    Translation3::new(0.31 + 0.07 * pose as f32, -0.77, 1.3),
+                    turn,
+                ),
+                intrinsics: k,
+            };
+            let list = |kernel: Kernel| {
+                let march = RayMarch {
+                    frame: &frame,
+                    config: &config,
+                    inv_block: 1.0 / 0.08,
+                    steps: 3,
+                    kernel,
+                };
+                let mut out: Vec<BlockCoord> = vec![[0; 3]; k.pixel_count() * 3];
+                let (n, valid) = march.collect(0..k.height as usize, &mut out);
+                out.truncate(n as usize);
+                (out, valid)
+            };
+            let scalar = list(Kernel::Scalar);
+            // Depths 0.7-4.8 m: the ones past `max_depth_m` are skipped, the rest march.
+            assert!(scalar.1 > 150_000, "{} valid", scalar.1);
+            for kernel in [Kernel::Avx2, Kernel::Avx512] {
+                if kernel.is_supported() {
+                    assert!(list(kernel) == scalar, "{kernel:?}, pose {pose}");
+                }
+            }
+        }
+    }
 }
