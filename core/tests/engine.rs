@@ -9,7 +9,9 @@ mod room;
 
 #[path = "../../tests/common/counting_alloc.rs"]
 mod counting_alloc;
-use counting_alloc::{allocations, counted_pool, serial};
+#[cfg(feature = "rayon")]
+use counting_alloc::counted_pool;
+use counting_alloc::{allocations, serial};
 
 use nalgebra::{Isometry3, Point3};
 use svseg_core::engine::{Clock, Engine, FrameReport};
