@@ -246,6 +246,26 @@ impl SupervoxelArena {
         Some(slot)
     }
 
+    /// [`Self::restate_member`] for a member whose label alone changed, from class `from` to
+    /// `to`: only its supervoxel's histogram moves (the sums would subtract and add the same
+    /// index, normal and colour).
+    pub(crate) fn relabel_member(
+        &mut self,
+        member: u32,
+        from: Option<usize>,
+        to: Option<usize>,
+    ) -> Option<u32> {
+        let slot = self.owner(member)?;
+        let base = slot as usize * self.classes;
+        if let Some(k) = from.filter(|&k| k < self.classes) {
+            self.histogram[base + k] = self.histogram[base + k].wrapping_sub(1);
+        }
+        if let Some(k) = to.filter(|&k| k < self.classes) {
+            self.histogram[base + k] = self.histogram[base + k].wrapping_add(1);
+        }
+        Some(slot)
+    }
+
     fn add(&mut self, slot: u32, c: &Contribution, sign: i64) {
         let s = slot as usize;
         self.sums[s].apply(c, sign);

@@ -302,20 +302,24 @@ impl Clusterer {
                         report.skipped_voxels += 1;
                     }
                 }
-                (ChangeKind::Label | ChangeKind::Geometry | ChangeKind::Colour, Some(_)) => {
+                (ChangeKind::Label, Some(_)) => {
+                    // Only the histogram moves (most changes after a keyframe are these).
+                    let snap = &mut surface.snapshot[c.slot as usize];
+                    let (from, to) = (classes.index(snap.label), classes.index(voxel.label));
+                    snap.label = voxel.label;
+                    if let Some(s) = arena.relabel_member(c.slot, from, to) {
+                        self.mark(s, TOUCHED);
+                    }
+                }
+                (ChangeKind::Geometry | ChangeKind::Colour, Some(_)) => {
                     let before = Contribution::of(surface, c.slot, classes);
                     let normal_q = quantise(surface.normal(c.slot));
-                    let snap = &mut surface.snapshot[c.slot as usize];
-                    if c.kind == ChangeKind::Label {
-                        snap.label = voxel.label;
-                    } else {
-                        *snap = Snapshot {
-                            normal_q,
-                            tsdf: voxel.tsdf,
-                            rgb: voxel.rgb,
-                            label: voxel.label,
-                        };
-                    }
+                    surface.snapshot[c.slot as usize] = Snapshot {
+                        normal_q,
+                        tsdf: voxel.tsdf,
+                        rgb: voxel.rgb,
+                        label: voxel.label,
+                    };
                     let after = Contribution::of(surface, c.slot, classes);
                     if let Some(s) = arena.restate_member(c.slot, &before, &after) {
                         self.mark(s, TOUCHED);
