@@ -142,7 +142,7 @@ fn spread_by_4(bits: u32) -> u64 {
 #[cfg(test)]
 mod tests {
     use crate::camera::{Frame, Intrinsics};
-    use crate::config::Config;
+    use crate::config::{Config, IntegrationConfig};
     use crate::integrate::march::RayMarch;
     use crate::integrate::Kernel;
     use crate::map::BlockCoord;
@@ -156,6 +156,27 @@ mod tests {
             let expected = (0..16).fold(0u64, |acc, i| acc | ((bits >> i & 1) as u64) << (4 * i));
             assert_eq!(super::spread_by_4(bits), expected, "{bits:#06x}");
         }
+    }
+
+    /// The candidate list and valid-pixel count of a whole frame, 8 cm blocks.
+    fn candidates(
+        frame: &Frame<'_>,
+        config: &IntegrationConfig,
+        steps: usize,
+        kernel: Kernel,
+    ) -> (Vec<BlockCoord>, u32) {
+        let march = RayMarch {
+            frame,
+            config,
+            inv_block: 1.0 / 0.08,
+            steps,
+            kernel,
+        };
+        let k = &frame.intrinsics;
+        let mut out: Vec<BlockCoord> = vec![[0; 3]; k.pixel_count() * steps];
+        let (n, valid) = march.collect(0..k.height as usize, &mut out);
+        out.truncate(n as usize);
+        (out, valid)
     }
 
     #[test]
@@ -195,19 +216,7 @@ mod tests {
             intrinsics: k,
         };
         for steps in [2, 4, 9] {
-            let list = |kernel: Kernel| {
-                let march = RayMarch {
-                    frame: &frame,
-                    config: &config,
-                    inv_block: 1.0 / 0.08,
-                    steps,
-                    kernel,
-                };
-                let mut out: Vec<BlockCoord> = vec![[0; 3]; k.pixel_count() * steps];
-                let (n, valid) = march.collect(0..k.height as usize, &mut out);
-                out.truncate(n as usize);
-                (out, valid)
-            };
+            let list = |kernel: Kernel| candidates(&frame, &config, steps, kernel);
             let scalar = list(Kernel::Scalar);
             let in_range = |&&raw: &&u16| {
                 let d_m = raw as f32 * 0.001;
@@ -255,19 +264,7 @@ mod tests {
                 ),
                 intrinsics: k,
             };
-            let list = |kernel: Kernel| {
-                let march = RayMarch {
-                    frame: &frame,
-                    config: &config,
-                    inv_block: 1.0 / 0.08,
-                    steps: 3,
-                    kernel,
-                };
-                let mut out: Vec<BlockCoord> = vec![[0; 3]; k.pixel_count() * 3];
-                let (n, valid) = march.collect(0..k.height as usize, &mut out);
-                out.truncate(n as usize);
-                (out, valid)
-            };
+            let list = |kernel: Kernel| candidates(&frame, &config, 3, kernel);
             let scalar = list(Kernel::Scalar);
             // Depths 0.7-4.8 m: the ones past `max_depth_m` are skipped, the rest march.
             assert!(scalar.1 > 150_000, "{} valid", scalar.1);
