@@ -20,6 +20,24 @@ pub(super) struct RayMarch<'a, 'f> {
 /// A candidate that matches no block: marks "previous pixel had no valid depth".
 pub(super) const NONE: BlockCoord = [i32::MIN; 3];
 
+/// Scratch of an `L`-lane march pass: per ray step, the block coordinates of each lane and
+/// which lanes emit them.
+#[cfg(target_arch = "x86_64")]
+pub(super) struct LaneBlocks<const L: usize> {
+    pub(super) coords: [[[i32; L]; 3]; MAX_RAY_STEPS],
+    pub(super) emit: [u32; MAX_RAY_STEPS],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const L: usize> LaneBlocks<L> {
+    fn new() -> Self {
+        LaneBlocks {
+            coords: [[[0; L]; 3]; MAX_RAY_STEPS],
+            emit: [0; MAX_RAY_STEPS],
+        }
+    }
+}
+
 /// Entries of the table of recently kept candidates in [`drop_repeats`] (a power of two).
 const RECENT: usize = 1024;
 
@@ -56,17 +74,20 @@ impl RayMarch<'_, '_> {
         out: &mut [BlockCoord],
     ) -> (u32, u32) {
         let (mut n, mut valid) = (0usize, 0u32);
+        // Once per band, not per row: zeroing them was a memset of up to 12 KB a row.
+        #[cfg(target_arch = "x86_64")]
+        let (mut lanes8, mut lanes16) = (LaneBlocks::<8>::new(), LaneBlocks::<16>::new());
         for row in rows {
             let mut last = [NONE; MAX_RAY_STEPS];
             #[cfg(target_arch = "x86_64")]
             let col = match self.kernel {
                 // SAFETY: `Integrator` only selects a kernel this CPU supports.
                 Kernel::Avx512 => unsafe {
-                    self.collect_row_avx512(row, &mut last, out, &mut n, &mut valid)
+                    self.collect_row_avx512(row, &mut last, &mut lanes16, out, &mut n, &mut valid)
                 },
                 // SAFETY: as above.
                 Kernel::Avx2 => unsafe {
-                    self.collect_row_avx2(row, &mut last, out, &mut n, &mut valid)
+                    self.collect_row_avx2(row, &mut last, &mut lanes8, out, &mut n, &mut valid)
                 },
                 Kernel::Scalar => 0,
             };

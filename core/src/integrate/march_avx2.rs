@@ -5,7 +5,7 @@
 //! same IEEE operations in the same order per pixel (no FMA; `floor` after the same ±1e9
 //! bound), the same validity test and the same emission order.
 
-use super::march::{RayMarch, NONE};
+use super::march::{LaneBlocks, RayMarch, NONE};
 use super::MAX_RAY_STEPS;
 use crate::map::BlockCoord;
 use core::arch::x86_64::*;
@@ -22,6 +22,7 @@ impl RayMarch<'_, '_> {
         &self,
         row: usize,
         last: &mut [BlockCoord; MAX_RAY_STEPS],
+        scratch: &mut LaneBlocks<8>,
         out: &mut [BlockCoord],
         n: &mut usize,
         valid: &mut u32,
@@ -42,8 +43,7 @@ impl RayMarch<'_, '_> {
         let (mu_v, zero) = (_mm256_set1_ps(mu), _mm256_setzero_ps());
         let (lo, hi) = (_mm256_set1_ps(-1e9), _mm256_set1_ps(1e9));
         let inv_block = _mm256_set1_ps(self.inv_block);
-        let mut coords = [[[0i32; 8]; 3]; MAX_RAY_STEPS];
-        let mut emit = [0u32; MAX_RAY_STEPS];
+        let LaneBlocks { coords, emit } = scratch;
         let mut col = 0;
         while col + 8 <= w {
             // SAFETY: col + 8 <= w: 8 depth samples inside the row.

@@ -10,7 +10,7 @@
 //! step-minor, a block skipped when equal to the same step's block of the pixel to its left).
 
 use super::apply_avx512::floor_epi32;
-use super::march::{RayMarch, NONE};
+use super::march::{LaneBlocks, RayMarch, NONE};
 use super::MAX_RAY_STEPS;
 use crate::map::BlockCoord;
 use core::arch::x86_64::*;
@@ -26,6 +26,7 @@ impl RayMarch<'_, '_> {
         &self,
         row: usize,
         last: &mut [BlockCoord; MAX_RAY_STEPS],
+        scratch: &mut LaneBlocks<16>,
         out: &mut [BlockCoord],
         n: &mut usize,
         valid: &mut u32,
@@ -46,8 +47,7 @@ impl RayMarch<'_, '_> {
         );
         let (mu_v, zero) = (_mm512_set1_ps(mu), _mm512_setzero_ps());
         let inv_block = _mm512_set1_ps(self.inv_block);
-        let mut coords = [[[0i32; 16]; 3]; MAX_RAY_STEPS];
-        let mut emit = [0u32; MAX_RAY_STEPS];
+        let LaneBlocks { coords, emit } = scratch;
         let mut col = 0;
         while col + 16 <= w {
             // SAFETY: col + 16 <= w: 16 depth samples inside the row.
