@@ -168,10 +168,9 @@ fn scan_block(
                 (None, _) => (Some(ChangeKind::Removed), false),
                 (Some(n), s) => {
                     let snap = &surface.snapshot[s as usize];
-                    let kind = classify(voxel, n, snap, config);
-                    let turned =
-                        kind == Some(ChangeKind::Geometry) && normal_turned(n, snap, config);
-                    (kind, turned)
+                    let turned = normal_turned(n, snap, config);
+                    let kind = classify(voxel, turned, snap, config);
+                    (kind, turned && kind == Some(ChangeKind::Geometry))
                 }
             };
             if let Some(kind) = kind {

@@ -174,10 +174,11 @@ fn track_block(
     }
 }
 
-/// Decides whether a tracked on-surface voxel changed since its snapshot.
+/// Decides whether a tracked on-surface voxel changed since its snapshot; `turned`: its
+/// normal turned past the threshold ([`normal_turned`], which the caller also reports).
 pub(super) fn classify(
     voxel: &crate::map::Voxel,
-    n: [f32; 3],
+    turned: bool,
     snap: &super::surface::Snapshot,
     config: &SupervoxelConfig,
 ) -> Option<ChangeKind> {
@@ -185,7 +186,7 @@ pub(super) fn classify(
         return Some(ChangeKind::New);
     }
     let dsdf = (voxel.tsdf as i32 - snap.tsdf as i32).unsigned_abs() as f32 / TSDF_SCALE;
-    if normal_turned(n, snap, config) || dsdf > config.sdf_change {
+    if turned || dsdf > config.sdf_change {
         return Some(ChangeKind::Geometry);
     }
     let dc: u16 = (0..3)
