@@ -18,6 +18,7 @@ extern crate alloc;
 
 pub mod camera;
 pub mod config;
+mod cpu;
 pub mod crf;
 pub mod engine;
 pub mod error;

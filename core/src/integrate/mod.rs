@@ -4,6 +4,7 @@
 
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
+use crate::cpu::{self, Feature};
 use crate::error::Result;
 use crate::map::{BlockCoord, BlockSlot, VoxelMap, BLOCK_SIDE};
 use crate::par;
@@ -79,17 +80,10 @@ impl Kernel {
     /// Whether this CPU runs `self`: detected at run time with `std`, fixed at compile time
     /// (`-C target-feature=+avx2` / `+avx512f`) without it.
     pub fn is_supported(self) -> bool {
-        #[cfg(all(target_arch = "x86_64", feature = "std"))]
-        return match self {
-            Kernel::Scalar => true,
-            Kernel::Avx2 => std::is_x86_feature_detected!("avx2"),
-            Kernel::Avx512 => std::is_x86_feature_detected!("avx512f"),
-        };
-        #[cfg(not(all(target_arch = "x86_64", feature = "std")))]
         match self {
             Kernel::Scalar => true,
-            Kernel::Avx2 => cfg!(all(target_arch = "x86_64", target_feature = "avx2")),
-            Kernel::Avx512 => cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
+            Kernel::Avx2 => cfg!(target_arch = "x86_64") && cpu::has(Feature::Avx2),
+            Kernel::Avx512 => cfg!(target_arch = "x86_64") && cpu::has(Feature::Avx512f),
         }
     }
 }

@@ -16,6 +16,8 @@ pub mod avx2;
 pub mod avx512;
 pub mod scalar;
 
+#[cfg(target_arch = "x86_64")]
+use crate::cpu::{self, Feature};
 use crate::error::{Error, Result};
 use alloc::vec::Vec;
 
@@ -159,36 +161,20 @@ impl Kernel {
     /// The AVX2+FMA kernel if this CPU has both (detected at run time with `std`, from the
     /// compile-time target features without it).
     pub fn avx2() -> Option<Self> {
-        #[cfg(all(target_arch = "x86_64", feature = "std"))]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        #[cfg(target_arch = "x86_64")]
+        if cpu::has(Feature::Avx2) && cpu::has(Feature::Fma) {
             return Some(Kernel(Kind::Avx2));
         }
-        #[cfg(all(
-            target_arch = "x86_64",
-            not(feature = "std"),
-            target_feature = "avx2",
-            target_feature = "fma"
-        ))]
-        return Some(Kernel(Kind::Avx2));
-        #[allow(unreachable_code)]
         None
     }
 
     /// The AVX-512F kernel if this CPU has it (detected at run time with `std`, from the
     /// compile-time target features without it).
     pub fn avx512() -> Option<Self> {
-        #[cfg(all(target_arch = "x86_64", feature = "std"))]
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        #[cfg(target_arch = "x86_64")]
+        if cpu::has(Feature::Avx512f) {
             return Some(Kernel(Kind::Avx512));
         }
-        #[cfg(all(
-            target_arch = "x86_64",
-            not(feature = "std"),
-            target_feature = "avx512f"
-        ))]
-        return Some(Kernel(Kind::Avx512));
-        #[allow(unreachable_code)]
         None
     }
 
