@@ -1,5 +1,5 @@
 //! The block scan of surface tracking: for a chunk of touched blocks at once, in parallel
-//! (`par::for_each_index`, one output record per block, so the result does not depend on the
+//! (`par::for_each_chunk`, one output record per block, so the result does not depend on the
 //! thread count), which voxels pass the on-surface test's bit-mask part (candidates), which
 //! are tracked already, and for those the full per-voxel test: on-surface normal and change
 //! kind (`track::classify`). The serial tracker then only records the changes, in index
@@ -78,13 +78,6 @@ pub(crate) struct BlockScanner {
     out: Vec<BlockScan>,
 }
 
-/// Pointer for disjoint per-block writes from parallel tasks.
-#[derive(Clone, Copy)]
-struct OutPtr(*mut BlockScan);
-// SAFETY: each task writes only the record of its own block index.
-unsafe impl Send for OutPtr {}
-unsafe impl Sync for OutPtr {}
-
 impl BlockScanner {
     pub fn new() -> Self {
         BlockScanner {
@@ -101,22 +94,10 @@ impl BlockScanner {
         config: &SupervoxelConfig,
     ) -> &[BlockScan] {
         let n = blocks.len().min(CHUNK);
-        let out = OutPtr(self.out.as_mut_ptr());
-        par::for_each_index(n, 8, &|i| {
-            // SAFETY: i < n ≤ CHUNK = out.len(), and task i alone touches record i.
-            let scan = unsafe { out.record(i) };
-            scan_block(map, surface, blocks[i], config, scan);
+        par::for_each_chunk(&mut self.out[..n], 1, 8, &|i, scan: &mut [BlockScan]| {
+            scan_block(map, surface, blocks[i], config, &mut scan[0]);
         });
         &self.out[..n]
-    }
-}
-
-impl OutPtr {
-    /// # Safety
-    /// `i` must be in bounds and touched by one task only.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn record(&self, i: usize) -> &mut BlockScan {
-        unsafe { &mut *self.0.add(i) }
     }
 }
 
