@@ -10,9 +10,11 @@ fn header() -> SampleHeader {
 }
 
 /// Displacements, features, label, weight.
+#[cfg(feature = "std")]
 type Record = (Vec<f32>, Vec<f32>, u16, f32);
 
 /// Record `i` of the test files: K = 2, F = 12.
+#[cfg(feature = "std")]
 fn record(i: usize) -> Record {
     let d = vec![0.0, 0.0, 0.0, 0.1 * i as f32, -0.2, 0.05];
     let x = (0..24).map(|j| (i * 24 + j) as f32 * 0.01).collect();

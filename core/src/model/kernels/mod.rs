@@ -357,11 +357,10 @@ mod tests {
     }
 
     #[test]
+    #[cfg(all(target_arch = "x86_64", feature = "std"))]
     fn this_cpu_runs_its_fastest_kernel() {
-        let best = Kernel::best();
-        #[cfg(all(target_arch = "x86_64", feature = "std"))]
         if std::arch::is_x86_feature_detected!("avx512f") {
-            assert_eq!(best.name(), "avx512");
+            assert_eq!(Kernel::best().name(), "avx512");
         }
     }
 }
