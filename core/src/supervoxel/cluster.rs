@@ -180,9 +180,14 @@ impl Clusterer {
             self.graph.build_graph(map, surface);
             self.add_anchors(arena, &mut report);
             let r_m = config.supervoxel_size_m;
-            let cells = self.grid_sample(r_m, min_points(r_m, map.voxel_size_m()));
             // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
             let progressive = self.nominal.filter(|_| arena.live_count() > 0);
+            // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
+            // needs neither).
+            let cells = match (progressive, config.method) {
+                (Some(_), ClusterMethod::BoundaryPreserving) => 0,
+                _ => self.grid_sample(r_m, min_points(r_m, map.voxel_size_m())),
+            };
             let (k, s_nom, lambda_max) = match progressive {
                 Some((_, s_nom, lambda)) => {
                     // Anchors below s_nom take new voxels first; the rest forms new ones.
