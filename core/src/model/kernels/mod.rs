@@ -359,8 +359,16 @@ mod tests {
     #[test]
     #[cfg(all(target_arch = "x86_64", feature = "std"))]
     fn this_cpu_runs_its_fastest_kernel() {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            assert_eq!(Kernel::best().name(), "avx512");
-        }
+        let expected = if std::arch::is_x86_feature_detected!("avx512f") {
+            "avx512"
+        } else if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            "avx2"
+        } else {
+            "scalar"
+        };
+        assert_eq!(Kernel::best().name(), expected);
+        assert_eq!(Kernel::available().last().map(Kernel::name), Some("scalar"));
     }
 }
