@@ -154,6 +154,9 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     let mut sv = s.stage();
     let mut next = 0;
     let mut sums = [0u64; 5];
+    // Every timed frame's own duration: criterion's estimate is a median of per-sample means,
+    // the aim is the median frame.
+    let mut frame_times = Vec::new();
     c.bench_function(name, |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
@@ -175,7 +178,9 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
                 next += 1;
                 let t0 = Instant::now();
                 let r = sv.update(&mut s.map, s.integrator.touched_blocks());
-                total += t0.elapsed();
+                let dt = t0.elapsed();
+                total += dt;
+                frame_times.push(dt);
                 let counts = [
                     1,
                     r.track.changed,
@@ -191,13 +196,23 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
         })
     });
     let f = sums[0].max(1);
+    frame_times.sort_unstable();
+    let ms = |q: f64| {
+        let i = ((frame_times.len() as f64 - 1.0) * q).round() as usize;
+        frame_times
+            .get(i)
+            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
+    };
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} new voxels clustered, {} anchors, \
-         {} supervoxels refreshed",
+         {} supervoxels refreshed; frame ms median {:.2}, p10 {:.2}, p90 {:.2}",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,
         sums[4] / f,
+        ms(0.5),
+        ms(0.1),
+        ms(0.9),
     );
 }
 
