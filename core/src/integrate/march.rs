@@ -74,22 +74,26 @@ impl RayMarch<'_, '_> {
         out: &mut [BlockCoord],
     ) -> (u32, u32) {
         let (mut n, mut valid) = (0usize, 0u32);
-        // Once per band, not per row: zeroing them was a memset of up to 12 KB a row.
+        // Once per band, not per row (zeroing it was a memset of up to 12 KB a row), and only
+        // the selected kernel's.
         #[cfg(target_arch = "x86_64")]
-        let (mut lanes8, mut lanes16) = (LaneBlocks::<8>::new(), LaneBlocks::<16>::new());
+        let (mut lanes8, mut lanes16) = (
+            (self.kernel == Kernel::Avx2).then(LaneBlocks::<8>::new),
+            (self.kernel == Kernel::Avx512).then(LaneBlocks::<16>::new),
+        );
         for row in rows {
             let mut last = [NONE; MAX_RAY_STEPS];
             #[cfg(target_arch = "x86_64")]
-            let col = match self.kernel {
+            let col = match (&mut lanes8, &mut lanes16) {
                 // SAFETY: `Integrator` only selects a kernel this CPU supports.
-                Kernel::Avx512 => unsafe {
-                    self.collect_row_avx512(row, &mut last, &mut lanes16, out, &mut n, &mut valid)
+                (_, Some(lanes)) => unsafe {
+                    self.collect_row_avx512(row, &mut last, lanes, out, &mut n, &mut valid)
                 },
                 // SAFETY: as above.
-                Kernel::Avx2 => unsafe {
-                    self.collect_row_avx2(row, &mut last, &mut lanes8, out, &mut n, &mut valid)
+                (Some(lanes), _) => unsafe {
+                    self.collect_row_avx2(row, &mut last, lanes, out, &mut n, &mut valid)
                 },
-                Kernel::Scalar => 0,
+                (None, None) => 0,
             };
             #[cfg(not(target_arch = "x86_64"))]
             let col = 0;

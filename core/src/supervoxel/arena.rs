@@ -256,21 +256,20 @@ impl SupervoxelArena {
         to: Option<usize>,
     ) -> Option<u32> {
         let slot = self.owner(member)?;
-        let base = slot as usize * self.classes;
-        if let Some(k) = from.filter(|&k| k < self.classes) {
-            self.histogram[base + k] = self.histogram[base + k].wrapping_sub(1);
-        }
-        if let Some(k) = to.filter(|&k| k < self.classes) {
-            self.histogram[base + k] = self.histogram[base + k].wrapping_add(1);
-        }
+        self.count_class(slot, from, -1);
+        self.count_class(slot, to, 1);
         Some(slot)
     }
 
     fn add(&mut self, slot: u32, c: &Contribution, sign: i64) {
-        let s = slot as usize;
-        self.sums[s].apply(c, sign);
-        if let Some(k) = c.class.filter(|&k| k < self.classes) {
-            let h = &mut self.histogram[s * self.classes + k];
+        self.sums[slot as usize].apply(c, sign);
+        self.count_class(slot, c.class, sign);
+    }
+
+    /// Adds (`sign` > 0) or removes one voxel of `class` in `slot`'s histogram.
+    fn count_class(&mut self, slot: u32, class: Option<usize>, sign: i64) {
+        if let Some(k) = class.filter(|&k| k < self.classes) {
+            let h = &mut self.histogram[slot as usize * self.classes + k];
             *h = if sign > 0 {
                 h.wrapping_add(1)
             } else {
