@@ -335,3 +335,51 @@ fn a_full_arena_refuses_clusters_and_keeps_running() {
         "refused clusters leave voxels unassigned: {unassigned}"
     );
 }
+
+/// The nominal size progressive clustering aims at follows the map as it grows (`cells.rs`):
+/// the first frame sees only a 40×30-pixel window (3 surface voxels), so its full clustering
+/// fixes a size far from the room's; the next frame clusters in full again instead of asking
+/// for one supervoxel per voxel (which filled the arena), and after the stream the size is
+/// within 5 % of the voxels per supervoxel that a full clustering of the final map asks for.
+#[test]
+fn the_nominal_size_follows_the_map() {
+    let _guard = serial();
+    let mut p = pipeline(|_| {});
+    let mut first = None;
+    for (i, (pose, mut image)) in frames(8).into_iter().enumerate() {
+        if i == 0 {
+            let w = room::K.width as usize;
+            for (j, d) in image.0.iter_mut().enumerate() {
+                let (x, y) = (j % w, j / w);
+                if x.abs_diff(w / 2) > 20 || y.abs_diff(room::K.height as usize / 2) > 15 {
+                    *d = 0;
+                }
+            }
+        }
+        let r = p.step(&image, pose);
+        assert_eq!(r.cluster.refused_clusters, 0, "frame {i}: {:?}", r.cluster);
+        first = first.or(p.sv.nominal_size_voxels());
+    }
+    let (first, now) = (first.unwrap(), p.sv.nominal_size_voxels().unwrap());
+    for b in p.map.blocks_mut() {
+        b.voxels.iter_mut().for_each(|v| v.supervoxel = 0);
+    }
+    let mut full = Supervoxels::new(
+        &p.config.supervoxel,
+        p.map.capacity(),
+        &ClassMap::scannet20(),
+    )
+    .unwrap();
+    let all: Vec<u32> = (0..p.map.block_count() as u32).collect();
+    let r = full.update(&mut p.map, &all).cluster;
+    let full_size = r.working_voxels as f32 / r.target_clusters as f32;
+    eprintln!("nominal size: first frame {first:.1}, now {now:.1}, full clustering {full_size:.1}");
+    assert!(
+        (first / full_size - 1.0).abs() > 0.2,
+        "first frame {first} vs full {full_size}"
+    );
+    assert!(
+        (now / full_size - 1.0).abs() < 0.05,
+        "now {now} vs full {full_size}"
+    );
+}

@@ -149,14 +149,21 @@ impl Clusterer {
             let slot = self.graph.slot[u];
             let (b, l) = surface.map_position(slot);
             // A new voxel belongs to no list; unlink defensively so sums stay exact.
-            if arena.owner(slot).is_some() {
+            let owned = arena.owner(slot).is_some();
+            if owned {
                 let before = Contribution::of(surface, slot, classes);
                 arena.unlink_member(slot, &before);
             }
             let voxel = &mut map.block_mut_keep_masks(b).voxels[l];
             if s == NONE {
                 voxel.supervoxel = 0;
+                if owned {
+                    self.occupancy.count_voxel(surface.voxel_index(slot), false);
+                }
                 continue;
+            }
+            if !owned {
+                self.occupancy.count_voxel(surface.voxel_index(slot), true);
             }
             voxel.supervoxel = s + 1;
             surface.snapshot[slot as usize] = Snapshot {

@@ -20,10 +20,16 @@
 //! the two at the same R, and with one per unseeded patch only (the previous rule) BP made
 //! 4-12 % fewer supervoxels (scene0000: 217 vs VCCS's 247 holding a labelled voxel; now 249),
 //! so each was larger and mixed more classes (scene0000 purity 0.9869 → 0.9880, recall 0.9865
-//! → 0.9946; the rooms within 0.02 point). It also fixes the nominal size s_nom = N / K and
-//! the λ its fusion ended at. Later frames ask for round((|U′| − room) / s_nom) new
-//! supervoxels beyond the anchors, room being what the anchors lack to s_nom (they are filled
-//! first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size rule caps
+//! → 0.9946; the rooms within 0.02 point). It also fixes the nominal size s_nom = N / K, the
+//! λ its fusion ended at, and K per counted R-cell. Later frames re-estimate s_nom for the map
+//! as it is: its clustered voxels over K per cell times the R-cells they occupy now (counted
+//! as members join and leave, `cells.rs`), with the λ scaled alike. Why: one view is a poor
+//! sample; on 64-frame scene0000 walks the first frame's s_nom was 78 and 152 voxels against
+//! 110 and 127 for the final map, and progressive maps ended with 1.40× and 0.90× the
+//! supervoxels of a full re-clustering (now 1.24× and 1.00×). Calls stay full until a
+//! clustering counted [`MIN_NOMINAL_CELLS`] cells. Later frames ask for round((|U′| − room) /
+//! s_nom) new supervoxels beyond the anchors, room being what the anchors lack to s_nom (they
+//! are filled first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size rule caps
 //! merges at `max_size_ratio · s_nom` voxels, except that a region below
 //! `min_size_ratio · s_nom` may still join one of up to twice that.
 //!
@@ -34,6 +40,7 @@
 
 use super::arena::SupervoxelArena;
 use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
+use super::cells::CellCounts;
 use super::graph::{Metric, WorkGraph, DEGREE};
 use super::stats::Contribution;
 use super::surface::{Snapshot, SurfaceSet, NORMAL_SCALE};
@@ -46,6 +53,11 @@ use crate::map::VoxelMap;
 use alloc::vec;
 use alloc::vec::Vec;
 
+/// Calls stay full clusterings until one has fixed the nominal size over at least this many
+/// counted R-cells (about 1 m² at R = 0.25 m). Why: a first view of a few voxels (its depth
+/// mostly invalid) fixed s_nom = 1 voxel, and every later frame then asked for one supervoxel
+/// per new voxel and filled the arena (`core/tests/supervoxels.rs`).
+const MIN_NOMINAL_CELLS: usize = 16;
 /// A progressive call's λ cap, in units of the λ the full clustering stopped at. With 1 (the
 /// same energy trade-off) progressive maps ended with 1.3-1.4× the supervoxels of a full
 /// re-clustering, frontier regions stopping one or two doublings short of joining their
@@ -90,6 +102,36 @@ pub struct ClusterReport {
     pub dirty: u32,
 }
 
+/// What the largest full clustering so far fixed for the progressive calls.
+#[derive(Debug, Clone, Copy)]
+struct Nominal {
+    /// Its voxels N.
+    voxels: usize,
+    /// s_nom = N / K.
+    size: f32,
+    /// The λ its fusion stopped at.
+    lambda: f32,
+    /// Counted R-cells of the clustered voxels after it.
+    cells: usize,
+    /// K per counted R-cell: GridSample's cells plus VCCS's unreached patches (plus the
+    /// anchors of a call that had some), over `cells`.
+    per_cell: f32,
+}
+
+impl Nominal {
+    /// s_nom of the map as it is now: its clustered voxels over the count a full clustering
+    /// would ask for, estimated as `per_cell` times its counted R-cells; with the λ cap scaled
+    /// alike (λ per nominal supervoxel stays as the full clustering set it).
+    fn now(&self, occupancy: &CellCounts) -> (f32, f32) {
+        let k = self.per_cell * occupancy.counted() as f32;
+        if k < 1.0 {
+            return (self.size, self.lambda);
+        }
+        let size = occupancy.voxels() as f32 / k;
+        (size, self.lambda * size / self.size)
+    }
+}
+
 /// Reusable state of the clustering stage.
 pub struct Clusterer {
     pub(super) graph: WorkGraph,
@@ -103,9 +145,10 @@ pub struct Clusterer {
     state_stamp: Vec<u32>,
     anchor_node: Vec<u32>,
     stamp: u32,
-    /// Of the largest full (GridSample) clustering so far: voxels N, s_nom = N / K, and the λ
-    /// its fusion stopped at.
-    nominal: Option<(usize, f32, f32)>,
+    /// Of the largest full (GridSample) clustering so far.
+    nominal: Option<Nominal>,
+    /// R-cells of the clustered voxels, kept as members join and leave (`cells.rs`).
+    pub(super) occupancy: CellCounts,
     pub(super) scratch: super::assign::AssignScratch,
     pub(super) dirty: Vec<u32>,
 }
@@ -129,6 +172,7 @@ impl Clusterer {
             anchor_node: vec![0; a],
             stamp: 0,
             nominal: None,
+            occupancy: CellCounts::new(config.max_surface_voxels as usize / 16),
             scratch: super::assign::AssignScratch::new(w, a),
             dirty: Vec::with_capacity(a),
         })
@@ -137,6 +181,12 @@ impl Clusterer {
     /// Slots changed by the last call.
     pub fn dirty(&self) -> &[u32] {
         &self.dirty
+    }
+
+    /// The nominal supervoxel size (voxels) the next progressive call aims at, once a full
+    /// clustering fixed one.
+    pub fn nominal_size_voxels(&self) -> Option<f32> {
+        self.nominal.map(|n| n.now(&self.occupancy).0)
     }
 
     /// Role of arena slot `s` in this call (0 = none).
@@ -171,7 +221,10 @@ impl Clusterer {
         config: &SupervoxelConfig,
     ) -> ClusterReport {
         let mut report = ClusterReport::default();
+        let (r_m, voxel_m) = (config.supervoxel_size_m, map.voxel_size_m());
+        let pcl = min_points(r_m, voxel_m);
         self.begin();
+        self.occupancy.set_grid(r_m, voxel_m, pcl);
         self.gather(map, changes, surface, arena, classes, &mut report);
         self.refresh_touched(map, arena, &mut report);
         let n = self.graph.len();
@@ -179,17 +232,19 @@ impl Clusterer {
         if n > 0 {
             self.graph.build_graph(map, surface);
             self.add_anchors(arena, &mut report);
-            let r_m = config.supervoxel_size_m;
             // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
-            let progressive = self.nominal.filter(|_| arena.live_count() > 0);
+            let progressive = self
+                .nominal
+                .filter(|nom| arena.live_count() > 0 && nom.cells >= MIN_NOMINAL_CELLS);
             // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
             // needs neither).
             let cells = match (progressive, config.method) {
                 (Some(_), ClusterMethod::BoundaryPreserving) => 0,
-                _ => self.grid_sample(r_m, min_points(r_m, map.voxel_size_m())),
+                _ => self.grid_sample(r_m, pcl),
             };
             let (k, s_nom, lambda_max) = match progressive {
-                Some((_, s_nom, lambda)) => {
+                Some(nominal) => {
+                    let (s_nom, lambda) = nominal.now(&self.occupancy);
                     // Anchors below s_nom take new voxels first; the rest forms new ones.
                     let room: f32 = (0..self.graph.anchor_count())
                         .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
@@ -198,10 +253,7 @@ impl Clusterer {
                     (k, s_nom, lambda * LAMBDA_CAP)
                 }
                 None => {
-                    let (pcl, rounds) = (
-                        min_points(r_m, map.voxel_size_m()),
-                        expansion_rounds(r_m, map.voxel_size_m()),
-                    );
+                    let rounds = expansion_rounds(r_m, voxel_m);
                     let k = (cells + self.unreached_components(pcl, rounds)).max(1);
                     (k, n as f32 / k as f32, f32::INFINITY)
                 }
@@ -232,10 +284,9 @@ impl Clusterer {
                     )
                 }
                 ClusterMethod::Vccs => {
-                    let pcl = min_points(r_m, map.voxel_size_m());
                     let params = VccsParams {
                         supervoxel_size_m: r_m,
-                        voxel_size_m: map.voxel_size_m(),
+                        voxel_size_m: voxel_m,
                         min_seed_points: match progressive {
                             Some(_) => pcl.max(libm::ceilf(s_nom / 2.0) as usize),
                             None => pcl,
@@ -251,12 +302,21 @@ impl Clusterer {
                     )
                 }
             };
-            // The largest full clustering so far fixes s_nom and the λ cap.
-            if progressive.is_none() && self.nominal.is_none_or(|(big, _, _)| n > big) {
-                self.nominal = Some((n, s_nom, self.bp.lambda_end));
-            }
             report.clusters = m as u32;
             self.assign_slots(map, surface, arena, classes, m, &mut report);
+            // The largest full clustering so far fixes s_nom, the λ cap and K per R-cell
+            // (read once its voxels are counted in their cells).
+            if progressive.is_none() && self.nominal.is_none_or(|nom| n > nom.voxels) {
+                let cells = self.occupancy.counted();
+                let k_all = k + self.graph.anchor_count();
+                self.nominal = Some(Nominal {
+                    voxels: n,
+                    size: s_nom,
+                    lambda: self.bp.lambda_end,
+                    cells,
+                    per_cell: k_all as f32 / cells.max(1) as f32,
+                });
+            }
         }
         for c in changes {
             if c.kind == ChangeKind::Removed {
@@ -333,6 +393,7 @@ impl Clusterer {
                 (ChangeKind::Removed, Some(_)) => {
                     let before = Contribution::of(surface, c.slot, classes);
                     if let Some(s) = arena.unlink_member(c.slot, &before) {
+                        self.occupancy.count_voxel(before.index, false);
                         self.mark(s, TOUCHED);
                     }
                 }

@@ -2,6 +2,7 @@
 //! seeded R-cell (Lin's GridSample, cells of at least VCCS's min_points voxels) plus one per
 //! connected patch that VCCS's growth from those seeds does not reach (see `cluster.rs`).
 
+use super::cells::cell_key;
 use super::cluster::Clusterer;
 use super::vccs::cell_seed;
 
@@ -80,12 +81,8 @@ impl Clusterer {
         self.cells.clear();
         let inv = 1.0 / r_m;
         for u in 0..self.graph.len() {
-            let p = self.graph.pos_m[u];
-            let key = p.iter().fold(0u64, |k, &x| {
-                let c = (libm::floorf(x * inv) as i64 + (1 << 20)) as u64 & ((1 << 21) - 1);
-                (k << 21) | c
-            });
-            self.cells.push((key, u as u32));
+            self.cells
+                .push((cell_key(self.graph.pos_m[u], inv), u as u32));
         }
         self.cells.sort_unstable();
         let (mut k, mut i) = (0, 0);

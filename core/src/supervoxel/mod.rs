@@ -9,6 +9,7 @@
 pub mod arena;
 mod assign;
 mod bp;
+mod cells;
 pub mod cluster;
 mod count;
 mod exchange;
@@ -203,6 +204,13 @@ impl Supervoxels {
     /// The supervoxels.
     pub fn arena(&self) -> &SupervoxelArena {
         &self.arena
+    }
+
+    /// The nominal supervoxel size in voxels that progressive clustering aims at: the voxels
+    /// per supervoxel of a full clustering of the map as it is now, estimated from the R-cells
+    /// its clustered voxels occupy (`cells.rs`); `None` before the first clustering.
+    pub fn nominal_size_voxels(&self) -> Option<f32> {
+        self.clusterer.nominal_size_voxels()
     }
 
     /// The tracked surface voxels.
