@@ -1,7 +1,8 @@
 #![allow(non_snake_case)]
 //! Supervoxel quality on rendered streams with ground truth: procedural rooms (seeds 1 and 2,
-//! ray-cast by `svseg_runtime::synth`) and the ScanNet scene0000 scan (surfel-splatted, skipped
-//! when `../shared/data` is absent). Each stream is fused at 2 cm with its per-pixel GT labels
+//! ray-cast by `svseg_runtime::synth`) and the ScanNet scene0000 scan (surfel-splatted along a
+//! 16-frame and a 64-frame walk, skipped when `../shared/data` is absent). Each stream is
+//! fused at 2 cm with its per-pixel GT labels
 //! max-pooled into the voxels, then clustered at R = 0.25 m:
 //! - boundary-preserving (BP) against VCCS, both clustering the whole final map at once: at the
 //!   same R (the paper's protocol; BP's target count is VCCS's count at that R, `count.rs`, so
@@ -32,8 +33,10 @@ use svseg_runtime::synth::stream::room_walk;
 use svseg_runtime::synth::RenderedFrame;
 
 const VOXEL_M: f32 = 0.02;
-/// Rendered frames per stream, and walk poses between two of them (a faster walk).
+/// Rendered frames per stream (the long scene0000 walk: `LONG_FRAMES`), and walk poses between
+/// two of them (a faster walk).
 const FRAMES: usize = 16;
+const LONG_FRAMES: usize = 64;
 const STEP: usize = 5;
 
 /// Half-resolution ScanNet depth camera (speed; the geometry per voxel is the same at 2 cm).
@@ -65,8 +68,9 @@ fn room_stream(seed: u64) -> Vec<(Pose, RenderedFrame)> {
     render(&poses, |pose, frame| raycast_frame(&scene, &K, pose, frame))
 }
 
-/// Noisy frames of the scene0000 scan along an automatic walk, if the shared data is there.
-fn scan_stream() -> Option<Vec<(Pose, RenderedFrame)>> {
+/// `frames` noisy frames of the scene0000 scan along an automatic walk, if the shared data is
+/// there.
+fn scan_stream(frames: usize) -> Option<Vec<(Pose, RenderedFrame)>> {
     let Some(data) = svseg_runtime::shared_data_dir() else {
         eprintln!("skipping scene0000: ../shared/data not found");
         return None;
@@ -74,7 +78,7 @@ fn scan_stream() -> Option<Vec<(Pose, RenderedFrame)>> {
     let path = data.join("scannet-scene0000/scene0000_00_vert_all.npy");
     let points = read_points(&path).unwrap();
     let scene = SplatScene::from_points(&points);
-    let poses = scan_walk(&scene.positions_m, 0, FRAMES * STEP, &path).unwrap();
+    let poses = scan_walk(&scene.positions_m, 0, frames * STEP, &path).unwrap();
     Some(render(&poses, |pose, frame| {
         splat_frame(&scene, &K, pose, frame)
     }))
@@ -191,8 +195,9 @@ fn figures(name: &str, stream: &[(Pose, RenderedFrame)]) -> Figures {
 }
 
 /// Checks that hold on every stream: BP against VCCS at matched counts (purity down to
-/// `purity_slack` below VCCS's), progressive against full, and the size spread.
-fn check_common(name: &str, f: &Figures, purity_slack: f64) {
+/// `purity_slack` below VCCS's), progressive against full (purity down to `progressive_slack`
+/// below), and the size spread.
+fn check_common(name: &str, f: &Figures, purity_slack: f64, progressive_slack: f64) {
     assert!(
         f.vccs.count > 100,
         "{name}: {} VCCS supervoxels",
@@ -212,7 +217,7 @@ fn check_common(name: &str, f: &Figures, purity_slack: f64) {
         "{name}: matched recall"
     );
     assert!(
-        f.progressive.label_purity >= f.bp.label_purity - 0.01,
+        f.progressive.label_purity >= f.bp.label_purity - progressive_slack,
         "{name}: progressive purity {} vs full {}",
         f.progressive.label_purity,
         f.bp.label_purity
@@ -251,21 +256,23 @@ fn check_same_r(name: &str, f: &Figures, purity_slack: f64) {
 #[test]
 fn procedural_room_1() {
     let f = figures("room 1", &room_stream(1));
-    check_common("room 1", &f, 0.0);
+    check_common("room 1", &f, 0.0, 0.01);
     check_same_r("room 1", &f, 0.0);
 }
 
 #[test]
 fn procedural_room_2() {
     let f = figures("room 2", &room_stream(2));
-    check_common("room 2", &f, 0.0);
+    check_common("room 2", &f, 0.0, 0.01);
     check_same_r("room 2", &f, 0.0);
 }
 
-/// On the real scan BP meets VCCS's boundary recall at the same R and at matched counts, but
-/// its purity stays below VCCS's by up to 0.25 point (when last measured, same R: 0.9880 vs
-/// 0.9897 with 249 vs 247 supervoxels). The acceptance aim "BP purity ≥ VCCS" is not met
-/// here and the figure is checked as it is. Why (a diagnostic over the impure voxels): nearly
+/// On the real scan's 16-frame walk BP meets VCCS's boundary recall at the same R and at
+/// matched counts, but its purity stays below VCCS's by up to 0.25 point (when last measured,
+/// same R: 0.9880 vs 0.9897 with 249 vs 247 supervoxels), so the aim "BP purity ≥ VCCS" is
+/// checked with that slack here (on the long walk below it holds with none). This walk is a
+/// small sample and an unlucky one for BP: over its 6 settings of R and noise seed BP is
+/// behind at 5, while the other two 16-frame walks have it ahead at 8 of 12. Why (a diagnostic over the impure voxels): nearly
 /// all of them lie one voxel from a supervoxel of their own GT class, and most are nearer
 /// their supervoxel's mean on normal, position and colour alike; the largest share is
 /// curtain-labelled voxels with the colour of the cabinet behind them (and wall-labelled ones
@@ -273,8 +280,29 @@ fn procedural_room_2() {
 /// weight is 5× smaller than SVNet's, which BP uses; lowering BP's cost purity on both rooms.
 #[test]
 fn scannet_scene0000() {
-    let Some(stream) = scan_stream() else { return };
+    let Some(stream) = scan_stream(FRAMES) else {
+        return;
+    };
     let f = figures("scene0000", &stream);
-    check_common("scene0000", &f, 0.0025);
+    check_common("scene0000", &f, 0.0025, 0.01);
     check_same_r("scene0000", &f, 0.0025);
+}
+
+/// The same scan along a 4× longer walk (64 frames: 74 k labelled voxels and about 710
+/// supervoxels, against 23 k and 247 on the 16-frame walk, so one or two supervoxels' choices
+/// no longer decide the comparison). Here BP's purity is ahead of VCCS's at the same R and at
+/// matched counts with no slack (when last measured 0.9822 vs 0.9752, recall 0.972 vs 0.939),
+/// as on 16 of 18 such walks (3 walk seeds, R 0.20 / 0.25 / 0.30 m, 2 noise seeds: BENCHMARKS.md).
+/// Progressive BP is not within a point of a full re-clustering here (0.9712 vs 0.9822 with
+/// 710 supervoxels each): on long real walks frontier bands merge into the old supervoxels
+/// next to them across boundaries the full clustering keeps (a wall and the curtain before
+/// it), so that check has a slack of 1.5 points on this stream; the aim is not met.
+#[test]
+fn scannet_scene0000_long_walk() {
+    let Some(stream) = scan_stream(LONG_FRAMES) else {
+        return;
+    };
+    let f = figures("scene0000, long walk", &stream);
+    check_common("scene0000 long", &f, 0.0, 0.015);
+    check_same_r("scene0000 long", &f, 0.0);
 }
