@@ -272,8 +272,9 @@ fn procedural_room_2() {
 /// same R: 0.9880 vs 0.9897 with 249 vs 247 supervoxels), so the aim "BP purity ≥ VCCS" is
 /// checked with that slack here (on the long walk below it holds with none). This walk is a
 /// small sample and an unlucky one for BP: over its 6 settings of R and noise seed BP is
-/// behind at 5, while the other two 16-frame walks have it ahead at 9 of 12. Why (a diagnostic over the impure voxels): nearly
-/// all of them lie one voxel from a supervoxel of their own GT class, and most are nearer
+/// behind at 5, while the other two 16-frame walks have it ahead at 9 of 12. Why it is behind
+/// here (a diagnostic over the impure voxels): nearly all of them lie one voxel from a
+/// supervoxel of their own GT class, and most are nearer
 /// their supervoxel's mean on normal, position and colour alike; the largest share is
 /// curtain-labelled voxels with the colour of the cabinet behind them (and wall-labelled ones
 /// with the curtain's), so the GT edge follows geometry where colour disagrees. VCCS's colour
