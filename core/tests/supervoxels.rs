@@ -113,7 +113,15 @@ fn frames(n: usize) -> Vec<(Isometry3<f32>, Image)> {
 #[test]
 fn arena_matches_the_voxels_after_a_stream() {
     let _guard = serial();
-    let mut p = pipeline(|_| {});
+    for recluster in [0.0, 0.5] {
+        check_arena_after_a_stream(recluster);
+    }
+}
+
+/// The arena invariants after 5 frames, with re-clustering of changed supervoxels at
+/// `recluster` changes per member (0: off).
+fn check_arena_after_a_stream(recluster: f32) {
+    let mut p = pipeline(|c| c.supervoxel.recluster_changes = recluster);
     let mut reports = Vec::new();
     for (pose, image) in frames(5) {
         reports.push(p.step(&image, pose));
@@ -121,6 +129,12 @@ fn arena_matches_the_voxels_after_a_stream() {
     assert!(reports
         .iter()
         .all(|r| r.track.deferred == 0 && r.cluster.refused_clusters == 0));
+    let reclustered: u32 = reports.iter().map(|r| r.cluster.reclustered).sum();
+    assert_eq!(
+        reclustered > 0,
+        recluster > 0.0,
+        "{reclustered} re-clustered"
+    );
     let arena = p.sv.arena();
     let members = p.memberships();
     assert!(members.len() > 20, "{} supervoxels", members.len());
@@ -173,28 +187,37 @@ fn arena_matches_the_voxels_after_a_stream() {
 fn frames_after_warm_up_allocate_nothing() {
     let _guard = serial();
     let stream = frames(5);
-    // In a pool: calls from outside one go through rayon's global injector queue, which
-    // allocates a block every 63 jobs.
-    let (working, before, after) = counted_pool(2).install(|| {
-        let mut p = pipeline(|_| {});
-        p.step(&stream[0].1, stream[0].0);
-        let before = allocations();
-        let mut working = 0;
-        for (pose, image) in &stream[1..] {
-            working += p.step(image, *pose).cluster.working_voxels;
-        }
-        (working, before, allocations())
-    });
-    assert!(
-        working > 10_000,
-        "frames must re-cluster something: {working}"
-    );
-    assert_eq!(
-        after - before,
-        0,
-        "{} allocations in 4 frames",
-        after - before
-    );
+    // With and without re-clustering of changed supervoxels.
+    for recluster in [0.0, 0.5] {
+        // In a pool: calls from outside one go through rayon's global injector queue, which
+        // allocates a block every 63 jobs.
+        let (working, reclustered, before, after) = counted_pool(2).install(|| {
+            let mut p = pipeline(|c| c.supervoxel.recluster_changes = recluster);
+            p.step(&stream[0].1, stream[0].0);
+            let before = allocations();
+            let (mut working, mut reclustered) = (0, 0);
+            for (pose, image) in &stream[1..] {
+                let r = p.step(image, *pose).cluster;
+                (working, reclustered) = (working + r.working_voxels, reclustered + r.reclustered);
+            }
+            (working, reclustered, before, allocations())
+        });
+        assert!(
+            working > 10_000,
+            "frames must re-cluster something: {working}"
+        );
+        assert_eq!(
+            reclustered > 0,
+            recluster > 0.0,
+            "{reclustered} re-clustered"
+        );
+        assert_eq!(
+            after - before,
+            0,
+            "{} allocations in 4 frames (re-clustering {recluster})",
+            after - before
+        );
+    }
 }
 
 /// Fingerprint of the map (incl. `Voxel::supervoxel`) and of every arena slot.
@@ -237,22 +260,24 @@ fn two_runs_give_identical_supervoxels() {
 fn one_and_two_threads_give_identical_supervoxels() {
     let _guard = serial();
     let stream = frames(4);
-    let run = |threads: usize| {
+    let run = |threads: usize, recluster: f32| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            let mut p = pipeline(|_| {});
+            let mut p = pipeline(|c| c.supervoxel.recluster_changes = recluster);
             for (pose, image) in &stream {
                 p.step(image, *pose);
             }
             fingerprint(&p)
         })
     };
-    let (one, two) = (run(1), run(2));
-    assert!(one.1.len() > 20);
-    assert_eq!(one, two);
+    for recluster in [0.0, 0.5] {
+        let (one, two) = (run(1, recluster), run(2, recluster));
+        assert!(one.1.len() > 20);
+        assert_eq!(one, two, "re-clustering {recluster}");
+    }
 }
 
 #[test]
@@ -382,4 +407,23 @@ fn the_nominal_size_follows_the_map() {
         (now / full_size - 1.0).abs() < 0.05,
         "now {now} vs full {full_size}"
     );
+}
+
+#[test]
+fn bad_re_clustering_settings_are_refused() {
+    for (changes, budget) in [(f32::NAN, 2.0), (-1.0, 2.0), (0.5, f32::INFINITY)] {
+        let mut config = Config::with_voxel_size(0.02);
+        config.supervoxel.recluster_changes = changes;
+        config.supervoxel.recluster_budget = budget;
+        let r = Supervoxels::new(&config.supervoxel, 16, &ClassMap::scannet20());
+        assert!(
+            matches!(
+                r,
+                Err(svseg_core::Error::InvalidConfig(
+                    "supervoxel.recluster_changes/recluster_budget"
+                ))
+            ),
+            "{changes} {budget}"
+        );
+    }
 }

@@ -118,6 +118,7 @@ impl Clusterer {
                 None => match arena.allocate() {
                     Some(s) => {
                         self.set_role(s, FRESH);
+                        self.restated[s as usize] = 0;
                         s
                     }
                     None => {

@@ -11,7 +11,15 @@
 //! refreshed. Why: re-clustering every supervoxel a changed voxel belongs to (SVNet's code)
 //! re-clustered most of the view every frame while the TSDF of a young map converges (≈ 1.3e5
 //! voxels and 360 ms per frame at 1 cm, BENCHMARKS.md); now the cost follows the new surface.
-//! Simplification: a supervoxel whose members moved is not re-split.
+//!
+//! Optional re-clustering (`recluster_changes` > 0, off by default): a supervoxel whose
+//! members changed that many times per member since it formed is dissolved and its voxels are
+//! clustered again with the new ones, as many as `recluster_budget` × (new voxels + s_nom) a
+//! frame, each dissolved one asked for again in the target count. Why: the supervoxels formed
+//! from a young map's first observations keep their boundaries; on 64-frame scene0000 walks
+//! progressive purity fell 0.8 point short of a full re-clustering on average (1.4 at worst),
+//! and with 0.5 changes and budget 2 it falls 0.4 short (1.1 at worst), at up to 3× the
+//! clustered voxels a frame at 1 cm (BENCHMARKS.md).
 //!
 //! Target count: a clustering with no live supervoxel (the first frame, a full re-clustering)
 //! asks for VCCS's count at the same R (`count.rs`): Lin's GridSample over R-cells, counting
@@ -90,6 +98,10 @@ pub struct ClusterReport {
     pub clusters: u32,
     /// Old supervoxels whose statistics were refreshed because members moved or left.
     pub refreshed: u32,
+    /// Members of old supervoxels dissolved to be clustered again (`recluster_changes`).
+    pub reclustered: u32,
+    /// Old supervoxels dissolved.
+    pub reclustered_supervoxels: u32,
     /// Old supervoxels beyond the anchor capacity (neighbours only).
     pub skipped_supervoxels: u32,
     /// New voxels that did not fit the working set (deferred).
@@ -149,6 +161,8 @@ pub struct Clusterer {
     nominal: Option<Nominal>,
     /// R-cells of the clustered voxels, kept as members join and leave (`cells.rs`).
     pub(super) occupancy: CellCounts,
+    /// Per arena slot: member geometry or colour changes since the slot was formed.
+    pub(super) restated: Vec<u32>,
     pub(super) scratch: super::assign::AssignScratch,
     pub(super) dirty: Vec<u32>,
 }
@@ -173,9 +187,16 @@ impl Clusterer {
             stamp: 0,
             nominal: None,
             occupancy: CellCounts::new(config.max_surface_voxels as usize / 16),
+            restated: vec![0; a],
             scratch: super::assign::AssignScratch::new(w, a),
             dirty: Vec::with_capacity(a),
         })
+    }
+
+    /// The nominal of a progressive call, `None` for a full clustering.
+    fn progressive(&self, arena: &SupervoxelArena) -> Option<Nominal> {
+        self.nominal
+            .filter(|nom| arena.live_count() > 0 && nom.cells >= MIN_NOMINAL_CELLS)
     }
 
     /// Slots changed by the last call.
@@ -226,16 +247,14 @@ impl Clusterer {
         self.begin();
         self.occupancy.set_grid(r_m, voxel_m, pcl);
         self.gather(map, changes, surface, arena, classes, &mut report);
-        self.refresh_touched(map, arena, &mut report);
+        self.refresh_touched(map, surface, arena, classes, config, &mut report);
         let n = self.graph.len();
         report.working_voxels = n as u32;
         if n > 0 {
             self.graph.build_graph(map, surface);
             self.add_anchors(arena, &mut report);
             // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
-            let progressive = self
-                .nominal
-                .filter(|nom| arena.live_count() > 0 && nom.cells >= MIN_NOMINAL_CELLS);
+            let progressive = self.progressive(arena);
             // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
             // needs neither).
             let cells = match (progressive, config.method) {
@@ -249,7 +268,10 @@ impl Clusterer {
                     let room: f32 = (0..self.graph.anchor_count())
                         .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
                         .sum();
-                    let k = libm::roundf((n as f32 - room).max(0.0) / s_nom) as usize;
+                    // Dissolved supervoxels are asked for again, one each.
+                    let fresh = n - report.reclustered as usize;
+                    let k = libm::roundf((fresh as f32 - room).max(0.0) / s_nom) as usize
+                        + report.reclustered_supervoxels as usize;
                     (k, s_nom, lambda * LAMBDA_CAP)
                 }
                 None => {
@@ -387,6 +409,7 @@ impl Clusterer {
                     };
                     let after = Contribution::of(surface, c.slot, classes);
                     if let Some(s) = arena.restate_member(c.slot, &before, &after) {
+                        self.restated[s as usize] = self.restated[s as usize].saturating_add(1);
                         self.mark(s, TOUCHED);
                     }
                 }
@@ -451,16 +474,41 @@ impl Clusterer {
     }
 
     /// Supervoxels whose members moved, were relabelled or left: means from the updated sums
-    /// (O(1) each), and the slot is freed if it emptied.
+    /// (O(1) each), and the slot is freed if it emptied. One whose members changed
+    /// `recluster_changes` times per member since it formed is dissolved instead, its members
+    /// joining the new voxels (within the frame's budget, see [`Clusterer::recluster`]).
     fn refresh_touched(
         &mut self,
-        map: &VoxelMap,
+        map: &mut VoxelMap,
+        surface: &SurfaceSet,
         arena: &mut SupervoxelArena,
+        classes: &ClassMap,
+        config: &SupervoxelConfig,
         report: &mut ClusterReport,
     ) {
+        let mut budget = match self.progressive(arena) {
+            Some(nom) if config.recluster_changes > 0.0 => {
+                let s_nom = nom.now(&self.occupancy).0;
+                (config.recluster_budget * (self.graph.len() as f32 + s_nom)) as usize
+            }
+            _ => 0,
+        };
         for ci in 0..self.candidates.len() {
             let s = self.candidates[ci];
             if self.role(s) != TOUCHED || !arena.is_live(s) {
+                continue;
+            }
+            let count = arena.count(s) as usize;
+            let stale = self.restated[s as usize] as f32 >= config.recluster_changes * count as f32;
+            if count > 0
+                && budget >= count
+                && stale
+                && self.recluster(s, map, surface, arena, classes)
+            {
+                budget -= count;
+                report.reclustered += count as u32;
+                report.reclustered_supervoxels += 1;
+                report.released += 1;
                 continue;
             }
             report.refreshed += 1;
@@ -471,6 +519,37 @@ impl Clusterer {
             }
             self.push_dirty(s);
         }
+    }
+
+    /// Dissolves supervoxel `s` (if the working set has room for its members): its members
+    /// join the working set as new voxels with no supervoxel, and the slot is freed.
+    fn recluster(
+        &mut self,
+        s: u32,
+        map: &mut VoxelMap,
+        surface: &SurfaceSet,
+        arena: &mut SupervoxelArena,
+        classes: &ClassMap,
+    ) -> bool {
+        let start = self.graph.len();
+        if start + arena.count(s) as usize > self.graph.slot.capacity() {
+            return false;
+        }
+        for member in arena.members(s) {
+            let pushed = self.graph.push(member);
+            debug_assert!(pushed, "room was checked");
+        }
+        for u in start..self.graph.len() {
+            let slot = self.graph.slot[u];
+            let c = Contribution::of(surface, slot, classes);
+            arena.unlink_member(slot, &c);
+            self.occupancy.count_voxel(c.index, false);
+            let (b, l) = surface.map_position(slot);
+            map.block_mut_keep_masks(b).voxels[l].supervoxel = 0;
+        }
+        self.release_slot(arena, s);
+        self.push_dirty(s);
+        true
     }
 
     /// Adds `s` to the dirty list once.

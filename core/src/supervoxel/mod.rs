@@ -67,6 +67,13 @@ pub struct SupervoxelConfig {
     pub sdf_change: f32,
     /// ... or when its colour moved by more than this L1 distance (sum over RGB, 0..765).
     pub colour_change: u16,
+    /// A supervoxel whose members' geometry or colour changed this many times per member since
+    /// it formed is dissolved and its voxels clustered again with their current features
+    /// (`cluster.rs`); 0 (the default) turns this off. 0.5 brings long walks' progressive
+    /// purity within half a point of a full re-clustering, at up to 3× the clustering work.
+    pub recluster_changes: f32,
+    /// Per frame, at most this many times (new voxels + s_nom) old members are re-clustered.
+    pub recluster_budget: f32,
     /// Surface voxels tracked at once (about 44 bytes each); further ones are refused and counted.
     pub max_surface_voxels: u32,
     /// Changed voxels recorded per frame; the rest are deferred (see [`track`]).
@@ -92,6 +99,8 @@ impl Default for SupervoxelConfig {
             normal_change_cos: 0.95,
             sdf_change: 0.1,
             colour_change: 30,
+            recluster_changes: 0.0,
+            recluster_budget: 2.0,
             max_surface_voxels: 1 << 20,
             max_changed_voxels: 1 << 15,
             max_working_voxels: 1 << 16,
@@ -124,6 +133,12 @@ impl SupervoxelConfig {
         if !((-1.0..=1.0).contains(&self.normal_change_cos) && self.sdf_change >= 0.0) {
             return Err(Error::InvalidConfig(
                 "supervoxel.normal_change_cos/sdf_change",
+            ));
+        }
+        let finite = |x: f32| x.is_finite() && x >= 0.0;
+        if !(finite(self.recluster_changes) && finite(self.recluster_budget)) {
+            return Err(Error::InvalidConfig(
+                "supervoxel.recluster_changes/recluster_budget",
             ));
         }
         if self.max_surface_voxels == 0
