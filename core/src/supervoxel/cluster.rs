@@ -37,8 +37,8 @@
 //! supervoxels of a full re-clustering (now 1.24× and 1.00×). Calls stay full until a
 //! clustering counted [`MIN_NOMINAL_CELLS`] cells. Later frames ask for round((|U′| − room) /
 //! s_nom) new supervoxels beyond the anchors, room being what the anchors lack to s_nom (they
-//! are filled first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size rule caps
-//! merges at `max_size_ratio · s_nom` voxels, except that a region below
+//! are filled first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size
+//! rule caps merges at `max_size_ratio · s_nom` voxels, except that a region below
 //! `min_size_ratio · s_nom` may still join one of up to twice that.
 //!
 //! Capacity policies (all counted in [`ClusterReport`], none panics): new voxels beyond the

@@ -69,8 +69,8 @@ pub struct SupervoxelConfig {
     pub colour_change: u16,
     /// A supervoxel whose members' geometry or colour changed this many times per member since
     /// it formed is dissolved and its voxels clustered again with their current features
-    /// (`cluster.rs`); 0 (the default) turns this off. 0.5 brings long walks' progressive
-    /// purity within half a point of a full re-clustering, at up to 3× the clustering work.
+    /// (`cluster.rs`); 0 (the default) turns this off. 0.5 halves the gap between progressive
+    /// and full-clustering purity on long walks, at up to 3× the clustering work (BENCHMARKS.md).
     pub recluster_changes: f32,
     /// Per frame, at most this many times (new voxels + s_nom) old members are re-clustered.
     pub recluster_budget: f32,
