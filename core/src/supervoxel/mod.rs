@@ -251,3 +251,106 @@ impl Supervoxels {
             .map(|s| self.surface.voxel_index(s))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+    use crate::map::{Block, TSDF_SCALE};
+    use alloc::collections::BTreeMap;
+    use alloc::vec::Vec;
+
+    /// 8×8 blocks of 2 cm voxels holding the plane z = 3.5 voxels, RGB 100.
+    fn plane_map() -> VoxelMap {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.02,
+            max_blocks: 64,
+        })
+        .unwrap();
+        for x in 0..8 {
+            for y in 0..8 {
+                map.find_or_allocate([x, y, 0]);
+            }
+        }
+        for b in map.blocks_mut() {
+            for (i, v) in b.voxels.iter_mut().enumerate() {
+                let z = Block::local_coords(i)[2] as f32;
+                v.weight = 1;
+                v.tsdf = libm::roundf((z - 3.5) / 4.0 * TSDF_SCALE) as i16;
+                v.rgb = [100, 100, 100];
+            }
+        }
+        map
+    }
+
+    /// The R-cell table against a count over the map: voxels with a supervoxel per cell, cells
+    /// of at least VCCS's min_points of them, and the arena's member total.
+    fn check_occupancy(sv: &Supervoxels, map: &VoxelMap) {
+        let (r_m, v_m) = (sv.config.supervoxel_size_m, map.voxel_size_m());
+        let mut per_cell: BTreeMap<u64, usize> = BTreeMap::new();
+        for (c, b) in map.block_coords().iter().zip(map.blocks()) {
+            for (i, v) in b.voxels.iter().enumerate() {
+                if v.supervoxel != 0 {
+                    let [x, y, z] = Block::local_coords(i);
+                    let w = [
+                        c[0] * 8 + x as i32,
+                        c[1] * 8 + y as i32,
+                        c[2] * 8 + z as i32,
+                    ];
+                    *per_cell
+                        .entry(cells::cell_key(w.map(|k| k as f32 * v_m), 1.0 / r_m))
+                        .or_default() += 1;
+                }
+            }
+        }
+        let min_points = vccs::min_points(r_m, v_m).max(1);
+        let counted = per_cell.values().filter(|&&n| n >= min_points).count();
+        let voxels: usize = per_cell.values().sum();
+        let members: u32 = sv.arena.live_slots().map(|s| sv.arena.count(s)).sum();
+        let table = &sv.clusterer.occupancy;
+        assert_eq!((table.counted(), table.voxels()), (counted, voxels));
+        assert_eq!(members as usize, voxels);
+        assert!(counted >= 16, "{counted} cells");
+    }
+
+    #[test]
+    fn the_cell_table_follows_members_through_moves_removals_and_re_clustering() {
+        let mut map = plane_map();
+        let config = SupervoxelConfig {
+            recluster_changes: 0.5,
+            ..SupervoxelConfig::default()
+        };
+        let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
+        let all: Vec<u32> = (0..map.block_count() as u32).collect();
+        let r = sv.update(&mut map, &all);
+        assert!(r.cluster.clusters > 16, "{:?}", r.cluster);
+        check_occupancy(&sv, &map);
+        // Recolour the half x < 32 (every member there changes colour) and unobserve a strip
+        // at y = 20 (its voxels leave the surface).
+        for (c, b) in map.block_coords().to_vec().iter().zip(map.blocks_mut()) {
+            for (i, v) in b.voxels.iter_mut().enumerate() {
+                let [x, y, _] = Block::local_coords(i);
+                let (x, y) = (c[0] * 8 + x as i32, c[1] * 8 + y as i32);
+                if x < 32 {
+                    v.rgb = [200, 60, 100];
+                }
+                if y == 20 {
+                    v.weight = 0;
+                }
+            }
+        }
+        let before = sv.surface().len();
+        let r = sv.update(&mut map, &all);
+        assert!(r.track.colour_moved > 500, "{:?}", r.track);
+        // A strip of 64 voxels, and the cubes just below it in y, left the surface.
+        assert!(
+            before - sv.surface().len() >= 64,
+            "{before} → {}",
+            sv.surface().len()
+        );
+        // The budget, 2 × (0 new voxels + s_nom), lets one supervoxel of ≈ 140 dissolve.
+        assert!(r.cluster.reclustered_supervoxels >= 1, "{:?}", r.cluster);
+        assert_eq!(r.cluster.refused_clusters, 0);
+        check_occupancy(&sv, &map);
+    }
+}
