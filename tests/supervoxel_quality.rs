@@ -2,8 +2,8 @@
 //! Supervoxel quality on rendered streams with ground truth: procedural rooms (seeds 1 and 2,
 //! ray-cast by `svseg_runtime::synth`) and the ScanNet scene0000 scan (surfel-splatted along a
 //! 16-frame and a 64-frame walk, skipped when `../shared/data` is absent). Each stream is
-//! fused at 2 cm with its per-pixel GT labels
-//! max-pooled into the voxels, then clustered at R = 0.25 m:
+//! fused at 2 cm with its per-pixel GT labels max-pooled into the voxels, then clustered at
+//! R = 0.25 m:
 //! - boundary-preserving (BP) against VCCS, both clustering the whole final map at once: at the
 //!   same R (the paper's protocol; BP's target count is VCCS's count at that R, `count.rs`, so
 //!   the counts of supervoxels holding a labelled voxel agree within 1-3 %), and at matched
@@ -11,7 +11,8 @@
 //!   R ← R·√(count_BP/count_VCCS), counts within 5 %), so neither side wins by having more
 //!   supervoxels;
 //! - progressive BP (after every frame) within a point of purity of a full BP re-clustering of
-//!   the final map, with a count within 0.8-1.3× of it;
+//!   the final map, with a count within 0.8-1.3× of it (on the long walk with the defaults
+//!   within 1.5 points, and within one with `recluster_changes` 0.5);
 //! - the size spread: coefficient of variation below 0.9 (VCCS: 0.62-0.70 on these streams;
 //!   BP's tail is one- to few-voxel patches isolated on the surface).
 //!
