@@ -114,19 +114,20 @@ pub struct ClusterReport {
     pub dirty: u32,
 }
 
-/// What the largest full clustering so far fixed for the progressive calls.
+/// What a full clustering fixed for the progressive calls: the largest so far, or the latest
+/// while none counted [`MIN_NOMINAL_CELLS`] cells.
 #[derive(Debug, Clone, Copy)]
 struct Nominal {
-    /// Its voxels N.
+    /// Its working voxels.
     voxels: usize,
-    /// s_nom = N / K.
+    /// s_nom: the map's clustered voxels over its supervoxels K (those the call asked for
+    /// plus the ones that existed before it).
     size: f32,
     /// The λ its fusion stopped at.
     lambda: f32,
-    /// Counted R-cells of the clustered voxels after it.
+    /// Counted R-cells of the map's clustered voxels after it.
     cells: usize,
-    /// K per counted R-cell: GridSample's cells plus VCCS's unreached patches (plus the
-    /// anchors of a call that had some), over `cells`.
+    /// K per counted R-cell.
     per_cell: f32,
 }
 
@@ -204,8 +205,8 @@ impl Clusterer {
         &self.dirty
     }
 
-    /// The nominal supervoxel size (voxels) the next progressive call aims at, once a full
-    /// clustering fixed one.
+    /// The nominal supervoxel size (voxels) progressive calls aim at, once a full clustering
+    /// fixed one (calls stay full until one counted [`MIN_NOMINAL_CELLS`] cells).
     pub fn nominal_size_voxels(&self) -> Option<f32> {
         self.nominal.map(|n| n.now(&self.occupancy).0)
     }
@@ -268,8 +269,9 @@ impl Clusterer {
                     let room: f32 = (0..self.graph.anchor_count())
                         .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
                         .sum();
-                    // Dissolved supervoxels are asked for again, one each.
-                    let fresh = n - report.reclustered as usize;
+                    // Dissolved supervoxels are asked for again, one each. (Had every live one
+                    // been dissolved, this would be a full call, which counts them anew.)
+                    let fresh = n.saturating_sub(report.reclustered as usize);
                     let k = libm::roundf((fresh as f32 - room).max(0.0) / s_nom) as usize
                         + report.reclustered_supervoxels as usize;
                     (k, s_nom, lambda * LAMBDA_CAP)
@@ -281,6 +283,7 @@ impl Clusterer {
                 }
             };
             report.target_clusters = k as u32;
+            let live_before = arena.live_count();
             let m = match config.method {
                 ClusterMethod::BoundaryPreserving => {
                     let params = BpParams {
@@ -326,14 +329,15 @@ impl Clusterer {
             };
             report.clusters = m as u32;
             self.assign_slots(map, surface, arena, classes, m, &mut report);
-            // The largest full clustering so far fixes s_nom, the λ cap and K per R-cell
-            // (read once its voxels are counted in their cells).
-            if progressive.is_none() && self.nominal.is_none_or(|nom| n > nom.voxels) {
-                let cells = self.occupancy.counted();
-                let k_all = k + self.graph.anchor_count();
+            // The largest full clustering so far (any while none counted enough cells) fixes
+            // s_nom, the λ cap and K per R-cell, over the whole map once its voxels are
+            // counted in their cells: a full call after a too-small one has old supervoxels.
+            let replace = |nom: Nominal| nom.cells < MIN_NOMINAL_CELLS || n > nom.voxels;
+            if progressive.is_none() && self.nominal.is_none_or(replace) {
+                let (cells, k_all) = (self.occupancy.counted(), (k + live_before).max(1));
                 self.nominal = Some(Nominal {
                     voxels: n,
-                    size: s_nom,
+                    size: self.occupancy.voxels().max(1) as f32 / k_all as f32,
                     lambda: self.bp.lambda_end,
                     cells,
                     per_cell: k_all as f32 / cells.max(1) as f32,
@@ -503,6 +507,7 @@ impl Clusterer {
             if count > 0
                 && budget >= count
                 && stale
+                && self.arena_has_room(arena, count)
                 && self.recluster(s, map, surface, arena, classes)
             {
                 budget -= count;
@@ -521,6 +526,15 @@ impl Clusterer {
         }
     }
 
+    /// True when dissolving a supervoxel of `count` voxels leaves the arena room for twice the
+    /// clusters the working set would then ask for, so its voxels are not refused (which
+    /// would leave them without a supervoxel until a later frame).
+    fn arena_has_room(&self, arena: &SupervoxelArena, count: usize) -> bool {
+        let s_nom = self.nominal.map_or(1.0, |nom| nom.now(&self.occupancy).0);
+        let asks = (self.graph.len() + count) as f32 / s_nom.max(1.0);
+        ((arena.capacity() - arena.live_count()) as f32) > 2.0 * asks + 1.0
+    }
+
     /// Dissolves supervoxel `s` (if the working set has room for its members): its members
     /// join the working set as new voxels with no supervoxel, and the slot is freed.
     fn recluster(
@@ -531,21 +545,19 @@ impl Clusterer {
         arena: &mut SupervoxelArena,
         classes: &ClassMap,
     ) -> bool {
-        let start = self.graph.len();
-        if start + arena.count(s) as usize > self.graph.slot.capacity() {
+        if self.graph.len() + arena.count(s) as usize > self.graph.slot.capacity() {
             return false;
         }
-        for member in arena.members(s) {
-            let pushed = self.graph.push(member);
-            debug_assert!(pushed, "room was checked");
-        }
-        for u in start..self.graph.len() {
-            let slot = self.graph.slot[u];
+        // One member at a time off the list's head, so each is unlinked and uncounted once
+        // whether or not the working set already held it.
+        while let Some(slot) = arena.members(s).next() {
             let c = Contribution::of(surface, slot, classes);
             arena.unlink_member(slot, &c);
             self.occupancy.count_voxel(c.index, false);
             let (b, l) = surface.map_position(slot);
             map.block_mut_keep_masks(b).voxels[l].supervoxel = 0;
+            let pushed = self.graph.push(slot);
+            debug_assert!(pushed, "room was checked");
         }
         self.release_slot(arena, s);
         self.push_dirty(s);

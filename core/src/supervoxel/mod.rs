@@ -71,6 +71,7 @@ pub struct SupervoxelConfig {
     /// it formed is dissolved and its voxels clustered again with their current features
     /// (`cluster.rs`); 0 (the default) turns this off. 0.5 halves the gap between progressive
     /// and full-clustering purity on long walks, at up to 3× the clustering work (BENCHMARKS.md).
+    /// A dissolved supervoxel's voxels get new ids, even away from new data.
     pub recluster_changes: f32,
     /// Per frame, at most this many times (new voxels + s_nom) old members are re-clustered.
     pub recluster_budget: f32,
@@ -311,6 +312,34 @@ mod tests {
         assert_eq!((table.counted(), table.voxels()), (counted, voxels));
         assert_eq!(members as usize, voxels);
         assert!(counted >= 16, "{counted} cells");
+    }
+
+    /// A first clustering over too few cells to fix the nominal size (2×2 blocks, 4 cells),
+    /// then calls of one block each, all smaller than it: the calls are full clusterings only
+    /// until one counted 16 cells, then progressive (re-clustering, which only progressive
+    /// calls do, dissolves a recoloured supervoxel).
+    #[test]
+    fn a_small_first_view_gives_way_to_a_later_nominal() {
+        let mut map = plane_map();
+        let config = SupervoxelConfig {
+            recluster_changes: 0.5,
+            ..SupervoxelConfig::default()
+        };
+        let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
+        let first = sv.update(&mut map, &[0, 1, 8, 9]).cluster;
+        assert!(first.working_voxels > 64, "{first:?}");
+        for b in (0..64).filter(|b| ![0, 1, 8, 9].contains(b)) {
+            let r = sv.update(&mut map, &[b]).cluster;
+            assert!(r.working_voxels < first.working_voxels, "{r:?}");
+        }
+        check_occupancy(&sv, &map);
+        for b in map.blocks_mut() {
+            b.voxels.iter_mut().for_each(|v| v.rgb = [200, 60, 100]);
+        }
+        let all: Vec<u32> = (0..map.block_count() as u32).collect();
+        let r = sv.update(&mut map, &all).cluster;
+        assert!(r.reclustered_supervoxels >= 1, "{r:?}");
+        check_occupancy(&sv, &map);
     }
 
     #[test]
