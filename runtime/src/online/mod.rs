@@ -53,6 +53,9 @@ pub struct RunSpec {
     /// Predict every dirty supervoxel, not only those whose features drifted
     /// (`svseg_core::segment::refresh`).
     pub predict_every_dirty: bool,
+    /// Re-cluster supervoxels whose members changed this many times per member
+    /// (`SupervoxelConfig::recluster_changes`; 0: off).
+    pub recluster_changes: f32,
 }
 
 impl RunSpec {
@@ -73,6 +76,7 @@ impl RunSpec {
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
+            recluster_changes: 0.0,
         }
     }
 
@@ -83,6 +87,7 @@ impl RunSpec {
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
+        config.supervoxel.recluster_changes = self.recluster_changes;
         if self.predict_every_dirty {
             config.segment.refresh = RefreshConfig::ALWAYS;
         }
