@@ -490,12 +490,13 @@ impl Clusterer {
         config: &SupervoxelConfig,
         report: &mut ClusterReport,
     ) {
-        let mut budget = match self.progressive(arena) {
+        let (mut budget, s_nom) = match self.progressive(arena) {
             Some(nom) if config.recluster_changes > 0.0 => {
                 let s_nom = nom.now(&self.occupancy).0;
-                (config.recluster_budget * (self.graph.len() as f32 + s_nom)) as usize
+                let budget = config.recluster_budget * (self.graph.len() as f32 + s_nom);
+                (budget as usize, s_nom)
             }
-            _ => 0,
+            _ => (0, 1.0),
         };
         for ci in 0..self.candidates.len() {
             let s = self.candidates[ci];
@@ -507,7 +508,7 @@ impl Clusterer {
             if count > 0
                 && budget >= count
                 && stale
-                && self.arena_has_room(arena, count)
+                && self.arena_has_room(arena, count, s_nom)
                 && self.recluster(s, map, surface, arena, classes)
             {
                 budget -= count;
@@ -527,10 +528,9 @@ impl Clusterer {
     }
 
     /// True when dissolving a supervoxel of `count` voxels leaves the arena room for twice the
-    /// clusters the working set would then ask for, so its voxels are not refused (which
-    /// would leave them without a supervoxel until a later frame).
-    fn arena_has_room(&self, arena: &SupervoxelArena, count: usize) -> bool {
-        let s_nom = self.nominal.map_or(1.0, |nom| nom.now(&self.occupancy).0);
+    /// clusters the working set would then ask for at `s_nom` voxels each, so its voxels are not
+    /// refused (which would leave them without a supervoxel until a later frame).
+    fn arena_has_room(&self, arena: &SupervoxelArena, count: usize, s_nom: f32) -> bool {
         let asks = (self.graph.len() + count) as f32 / s_nom.max(1.0);
         ((arena.capacity() - arena.live_count()) as f32) > 2.0 * asks + 1.0
     }
