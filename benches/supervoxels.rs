@@ -8,8 +8,8 @@
 //!   (three frames of the room, about 1e5 surface voxels).
 //!
 //! Each timed frame is a first visit of its pose (the stream restarts on an empty map at its
-//! end). Per-frame counts (changed voxels, new voxels clustered, anchors, refreshed
-//! supervoxels) are printed after each progressive bench. Run briefly:
+//! end). Per-frame counts (changed voxels, voxels clustered, anchors, refreshed supervoxels,
+//! re-clustered voxels) are printed after each progressive bench. Run briefly:
 //! `cargo bench --bench supervoxels -- --warm-up-time 1 --measurement-time 5`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -153,7 +153,7 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     let mut s = Stream::new(voxel_m, source);
     let mut sv = s.stage();
     let mut next = 0;
-    let mut sums = [0u64; 5];
+    let mut sums = [0u64; 6];
     // Every timed frame's own duration: criterion's estimate is a median of per-sample means,
     // the aim is the median frame.
     let mut frame_times = Vec::new();
@@ -187,6 +187,7 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
                     r.cluster.working_voxels,
                     r.cluster.anchors,
                     r.cluster.refreshed,
+                    r.cluster.reclustered,
                 ];
                 sums.iter_mut()
                     .zip(counts)
@@ -204,12 +205,13 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
             .map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
     };
     eprintln!(
-        "{name}: per frame (mean of {f}) {} changed, {} new voxels clustered, {} anchors, \
-         {} supervoxels refreshed; frame ms median {:.2}, p10 {:.2}, p90 {:.2}",
+        "{name}: per frame (mean of {f}) {} changed, {} voxels clustered, {} anchors, \
+         {} supervoxels refreshed, {} voxels re-clustered; frame ms median {:.2}, p10 {:.2}, p90 {:.2}",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,
         sums[4] / f,
+        sums[5] / f,
         ms(0.5),
         ms(0.1),
         ms(0.9),

@@ -11,8 +11,8 @@
 //!   R ← R·√(count_BP/count_VCCS), counts within 5 %), so neither side wins by having more
 //!   supervoxels;
 //! - progressive BP (after every frame) within a point of purity of a full BP re-clustering of
-//!   the final map, with a count within 0.8-1.3× of it (on the long walk with the defaults
-//!   within 1.5 points, and within one with `recluster_changes` 0.5);
+//!   the final map, with a count within 0.8-1.3× of it, with the default settings (which
+//!   re-cluster drifted thick supervoxels: `SupervoxelConfig::recluster_changes`);
 //! - the size spread: coefficient of variation below 0.9 (VCCS: 0.62-0.70 on these streams;
 //!   BP's tail is one- to few-voxel patches isolated on the surface).
 //!
@@ -162,16 +162,8 @@ struct Figures {
 }
 
 fn figures(name: &str, stream: &[(Pose, RenderedFrame)]) -> Figures {
-    figures_with(name, stream, 0.0)
-}
-
-/// [`figures`], progressive BP re-clustering supervoxels whose members changed `recluster`
-/// times per member (`SupervoxelConfig::recluster_changes`; 0: off, the default).
-fn figures_with(name: &str, stream: &[(Pose, RenderedFrame)], recluster: f32) -> Figures {
     let bp_config = config(ClusterMethod::BoundaryPreserving);
-    let mut progressive_config = bp_config.clone();
-    progressive_config.supervoxel.recluster_changes = recluster;
-    let mut map = fuse(stream, &progressive_config, true);
+    let mut map = fuse(stream, &bp_config, true);
     let progressive = metrics(&map);
     let bp = cluster_all(&mut map, &bp_config);
     let vccs = cluster_all(&mut map, &config(ClusterMethod::Vccs));
@@ -303,19 +295,17 @@ fn scannet_scene0000() {
 /// no longer decide the comparison). Here BP's purity is ahead of VCCS's at the same R and at
 /// matched counts with no slack (when last measured 0.9822 vs 0.9752, recall 0.972 vs 0.939),
 /// as on 16 of 18 such walks (3 walk seeds, R 0.20 / 0.25 / 0.30 m, 2 noise seeds: BENCHMARKS.md).
-/// With the default settings progressive BP is not within a point of a full re-clustering
-/// here (0.9712 vs 0.9822 with 710 supervoxels each): supervoxels formed from the young map's
-/// first observations keep their boundaries (a wall and the curtain before it share one), so
-/// that check has a slack of 1.5 points. With re-clustering of supervoxels whose members
-/// changed (`recluster_changes` 0.5) it is within a point (0.9751 with 620 supervoxels).
+/// Progressive BP is within a point of a full re-clustering here only because drifted thick
+/// supervoxels are re-clustered (the default): without that (`recluster_changes` 0) it fell
+/// 1.10 points short (0.9712 vs 0.9822 with 710 supervoxels each), as supervoxels formed from
+/// the young map's first observations keep their boundaries (a wall and the curtain before it
+/// share one).
 #[test]
 fn scannet_scene0000_long_walk() {
     let Some(stream) = scan_stream(LONG_FRAMES) else {
         return;
     };
     let f = figures("scene0000, long walk", &stream);
-    check_common("scene0000 long", &f, 0.0, 0.015);
+    check_common("scene0000 long", &f, 0.0, 0.01);
     check_same_r("scene0000 long", &f, 0.0);
-    let f = figures_with("scene0000, long walk, re-clustering", &stream, 0.5);
-    check_common("scene0000 long, re-clustering", &f, 0.0, 0.01);
 }

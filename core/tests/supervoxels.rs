@@ -118,10 +118,18 @@ fn arena_matches_the_voxels_after_a_stream() {
     }
 }
 
+/// Re-clustering of every supervoxel whose members changed `changes` times per member (0:
+/// off), thick or not: these streams' supervoxels are mostly flat, and the invariants must
+/// hold on the dissolve path too.
+fn recluster_every_changed(c: &mut Config, changes: f32) {
+    c.supervoxel.recluster_changes = changes;
+    c.supervoxel.recluster_thickness_m = 0.0;
+}
+
 /// The arena invariants after 5 frames, with re-clustering of changed supervoxels at
 /// `recluster` changes per member (0: off).
 fn check_arena_after_a_stream(recluster: f32) {
-    let mut p = pipeline(|c| c.supervoxel.recluster_changes = recluster);
+    let mut p = pipeline(|c| recluster_every_changed(c, recluster));
     let mut reports = Vec::new();
     for (pose, image) in frames(5) {
         reports.push(p.step(&image, pose));
@@ -192,7 +200,7 @@ fn frames_after_warm_up_allocate_nothing() {
         // In a pool: calls from outside one go through rayon's global injector queue, which
         // allocates a block every 63 jobs.
         let (working, reclustered, before, after) = counted_pool(2).install(|| {
-            let mut p = pipeline(|c| c.supervoxel.recluster_changes = recluster);
+            let mut p = pipeline(|c| recluster_every_changed(c, recluster));
             p.step(&stream[0].1, stream[0].0);
             let before = allocations();
             let (mut working, mut reclustered) = (0, 0);
@@ -260,23 +268,28 @@ fn two_runs_give_identical_supervoxels() {
 fn one_and_two_threads_give_identical_supervoxels() {
     let _guard = serial();
     let stream = frames(4);
-    let run = |threads: usize, recluster: f32| {
+    // `None`: the default settings (re-clustering thick supervoxels only).
+    let run = |threads: usize, recluster: Option<f32>| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            let mut p = pipeline(|c| c.supervoxel.recluster_changes = recluster);
+            let mut p = pipeline(|c| {
+                if let Some(changes) = recluster {
+                    recluster_every_changed(c, changes)
+                }
+            });
             for (pose, image) in &stream {
                 p.step(image, *pose);
             }
             fingerprint(&p)
         })
     };
-    for recluster in [0.0, 0.5] {
+    for recluster in [None, Some(0.0), Some(0.5)] {
         let (one, two) = (run(1, recluster), run(2, recluster));
         assert!(one.1.len() > 20);
-        assert_eq!(one, two, "re-clustering {recluster}");
+        assert_eq!(one, two, "re-clustering {recluster:?}");
     }
 }
 
@@ -411,19 +424,26 @@ fn the_nominal_size_follows_the_map() {
 
 #[test]
 fn bad_re_clustering_settings_are_refused() {
-    for (changes, budget) in [(f32::NAN, 2.0), (-1.0, 2.0), (0.5, f32::INFINITY)] {
+    for (changes, budget, thickness_m) in [
+        (f32::NAN, 2.0, 0.02),
+        (-1.0, 2.0, 0.02),
+        (0.5, f32::INFINITY, 0.02),
+        (0.5, 2.0, -0.01),
+        (0.5, 2.0, f32::NAN),
+    ] {
         let mut config = Config::with_voxel_size(0.02);
         config.supervoxel.recluster_changes = changes;
         config.supervoxel.recluster_budget = budget;
+        config.supervoxel.recluster_thickness_m = thickness_m;
         let r = Supervoxels::new(&config.supervoxel, 16, &ClassMap::scannet20());
         assert!(
             matches!(
                 r,
                 Err(svseg_core::Error::InvalidConfig(
-                    "supervoxel.recluster_changes/recluster_budget"
+                    "supervoxel.recluster_changes/recluster_budget/recluster_thickness_m"
                 ))
             ),
-            "{changes} {budget}"
+            "{changes} {budget} {thickness_m}"
         );
     }
 }

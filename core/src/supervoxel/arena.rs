@@ -116,6 +116,12 @@ impl SupervoxelArena {
         self.normal[slot as usize]
     }
 
+    /// Spread (standard deviation, m) of the members' positions along the mean normal.
+    pub fn thickness_m(&self, slot: u32, voxel_size_m: f32) -> f32 {
+        let s = slot as usize;
+        self.sums[s].thickness_m(self.normal[s], voxel_size_m)
+    }
+
     /// Mean colour, RGB 0..255.
     pub fn rgb(&self, slot: u32) -> [f32; 3] {
         self.rgb[slot as usize]

@@ -5,21 +5,27 @@
 //! The old supervoxels they touch (26-neighbourhood) join the graph as anchors, one node each
 //! with their centroid, mean normal and colour as representative (the paper's "transfer the
 //! previous cluster centres to S"), so a new voxel either grows an old supervoxel, whose id is
-//! kept, or joins a new one (`bp.rs`, `vccs.rs`). Old supervoxels are never dissolved: a voxel
-//! whose geometry or colour moved past the thresholds stays where it is, its snapshot is
+//! kept, or joins a new one (`bp.rs`, `vccs.rs`). Old supervoxels are kept (unless drifted,
+//! below): a voxel whose geometry or colour moved past the thresholds stays where it is, its snapshot is
 //! renewed (it fires again only after moving further) and its supervoxel's statistics are
 //! refreshed. Why: re-clustering every supervoxel a changed voxel belongs to (SVNet's code)
 //! re-clustered most of the view every frame while the TSDF of a young map converges (≈ 1.3e5
 //! voxels and 360 ms per frame at 1 cm, BENCHMARKS.md); now the cost follows the new surface.
 //!
-//! Optional re-clustering (`recluster_changes` > 0, off by default): a supervoxel whose
-//! members changed that many times per member since it formed is dissolved and its voxels are
-//! clustered again with the new ones, as many as `recluster_budget` × (new voxels + s_nom) a
-//! frame, each dissolved one asked for again in the target count. Why: the supervoxels formed
-//! from a young map's first observations keep their boundaries; on 64-frame scene0000 walks
-//! progressive purity fell 0.8 point short of a full re-clustering on average (1.4 at worst),
-//! and with 0.5 changes and budget 2 it falls 0.4 short (1.1 at worst), at up to 3× the
-//! clustered voxels a frame at 1 cm (BENCHMARKS.md).
+//! Re-clustering of drifted supervoxels (`recluster_changes` > 0; on by default): a touched
+//! supervoxel whose members changed that many times per member since it formed, and whose
+//! members spread at least `recluster_thickness_m` along its mean normal (exact from integer
+//! second moments, `stats.rs`), is dissolved and its voxels are clustered again with the new
+//! ones, as many as `recluster_budget` × (new voxels + s_nom) a frame, each dissolved one asked
+//! for again in the target count. Why: the supervoxels formed from a young map's first
+//! observations keep their boundaries; on 64-frame scene0000 walks progressive purity fell 0.8
+//! point short of a full re-clustering on average (1.4 at worst). Re-clustering every changed
+//! one (0.5 changes, no thickness test) closed half of that at up to 3× the clustered voxels a
+//! frame at 1 cm; the impurity sits mostly in thick supervoxels (a curtain with the wall behind
+//! it, a patch bent over an edge: the thickest fifth of the voxels held half the impure ones),
+//! and with the test (0.25 changes, 2 cm) the gap is 0.4 on average, 0.85 at worst, while the
+//! re-clustered voxels are 2 % of the new ones on the room at 1 cm and 60 % on 7-Scenes
+//! (BENCHMARKS.md).
 //!
 //! Target count: a clustering with no live supervoxel (the first frame, a full re-clustering)
 //! asks for VCCS's count at the same R (`count.rs`): Lin's GridSample over R-cells, counting
@@ -504,10 +510,12 @@ impl Clusterer {
                 continue;
             }
             let count = arena.count(s) as usize;
+            arena.finish_stats(s, map.voxel_size_m());
             let stale = self.restated[s as usize] as f32 >= config.recluster_changes * count as f32;
             if count > 0
                 && budget >= count
                 && stale
+                && arena.thickness_m(s, map.voxel_size_m()) >= config.recluster_thickness_m
                 && self.arena_has_room(arena, count, s_nom)
                 && self.recluster(s, map, surface, arena, classes)
             {
@@ -518,7 +526,6 @@ impl Clusterer {
                 continue;
             }
             report.refreshed += 1;
-            arena.finish_stats(s, map.voxel_size_m());
             if arena.count(s) == 0 {
                 self.release_slot(arena, s);
                 report.released += 1;

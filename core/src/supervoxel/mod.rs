@@ -67,12 +67,17 @@ pub struct SupervoxelConfig {
     pub sdf_change: f32,
     /// ... or when its colour moved by more than this L1 distance (sum over RGB, 0..765).
     pub colour_change: u16,
-    /// A supervoxel whose members' geometry or colour changed this many times per member since
-    /// it formed is dissolved and its voxels clustered again with their current features
-    /// (`cluster.rs`); 0 (the default) turns this off. 0.5 halves the gap between progressive
-    /// and full-clustering purity on long walks, at up to 3× the clustering work (BENCHMARKS.md).
+    /// A touched supervoxel whose members' geometry or colour changed this many times per
+    /// member since it formed (and that is thick, below) is dissolved and its voxels clustered
+    /// again with their current features (`cluster.rs`); 0 turns this off. Default 0.25: with
+    /// the thickness test it keeps 64-frame scene0000 walks within 0.85 point of a full
+    /// re-clustering's purity (1.44 without), at 2-60 % more clustered voxels (BENCHMARKS.md).
     /// A dissolved supervoxel's voxels get new ids, even away from new data.
     pub recluster_changes: f32,
+    /// ... and whose members spread at least this far (standard deviation, m) along its mean
+    /// normal: a flat patch is kept, one that spans two layers or bends over an edge is redone.
+    /// 0 re-clusters every changed one (up to 3× the clustering work at 1 cm).
+    pub recluster_thickness_m: f32,
     /// Per frame, at most this many times (new voxels + s_nom) old members are re-clustered.
     pub recluster_budget: f32,
     /// Surface voxels tracked at once (about 44 bytes each); further ones are refused and counted.
@@ -100,7 +105,8 @@ impl Default for SupervoxelConfig {
             normal_change_cos: 0.95,
             sdf_change: 0.1,
             colour_change: 30,
-            recluster_changes: 0.0,
+            recluster_changes: 0.25,
+            recluster_thickness_m: 0.02,
             recluster_budget: 2.0,
             max_surface_voxels: 1 << 20,
             max_changed_voxels: 1 << 15,
@@ -137,9 +143,12 @@ impl SupervoxelConfig {
             ));
         }
         let finite = |x: f32| x.is_finite() && x >= 0.0;
-        if !(finite(self.recluster_changes) && finite(self.recluster_budget)) {
+        if !(finite(self.recluster_changes)
+            && finite(self.recluster_budget)
+            && finite(self.recluster_thickness_m))
+        {
             return Err(Error::InvalidConfig(
-                "supervoxel.recluster_changes/recluster_budget",
+                "supervoxel.recluster_changes/recluster_budget/recluster_thickness_m",
             ));
         }
         if self.max_surface_voxels == 0
@@ -263,6 +272,12 @@ mod tests {
 
     /// 8×8 blocks of 2 cm voxels holding the plane z = 3.5 voxels, RGB 100.
     fn plane_map() -> VoxelMap {
+        surface_map(|_| 3.5)
+    }
+
+    /// 8×8 blocks of 2 cm voxels holding the surface z = `height(x)` voxels, RGB 100 (TSDF
+    /// measured along z, so only a plane's is a true distance; enough for the zero crossing).
+    fn surface_map(height: impl Fn(i32) -> f32) -> VoxelMap {
         let mut map = VoxelMap::new(&MapConfig {
             voxel_size_m: 0.02,
             max_blocks: 64,
@@ -273,11 +288,12 @@ mod tests {
                 map.find_or_allocate([x, y, 0]);
             }
         }
-        for b in map.blocks_mut() {
+        for (c, b) in map.block_coords().to_vec().iter().zip(map.blocks_mut()) {
             for (i, v) in b.voxels.iter_mut().enumerate() {
-                let z = Block::local_coords(i)[2] as f32;
+                let [x, _, z] = Block::local_coords(i);
+                let h = height(c[0] * 8 + x as i32);
                 v.weight = 1;
-                v.tsdf = libm::roundf((z - 3.5) / 4.0 * TSDF_SCALE) as i16;
+                v.tsdf = libm::roundf((z as f32 - h) / 4.0 * TSDF_SCALE) as i16;
                 v.rgb = [100, 100, 100];
             }
         }
@@ -323,6 +339,7 @@ mod tests {
         let mut map = plane_map();
         let config = SupervoxelConfig {
             recluster_changes: 0.5,
+            recluster_thickness_m: 0.0,
             ..SupervoxelConfig::default()
         };
         let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
@@ -347,6 +364,7 @@ mod tests {
         let mut map = plane_map();
         let config = SupervoxelConfig {
             recluster_changes: 0.5,
+            recluster_thickness_m: 0.0,
             ..SupervoxelConfig::default()
         };
         let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
@@ -381,5 +399,46 @@ mod tests {
         assert!(r.cluster.reclustered_supervoxels >= 1, "{:?}", r.cluster);
         assert_eq!(r.cluster.refused_clusters, 0);
         check_occupancy(&sv, &map);
+    }
+
+    /// With the default settings a recoloured flat plane keeps every supervoxel (too thin to
+    /// redo); a recoloured comb, the plane corrugated by ±2 voxels (4 cm) every 4 voxels in x,
+    /// far finer than R = 12.5 voxels, has supervoxels that span both layers (thick), and those
+    /// are re-clustered, unless the thickness test is set above the thickest.
+    #[test]
+    fn only_thick_supervoxels_are_re_clustered() {
+        let recoloured = |mut map: VoxelMap, thickness_m: f32| {
+            let config = SupervoxelConfig {
+                recluster_thickness_m: thickness_m,
+                ..SupervoxelConfig::default()
+            };
+            let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
+            let all: Vec<u32> = (0..map.block_count() as u32).collect();
+            sv.update(&mut map, &all);
+            let v_m = map.voxel_size_m();
+            let thickest = sv
+                .arena
+                .live_slots()
+                .map(|s| sv.arena.thickness_m(s, v_m))
+                .fold(0.0f32, f32::max);
+            for b in map.blocks_mut() {
+                b.voxels.iter_mut().for_each(|v| v.rgb = [200, 60, 100]);
+            }
+            let r = sv.update(&mut map, &all);
+            assert!(r.track.colour_moved > 2000, "{:?}", r.track);
+            check_occupancy(&sv, &map);
+            (thickest, r.cluster)
+        };
+        let default_m = SupervoxelConfig::default().recluster_thickness_m;
+        let (flat, r) = recoloured(plane_map(), default_m);
+        assert_eq!(flat, 0.0);
+        assert_eq!(r.reclustered_supervoxels, 0, "{r:?}");
+        let comb = || surface_map(|x| [3.5, 5.5, 3.5, 1.5][x.rem_euclid(4) as usize]);
+        let (thick, r) = recoloured(comb(), default_m);
+        assert!(thick > 0.03, "{thick} m");
+        assert!(r.reclustered_supervoxels >= 1, "{r:?}");
+        assert_eq!(r.refused_clusters, 0);
+        let (_, r) = recoloured(comb(), 0.04);
+        assert_eq!(r.reclustered_supervoxels, 0, "{r:?}");
     }
 }

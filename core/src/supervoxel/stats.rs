@@ -8,7 +8,8 @@
 //! members are added or removed, so results stay bit-identical for any thread count and no
 //! rounding drift accumulates however long a supervoxel lives (f32 running sums would drift
 //! and would need a periodic full recompute). i64 cannot overflow: |index| < 2³¹ and a
-//! supervoxel has fewer than 2³¹ members.
+//! supervoxel has fewer than 2³¹ members; the second moments of the index (for the thickness
+//! along the normal) are i128 for the same reason.
 //!
 //! Simplification: statistics use the snapshot colour and the snapshot normal quantised to
 //! 1/32767, not the live values; a member only drifts within the thresholds that trigger a new
@@ -46,8 +47,13 @@ pub(crate) struct Sums {
     index: [i64; 3],
     normal_q: [i64; 3],
     rgb: [i64; 3],
+    /// Σ index_a · index_b for (a, b) = xx, yy, zz, xy, xz, yz.
+    index_sq: [i128; 6],
     pub count: u32,
 }
+
+/// The (a, b) axis pairs of [`Sums::index_sq`].
+const PAIRS: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
 
 impl Sums {
     /// Adds (`sign` = 1) or subtracts (`sign` = −1) a contribution.
@@ -57,6 +63,9 @@ impl Sums {
             self.index[a] += sign * i64::from(c.index[a]);
             self.normal_q[a] += sign * i64::from(c.normal_q[a]);
             self.rgb[a] += sign * i64::from(c.rgb[a]);
+        }
+        for (sq, (a, b)) in self.index_sq.iter_mut().zip(PAIRS) {
+            *sq += i128::from(sign * i64::from(c.index[a]) * i64::from(c.index[b]));
         }
         self.count = if sign > 0 {
             self.count.wrapping_add(1)
@@ -75,6 +84,26 @@ impl Sums {
         let normal = q.map(|x| (x / len) as f32);
         let rgb = self.rgb.map(|x| (x as f64 / n) as f32);
         [centroid, normal, rgb]
+    }
+
+    /// Standard deviation (m) of the members' positions along unit `normal`: about the voxel
+    /// quantisation and sensor noise for one flat patch, more for one that spans two layers
+    /// (a curtain and the wall behind it) or bends over an edge. The covariance is exact
+    /// (count · Σxx − Σx · Σx in i128) before it turns into floating point.
+    pub fn thickness_m(&self, normal: [f32; 3], voxel_size_m: f32) -> f32 {
+        let n = i128::from(self.count);
+        if n < 2 {
+            return 0.0;
+        }
+        let mut var = 0.0f64;
+        for (k, (a, b)) in PAIRS.into_iter().enumerate() {
+            let cov_n2 =
+                n * self.index_sq[k] - i128::from(self.index[a]) * i128::from(self.index[b]);
+            let w = if a == b { 1.0 } else { 2.0 };
+            var += w * f64::from(normal[a]) * f64::from(normal[b]) * cov_n2 as f64;
+        }
+        let var = var / (n as f64 * n as f64);
+        (libm::sqrt(var.max(0.0)) * f64::from(voxel_size_m)) as f32
     }
 }
 
@@ -106,5 +135,38 @@ mod tests {
         assert_eq!(rgb, [10.0, 20.0, 124.716]);
         (0..1000).for_each(|i| up.apply(&c(i), -1));
         assert_eq!(up, Sums::default());
+    }
+
+    #[test]
+    fn thickness_is_the_spread_along_the_normal() {
+        let at = |index: [i32; 3]| Contribution {
+            index,
+            normal_q: [0, 0, 32767],
+            rgb: [0; 3],
+            class: None,
+        };
+        // A 10 × 10 plane z = 1000: no spread along z, whatever its extent in x and y.
+        let mut plane = Sums::default();
+        for (x, y) in (0..100).map(|i| (i % 10, i / 10)) {
+            plane.apply(&at([x + 500_000, y - 500_000, 1000]), 1);
+        }
+        assert_eq!(plane.thickness_m([0.0, 0.0, 1.0], 0.02), 0.0);
+        // Two such layers 4 voxels apart: ±2 voxels about the middle, 4 cm at 2 cm voxels.
+        let mut two = plane;
+        for (x, y) in (0..100).map(|i| (i % 10, i / 10)) {
+            two.apply(&at([x + 500_000, y - 500_000, 1004]), 1);
+        }
+        assert!((two.thickness_m([0.0, 0.0, 1.0], 0.02) - 0.04).abs() < 1e-6);
+        // Along x the plane's spread is that of 0..9: √8.25 voxels.
+        let sx = plane.thickness_m([1.0, 0.0, 0.0], 1.0);
+        assert!((sx - 8.25f32.sqrt()).abs() < 1e-5, "{sx}");
+        // Along the diagonal (1, 1, 0)/√2 with independent x and y: the same √8.25.
+        let d = core::f32::consts::FRAC_1_SQRT_2;
+        assert!((plane.thickness_m([d, d, 0.0], 1.0) - 8.25f32.sqrt()).abs() < 1e-4);
+        // Removing the second layer restores the plane exactly.
+        for (x, y) in (0..100).map(|i| (i % 10, i / 10)) {
+            two.apply(&at([x + 500_000, y - 500_000, 1004]), -1);
+        }
+        assert_eq!(two, plane);
     }
 }

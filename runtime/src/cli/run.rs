@@ -82,10 +82,8 @@ pub struct StreamArgs {
     /// drifted past the refresh thresholds since their last prediction.
     #[arg(long)]
     pub predict_every_dirty: bool,
-    /// Re-cluster a supervoxel once its members changed this many times per member (0: off;
-    /// 0.5 keeps long walks closer to a full re-clustering at more clustering work).
-    #[arg(long, default_value_t = 0.0)]
-    pub recluster_changes: f32,
+    #[command(flatten)]
+    pub recluster: online::Recluster,
 }
 
 impl StreamArgs {
@@ -130,7 +128,7 @@ impl StreamArgs {
             run_network: true,
             temporal_window: self.temporal_window,
             predict_every_dirty: self.predict_every_dirty,
-            recluster_changes: self.recluster_changes,
+            recluster: self.recluster,
         }
     }
 }

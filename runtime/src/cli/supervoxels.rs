@@ -39,10 +39,8 @@ pub struct Args {
     /// Voxel edge length, metres.
     #[arg(long, default_value_t = 0.02)]
     pub voxel_size_m: f32,
-    /// Re-cluster a supervoxel once its members changed this many times per member (0: off;
-    /// 0.5 keeps long walks closer to a full re-clustering at more clustering work).
-    #[arg(long, default_value_t = 0.0)]
-    pub recluster_changes: f32,
+    #[command(flatten)]
+    pub recluster: crate::online::Recluster,
     /// Override format detection.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
@@ -55,7 +53,7 @@ pub struct Args {
 pub fn run(args: &Args) -> CliResult {
     let mut config = Config::with_voxel_size(args.voxel_size_m);
     config.supervoxel.supervoxel_size_m = args.supervoxel_size_m;
-    config.supervoxel.recluster_changes = args.recluster_changes;
+    args.recluster.apply(&mut config.supervoxel);
     config.supervoxel.method = match args.method {
         Method::Bp => ClusterMethod::BoundaryPreserving,
         Method::Vccs => ClusterMethod::Vccs,
@@ -106,7 +104,8 @@ pub fn run(args: &Args) -> CliResult {
         "method": format!("{:?}", args.method),
         "supervoxel_size_m": args.supervoxel_size_m,
         "voxel_size_m": args.voxel_size_m,
-        "recluster_changes": args.recluster_changes,
+        "recluster_changes": config.supervoxel.recluster_changes,
+        "recluster_thickness_m": config.supervoxel.recluster_thickness_m,
         "frames": count,
         "median_update_ms": median_ms,
         "metrics": metrics,

@@ -16,6 +16,7 @@ use svseg_core::model::features::{FeatureMask, Neighbourhood};
 use svseg_core::model::Model;
 use svseg_core::segment::refresh::RefreshConfig;
 use svseg_core::segment::Mode;
+use svseg_core::supervoxel::SupervoxelConfig;
 use svseg_core::Config;
 
 /// Errors of a run (any stage's typed error, boxed with its context).
@@ -53,9 +54,34 @@ pub struct RunSpec {
     /// Predict every dirty supervoxel, not only those whose features drifted
     /// (`svseg_core::segment::refresh`).
     pub predict_every_dirty: bool,
-    /// Re-cluster supervoxels whose members changed this many times per member
-    /// (`SupervoxelConfig::recluster_changes`; 0: off).
-    pub recluster_changes: f32,
+    /// Overrides of the re-clustering of drifted thick supervoxels.
+    pub recluster: Recluster,
+}
+
+/// `--recluster-changes` and `--recluster-thickness-m` of the commands that cluster: overrides
+/// of `SupervoxelConfig`'s re-clustering settings; an unset one keeps the default.
+#[derive(clap::Args, Debug, Clone, Copy, Default, PartialEq)]
+pub struct Recluster {
+    /// Re-cluster a touched supervoxel once its members changed this many times per member
+    /// since it formed and it is thick (below); 0: off [default: 0.25].
+    #[arg(long)]
+    pub recluster_changes: Option<f32>,
+    /// ... only when its members spread at least this far along its normal (standard
+    /// deviation, m); 0: every changed one, at up to 3× the clustering work [default: 0.02].
+    #[arg(long)]
+    pub recluster_thickness_m: Option<f32>,
+}
+
+impl Recluster {
+    /// Writes the set overrides into `config`.
+    pub fn apply(&self, config: &mut SupervoxelConfig) {
+        if let Some(x) = self.recluster_changes {
+            config.recluster_changes = x;
+        }
+        if let Some(x) = self.recluster_thickness_m {
+            config.recluster_thickness_m = x;
+        }
+    }
 }
 
 impl RunSpec {
@@ -76,7 +102,7 @@ impl RunSpec {
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
-            recluster_changes: 0.0,
+            recluster: Recluster::default(),
         }
     }
 
@@ -87,7 +113,7 @@ impl RunSpec {
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
-        config.supervoxel.recluster_changes = self.recluster_changes;
+        self.recluster.apply(&mut config.supervoxel);
         if self.predict_every_dirty {
             config.segment.refresh = RefreshConfig::ALWAYS;
         }
