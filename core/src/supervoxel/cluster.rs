@@ -24,7 +24,7 @@
 //! frame at 1 cm; the impurity sits mostly in thick supervoxels (a curtain with the wall behind
 //! it, a patch bent over an edge: the thickest fifth of the voxels held half the impure ones),
 //! and with the test (0.25 changes, 2 cm) the gap is 0.4 on average, 0.85 at worst, while the
-//! re-clustered voxels are 2 % of the new ones on the room at 1 cm and 60 % on 7-Scenes
+//! re-clustered voxels are 2 % of the new ones on the room at 1 cm and 60-85 % on 7-Scenes
 //! (BENCHMARKS.md).
 //!
 //! Target count: a clustering with no live supervoxel (the first frame, a full re-clustering)
