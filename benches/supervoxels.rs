@@ -206,7 +206,8 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     };
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} voxels clustered, {} anchors, \
-         {} supervoxels refreshed, {} voxels re-clustered; frame ms median {:.2}, p10 {:.2}, p90 {:.2}",
+         {} supervoxels refreshed, {} voxels re-clustered; \
+         frame ms median {:.2}, p10 {:.2}, p90 {:.2}",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,

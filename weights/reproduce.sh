@@ -25,7 +25,9 @@ done
 # Two samples files per stream and mode, one with the stream's `typical` 2D labels and one
 # with its per-pixel GT labels (`clean`), so the model learns to keep consistent labels and
 # to correct noisy ones; the engine without its network, 2 cm voxels, the supervoxels that
-# changed every 30 frames and all of them at the end.
+# changed every 30 frames and all of them at the end. `--recluster-changes 0`: the shipped
+# models were trained on supervoxels clustered before drifted thick ones were re-clustered by
+# default (issue 5, session 8), so this reproduces them; drop it to train on today's.
 streams="room11 room12 room13 room14 room15 room16 room17 room18 scan00 scan01 scan02"
 for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
   files=()
@@ -35,7 +37,7 @@ for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
       flag=""
       [ "$labels" = clean ] && flag="--labels-gt"
       [ -f "$f" ] || $svseg collect "$out/$s" --mode "$mode" $flag --every 30 --voxel-size-m 0.02 \
-        --threads 1 --out "$f"
+        --recluster-changes 0 --threads 1 --out "$f"
       files+=("$f")
     done
   done

@@ -113,23 +113,27 @@ fn frames(n: usize) -> Vec<(Isometry3<f32>, Image)> {
 #[test]
 fn arena_matches_the_voxels_after_a_stream() {
     let _guard = serial();
-    for recluster in [0.0, 0.5] {
-        check_arena_after_a_stream(recluster);
-    }
+    let reclustered = RECLUSTER.map(check_arena_after_a_stream);
+    // The thickness test keeps some changed supervoxels that the ungated setting dissolves.
+    assert!(reclustered[2] < reclustered[1], "{reclustered:?}");
 }
 
-/// Re-clustering of every supervoxel whose members changed `changes` times per member (0:
-/// off), thick or not: these streams' supervoxels are mostly flat, and the invariants must
-/// hold on the dissolve path too.
-fn recluster_every_changed(c: &mut Config, changes: f32) {
+/// Re-clustering settings the stage invariants are checked under, as (changes per member,
+/// thickness m): off; every changed supervoxel, thick or not (these streams' supervoxels are
+/// mostly flat, so the defaults dissolve none here and the dissolve path needs its own run);
+/// and thick ones only, with a threshold these streams pass for some supervoxels.
+const RECLUSTER: [(f32, f32); 3] = [(0.0, 0.0), (0.5, 0.0), (0.25, GATE_M)];
+const GATE_M: f32 = 0.005;
+
+fn recluster(c: &mut Config, (changes, thickness_m): (f32, f32)) {
     c.supervoxel.recluster_changes = changes;
-    c.supervoxel.recluster_thickness_m = 0.0;
+    c.supervoxel.recluster_thickness_m = thickness_m;
 }
 
-/// The arena invariants after 5 frames, with re-clustering of changed supervoxels at
-/// `recluster` changes per member (0: off).
-fn check_arena_after_a_stream(recluster: f32) {
-    let mut p = pipeline(|c| recluster_every_changed(c, recluster));
+/// The arena invariants after 5 frames with re-clustering `settings`; returns the voxels
+/// re-clustered.
+fn check_arena_after_a_stream(settings: (f32, f32)) -> u32 {
+    let mut p = pipeline(|c| recluster(c, settings));
     let mut reports = Vec::new();
     for (pose, image) in frames(5) {
         reports.push(p.step(&image, pose));
@@ -140,8 +144,8 @@ fn check_arena_after_a_stream(recluster: f32) {
     let reclustered: u32 = reports.iter().map(|r| r.cluster.reclustered).sum();
     assert_eq!(
         reclustered > 0,
-        recluster > 0.0,
-        "{reclustered} re-clustered"
+        settings.0 > 0.0,
+        "{reclustered} re-clustered with {settings:?}"
     );
     let arena = p.sv.arena();
     let members = p.memberships();
@@ -189,6 +193,7 @@ fn check_arena_after_a_stream(recluster: f32) {
         members.len()
     );
     assert!(share > 0.9, "only {share:.3} of neighbour arrays are exact");
+    reclustered
 }
 
 #[test]
@@ -196,11 +201,11 @@ fn frames_after_warm_up_allocate_nothing() {
     let _guard = serial();
     let stream = frames(5);
     // With and without re-clustering of changed supervoxels.
-    for recluster in [0.0, 0.5] {
+    for settings in RECLUSTER {
         // In a pool: calls from outside one go through rayon's global injector queue, which
         // allocates a block every 63 jobs.
         let (working, reclustered, before, after) = counted_pool(2).install(|| {
-            let mut p = pipeline(|c| recluster_every_changed(c, recluster));
+            let mut p = pipeline(|c| recluster(c, settings));
             p.step(&stream[0].1, stream[0].0);
             let before = allocations();
             let (mut working, mut reclustered) = (0, 0);
@@ -216,13 +221,13 @@ fn frames_after_warm_up_allocate_nothing() {
         );
         assert_eq!(
             reclustered > 0,
-            recluster > 0.0,
-            "{reclustered} re-clustered"
+            settings.0 > 0.0,
+            "{reclustered} re-clustered with {settings:?}"
         );
         assert_eq!(
             after - before,
             0,
-            "{} allocations in 4 frames (re-clustering {recluster})",
+            "{} allocations in 4 frames (re-clustering {settings:?})",
             after - before
         );
     }
@@ -268,16 +273,16 @@ fn two_runs_give_identical_supervoxels() {
 fn one_and_two_threads_give_identical_supervoxels() {
     let _guard = serial();
     let stream = frames(4);
-    // `None`: the default settings (re-clustering thick supervoxels only).
-    let run = |threads: usize, recluster: Option<f32>| {
+    // `None`: the default settings.
+    let run = |threads: usize, settings: Option<(f32, f32)>| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
             let mut p = pipeline(|c| {
-                if let Some(changes) = recluster {
-                    recluster_every_changed(c, changes)
+                if let Some(settings) = settings {
+                    recluster(c, settings)
                 }
             });
             for (pose, image) in &stream {
@@ -286,10 +291,10 @@ fn one_and_two_threads_give_identical_supervoxels() {
             fingerprint(&p)
         })
     };
-    for recluster in [None, Some(0.0), Some(0.5)] {
-        let (one, two) = (run(1, recluster), run(2, recluster));
+    for settings in [None].into_iter().chain(RECLUSTER.map(Some)) {
+        let (one, two) = (run(1, settings), run(2, settings));
         assert!(one.1.len() > 20);
-        assert_eq!(one, two, "re-clustering {recluster:?}");
+        assert_eq!(one, two, "re-clustering {settings:?}");
     }
 }
 

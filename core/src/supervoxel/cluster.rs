@@ -6,11 +6,12 @@
 //! with their centroid, mean normal and colour as representative (the paper's "transfer the
 //! previous cluster centres to S"), so a new voxel either grows an old supervoxel, whose id is
 //! kept, or joins a new one (`bp.rs`, `vccs.rs`). Old supervoxels are kept (unless drifted,
-//! below): a voxel whose geometry or colour moved past the thresholds stays where it is, its snapshot is
-//! renewed (it fires again only after moving further) and its supervoxel's statistics are
-//! refreshed. Why: re-clustering every supervoxel a changed voxel belongs to (SVNet's code)
-//! re-clustered most of the view every frame while the TSDF of a young map converges (≈ 1.3e5
-//! voxels and 360 ms per frame at 1 cm, BENCHMARKS.md); now the cost follows the new surface.
+//! below): a voxel whose geometry or colour moved past the thresholds stays where it is, its
+//! snapshot is renewed (it fires again only after moving further) and its supervoxel's
+//! statistics are refreshed. Why: re-clustering every supervoxel a changed voxel belongs to
+//! (SVNet's code) re-clustered most of the view every frame while the TSDF of a young map
+//! converges (≈ 1.3e5 voxels and 360 ms per frame at 1 cm, BENCHMARKS.md); now the cost
+//! follows the new surface.
 //!
 //! Re-clustering of drifted supervoxels (`recluster_changes` > 0; on by default): a touched
 //! supervoxel whose members changed that many times per member since it formed, and whose
@@ -485,7 +486,8 @@ impl Clusterer {
 
     /// Supervoxels whose members moved, were relabelled or left: means from the updated sums
     /// (O(1) each), and the slot is freed if it emptied. One whose members changed
-    /// `recluster_changes` times per member since it formed is dissolved instead, its members
+    /// `recluster_changes` times per member since it formed and that is at least
+    /// `recluster_thickness_m` thick along its normal is dissolved instead, its members
     /// joining the new voxels (within the frame's budget, see [`Clusterer::recluster`]).
     fn refresh_touched(
         &mut self,

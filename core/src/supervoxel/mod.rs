@@ -404,7 +404,8 @@ mod tests {
     /// With the default settings a recoloured flat plane keeps every supervoxel (too thin to
     /// redo); a recoloured comb, the plane corrugated by ±2 voxels (4 cm) every 4 voxels in x,
     /// far finer than R = 12.5 voxels, has supervoxels that span both layers (thick), and those
-    /// are re-clustered, unless the thickness test is set above the thickest.
+    /// are re-clustered (as many as the budget allows), unless the test is set above the
+    /// thickest.
     #[test]
     fn only_thick_supervoxels_are_re_clustered() {
         let recoloured = |mut map: VoxelMap, thickness_m: f32| {
@@ -435,10 +436,11 @@ mod tests {
         assert_eq!(r.reclustered_supervoxels, 0, "{r:?}");
         let comb = || surface_map(|x| [3.5, 5.5, 3.5, 1.5][x.rem_euclid(4) as usize]);
         let (thick, r) = recoloured(comb(), default_m);
-        assert!(thick > 0.03, "{thick} m");
+        assert!(thick > 1.25 * default_m, "{thick} m");
         assert!(r.reclustered_supervoxels >= 1, "{r:?}");
         assert_eq!(r.refused_clusters, 0);
-        let (_, r) = recoloured(comb(), 0.04);
+        // Just above the thickest: the same stream dissolves nothing.
+        let (_, r) = recoloured(comb(), thick + 1e-4);
         assert_eq!(r.reclustered_supervoxels, 0, "{r:?}");
     }
 }

@@ -163,6 +163,14 @@ mod tests {
         // Along the diagonal (1, 1, 0)/√2 with independent x and y: the same √8.25.
         let d = core::f32::consts::FRAC_1_SQRT_2;
         assert!((plane.thickness_m([d, d, 0.0], 1.0) - 8.25f32.sqrt()).abs() < 1e-4);
+        // The tilted plane z = x: no spread along its normal (−1, 0, 1)/√2, which only the
+        // xz cross term (weight 2) cancels; along z alone it spreads like x.
+        let mut tilted = Sums::default();
+        for (x, y) in (0..100).map(|i| (i % 10, i / 10)) {
+            tilted.apply(&at([x, y, x]), 1);
+        }
+        assert!(tilted.thickness_m([-d, 0.0, d], 1.0).abs() < 1e-3);
+        assert!((tilted.thickness_m([0.0, 0.0, 1.0], 1.0) - 8.25f32.sqrt()).abs() < 1e-5);
         // Removing the second layer restores the plane exactly.
         for (x, y) in (0..100).map(|i| (i % 10, i / 10)) {
             two.apply(&at([x + 500_000, y - 500_000, 1004]), -1);

@@ -268,3 +268,39 @@ pub fn shipped_weights(mode: Mode) -> Option<PathBuf> {
         .join(format!("{}.svw", mode.name()));
     p.is_file().then_some(p)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Args;
+
+    /// The help text states `SupervoxelConfig`'s defaults by hand; this keeps them equal.
+    #[test]
+    fn the_re_clustering_help_states_the_defaults() {
+        let command = Recluster::augment_args(clap::Command::new("t"));
+        let defaults = SupervoxelConfig::default();
+        for (id, value) in [
+            ("recluster_changes", defaults.recluster_changes),
+            ("recluster_thickness_m", defaults.recluster_thickness_m),
+        ] {
+            let arg = command.get_arguments().find(|a| a.get_id() == id).unwrap();
+            let help = arg.get_help().unwrap().to_string();
+            assert!(
+                help.ends_with(&format!("[default: {value}]")),
+                "{id}: {help}"
+            );
+        }
+        let mut config = SupervoxelConfig::default();
+        Recluster::default().apply(&mut config);
+        assert_eq!(config, SupervoxelConfig::default());
+        let set = Recluster {
+            recluster_changes: Some(0.0),
+            recluster_thickness_m: Some(0.05),
+        };
+        set.apply(&mut config);
+        assert_eq!(
+            (config.recluster_changes, config.recluster_thickness_m),
+            (0.0, 0.05)
+        );
+    }
+}
