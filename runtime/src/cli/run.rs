@@ -265,7 +265,9 @@ fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
         "label_refused": r.labels.refused,
         "surface_refused": r.supervoxel.track.refused,
         "supervoxels_refused": r.supervoxel.cluster.refused_clusters,
-        "changed_voxels_deferred": r.supervoxel.cluster.skipped_voxels,
+        "changed_voxels_deferred": r.supervoxel.track.deferred,
+        "working_voxels_deferred": r.supervoxel.cluster.skipped_voxels,
+        "reclustered_voxels": r.supervoxel.cluster.reclustered,
     })
 }
 
@@ -324,5 +326,31 @@ pub fn print_summary(outcome: &RunOutcome) {
             "reconstructed part only ({} GT points): mIoU {:.4} · mAcc {:.4}",
             m.valid_points, m.miou, m.macc
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The capacity events of the supervoxel stage land in their own fields: changes the
+    /// tracking buffer deferred, new voxels the working set deferred, voxels re-clustered.
+    #[test]
+    fn frames_jsonl_reports_the_supervoxel_stage_events() {
+        let mut r = FrameReport::default();
+        r.supervoxel.track.deferred = 5;
+        r.supervoxel.track.refused = 3;
+        r.supervoxel.cluster.skipped_voxels = 7;
+        r.supervoxel.cluster.reclustered = 9;
+        let line = report_json(4, &r);
+        for (key, value) in [
+            ("frame", 4),
+            ("changed_voxels_deferred", 5),
+            ("surface_refused", 3),
+            ("working_voxels_deferred", 7),
+            ("reclustered_voxels", 9),
+        ] {
+            assert_eq!(line[key], value, "{key}");
+        }
     }
 }
