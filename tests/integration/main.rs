@@ -6,6 +6,7 @@
 mod fusion;
 mod refresh;
 mod semantic;
+mod supervoxels_cli;
 mod training;
 
 use std::path::{Path, PathBuf};

@@ -102,10 +102,10 @@ pub fn run(args: &Args) -> CliResult {
     let median_ms = times_ms.get(times_ms.len() / 2).copied().unwrap_or(0.0);
     let json = serde_json::json!({
         "method": format!("{:?}", args.method),
-        "supervoxel_size_m": args.supervoxel_size_m,
-        "voxel_size_m": args.voxel_size_m,
-        "recluster_changes": config.supervoxel.recluster_changes,
-        "recluster_thickness_m": config.supervoxel.recluster_thickness_m,
+        "supervoxel_size_m": decimal(args.supervoxel_size_m),
+        "voxel_size_m": decimal(args.voxel_size_m),
+        "recluster_changes": decimal(config.supervoxel.recluster_changes),
+        "recluster_thickness_m": decimal(config.supervoxel.recluster_thickness_m),
         "frames": count,
         "median_update_ms": median_ms,
         "metrics": metrics,
@@ -126,4 +126,10 @@ pub fn run(args: &Args) -> CliResult {
         args.out.display()
     );
     Ok(())
+}
+
+/// `x` as the f64 of its shortest decimal form, so 0.02 is written as 0.02 and not as
+/// 0.019999999552965164 (the f32's exact value).
+fn decimal(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(f64::from(x))
 }
