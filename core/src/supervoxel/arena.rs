@@ -247,8 +247,9 @@ impl SupervoxelArena {
         new: &Contribution,
     ) -> Option<u32> {
         let slot = self.owner(member)?;
-        self.add(slot, old, -1);
-        self.add(slot, new, 1);
+        self.sums[slot as usize].restate(old, new);
+        self.count_class(slot, old.class, -1);
+        self.count_class(slot, new.class, 1);
         Some(slot)
     }
 

@@ -74,6 +74,18 @@ impl Sums {
         };
     }
 
+    /// Replaces a member's contribution `old` by `new` of the same voxel: only the normal and
+    /// colour sums move (its index, so the first and second moments, stays). Equal to
+    /// `apply(old, −1)` then `apply(new, 1)`, without the 15 index terms of each.
+    #[inline]
+    pub fn restate(&mut self, old: &Contribution, new: &Contribution) {
+        debug_assert_eq!(old.index, new.index, "a restated member keeps its voxel");
+        for a in 0..3 {
+            self.normal_q[a] += i64::from(new.normal_q[a]) - i64::from(old.normal_q[a]);
+            self.rgb[a] += i64::from(new.rgb[a]) - i64::from(old.rgb[a]);
+        }
+    }
+
     /// Centroid (m), unit mean normal and mean RGB; zeros for an empty supervoxel.
     pub fn means(&self, voxel_size_m: f32) -> [[f32; 3]; 3] {
         let n = f64::from(self.count.max(1));
@@ -135,6 +147,21 @@ mod tests {
         assert_eq!(rgb, [10.0, 20.0, 124.716]);
         (0..1000).for_each(|i| up.apply(&c(i), -1));
         assert_eq!(up, Sums::default());
+        // A restate is a removal and a re-addition of the same voxel.
+        let (old, new) = (
+            c(7),
+            Contribution {
+                normal_q: [5, -3, 9],
+                rgb: [1, 2, 3],
+                ..c(7)
+            },
+        );
+        let (mut a, mut b) = (down, down);
+        a.restate(&old, &new);
+        b.apply(&old, -1);
+        b.apply(&new, 1);
+        assert_eq!(a, b);
+        assert_ne!(a, down);
     }
 
     #[test]
