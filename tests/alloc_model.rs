@@ -7,7 +7,7 @@ use svseg_core::model::{Architecture, Model, ModelWeights, Workspace};
 
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;
-use counting_alloc::{allocations, counted_pool, serial};
+use counting_alloc::{allocations, allocations_of_this_thread, counted_pool, serial};
 
 const N: usize = 300;
 const K: usize = 10;
@@ -86,34 +86,39 @@ fn forward_and_crf_allocate_nothing_and_ignore_the_thread_count() {
 #[test]
 fn the_counter_sees_the_allocations_of_counted_threads_only() {
     let _serial = serial();
-    let before = allocations();
+    let (before, before_here) = (allocations(), allocations_of_this_thread());
     let v: Vec<Vec<u8>> = (0..64)
         .map(|_| Vec::with_capacity(std::hint::black_box(16)))
         .collect();
-    // Exactly the 65 allocations made here: only counted threads add to the counter.
-    assert_eq!(allocations() - before, 65);
+    // Exactly the 65 allocations made here are this thread's; the process-wide counter saw
+    // them too (and possibly a counted rayon worker's).
+    assert_eq!(allocations_of_this_thread() - before_here, 65);
+    assert!(allocations() - before >= 65, "{}", allocations() - before);
     drop(v);
     // A thread that is not counted: its 64 allocations are not seen (spawning it allocates a
     // few times on this, counted, thread).
     let before = allocations();
-    let made = std::thread::spawn(|| {
+    let (made, seen_there) = std::thread::spawn(|| {
         let v: Vec<Vec<u8>> = (0..64)
             .map(|_| Vec::with_capacity(std::hint::black_box(16)))
             .collect();
-        v.len()
+        (v.len(), allocations_of_this_thread())
     })
     .join()
     .unwrap();
-    assert_eq!(made, 64);
+    assert_eq!((made, seen_there), (64, 0));
     assert!(allocations() - before < 64, "{}", allocations() - before);
     // The workers of a counted pool are counted.
     let pool = counted_pool(1);
     let before = allocations();
-    let v: Vec<Vec<u8>> = pool.install(|| {
-        (0..64)
+    let (v, seen_there) = pool.install(|| {
+        let start = allocations_of_this_thread();
+        let v: Vec<Vec<u8>> = (0..64)
             .map(|_| Vec::with_capacity(std::hint::black_box(16)))
-            .collect()
+            .collect();
+        (v, allocations_of_this_thread() - start)
     });
+    assert_eq!(seen_there, 65);
     assert!(allocations() - before >= 65, "{}", allocations() - before);
     drop(v);
 }

@@ -4,6 +4,10 @@
 //! thread: the test harness's own thread allocates too (its "has been running for over 60
 //! seconds" notice about a test waiting for the lock), which made long tests fail at random.
 //! The tests of a binary that uses it take [`serial`] so they run one at a time.
+//! Pools are returned only once every worker has started, and a worker stops counting when it
+//! exits: a pool's workers starting up or winding down (a dropped pool's threads are not
+//! joined) must not land in another measurement's window, which once made an exact count of 65
+//! read 66 in CI.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -22,6 +26,8 @@ pub static SERIAL: Mutex<()> = Mutex::new(());
 thread_local! {
     /// Whether this thread's allocations count (const-initialised: reading it never allocates).
     static COUNTED: Cell<bool> = const { Cell::new(false) };
+    /// This thread's counted allocations, for checks that no other thread can disturb.
+    static THREAD_ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 /// Counts the allocations of the calling thread from now on.
@@ -29,9 +35,15 @@ pub fn count_this_thread() {
     COUNTED.with(|c| c.set(true));
 }
 
+/// Stops counting the calling thread (a pool worker on its way out).
+fn stop_counting_this_thread() {
+    COUNTED.with(|c| c.set(false));
+}
+
 fn note() {
     if COUNTED.with(Cell::get) {
         ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        THREAD_ALLOCATIONS.with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -61,6 +73,12 @@ pub fn allocations() -> usize {
     ALLOCATIONS.load(Ordering::SeqCst)
 }
 
+/// Allocations counted so far on the calling thread.
+#[allow(dead_code)] // only the counter's own test reads it
+pub fn allocations_of_this_thread() -> usize {
+    THREAD_ALLOCATIONS.with(Cell::get)
+}
+
 /// Takes the serialisation lock (a panicking test does not poison the others) and counts the
 /// calling thread and the global rayon pool's workers (the first call builds that pool).
 pub fn serial() -> MutexGuard<'static, ()> {
@@ -69,16 +87,22 @@ pub fn serial() -> MutexGuard<'static, ()> {
     // Fails harmlessly once the pool exists (built by an earlier call).
     let _ = rayon::ThreadPoolBuilder::new()
         .start_handler(|_| count_this_thread())
+        .exit_handler(|_| stop_counting_this_thread())
         .build_global();
+    // Every worker has started (and made its first-job allocations) before anyone measures.
+    rayon::broadcast(|_| ());
     guard
 }
 
 /// A rayon pool of `threads` workers whose allocations count.
 #[allow(dead_code)] // not every including test binary builds its own pool
 pub fn counted_pool(threads: usize) -> rayon::ThreadPool {
-    rayon::ThreadPoolBuilder::new()
+    let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .start_handler(|_| count_this_thread())
+        .exit_handler(|_| stop_counting_this_thread())
         .build()
-        .unwrap()
+        .unwrap();
+    pool.broadcast(|_| ());
+    pool
 }
