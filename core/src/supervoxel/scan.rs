@@ -127,6 +127,7 @@ fn scan_block(
     let corners: Corners = indices.map(|c| c.map(|i| map.block(i)));
     let rows = candidate_rows(&masks);
     let tracked = surface.tracked_rows(b);
+    surface.prefetch_snapshots(b, &tracked);
     let voxels = &map.block(b).voxels;
     for (row, (&candidate, &tracked)) in rows.iter().zip(&tracked).enumerate() {
         let mut visit = candidate | tracked;

@@ -96,6 +96,25 @@ impl SurfaceSet {
         s.checked_sub(1)
     }
 
+    /// Asks the cache for the snapshots of block `block`'s tracked voxels (`tracked`, its
+    /// [`Self::tracked_rows`]) before the block scan's visits read them. Why: a slot is wherever
+    /// the free list had room when its voxel was first seen, so these loads missed the cache
+    /// on a third of the scan's samples (perf, the room at 1 cm).
+    #[inline]
+    pub(crate) fn prefetch_snapshots(&self, block: u32, tracked: &[u8; BLOCK_SIDE * BLOCK_SIDE]) {
+        for (row, &bits) in tracked.iter().enumerate() {
+            let mut bits = bits;
+            while bits != 0 {
+                let x = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let slot = self.slot_at(block, row * BLOCK_SIDE + x);
+                if let Some(snap) = slot.and_then(|s| self.snapshot.get(s as usize)) {
+                    prefetch(snap);
+                }
+            }
+        }
+    }
+
     /// Slot of world voxel `v`, if tracked.
     #[inline]
     pub fn slot_of(&self, map: &VoxelMap, v: VoxelIndex) -> Option<u32> {
@@ -177,4 +196,17 @@ impl SurfaceSet {
             self.live -= 1;
         }
     }
+}
+
+/// A hint to load the cache line of `r`; nothing on targets without one.
+#[inline(always)]
+fn prefetch<T>(r: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of x86_64; a prefetch never faults and `r` is a valid address.
+    unsafe {
+        use core::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        _mm_prefetch::<_MM_HINT_T0>((r as *const T).cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = r;
 }
