@@ -9,7 +9,8 @@
 //!
 //! Each timed frame is a first visit of its pose (the stream restarts on an empty map at its
 //! end). Per-frame counts (changed voxels, voxels clustered, anchors, refreshed supervoxels,
-//! re-clustered voxels) are printed after each progressive bench. Run briefly:
+//! re-clustered voxels) and the share of CPU time stolen by the hypervisor while it ran
+//! are printed after each progressive bench. Run briefly:
 //! `cargo bench --bench supervoxels -- --warm-up-time 1 --measurement-time 5`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -149,8 +150,37 @@ fn progressive(c: &mut Criterion) {
 /// Frames integrated (untimed) before the first timed update of a pass.
 const WARM_UP_FRAMES: usize = 3;
 
+/// The machine's CPU time counters (Linux `/proc/stat`, USER_HZ ticks): (stolen, all).
+/// Why: on a shared VM the hypervisor may give the cores to others; a figure measured while
+/// a large share was stolen is an upper bound, and the print says how large.
+fn cpu_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let fields: Vec<u64> = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .map(|f| f.parse().ok())
+        .collect::<Option<_>>()?;
+    Some((*fields.get(7)?, fields.iter().take(8).sum()))
+}
+
+/// The share of CPU time stolen since `start` (a [`cpu_ticks`] reading), as ", steal X %".
+fn steal_since(start: Option<(u64, u64)>) -> String {
+    match (start, cpu_ticks()) {
+        (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => {
+            format!(
+                ", steal {:.0} %",
+                100.0 * (s1 - s0) as f64 / (t1 - t0) as f64
+            )
+        }
+        _ => String::new(),
+    }
+}
+
 fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source) {
     let mut s = Stream::new(voxel_m, source);
+    let ticks = cpu_ticks();
     let mut sv = s.stage();
     let mut next = 0;
     let mut sums = [0u64; 6];
@@ -207,7 +237,7 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} voxels clustered, {} anchors, \
          {} supervoxels refreshed, {} voxels re-clustered; \
-         frame ms median {:.2}, p10 {:.2}, p90 {:.2}",
+         frame ms median {:.2}, p10 {:.2}, p90 {:.2}{}",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,
@@ -216,6 +246,7 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
         ms(0.5),
         ms(0.1),
         ms(0.9),
+        steal_since(ticks),
     );
 }
 
