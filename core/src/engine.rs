@@ -86,7 +86,7 @@ pub struct FrameReport {
     /// Label fusion counts (its `refused` is the semantic-arena capacity event count).
     pub labels: LabelFusionReport,
     /// Tracking and clustering counts (capacity events: `track.refused`,
-    /// `cluster.refused_clusters`, `cluster.skipped_voxels`).
+    /// `cluster.refused_clusters`, `cluster.skipped_voxels`, `cluster.uncounted_voxels`).
     pub supervoxel: SupervoxelReport,
     /// Supervoxels predicted (`selected`) and dirty ones deferred to the next frame.
     pub selection: SelectReport,

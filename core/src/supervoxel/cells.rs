@@ -10,8 +10,9 @@
 //!
 //! A fixed-capacity open-addressing table (linear probing) from cell key to voxel count; cells
 //! are those of `count.rs`'s GridSample (floor of position / R per axis, the same key). Policy
-//! when the table is full: voxels of cells not yet in it are not counted (`lost` counts them),
-//! so the estimate reads a smaller map; nothing else depends on it. A cell that empties keeps
+//! when the table is full: voxels of cells not yet in it are not counted (`lost` counts them,
+//! and `ClusterReport::uncounted_voxels` reports them per frame), so the estimate reads a
+//! smaller map; nothing else depends on it. A cell that empties keeps
 //! its entry, so a full table stays full; at the default sizes (cells for a sixteenth of the
 //! surface capacity, a cell counting from min_points voxels on) the surface set fills first.
 

@@ -115,6 +115,9 @@ pub struct ClusterReport {
     pub skipped_voxels: u32,
     /// Clusters refused because the arena was full.
     pub refused_clusters: u32,
+    /// Voxels that joined a supervoxel uncounted in the R-cell table because it was full:
+    /// the nominal size then reads a smaller map (`cells.rs`'s policy).
+    pub uncounted_voxels: u32,
     /// Slots freed.
     pub released: u32,
     /// Slots reported dirty.
@@ -252,6 +255,7 @@ impl Clusterer {
         let mut report = ClusterReport::default();
         let (r_m, voxel_m) = (config.supervoxel_size_m, map.voxel_size_m());
         let pcl = min_points(r_m, voxel_m);
+        let lost_before = self.occupancy.lost;
         self.begin();
         self.occupancy.set_grid(r_m, voxel_m, pcl);
         self.gather(map, changes, surface, arena, classes, &mut report);
@@ -358,6 +362,7 @@ impl Clusterer {
         }
         self.refresh_neighbours(arena, report.clusters as usize);
         report.dirty = self.dirty.len() as u32;
+        report.uncounted_voxels = self.occupancy.lost.wrapping_sub(lost_before);
         report
     }
 

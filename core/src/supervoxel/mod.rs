@@ -443,4 +443,29 @@ mod tests {
         let (_, r) = recoloured(comb(), thick + 1e-4);
         assert_eq!(r.reclustered_supervoxels, 0, "{r:?}");
     }
+
+    /// A full R-cell table (its documented policy): voxels of cells it has no room for are
+    /// clustered as usual but not counted, and the report says how many, once.
+    #[test]
+    fn a_full_cell_table_reports_the_voxels_it_did_not_count() {
+        let mut map = plane_map();
+        // 8192 surface slots: a table of 1024 cells, 768 usable; R = 2 voxels gives 1024.
+        let config = SupervoxelConfig {
+            supervoxel_size_m: 0.04,
+            max_surface_voxels: 8192,
+            ..SupervoxelConfig::default()
+        };
+        let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
+        let all: Vec<u32> = (0..map.block_count() as u32).collect();
+        let r = sv.update(&mut map, &all);
+        let members: u32 = sv.arena.live_slots().map(|s| sv.arena.count(s)).sum();
+        let counted = sv.clusterer.occupancy.voxels() as u32;
+        assert_eq!(members, r.track.on_surface, "{:?}", r.cluster);
+        assert!(r.cluster.uncounted_voxels > 0, "{:?}", r.cluster);
+        assert_eq!(r.cluster.uncounted_voxels, members - counted);
+        assert_eq!(r.cluster.refused_clusters, 0);
+        // Nothing changed: nothing joins, nothing more is lost.
+        let r = sv.update(&mut map, &all);
+        assert_eq!((r.track.changed, r.cluster.uncounted_voxels), (0, 0));
+    }
 }

@@ -268,6 +268,7 @@ fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
         "changed_voxels_deferred": r.supervoxel.track.deferred,
         "working_voxels_deferred": r.supervoxel.cluster.skipped_voxels,
         "reclustered_voxels": r.supervoxel.cluster.reclustered,
+        "cell_uncounted_voxels": r.supervoxel.cluster.uncounted_voxels,
     })
 }
 
@@ -334,7 +335,8 @@ mod tests {
     use super::*;
 
     /// The capacity events of the supervoxel stage land in their own fields: changes the
-    /// tracking buffer deferred, new voxels the working set deferred, voxels re-clustered.
+    /// tracking buffer deferred, new voxels the working set deferred, voxels re-clustered,
+    /// voxels the full R-cell table did not count.
     #[test]
     fn frames_jsonl_reports_the_supervoxel_stage_events() {
         let mut r = FrameReport::default();
@@ -342,6 +344,7 @@ mod tests {
         r.supervoxel.track.refused = 3;
         r.supervoxel.cluster.skipped_voxels = 7;
         r.supervoxel.cluster.reclustered = 9;
+        r.supervoxel.cluster.uncounted_voxels = 11;
         let line = report_json(4, &r);
         for (key, value) in [
             ("frame", 4),
@@ -349,6 +352,7 @@ mod tests {
             ("surface_refused", 3),
             ("working_voxels_deferred", 7),
             ("reclustered_voxels", 9),
+            ("cell_uncounted_voxels", 11),
         ] {
             assert_eq!(line[key], value, "{key}");
         }
