@@ -169,10 +169,8 @@ fn cpu_ticks() -> Option<(u64, u64)> {
 fn steal_since(start: Option<(u64, u64)>) -> String {
     match (start, cpu_ticks()) {
         (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => {
-            format!(
-                ", steal {:.0} %",
-                100.0 * (s1 - s0) as f64 / (t1 - t0) as f64
-            )
+            let stolen = s1.saturating_sub(s0); // may step back on some hypervisors
+            format!(", steal {:.0} %", 100.0 * stolen as f64 / (t1 - t0) as f64)
         }
         _ => String::new(),
     }

@@ -4,10 +4,12 @@
 //! thread: the test harness's own thread allocates too (its "has been running for over 60
 //! seconds" notice about a test waiting for the lock), which made long tests fail at random.
 //! The tests of a binary that uses it take [`serial`] so they run one at a time.
-//! Pools are returned only once every worker has started, and a worker stops counting when it
-//! exits: a pool's workers starting up or winding down (a dropped pool's threads are not
-//! joined) must not land in another measurement's window, which once made an exact count of 65
-//! read 66 in CI.
+//! Pools are returned only once every worker has started, a worker stops counting when it
+//! exits and a test's thread when it releases the lock: a pool's workers starting up or
+//! winding down (a dropped pool's threads are not joined), or the harness reporting a finished
+//! test, must not land in another measurement's window, which once made an exact count of 65
+//! read 66 in CI. Left: an idle counted worker may, rarely, allocate for its epoch-based
+//! garbage collection (crossbeam) while another test measures.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -79,10 +81,25 @@ pub fn allocations_of_this_thread() -> usize {
     THREAD_ALLOCATIONS.with(Cell::get)
 }
 
+/// The serialisation lock of one test: while held, the holding thread is counted; dropping it
+/// stops the count before it unlocks (the harness goes on allocating on the test's thread,
+/// to report the result, while the next test may already measure).
+pub struct Serial {
+    _lock: MutexGuard<'static, ()>,
+}
+
+impl Drop for Serial {
+    fn drop(&mut self) {
+        stop_counting_this_thread();
+    }
+}
+
 /// Takes the serialisation lock (a panicking test does not poison the others) and counts the
 /// calling thread and the global rayon pool's workers (the first call builds that pool).
-pub fn serial() -> MutexGuard<'static, ()> {
-    let guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+pub fn serial() -> Serial {
+    let guard = Serial {
+        _lock: SERIAL.lock().unwrap_or_else(|e| e.into_inner()),
+    };
     count_this_thread();
     // Fails harmlessly once the pool exists (built by an earlier call).
     let _ = rayon::ThreadPoolBuilder::new()

@@ -10,9 +10,10 @@
 //!
 //! A fixed-capacity open-addressing table (linear probing) from cell key to voxel count; cells
 //! are those of `count.rs`'s GridSample (floor of position / R per axis, the same key). Policy
-//! when the table is full: voxels of cells not yet in it are not counted (`lost` counts them,
-//! and `ClusterReport::uncounted_voxels` reports them per frame), so the estimate reads a
-//! smaller map; nothing else depends on it. A cell that empties keeps
+//! when the table is full: voxels of cells not yet in it are not counted (`lost` counts each
+//! such join, and `ClusterReport::uncounted_voxels` the frame's: a voxel that joins again is
+//! counted again, one that leaves is not taken off), so the estimate reads a smaller map;
+//! nothing else depends on it. A cell that empties keeps
 //! its entry, so a full table stays full; at the default sizes (cells for a sixteenth of the
 //! surface capacity, a cell counting from min_points voxels on) the surface set fills first.
 
@@ -93,9 +94,10 @@ impl CellCounts {
         let mut i = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32) as usize & mask;
         while self.keys[i] != key {
             if self.keys[i] == EMPTY {
-                // A removal always finds its key; a new cell needs room (load ≤ 3/4).
+                // A removal finds its key unless its voxel went uncounted; a new cell needs room
+                // (load ≤ 3/4).
                 if !add || 4 * (self.used + 1) > 3 * self.keys.len() {
-                    self.lost += u32::from(add);
+                    self.lost = self.lost.wrapping_add(u32::from(add));
                     return;
                 }
                 self.keys[i] = key;

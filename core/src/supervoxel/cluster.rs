@@ -115,8 +115,9 @@ pub struct ClusterReport {
     pub skipped_voxels: u32,
     /// Clusters refused because the arena was full.
     pub refused_clusters: u32,
-    /// Voxels that joined a supervoxel uncounted in the R-cell table because it was full:
-    /// the nominal size then reads a smaller map (`cells.rs`'s policy).
+    /// Voxels that joined a supervoxel this frame uncounted in the R-cell table because it was
+    /// full: the nominal size then reads a smaller map (`cells.rs`'s policy). A flow, not a
+    /// total: a voxel that joins again counts again, one that leaves is not subtracted.
     pub uncounted_voxels: u32,
     /// Slots freed.
     pub released: u32,

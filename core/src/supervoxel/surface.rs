@@ -98,8 +98,9 @@ impl SurfaceSet {
 
     /// Asks the cache for the snapshots of block `block`'s tracked voxels (`tracked`, its
     /// [`Self::tracked_rows`]) before the block scan's visits read them. Why: a slot is wherever
-    /// the free list had room when its voxel was first seen, so these loads missed the cache
-    /// on a third of the scan's samples (perf, the room at 1 cm).
+    /// the free list had room when its voxel was first seen, so these loads took a third of
+    /// `scan_block`'s perf samples (the room at 1 cm). (A snapshot that straddles two lines
+    /// gets only its first.)
     #[inline]
     pub(crate) fn prefetch_snapshots(&self, block: u32, tracked: &[u8; BLOCK_SIDE * BLOCK_SIDE]) {
         for (row, &bits) in tracked.iter().enumerate() {
@@ -198,7 +199,7 @@ impl SurfaceSet {
     }
 }
 
-/// A hint to load the cache line of `r`; nothing on targets without one.
+/// A hint to load the cache line of `r`; nothing on targets other than x86_64.
 #[inline(always)]
 fn prefetch<T>(r: &T) {
     #[cfg(target_arch = "x86_64")]
