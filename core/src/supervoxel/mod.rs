@@ -300,6 +300,12 @@ mod tests {
         map
     }
 
+    /// A stage for `map` with `config`, and every block of the map (a full update's list).
+    fn stage_over(map: &VoxelMap, config: &SupervoxelConfig) -> (Supervoxels, Vec<u32>) {
+        let sv = Supervoxels::new(config, map.capacity(), &ClassMap::scannet20()).unwrap();
+        (sv, (0..map.block_count() as u32).collect())
+    }
+
     /// The R-cell table against a count over the map: voxels with a supervoxel per cell, cells
     /// of at least VCCS's min_points of them, and the arena's member total.
     fn check_occupancy(sv: &Supervoxels, map: &VoxelMap) {
@@ -367,8 +373,7 @@ mod tests {
             recluster_thickness_m: 0.0,
             ..SupervoxelConfig::default()
         };
-        let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
-        let all: Vec<u32> = (0..map.block_count() as u32).collect();
+        let (mut sv, all) = stage_over(&map, &config);
         let r = sv.update(&mut map, &all);
         assert!(r.cluster.clusters > 16, "{:?}", r.cluster);
         check_occupancy(&sv, &map);
@@ -413,8 +418,7 @@ mod tests {
                 recluster_thickness_m: thickness_m,
                 ..SupervoxelConfig::default()
             };
-            let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
-            let all: Vec<u32> = (0..map.block_count() as u32).collect();
+            let (mut sv, all) = stage_over(&map, &config);
             sv.update(&mut map, &all);
             let v_m = map.voxel_size_m();
             let thickest = sv
@@ -455,8 +459,7 @@ mod tests {
             max_surface_voxels: 8192,
             ..SupervoxelConfig::default()
         };
-        let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
-        let all: Vec<u32> = (0..map.block_count() as u32).collect();
+        let (mut sv, all) = stage_over(&map, &config);
         let r = sv.update(&mut map, &all);
         let members: u32 = sv.arena.live_slots().map(|s| sv.arena.count(s)).sum();
         let counted = sv.clusterer.occupancy.voxels() as u32;
