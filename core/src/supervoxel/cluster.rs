@@ -259,7 +259,7 @@ impl Clusterer {
         let lost_before = self.occupancy.lost;
         self.begin();
         self.occupancy.set_grid(r_m, voxel_m, pcl);
-        self.gather(map, changes, surface, arena, classes, &mut report);
+        self.gather(changes, surface, arena, classes, &mut report);
         self.refresh_touched(map, surface, arena, classes, config, &mut report);
         let n = self.graph.len();
         report.working_voxels = n as u32;
@@ -384,7 +384,6 @@ impl Clusterer {
     /// that left is unlinked. Those supervoxels are marked for a refresh.
     fn gather(
         &mut self,
-        map: &VoxelMap,
         changes: &[Change],
         surface: &mut SurfaceSet,
         arena: &mut SupervoxelArena,
@@ -397,8 +396,6 @@ impl Clusterer {
                 .old_supervoxel
                 .checked_sub(1)
                 .filter(|&s| arena.is_live(s));
-            let (b, l) = surface.map_position(c.slot);
-            let voxel = &map.block(b).voxels[l];
             match (c.kind, old) {
                 (ChangeKind::Removed, None) => {}
                 (ChangeKind::New, _) | (_, None) => {
@@ -409,8 +406,8 @@ impl Clusterer {
                 (ChangeKind::Label, Some(_)) => {
                     // Only the histogram moves (most changes after a keyframe are these).
                     let snap = &mut surface.snapshot[c.slot as usize];
-                    let (from, to) = (classes.index(snap.label), classes.index(voxel.label));
-                    snap.label = voxel.label;
+                    let (from, to) = (classes.index(snap.label), classes.index(c.label));
+                    snap.label = c.label;
                     if let Some(s) = arena.relabel_member(c.slot, from, to) {
                         self.mark(s, TOUCHED);
                     }
@@ -420,9 +417,9 @@ impl Clusterer {
                     let normal_q = quantise(surface.normal(c.slot));
                     surface.snapshot[c.slot as usize] = Snapshot {
                         normal_q,
-                        tsdf: voxel.tsdf,
-                        rgb: voxel.rgb,
-                        label: voxel.label,
+                        tsdf: c.tsdf,
+                        rgb: c.rgb,
+                        label: c.label,
                     };
                     let after = Contribution::of(surface, c.slot, classes);
                     if let Some(s) = arena.restate_member(c.slot, &before, &after) {

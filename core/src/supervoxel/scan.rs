@@ -39,6 +39,10 @@ pub(crate) struct ScanChange {
     pub normal: Option<[f32; 3]>,
     /// `Voxel::supervoxel` before this frame.
     pub old_supervoxel: u32,
+    /// The voxel's TSDF, colour and label as scanned (a new snapshot takes them).
+    pub tsdf: i16,
+    pub rgb: [u8; 3],
+    pub label: u8,
     /// A geometry change whose normal turned past the threshold (for the report).
     pub normal_moved: bool,
 }
@@ -63,6 +67,9 @@ impl BlockScan {
             slot: UNTRACKED,
             normal: None,
             old_supervoxel: 0,
+            tsdf: 0,
+            rgb: [0; 3],
+            label: 0,
             normal_moved: false,
         }; VOXELS_PER_BLOCK],
     };
@@ -162,6 +169,9 @@ fn scan_block(
                     slot,
                     normal,
                     old_supervoxel: voxel.supervoxel,
+                    tsdf: voxel.tsdf,
+                    rgb: voxel.rgb,
+                    label: voxel.label,
                     normal_moved,
                 };
                 scan.len += 1;

@@ -43,6 +43,13 @@ pub struct Change {
     pub kind: ChangeKind,
     /// `Voxel::supervoxel` before this frame (slot + 1, 0 = none).
     pub old_supervoxel: u32,
+    /// The voxel's `tsdf`, `rgb` and `label` when tracked, which clustering takes for its new
+    /// snapshot without reading the map again (the voxel has left the cache by then).
+    pub tsdf: i16,
+    /// See `tsdf`.
+    pub rgb: [u8; 3],
+    /// See `tsdf`.
+    pub label: u8,
 }
 
 /// Counts of one tracking pass.
@@ -170,6 +177,9 @@ fn track_block(
             slot,
             kind,
             old_supervoxel,
+            tsdf: change.tsdf,
+            rgb: change.rgb,
+            label: change.label,
         });
     }
 }
