@@ -37,7 +37,7 @@ pub fn count_this_thread() {
     COUNTED.with(|c| c.set(true));
 }
 
-/// Stops counting the calling thread (a pool worker on its way out).
+/// Stops counting the calling thread (a pool worker on its way out, a test releasing the lock).
 fn stop_counting_this_thread() {
     COUNTED.with(|c| c.set(false));
 }
