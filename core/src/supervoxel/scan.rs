@@ -16,7 +16,7 @@
 use super::surface::SurfaceSet;
 use super::track::{classify, normal_turned, ChangeKind};
 use super::SupervoxelConfig;
-use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, TSDF_SCALE, VOXELS_PER_BLOCK};
+use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -224,15 +224,14 @@ pub(crate) fn candidate_rows(masks: &[RowMasks; 8]) -> [u8; 64] {
 #[inline]
 fn cube_normal(corners: &Corners, local: usize) -> Option<[f32; 3]> {
     let [x, y, z] = Block::local_coords(local);
-    let mut sdf = [0.0f32; 8];
-    for (k, s) in sdf.iter_mut().enumerate() {
+    let mut tsdf = [0i16; 8];
+    for (k, t) in tsdf.iter_mut().enumerate() {
         let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
         let side = BLOCK_SIDE;
         let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
-        let v = &corners[kb]?.voxels[Block::local_index(cx % side, cy % side, cz % side)];
-        *s = v.tsdf as f32 / TSDF_SCALE;
+        *t = corners[kb]?.voxels[Block::local_index(cx % side, cy % side, cz % side)].tsdf;
     }
-    gradient_normal(&sdf)
+    gradient_normal(&tsdf)
 }
 
 /// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
@@ -241,9 +240,9 @@ fn cube_normal(corners: &Corners, local: usize) -> Option<[f32; 3]> {
 #[cfg(test)]
 fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Option<[f32; 3]> {
     let [x, y, z] = Block::local_coords(local);
-    let mut sdf = [0.0f32; 8];
+    let mut tsdf = [0i16; 8];
     let mut index = 0u8;
-    for (k, s) in sdf.iter_mut().enumerate() {
+    for (k, t) in tsdf.iter_mut().enumerate() {
         let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
         let side = BLOCK_SIDE;
         let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
@@ -252,30 +251,35 @@ fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Opti
         if v.weight == 0 {
             return None;
         }
-        *s = v.sdf();
-        if *s < 0.0 {
+        *t = v.tsdf;
+        if v.sdf() < 0.0 {
             index |= 1 << k;
         }
     }
     if index == 0 || index == 255 {
         return None;
     }
-    gradient_normal(&sdf)
+    gradient_normal(&tsdf)
 }
 
-/// Unit TSDF gradient at a cube's centre from its corner SDFs, `None` when flat.
+/// Unit TSDF gradient at a cube's centre from its corners' stored TSDF values, `None` when
+/// flat. Each axis sums its 4 parallel edge differences in integers (exact: at most 2^18); the
+/// scale, ¼ per edge and 1 / [`crate::map::TSDF_SCALE`], cancels in the normalisation. Why:
+/// converting each corner and dividing it by the scale first cost 8 divisions a visit.
 #[inline]
-fn gradient_normal(sdf: &[f32; 8]) -> Option<[f32; 3]> {
-    // Corner k has offsets (k&1, k>>1&1, k>>2&1): each axis difference averages 4 edges.
+fn gradient_normal(tsdf: &[i16; 8]) -> Option<[f32; 3]> {
+    // Corner k has offsets (k&1, k>>1&1, k>>2&1).
+    let t = tsdf.map(i32::from);
     let g = [
-        (sdf[1] - sdf[0] + sdf[3] - sdf[2] + sdf[5] - sdf[4] + sdf[7] - sdf[6]) * 0.25,
-        (sdf[2] - sdf[0] + sdf[3] - sdf[1] + sdf[6] - sdf[4] + sdf[7] - sdf[5]) * 0.25,
-        (sdf[4] - sdf[0] + sdf[5] - sdf[1] + sdf[6] - sdf[2] + sdf[7] - sdf[3]) * 0.25,
-    ];
-    let len = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
-    if len <= 1e-6 {
+        t[1] - t[0] + t[3] - t[2] + t[5] - t[4] + t[7] - t[6],
+        t[2] - t[0] + t[3] - t[1] + t[6] - t[4] + t[7] - t[5],
+        t[4] - t[0] + t[5] - t[1] + t[6] - t[2] + t[7] - t[3],
+    ]
+    .map(|c| c as f32);
+    if g == [0.0; 3] {
         return None;
     }
+    let len = libm::sqrtf(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
     Some([g[0] / len, g[1] / len, g[2] / len])
 }
 
