@@ -252,7 +252,7 @@ fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Opti
             return None;
         }
         *t = v.tsdf;
-        if v.sdf() < 0.0 {
+        if v.tsdf < 0 {
             index |= 1 << k;
         }
     }
@@ -263,8 +263,8 @@ fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Opti
 }
 
 /// Unit TSDF gradient at a cube's centre from its corners' stored TSDF values, `None` when
-/// flat. Each axis sums its 4 parallel edge differences in integers (exact: at most 2^18); the
-/// scale, ¼ per edge and 1 / [`crate::map::TSDF_SCALE`], cancels in the normalisation. Why:
+/// flat. Each axis sums its 4 parallel edge differences in integers (|sum| < 2^18, so exact in
+/// i32 and in f32); the scale, ¼ per edge and 1 / [`crate::map::TSDF_SCALE`], cancels in the normalisation. Why:
 /// converting each corner and dividing it by the scale first cost 8 divisions a visit.
 #[inline]
 fn gradient_normal(tsdf: &[i16; 8]) -> Option<[f32; 3]> {
@@ -338,5 +338,33 @@ mod tests {
             hits += usize::from(bit);
         }
         assert!(hits > 20 && hits < 400, "{hits} candidates");
+    }
+
+    #[test]
+    fn the_integer_gradient_gives_the_plane_normal_at_any_slope_and_at_the_extremes() {
+        // Corners of t = 1000 dx + 2000 dy − 500 dz − 700 (a plane, so every edge difference
+        // of an axis is its slope): the normal is the slope vector over its length.
+        let plane = |k: usize| {
+            1000 * (k & 1) as i32 + 2000 * (k >> 1 & 1) as i32 - 500 * (k >> 2) as i32 - 700
+        };
+        let tsdf: [i16; 8] = core::array::from_fn(|k| plane(k) as i16);
+        let n = gradient_normal(&tsdf).unwrap();
+        let len = libm::sqrt(1000.0f64 * 1000.0 + 2000.0 * 2000.0 + 500.0 * 500.0);
+        let expected = [1000.0 / len, 2000.0 / len, -500.0 / len];
+        for (a, e) in n.iter().zip(expected) {
+            assert!((*a as f64 - e).abs() < 1e-6, "{n:?} vs {expected:?}");
+        }
+        // The largest sums an i16 allows, and a cube with a crossing but no gradient.
+        let extreme: [i16; 8] =
+            core::array::from_fn(|k| if k & 1 == 0 { i16::MIN } else { i16::MAX });
+        assert_eq!(gradient_normal(&extreme), Some([1.0, 0.0, 0.0]));
+        let saddle: [i16; 8] = core::array::from_fn(|k| {
+            if (k ^ k >> 1 ^ k >> 2) & 1 == 0 {
+                5
+            } else {
+                -5
+            }
+        });
+        assert_eq!(gradient_normal(&saddle), None);
     }
 }
