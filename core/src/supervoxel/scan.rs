@@ -264,8 +264,9 @@ fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Opti
 
 /// Unit TSDF gradient at a cube's centre from its corners' stored TSDF values, `None` when
 /// flat. Each axis sums its 4 parallel edge differences in integers (|sum| < 2^18, so exact in
-/// i32 and in f32); the scale, ¼ per edge and 1 / [`crate::map::TSDF_SCALE`], cancels in the normalisation. Why:
-/// converting each corner and dividing it by the scale first cost 8 divisions a visit.
+/// i32 and in f32); the scale, ¼ per edge and 1 / [`crate::map::TSDF_SCALE`], cancels in the
+/// normalisation. Why: converting each corner and dividing it by the scale first cost 8
+/// divisions a visit.
 #[inline]
 fn gradient_normal(tsdf: &[i16; 8]) -> Option<[f32; 3]> {
     // Corner k has offsets (k&1, k>>1&1, k>>2&1).
