@@ -39,8 +39,6 @@ struct Stream {
     integrator: Integrator,
     source: Source,
     intrinsics: Intrinsics,
-    /// The block scan's AVX2 pass (the default) or its scalar twin.
-    simd_scan: bool,
 }
 
 /// Procedural room 1: `frames` poses of its walk, every second one (a brisk hand-held pace).
@@ -80,7 +78,6 @@ impl Stream {
             integrator,
             source,
             intrinsics,
-            simd_scan: true,
         }
     }
 
@@ -117,14 +114,12 @@ impl Stream {
     }
 
     fn stage(&self) -> Supervoxels {
-        let mut sv = Supervoxels::new(
+        Supervoxels::new(
             &self.config.supervoxel,
             self.map.capacity(),
             &ClassMap::scannet20(),
         )
-        .unwrap();
-        sv.set_simd_scan(self.simd_scan);
-        sv
+        .unwrap()
     }
 }
 
@@ -141,18 +136,13 @@ fn progressive(c: &mut Criterion) {
     let room = room_frames(60);
     for voxel_m in [0.01, 0.02] {
         let cm = (voxel_m * 100.0) as u32;
-        for what in ["room", "7scenes"] {
-            // Each stream with the scan's AVX2 pass, then with its scalar twin, back to back.
-            for simd_scan in [true, false] {
-                let source = match what {
-                    "room" => Some(Source::Rendered(room.clone())),
-                    _ => seven_scenes(),
-                };
-                let Some(source) = source else { continue };
-                let kernel = if simd_scan { "" } else { "/scalar-scan" };
-                let name = format!("progressive/{what}/{cm}cm{kernel}");
-                bench_progressive(c, &name, voxel_m, source, simd_scan);
-            }
+        let sources = [
+            ("room", Some(Source::Rendered(room.clone()))),
+            ("7scenes", seven_scenes()),
+        ];
+        for (what, source) in sources {
+            let Some(source) = source else { continue };
+            bench_progressive(c, &format!("progressive/{what}/{cm}cm"), voxel_m, source);
         }
     }
 }
@@ -186,9 +176,8 @@ fn steal_since(start: Option<(u64, u64)>) -> String {
     }
 }
 
-fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source, simd: bool) {
+fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source) {
     let mut s = Stream::new(voxel_m, source);
-    s.simd_scan = simd;
     let ticks = cpu_ticks();
     let mut sv = s.stage();
     let mut next = 0;

@@ -15,8 +15,6 @@ mod count;
 mod exchange;
 mod graph;
 mod scan;
-#[cfg(target_arch = "x86_64")]
-mod scan_avx2;
 mod stats;
 mod surface;
 pub mod track;
@@ -226,12 +224,6 @@ impl Supervoxels {
             &self.config,
         );
         SupervoxelReport { track, cluster }
-    }
-
-    /// Selects the block scan's AVX2 visit pass (`true`, the default where the CPU has AVX2)
-    /// or its scalar twin; both give the same bits. Returns whether AVX2 is now selected.
-    pub fn set_simd_scan(&mut self, on: bool) -> bool {
-        self.tracker.set_simd_scan(on)
     }
 
     /// The supervoxels.

@@ -16,7 +16,6 @@
 use super::surface::SurfaceSet;
 use super::track::{classify, normal_turned, ChangeKind};
 use super::SupervoxelConfig;
-use crate::cpu::{self, Feature};
 use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use crate::par;
 use alloc::vec;
@@ -29,7 +28,7 @@ pub(crate) const CHUNK: usize = 256;
 pub(crate) const UNTRACKED: u32 = u32::MAX;
 
 /// A visited voxel with a change to record.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy)]
 pub(crate) struct ScanChange {
     /// Local index in the block.
     pub local: u16,
@@ -79,35 +78,18 @@ impl BlockScan {
     pub fn changes(&self) -> &[ScanChange] {
         &self.changes[..self.len as usize]
     }
-
-    /// Appends a change (a block has at most one per voxel, so it always fits).
-    #[inline]
-    pub(super) fn push(&mut self, change: ScanChange) {
-        self.changes[self.len as usize] = change;
-        self.len += 1;
-    }
 }
 
 /// The reusable output buffer.
 pub(crate) struct BlockScanner {
     out: Vec<BlockScan>,
-    /// Run the AVX2 visit pass (when the map fits it); both passes give the same bits.
-    avx2: bool,
 }
 
 impl BlockScanner {
     pub fn new() -> Self {
         BlockScanner {
             out: vec![BlockScan::EMPTY; CHUNK],
-            avx2: cfg!(target_arch = "x86_64") && cpu::has(Feature::Avx2),
         }
-    }
-
-    /// Selects the AVX2 visit pass (`true`, only if this CPU runs it) or the scalar one;
-    /// returns whether the AVX2 pass is now selected.
-    pub fn set_avx2(&mut self, on: bool) -> bool {
-        self.avx2 = on && cfg!(target_arch = "x86_64") && cpu::has(Feature::Avx2);
-        self.avx2
     }
 
     /// Scans `blocks` (at most [`CHUNK`]; indices beyond the map give empty records).
@@ -119,9 +101,8 @@ impl BlockScanner {
         config: &SupervoxelConfig,
     ) -> &[BlockScan] {
         let n = blocks.len().min(CHUNK);
-        let avx2 = self.avx2 && simd_fits(map, surface);
         par::for_each_chunk(&mut self.out[..n], 1, 8, &|i, scan: &mut [BlockScan]| {
-            scan_block(map, surface, blocks[i], config, avx2, &mut scan[0]);
+            scan_block(map, surface, blocks[i], config, &mut scan[0]);
         });
         &self.out[..n]
     }
@@ -130,33 +111,12 @@ impl BlockScanner {
 /// The block itself and its neighbours at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block).
 type Corners<'a> = [Option<&'a Block>; 8];
 
-/// Flag bits of a [`Visit::visits`] entry above its local index.
-pub(super) const CANDIDATE: u32 = 1 << 12;
-pub(super) const TRACKED: u32 = 1 << 13;
-/// The local index bits of a visit entry.
-pub(super) const LOCAL_MASK: u32 = (VOXELS_PER_BLOCK - 1) as u32;
-
-/// One block's visits and what they read, for the scalar pass or the AVX2 one.
-pub(super) struct Visit<'a> {
-    pub map: &'a VoxelMap,
-    pub surface: &'a SurfaceSet,
-    pub config: &'a SupervoxelConfig,
-    /// The scanned block.
-    pub block: u32,
-    /// Arena indices of the block and its +{0,1}³ neighbours (index dx + 2 dy + 4 dz).
-    pub corner_blocks: [Option<u32>; 8],
-    /// In index order, `local | CANDIDATE? | TRACKED?` of every voxel to visit.
-    pub visits: &'a [u32],
-}
-
-/// Scans block `b` into `scan`, with the AVX2 pass when `avx2` (the caller checked
-/// [`simd_fits`]).
+/// Scans block `b` into `scan`.
 fn scan_block(
     map: &VoxelMap,
     surface: &SurfaceSet,
     b: u32,
     config: &SupervoxelConfig,
-    avx2: bool,
     scan: &mut BlockScan,
 ) {
     scan.on_surface = 0;
@@ -165,95 +125,57 @@ fn scan_block(
         return;
     }
     let coord = map.block_coord(b);
-    let mut corner_blocks = [None; 8];
-    for (k, cb) in corner_blocks.iter_mut().enumerate() {
+    let mut indices = [None; 8];
+    for (k, cb) in indices.iter_mut().enumerate() {
         let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
         *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
     }
-    let masks = corner_blocks.map(|c| c.map_or(RowMasks::EMPTY, |i| map.row_masks(i)));
+    let masks = indices.map(|c| c.map_or(RowMasks::EMPTY, |i| map.row_masks(i)));
+    let corners: Corners = indices.map(|c| c.map(|i| map.block(i)));
     let rows = candidate_rows(&masks);
     let tracked = surface.tracked_rows(b);
     surface.prefetch_snapshots(b, &tracked);
-    let mut visits = [0u32; VOXELS_PER_BLOCK];
-    let mut n = 0;
+    let voxels = &map.block(b).voxels;
     for (row, (&candidate, &tracked)) in rows.iter().zip(&tracked).enumerate() {
         let mut visit = candidate | tracked;
         while visit != 0 {
-            let x = visit.trailing_zeros();
+            let x = visit.trailing_zeros() as usize;
             visit &= visit - 1;
-            let flags = (u32::from(candidate) >> x & 1) * CANDIDATE
-                | (u32::from(tracked) >> x & 1) * TRACKED;
-            visits[n] = (row * BLOCK_SIDE) as u32 + x | flags;
-            n += 1;
-        }
-    }
-    let visit = Visit {
-        map,
-        surface,
-        config,
-        block: b,
-        corner_blocks,
-        visits: &visits[..n],
-    };
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: the caller checked that this CPU runs AVX2 and that the map and the
-        // surface set fit the pass's 32-bit gather indices (`simd_fits`).
-        unsafe { super::scan_avx2::visit_block(&visit, scan) };
-        return;
-    }
-    let _ = avx2;
-    visit_block(&visit, scan);
-}
-
-/// True when the AVX2 pass's 32-bit gather indices reach every block, slot-table entry and
-/// snapshot: at most 2^20 blocks (8 GB of voxels) and 2^28 surface slots.
-pub(super) fn simd_fits(map: &VoxelMap, surface: &SurfaceSet) -> bool {
-    map.block_count() <= 1 << 20
-        && surface.slot_table().len() <= i32::MAX as usize
-        && surface.snapshot.len() <= 1 << 28
-}
-
-/// The scalar pass over a block's visits: the on-surface normal of each candidate, the slot of
-/// each tracked voxel, and the change kind ([`classify`]) of those that are both.
-fn visit_block(visit: &Visit, scan: &mut BlockScan) {
-    let (map, surface, b) = (visit.map, visit.surface, visit.block);
-    let corners: Corners = visit.corner_blocks.map(|c| c.map(|i| map.block(i)));
-    let voxels = &map.block(b).voxels;
-    for &entry in visit.visits {
-        let local = (entry & LOCAL_MASK) as usize;
-        let normal = (entry & CANDIDATE != 0)
-            .then(|| cube_normal(&corners, local))
-            .flatten();
-        let slot = match entry & TRACKED {
-            0 => UNTRACKED,
-            _ => surface.slot_at(b, local).unwrap_or(UNTRACKED),
-        };
-        scan.on_surface += u32::from(normal.is_some());
-        let voxel = &voxels[local];
-        let (kind, normal_moved) = match (normal, slot) {
-            (None, UNTRACKED) => (None, false),
-            (Some(_), UNTRACKED) => (Some(ChangeKind::New), false),
-            (None, _) => (Some(ChangeKind::Removed), false),
-            (Some(n), s) => {
-                let snap = &surface.snapshot[s as usize];
-                let turned = normal_turned(n, snap, visit.config);
-                let kind = classify(voxel, turned, snap, visit.config);
-                (kind, turned && kind == Some(ChangeKind::Geometry))
+            let local = row * BLOCK_SIDE + x;
+            let normal = (candidate >> x & 1 != 0)
+                .then(|| cube_normal(&corners, local))
+                .flatten();
+            let slot = match tracked >> x & 1 {
+                0 => UNTRACKED,
+                _ => surface.slot_at(b, local).unwrap_or(UNTRACKED),
+            };
+            scan.on_surface += u32::from(normal.is_some());
+            let voxel = &voxels[local];
+            let (kind, normal_moved) = match (normal, slot) {
+                (None, UNTRACKED) => (None, false),
+                (Some(_), UNTRACKED) => (Some(ChangeKind::New), false),
+                (None, _) => (Some(ChangeKind::Removed), false),
+                (Some(n), s) => {
+                    let snap = &surface.snapshot[s as usize];
+                    let turned = normal_turned(n, snap, config);
+                    let kind = classify(voxel, turned, snap, config);
+                    (kind, turned && kind == Some(ChangeKind::Geometry))
+                }
+            };
+            if let Some(kind) = kind {
+                scan.changes[scan.len as usize] = ScanChange {
+                    local: local as u16,
+                    kind,
+                    slot,
+                    normal,
+                    old_supervoxel: voxel.supervoxel,
+                    tsdf: voxel.tsdf,
+                    rgb: voxel.rgb,
+                    label: voxel.label,
+                    normal_moved,
+                };
+                scan.len += 1;
             }
-        };
-        if let Some(kind) = kind {
-            scan.push(ScanChange {
-                local: local as u16,
-                kind,
-                slot,
-                normal,
-                old_supervoxel: voxel.supervoxel,
-                tsdf: voxel.tsdf,
-                rgb: voxel.rgb,
-                label: voxel.label,
-                normal_moved,
-            });
         }
     }
 }
@@ -417,98 +339,6 @@ mod tests {
             hits += usize::from(bit);
         }
         assert!(hits > 20 && hits < 400, "{hits} candidates");
-    }
-
-    /// A pseudo-random number from `i` (a Knuth multiplicative hash).
-    fn hash(i: u32) -> u32 {
-        (i ^ 0x9e37_79b9).wrapping_mul(2_654_435_761) ^ (i >> 7)
-    }
-
-    #[test]
-    fn the_avx2_pass_gives_the_scalar_pass_bits() {
-        // Blocks {0,1}³ (every scan of (0,0,0) reaches all seven neighbours), one of them a
-        // saddle (crossings without a gradient), and a lone block with none present.
-        let mut map = VoxelMap::new(&MapConfig {
-            voxel_size_m: 0.01,
-            max_blocks: 16,
-        })
-        .unwrap();
-        let coords: Vec<[i32; 3]> = (0..8)
-            .map(|k| [k & 1, k >> 1 & 1, k >> 2 & 1])
-            .chain([[5, 5, 5]])
-            .collect();
-        let mut surface = SurfaceSet::new(4096, map.capacity()).unwrap();
-        for (n, &c) in coords.iter().enumerate() {
-            map.find_or_allocate(c);
-            let b = map.find_block(c).unwrap();
-            for (i, v) in map.block_mut(b).voxels.iter_mut().enumerate() {
-                let h = hash(i as u32 + 1000 * n as u32);
-                let [x, y, z] = Block::local_coords(i);
-                v.weight = u8::from(h % 11 != 0);
-                v.tsdf = match c {
-                    [0, 0, 1] => 5 - 10 * ((x + y + z) % 2) as i16,
-                    _ => (h >> 8) as i16 % 3000,
-                };
-                v.rgb = [(h >> 3) as u8, (h >> 11) as u8, (h >> 19) as u8];
-                v.label = (h >> 27) as u8 % 4;
-                v.supervoxel = u32::from(h % 7 != 0) * (1 + h % 50);
-            }
-        }
-        // Track two in five voxels, with snapshots that leave the voxel unchanged (its own
-        // quantised normal) or move it past each threshold in turn.
-        let config = SupervoxelConfig::default();
-        for (n, &c) in coords.iter().enumerate() {
-            let b = map.find_block(c).unwrap();
-            let blocks: [Option<u32>; 8] = core::array::from_fn(|k| {
-                let d = [k & 1, k >> 1 & 1, k >> 2 & 1].map(|d| d as i32);
-                map.find_block([c[0] + d[0], c[1] + d[1], c[2] + d[2]])
-            });
-            for local in 0..VOXELS_PER_BLOCK {
-                let h = hash(local as u32 * 31 + n as u32 + 77);
-                if h % 5 >= 2 {
-                    continue;
-                }
-                let slot = surface.insert(b, c, local).unwrap();
-                let v = map.block(b).voxels[local];
-                let own = surface_cube(&map, &blocks, local).map(super::super::cluster::quantise);
-                let mut snap = super::super::surface::Snapshot {
-                    normal_q: own.unwrap_or([0, 0, 32767]),
-                    tsdf: v.tsdf,
-                    rgb: v.rgb,
-                    label: v.label,
-                };
-                match (h >> 4) % 7 {
-                    0 => snap.tsdf = v.tsdf.wrapping_add(400),
-                    1 => snap.rgb[1] = v.rgb[1].wrapping_add(40),
-                    2 => snap.label = v.label + 1,
-                    3 => snap.normal_q = [32767, 0, 0],
-                    4 => snap.normal_q = [(h >> 8) as i16, (h >> 12) as i16, -((h >> 16) as i16)],
-                    // At the colour threshold exactly when no channel saturates: no change.
-                    5 => snap.rgb[0] = v.rgb[0].saturating_add(config.colour_change as u8),
-                    _ => {}
-                }
-                surface.snapshot[slot as usize] = snap;
-            }
-        }
-        let (mut kinds, mut turned) = ([0usize; 5], 0);
-        let (mut scalar, mut simd) = (BlockScan::EMPTY, BlockScan::EMPTY);
-        for b in 0..map.block_count() as u32 + 1 {
-            scan_block(&map, &surface, b, &config, false, &mut scalar);
-            if !cpu::has(Feature::Avx2) {
-                continue;
-            }
-            scan_block(&map, &surface, b, &config, true, &mut simd);
-            assert_eq!(scalar.on_surface, simd.on_surface, "block {b}");
-            assert_eq!(scalar.changes(), simd.changes(), "block {b}");
-            for c in scalar.changes() {
-                kinds[c.kind as usize] += 1;
-                turned += usize::from(c.normal_moved);
-            }
-        }
-        if cpu::has(Feature::Avx2) {
-            // Every kind, and geometry changes by the normal, were compared.
-            assert!(kinds.iter().all(|&k| k > 20) && turned > 20, "{kinds:?} {turned}");
-        }
     }
 
     #[test]

@@ -18,9 +18,7 @@ pub(crate) const REMOVED: u8 = 2;
 /// (`stats.rs`) read them, so they keep 3e-5 of precision.
 pub(crate) const NORMAL_SCALE: f32 = 32767.0;
 
-/// A voxel's state when it was last clustered, for change detection. `repr(C)`: the block
-/// scan's AVX-512 pass gathers it as three 32-bit words.
-#[repr(C)]
+/// A voxel's state when it was last clustered, for change detection.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub(crate) struct Snapshot {
     /// Normal × [`NORMAL_SCALE`], rounded.
@@ -87,12 +85,6 @@ impl SurfaceSet {
             .get(block as usize)
             .copied()
             .unwrap_or([0; BLOCK_SIDE * BLOCK_SIDE])
-    }
-
-    /// The voxel-to-slot table: slot + 1 (0 = untracked) at `block · 512 + local`.
-    #[inline]
-    pub(crate) fn slot_table(&self) -> &[u32] {
-        &self.slot_of_voxel
     }
 
     /// Slot of the voxel at local index `local` of block `block`, if tracked.

@@ -89,11 +89,6 @@ impl SurfaceTracker {
         }
     }
 
-    /// Selects the block scan's AVX2 pass or its scalar twin (same bits); whether AVX2 is on.
-    pub fn set_simd_scan(&mut self, on: bool) -> bool {
-        self.scanner.set_avx2(on)
-    }
-
     /// The last frame's changes.
     pub fn changes(&self) -> &[Change] {
         &self.changes
