@@ -305,7 +305,25 @@ pub fn stage_ms(reports: &[FrameReport], f: StageField) -> (f64, f64) {
     (at(0.5) as f64 / 1e3, at(0.99) as f64 / 1e3)
 }
 
-/// Per-stage medians, fps and, with GT, the score table.
+/// The settings a run's figures depend on most: map resolution, supervoxel method and size,
+/// and the re-clustering of drifted supervoxels (`--recluster-changes`,
+/// `--recluster-thickness-m`), so a printed summary says what it measured.
+pub fn settings_line(config: &svseg_core::config::Config) -> String {
+    let sv = &config.supervoxel;
+    let recluster = match sv.recluster_changes {
+        c if c > 0.0 => format!(
+            "re-clustering at {c} changes per member, thickness ≥ {} m",
+            sv.recluster_thickness_m
+        ),
+        _ => "re-clustering off".into(),
+    };
+    format!(
+        "settings: voxel {} m · {:?} supervoxels, R {} m · {recluster}",
+        config.map.voxel_size_m, sv.method, sv.supervoxel_size_m
+    )
+}
+
+/// Per-stage medians, fps, the settings and, with GT, the score table.
 pub fn print_summary(outcome: &RunOutcome) {
     let reports = &outcome.run.reports;
     let (total, p99) = stage_ms(reports, |r| r.total_us);
@@ -320,6 +338,7 @@ pub fn print_summary(outcome: &RunOutcome) {
         .map(|(name, f)| format!("{name} {:.2}", stage_ms(reports, *f).0))
         .collect();
     println!("  median ms per stage: {}", parts.join(" · "));
+    println!("  {}", settings_line(outcome.run.engine.config()));
     if let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) {
         print!("{}", report::class_table(all.classes(), &all.metrics()));
         let m = seen.metrics();
@@ -333,6 +352,18 @@ pub fn print_summary(outcome: &RunOutcome) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_settings_line_names_resolution_method_size_and_reclustering() {
+        let mut config = svseg_core::config::Config::with_voxel_size(0.02);
+        assert_eq!(
+            settings_line(&config),
+            "settings: voxel 0.02 m · BoundaryPreserving supervoxels, R 0.25 m · \
+             re-clustering at 0.25 changes per member, thickness ≥ 0.02 m"
+        );
+        config.supervoxel.recluster_changes = 0.0;
+        assert!(settings_line(&config).ends_with("R 0.25 m · re-clustering off"));
+    }
 
     /// The capacity events of the supervoxel stage land in their own fields: changes the
     /// tracking buffer deferred, new voxels the working set deferred, voxels re-clustered,
