@@ -223,15 +223,23 @@ pub(crate) fn candidate_rows(masks: &[RowMasks; 8]) -> [u8; 64] {
 /// bits, with the corner blocks already looked up.
 #[inline]
 fn cube_normal(corners: &Corners, local: usize) -> Option<[f32; 3]> {
-    let [x, y, z] = Block::local_coords(local);
     let mut tsdf = [0i16; 8];
     for (k, t) in tsdf.iter_mut().enumerate() {
-        let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
-        let side = BLOCK_SIDE;
-        let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
-        *t = corners[kb]?.voxels[Block::local_index(cx % side, cy % side, cz % side)].tsdf;
+        let (kb, l) = cube_corner(local, k);
+        *t = corners[kb]?.voxels[l].tsdf;
     }
     gradient_normal(&tsdf)
+}
+
+/// Corner `k` (offsets k&1, k>>1&1, k>>2&1) of the cube at local voxel `local`: which of the
+/// block's `+{0,1}³` neighbours holds it (index dx + 2 dy + 4 dz) and its local index there.
+#[inline]
+fn cube_corner(local: usize, k: usize) -> (usize, usize) {
+    let [x, y, z] = Block::local_coords(local);
+    let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
+    let side = BLOCK_SIDE;
+    let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
+    (kb, Block::local_index(cx % side, cy % side, cz % side))
 }
 
 /// The on-surface test for local voxel `local` of the block whose `+{0,1}³` neighbours are
@@ -239,15 +247,11 @@ fn cube_normal(corners: &Corners, local: usize) -> Option<[f32; 3]> {
 /// per-voxel reference for [`candidate_rows`] and [`cube_normal`].
 #[cfg(test)]
 fn surface_cube(map: &VoxelMap, blocks: &[Option<u32>; 8], local: usize) -> Option<[f32; 3]> {
-    let [x, y, z] = Block::local_coords(local);
     let mut tsdf = [0i16; 8];
     let mut index = 0u8;
     for (k, t) in tsdf.iter_mut().enumerate() {
-        let (cx, cy, cz) = (x + (k & 1), y + ((k >> 1) & 1), z + ((k >> 2) & 1));
-        let side = BLOCK_SIDE;
-        let kb = (cx / side) + 2 * (cy / side) + 4 * (cz / side);
-        let block = map.block(blocks[kb]?);
-        let v = &block.voxels[Block::local_index(cx % side, cy % side, cz % side)];
+        let (kb, l) = cube_corner(local, k);
+        let v = &map.block(blocks[kb]?).voxels[l];
         if v.weight == 0 {
             return None;
         }
