@@ -158,11 +158,13 @@ pub fn fuse_votes_bayes(
             .unwrap_or(u16::MAX);
         let id = classes.ids()[best];
         let voxel = &mut map.block_mut_keep_masks(v.block).voxels[v.local as usize];
-        if voxel.label != id {
-            relabelled += 1;
-        }
+        let changed = voxel.label != id;
         voxel.label = id;
         voxel.label_confidence = second.min(i16::MAX as u16) as i16;
+        if changed {
+            relabelled += 1;
+            map.note_edit(v.block);
+        }
     }
     (relabelled, refused)
 }
@@ -191,9 +193,14 @@ mod tests {
         // Two votes for wall at confidence 200/255, one for floor at 255 (clamped to 0.99).
         // Penalties: ln(0.784/(0.216/19)) = 4.235 nats = 1084 steps; ln(0.99/(0.01/19)) =
         // 7.540 nats = 1930 steps. Wall ends at 0, floor at 2·1084 − 1930 = 238.
-        fuse_votes_bayes(&mut map, &mut arena, &[vote(0, 200)], &classes);
-        fuse_votes_bayes(&mut map, &mut arena, &[vote(0, 200)], &classes);
-        fuse_votes_bayes(&mut map, &mut arena, &[vote(1, 255)], &classes);
+        // A relabelling is an edit of the block, for surface tracking: the first vote (none →
+        // wall) only; wall stays the most likely after the floor vote.
+        let mut edits = vec![];
+        for (class, confidence) in [(0, 200), (0, 200), (1, 255)] {
+            fuse_votes_bayes(&mut map, &mut arena, &[vote(class, confidence)], &classes);
+            edits.push(map.block_edits(0));
+        }
+        assert_eq!(edits, [1, 1, 1]);
         let v = map.block(0).voxels[3];
         assert_eq!(v.label, 1);
         assert!(

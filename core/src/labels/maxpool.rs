@@ -20,6 +20,7 @@ pub fn fuse_votes_maxpool(map: &mut VoxelMap, votes: &[Vote], classes: &ClassMap
                 voxel.label = id;
                 voxel.label_confidence = 0;
                 relabelled += 1;
+                map.note_edit(v.block);
             }
         }
     }
@@ -51,9 +52,18 @@ mod tests {
         for class in [0, 0, 4, 4, 4, 4] {
             fuse_votes_maxpool(&mut map, &[vote(class)], &classes);
             let v = map.block(0).voxels[7];
-            trace.push((v.label, v.label_confidence));
+            trace.push((v.label, v.label_confidence, map.block_edits(0)));
         }
-        // wall: new (0), +1; chair: -1 -> 0, -1 -> replaced (0), +1, +1.
-        assert_eq!(trace, vec![(1, 0), (1, 1), (1, 0), (5, 0), (5, 1), (5, 2)]);
+        // wall: new (0), +1; chair: -1 -> 0, -1 -> replaced (0), +1, +1. Each relabelling is
+        // an edit of the block (surface tracking then tests it in full).
+        let expected = [
+            (1, 0, 1),
+            (1, 1, 1),
+            (1, 0, 1),
+            (5, 0, 2),
+            (5, 1, 2),
+            (5, 2, 2),
+        ];
+        assert_eq!(trace, expected);
     }
 }

@@ -45,6 +45,8 @@ pub struct VoxelMap {
     masks: ZeroedArray<RowMasks>,
     masks_stale: ZeroedArray<bool>,
     coords: Vec<BlockCoord>,
+    /// Per block: writes other than integration's gradual ones ([`VoxelMap::block_edits`]).
+    edits: ZeroedArray<u32>,
 }
 
 impl VoxelMap {
@@ -65,6 +67,7 @@ impl VoxelMap {
             masks: ZeroedArray::new(n)?,
             masks_stale: ZeroedArray::new(n)?,
             coords: Vec::with_capacity(n),
+            edits: ZeroedArray::new(n)?,
         })
     }
 
@@ -106,12 +109,32 @@ impl VoxelMap {
 
     /// Mutable access to the block at arena index `index`. Its [`RowMasks`] are recomputed
     /// from the voxels from now on (the caller may write any field), until integration next
-    /// updates the block.
+    /// updates the block. Counts as an edit of the block ([`VoxelMap::block_edits`]).
     #[inline]
     pub fn block_mut(&mut self, index: u32) -> &mut Block {
         let n = self.coords.len();
         self.masks_stale.as_mut_slice()[..n][index as usize] = true;
+        self.note_edit(index);
         self.block_mut_keep_masks(index)
+    }
+
+    /// How many times block `index` (`index < block_count()`) was edited other than by
+    /// integration: by label fusion relabelling a voxel, or through the public `&mut` paths
+    /// ([`VoxelMap::block_mut`], [`VoxelMap::blocks_mut`], [`VoxelMap::voxel_mut`]);
+    /// wrapping. Why: surface tracking tests most tracked voxels only every few scans, for
+    /// integration's gradual drift; a block edited since its last scan, where any voxel may
+    /// have changed at once, gets all of its tracked voxels tested.
+    #[inline]
+    pub fn block_edits(&self, index: u32) -> u32 {
+        self.edits.as_slice()[..self.coords.len()][index as usize]
+    }
+
+    /// Counts an edit of block `index` (see [`VoxelMap::block_edits`]).
+    #[inline]
+    pub(crate) fn note_edit(&mut self, index: u32) {
+        let n = self.coords.len();
+        let e = &mut self.edits.as_mut_slice()[..n][index as usize];
+        *e = e.wrapping_add(1);
     }
 
     /// Which voxels of block `index` (`index < block_count()`) are observed and which
@@ -154,11 +177,13 @@ impl VoxelMap {
     }
 
     /// Mutable blocks in use, in arena order (their [`RowMasks`] are then recomputed from the
-    /// voxels, as for [`VoxelMap::block_mut`]).
+    /// voxels, and it counts as an edit, as for [`VoxelMap::block_mut`]).
     #[inline]
     pub fn blocks_mut(&mut self) -> &mut [Block] {
         let n = self.coords.len();
         self.masks_stale.as_mut_slice()[..n].fill(true);
+        let edits = &mut self.edits.as_mut_slice()[..n];
+        edits.iter_mut().for_each(|e| *e = e.wrapping_add(1));
         &mut self.arena.as_mut_slice()[..n]
     }
 
@@ -310,6 +335,7 @@ unsafe trait Zeroable {}
 unsafe impl Zeroable for Block {}
 unsafe impl Zeroable for RowMasks {}
 unsafe impl Zeroable for bool {}
+unsafe impl Zeroable for u32 {}
 
 // SAFETY: ZeroedArray owns its allocation like a Box<[T]>.
 unsafe impl<T: Zeroable + Send> Send for ZeroedArray<T> {}

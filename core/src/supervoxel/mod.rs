@@ -67,6 +67,14 @@ pub struct SupervoxelConfig {
     pub sdf_change: f32,
     /// ... or when its colour moved by more than this L1 distance (sum over RGB, 0..765).
     pub colour_change: u16,
+    /// Tracked voxels still on the surface are tested against these thresholds on every
+    /// this-many-th scan of their block, the blocks staggered so that each frame tests about
+    /// one in this many; new and removed voxels are found on every scan, and every tracked
+    /// voxel is tested on the first scan after an edit of the map (label fusion, a public
+    /// `&mut` write: `VoxelMap::edits`). 1 tests every voxel every frame. Default 4: the
+    /// block scan costs 38 % less at 1 cm and changes from integration's drift are found at
+    /// most 3 scans late (`track.rs`, BENCHMARKS.md).
+    pub drift_test_period_scans: u8,
     /// A touched supervoxel whose members' geometry or colour changed this many times per
     /// member since it formed (and that is thick, below) is dissolved and its voxels clustered
     /// again with their current features (`cluster.rs`); 0 turns this off. Default 0.25: with
@@ -105,6 +113,7 @@ impl Default for SupervoxelConfig {
             normal_change_cos: 0.95,
             sdf_change: 0.1,
             colour_change: 30,
+            drift_test_period_scans: 4,
             recluster_changes: 0.25,
             recluster_thickness_m: 0.02,
             recluster_budget: 2.0,
@@ -141,6 +150,9 @@ impl SupervoxelConfig {
             return Err(Error::InvalidConfig(
                 "supervoxel.normal_change_cos/sdf_change",
             ));
+        }
+        if self.drift_test_period_scans == 0 {
+            return Err(Error::InvalidConfig("supervoxel.drift_test_period_scans"));
         }
         let finite = |x: f32| x.is_finite() && x >= 0.0;
         if !(finite(self.recluster_changes)
@@ -195,7 +207,7 @@ impl Supervoxels {
         config.validate()?;
         let surface = SurfaceSet::new(config.max_surface_voxels as usize, map_capacity_blocks)?;
         Ok(Supervoxels {
-            tracker: track::SurfaceTracker::new(config.max_changed_voxels as usize),
+            tracker: track::SurfaceTracker::new(config, map_capacity_blocks),
             clusterer: cluster::Clusterer::new(config)?,
             arena: SupervoxelArena::new(
                 config.max_supervoxels as usize,

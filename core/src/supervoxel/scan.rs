@@ -92,17 +92,19 @@ impl BlockScanner {
         }
     }
 
-    /// Scans `blocks` (at most [`CHUNK`]; indices beyond the map give empty records).
+    /// Scans `blocks` (at most [`CHUNK`]; indices beyond the map give empty records), testing
+    /// the tracked voxels of block `i` for drift when `drift_test[i]`.
     pub fn scan_blocks(
         &mut self,
         map: &VoxelMap,
         surface: &SurfaceSet,
         blocks: &[u32],
+        drift_test: &[bool; CHUNK],
         config: &SupervoxelConfig,
     ) -> &[BlockScan] {
         let n = blocks.len().min(CHUNK);
         par::for_each_chunk(&mut self.out[..n], 1, 8, &|i, scan: &mut [BlockScan]| {
-            scan_block(map, surface, blocks[i], config, &mut scan[0]);
+            scan_block(map, surface, blocks[i], drift_test[i], config, &mut scan[0]);
         });
         &self.out[..n]
     }
@@ -111,11 +113,13 @@ impl BlockScanner {
 /// The block itself and its neighbours at +{0,1}³ (index dx + 2 dy + 4 dz; 0 is the block).
 type Corners<'a> = [Option<&'a Block>; 8];
 
-/// Scans block `b` into `scan`.
+/// Scans block `b` into `scan`; its tracked voxels still on the surface are visited only
+/// when `drift_test` (`track.rs`'s staggered drift test), else counted on the surface.
 fn scan_block(
     map: &VoxelMap,
     surface: &SurfaceSet,
     b: u32,
+    drift_test: bool,
     config: &SupervoxelConfig,
     scan: &mut BlockScan,
 ) {
@@ -134,10 +138,14 @@ fn scan_block(
     let corners: Corners = indices.map(|c| c.map(|i| map.block(i)));
     let rows = candidate_rows(&masks);
     let tracked = surface.tracked_rows(b);
-    surface.prefetch_snapshots(b, &tracked);
+    if drift_test {
+        surface.prefetch_snapshots(b, &tracked);
+    }
     let voxels = &map.block(b).voxels;
     for (row, (&candidate, &tracked)) in rows.iter().zip(&tracked).enumerate() {
-        let mut visit = candidate | tracked;
+        let held = if drift_test { 0 } else { candidate & tracked };
+        scan.on_surface += held.count_ones();
+        let mut visit = (candidate | tracked) & !held;
         while visit != 0 {
             let x = visit.trailing_zeros() as usize;
             visit &= visit - 1;

@@ -9,14 +9,29 @@
 //! examined, although a cube reaches one voxel into the +x/+y/+z neighbour blocks; integration
 //! touches whole ray segments, so those neighbours are almost always touched too.
 //!
+//! Staggered drift test: a block's tracked voxels that are still candidates (on the surface by
+//! the bit masks) get their normal and change test only on every `drift_test_period_scans`-th
+//! scan of the block, each block counting its own scans from a start staggered by its index,
+//! so a frame tests about one block in that many; the others visit only the voxels that
+//! arrived (candidate, untracked) or left (tracked, no longer a candidate). A block edited since
+//! its last scan (`VoxelMap::block_edits`: a voxel relabelled by label fusion, a public write)
+//! is tested whatever its count, so label changes are found on the next scan. Why:
+//! the change test of the tracked voxels was most of the block scan, the stage's largest
+//! phase at 1 cm, and what it finds there is integration's gradual drift, which only
+//! refreshes snapshots and statistics; found up to `period - 1` scans late, it does the same.
+//! Simplification: an untested tracked candidate is counted on the surface without its normal
+//! (one whose gradient is exactly zero, a saddle, leaves at its next test).
+//!
 //! Overflow policy: changes are recorded in block-scan order up to `max_changed_voxels`; further
 //! changed voxels are counted as `deferred` and left as they are (new voxels untracked, moved
-//! voxels with their old snapshot), so the next frame that touches their block finds them again.
+//! voxels with their old snapshot), so a later scan of their block finds them again (a moved
+//! voxel at the block's next drift test).
 
 use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
 use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
 use super::SupervoxelConfig;
 use crate::map::{VoxelMap, TSDF_SCALE};
+use alloc::vec;
 use alloc::vec::Vec;
 
 /// Why a voxel is re-examined by clustering.
@@ -74,19 +89,57 @@ pub struct TrackReport {
     pub relabelled: u32,
 }
 
-/// Reusable state: the bounded change buffer.
+/// Reusable state: the bounded change buffer and the blocks' drift-test countdowns.
 pub struct SurfaceTracker {
     changes: Vec<Change>,
     scanner: BlockScanner,
+    /// Per block: scans left before its next drift test (0: the next scan tests).
+    drift_countdown: Vec<u8>,
+    /// Per block: `VoxelMap::block_edits` at its last scan.
+    edits_seen: Vec<u32>,
 }
 
 impl SurfaceTracker {
-    /// A tracker recording at most `capacity` changes per frame.
-    pub fn new(capacity: usize) -> Self {
+    /// A tracker recording at most `config.max_changed_voxels` changes per frame, for a map of
+    /// `map_capacity_blocks` blocks.
+    pub fn new(config: &SupervoxelConfig, map_capacity_blocks: usize) -> Self {
+        let period = config.drift_test_period_scans.max(1) as usize;
         SurfaceTracker {
-            changes: Vec::with_capacity(capacity),
+            changes: Vec::with_capacity(config.max_changed_voxels as usize),
             scanner: BlockScanner::new(),
+            drift_countdown: (0..map_capacity_blocks)
+                .map(|b| (b % period) as u8)
+                .collect(),
+            edits_seen: vec![0; map_capacity_blocks],
         }
+    }
+
+    /// Whether this scan of block `b` (which has had `edits` edits) tests its tracked voxels
+    /// for drift; counts the scan, edited or not, so the blocks stay staggered.
+    fn drift_test_due(&mut self, b: u32, edits: u32, period: u8) -> bool {
+        let i = b as usize;
+        let (Some(left), Some(seen)) =
+            (self.drift_countdown.get_mut(i), self.edits_seen.get_mut(i))
+        else {
+            return true;
+        };
+        let edited = core::mem::replace(seen, edits) != edits;
+        edited
+            | match *left {
+                0 => {
+                    *left = period - 1;
+                    true
+                }
+                // A countdown from a longer period than this call's restarts at this one's.
+                n if n >= period => {
+                    *left = period - 1;
+                    false
+                }
+                n => {
+                    *left = n - 1;
+                    false
+                }
+            }
     }
 
     /// The last frame's changes.
@@ -94,7 +147,8 @@ impl SurfaceTracker {
         &self.changes
     }
 
-    /// Scans every voxel of `touched` blocks; updates `surface` and records changes.
+    /// Scans the `touched` blocks (see the module doc for which voxels a scan tests); updates
+    /// `surface` and records changes.
     pub fn track_surface(
         &mut self,
         map: &mut VoxelMap,
@@ -104,8 +158,19 @@ impl SurfaceTracker {
     ) -> TrackReport {
         self.changes.clear();
         let mut report = TrackReport::default();
+        let period = config.drift_test_period_scans.max(1);
         for chunk in touched.chunks(CHUNK) {
-            let scans = self.scanner.scan_blocks(map, surface, chunk, config);
+            let mut drift_test = [false; CHUNK];
+            for (test, &b) in drift_test.iter_mut().zip(chunk) {
+                let edits = match (b as usize) < map.block_count() {
+                    true => map.block_edits(b),
+                    false => 0,
+                };
+                *test = self.drift_test_due(b, edits, period);
+            }
+            let scans = self
+                .scanner
+                .scan_blocks(map, surface, chunk, &drift_test, config);
             for (&b, scan) in chunk.iter().zip(scans) {
                 if (b as usize) < map.block_count() {
                     let changes = &mut self.changes;
@@ -243,23 +308,10 @@ mod tests {
         map
     }
 
-    #[test]
-    fn plane_voxels_are_found_with_exact_normals_and_changes_are_classified() {
-        let mut map = plane_map();
-        let config = SupervoxelConfig::default();
-        let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
-        let mut tracker = SurfaceTracker::new(1024);
-        let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
-        // Cubes at z = 3 cross the plane; x = 7 or y = 7 would need the missing +x/+y block.
-        assert_eq!((r.on_surface, r.changed, r.deferred), (49, 49, 0));
-        for c in tracker.changes() {
-            assert_eq!(c.kind, ChangeKind::New);
-            let v = surface.voxel_index(c.slot);
-            assert!(v[0] < 7 && v[1] < 7 && v[2] == 3, "{v:?}");
-            assert_eq!(surface.normal(c.slot), [0.0, 0.0, 1.0]);
-        }
-        // Pretend clustering took a snapshot of everything: nothing changes on a rescan.
-        for c in tracker.changes().to_vec() {
+    /// Pretends clustering took a snapshot of every voxel of `changes` (plane normals), through
+    /// `block_mut`: an edit of the map.
+    fn snapshot_all(map: &mut VoxelMap, surface: &mut SurfaceSet, changes: &[Change]) {
+        for c in changes {
             let (b, l) = surface.map_position(c.slot);
             let v = &mut map.block_mut(b).voxels[l];
             v.supervoxel = 1;
@@ -270,6 +322,74 @@ mod tests {
                 label: v.label,
             };
         }
+    }
+
+    #[test]
+    fn drift_is_tested_every_period_scans_arrivals_and_departures_every_scan() {
+        let kinds = |t: &SurfaceTracker| t.changes().iter().map(|c| c.kind).collect::<Vec<_>>();
+        let removed = [ChangeKind::Removed; 4];
+        for period in [1u8, 4] {
+            let mut map = plane_map();
+            let config = SupervoxelConfig {
+                drift_test_period_scans: period,
+                ..SupervoxelConfig::default()
+            };
+            let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
+            let mut tracker = SurfaceTracker::new(&config, map.capacity());
+            let mut scan = |map: &mut VoxelMap, surface: &mut SurfaceSet| {
+                let r = tracker.track_surface(map, &[0], surface, &config);
+                (r.on_surface, kinds(&tracker), tracker.changes().to_vec())
+            };
+            let (_, _, new) = scan(&mut map, &mut surface);
+            assert_eq!(new.len(), 49);
+            // Block 0's first scan was due (it counts 3, 2, 1 down, due again at 0); this
+            // second one tests too, as the first after an edit (the snapshots).
+            snapshot_all(&mut map, &mut surface, &new);
+            assert_eq!(scan(&mut map, &mut surface).1, []);
+            // Writes as integration's (no edit): a colour drift, and an unobserved voxel that
+            // removes the 4 cubes it is a corner of.
+            let (x, y) = (Block::local_index(1, 1, 3), Block::local_index(3, 3, 4));
+            map.block_mut_keep_masks(0).voxels[x].rgb = [140, 100, 100];
+            map.block_mut_keep_masks(0).voxels[y].weight = 0;
+            let scans: Vec<_> = (0..3).map(|_| scan(&mut map, &mut surface)).collect();
+            assert!(
+                scans.iter().all(|s| s.0 == 45),
+                "on the surface, tested or not"
+            );
+            // Nothing renews the drifted voxel's snapshot here (clustering would), so every
+            // test finds it again.
+            let found: Vec<_> = scans.into_iter().map(|s| s.1).collect();
+            let colour = vec![ChangeKind::Colour];
+            match period {
+                1 => {
+                    let first = [colour.as_slice(), &removed].concat();
+                    assert_eq!(found, [first, colour.clone(), colour.clone()]);
+                }
+                _ => assert_eq!(found, [removed.to_vec(), vec![], colour.clone()]),
+            }
+            // An edit is tested on the next scan, whether or not its block is due (for period
+            // 4 it is not).
+            map.voxel_mut([5, 5, 3]).unwrap().rgb = [100, 140, 100];
+            assert_eq!(scan(&mut map, &mut surface).1, [ChangeKind::Colour; 2]);
+        }
+    }
+
+    #[test]
+    fn plane_voxels_are_found_with_exact_normals_and_changes_are_classified() {
+        let mut map = plane_map();
+        let config = SupervoxelConfig::default();
+        let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
+        let mut tracker = SurfaceTracker::new(&config, map.capacity());
+        let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
+        // Cubes at z = 3 cross the plane; x = 7 or y = 7 would need the missing +x/+y block.
+        assert_eq!((r.on_surface, r.changed, r.deferred), (49, 49, 0));
+        for c in tracker.changes() {
+            assert_eq!(c.kind, ChangeKind::New);
+            let v = surface.voxel_index(c.slot);
+            assert!(v[0] < 7 && v[1] < 7 && v[2] == 3, "{v:?}");
+            assert_eq!(surface.normal(c.slot), [0.0, 0.0, 1.0]);
+        }
+        snapshot_all(&mut map, &mut surface, tracker.changes());
         let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
         assert_eq!((r.on_surface, r.changed), (49, 0));
         // One colour change, one label change, and an unobserved voxel that removes 4 cubes.
@@ -293,14 +413,18 @@ mod tests {
     #[test]
     fn a_full_change_buffer_defers_the_rest() {
         let mut map = plane_map();
-        let config = SupervoxelConfig::default();
+        let mut config = SupervoxelConfig {
+            max_changed_voxels: 10,
+            ..SupervoxelConfig::default()
+        };
         let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
-        let mut tracker = SurfaceTracker::new(10);
+        let mut tracker = SurfaceTracker::new(&config, map.capacity());
         let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
         assert_eq!((r.changed, r.deferred), (10, 39));
         assert_eq!(surface.len(), 10, "deferred voxels are not tracked yet");
         let mut small = SurfaceSet::new(5, map.capacity()).unwrap();
-        let mut tracker = SurfaceTracker::new(100);
+        config.max_changed_voxels = 100;
+        let mut tracker = SurfaceTracker::new(&config, map.capacity());
         let r = tracker.track_surface(&mut map, &[0], &mut small, &config);
         assert_eq!((r.changed, r.refused), (5, 44));
     }
