@@ -1,27 +1,28 @@
-//! `svseg supervoxels`: the PLY and the metrics JSON, the re-clustering overrides recorded as
-//! used, and a bad override refused with the config's typed error.
+//! `svseg supervoxels`: the PLY and the metrics JSON, the supervoxel overrides recorded as
+//! used, and bad overrides refused with the config's typed errors.
 
 use super::room_stream;
 use svseg::runtime::cli::supervoxels::{run, Args, Method};
-use svseg::runtime::online::Recluster;
+use svseg::runtime::online::SupervoxelOverrides;
 
 #[test]
 fn supervoxels_command_writes_ply_and_metrics() {
     let tmp = tempfile::tempdir().unwrap();
     let stream = room_stream(tmp.path(), 1, 3);
-    let args = |out: &str, recluster| Args {
+    let args = |out: &str, overrides| Args {
         dataset: stream.clone(),
         out: tmp.path().join(out),
         method: Method::Bp,
         supervoxel_size_m: 0.25,
         voxel_size_m: 0.02,
-        recluster,
+        overrides,
         format: None,
         frames: None,
     };
-    let thick = Recluster {
+    let thick = SupervoxelOverrides {
         recluster_changes: None,
         recluster_thickness_m: Some(0.03),
+        drift_test_period_scans: Some(2),
     };
     run(&args("bp", thick)).unwrap();
     let out = tmp.path().join("bp");
@@ -31,16 +32,23 @@ fn supervoxels_command_writes_ply_and_metrics() {
     // The unset override keeps the default; the set one is written as given.
     assert_eq!(json["recluster_changes"], 0.25);
     assert_eq!(json["recluster_thickness_m"], 0.03);
+    assert_eq!(json["drift_test_period_scans"], 2);
     assert_eq!(json["voxel_size_m"], 0.02);
     assert_eq!(json["frames"], 3);
     let m = &json["metrics"];
     assert!(m["count"].as_u64().unwrap() > 50, "{m}");
     let purity = m["label_purity"].as_f64().unwrap();
     assert!((0.95..=1.0).contains(&purity), "{m}");
-    let bad = Recluster {
+    let bad = SupervoxelOverrides {
         recluster_changes: Some(-1.0),
-        recluster_thickness_m: None,
+        ..SupervoxelOverrides::default()
     };
     let err = run(&args("bad", bad)).unwrap_err().to_string();
     assert!(err.contains("supervoxel.recluster_changes"), "{err}");
+    let never = SupervoxelOverrides {
+        drift_test_period_scans: Some(0),
+        ..SupervoxelOverrides::default()
+    };
+    let err = run(&args("never", never)).unwrap_err().to_string();
+    assert!(err.contains("supervoxel.drift_test_period_scans"), "{err}");
 }

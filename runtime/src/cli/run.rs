@@ -83,7 +83,7 @@ pub struct StreamArgs {
     #[arg(long)]
     pub predict_every_dirty: bool,
     #[command(flatten)]
-    pub recluster: online::Recluster,
+    pub overrides: online::SupervoxelOverrides,
 }
 
 impl StreamArgs {
@@ -128,7 +128,7 @@ impl StreamArgs {
             run_network: true,
             temporal_window: self.temporal_window,
             predict_every_dirty: self.predict_every_dirty,
-            recluster: self.recluster,
+            overrides: self.overrides,
         }
     }
 }
@@ -306,8 +306,9 @@ pub fn stage_ms(reports: &[FrameReport], f: StageField) -> (f64, f64) {
 }
 
 /// The settings a run's figures depend on most: map resolution, supervoxel method and size,
-/// and the re-clustering of drifted supervoxels (`--recluster-changes`,
-/// `--recluster-thickness-m`), so a printed summary says what it measured.
+/// the re-clustering of drifted supervoxels (`--recluster-changes`,
+/// `--recluster-thickness-m`) and how often tracking tests for drift
+/// (`--drift-test-period-scans`), so a printed summary says what it measured.
 pub fn settings_line(config: &svseg_core::config::Config) -> String {
     let sv = &config.supervoxel;
     let recluster = match sv.recluster_changes {
@@ -317,8 +318,12 @@ pub fn settings_line(config: &svseg_core::config::Config) -> String {
         ),
         _ => "re-clustering off".into(),
     };
+    let drift = match sv.drift_test_period_scans {
+        1 => "drift tested every scan".into(),
+        n => format!("drift tested every {n} scans"),
+    };
     format!(
-        "settings: voxel {} m · {:?} supervoxels, R {} m · {recluster}",
+        "settings: voxel {} m · {:?} supervoxels, R {} m · {recluster} · {drift}",
         config.map.voxel_size_m, sv.method, sv.supervoxel_size_m
     )
 }
@@ -354,15 +359,21 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_settings_line_names_resolution_method_size_and_reclustering() {
+    fn the_settings_line_names_resolution_method_size_reclustering_and_drift_test() {
         let mut config = svseg_core::config::Config::with_voxel_size(0.02);
         assert_eq!(
             settings_line(&config),
             "settings: voxel 0.02 m · BoundaryPreserving supervoxels, R 0.25 m · \
-             re-clustering at 0.25 changes per member, thickness ≥ 0.02 m"
+             re-clustering at 0.25 changes per member, thickness ≥ 0.02 m · \
+             drift tested every 4 scans"
         );
         config.supervoxel.recluster_changes = 0.0;
-        assert!(settings_line(&config).ends_with("R 0.25 m · re-clustering off"));
+        config.supervoxel.drift_test_period_scans = 1;
+        let line = settings_line(&config);
+        assert!(
+            line.ends_with("R 0.25 m · re-clustering off · drift tested every scan"),
+            "{line}"
+        );
     }
 
     /// The capacity events of the supervoxel stage land in their own fields: changes the

@@ -40,7 +40,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.02)]
     pub voxel_size_m: f32,
     #[command(flatten)]
-    pub recluster: crate::online::Recluster,
+    pub overrides: crate::online::SupervoxelOverrides,
     /// Override format detection.
     #[arg(long, value_enum)]
     pub format: Option<Format>,
@@ -53,7 +53,7 @@ pub struct Args {
 pub fn run(args: &Args) -> CliResult {
     let mut config = Config::with_voxel_size(args.voxel_size_m);
     config.supervoxel.supervoxel_size_m = args.supervoxel_size_m;
-    args.recluster.apply(&mut config.supervoxel);
+    args.overrides.apply(&mut config.supervoxel);
     config.supervoxel.method = match args.method {
         Method::Bp => ClusterMethod::BoundaryPreserving,
         Method::Vccs => ClusterMethod::Vccs,
@@ -106,6 +106,7 @@ pub fn run(args: &Args) -> CliResult {
         "voxel_size_m": decimal(args.voxel_size_m),
         "recluster_changes": decimal(config.supervoxel.recluster_changes),
         "recluster_thickness_m": decimal(config.supervoxel.recluster_thickness_m),
+        "drift_test_period_scans": config.supervoxel.drift_test_period_scans,
         "frames": count,
         "median_update_ms": median_ms,
         "metrics": metrics,

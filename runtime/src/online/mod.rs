@@ -54,14 +54,15 @@ pub struct RunSpec {
     /// Predict every dirty supervoxel, not only those whose features drifted
     /// (`svseg_core::segment::refresh`).
     pub predict_every_dirty: bool,
-    /// Overrides of the re-clustering of drifted thick supervoxels.
-    pub recluster: Recluster,
+    /// Overrides of the supervoxel stage's tracking and re-clustering settings.
+    pub overrides: SupervoxelOverrides,
 }
 
-/// `--recluster-changes` and `--recluster-thickness-m` of the commands that cluster: overrides
-/// of `SupervoxelConfig`'s re-clustering settings; an unset one keeps the default.
+/// `--recluster-changes`, `--recluster-thickness-m` and `--drift-test-period-scans` of the
+/// commands that cluster: overrides of `SupervoxelConfig`'s re-clustering and drift-test
+/// settings; an unset one keeps the default.
 #[derive(clap::Args, Debug, Clone, Copy, Default, PartialEq)]
-pub struct Recluster {
+pub struct SupervoxelOverrides {
     /// Re-cluster a touched supervoxel once its members changed this many times per member
     /// since it formed and it is thick (below); 0: off [default: 0.25].
     #[arg(long)]
@@ -70,9 +71,14 @@ pub struct Recluster {
     /// deviation, m); 0: every changed one, at up to 3× the clustering work [default: 0.02].
     #[arg(long)]
     pub recluster_thickness_m: Option<f32>,
+    /// Test tracked voxels for geometry and colour drift on every this-many-th scan of their
+    /// block (new and removed voxels, and edited blocks, every scan); 1: every voxel every
+    /// frame [default: 4].
+    #[arg(long)]
+    pub drift_test_period_scans: Option<u8>,
 }
 
-impl Recluster {
+impl SupervoxelOverrides {
     /// Writes the set overrides into `config`.
     pub fn apply(&self, config: &mut SupervoxelConfig) {
         if let Some(x) = self.recluster_changes {
@@ -80,6 +86,9 @@ impl Recluster {
         }
         if let Some(x) = self.recluster_thickness_m {
             config.recluster_thickness_m = x;
+        }
+        if let Some(x) = self.drift_test_period_scans {
+            config.drift_test_period_scans = x;
         }
     }
 }
@@ -102,7 +111,7 @@ impl RunSpec {
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
-            recluster: Recluster::default(),
+            overrides: SupervoxelOverrides::default(),
         }
     }
 
@@ -113,7 +122,7 @@ impl RunSpec {
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
-        self.recluster.apply(&mut config.supervoxel);
+        self.overrides.apply(&mut config.supervoxel);
         if self.predict_every_dirty {
             config.segment.refresh = RefreshConfig::ALWAYS;
         }
@@ -276,12 +285,19 @@ mod tests {
 
     /// The help text states `SupervoxelConfig`'s defaults by hand; this keeps them equal.
     #[test]
-    fn the_re_clustering_help_states_the_defaults() {
-        let command = Recluster::augment_args(clap::Command::new("t"));
+    fn the_supervoxel_overrides_help_states_the_defaults() {
+        let command = SupervoxelOverrides::augment_args(clap::Command::new("t"));
         let defaults = SupervoxelConfig::default();
         for (id, value) in [
-            ("recluster_changes", defaults.recluster_changes),
-            ("recluster_thickness_m", defaults.recluster_thickness_m),
+            ("recluster_changes", defaults.recluster_changes.to_string()),
+            (
+                "recluster_thickness_m",
+                defaults.recluster_thickness_m.to_string(),
+            ),
+            (
+                "drift_test_period_scans",
+                defaults.drift_test_period_scans.to_string(),
+            ),
         ] {
             let arg = command.get_arguments().find(|a| a.get_id() == id).unwrap();
             let help = arg.get_help().unwrap().to_string();
@@ -291,16 +307,21 @@ mod tests {
             );
         }
         let mut config = SupervoxelConfig::default();
-        Recluster::default().apply(&mut config);
+        SupervoxelOverrides::default().apply(&mut config);
         assert_eq!(config, SupervoxelConfig::default());
-        let set = Recluster {
+        let set = SupervoxelOverrides {
             recluster_changes: Some(0.0),
             recluster_thickness_m: Some(0.05),
+            drift_test_period_scans: Some(1),
         };
         set.apply(&mut config);
         assert_eq!(
-            (config.recluster_changes, config.recluster_thickness_m),
-            (0.0, 0.05)
+            (
+                config.recluster_changes,
+                config.recluster_thickness_m,
+                config.drift_test_period_scans
+            ),
+            (0.0, 0.05, 1)
         );
     }
 }
