@@ -2,7 +2,8 @@
 //! (`par::for_each_chunk`, one output record per block, so the result does not depend on the
 //! thread count), which voxels pass the on-surface test's bit-mask part (candidates), which
 //! are tracked already, and for those the full per-voxel test: on-surface normal and change
-//! kind (`track::classify`). The serial tracker then only records the changes, in index
+//! kind (`track::classify`); tracked candidates only in blocks due for the drift test
+//! (`track.rs`). The serial tracker then only records the changes, in index
 //! order. Why: tracking scanned all 512 voxels of every touched block with eight corner reads
 //! each, most of the stage's time per frame; then the serial per-voxel test was; then reading
 //! the blocks' voxels at all (integration, which ran over every touched block before, has

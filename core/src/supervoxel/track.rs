@@ -70,7 +70,8 @@ pub struct Change {
 /// Counts of one tracking pass.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TrackReport {
-    /// On-surface voxels seen in the touched blocks.
+    /// On-surface voxels seen in the touched blocks (tracked ones not tested this scan by
+    /// their bit-mask test alone, see the module doc).
     pub on_surface: u32,
     /// Changes recorded (all kinds).
     pub changed: u32,
