@@ -79,7 +79,8 @@ pub struct SupervoxelConfig {
     /// member since it formed (and that is thick, below) is dissolved and its voxels clustered
     /// again with their current features (`cluster.rs`); 0 turns this off. Default 0.25: with
     /// the thickness test it keeps 64-frame scene0000 walks within 0.85 point of a full
-    /// re-clustering's purity (1.44 without), at 2-85 % more voxels clustered a frame
+    /// re-clustering's purity (1.44 without; 0.63 with the staggered drift test, below), at
+    /// 2-85 % more voxels clustered a frame
     /// (BENCHMARKS.md). A dissolved supervoxel's voxels get new ids, even away from new data.
     pub recluster_changes: f32,
     /// ... and whose members spread at least this far (standard deviation, m) along its mean
