@@ -130,8 +130,8 @@ fn scan_block(
         return;
     }
     let coord = map.block_coord(b);
-    let mut indices = [None; 8];
-    for (k, cb) in indices.iter_mut().enumerate() {
+    let mut indices = [Some(b); 8];
+    for (k, cb) in indices.iter_mut().enumerate().skip(1) {
         let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
         *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
     }

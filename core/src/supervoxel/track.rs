@@ -19,6 +19,8 @@
 //! the change test of the tracked voxels was most of the block scan, the stage's largest
 //! phase at 1 cm, and what it finds there is integration's gradual drift, which only
 //! refreshes snapshots and statistics; found up to `period - 1` scans late, it does the same.
+//! A tracked voxel still without a supervoxel (one the working set or the arena had no room
+//! for, `cluster.rs`'s policies) is likewise found again at its block's next drift test.
 //! Simplification: an untested tracked candidate is counted on the surface without its normal
 //! (one whose gradient is exactly zero, a saddle, leaves at its next test).
 //!
