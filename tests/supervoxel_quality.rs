@@ -66,12 +66,17 @@ fn config(method: ClusterMethod) -> Config {
 fn room_stream(seed: u64) -> Vec<(Pose, RenderedFrame)> {
     let scene = generate_room(seed);
     let poses = room_walk(&scene, FRAMES * STEP).unwrap();
-    render(&poses, |pose, frame| raycast_frame(&scene, &K, pose, frame))
+    render(&poses, NOISE_SEED, |pose, frame| {
+        raycast_frame(&scene, &K, pose, frame)
+    })
 }
 
-/// `frames` noisy frames of the scene0000 scan along an automatic walk, if the shared data is
-/// there.
-fn scan_stream(frames: usize) -> Option<Vec<(Pose, RenderedFrame)>> {
+/// Sensor noise seed of the streams (the grid below also uses another).
+const NOISE_SEED: u64 = 7;
+
+/// `frames` noisy frames of the scene0000 scan along its automatic walk `walk`, with noise
+/// `noise_seed`, if the shared data is there.
+fn scan_stream(walk: u64, frames: usize, noise_seed: u64) -> Option<Vec<(Pose, RenderedFrame)>> {
     let Some(data) = svseg_runtime::shared_data_dir() else {
         eprintln!("skipping scene0000: ../shared/data not found");
         return None;
@@ -79,13 +84,17 @@ fn scan_stream(frames: usize) -> Option<Vec<(Pose, RenderedFrame)>> {
     let path = data.join("scannet-scene0000/scene0000_00_vert_all.npy");
     let points = read_points(&path).unwrap();
     let scene = SplatScene::from_points(&points);
-    let poses = scan_walk(&scene.positions_m, 0, frames * STEP, &path).unwrap();
-    Some(render(&poses, |pose, frame| {
+    let poses = scan_walk(&scene.positions_m, walk, frames * STEP, &path).unwrap();
+    Some(render(&poses, noise_seed, |pose, frame| {
         splat_frame(&scene, &K, pose, frame)
     }))
 }
 
-fn render(poses: &[Pose], draw: impl Fn(&Pose, &mut RenderedFrame)) -> Vec<(Pose, RenderedFrame)> {
+fn render(
+    poses: &[Pose],
+    noise_seed: u64,
+    draw: impl Fn(&Pose, &mut RenderedFrame),
+) -> Vec<(Pose, RenderedFrame)> {
     poses
         .iter()
         .step_by(STEP)
@@ -93,7 +102,7 @@ fn render(poses: &[Pose], draw: impl Fn(&Pose, &mut RenderedFrame)) -> Vec<(Pose
         .map(|(i, pose)| {
             let mut frame = RenderedFrame::default();
             draw(pose, &mut frame);
-            add_sensor_noise(&mut frame, 7, i as u64);
+            add_sensor_noise(&mut frame, noise_seed, i as u64);
             (*pose, frame)
         })
         .collect()
@@ -282,7 +291,7 @@ fn procedural_room_2() {
 /// weight is 5× smaller than SVNet's, which BP uses; lowering BP's cost purity on both rooms.
 #[test]
 fn scannet_scene0000() {
-    let Some(stream) = scan_stream(FRAMES) else {
+    let Some(stream) = scan_stream(0, FRAMES, NOISE_SEED) else {
         return;
     };
     let f = figures("scene0000", &stream);
@@ -302,10 +311,61 @@ fn scannet_scene0000() {
 /// share one).
 #[test]
 fn scannet_scene0000_long_walk() {
-    let Some(stream) = scan_stream(LONG_FRAMES) else {
+    let Some(stream) = scan_stream(0, LONG_FRAMES, NOISE_SEED) else {
         return;
     };
     let f = figures("scene0000, long walk", &stream);
     check_common("scene0000 long", &f, 0.0, 0.01);
     check_same_r("scene0000 long", &f, 0.0);
+}
+
+/// Progressive BP with the defaults against a full BP clustering of the final map on 18 long
+/// walks of the scan (walks 0-2, R 0.20 / 0.25 / 0.30 m, noise seeds 7 and 3; 64 frames each):
+/// within a point of purity and 0.8-1.3× the count on every one. Printed per walk; when last
+/// measured the gap was 0.35 point on average and 0.63 at worst (BENCHMARKS.md). Ignored: about
+/// a minute in release (`cargo test --release --test supervoxel_quality -- --ignored
+/// --nocapture`).
+#[test]
+#[ignore]
+fn progressive_is_within_a_point_on_18_long_walks() {
+    let mut gaps = Vec::new();
+    for walk in 0..3 {
+        for r_m in [0.20, 0.25, 0.30] {
+            for noise_seed in [7, 3] {
+                let Some(stream) = scan_stream(walk, LONG_FRAMES, noise_seed) else {
+                    return;
+                };
+                let mut c = config(ClusterMethod::BoundaryPreserving);
+                c.supervoxel.supervoxel_size_m = r_m;
+                let mut map = fuse(&stream, &c, true);
+                let progressive = metrics(&map);
+                let full = cluster_all(&mut map, &c);
+                let gap = progressive.label_purity - full.label_purity;
+                let ratio = progressive.count as f64 / full.count as f64;
+                eprintln!(
+                    "walk {walk}, R {r_m} m, noise {noise_seed}: progressive {:.4} ({}), \
+                     full {:.4} ({}), gap {:+.2} points, recall {:.4} vs {:.4}",
+                    progressive.label_purity,
+                    progressive.count,
+                    full.label_purity,
+                    full.count,
+                    100.0 * gap,
+                    progressive.boundary_recall,
+                    full.boundary_recall,
+                );
+                assert!(
+                    gap >= -0.01,
+                    "walk {walk}, R {r_m}, noise {noise_seed}: {gap}"
+                );
+                assert!((0.8..=1.3).contains(&ratio), "count ratio {ratio:.2}");
+                gaps.push(gap);
+            }
+        }
+    }
+    let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+    eprintln!(
+        "mean gap {:+.2} points over {} walks",
+        100.0 * mean,
+        gaps.len()
+    );
 }

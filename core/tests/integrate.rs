@@ -11,6 +11,18 @@ use svseg_core::{Error, Frame, Intrinsics, VoxelMap};
 mod counting_alloc;
 use counting_alloc::{allocations, serial};
 
+/// Runs `f` on a worker of a counted pool when the core has the rayon feature. Why: a stage
+/// called from a thread outside the pool injects each parallel call into the pool's shared
+/// queue, whose storage (crossbeam's `Injector`) allocates a new block every 63 injections,
+/// wherever the injections of the tests before put that boundary; from a worker the calls go
+/// to its own deque, which allocates nothing once warm.
+fn on_a_worker<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    #[cfg(feature = "rayon")]
+    return counting_alloc::counted_pool(2).install(f);
+    #[cfg(not(feature = "rayon"))]
+    f()
+}
+
 const K: Intrinsics = Intrinsics {
     fx: 290.0,
     fy: 290.0,
@@ -64,23 +76,25 @@ fn integration_allocates_nothing_after_the_first_frame() {
         .collect();
     let depths: Vec<_> = poses.iter().map(floor_depth).collect();
     let colour = vec![[200u8, 100, 50]; K.pixel_count()];
-    // Warm-up: the first frame may spin up the rayon pool.
-    integrator
-        .integrate_depth(
-            &mut map,
-            &frame(&depths[0], &colour, poses[0]),
-            &config.integration,
-        )
-        .unwrap();
-    let before = allocations();
-    let mut updates = 0;
-    for (d, p) in depths.iter().zip(&poses).skip(1) {
-        let r = integrator
-            .integrate_depth(&mut map, &frame(d, &colour, *p), &config.integration)
+    let (before, after, updates) = on_a_worker(|| {
+        // Warm-up: the first frame may grow the workers' deques.
+        integrator
+            .integrate_depth(
+                &mut map,
+                &frame(&depths[0], &colour, poses[0]),
+                &config.integration,
+            )
             .unwrap();
-        updates += r.voxel_updates;
-    }
-    let after = allocations();
+        let before = allocations();
+        let mut updates = 0;
+        for (d, p) in depths.iter().zip(&poses).skip(1) {
+            let r = integrator
+                .integrate_depth(&mut map, &frame(d, &colour, *p), &config.integration)
+                .unwrap();
+            updates += r.voxel_updates;
+        }
+        (before, allocations(), updates)
+    });
     assert!(
         updates > 100_000,
         "frames must do real work: {updates} updates"
@@ -137,6 +151,48 @@ fn fused_floor_has_its_zero_crossing_at_z_zero() {
         }
     }
     assert!(checked > 1000, "checked {checked} voxels");
+}
+
+/// Surface tracking tests a block in full after an edit (`VoxelMap::block_edits`) and waits
+/// for integration's drift: integration must not count, a public write must count for the
+/// block and for the −x/−y/−z neighbours whose marching cubes reach into it, and for no other.
+#[test]
+fn integration_is_not_an_edit_and_a_public_write_is_one_of_the_blocks_it_reaches() {
+    let _guard = serial();
+    let config = Config::with_voxel_size(0.02);
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut integrator = Integrator::new(map.capacity());
+    let colour = vec![[10u8, 20, 30]; K.pixel_count()];
+    for i in 0..2 {
+        let p = pose(0.1 * i as f32, 0.0);
+        let d = floor_depth(&p);
+        integrator
+            .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
+            .unwrap();
+    }
+    let n = map.block_count() as u32;
+    assert!(n > 100, "{n} blocks");
+    assert!((0..n).all(|b| map.block_edits(b) == 0));
+    // A block with all seven −x/−y/−z neighbours and its +x neighbour present.
+    let find = |c: [i32; 3]| map.find_block(c);
+    let b = (0..n)
+        .find(|&b| {
+            let c = map.block_coord(b);
+            let minus = (1..8).all(|k: i32| {
+                find([c[0] - (k & 1), c[1] - (k >> 1 & 1), c[2] - (k >> 2)]).is_some()
+            });
+            minus && find([c[0] + 1, c[1], c[2]]).is_some()
+        })
+        .expect("an inner block");
+    let c = map.block_coord(b);
+    let mut expected: Vec<u32> = (0..8)
+        .map(|k: i32| find([c[0] - (k & 1), c[1] - (k >> 1 & 1), c[2] - (k >> 2)]).unwrap())
+        .collect();
+    expected.sort_unstable();
+    map.block_mut(b).voxels[0].rgb = [1, 2, 3];
+    let edited: Vec<u32> = (0..n).filter(|&i| map.block_edits(i) == 1).collect();
+    assert_eq!(edited, expected);
+    assert!((0..n).all(|i| map.block_edits(i) <= 1));
 }
 
 #[test]
@@ -355,26 +411,28 @@ mod labels {
             };
             let poses: Vec<_> = (0..5).map(|i| pose(0.05 * i as f32, 0.0)).collect();
             let depths: Vec<_> = poses.iter().map(floor_depth).collect();
-            let mut before = 0;
-            for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
-                if i == 1 {
-                    before = allocations();
+            let (before, after) = super::on_a_worker(|| {
+                let mut before = 0;
+                for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
+                    if i == 1 {
+                        before = allocations();
+                    }
+                    let f = frame(d, &colour, *p);
+                    integrator
+                        .integrate_depth(&mut map, &f, &config.integration)
+                        .unwrap();
+                    fuser
+                        .fuse_labels(
+                            &mut map,
+                            &f,
+                            Some(&labels),
+                            &config.labels,
+                            &config.integration,
+                        )
+                        .unwrap();
                 }
-                let f = frame(d, &colour, *p);
-                integrator
-                    .integrate_depth(&mut map, &f, &config.integration)
-                    .unwrap();
-                fuser
-                    .fuse_labels(
-                        &mut map,
-                        &f,
-                        Some(&labels),
-                        &config.labels,
-                        &config.integration,
-                    )
-                    .unwrap();
-            }
-            let after = allocations();
+                (before, allocations())
+            });
             assert_eq!(after - before, 0, "{mode:?} allocated");
         }
     }

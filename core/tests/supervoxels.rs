@@ -122,9 +122,7 @@ fn arena_matches_the_voxels_after_a_stream() {
 /// thickness m): off; every changed supervoxel at the default changes per member, thick or
 /// not (these streams' supervoxels are mostly flat, so the defaults dissolve none here and the
 /// dissolve path needs its own run); and thick ones only, with a threshold these streams pass
-/// for some supervoxels. (With 0.5 changes for the ungated run, as before the staggered drift
-/// test, the two were not comparable: changes found up to 3 scans late reach 0.5 per member
-/// within 5 frames more rarely.)
+/// for some supervoxels. Both count changes per member alike, so only the gate differs.
 const RECLUSTER: [(f32, f32); 3] = [(0.0, 0.0), (0.25, 0.0), (0.25, GATE_M)];
 const GATE_M: f32 = 0.005;
 

@@ -8,8 +8,12 @@
 //! exits and a test's thread when it releases the lock: a pool's workers starting up or
 //! winding down (a dropped pool's threads are not joined), or the harness reporting a finished
 //! test, must not land in another measurement's window, which once made an exact count of 65
-//! read 66 in CI. Left: an idle counted worker may, rarely, allocate for its epoch-based
-//! garbage collection (crossbeam) while another test measures.
+//! read 66 in CI. A measured section that calls parallel code must run on a pool's worker
+//! (`install`): called from outside, each parallel call is injected into the pool's shared
+//! queue, whose storage (crossbeam's `Injector`) allocates a block every 63 injections, so a
+//! test passed or failed by how many injections the tests before it made. Left: an idle
+//! counted worker may, rarely, allocate for its epoch-based garbage collection (crossbeam)
+//! while another test measures.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

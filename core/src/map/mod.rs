@@ -45,7 +45,7 @@ pub struct VoxelMap {
     masks: ZeroedArray<RowMasks>,
     masks_stale: ZeroedArray<bool>,
     coords: Vec<BlockCoord>,
-    /// Per block: writes other than integration's gradual ones ([`VoxelMap::block_edits`]).
+    /// Per block: edits that surface tracking must not wait for ([`VoxelMap::block_edits`]).
     edits: ZeroedArray<u32>,
 }
 
@@ -109,19 +109,27 @@ impl VoxelMap {
 
     /// Mutable access to the block at arena index `index`. Its [`RowMasks`] are recomputed
     /// from the voxels from now on (the caller may write any field), until integration next
-    /// updates the block. Counts as an edit of the block ([`VoxelMap::block_edits`]).
+    /// updates the block. Counts as an edit of the block and of its −x/−y/−z neighbours, whose
+    /// marching cubes reach into it ([`VoxelMap::block_edits`]).
     #[inline]
     pub fn block_mut(&mut self, index: u32) -> &mut Block {
         let n = self.coords.len();
         self.masks_stale.as_mut_slice()[..n][index as usize] = true;
-        self.note_edit(index);
+        let c = self.block_coord(index);
+        for k in 0..8 {
+            let d = [k & 1, (k >> 1) & 1, (k >> 2) & 1];
+            if let Some(i) = self.find_block([c[0] - d[0], c[1] - d[1], c[2] - d[2]]) {
+                self.note_edit(i);
+            }
+        }
         self.block_mut_keep_masks(index)
     }
 
     /// How many times block `index` (`index < block_count()`) was edited other than by
-    /// integration: by label fusion relabelling a voxel, or through the public `&mut` paths
-    /// ([`VoxelMap::block_mut`], [`VoxelMap::blocks_mut`], [`VoxelMap::voxel_mut`]);
-    /// wrapping. Why: surface tracking tests most tracked voxels only every few scans, for
+    /// integration: by label fusion relabelling one of its voxels, or through the public `&mut`
+    /// paths ([`VoxelMap::block_mut`], [`VoxelMap::blocks_mut`], [`VoxelMap::voxel_mut`]) on
+    /// it or on a +x/+y/+z neighbour its marching cubes reach into; wrapping. Writes of
+    /// supervoxel ids, output labels and flags by the later stages are not counted. Why: surface tracking tests most tracked voxels only every few scans, for
     /// integration's gradual drift; a block edited since its last scan, where any voxel may
     /// have changed at once, gets all of its tracked voxels tested.
     #[inline]

@@ -24,8 +24,8 @@
 //! one (0.5 changes, no thickness test) closed half of that at up to 3× the clustered voxels a
 //! frame at 1 cm; the impurity sits mostly in thick supervoxels (a curtain with the wall behind
 //! it, a patch bent over an edge: the thickest fifth of the voxels held half the impure ones),
-//! and with the test (0.25 changes, 2 cm thick) the gap is 0.4 on average, 0.85 at worst (0.63
-//! with the staggered drift test of `track.rs`); the
+//! and with the test (0.25 changes, 2 cm thick) the gap is 0.4 on average, 0.85 at worst
+//! (0.63 with `track.rs`'s staggered drift test at its default period); the
 //! re-clustered voxels are 2 % of the new ones on the room at 1 cm and 60-85 % on 7-Scenes
 //! (BENCHMARKS.md).
 //!

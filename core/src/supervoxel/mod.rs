@@ -70,18 +70,21 @@ pub struct SupervoxelConfig {
     /// Tracked voxels still on the surface are tested against these thresholds on every
     /// this-many-th scan of their block, the blocks staggered so that each frame tests about
     /// one in this many; new and removed voxels are found on every scan, and every tracked
-    /// voxel is tested on the first scan after an edit of the map (label fusion, a public
-    /// `&mut` write: `VoxelMap::edits`). 1 tests every voxel every frame. Default 4: the
-    /// block scan costs 38 % less at 1 cm and changes from integration's drift are found at
-    /// most 3 scans late (`track.rs`, BENCHMARKS.md).
+    /// voxel of an edited block (label fusion, a public `&mut` write: `VoxelMap::block_edits`)
+    /// on that block's next scan. 1 tests every voxel on every scan. Default 4: in a one-off
+    /// measurement the block scan cost about 38 % less at 1 cm, and changes from integration's
+    /// drift are found at most 3 scans late (`track.rs`, BENCHMARKS.md).
     pub drift_test_period_scans: u8,
     /// A touched supervoxel whose members' geometry or colour changed this many times per
     /// member since it formed (and that is thick, below) is dissolved and its voxels clustered
     /// again with their current features (`cluster.rs`); 0 turns this off. Default 0.25: with
     /// the thickness test it keeps 64-frame scene0000 walks within 0.85 point of a full
-    /// re-clustering's purity (1.44 without; 0.63 with the staggered drift test, below), at
-    /// 2-85 % more voxels clustered a frame
-    /// (BENCHMARKS.md). A dissolved supervoxel's voxels get new ids, even away from new data.
+    /// re-clustering's purity (1.44 without), or 0.63 with the default drift test period
+    /// (`drift_test_period_scans`, above; the ignored test
+    /// `progressive_is_within_a_point_on_18_long_walks`), at 2-85 % more voxels clustered a frame
+    /// (BENCHMARKS.md). Changes are counted as tracking finds them, so with a longer drift
+    /// test period slow drift counts fewer per member. A dissolved supervoxel's voxels get
+    /// new ids, even away from new data.
     pub recluster_changes: f32,
     /// ... and whose members spread at least this far (standard deviation, m) along its mean
     /// normal: a flat patch is kept, one that spans two layers or bends over an edge is redone.

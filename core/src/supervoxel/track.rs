@@ -14,11 +14,14 @@
 //! scan of the block, each block counting its own scans from a start staggered by its index,
 //! so a frame tests about one block in that many; the others visit only the voxels that
 //! arrived (candidate, untracked) or left (tracked, no longer a candidate). A block edited since
-//! its last scan (`VoxelMap::block_edits`: a voxel relabelled by label fusion, a public write)
-//! is tested whatever its count, so label changes are found on the next scan. Why:
-//! the change test of the tracked voxels was most of the block scan, the stage's largest
-//! phase at 1 cm, and what it finds there is integration's gradual drift, which only
-//! refreshes snapshots and statistics; found up to `period - 1` scans late, it does the same.
+//! its last scan (`VoxelMap::block_edits`: a voxel relabelled by label fusion, a public write
+//! to it or to a +x/+y/+z neighbour its cubes reach into) is tested whatever its count, so
+//! label changes are found on the next scan. Why: the change test of the tracked voxels was
+//! most of the block scan, the stage's largest phase at 1 cm, and what it finds there is
+//! integration's gradual drift, which only renews snapshots, refreshes statistics and counts
+//! towards re-clustering a drifted supervoxel. Found up to `period - 1` scans late, drift over
+//! several frames is often one change instead of several, so a frame records fewer changes
+//! (room at 1 cm: 14 k instead of 17 k) and `recluster_changes` counts fewer per member.
 //! A tracked voxel still without a supervoxel (one the working set or the arena had no room
 //! for, `cluster.rs`'s policies) is likewise found again at its block's next drift test.
 //! Simplification: an untested tracked candidate is counted on the surface without its normal
@@ -26,8 +29,8 @@
 //!
 //! Overflow policy: changes are recorded in block-scan order up to `max_changed_voxels`; further
 //! changed voxels are counted as `deferred` and left as they are (new voxels untracked, moved
-//! voxels with their old snapshot), so a later scan of their block finds them again (a moved
-//! voxel at the block's next drift test).
+//! voxels with their old snapshot), so a later scan of their block finds them again (a moved or
+//! relabelled voxel at the block's next drift test).
 
 use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
 use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
@@ -97,52 +100,48 @@ pub struct SurfaceTracker {
     changes: Vec<Change>,
     scanner: BlockScanner,
     /// Per block: scans left before its next drift test (0: the next scan tests).
-    drift_countdown: Vec<u8>,
+    drift_countdown_scans: Vec<u8>,
     /// Per block: `VoxelMap::block_edits` at its last scan.
     edits_seen: Vec<u32>,
+    /// `drift_test_period_scans` of the config the tracker was built with.
+    period_scans: u8,
 }
 
 impl SurfaceTracker {
     /// A tracker recording at most `config.max_changed_voxels` changes per frame, for a map of
-    /// `map_capacity_blocks` blocks.
+    /// `map_capacity_blocks` blocks, testing for drift every `config.drift_test_period_scans`
+    /// scans of a block (fixed here: later calls' configs do not change it).
     pub fn new(config: &SupervoxelConfig, map_capacity_blocks: usize) -> Self {
-        let period = config.drift_test_period_scans.max(1) as usize;
+        let period_scans = config.drift_test_period_scans.max(1);
         SurfaceTracker {
             changes: Vec::with_capacity(config.max_changed_voxels as usize),
             scanner: BlockScanner::new(),
-            drift_countdown: (0..map_capacity_blocks)
-                .map(|b| (b % period) as u8)
+            drift_countdown_scans: (0..map_capacity_blocks)
+                .map(|b| (b % period_scans as usize) as u8)
                 .collect(),
             edits_seen: vec![0; map_capacity_blocks],
+            period_scans,
         }
     }
 
     /// Whether this scan of block `b` (which has had `edits` edits) tests its tracked voxels
-    /// for drift; counts the scan, edited or not, so the blocks stay staggered.
-    fn drift_test_due(&mut self, b: u32, edits: u32, period: u8) -> bool {
+    /// for drift; counts the scan down, edited or not, so the blocks stay staggered.
+    fn drift_test_due(&mut self, b: u32, edits: u32) -> bool {
         let i = b as usize;
-        let (Some(left), Some(seen)) =
-            (self.drift_countdown.get_mut(i), self.edits_seen.get_mut(i))
-        else {
+        let (Some(left), Some(seen)) = (
+            self.drift_countdown_scans.get_mut(i),
+            self.edits_seen.get_mut(i),
+        ) else {
             return true;
         };
         let edited = core::mem::replace(seen, edits) != edits;
-        edited
-            | match *left {
-                0 => {
-                    *left = period - 1;
-                    true
-                }
-                // A countdown from a longer period than this call's restarts at this one's.
-                n if n >= period => {
-                    *left = period - 1;
-                    false
-                }
-                n => {
-                    *left = n - 1;
-                    false
-                }
-            }
+        let due = *left == 0;
+        *left = if due {
+            self.period_scans - 1
+        } else {
+            *left - 1
+        };
+        edited || due
     }
 
     /// The last frame's changes.
@@ -161,15 +160,16 @@ impl SurfaceTracker {
     ) -> TrackReport {
         self.changes.clear();
         let mut report = TrackReport::default();
-        let period = config.drift_test_period_scans.max(1);
         for chunk in touched.chunks(CHUNK) {
             let mut drift_test = [false; CHUNK];
             for (test, &b) in drift_test.iter_mut().zip(chunk) {
-                let edits = match (b as usize) < map.block_count() {
-                    true => map.block_edits(b),
-                    false => 0,
+                // Indices beyond the map scan to empty records whatever this says.
+                let edits = if (b as usize) < map.block_count() {
+                    map.block_edits(b)
+                } else {
+                    0
                 };
-                *test = self.drift_test_due(b, edits, period);
+                *test = self.drift_test_due(b, edits);
             }
             let scans = self
                 .scanner
@@ -296,17 +296,24 @@ mod tests {
 
     /// One 1 cm block holding the plane z = 3.5 voxels (free space above), μ = 4 voxels.
     fn plane_map() -> VoxelMap {
+        planes_map(&[[0, 0, 0]])
+    }
+
+    /// [`plane_map`]'s block at each of `coords` (arena indices in that order).
+    fn planes_map(coords: &[[i32; 3]]) -> VoxelMap {
         let mut map = VoxelMap::new(&MapConfig {
             voxel_size_m: 0.01,
-            max_blocks: 4,
+            max_blocks: 8,
         })
         .unwrap();
-        map.find_or_allocate([0, 0, 0]);
-        for (i, v) in map.block_mut(0).voxels.iter_mut().enumerate() {
-            let z = Block::local_coords(i)[2] as f32;
-            v.weight = 1;
-            v.tsdf = libm::roundf((z - 3.5) / 4.0 * TSDF_SCALE) as i16;
-            v.rgb = [100, 100, 100];
+        for (b, &c) in coords.iter().enumerate() {
+            map.find_or_allocate(c);
+            for (i, v) in map.block_mut(b as u32).voxels.iter_mut().enumerate() {
+                let z = Block::local_coords(i)[2] as f32;
+                v.weight = 1;
+                v.tsdf = libm::roundf((z - 3.5) / 4.0 * TSDF_SCALE) as i16;
+                v.rgb = [100, 100, 100];
+            }
         }
         map
     }
@@ -329,8 +336,8 @@ mod tests {
 
     #[test]
     fn drift_is_tested_every_period_scans_arrivals_and_departures_every_scan() {
-        let kinds = |t: &SurfaceTracker| t.changes().iter().map(|c| c.kind).collect::<Vec<_>>();
-        let removed = [ChangeKind::Removed; 4];
+        use ChangeKind::{Colour, New, Removed};
+        let (x, y) = (Block::local_index(1, 1, 3), Block::local_index(3, 3, 4));
         for period in [1u8, 4] {
             let mut map = plane_map();
             let config = SupervoxelConfig {
@@ -341,40 +348,77 @@ mod tests {
             let mut tracker = SurfaceTracker::new(&config, map.capacity());
             let mut scan = |map: &mut VoxelMap, surface: &mut SurfaceSet| {
                 let r = tracker.track_surface(map, &[0], surface, &config);
-                (r.on_surface, kinds(&tracker), tracker.changes().to_vec())
+                let kinds: Vec<_> = tracker.changes().iter().map(|c| c.kind).collect();
+                (r.on_surface, kinds, tracker.changes().to_vec())
             };
-            let (_, _, new) = scan(&mut map, &mut surface);
-            assert_eq!(new.len(), 49);
-            // Block 0's first scan was due (it counts 3, 2, 1 down, due again at 0); this
-            // second one tests too, as the first after an edit (the snapshots).
+            let (_, kinds, new) = scan(&mut map, &mut surface);
+            assert_eq!(kinds, [New; 49]);
+            // Block 0 (counting down from 0) was due on the first scan and is due again on the
+            // fifth; the second tests as the first after an edit (the snapshots), and finds
+            // nothing.
             snapshot_all(&mut map, &mut surface, &new);
             assert_eq!(scan(&mut map, &mut surface).1, []);
-            // Writes as integration's (no edit): a colour drift, and an unobserved voxel that
-            // removes the 4 cubes it is a corner of.
-            let (x, y) = (Block::local_index(1, 1, 3), Block::local_index(3, 3, 4));
+            // Writes as integration's (no edit): a colour drift, and a voxel no longer observed
+            // that removes the 4 cubes it is a corner of; then observed again, so they arrive.
             map.block_mut_keep_masks(0).voxels[x].rgb = [140, 100, 100];
             map.block_mut_keep_masks(0).voxels[y].weight = 0;
-            let scans: Vec<_> = (0..3).map(|_| scan(&mut map, &mut surface)).collect();
-            assert!(
-                scans.iter().all(|s| s.0 == 45),
-                "on the surface, tested or not"
-            );
-            // Nothing renews the drifted voxel's snapshot here (clustering would), so every
-            // test finds it again.
-            let found: Vec<_> = scans.into_iter().map(|s| s.1).collect();
-            let colour = vec![ChangeKind::Colour];
-            match period {
-                1 => {
-                    let first = [colour.as_slice(), &removed].concat();
-                    assert_eq!(found, [first, colour.clone(), colour.clone()]);
-                }
-                _ => assert_eq!(found, [removed.to_vec(), vec![], colour.clone()]),
-            }
+            let third = scan(&mut map, &mut surface);
+            map.block_mut_keep_masks(0).voxels[y].weight = 1;
+            let fourth = scan(&mut map, &mut surface);
+            let fifth = scan(&mut map, &mut surface);
+            let found = [third, fourth, fifth].map(|(on, kinds, _)| (on, kinds));
+            // Nothing here renews snapshots or clusters, so each test finds the drift again and
+            // the arrivals (tracked now, without a supervoxel) as new again.
+            let again = [vec![Colour], vec![New; 4]].concat();
+            let expected = match period {
+                1 => [
+                    (45, [vec![Colour], vec![Removed; 4]].concat()),
+                    (49, again.clone()),
+                    (49, again.clone()),
+                ],
+                _ => [
+                    (45, vec![Removed; 4]),
+                    (49, vec![New; 4]),
+                    (49, again.clone()),
+                ],
+            };
+            assert_eq!(found, expected, "period {period}");
             // An edit is tested on the next scan, whether or not its block is due (for period
             // 4 it is not).
             map.voxel_mut([5, 5, 3]).unwrap().rgb = [100, 140, 100];
-            assert_eq!(scan(&mut map, &mut surface).1, [ChangeKind::Colour; 2]);
+            let edited = scan(&mut map, &mut surface).1;
+            assert_eq!(edited, [again, vec![Colour]].concat(), "period {period}");
         }
+    }
+
+    #[test]
+    fn each_scan_tests_a_quarter_of_the_blocks_in_turn() {
+        let mut map = planes_map(&[[0, 0, 0], [2, 0, 0], [4, 0, 0], [6, 0, 0]]);
+        let config = SupervoxelConfig::default();
+        assert_eq!(config.drift_test_period_scans, 4);
+        let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
+        let mut tracker = SurfaceTracker::new(&config, map.capacity());
+        let blocks = [0, 1, 2, 3];
+        tracker.track_surface(&mut map, &blocks, &mut surface, &config);
+        assert_eq!(tracker.changes().len(), 4 * 49);
+        snapshot_all(&mut map, &mut surface, tracker.changes());
+        let r = tracker.track_surface(&mut map, &blocks, &mut surface, &config);
+        assert_eq!(r.changed, 0);
+        // The same drift in every block, as integration's (no edit).
+        let x = Block::local_index(1, 1, 3);
+        for b in blocks {
+            map.block_mut_keep_masks(b).voxels[x].rgb = [140, 100, 100];
+        }
+        // Block b counts down from b: the first two scans were due for blocks 0 and 1, so the
+        // next four are due for 2, 3, 0 and 1, one each.
+        let tested: Vec<Vec<u32>> = (0..4)
+            .map(|_| {
+                tracker.track_surface(&mut map, &blocks, &mut surface, &config);
+                let changes = tracker.changes().iter();
+                changes.map(|c| surface.map_position(c.slot).0).collect()
+            })
+            .collect();
+        assert_eq!(tested, [[2], [3], [0], [1]]);
     }
 
     #[test]
