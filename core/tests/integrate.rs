@@ -107,20 +107,26 @@ fn integration_allocates_nothing_after_the_first_frame() {
     );
 }
 
-#[test]
-fn fused_floor_has_its_zero_crossing_at_z_zero() {
-    let _guard = serial();
+/// The floor fused at 2 cm from `frames` poses 10 cm apart, coloured (10, 20, 30).
+fn fused_floor(frames: usize) -> (Config, VoxelMap) {
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
     let mut integrator = Integrator::new(map.capacity());
     let colour = vec![[10u8, 20, 30]; K.pixel_count()];
-    for i in 0..4 {
+    for i in 0..frames {
         let p = pose(0.1 * i as f32, 0.0);
         let d = floor_depth(&p);
         integrator
             .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
             .unwrap();
     }
+    (config, map)
+}
+
+#[test]
+fn fused_floor_has_its_zero_crossing_at_z_zero() {
+    let _guard = serial();
+    let (config, map) = fused_floor(4);
     // Voxels straddling z = 0 near the point the camera looks at: sdf(z) ≈ z / μ along z.
     let mu = config.integration.truncation_m;
     let mut checked = 0;
@@ -159,17 +165,7 @@ fn fused_floor_has_its_zero_crossing_at_z_zero() {
 #[test]
 fn integration_is_not_an_edit_and_a_public_write_is_one_of_the_blocks_it_reaches() {
     let _guard = serial();
-    let config = Config::with_voxel_size(0.02);
-    let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
-    let colour = vec![[10u8, 20, 30]; K.pixel_count()];
-    for i in 0..2 {
-        let p = pose(0.1 * i as f32, 0.0);
-        let d = floor_depth(&p);
-        integrator
-            .integrate_depth(&mut map, &frame(&d, &colour, p), &config.integration)
-            .unwrap();
-    }
+    let (_, mut map) = fused_floor(2);
     let n = map.block_count() as u32;
     assert!(n > 100, "{n} blocks");
     assert!((0..n).all(|b| map.block_edits(b) == 0));
