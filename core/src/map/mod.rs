@@ -129,9 +129,10 @@ impl VoxelMap {
     /// integration: by label fusion relabelling one of its voxels, or through the public `&mut`
     /// paths ([`VoxelMap::block_mut`], [`VoxelMap::blocks_mut`], [`VoxelMap::voxel_mut`]) on
     /// it or on a +x/+y/+z neighbour its marching cubes reach into; wrapping. Writes of
-    /// supervoxel ids, output labels and flags by the later stages are not counted. Why: surface tracking tests most tracked voxels only every few scans, for
-    /// integration's gradual drift; a block edited since its last scan, where any voxel may
-    /// have changed at once, gets all of its tracked voxels tested.
+    /// supervoxel ids, output labels and flags by the later stages are not counted. Why:
+    /// surface tracking tests most tracked voxels only every few scans, for integration's
+    /// gradual drift; a block edited since its last scan, where any voxel may have changed at
+    /// once, gets all of its tracked voxels tested.
     #[inline]
     pub fn block_edits(&self, index: u32) -> u32 {
         self.edits.as_slice()[..self.coords.len()][index as usize]
