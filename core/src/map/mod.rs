@@ -115,14 +115,25 @@ impl VoxelMap {
     pub fn block_mut(&mut self, index: u32) -> &mut Block {
         let n = self.coords.len();
         self.masks_stale.as_mut_slice()[..n][index as usize] = true;
-        let c = self.block_coord(index);
-        for k in 0..8 {
-            let d = [k & 1, (k >> 1) & 1, (k >> 2) & 1];
-            if let Some(i) = self.find_block([c[0] - d[0], c[1] - d[1], c[2] - d[2]]) {
-                self.note_edit(i);
-            }
+        for i in self.cube_blocks(index, -1).into_iter().flatten() {
+            self.note_edit(i);
         }
         self.block_mut_keep_masks(index)
+    }
+
+    /// The blocks at `coord(index) + toward · (dx, dy, dz)` for (dx, dy, dz) in {0,1}³, at
+    /// index dx + 2 dy + 4 dz (0: `index` itself, without a look-up); `None` where absent.
+    /// `toward` +1: the blocks the marching cubes of block `index` reach into; −1: the blocks
+    /// whose cubes reach into it.
+    #[inline]
+    pub(crate) fn cube_blocks(&self, index: u32, toward: i32) -> [Option<u32>; 8] {
+        let c = self.block_coord(index);
+        let mut blocks = [Some(index); 8];
+        for (k, b) in blocks.iter_mut().enumerate().skip(1) {
+            let d = [k & 1, (k >> 1) & 1, (k >> 2) & 1].map(|d| toward * d as i32);
+            *b = self.find_block([c[0] + d[0], c[1] + d[1], c[2] + d[2]]);
+        }
+        blocks
     }
 
     /// How many times block `index` (`index < block_count()`) was edited other than by

@@ -129,12 +129,7 @@ fn scan_block(
     if b as usize >= map.block_count() {
         return;
     }
-    let coord = map.block_coord(b);
-    let mut indices = [Some(b); 8];
-    for (k, cb) in indices.iter_mut().enumerate().skip(1) {
-        let d = [(k & 1) as i32, ((k >> 1) & 1) as i32, ((k >> 2) & 1) as i32];
-        *cb = map.find_block([coord[0] + d[0], coord[1] + d[1], coord[2] + d[2]]);
-    }
+    let indices = map.cube_blocks(b, 1);
     let masks = indices.map(|c| c.map_or(RowMasks::EMPTY, |i| map.row_masks(i)));
     let corners: Corners = indices.map(|c| c.map(|i| map.block(i)));
     let rows = candidate_rows(&masks);

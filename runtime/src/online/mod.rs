@@ -73,7 +73,7 @@ pub struct SupervoxelOverrides {
     pub recluster_thickness_m: Option<f32>,
     /// Test tracked voxels for geometry and colour drift on every this-many-th scan of their
     /// block (new and removed voxels, and edited blocks, every scan); 1: every voxel every
-    /// frame [default: 4].
+    /// scan [default: 4].
     #[arg(long)]
     pub drift_test_period_scans: Option<u8>,
 }
