@@ -47,6 +47,32 @@ pub struct VoxelMap {
     coords: Vec<BlockCoord>,
     /// Per block: edits that surface tracking must not wait for ([`VoxelMap::block_edits`]).
     edits: ZeroedArray<u32>,
+    /// Per block: its 3×3×3 neighbourhood of blocks ([`NearBlocks`]), linked both ways when a
+    /// block is allocated (blocks are never freed).
+    near: ZeroedArray<NearBlocks>,
+}
+
+/// The arena indices of the blocks at offsets {−1, 0, 1}³ around one block, at
+/// [`NearBlocks::slot`]. Why: the block scan and the adjacency graph reach neighbour blocks for
+/// every touched block and every voxel on a block face; a hash look-up is a probe into a table
+/// far larger than the cache, about a fifth of the block scan's perf samples (7-Scenes, 1 cm).
+#[derive(Debug, Clone, Copy)]
+pub struct NearBlocks([u32; 27]);
+
+impl NearBlocks {
+    /// Position of block offset `o` (each −1, 0 or 1) in the array: its centre, 13, is the
+    /// block itself.
+    #[inline]
+    pub const fn slot(o: [i32; 3]) -> usize {
+        ((o[0] + 1) + 3 * (o[1] + 1) + 9 * (o[2] + 1)) as usize
+    }
+
+    /// The block at slot `k` (< 27), if allocated. (Stored as index + 1, so the zeroed
+    /// table reads as no neighbours.)
+    #[inline]
+    pub fn get(&self, k: usize) -> Option<u32> {
+        self.0[k].checked_sub(1)
+    }
 }
 
 impl VoxelMap {
@@ -68,6 +94,7 @@ impl VoxelMap {
             masks_stale: ZeroedArray::new(n)?,
             coords: Vec::with_capacity(n),
             edits: ZeroedArray::new(n)?,
+            near: ZeroedArray::new(n)?,
         })
     }
 
@@ -127,13 +154,17 @@ impl VoxelMap {
     /// whose cubes reach into it.
     #[inline]
     pub(crate) fn cube_blocks(&self, index: u32, toward: i32) -> [Option<u32>; 8] {
-        let c = self.block_coord(index);
-        let mut blocks = [Some(index); 8];
-        for (k, b) in blocks.iter_mut().enumerate().skip(1) {
+        let near = self.near_blocks(index);
+        core::array::from_fn(|k| {
             let d = [k & 1, (k >> 1) & 1, (k >> 2) & 1].map(|d| toward * d as i32);
-            *b = self.find_block([c[0] + d[0], c[1] + d[1], c[2] + d[2]]);
-        }
-        blocks
+            near.get(NearBlocks::slot(d))
+        })
+    }
+
+    /// The blocks around block `index` (`index < block_count()`), without a hash look-up.
+    #[inline]
+    pub fn near_blocks(&self, index: u32) -> &NearBlocks {
+        &self.near.as_slice()[..self.coords.len()][index as usize]
     }
 
     /// How many times block `index` (`index < block_count()`) was edited other than by
@@ -219,7 +250,26 @@ impl VoxelMap {
                 let index = self.coords.len() as u32;
                 self.coords.push(coord);
                 self.hash.fill_slot(slot, coord, index);
+                self.link_near_blocks(index, coord);
                 BlockSlot::Allocated(index)
+            }
+        }
+    }
+
+    /// Enters the new block `index` at `coord` in its own and its allocated neighbours'
+    /// [`NearBlocks`] (26 look-ups, once per block).
+    fn link_near_blocks(&mut self, index: u32, coord: BlockCoord) {
+        let near = self.near.as_mut_slice();
+        near[index as usize].0[13] = index + 1;
+        for k in (0..27).filter(|&k| k != 13) {
+            let o = [k % 3, k / 3 % 3, k / 9].map(|c| c as i32 - 1);
+            if let Some(j) = self
+                .hash
+                .find([coord[0] + o[0], coord[1] + o[1], coord[2] + o[2]])
+            {
+                near[index as usize].0[k] = j + 1;
+                // The offset back from j is −o, at slot 26 − k.
+                near[j as usize].0[26 - k] = index + 1;
             }
         }
     }
@@ -356,6 +406,7 @@ unsafe impl Zeroable for Block {}
 unsafe impl Zeroable for RowMasks {}
 unsafe impl Zeroable for bool {}
 unsafe impl Zeroable for u32 {}
+unsafe impl Zeroable for NearBlocks {}
 
 // SAFETY: ZeroedArray owns its allocation like a Box<[T]>.
 unsafe impl<T: Zeroable + Send> Send for ZeroedArray<T> {}
@@ -406,5 +457,56 @@ impl Fnv1a {
     }
     fn finish(&self) -> u64 {
         self.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn near_blocks_agree_with_the_hash_in_any_allocation_order_and_when_full() {
+        // Two thirds of the 5×5×5 blocks around the origin (negative coordinates too), in a
+        // scrambled order; the arena holds all but the last four, which are refused.
+        let cube: Vec<BlockCoord> = (0..125)
+            .map(|i: i32| [i % 5 - 2, i / 5 % 5 - 2, i / 25 - 2])
+            .filter(|c| !spatial_hash(*c).is_multiple_of(3))
+            .collect();
+        let n = cube.len();
+        // A permutation while 37 does not divide n (37 is prime).
+        assert!(!n.is_multiple_of(37));
+        let order: Vec<BlockCoord> = (0..n).map(|i| cube[i * 37 % n]).collect();
+        let capacity = n - 4;
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: capacity as u32,
+        })
+        .unwrap();
+        for (i, &c) in order.iter().enumerate() {
+            let slot = map.find_or_allocate(c);
+            assert_eq!(slot == BlockSlot::Refused, i >= capacity, "{i}");
+        }
+        let mut linked = 0;
+        for b in 0..map.block_count() as u32 {
+            let c = map.block_coord(b);
+            let near = map.near_blocks(b);
+            for k in 0..27 {
+                let o = [k % 3, k / 3 % 3, k / 9].map(|d| d as i32 - 1);
+                assert_eq!(NearBlocks::slot(o), k);
+                let at = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
+                assert_eq!(near.get(k), map.find_block(at), "block {c:?} offset {o:?}");
+                linked += usize::from(k != 13 && near.get(k).is_some());
+            }
+        }
+        // Every pair of allocated blocks within one step per axis, seen from both ends.
+        let kept = &order[..capacity];
+        let near =
+            |a: &BlockCoord, b: &BlockCoord| a != b && (0..3).all(|i| (a[i] - b[i]).abs() <= 1);
+        let pairs: usize = kept
+            .iter()
+            .map(|a| kept.iter().filter(|b| near(a, b)).count())
+            .sum();
+        assert!(pairs > 500, "{pairs}");
+        assert_eq!(linked, pairs);
     }
 }

@@ -1,7 +1,8 @@
 //! The working set of one clustering call and its voxel adjacency graph: the 26-neighbourhood
-//! of on-surface voxels found through the block hash (no kd-tree: the grid is the index).
-//! Rows have a fixed stride of 26: in-set neighbours (node indices) from the front, supervoxel
-//! slots of out-of-set neighbours from the back; rows are written in parallel, one per voxel.
+//! of on-surface voxels found through the map's per-block neighbour tables (no kd-tree: the
+//! grid is the index). Rows have a fixed stride of 26: in-set neighbours (node indices) from
+//! the front, supervoxel slots of out-of-set neighbours from the back; rows are written in
+//! parallel, one per voxel.
 //!
 //! Nodes `0..len()` are the working voxels; nodes `len()..nodes()` are anchors, old supervoxels
 //! next to them that stand in as one node each (centroid, mean normal and colour, member count;
@@ -9,7 +10,7 @@
 //! anchor into its in-set front.
 
 use super::surface::SurfaceSet;
-use crate::map::{Block, VoxelIndex, VoxelMap, BLOCK_SIDE};
+use crate::map::{Block, NearBlocks, VoxelMap};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -257,34 +258,6 @@ impl RowsPtr {
     }
 }
 
-/// Arena indices of the blocks around voxel `v` (in block `home`) that its 26-neighbourhood
-/// reaches, at index `(ox + 1) + 3 (oy + 1) + 9 (oz + 1)` for block offset `o`; `None` for
-/// blocks absent or not reached. Why: a hash look-up per reached block, at most 7 and none for
-/// voxels inside their block, where walking the neighbours block by block looked blocks up
-/// again each time the walk crossed back (up to 18 times for a corner voxel).
-#[inline]
-fn near_blocks(map: &VoxelMap, v: VoxelIndex, home: u32) -> [Option<u32>; 27] {
-    let last = BLOCK_SIDE as i32 - 1;
-    let reach = v.map(|c| {
-        let l = c & last;
-        (-i32::from(l == 0), i32::from(l == last))
-    });
-    let (b, _) = VoxelMap::split_voxel_index(v);
-    let mut near = [None; 27];
-    for oz in reach[2].0..=reach[2].1 {
-        for oy in reach[1].0..=reach[1].1 {
-            for ox in reach[0].0..=reach[0].1 {
-                let k = (ox + 1 + 3 * (oy + 1) + 9 * (oz + 1)) as usize;
-                near[k] = match [ox, oy, oz] {
-                    [0, 0, 0] => Some(home),
-                    _ => map.find_block([b[0] + ox, b[1] + oy, b[2] + oz]),
-                };
-            }
-        }
-    }
-    near
-}
-
 /// Read-only view of the set membership, shared by the row tasks.
 struct Lookup<'a> {
     slot: &'a [u32],
@@ -309,9 +282,9 @@ impl Lookup<'_> {
         row: &mut [u32; DEGREE],
     ) -> (u8, u8) {
         let slot = self.slot[u];
-        let v = surface.voxel_index(slot);
-        let near = near_blocks(map, v, surface.map_position(slot).0);
-        let local = v.map(|c| c & (BLOCK_SIDE as i32 - 1));
+        let (home, l) = surface.map_position(slot);
+        let near = map.near_blocks(home);
+        let local = Block::local_coords(l).map(|c| c as i32);
         let (mut front, mut back) = (0usize, DEGREE);
         for dz in -1..=1 {
             for dy in -1..=1 {
@@ -321,9 +294,7 @@ impl Lookup<'_> {
                     }
                     let w = [local[0] + dx, local[1] + dy, local[2] + dz];
                     // Block offset −1, 0 or +1 per axis (arithmetic shift), and the local index.
-                    let o = w.map(|c| c >> 3);
-                    let Some(b) = near[(o[0] + 1 + 3 * (o[1] + 1) + 9 * (o[2] + 1)) as usize]
-                    else {
+                    let Some(b) = near.get(NearBlocks::slot(w.map(|c| c >> 3))) else {
                         continue;
                     };
                     let l = Block::local_index(
