@@ -64,8 +64,9 @@ pub(crate) struct WorkGraph {
     pub rows: Vec<u32>,
     /// Arena slot and member count of each anchor.
     anchors: Vec<(u32, u32)>,
-    local_of_slot: Vec<u32>,
-    stamp_of_slot: Vec<u32>,
+    /// Per surface slot: [stamp, local index]; in the set when the stamp is current. One pair
+    /// so a look-up is one cache miss (the table spans the whole surface set).
+    member: Vec<[u32; 2]>,
     stamp: u32,
 }
 
@@ -90,8 +91,7 @@ impl WorkGraph {
             outside: vec![0; capacity],
             rows: vec![0; capacity * DEGREE],
             anchors: Vec::with_capacity(anchors),
-            local_of_slot: vec![0; surface_capacity],
-            stamp_of_slot: vec![0; surface_capacity],
+            member: vec![[0; 2]; surface_capacity],
             stamp: 0,
         }
     }
@@ -171,7 +171,7 @@ impl WorkGraph {
         self.anchors.clear();
         self.stamp = self.stamp.wrapping_add(1);
         if self.stamp == 0 {
-            self.stamp_of_slot.iter_mut().for_each(|s| *s = 0);
+            self.member.iter_mut().for_each(|m| m[0] = 0);
             self.stamp = 1;
         }
     }
@@ -179,8 +179,7 @@ impl WorkGraph {
     /// Local index of surface slot `slot`, if in the set.
     #[inline]
     pub fn local(&self, slot: u32) -> Option<u32> {
-        let i = slot as usize;
-        (self.stamp_of_slot.get(i) == Some(&self.stamp)).then(|| self.local_of_slot[i])
+        local_in(&self.member, self.stamp, slot)
     }
 
     /// Adds `slot`; false when full (already present counts as added). Voxels come before
@@ -193,8 +192,7 @@ impl WorkGraph {
             return false;
         }
         let i = slot as usize;
-        self.stamp_of_slot[i] = self.stamp;
-        self.local_of_slot[i] = self.slot.len() as u32;
+        self.member[i] = [self.stamp, self.slot.len() as u32];
         self.slot.push(slot);
         true
     }
@@ -232,8 +230,7 @@ impl WorkGraph {
         );
         let lookup = Lookup {
             slot: &self.slot,
-            local_of_slot: &self.local_of_slot,
-            stamp_of_slot: &self.stamp_of_slot,
+            member: &self.member,
             stamp: self.stamp,
         };
         par::for_each_index(lookup.slot.len(), 256, &|u| {
@@ -258,19 +255,26 @@ impl RowsPtr {
     }
 }
 
+/// Local index of surface slot `slot` in a set whose membership table is `member` (see
+/// [`WorkGraph`]) and whose current stamp is `stamp`.
+#[inline]
+fn local_in(member: &[[u32; 2]], stamp: u32, slot: u32) -> Option<u32> {
+    member
+        .get(slot as usize)
+        .and_then(|&[s, local]| (s == stamp).then_some(local))
+}
+
 /// Read-only view of the set membership, shared by the row tasks.
 struct Lookup<'a> {
     slot: &'a [u32],
-    local_of_slot: &'a [u32],
-    stamp_of_slot: &'a [u32],
+    member: &'a [[u32; 2]],
     stamp: u32,
 }
 
 impl Lookup<'_> {
     #[inline]
     fn local(&self, slot: u32) -> Option<u32> {
-        let i = slot as usize;
-        (self.stamp_of_slot.get(i) == Some(&self.stamp)).then(|| self.local_of_slot[i])
+        local_in(self.member, self.stamp, slot)
     }
 
     /// One voxel's row; returns (in-set count, out-of-set count).
