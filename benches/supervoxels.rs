@@ -8,9 +8,10 @@
 //!   (three frames of the room, about 1e5 surface voxels).
 //!
 //! Each timed frame is a first visit of its pose (the stream restarts on an empty map at its
-//! end). Per-frame counts (changed voxels, voxels clustered, anchors, refreshed supervoxels,
-//! re-clustered voxels) and the share of CPU time stolen by the hypervisor while it ran
-//! are printed after each progressive bench. Run briefly:
+//! end). Printed after each progressive bench: per-frame counts (changed voxels, voxels
+//! clustered, anchors, refreshed supervoxels, re-clustered voxels), the frame time's median,
+//! p10 and p90 over the stream's frames (each frame's time being its median over the passes)
+//! and the share of CPU time stolen by the hypervisor while it ran. Run briefly:
 //! `cargo bench --bench supervoxels -- --warm-up-time 1 --measurement-time 5`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -182,9 +183,11 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     let mut sv = s.stage();
     let mut next = 0;
     let mut sums = [0u64; 6];
-    // Every timed frame's own duration: criterion's estimate is a median of per-sample means,
-    // the aim is the median frame.
-    let mut frame_times = Vec::new();
+    // Every timed frame's own durations, by frame of the stream: criterion's estimate is a
+    // median of per-sample means, the aim is the median frame. Each frame's time is its median
+    // over the passes, so the figure does not depend on where in the stream criterion's
+    // iterations stopped (the stream has easy and hard frames).
+    let mut frame_times = vec![Vec::new(); s.len()];
     c.bench_function(name, |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
@@ -203,12 +206,13 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
                     next = WARM_UP_FRAMES;
                 }
                 s.integrate(next);
+                let frame = next % s.len();
                 next += 1;
                 let t0 = Instant::now();
                 let r = sv.update(&mut s.map, s.integrator.touched_blocks());
                 let dt = t0.elapsed();
                 total += dt;
-                frame_times.push(dt);
+                frame_times[frame].push(dt);
                 let counts = [
                     1,
                     r.track.changed,
@@ -225,22 +229,33 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
         })
     });
     let f = sums[0].max(1);
-    frame_times.sort_unstable();
+    let passes = frame_times[WARM_UP_FRAMES..].iter().map(Vec::len).min();
+    let mut per_frame: Vec<Duration> = frame_times
+        .iter_mut()
+        .filter(|t| !t.is_empty())
+        .map(|t| {
+            t.sort_unstable();
+            t[t.len() / 2]
+        })
+        .collect();
+    per_frame.sort_unstable();
     let ms = |q: f64| {
-        let i = ((frame_times.len() as f64 - 1.0) * q).round() as usize;
-        frame_times
+        let i = ((per_frame.len() as f64 - 1.0) * q).round() as usize;
+        per_frame
             .get(i)
             .map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
     };
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} voxels clustered, {} anchors, \
          {} supervoxels refreshed, {} voxels re-clustered; \
-         frame ms median {:.2}, p10 {:.2}, p90 {:.2}{}",
+         frame ms (each frame's median over {} or more passes) median {:.2}, p10 {:.2}, \
+         p90 {:.2}{}",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,
         sums[4] / f,
         sums[5] / f,
+        passes.unwrap_or(0),
         ms(0.5),
         ms(0.1),
         ms(0.9),
