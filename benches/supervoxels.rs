@@ -241,9 +241,7 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     per_frame.sort_unstable();
     let ms = |q: f64| {
         let i = ((per_frame.len() as f64 - 1.0) * q).round() as usize;
-        per_frame
-            .get(i)
-            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
+        per_frame.get(i).map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
     };
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} voxels clustered, {} anchors, \

@@ -167,7 +167,7 @@ impl Clusterer {
                 self.occupancy.count_voxel(surface.voxel_index(slot), true);
             }
             voxel.supervoxel = s + 1;
-            surface.snapshot[slot as usize] = Snapshot {
+            *surface.snapshot_mut(slot) = Snapshot {
                 normal_q: quantise(self.graph.normal[u]),
                 tsdf: voxel.tsdf,
                 rgb: voxel.rgb,

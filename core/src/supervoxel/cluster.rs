@@ -406,7 +406,7 @@ impl Clusterer {
                 }
                 (ChangeKind::Label, Some(_)) => {
                     // Only the histogram moves (most changes after a keyframe are these).
-                    let snap = &mut surface.snapshot[c.slot as usize];
+                    let snap = surface.snapshot_mut(c.slot);
                     let (from, to) = (classes.index(snap.label), classes.index(c.label));
                     snap.label = c.label;
                     if let Some(s) = arena.relabel_member(c.slot, from, to) {
@@ -416,7 +416,7 @@ impl Clusterer {
                 (ChangeKind::Geometry | ChangeKind::Colour, Some(_)) => {
                     let before = Contribution::of(surface, c.slot, classes);
                     let normal_q = quantise(surface.normal(c.slot));
-                    surface.snapshot[c.slot as usize] = Snapshot {
+                    *surface.snapshot_mut(c.slot) = Snapshot {
                         normal_q,
                         tsdf: c.tsdf,
                         rgb: c.rgb,

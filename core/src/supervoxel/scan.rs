@@ -160,7 +160,7 @@ fn scan_block(
                 (Some(_), UNTRACKED) => (Some(ChangeKind::New), false),
                 (None, _) => (Some(ChangeKind::Removed), false),
                 (Some(n), s) => {
-                    let snap = &surface.snapshot[s as usize];
+                    let snap = surface.snapshot(s);
                     let turned = normal_turned(n, snap, config);
                     let kind = classify(voxel, turned, snap, config);
                     (kind, turned && kind == Some(ChangeKind::Geometry))

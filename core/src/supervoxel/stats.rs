@@ -31,7 +31,7 @@ pub(crate) struct Contribution {
 impl Contribution {
     /// What surface slot `slot` contributes, from its index and current snapshot.
     pub fn of(surface: &SurfaceSet, slot: u32, classes: &ClassMap) -> Self {
-        let snap = &surface.snapshot[slot as usize];
+        let snap = surface.snapshot(slot);
         Contribution {
             index: surface.voxel_index(slot),
             normal_q: snap.normal_q,

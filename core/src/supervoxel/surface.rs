@@ -1,5 +1,7 @@
 //! The tracked surface voxels: a dense slot per on-surface voxel holding its index, normal and
-//! the snapshot taken when it was last clustered. A side table (one `u32` per map voxel,
+//! the snapshot taken when it was last clustered, in one record per slot (stages read several
+//! of them per visit, and a slot lies wherever the free list had room, so separate arrays cost
+//! a cache miss each). A side table (one `u32` per map voxel,
 //! allocated zeroed so only pages of used blocks are backed) maps a voxel to its slot in O(1);
 //! a second one holds per block a bit per tracked voxel, so the block scan reads 64 bytes
 //! instead of the block's 2 KB of slot entries to know which voxels to visit.
@@ -28,16 +30,27 @@ pub(crate) struct Snapshot {
     pub label: u8,
 }
 
+/// One slot's fields (44 bytes). The snapshot comes first: the block scan's drift test reads
+/// only it, and prefetches its line.
+#[derive(Debug, Clone, Copy, Default)]
+struct SlotRecord {
+    snapshot: Snapshot,
+    index: VoxelIndex,
+    normal: [f32; 3],
+    /// Block index × [`VOXELS_PER_BLOCK`] + local index in the map.
+    map_pos: u32,
+    status: u8,
+}
+
+// The size `SupervoxelConfig::max_surface_voxels` documents.
+const _: () = assert!(core::mem::size_of::<SlotRecord>() == 44);
+
 /// Dense storage of on-surface voxels with a free list (lowest slots first).
 pub struct SurfaceSet {
     slot_of_voxel: Vec<u32>,
     /// Per map block and (y, z) row of it, bit x: the voxel has a slot.
     tracked_rows: Vec<[u8; BLOCK_SIDE * BLOCK_SIDE]>,
-    index: Vec<VoxelIndex>,
-    map_pos: Vec<u32>,
-    normal: Vec<[f32; 3]>,
-    pub(crate) snapshot: Vec<Snapshot>,
-    status: Vec<u8>,
+    slots: Vec<SlotRecord>,
     free: Vec<u32>,
     live: usize,
 }
@@ -52,11 +65,7 @@ impl SurfaceSet {
         Ok(SurfaceSet {
             slot_of_voxel: vec![0; table],
             tracked_rows: vec![[0; BLOCK_SIDE * BLOCK_SIDE]; map_blocks],
-            index: vec![[0; 3]; capacity],
-            map_pos: vec![0; capacity],
-            normal: vec![[0.0; 3]; capacity],
-            snapshot: vec![Snapshot::default(); capacity],
-            status: vec![FREE; capacity],
+            slots: vec![SlotRecord::default(); capacity],
             free: (0..capacity as u32).rev().collect(),
             live: 0,
         })
@@ -74,7 +83,7 @@ impl SurfaceSet {
 
     /// Slots available.
     pub fn capacity(&self) -> usize {
-        self.index.len()
+        self.slots.len()
     }
 
     /// Per (y, z) row of block `block`, bit x: the voxel is tracked (has a slot); all clear
@@ -109,8 +118,8 @@ impl SurfaceSet {
                 let x = bits.trailing_zeros() as usize;
                 bits &= bits - 1;
                 let slot = self.slot_at(block, row * BLOCK_SIDE + x);
-                if let Some(snap) = slot.and_then(|s| self.snapshot.get(s as usize)) {
-                    prefetch(snap);
+                if let Some(record) = slot.and_then(|s| self.slots.get(s as usize)) {
+                    prefetch(&record.snapshot);
                 }
             }
         }
@@ -126,13 +135,13 @@ impl SurfaceSet {
     /// World voxel index of `slot`.
     #[inline]
     pub fn voxel_index(&self, slot: u32) -> VoxelIndex {
-        self.index[slot as usize]
+        self.slots[slot as usize].index
     }
 
     /// Block index and local index of `slot`'s voxel in the map.
     #[inline]
     pub fn map_position(&self, slot: u32) -> (u32, usize) {
-        let p = self.map_pos[slot as usize];
+        let p = self.slots[slot as usize].map_pos;
         (
             p / VOXELS_PER_BLOCK as u32,
             (p % VOXELS_PER_BLOCK as u32) as usize,
@@ -143,17 +152,28 @@ impl SurfaceSet {
     /// a change of this voxel (its current one whenever clustering reads it).
     #[inline]
     pub fn normal(&self, slot: u32) -> [f32; 3] {
-        self.normal[slot as usize]
+        self.slots[slot as usize].normal
     }
 
     #[inline]
     pub(crate) fn set_normal(&mut self, slot: u32, n: [f32; 3]) {
-        self.normal[slot as usize] = n;
+        self.slots[slot as usize].normal = n;
+    }
+
+    /// The snapshot of `slot`'s voxel taken when it was last clustered or changed.
+    #[inline]
+    pub(crate) fn snapshot(&self, slot: u32) -> &Snapshot {
+        &self.slots[slot as usize].snapshot
+    }
+
+    #[inline]
+    pub(crate) fn snapshot_mut(&mut self, slot: u32) -> &mut Snapshot {
+        &mut self.slots[slot as usize].snapshot
     }
 
     #[inline]
     pub(crate) fn status(&self, slot: u32) -> u8 {
-        self.status[slot as usize]
+        self.slots[slot as usize].status
     }
 
     /// Tracks the voxel at (`block`, `local`) whose block has coordinates `coord`; `None` when
@@ -162,16 +182,16 @@ impl SurfaceSet {
         let slot = self.free.pop()?;
         let s = BLOCK_SIDE as i32;
         let [x, y, z] = crate::map::Block::local_coords(local);
-        let i = slot as usize;
-        self.index[i] = [
+        let p = block as usize * VOXELS_PER_BLOCK + local;
+        let record = &mut self.slots[slot as usize];
+        record.index = [
             coord[0] * s + x as i32,
             coord[1] * s + y as i32,
             coord[2] * s + z as i32,
         ];
-        let p = block as usize * VOXELS_PER_BLOCK + local;
-        self.map_pos[i] = p as u32;
-        self.status[i] = LIVE;
-        self.snapshot[i] = Snapshot::default();
+        record.map_pos = p as u32;
+        record.status = LIVE;
+        record.snapshot = Snapshot::default();
         self.slot_of_voxel[p] = slot + 1;
         self.tracked_rows[block as usize][local / BLOCK_SIDE] |= 1 << (local % BLOCK_SIDE);
         self.live += 1;
@@ -180,9 +200,9 @@ impl SurfaceSet {
 
     /// Marks `slot` as having left the surface; [`SurfaceSet::release`] frees it later.
     pub(crate) fn mark_removed(&mut self, slot: u32) {
-        let i = slot as usize;
-        self.status[i] = REMOVED;
-        let p = self.map_pos[i] as usize;
+        let record = &mut self.slots[slot as usize];
+        record.status = REMOVED;
+        let p = record.map_pos as usize;
         self.slot_of_voxel[p] = 0;
         let (block, local) = (p / VOXELS_PER_BLOCK, p % VOXELS_PER_BLOCK);
         self.tracked_rows[block][local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));
@@ -190,9 +210,9 @@ impl SurfaceSet {
 
     /// Frees a removed slot.
     pub(crate) fn release(&mut self, slot: u32) {
-        let i = slot as usize;
-        if self.status[i] == REMOVED {
-            self.status[i] = FREE;
+        let record = &mut self.slots[slot as usize];
+        if record.status == REMOVED {
+            record.status = FREE;
             self.free.push(slot);
             self.live -= 1;
         }

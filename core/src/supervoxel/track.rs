@@ -325,7 +325,7 @@ mod tests {
             let (b, l) = surface.map_position(c.slot);
             let v = &mut map.block_mut(b).voxels[l];
             v.supervoxel = 1;
-            surface.snapshot[c.slot as usize] = super::super::surface::Snapshot {
+            *surface.snapshot_mut(c.slot) = super::super::surface::Snapshot {
                 normal_q: [0, 0, 32767],
                 tsdf: v.tsdf,
                 rgb: v.rgb,
