@@ -21,6 +21,23 @@ use alloc::vec::Vec;
 
 const NONE: u32 = u32::MAX;
 
+/// A surface slot's place in its supervoxel's member list, in one record: linking, unlinking
+/// and the owner look-up read them together, at slots scattered over the set.
+#[derive(Debug, Clone, Copy)]
+struct MemberLinks {
+    next: u32,
+    prev: u32,
+    owner: u32,
+}
+
+impl MemberLinks {
+    const UNLINKED: MemberLinks = MemberLinks {
+        next: NONE,
+        prev: NONE,
+        owner: NONE,
+    };
+}
+
 /// Fixed-capacity supervoxel storage.
 pub struct SupervoxelArena {
     k: usize,
@@ -34,9 +51,8 @@ pub struct SupervoxelArena {
     neighbour_count: Vec<u8>,
     generation: Vec<u32>,
     head: Vec<u32>,
-    member_next: Vec<u32>,
-    member_prev: Vec<u32>,
-    owner: Vec<u32>,
+    /// Per surface slot: its member-list links and owner.
+    links: Vec<MemberLinks>,
     free_bits: Vec<u64>,
     live: usize,
 }
@@ -61,9 +77,7 @@ impl SupervoxelArena {
             neighbour_count: vec![0; capacity],
             generation: vec![0; capacity],
             head: vec![NONE; capacity],
-            member_next: vec![NONE; surface_capacity],
-            member_prev: vec![NONE; surface_capacity],
-            owner: vec![NONE; surface_capacity],
+            links: vec![MemberLinks::UNLINKED; surface_capacity],
             free_bits,
             live: 0,
         }
@@ -154,7 +168,7 @@ impl SupervoxelArena {
     /// Surface slots of the members of `slot`.
     pub fn members(&self, slot: u32) -> Members<'_> {
         Members {
-            next: &self.member_next,
+            links: &self.links,
             at: self.head.get(slot as usize).copied().unwrap_or(NONE),
         }
     }
@@ -189,8 +203,9 @@ impl SupervoxelArena {
         if self.is_live(slot) {
             let mut at = self.head[s];
             while at != NONE {
-                self.owner[at as usize] = NONE;
-                at = self.member_next[at as usize];
+                let l = &mut self.links[at as usize];
+                l.owner = NONE;
+                at = l.next;
             }
             self.free_bits[s / 64] |= 1 << (s % 64);
             self.head[s] = NONE;
@@ -202,7 +217,7 @@ impl SupervoxelArena {
     /// The supervoxel whose member list holds surface slot `member`.
     #[inline]
     pub(crate) fn owner(&self, member: u32) -> Option<u32> {
-        let o = *self.owner.get(member as usize)?;
+        let o = self.links.get(member as usize)?.owner;
         (o != NONE).then_some(o)
     }
 
@@ -212,12 +227,14 @@ impl SupervoxelArena {
         let (s, m) = (slot as usize, member as usize);
         let head = self.head[s];
         if head != NONE {
-            self.member_prev[head as usize] = member;
+            self.links[head as usize].prev = member;
         }
-        self.member_next[m] = head;
-        self.member_prev[m] = NONE;
+        self.links[m] = MemberLinks {
+            next: head,
+            prev: NONE,
+            owner: slot,
+        };
         self.head[s] = member;
-        self.owner[m] = slot;
         self.add(slot, c, 1);
     }
 
@@ -226,15 +243,15 @@ impl SupervoxelArena {
     pub(crate) fn unlink_member(&mut self, member: u32, c: &Contribution) -> Option<u32> {
         let slot = self.owner(member)?;
         let m = member as usize;
-        let (prev, next) = (self.member_prev[m], self.member_next[m]);
+        let MemberLinks { prev, next, .. } = self.links[m];
         match prev {
             NONE => self.head[slot as usize] = next,
-            p => self.member_next[p as usize] = next,
+            p => self.links[p as usize].next = next,
         }
         if next != NONE {
-            self.member_prev[next as usize] = prev;
+            self.links[next as usize].prev = prev;
         }
-        self.owner[m] = NONE;
+        self.links[m].owner = NONE;
         self.add(slot, c, -1);
         Some(slot)
     }
@@ -306,7 +323,7 @@ impl SupervoxelArena {
 
 /// Iterator over a supervoxel's member surface slots.
 pub struct Members<'a> {
-    next: &'a [u32],
+    links: &'a [MemberLinks],
     at: u32,
 }
 
@@ -317,7 +334,7 @@ impl Iterator for Members<'_> {
             return None;
         }
         let s = self.at;
-        self.at = self.next.get(s as usize).copied().unwrap_or(NONE);
+        self.at = self.links.get(s as usize).map_or(NONE, |l| l.next);
         Some(s)
     }
 }
