@@ -228,6 +228,10 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
             total
         })
     });
+    // Nothing timed: the bench was filtered out.
+    if frame_times.iter().all(Vec::is_empty) {
+        return;
+    }
     let f = sums[0].max(1);
     let passes = frame_times[WARM_UP_FRAMES..].iter().map(Vec::len).min();
     let mut per_frame: Vec<Duration> = frame_times
