@@ -214,6 +214,16 @@ impl SupervoxelArena {
         }
     }
 
+    /// Asks the cache for `member`'s list links (see [`SurfaceSet::prefetch_slot`]).
+    ///
+    /// [`SurfaceSet::prefetch_slot`]: super::surface::SurfaceSet::prefetch_slot
+    #[inline]
+    pub(crate) fn prefetch_links(&self, member: u32) {
+        if let Some(l) = self.links.get(member as usize) {
+            super::surface::prefetch(l);
+        }
+    }
+
     /// The supervoxel whose member list holds surface slot `member`.
     #[inline]
     pub(crate) fn owner(&self, member: u32) -> Option<u32> {

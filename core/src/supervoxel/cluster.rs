@@ -59,7 +59,7 @@ use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::cells::CellCounts;
 use super::graph::{Metric, WorkGraph, DEGREE};
 use super::stats::Contribution;
-use super::surface::{Snapshot, SurfaceSet, NORMAL_SCALE};
+use super::surface::{Snapshot, SurfaceSet, NORMAL_SCALE, PREFETCH_AHEAD};
 use super::track::{Change, ChangeKind};
 use super::vccs::{cluster_vccs, expansion_rounds, min_points, VccsParams, VccsScratch};
 use super::{ClusterMethod, SupervoxelConfig};
@@ -391,7 +391,12 @@ impl Clusterer {
         classes: &ClassMap,
         report: &mut ClusterReport,
     ) {
-        for c in changes {
+        for (i, c) in changes.iter().enumerate() {
+            if let Some(later) = changes.get(i + PREFETCH_AHEAD) {
+                surface.prefetch_slot(later.slot);
+                arena.prefetch_links(later.slot);
+                self.graph.prefetch_member(later.slot);
+            }
             // A stale id (e.g. a map clustered by another stage instance) counts as none.
             let old = c
                 .old_supervoxel

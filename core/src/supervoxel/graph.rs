@@ -182,6 +182,14 @@ impl WorkGraph {
         local_in(&self.member, self.stamp, slot)
     }
 
+    /// Asks the cache for `slot`'s membership entry (see `SurfaceSet::prefetch_slot`).
+    #[inline]
+    pub fn prefetch_member(&self, slot: u32) {
+        if let Some(m) = self.member.get(slot as usize) {
+            super::surface::prefetch(m);
+        }
+    }
+
     /// Adds `slot`; false when full (already present counts as added). Voxels come before
     /// anchors: none is added once an anchor is.
     pub fn push(&mut self, slot: u32) -> bool {

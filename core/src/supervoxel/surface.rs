@@ -96,6 +96,15 @@ impl SurfaceSet {
             .unwrap_or([0; BLOCK_SIDE * BLOCK_SIDE])
     }
 
+    /// Asks the cache for `slot`'s record, which a serial pass over a change list will read
+    /// a few changes later (slots are scattered, so each record is a cache miss otherwise).
+    #[inline]
+    pub(crate) fn prefetch_slot(&self, slot: u32) {
+        if let Some(record) = self.slots.get(slot as usize) {
+            prefetch(record);
+        }
+    }
+
     /// Slot of the voxel at local index `local` of block `block`, if tracked.
     #[inline]
     pub fn slot_at(&self, block: u32, local: usize) -> Option<u32> {
@@ -180,6 +189,10 @@ impl SurfaceSet {
     /// the set is full.
     pub(crate) fn insert(&mut self, block: u32, coord: [i32; 3], local: usize) -> Option<u32> {
         let slot = self.free.pop()?;
+        // The record the insert PREFETCH_AHEAD inserts from now will fill.
+        if let Some(i) = self.free.len().checked_sub(PREFETCH_AHEAD) {
+            self.prefetch_slot(self.free[i]);
+        }
         let s = BLOCK_SIDE as i32;
         let [x, y, z] = crate::map::Block::local_coords(local);
         let p = block as usize * VOXELS_PER_BLOCK + local;
@@ -219,9 +232,13 @@ impl SurfaceSet {
     }
 }
 
+/// How many items ahead the serial passes over change lists prefetch: enough to cover a miss
+/// to memory at their per-item cost, few enough that the lines are still cached when used.
+pub(crate) const PREFETCH_AHEAD: usize = 8;
+
 /// A hint to load the cache line of `r`; nothing on targets other than x86_64.
 #[inline(always)]
-fn prefetch<T>(r: &T) {
+pub(crate) fn prefetch<T>(r: &T) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: SSE is part of x86_64; a prefetch never faults and `r` is a valid address.
     unsafe {

@@ -33,7 +33,7 @@
 //! relabelled voxel at the block's next drift test).
 
 use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
-use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
+use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE, PREFETCH_AHEAD};
 use super::SupervoxelConfig;
 use crate::map::{VoxelMap, TSDF_SCALE};
 use alloc::vec;
@@ -201,7 +201,11 @@ fn track_block(
     let cap = changes.capacity();
     let coord = map.block_coord(b);
     report.on_surface += scan.on_surface;
-    for change in scan.changes() {
+    let scanned = scan.changes();
+    for (i, change) in scanned.iter().enumerate() {
+        if let Some(later) = scanned.get(i + PREFETCH_AHEAD) {
+            surface.prefetch_slot(later.slot);
+        }
         let (local, kind, cube) = (change.local as usize, change.kind, change.normal);
         let slot = Some(change.slot).filter(|&s| s != UNTRACKED);
         if let (Some(n), Some(s)) = (cube, slot) {
