@@ -12,7 +12,7 @@ use super::arena::SupervoxelArena;
 use super::cluster::{quantise, ClusterReport, Clusterer, FRESH, RELEASED};
 use super::graph::DEGREE;
 use super::stats::Contribution;
-use super::surface::{Snapshot, SurfaceSet};
+use super::surface::{Snapshot, SurfaceSet, PREFETCH_AHEAD};
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
 use alloc::vec;
@@ -145,7 +145,14 @@ impl Clusterer {
         classes: &ClassMap,
     ) {
         let (lo, hi) = (self.scratch.start[c], self.scratch.start[c + 1]);
+        let n = self.graph.len();
         for i in lo..hi {
+            // The clusters' voxels follow each other in `order`, so look past this one's end.
+            if let Some(&later) = self.scratch.order[..n].get(i as usize + PREFETCH_AHEAD) {
+                let slot = self.graph.slot[later as usize];
+                surface.prefetch_slot(slot);
+                arena.prefetch_links(slot);
+            }
             let u = self.scratch.order[i as usize] as usize;
             let slot = self.graph.slot[u];
             let (b, l) = surface.map_position(slot);

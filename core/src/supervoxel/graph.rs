@@ -9,7 +9,7 @@
 //! see `bp.rs`). [`WorkGraph::link_anchors`] moves a row's out-of-set entries that belong to an
 //! anchor into its in-set front.
 
-use super::surface::SurfaceSet;
+use super::surface::{SurfaceSet, PREFETCH_AHEAD};
 use crate::map::{Block, NearBlocks, VoxelMap};
 use crate::par;
 use alloc::vec;
@@ -70,9 +70,10 @@ pub(crate) struct WorkGraph {
     stamp: u32,
 }
 
-/// Pointer for disjoint per-voxel row writes from parallel tasks.
+/// Pointers for disjoint per-voxel writes from parallel tasks: rows, in-set and out-of-set
+/// counts, and the features (position, normal, colour).
 #[derive(Clone, Copy)]
-struct RowsPtr(*mut u32, *mut u8, *mut u8);
+struct RowsPtr(*mut u32, *mut u8, *mut u8, [*mut [f32; 3]; 3]);
 // SAFETY: each task writes only the row and counts of its own voxel index.
 unsafe impl Send for RowsPtr {}
 unsafe impl Sync for RowsPtr {}
@@ -218,23 +219,19 @@ impl WorkGraph {
         &self.rows[end - self.outside[u] as usize..end]
     }
 
-    /// Fills features and adjacency rows for every voxel in the set.
+    /// Fills features and adjacency rows for every voxel in the set, in parallel, one task
+    /// per voxel.
     pub fn build_graph(&mut self, map: &VoxelMap, surface: &SurfaceSet) {
         let s = map.voxel_size_m();
-        let (slots, n) = (&self.slot, self.slot.len());
-        // Features in parallel too, one kind per pass (each reads its own scattered table).
-        par::fill(&mut self.pos_m[..n], 256, &|u| {
-            surface.voxel_index(slots[u]).map(|c| c as f32 * s)
-        });
-        par::fill(&mut self.normal[..n], 256, &|u| surface.normal(slots[u]));
-        par::fill(&mut self.rgb[..n], 256, &|u| {
-            let (b, l) = surface.map_position(slots[u]);
-            map.block(b).voxels[l].rgb.map(|c| c as f32)
-        });
         let ptr = RowsPtr(
             self.rows.as_mut_ptr(),
             self.degree.as_mut_ptr(),
             self.outside.as_mut_ptr(),
+            [
+                self.pos_m.as_mut_ptr(),
+                self.normal.as_mut_ptr(),
+                self.rgb.as_mut_ptr(),
+            ],
         );
         let lookup = Lookup {
             slot: &self.slot,
@@ -242,11 +239,21 @@ impl WorkGraph {
             stamp: self.stamp,
         };
         par::for_each_index(lookup.slot.len(), 256, &|u| {
+            if let Some(&later) = lookup.slot.get(u + PREFETCH_AHEAD) {
+                surface.prefetch_slot(later);
+            }
+            let slot = lookup.slot[u];
+            let (b, l) = surface.map_position(slot);
+            let features = [
+                surface.voxel_index(slot).map(|c| c as f32 * s),
+                surface.normal(slot),
+                map.block(b).voxels[l].rgb.map(f32::from),
+            ];
             let mut row = [0u32; DEGREE];
             let (d, o) = lookup.neighbour_row(map, surface, u, &mut row);
-            // SAFETY: task u writes only row u and counts u, all in bounds (u < len ≤ cap),
-            // and the lookup borrows other fields.
-            unsafe { ptr.write(u, &row, d, o) };
+            // SAFETY: task u writes only row u, counts u and features u, all in bounds
+            // (u < len ≤ capacity ≤ nodes), and the lookup borrows other fields.
+            unsafe { ptr.write(u, &row, d, o, features) };
         });
     }
 }
@@ -254,11 +261,14 @@ impl WorkGraph {
 impl RowsPtr {
     /// # Safety
     /// `u` must be below the capacity and written by one task only.
-    unsafe fn write(&self, u: usize, row: &[u32; DEGREE], d: u8, o: u8) {
+    unsafe fn write(&self, u: usize, row: &[u32; DEGREE], d: u8, o: u8, f: [[f32; 3]; 3]) {
         unsafe {
             core::ptr::copy_nonoverlapping(row.as_ptr(), self.0.add(u * DEGREE), DEGREE);
             *self.1.add(u) = d;
             *self.2.add(u) = o;
+            for (p, x) in self.3.iter().zip(f) {
+                *p.add(u) = x;
+            }
         }
     }
 }
