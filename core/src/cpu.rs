@@ -1,6 +1,7 @@
 //! Which SIMD instruction sets this CPU has, for the stages that pick a kernel (integration,
 //! the network): detected at run time with `std`, from the compile-time target features without
-//! it (a no_std build cannot ask the CPU).
+//! it (a no_std build cannot ask the CPU). And the cache hint the passes over scattered tables
+//! give ahead of their reads.
 
 /// An instruction set a SIMD kernel needs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,4 +26,21 @@ pub(crate) fn has(feature: Feature) -> bool {
         Feature::Fma => cfg!(all(target_arch = "x86_64", target_feature = "fma")),
         Feature::Avx512f => cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
     }
+}
+
+/// How many items ahead the serial passes over change lists prefetch: enough to cover a miss
+/// to memory at their per-item cost, few enough that the lines are still cached when used.
+pub(crate) const PREFETCH_AHEAD: usize = 8;
+
+/// A hint to load the cache line of `r`; nothing on targets other than x86_64.
+#[inline(always)]
+pub(crate) fn prefetch<T>(r: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of x86_64; a prefetch never faults and `r` is a valid address.
+    unsafe {
+        use core::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        _mm_prefetch::<_MM_HINT_T0>((r as *const T).cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = r;
 }

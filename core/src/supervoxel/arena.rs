@@ -220,7 +220,7 @@ impl SupervoxelArena {
     #[inline]
     pub(crate) fn prefetch_links(&self, member: u32) {
         if let Some(l) = self.links.get(member as usize) {
-            super::surface::prefetch(l);
+            crate::cpu::prefetch(l);
         }
     }
 

@@ -9,7 +9,8 @@
 //! see `bp.rs`). [`WorkGraph::link_anchors`] moves a row's out-of-set entries that belong to an
 //! anchor into its in-set front.
 
-use super::surface::{SurfaceSet, PREFETCH_AHEAD};
+use super::surface::SurfaceSet;
+use crate::cpu::PREFETCH_AHEAD;
 use crate::map::{Block, NearBlocks, VoxelMap};
 use crate::par;
 use alloc::vec;
@@ -187,7 +188,7 @@ impl WorkGraph {
     #[inline]
     pub fn prefetch_member(&self, slot: u32) {
         if let Some(m) = self.member.get(slot as usize) {
-            super::surface::prefetch(m);
+            crate::cpu::prefetch(m);
         }
     }
 

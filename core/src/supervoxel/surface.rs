@@ -6,6 +6,7 @@
 //! a second one holds per block a bit per tracked voxel, so the block scan reads 64 bytes
 //! instead of the block's 2 KB of slot entries to know which voxels to visit.
 
+use crate::cpu::{prefetch, PREFETCH_AHEAD};
 use crate::error::{Error, Result};
 use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use alloc::vec;
@@ -230,21 +231,4 @@ impl SurfaceSet {
             self.live -= 1;
         }
     }
-}
-
-/// How many items ahead the serial passes over change lists prefetch: enough to cover a miss
-/// to memory at their per-item cost, few enough that the lines are still cached when used.
-pub(crate) const PREFETCH_AHEAD: usize = 8;
-
-/// A hint to load the cache line of `r`; nothing on targets other than x86_64.
-#[inline(always)]
-pub(crate) fn prefetch<T>(r: &T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: SSE is part of x86_64; a prefetch never faults and `r` is a valid address.
-    unsafe {
-        use core::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        _mm_prefetch::<_MM_HINT_T0>((r as *const T).cast::<i8>());
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = r;
 }

@@ -33,8 +33,9 @@
 //! relabelled voxel at the block's next drift test).
 
 use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
-use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE, PREFETCH_AHEAD};
+use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
 use super::SupervoxelConfig;
+use crate::cpu::PREFETCH_AHEAD;
 use crate::map::{VoxelMap, TSDF_SCALE};
 use alloc::vec;
 use alloc::vec::Vec;
