@@ -233,7 +233,11 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
         return;
     }
     let f = sums[0].max(1);
-    let passes = frame_times[WARM_UP_FRAMES..].iter().map(Vec::len).min();
+    // A run shorter than one pass times only the stream's first frames: the print says so.
+    let reached = frame_times.get(WARM_UP_FRAMES..).unwrap_or_default();
+    let passes = reached.iter().map(Vec::len).min().unwrap_or(0);
+    let timed = reached.iter().filter(|t| !t.is_empty()).count();
+    let frames = reached.len();
     let mut per_frame: Vec<Duration> = frame_times
         .iter_mut()
         .filter(|t| !t.is_empty())
@@ -250,14 +254,13 @@ fn bench_progressive(c: &mut Criterion, name: &str, voxel_m: f32, source: Source
     eprintln!(
         "{name}: per frame (mean of {f}) {} changed, {} voxels clustered, {} anchors, \
          {} supervoxels refreshed, {} voxels re-clustered; \
-         frame ms (each frame's median over {} or more passes) median {:.2}, p10 {:.2}, \
-         p90 {:.2}{}",
+         frame ms over {timed} of {frames} frames (each its median over {passes} or more passes) \
+         median {:.2}, p10 {:.2}, p90 {:.2}{}",
         sums[1] / f,
         sums[2] / f,
         sums[3] / f,
         sums[4] / f,
         sums[5] / f,
-        passes.unwrap_or(0),
         ms(0.5),
         ms(0.1),
         ms(0.9),

@@ -28,8 +28,9 @@ pub(crate) fn has(feature: Feature) -> bool {
     }
 }
 
-/// How many items ahead the serial passes over change lists prefetch: enough to cover a miss
-/// to memory at their per-item cost, few enough that the lines are still cached when used.
+/// How many items ahead the passes over lists of scattered slots (changes, working voxels,
+/// members, free slots) prefetch: enough to cover a miss to memory at their per-item cost,
+/// few enough that the lines are still cached when used.
 pub(crate) const PREFETCH_AHEAD: usize = 8;
 
 /// A hint to load the cache line of `r`; nothing on targets other than x86_64.

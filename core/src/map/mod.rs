@@ -64,6 +64,7 @@ impl NearBlocks {
     /// block itself.
     #[inline]
     pub const fn slot(o: [i32; 3]) -> usize {
+        debug_assert!(o[0].abs() <= 1 && o[1].abs() <= 1 && o[2].abs() <= 1);
         ((o[0] + 1) + 3 * (o[1] + 1) + 9 * (o[2] + 1)) as usize
     }
 
@@ -149,7 +150,7 @@ impl VoxelMap {
     }
 
     /// The blocks at `coord(index) + toward · (dx, dy, dz)` for (dx, dy, dz) in {0,1}³, at
-    /// index dx + 2 dy + 4 dz (0: `index` itself, without a look-up); `None` where absent.
+    /// index dx + 2 dy + 4 dz (0: `index` itself), from [`NearBlocks`]; `None` where absent.
     /// `toward` +1: the blocks the marching cubes of block `index` reach into; −1: the blocks
     /// whose cubes reach into it.
     #[inline]
@@ -263,10 +264,9 @@ impl VoxelMap {
         near[index as usize].0[13] = index + 1;
         for k in (0..27).filter(|&k| k != 13) {
             let o = [k % 3, k / 3 % 3, k / 9].map(|c| c as i32 - 1);
-            if let Some(j) = self
-                .hash
-                .find([coord[0] + o[0], coord[1] + o[1], coord[2] + o[2]])
-            {
+            // Wrapping, as the hash's arithmetic is: no coordinate makes this panic.
+            let at = [0, 1, 2].map(|a| coord[a].wrapping_add(o[a]));
+            if let Some(j) = self.hash.find(at) {
                 near[index as usize].0[k] = j + 1;
                 // The offset back from j is −o, at slot 26 − k.
                 near[j as usize].0[26 - k] = index + 1;

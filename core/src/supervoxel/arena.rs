@@ -6,8 +6,8 @@
 //! smallest free slot is taken (SVNet's rule); `generation` counts reuses so a later stage can
 //! tell a reused slot from the supervoxel it held before.
 //!
-//! Members are an intrinsic doubly linked list through side arrays indexed by surface slot, with
-//! each member's owner, so iterating a supervoxel's voxels is O(|s|), a member joins or leaves
+//! Members are an intrinsic doubly linked list through a side table indexed by surface slot
+//! (links and owner in one record per member), so iterating a supervoxel's voxels is O(|s|), a member joins or leaves
 //! in O(1), and nothing allocates. Statistics are kept as exact running sums (`stats.rs`) and
 //! turned into means by [`SupervoxelArena::finish_stats`].
 //!

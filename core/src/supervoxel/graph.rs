@@ -75,7 +75,7 @@ pub(crate) struct WorkGraph {
 /// counts, and the features (position, normal, colour).
 #[derive(Clone, Copy)]
 struct RowsPtr(*mut u32, *mut u8, *mut u8, [*mut [f32; 3]; 3]);
-// SAFETY: each task writes only the row and counts of its own voxel index.
+// SAFETY: each task writes only the row, counts and features of its own voxel index.
 unsafe impl Send for RowsPtr {}
 unsafe impl Sync for RowsPtr {}
 
@@ -223,6 +223,8 @@ impl WorkGraph {
     /// Fills features and adjacency rows for every voxel in the set, in parallel, one task
     /// per voxel.
     pub fn build_graph(&mut self, map: &VoxelMap, surface: &SurfaceSet) {
+        // The unchecked writes below rely on this (`push` caps at the Vec's capacity).
+        debug_assert!(self.slot.len() <= self.outside.len());
         let s = map.voxel_size_m();
         let ptr = RowsPtr(
             self.rows.as_mut_ptr(),

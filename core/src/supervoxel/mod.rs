@@ -92,7 +92,8 @@ pub struct SupervoxelConfig {
     pub recluster_thickness_m: f32,
     /// Per frame, at most this many times (new voxels + s_nom) old members are re-clustered.
     pub recluster_budget: f32,
-    /// Surface voxels tracked at once (about 44 bytes each); further ones are refused and counted.
+    /// Surface voxels tracked at once (about 70 bytes each: the surface record, 44; member
+    /// links, 12; working-set entry, 8; free list, 4); further ones are refused and counted.
     pub max_surface_voxels: u32,
     /// Changed voxels recorded per frame; the rest are deferred (see [`track`]).
     pub max_changed_voxels: u32,

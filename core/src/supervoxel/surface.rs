@@ -34,6 +34,7 @@ pub(crate) struct Snapshot {
 /// One slot's fields (44 bytes). The snapshot comes first: the block scan's drift test reads
 /// only it, and prefetches its line.
 #[derive(Debug, Clone, Copy, Default)]
+#[repr(C)]
 struct SlotRecord {
     snapshot: Snapshot,
     index: VoxelIndex,
@@ -43,7 +44,7 @@ struct SlotRecord {
     status: u8,
 }
 
-// The size `SupervoxelConfig::max_surface_voxels` documents.
+// The record's share of what `SupervoxelConfig::max_surface_voxels` documents per voxel.
 const _: () = assert!(core::mem::size_of::<SlotRecord>() == 44);
 
 /// Dense storage of on-surface voxels with a free list (lowest slots first).
@@ -97,8 +98,9 @@ impl SurfaceSet {
             .unwrap_or([0; BLOCK_SIDE * BLOCK_SIDE])
     }
 
-    /// Asks the cache for `slot`'s record, which a serial pass over a change list will read
-    /// a few changes later (slots are scattered, so each record is a cache miss otherwise).
+    /// Asks the cache for `slot`'s record, which a pass over a list of slots will read a few
+    /// items later (slots are scattered, so each record is a cache miss otherwise; a record
+    /// that straddles two lines gets only its first).
     #[inline]
     pub(crate) fn prefetch_slot(&self, slot: u32) {
         if let Some(record) = self.slots.get(slot as usize) {
