@@ -33,6 +33,15 @@ pub(crate) fn has(feature: Feature) -> bool {
 /// few enough that the lines are still cached when used.
 pub(crate) const PREFETCH_AHEAD: usize = 8;
 
+/// [`prefetch`] of `items[i]`, nothing when `i` is out of range (a look-ahead past a list's
+/// end, or a sentinel index).
+#[inline(always)]
+pub(crate) fn prefetch_at<T>(items: &[T], i: usize) {
+    if let Some(r) = items.get(i) {
+        prefetch(r);
+    }
+}
+
 /// A hint to load the cache line of `r`; nothing on targets other than x86_64.
 #[inline(always)]
 pub(crate) fn prefetch<T>(r: &T) {

@@ -68,6 +68,16 @@ impl NearBlocks {
         ((o[0] + 1) + 3 * (o[1] + 1) + 9 * (o[2] + 1)) as usize
     }
 
+    /// The block offset at slot `k` (< 27): the inverse of [`NearBlocks::slot`].
+    #[inline]
+    pub const fn offset(k: usize) -> [i32; 3] {
+        [
+            (k % 3) as i32 - 1,
+            (k / 3 % 3) as i32 - 1,
+            (k / 9) as i32 - 1,
+        ]
+    }
+
     /// The block at slot `k` (< 27), if allocated. (Stored as index + 1, so the zeroed
     /// table reads as no neighbours.)
     #[inline]
@@ -263,7 +273,7 @@ impl VoxelMap {
         let near = self.near.as_mut_slice();
         near[index as usize].0[13] = index + 1;
         for k in (0..27).filter(|&k| k != 13) {
-            let o = [k % 3, k / 3 % 3, k / 9].map(|c| c as i32 - 1);
+            let o = NearBlocks::offset(k);
             // Wrapping, as the hash's arithmetic is: no coordinate makes this panic.
             let at = [0, 1, 2].map(|a| coord[a].wrapping_add(o[a]));
             if let Some(j) = self.hash.find(at) {
@@ -491,7 +501,7 @@ mod tests {
             let c = map.block_coord(b);
             let near = map.near_blocks(b);
             for k in 0..27 {
-                let o = [k % 3, k / 3 % 3, k / 9].map(|d| d as i32 - 1);
+                let o = NearBlocks::offset(k);
                 assert_eq!(NearBlocks::slot(o), k);
                 let at = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
                 assert_eq!(near.get(k), map.find_block(at), "block {c:?} offset {o:?}");

@@ -187,9 +187,7 @@ impl WorkGraph {
     /// Asks the cache for `slot`'s membership entry (see `SurfaceSet::prefetch_slot`).
     #[inline]
     pub fn prefetch_member(&self, slot: u32) {
-        if let Some(m) = self.member.get(slot as usize) {
-            crate::cpu::prefetch(m);
-        }
+        crate::cpu::prefetch_at(&self.member, slot as usize);
     }
 
     /// Adds `slot`; false when full (already present counts as added). Voxels come before
@@ -253,7 +251,7 @@ impl WorkGraph {
                 map.block(b).voxels[l].rgb.map(f32::from),
             ];
             let mut row = [0u32; DEGREE];
-            let (d, o) = lookup.neighbour_row(map, surface, u, &mut row);
+            let (d, o) = lookup.neighbour_row(map, surface, (b, l), &mut row);
             // SAFETY: task u writes only row u, counts u and features u, all in bounds
             // (u < len ≤ capacity ≤ nodes), and the lookup borrows other fields.
             unsafe { ptr.write(u, &row, d, o, features) };
@@ -298,16 +296,15 @@ impl Lookup<'_> {
         local_in(self.member, self.stamp, slot)
     }
 
-    /// One voxel's row; returns (in-set count, out-of-set count).
+    /// The row of the voxel at `(home, l)` (block, local index); returns (in-set count,
+    /// out-of-set count).
     fn neighbour_row(
         &self,
         map: &VoxelMap,
         surface: &SurfaceSet,
-        u: usize,
+        (home, l): (u32, usize),
         row: &mut [u32; DEGREE],
     ) -> (u8, u8) {
-        let slot = self.slot[u];
-        let (home, l) = surface.map_position(slot);
         let near = map.near_blocks(home);
         let local = Block::local_coords(l).map(|c| c as i32);
         let (mut front, mut back) = (0usize, DEGREE);

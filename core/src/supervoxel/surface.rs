@@ -6,7 +6,7 @@
 //! a second one holds per block a bit per tracked voxel, so the block scan reads 64 bytes
 //! instead of the block's 2 KB of slot entries to know which voxels to visit.
 
-use crate::cpu::{prefetch, PREFETCH_AHEAD};
+use crate::cpu::{prefetch, prefetch_at, PREFETCH_AHEAD};
 use crate::error::{Error, Result};
 use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use alloc::vec;
@@ -103,9 +103,7 @@ impl SurfaceSet {
     /// that straddles two lines gets only its first).
     #[inline]
     pub(crate) fn prefetch_slot(&self, slot: u32) {
-        if let Some(record) = self.slots.get(slot as usize) {
-            prefetch(record);
-        }
+        prefetch_at(&self.slots, slot as usize);
     }
 
     /// Slot of the voxel at local index `local` of block `block`, if tracked.
