@@ -247,9 +247,14 @@ impl Clusterer {
     }
 
     /// Notes that `s` and `t` are adjacent: into `s`'s list when `s` is new, and as a pair for
-    /// the old side's incremental refresh when `old`.
+    /// the old side's incremental refresh when `old`. The cheap tests come first: most rows
+    /// link a cluster to itself or to one it has already met.
+    #[inline]
     fn link(&mut self, arena: &SupervoxelArena, s: u32, t: u32, stamp: u32, old: bool) {
-        let live = t != NONE && arena.is_live(t) && self.role(t) != RELEASED;
+        if t == s || t == NONE || self.scratch.mark.get(t as usize) == Some(&stamp) {
+            return;
+        }
+        let live = arena.is_live(t) && self.role(t) != RELEASED;
         if !live || !self.scratch.add_adjacent(s, t, stamp) || !old {
             return;
         }
