@@ -214,6 +214,7 @@ impl Clusterer {
     /// Neighbour arrays: a new cluster's from all its voxels' rows; an old supervoxel (anchor
     /// or outside neighbour) keeps its surviving neighbours and gains the new adjacent ones.
     pub(super) fn refresh_neighbours(&mut self, arena: &mut SupervoxelArena, m: usize) {
+        let n = self.graph.len();
         for c in 0..m {
             let s = self.scratch.cluster_slot[c];
             if s == NONE {
@@ -227,6 +228,10 @@ impl Clusterer {
                 let u = self.scratch.order[i as usize] as usize;
                 for k in 0..self.graph.degree[u] as usize {
                     let v = self.graph.rows[u * DEGREE + k] as usize;
+                    // A voxel of the same cluster (most of a row): `s` itself.
+                    if v < n && self.labels[v] as usize == c {
+                        continue;
+                    }
                     let t = self.node_slot(v);
                     let old = self.graph.anchor_slot(v).is_some() || !fresh;
                     self.link(arena, s, t, stamp, old);

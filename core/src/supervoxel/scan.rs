@@ -184,40 +184,68 @@ fn scan_block(
     }
 }
 
-/// Side of the corner lattice of a block's cubes (the block and one voxel into +x/+y/+z).
-const LATTICE: usize = BLOCK_SIDE + 1;
+/// A block's row masks as 8 words, one per z slab: byte y of word z is row `y + 8 z` (bit x).
+type Slabs = [u64; BLOCK_SIDE];
+
+/// Bit x of every byte (row) of a slab.
+const COLUMN_0: u64 = 0x0101_0101_0101_0101;
+
+fn slabs(rows: &[u8; crate::map::ROWS_PER_BLOCK]) -> Slabs {
+    core::array::from_fn(|z| {
+        let mut word = [0u8; 8];
+        word.copy_from_slice(&rows[BLOCK_SIDE * z..BLOCK_SIDE * (z + 1)]);
+        u64::from_le_bytes(word)
+    })
+}
+
+/// Slab `w` seen one voxel along +x: bit x of each row from bit x + 1, bit 7 from bit 0 of
+/// the +x block's slab `px`.
+#[inline]
+fn along_x(w: u64, px: u64) -> u64 {
+    ((w >> 1) & !(COLUMN_0 << 7)) | ((px & COLUMN_0) << 7)
+}
+
+/// Slab `w` seen one voxel along +y: row y from row y + 1, row 7 from row 0 of the +y
+/// block's slab `py`.
+#[inline]
+fn along_y(w: u64, py: u64) -> u64 {
+    (w >> 8) | (py << 56)
+}
+
+/// `f` folded over the 8 corners of every cube of a block, on the slabs of the block and its
+/// +x/+y/+z neighbours (`m`, index dx + 2 dy + 4 dz): bit x of byte y of word z combines the
+/// corners (x..=x+1, y..=y+1, z..=z+1). Folds x, then y, then z, so each step reads one
+/// neighbour slab per side.
+#[inline]
+fn fold_corners(m: &[Slabs; 8], f: impl Fn(u64, u64) -> u64) -> Slabs {
+    // Along x: the block and its +y neighbour in every slab, +z and +yz in slab 0.
+    let x = |b: usize, z: usize| f(m[b][z], along_x(m[b][z], m[b + 1][z]));
+    // Along y, for slab z of the block, or slab 0 of its +z neighbour when z = 8.
+    let xy = |z: usize| {
+        let (b, z) = if z == BLOCK_SIDE { (4, 0) } else { (0, z) };
+        let w = x(b, z);
+        f(w, along_y(w, x(b + 2, z)))
+    };
+    let mut slab = [0u64; BLOCK_SIDE + 1];
+    slab.iter_mut().enumerate().for_each(|(z, s)| *s = xy(z));
+    core::array::from_fn(|z| f(slab[z], slab[z + 1]))
+}
 
 /// The on-surface test of `surface_cube` without the normal, for a whole block at once on
-/// bit masks: per row of the 9×9×9 corner lattice (x fastest, reaching into the +x/+y/+z
-/// neighbour blocks, whose row masks are `masks`, index dx + 2 dy + 4 dz), which corners are
-/// observed and which negative; a cube at (x, y, z) is a candidate when its 8 corners are
-/// observed and neither all negative nor all not. Returns one byte per (y, z) row of the
-/// block, bit x. Why: it reads 128 bytes per block instead of every voxel eight times.
+/// bit masks of the block and its +x/+y/+z neighbours (`masks`, index dx + 2 dy + 4 dz): a
+/// cube at (x, y, z) is a candidate when its 8 corners are observed and neither all negative
+/// nor all not. Returns one byte per (y, z) row of the block, bit x. Why: it reads 128 bytes
+/// per block instead of every voxel eight times, and 64 bits of a block at once.
 pub(crate) fn candidate_rows(masks: &[RowMasks; 8]) -> [u8; 64] {
-    const N: usize = LATTICE;
-    let (mut observed, mut negative) = ([[0u16; N]; N], [[0u16; N]; N]);
-    for z in 0..N {
-        for y in 0..N {
-            // x 0..8 lie in block kb, x = 8 (bit 0 of the row) in the +x block kb + 1.
-            let kb = 2 * (y / BLOCK_SIDE) + 4 * (z / BLOCK_SIDE);
-            let row = y % BLOCK_SIDE + BLOCK_SIDE * (z % BLOCK_SIDE);
-            let (m, px) = (&masks[kb], &masks[kb + 1]);
-            observed[z][y] = u16::from(m.observed[row]) | u16::from(px.observed[row] & 1) << 8;
-            negative[z][y] = u16::from(m.negative[row]) | u16::from(px.negative[row] & 1) << 8;
-        }
-    }
+    let observed = masks.map(|m| slabs(&m.observed));
+    let negative = masks.map(|m| slabs(&m.negative));
+    let all_observed = fold_corners(&observed, |a, b| a & b);
+    let any_negative = fold_corners(&negative, |a, b| a | b);
+    let all_negative = fold_corners(&negative, |a, b| a & b);
     let mut rows = [0u8; 64];
-    for z in 0..BLOCK_SIDE {
-        for y in 0..BLOCK_SIDE {
-            let four = |m: &[[u16; N]; N], f: fn(u16, u16) -> u16| {
-                f(f(m[z][y], m[z][y + 1]), f(m[z + 1][y], m[z + 1][y + 1]))
-            };
-            let o = four(&observed, |a, b| a & b);
-            let any = four(&negative, |a, b| a | b);
-            let all = four(&negative, |a, b| a & b);
-            let both = (o & (o >> 1)) & (any | (any >> 1)) & !(all & (all >> 1));
-            rows[y + BLOCK_SIDE * z] = both as u8;
-        }
+    for (z, out) in rows.chunks_exact_mut(BLOCK_SIDE).enumerate() {
+        let both = all_observed[z] & any_negative[z] & !all_negative[z];
+        out.copy_from_slice(&both.to_le_bytes());
     }
     rows
 }
