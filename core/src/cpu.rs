@@ -45,12 +45,19 @@ pub(crate) fn prefetch_at<T>(items: &[T], i: usize) {
 /// A hint to load the cache line of `r`; nothing on targets other than x86_64.
 #[inline(always)]
 pub(crate) fn prefetch<T>(r: &T) {
+    prefetch_ptr(r as *const T);
+}
+
+/// [`prefetch`] of an address that may be written by another task meanwhile (a prefetch
+/// reads nothing the program sees).
+#[inline(always)]
+pub(crate) fn prefetch_ptr<T>(p: *const T) {
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: SSE is part of x86_64; a prefetch never faults and `r` is a valid address.
+    // SAFETY: SSE is part of x86_64; a prefetch never faults, whatever the address.
     unsafe {
         use core::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        _mm_prefetch::<_MM_HINT_T0>((r as *const T).cast::<i8>());
+        _mm_prefetch::<_MM_HINT_T0>(p.cast::<i8>());
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = r;
+    let _ = p;
 }

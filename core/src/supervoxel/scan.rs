@@ -54,6 +54,8 @@ pub(crate) struct ScanChange {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BlockScan {
     pub on_surface: u32,
+    /// Of the changes, those of untracked voxels (each needs a new slot).
+    pub untracked: u32,
     len: u32,
     changes: [ScanChange; VOXELS_PER_BLOCK],
 }
@@ -61,6 +63,7 @@ pub(crate) struct BlockScan {
 impl BlockScan {
     const EMPTY: BlockScan = BlockScan {
         on_surface: 0,
+        untracked: 0,
         len: 0,
         changes: [ScanChange {
             local: 0,
@@ -125,6 +128,7 @@ fn scan_block(
     scan: &mut BlockScan,
 ) {
     scan.on_surface = 0;
+    scan.untracked = 0;
     scan.len = 0;
     if b as usize >= map.block_count() {
         return;
@@ -179,6 +183,7 @@ fn scan_block(
                     normal_moved,
                 };
                 scan.len += 1;
+                scan.untracked += u32::from(slot == UNTRACKED);
             }
         }
     }

@@ -194,32 +194,44 @@ impl SurfaceSet {
         if let Some(i) = self.free.len().checked_sub(PREFETCH_AHEAD) {
             self.prefetch_slot(self.free[i]);
         }
-        let s = BLOCK_SIDE as i32;
-        let [x, y, z] = crate::map::Block::local_coords(local);
-        let p = block as usize * VOXELS_PER_BLOCK + local;
-        let record = &mut self.slots[slot as usize];
-        record.index = [
-            coord[0] * s + x as i32,
-            coord[1] * s + y as i32,
-            coord[2] * s + z as i32,
-        ];
-        record.map_pos = p as u32;
-        record.status = LIVE;
-        record.snapshot = Snapshot::default();
-        self.slot_of_voxel[p] = slot + 1;
-        self.tracked_rows[block as usize][local / BLOCK_SIDE] |= 1 << (local % BLOCK_SIDE);
+        // SAFETY: `&mut self` excludes every other access; the slot came off the free list
+        // and `block` is within the map the set was built for (the tracker's callers).
+        unsafe { self.writer().track(slot, block, coord, local) };
         self.live += 1;
         Some(slot)
     }
 
     /// Marks `slot` as having left the surface; [`SurfaceSet::release`] frees it later.
     pub(crate) fn mark_removed(&mut self, slot: u32) {
-        let record = &mut self.slots[slot as usize];
-        record.status = REMOVED;
-        let p = record.map_pos as usize;
-        self.slot_of_voxel[p] = 0;
-        let (block, local) = (p / VOXELS_PER_BLOCK, p % VOXELS_PER_BLOCK);
-        self.tracked_rows[block][local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));
+        // SAFETY: `&mut self` excludes every other access; `slot` is tracked (in range).
+        unsafe { self.writer().mark_removed(slot) };
+    }
+
+    /// The free list in pop order from its end (the next insert takes the last entry) and a
+    /// [`SurfaceWriter`] for a parallel pass of inserts that take slots off that end; the
+    /// pass ends with [`SurfaceSet::commit_inserts`].
+    pub(crate) fn parallel_inserts(&mut self) -> (&[u32], SurfaceWriter) {
+        let writer = self.writer();
+        (&self.free, writer)
+    }
+
+    /// Takes the `n` slots a [`SurfaceSet::parallel_inserts`] pass tracked off the free list.
+    pub(crate) fn commit_inserts(&mut self, n: usize) {
+        self.free.truncate(self.free.len() - n);
+        self.live += n;
+    }
+
+    fn writer(&mut self) -> SurfaceWriter {
+        SurfaceWriter {
+            slots: self.slots.as_mut_ptr(),
+            slot_of_voxel: self.slot_of_voxel.as_mut_ptr(),
+            tracked_rows: self.tracked_rows.as_mut_ptr(),
+            lens: [
+                self.slots.len(),
+                self.slot_of_voxel.len(),
+                self.tracked_rows.len(),
+            ],
+        }
     }
 
     /// Frees a removed slot.
@@ -229,6 +241,90 @@ impl SurfaceSet {
             record.status = FREE;
             self.free.push(slot);
             self.live -= 1;
+        }
+    }
+}
+
+/// Writes to a [`SurfaceSet`] through raw pointers, for tracking's parallel pass: each task
+/// writes only the records and table entries of its own block's voxels and of the free slots
+/// it was given, so no two tasks touch one entry, and nothing else reads the set meanwhile.
+#[derive(Clone, Copy)]
+pub(crate) struct SurfaceWriter {
+    slots: *mut SlotRecord,
+    slot_of_voxel: *mut u32,
+    tracked_rows: *mut [u8; BLOCK_SIDE * BLOCK_SIDE],
+    /// Lengths of the three tables (for the debug checks).
+    lens: [usize; 3],
+}
+
+// SAFETY: the tasks write disjoint entries (see the type's doc).
+unsafe impl Send for SurfaceWriter {}
+unsafe impl Sync for SurfaceWriter {}
+
+impl SurfaceWriter {
+    /// Makes free slot `slot` the record of the voxel at (`block`, `local`), whose block has
+    /// coordinates `coord`.
+    ///
+    /// # Safety
+    /// `slot` and `block` must be in range and owned by the calling task (see the type's doc).
+    pub(crate) unsafe fn track(&self, slot: u32, block: u32, coord: [i32; 3], local: usize) {
+        let s = BLOCK_SIDE as i32;
+        let [x, y, z] = crate::map::Block::local_coords(local);
+        let p = block as usize * VOXELS_PER_BLOCK + local;
+        debug_assert!((slot as usize) < self.lens[0] && p < self.lens[1]);
+        // SAFETY: in range and owned by this task (the caller's contract).
+        unsafe {
+            let record = &mut *self.slots.add(slot as usize);
+            record.index = [
+                coord[0] * s + x as i32,
+                coord[1] * s + y as i32,
+                coord[2] * s + z as i32,
+            ];
+            record.map_pos = p as u32;
+            record.status = LIVE;
+            record.snapshot = Snapshot::default();
+            *self.slot_of_voxel.add(p) = slot + 1;
+            (*self.tracked_rows.add(block as usize))[local / BLOCK_SIDE] |=
+                1 << (local % BLOCK_SIDE);
+        }
+    }
+
+    /// Sets tracked `slot`'s normal.
+    ///
+    /// # Safety
+    /// As [`SurfaceWriter::track`], for `slot`.
+    #[inline]
+    pub(crate) unsafe fn set_normal(&self, slot: u32, n: [f32; 3]) {
+        debug_assert!((slot as usize) < self.lens[0]);
+        // SAFETY: in range and owned by this task (the caller's contract).
+        unsafe { (*self.slots.add(slot as usize)).normal = n };
+    }
+
+    /// Marks tracked `slot` as having left the surface (see [`SurfaceSet::mark_removed`]).
+    ///
+    /// # Safety
+    /// As [`SurfaceWriter::track`], for `slot` and its voxel's block.
+    pub(crate) unsafe fn mark_removed(&self, slot: u32) {
+        debug_assert!((slot as usize) < self.lens[0]);
+        // SAFETY: in range and owned by this task (the caller's contract); `map_pos` was
+        // written by `track`, so it is within the tables.
+        unsafe {
+            let record = &mut *self.slots.add(slot as usize);
+            record.status = REMOVED;
+            let p = record.map_pos as usize;
+            debug_assert!(p < self.lens[1] && p / VOXELS_PER_BLOCK < self.lens[2]);
+            *self.slot_of_voxel.add(p) = 0;
+            let (block, local) = (p / VOXELS_PER_BLOCK, p % VOXELS_PER_BLOCK);
+            (*self.tracked_rows.add(block))[local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));
+        }
+    }
+
+    /// Asks the cache for `slot`'s record (see [`SurfaceSet::prefetch_slot`]).
+    #[inline]
+    pub(crate) fn prefetch_slot(&self, slot: u32) {
+        if (slot as usize) < self.lens[0] {
+            // SAFETY: in range; a prefetch reads nothing.
+            crate::cpu::prefetch_ptr(unsafe { self.slots.add(slot as usize) });
         }
     }
 }

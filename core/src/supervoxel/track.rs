@@ -32,11 +32,12 @@
 //! voxels with their old snapshot), so a later scan of their block finds them again (a moved or
 //! relabelled voxel at the block's next drift test).
 
-use super::scan::{BlockScan, BlockScanner, CHUNK, UNTRACKED};
+use super::scan::{BlockScan, BlockScanner, ScanChange, CHUNK, UNTRACKED};
 use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
 use super::SupervoxelConfig;
 use crate::cpu::PREFETCH_AHEAD;
 use crate::map::{VoxelMap, TSDF_SCALE};
+use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -106,6 +107,11 @@ pub struct SurfaceTracker {
     edits_seen: Vec<u32>,
     /// `drift_test_period_scans` of the config the tracker was built with.
     period_scans: u8,
+    /// Per block: the chunk (by [`Self::chunk_stamp`]) that last held it, to drop repeats.
+    chunk_seen: Vec<u32>,
+    chunk_stamp: u32,
+    /// Per block of a chunk: its first change and first insert (see [`track_blocks`]).
+    starts: Vec<[u32; 2]>,
 }
 
 impl SurfaceTracker {
@@ -122,6 +128,26 @@ impl SurfaceTracker {
                 .collect(),
             edits_seen: vec![0; map_capacity_blocks],
             period_scans,
+            chunk_seen: vec![0; map_capacity_blocks],
+            chunk_stamp: 0,
+            starts: vec![[0; 2]; CHUNK],
+        }
+    }
+
+    /// Starts a chunk for [`Self::first_in_chunk`].
+    fn next_chunk(&mut self) {
+        self.chunk_stamp = self.chunk_stamp.wrapping_add(1);
+        if self.chunk_stamp == 0 {
+            self.chunk_seen.iter_mut().for_each(|s| *s = 0);
+            self.chunk_stamp = 1;
+        }
+    }
+
+    /// False when block `b` came earlier in this chunk (true beyond the map's capacity).
+    fn first_in_chunk(&mut self, b: u32) -> bool {
+        match self.chunk_seen.get_mut(b as usize) {
+            Some(seen) => core::mem::replace(seen, self.chunk_stamp) != self.chunk_stamp,
+            None => true,
         }
     }
 
@@ -161,29 +187,183 @@ impl SurfaceTracker {
     ) -> TrackReport {
         self.changes.clear();
         let mut report = TrackReport::default();
-        for chunk in touched.chunks(CHUNK) {
+        for touched_chunk in touched.chunks(CHUNK) {
+            // A block repeated within a chunk is scanned once: both scans would see the state
+            // before the frame and record its changes twice.
+            self.next_chunk();
+            let mut chunk = [BEYOND_MAP; CHUNK];
             let mut drift_test = [false; CHUNK];
-            for (test, &b) in drift_test.iter_mut().zip(chunk) {
+            for (i, &b) in touched_chunk.iter().enumerate() {
+                if !self.first_in_chunk(b) {
+                    continue;
+                }
+                chunk[i] = b;
                 // Indices beyond the map scan to empty records whatever this says.
                 let edits = if (b as usize) < map.block_count() {
                     map.block_edits(b)
                 } else {
                     0
                 };
-                *test = self.drift_test_due(b, edits);
+                drift_test[i] = self.drift_test_due(b, edits);
             }
+            let chunk = &chunk[..touched_chunk.len()];
             let scans = self
                 .scanner
                 .scan_blocks(map, surface, chunk, &drift_test, config);
-            for (&b, scan) in chunk.iter().zip(scans) {
-                if (b as usize) < map.block_count() {
-                    let changes = &mut self.changes;
-                    track_block(changes, map, b, scan, surface, &mut report);
+            let changes = &mut self.changes;
+            let starts = &mut self.starts;
+            if !track_blocks(changes, map, chunk, scans, surface, &mut report, starts) {
+                for (&b, scan) in chunk.iter().zip(scans) {
+                    if (b as usize) < map.block_count() {
+                        track_block(changes, map, b, scan, surface, &mut report);
+                    }
                 }
             }
         }
         report.changed = self.changes.len() as u32;
         report
+    }
+}
+
+/// A block index beyond any map: scans to an empty record.
+const BEYOND_MAP: u32 = u32::MAX;
+
+/// A [`Change`] about to be overwritten.
+const PLACEHOLDER: Change = Change {
+    slot: 0,
+    kind: ChangeKind::New,
+    old_supervoxel: 0,
+    tsdf: 0,
+    rgb: [0; 3],
+    label: 0,
+};
+
+/// [`track_block`] for every block of `chunk` (distinct, or beyond the map) at once, the
+/// per-voxel part in parallel, when the chunk's changes fit the buffer and its new voxels the
+/// surface set; false (and nothing done) otherwise, for the serial path's overflow policies.
+/// Each block's changes and new slots are known from its scan, so block `i` writes changes
+/// from `starts[i][0]` on and takes the free slots the serial path would pop from
+/// `starts[i][1]` on: the same slots and the same order. A tracked voxel's slot is live
+/// (removal clears the voxel's table entry), so every change is recorded. The counts and the
+/// removed voxels' `supervoxel` resets follow serially.
+fn track_blocks(
+    changes: &mut Vec<Change>,
+    map: &mut VoxelMap,
+    chunk: &[u32],
+    scans: &[BlockScan],
+    surface: &mut SurfaceSet,
+    report: &mut TrackReport,
+    starts: &mut [[u32; 2]],
+) -> bool {
+    let blocks = map.block_count();
+    let [mut recorded, mut inserts] = [0u32; 2];
+    for ((&b, scan), start) in chunk.iter().zip(scans).zip(starts.iter_mut()) {
+        *start = [recorded, inserts];
+        if (b as usize) < blocks {
+            recorded += scan.changes().len() as u32;
+            inserts += scan.untracked;
+        }
+    }
+    let base = changes.len();
+    let (free, writer) = surface.parallel_inserts();
+    if base + recorded as usize > changes.capacity() || inserts as usize > free.len() {
+        return false;
+    }
+    changes.resize(base + recorded as usize, PLACEHOLDER);
+    let out = ChangesPtr(changes[base..].as_mut_ptr());
+    let map_read: &VoxelMap = map;
+    let starts: &[[u32; 2]] = starts;
+    par::for_each_index(chunk.len(), 4, &|i| {
+        let b = chunk[i];
+        if b as usize >= blocks {
+            return;
+        }
+        let coord = map_read.block_coord(b);
+        let [mut next, mut taken] = starts[i];
+        let scanned = scans[i].changes();
+        for (j, change) in scanned.iter().enumerate() {
+            if let Some(later) = scanned.get(j + PREFETCH_AHEAD) {
+                writer.prefetch_slot(later.slot);
+            }
+            let slot = match change.slot {
+                UNTRACKED => {
+                    // The k-th insert of the chunk pops the k-th slot from the list's end.
+                    let at = free.len() - 1 - taken as usize;
+                    taken += 1;
+                    if let Some(&ahead) = at.checked_sub(PREFETCH_AHEAD).map(|a| &free[a]) {
+                        writer.prefetch_slot(ahead);
+                    }
+                    // SAFETY: this task's share of the free list, and its own block.
+                    unsafe { writer.track(free[at], b, coord, change.local as usize) };
+                    free[at]
+                }
+                s => s,
+            };
+            // SAFETY: `slot` holds a voxel of this task's block (tracked or just inserted).
+            unsafe {
+                if let Some(n) = change.normal {
+                    writer.set_normal(slot, n);
+                }
+                if change.kind == ChangeKind::Removed {
+                    writer.mark_removed(slot);
+                }
+                out.write(next as usize, recorded_change(slot, change));
+            }
+            next += 1;
+        }
+    });
+    surface.commit_inserts(inserts as usize);
+    for (&b, scan) in chunk.iter().zip(scans) {
+        if (b as usize) >= blocks {
+            continue;
+        }
+        report.on_surface += scan.on_surface;
+        for change in scan.changes() {
+            count_change(report, change);
+            if change.kind == ChangeKind::Removed {
+                map.block_mut_keep_masks(b).voxels[change.local as usize].supervoxel = 0;
+            }
+        }
+    }
+    true
+}
+
+/// The change buffer's free end, for [`track_blocks`]'s tasks.
+#[derive(Clone, Copy)]
+struct ChangesPtr(*mut Change);
+// SAFETY: each task writes only its own block's range of entries.
+unsafe impl Send for ChangesPtr {}
+unsafe impl Sync for ChangesPtr {}
+
+impl ChangesPtr {
+    /// # Safety
+    /// `i` must be within the resized range and written by one task only.
+    unsafe fn write(&self, i: usize, change: Change) {
+        // SAFETY: the caller's contract.
+        unsafe { *self.0.add(i) = change };
+    }
+}
+
+/// The change recorded for scanned `change` of the voxel in `slot`.
+fn recorded_change(slot: u32, change: &ScanChange) -> Change {
+    Change {
+        slot,
+        kind: change.kind,
+        old_supervoxel: change.old_supervoxel,
+        tsdf: change.tsdf,
+        rgb: change.rgb,
+        label: change.label,
+    }
+}
+
+/// Counts a recorded change by what fired.
+fn count_change(report: &mut TrackReport, change: &ScanChange) {
+    match change.kind {
+        ChangeKind::Geometry if change.normal_moved => report.normal_moved += 1,
+        ChangeKind::Geometry => report.sdf_moved += 1,
+        ChangeKind::Colour => report.colour_moved += 1,
+        ChangeKind::Label => report.relabelled += 1,
+        _ => {}
     }
 }
 
@@ -231,29 +411,14 @@ fn track_block(
                 }
             },
         };
-        let old_supervoxel = change.old_supervoxel;
         if kind == ChangeKind::Removed {
-            if surface.status(slot) != LIVE {
-                continue;
-            }
+            // Removal clears the voxel's table entry, so a tracked slot is live.
+            debug_assert_eq!(surface.status(slot), LIVE);
             surface.mark_removed(slot);
             map.block_mut_keep_masks(b).voxels[local].supervoxel = 0;
         }
-        match kind {
-            ChangeKind::Geometry if change.normal_moved => report.normal_moved += 1,
-            ChangeKind::Geometry => report.sdf_moved += 1,
-            ChangeKind::Colour => report.colour_moved += 1,
-            ChangeKind::Label => report.relabelled += 1,
-            _ => {}
-        }
-        changes.push(Change {
-            slot,
-            kind,
-            old_supervoxel,
-            tsdf: change.tsdf,
-            rgb: change.rgb,
-            label: change.label,
-        });
+        count_change(report, change);
+        changes.push(recorded_change(slot, change));
     }
 }
 
@@ -479,5 +644,94 @@ mod tests {
         let mut tracker = SurfaceTracker::new(&config, map.capacity());
         let r = tracker.track_surface(&mut map, &[0], &mut small, &config);
         assert_eq!((r.changed, r.refused), (5, 44));
+    }
+
+    /// Changes, on-surface count, surface size and every changed slot's normal after one
+    /// tracking pass.
+    type Outcome = (Vec<Change>, TrackReport, usize, Vec<[f32; 3]>);
+
+    /// Tracking `touched` the serial way: each block's scan recorded by `track_block`.
+    fn track_serially(
+        map: &mut VoxelMap,
+        touched: &[u32],
+        surface: &mut SurfaceSet,
+        config: &SupervoxelConfig,
+    ) -> Outcome {
+        let mut scanner = BlockScanner::new();
+        let mut changes = Vec::with_capacity(config.max_changed_voxels as usize);
+        let mut report = TrackReport::default();
+        let scans = scanner.scan_blocks(map, surface, touched, &[true; CHUNK], config);
+        for (&b, scan) in touched.iter().zip(scans) {
+            track_block(&mut changes, map, b, scan, surface, &mut report);
+        }
+        report.changed = changes.len() as u32;
+        let normals = changes.iter().map(|c| surface.normal(c.slot)).collect();
+        (changes, report, surface.len(), normals)
+    }
+
+    #[test]
+    fn the_parallel_pass_records_what_the_serial_one_does_and_repeats_are_scanned_once() {
+        let coords = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [3, 0, 0]];
+        let touched = [0, 1, 2, 3, 4];
+        // Period 1: every scan tests every tracked voxel, as `track_serially` does.
+        let config = SupervoxelConfig {
+            drift_test_period_scans: 1,
+            ..SupervoxelConfig::default()
+        };
+        let run = |repeat: bool| -> [Outcome; 2] {
+            let mut map = planes_map(&coords);
+            let mut surface = SurfaceSet::new(4096, map.capacity()).unwrap();
+            // The last slots first, as a used free list would give them.
+            for _ in 0..7 {
+                let s = surface.insert(4, [3, 0, 0], 511).unwrap();
+                surface.mark_removed(s);
+                surface.release(s);
+            }
+            let mut tracker = SurfaceTracker::new(&config, map.capacity());
+            let mut frame = |map: &mut VoxelMap, surface: &mut SurfaceSet| -> Outcome {
+                let t: Vec<u32> = match repeat {
+                    true => [&touched[..], &[3, 0, 3]].concat(),
+                    false => touched.to_vec(),
+                };
+                let r = tracker.track_surface(map, &t, surface, &config);
+                let changes = tracker.changes().to_vec();
+                let normals = changes.iter().map(|c| surface.normal(c.slot)).collect();
+                (changes, r, surface.len(), normals)
+            };
+            let first = frame(&mut map, &mut surface);
+            snapshot_all(&mut map, &mut surface, &first.0);
+            // A removal, a colour change and a patch pushed below the surface (SDF moves).
+            map.voxel_mut([3, 3, 4]).unwrap().weight = 0;
+            map.voxel_mut([9, 1, 3]).unwrap().rgb = [160, 100, 100];
+            for x in 2..6 {
+                map.voxel_mut([x, 9, 3]).unwrap().tsdf = (-3000 * (x - 1)) as i16;
+            }
+            [first, frame(&mut map, &mut surface)]
+        };
+        let parallel = run(false);
+        // The same two frames tracked serially.
+        let mut map = planes_map(&coords);
+        let mut surface = SurfaceSet::new(4096, map.capacity()).unwrap();
+        for _ in 0..7 {
+            let s = surface.insert(4, [3, 0, 0], 511).unwrap();
+            surface.mark_removed(s);
+            surface.release(s);
+        }
+        let first = track_serially(&mut map, &touched, &mut surface, &config);
+        snapshot_all(&mut map, &mut surface, &first.0);
+        map.voxel_mut([3, 3, 4]).unwrap().weight = 0;
+        map.voxel_mut([9, 1, 3]).unwrap().rgb = [160, 100, 100];
+        for x in 2..6 {
+            map.voxel_mut([x, 9, 3]).unwrap().tsdf = (-3000 * (x - 1)) as i16;
+        }
+        let second = track_serially(&mut map, &touched, &mut surface, &config);
+        assert_eq!(parallel, [first.clone(), second.clone()]);
+        assert!(first.1.changed > 150 && first.2 == first.1.changed as usize);
+        let kinds = |k| second.0.iter().filter(|c| c.kind == k).count();
+        assert!(kinds(ChangeKind::Removed) == 4 && kinds(ChangeKind::Colour) == 1);
+        let moved = second.1.sdf_moved + second.1.normal_moved;
+        assert!(kinds(ChangeKind::Geometry) == moved as usize && moved >= 2);
+        // Blocks repeated within a chunk: the same outcome as each block once.
+        assert_eq!(run(true), parallel);
     }
 }
