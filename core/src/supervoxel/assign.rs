@@ -13,7 +13,7 @@ use super::cluster::{quantise, ClusterReport, Clusterer, FRESH, RELEASED};
 use super::graph::DEGREE;
 use super::stats::Contribution;
 use super::surface::{Snapshot, SurfaceSet};
-use crate::cpu::PREFETCH_AHEAD;
+use crate::cpu::{prefetch, PREFETCH_AHEAD};
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
 use alloc::vec;
@@ -147,12 +147,18 @@ impl Clusterer {
     ) {
         let (lo, hi) = (self.scratch.start[c], self.scratch.start[c + 1]);
         let n = self.graph.len();
+        let order = &self.scratch.order[..n];
         for i in lo..hi {
-            // The clusters' voxels follow each other in `order`, so look past this one's end.
-            if let Some(&later) = self.scratch.order[..n].get(i as usize + PREFETCH_AHEAD) {
+            // The clusters' voxels follow each other in `order`, so look past this one's end:
+            // the records twice as far ahead as the voxels, whose addresses they hold.
+            if let Some(&later) = order.get(i as usize + 2 * PREFETCH_AHEAD) {
                 let slot = self.graph.slot[later as usize];
                 surface.prefetch_slot(slot);
                 arena.prefetch_links(slot);
+            }
+            if let Some(&soon) = order.get(i as usize + PREFETCH_AHEAD) {
+                let (b, l) = surface.map_position(self.graph.slot[soon as usize]);
+                prefetch(&map.block(b).voxels[l]);
             }
             let u = self.scratch.order[i as usize] as usize;
             let slot = self.graph.slot[u];
