@@ -231,13 +231,14 @@ fn fuse(g: &WorkGraph, m: &Metric, p: &BpParams, sc: &mut BpScratch) {
                 let (ru, ju) = (r as usize, j as usize);
                 let (a, b) = (sc.size[ru].min(sc.size[ju]), sc.size[ru].max(sc.size[ju]));
                 let fits = a + b <= s_max || (a < s_min && b <= 2 * s_max);
-                // An anchor keeps its root: the region moves into it (roles swapped).
-                let (cost, into_anchor) = if ju >= n {
-                    (sc.size[ru] as f32 * m.voxels(g, ju, ru), true)
-                } else {
-                    (sc.size[ju] as f32 * m.voxels(g, ru, ju), false)
+                // An anchor keeps its root: the region moves into it (roles swapped). The
+                // distance only when the size rule allows the merge (late passes often not).
+                let into_anchor = ju >= n;
+                let cost = || match into_anchor {
+                    true => sc.size[ru] as f32 * m.voxels(g, ju, ru),
+                    false => sc.size[ju] as f32 * m.voxels(g, ru, ju),
                 };
-                if lambda - cost > 0.0 && fits {
+                if fits && lambda - cost() > 0.0 {
                     count -= 1;
                     merges += 1;
                     if into_anchor {
