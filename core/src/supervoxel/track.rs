@@ -27,6 +27,12 @@
 //! Simplification: an untested tracked candidate is counted on the surface without its normal
 //! (one whose gradient is exactly zero, a saddle, leaves at its next test).
 //!
+//! Recording: the block scan (`scan.rs`) finds each block's changes in parallel; they are then
+//! recorded in parallel too (new slots, normals, removals, the change list), each block's
+//! entries and new slots placed by prefix sums over the chunk's scans, so the slots and order
+//! are the serial ones whatever the thread count. A chunk that would overflow the change
+//! buffer or the surface set is recorded serially, block after block, by the policy below.
+//!
 //! Overflow policy: changes are recorded in block-scan order up to `max_changed_voxels`; further
 //! changed voxels are counted as `deferred` and left as they are (new voxels untracked, moved
 //! voxels with their old snapshot), so a later scan of their block finds them again (a moved or
@@ -107,9 +113,9 @@ pub struct SurfaceTracker {
     edits_seen: Vec<u32>,
     /// `drift_test_period_scans` of the config the tracker was built with.
     period_scans: u8,
-    /// Per block: the chunk (by [`Self::chunk_stamp`]) that last held it, to drop repeats.
-    chunk_seen: Vec<u32>,
-    chunk_stamp: u32,
+    /// Per block: the pass (by [`Self::pass_stamp`]) that last scanned it, to drop repeats.
+    seen_in_pass: Vec<u32>,
+    pass_stamp: u32,
     /// Per block of a chunk: its first change and first insert (see [`track_blocks`]).
     starts: Vec<[u32; 2]>,
 }
@@ -128,25 +134,25 @@ impl SurfaceTracker {
                 .collect(),
             edits_seen: vec![0; map_capacity_blocks],
             period_scans,
-            chunk_seen: vec![0; map_capacity_blocks],
-            chunk_stamp: 0,
+            seen_in_pass: vec![0; map_capacity_blocks],
+            pass_stamp: 0,
             starts: vec![[0; 2]; CHUNK],
         }
     }
 
-    /// Starts a chunk for [`Self::first_in_chunk`].
-    fn next_chunk(&mut self) {
-        self.chunk_stamp = self.chunk_stamp.wrapping_add(1);
-        if self.chunk_stamp == 0 {
-            self.chunk_seen.iter_mut().for_each(|s| *s = 0);
-            self.chunk_stamp = 1;
+    /// Starts a tracking pass for [`Self::first_in_pass`].
+    fn next_pass(&mut self) {
+        self.pass_stamp = self.pass_stamp.wrapping_add(1);
+        if self.pass_stamp == 0 {
+            self.seen_in_pass.iter_mut().for_each(|s| *s = 0);
+            self.pass_stamp = 1;
         }
     }
 
-    /// False when block `b` came earlier in this chunk (true beyond the map's capacity).
-    fn first_in_chunk(&mut self, b: u32) -> bool {
-        match self.chunk_seen.get_mut(b as usize) {
-            Some(seen) => core::mem::replace(seen, self.chunk_stamp) != self.chunk_stamp,
+    /// False when block `b` came earlier in this pass (true beyond the map's capacity).
+    fn first_in_pass(&mut self, b: u32) -> bool {
+        match self.seen_in_pass.get_mut(b as usize) {
+            Some(seen) => core::mem::replace(seen, self.pass_stamp) != self.pass_stamp,
             None => true,
         }
     }
@@ -176,8 +182,8 @@ impl SurfaceTracker {
         &self.changes
     }
 
-    /// Scans the `touched` blocks (see the module doc for which voxels a scan tests); updates
-    /// `surface` and records changes.
+    /// Scans the `touched` blocks, each once however often listed (see the module doc for which
+    /// voxels a scan tests); updates `surface` and records changes.
     pub fn track_surface(
         &mut self,
         map: &mut VoxelMap,
@@ -187,14 +193,14 @@ impl SurfaceTracker {
     ) -> TrackReport {
         self.changes.clear();
         let mut report = TrackReport::default();
+        // A block repeated in `touched` is scanned once: two scans in one chunk would both see
+        // the state before the frame and record its changes twice.
+        self.next_pass();
         for touched_chunk in touched.chunks(CHUNK) {
-            // A block repeated within a chunk is scanned once: both scans would see the state
-            // before the frame and record its changes twice.
-            self.next_chunk();
             let mut chunk = [BEYOND_MAP; CHUNK];
             let mut drift_test = [false; CHUNK];
             for (i, &b) in touched_chunk.iter().enumerate() {
-                if !self.first_in_chunk(b) {
+                if !self.first_in_pass(b) {
                     continue;
                 }
                 chunk[i] = b;
@@ -670,7 +676,7 @@ mod tests {
     }
 
     #[test]
-    fn the_parallel_pass_records_what_the_serial_one_does_and_repeats_are_scanned_once() {
+    fn the_parallel_pass_records_what_the_serial_one_does_and_repeated_blocks_count_once() {
         let coords = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [3, 0, 0]];
         let touched = [0, 1, 2, 3, 4];
         // Period 1: every scan tests every tracked voxel, as `track_serially` does.
@@ -690,7 +696,9 @@ mod tests {
             let mut tracker = SurfaceTracker::new(&config, map.capacity());
             let mut frame = |map: &mut VoxelMap, surface: &mut SurfaceSet| -> Outcome {
                 let t: Vec<u32> = match repeat {
-                    true => [&touched[..], &[3, 0, 3]].concat(),
+                    // Repeats in the first chunk and, past 260 blocks beyond the map, in
+                    // the second.
+                    true => [&touched[..], &[3, 0, 3], &[100; 260], &[1, 4]].concat(),
                     false => touched.to_vec(),
                 };
                 let r = tracker.track_surface(map, &t, surface, &config);
@@ -731,7 +739,7 @@ mod tests {
         assert!(kinds(ChangeKind::Removed) == 4 && kinds(ChangeKind::Colour) == 1);
         let moved = second.1.sdf_moved + second.1.normal_moved;
         assert!(kinds(ChangeKind::Geometry) == moved as usize && moved >= 2);
-        // Blocks repeated within a chunk: the same outcome as each block once.
+        // Repeated blocks: the same outcome as each block once.
         assert_eq!(run(true), parallel);
     }
 }
