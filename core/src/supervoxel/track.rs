@@ -675,6 +675,29 @@ mod tests {
         (changes, report, surface.len(), normals)
     }
 
+    /// A surface set whose free list hands out 7 low slots out of order first, as a used
+    /// one would (inserted at block 4's last voxels, then released in a scrambled order).
+    fn used_surface(map: &VoxelMap) -> SurfaceSet {
+        let mut surface = SurfaceSet::new(4096, map.capacity()).unwrap();
+        let slots: Vec<u32> = (0..7)
+            .map(|i| surface.insert(4, [3, 0, 0], 511 - i).unwrap())
+            .collect();
+        for i in [3, 0, 6, 1, 5, 2, 4] {
+            surface.mark_removed(slots[i]);
+            surface.release(slots[i]);
+        }
+        surface
+    }
+
+    /// A removal, a colour change and a patch pushed below the surface (its SDF moves).
+    fn edit(map: &mut VoxelMap) {
+        map.voxel_mut([3, 3, 4]).unwrap().weight = 0;
+        map.voxel_mut([9, 1, 3]).unwrap().rgb = [160, 100, 100];
+        for x in 2..6 {
+            map.voxel_mut([x, 9, 3]).unwrap().tsdf = (-3000 * (x - 1)) as i16;
+        }
+    }
+
     #[test]
     fn the_parallel_pass_records_what_the_serial_one_does_and_repeated_blocks_count_once() {
         let coords = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [3, 0, 0]];
@@ -686,13 +709,7 @@ mod tests {
         };
         let run = |repeat: bool| -> [Outcome; 2] {
             let mut map = planes_map(&coords);
-            let mut surface = SurfaceSet::new(4096, map.capacity()).unwrap();
-            // The last slots first, as a used free list would give them.
-            for _ in 0..7 {
-                let s = surface.insert(4, [3, 0, 0], 511).unwrap();
-                surface.mark_removed(s);
-                surface.release(s);
-            }
+            let mut surface = used_surface(&map);
             let mut tracker = SurfaceTracker::new(&config, map.capacity());
             let mut frame = |map: &mut VoxelMap, surface: &mut SurfaceSet| -> Outcome {
                 let t: Vec<u32> = match repeat {
@@ -708,32 +725,20 @@ mod tests {
             };
             let first = frame(&mut map, &mut surface);
             snapshot_all(&mut map, &mut surface, &first.0);
-            // A removal, a colour change and a patch pushed below the surface (SDF moves).
-            map.voxel_mut([3, 3, 4]).unwrap().weight = 0;
-            map.voxel_mut([9, 1, 3]).unwrap().rgb = [160, 100, 100];
-            for x in 2..6 {
-                map.voxel_mut([x, 9, 3]).unwrap().tsdf = (-3000 * (x - 1)) as i16;
-            }
+            edit(&mut map);
             [first, frame(&mut map, &mut surface)]
         };
         let parallel = run(false);
         // The same two frames tracked serially.
         let mut map = planes_map(&coords);
-        let mut surface = SurfaceSet::new(4096, map.capacity()).unwrap();
-        for _ in 0..7 {
-            let s = surface.insert(4, [3, 0, 0], 511).unwrap();
-            surface.mark_removed(s);
-            surface.release(s);
-        }
+        let mut surface = used_surface(&map);
         let first = track_serially(&mut map, &touched, &mut surface, &config);
         snapshot_all(&mut map, &mut surface, &first.0);
-        map.voxel_mut([3, 3, 4]).unwrap().weight = 0;
-        map.voxel_mut([9, 1, 3]).unwrap().rgb = [160, 100, 100];
-        for x in 2..6 {
-            map.voxel_mut([x, 9, 3]).unwrap().tsdf = (-3000 * (x - 1)) as i16;
-        }
+        edit(&mut map);
         let second = track_serially(&mut map, &touched, &mut surface, &config);
         assert_eq!(parallel, [first.clone(), second.clone()]);
+        // The first new voxel took the slot released last.
+        assert_eq!(first.0[0].slot, 4);
         assert!(first.1.changed > 150 && first.2 == first.1.changed as usize);
         let kinds = |k| second.0.iter().filter(|c| c.kind == k).count();
         assert!(kinds(ChangeKind::Removed) == 4 && kinds(ChangeKind::Colour) == 1);
