@@ -3,9 +3,9 @@
 //! thread count), which voxels pass the on-surface test's bit-mask part (candidates), which
 //! are tracked already, and for those the full per-voxel test: on-surface normal and change
 //! kind (`track::classify`); tracked candidates only in blocks due for the drift test
-//! (`track.rs`). The serial tracker then only records the changes, in index
-//! order. Why: tracking scanned all 512 voxels of every touched block with eight corner reads
-//! each, most of the stage's time per frame; then the serial per-voxel test was; then reading
+//! (`track.rs`). The tracker then records the changes, in index order. Why: tracking scanned
+//! all 512 voxels of every touched block with eight corner reads each, most of the stage's
+//! time per frame; then the serial per-voxel test was; then reading
 //! the blocks' voxels at all (integration, which ran over every touched block before, has
 //! evicted them from the cache): the bit masks now come from the blocks' [`RowMasks`], kept
 //! by integration, and the tracked bits from the surface set, so only visited voxels are read.
@@ -334,14 +334,33 @@ mod tests {
 
     #[test]
     fn block_candidates_match_the_per_voxel_cube_test() {
+        // Block (0,0,0) with four of its +x/+y/+z neighbours (three missing), then with all
+        // seven.
+        let all: Vec<[i32; 3]> = (0..8).map(|k| [k & 1, k >> 1 & 1, k >> 2 & 1]).collect();
+        let some = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]];
+        let edge_hits = check_block_candidates(&some);
+        assert_eq!(
+            edge_hits, 0,
+            "an edge cube needs a missing +xy, +xz or +yz block"
+        );
+        assert!(
+            check_block_candidates(&all) > 0,
+            "edge cubes reach those blocks"
+        );
+    }
+
+    /// Checks [`candidate_rows`] and [`cube_normal`] against the per-voxel test on block
+    /// (0,0,0) of a map holding the blocks `coords`; returns the candidates on the block's
+    /// +x/+y/+z edges (two coordinates 7), whose cubes reach into the +xy, +xz, +yz or +xyz
+    /// neighbour.
+    fn check_block_candidates(coords: &[[i32; 3]]) -> usize {
         let mut map = VoxelMap::new(&MapConfig {
             voxel_size_m: 0.01,
             max_blocks: 8,
         })
         .unwrap();
-        // Block (0,0,0) and four of its +x/+y/+z neighbours (three missing), pseudo-random
-        // weights (one in five unobserved) and SDF signs.
-        for c in [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]] {
+        // Pseudo-random weights (one in eight unobserved) and SDF signs.
+        for &c in coords {
             map.find_or_allocate(c);
             let b = map.find_block(c).unwrap();
             for (i, v) in map.block_mut(b).voxels.iter_mut().enumerate() {
@@ -358,7 +377,7 @@ mod tests {
         // upkeep of them is tested in integrate/).
         let corner_blocks: Corners = blocks.map(|b| b.map(|b| map.block(b)));
         let rows = candidate_rows(&blocks.map(|c| c.map_or(RowMasks::EMPTY, |i| map.row_masks(i))));
-        let mut hits = 0;
+        let (mut hits, mut edge_hits) = (0, 0);
         for local in 0..VOXELS_PER_BLOCK {
             let bit = rows[local / BLOCK_SIDE] >> (local % BLOCK_SIDE) & 1 != 0;
             // Brute force: the 8 corners through the world index; a normal implies the bit.
@@ -378,8 +397,11 @@ mod tests {
                 assert_eq!(cube_normal(&corner_blocks, local), reference, "{local}");
             }
             hits += usize::from(bit);
+            let edge = [x, y, z].iter().filter(|&&c| c == 7).count() >= 2;
+            edge_hits += usize::from(bit && edge);
         }
         assert!(hits > 20 && hits < 400, "{hits} candidates");
+        edge_hits
     }
 
     #[test]

@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use alloc::vec;
 use alloc::vec::Vec;
+use core::marker::PhantomData;
 
 /// Slot status: free, on the surface, or left the surface this frame (released by clustering).
 pub(crate) const FREE: u8 = 0;
@@ -86,6 +87,11 @@ impl SurfaceSet {
     /// Slots available.
     pub fn capacity(&self) -> usize {
         self.slots.len()
+    }
+
+    /// Blocks of the map the set was built for (its tables cover blocks `0..map_blocks()`).
+    pub fn map_blocks(&self) -> usize {
+        self.tracked_rows.len()
     }
 
     /// Per (y, z) row of block `block`, bit x: the voxel is tracked (has a slot); all clear
@@ -194,8 +200,7 @@ impl SurfaceSet {
         if let Some(i) = self.free.len().checked_sub(PREFETCH_AHEAD) {
             self.prefetch_slot(self.free[i]);
         }
-        // SAFETY: `&mut self` excludes every other access; the slot came off the free list
-        // and `block` is within the map the set was built for (the tracker's callers).
+        // SAFETY: `&mut self` excludes every other access; `track` checks the bounds.
         unsafe { self.writer().track(slot, block, coord, local) };
         self.live += 1;
         Some(slot)
@@ -203,15 +208,19 @@ impl SurfaceSet {
 
     /// Marks `slot` as having left the surface; [`SurfaceSet::release`] frees it later.
     pub(crate) fn mark_removed(&mut self, slot: u32) {
-        // SAFETY: `&mut self` excludes every other access; `slot` is tracked (in range).
+        // SAFETY: `&mut self` excludes every other access; `mark_removed` checks the bounds.
         unsafe { self.writer().mark_removed(slot) };
     }
 
     /// The free list in pop order from its end (the next insert takes the last entry) and a
     /// [`SurfaceWriter`] for a parallel pass of inserts that take slots off that end; the
     /// pass ends with [`SurfaceSet::commit_inserts`].
-    pub(crate) fn parallel_inserts(&mut self) -> (&[u32], SurfaceWriter) {
-        let writer = self.writer();
+    pub(crate) fn parallel_inserts(&mut self) -> (&[u32], SurfaceWriter<'_>) {
+        let writer = SurfaceWriter::new(
+            &mut self.slots,
+            &mut self.slot_of_voxel,
+            &mut self.tracked_rows,
+        );
         (&self.free, writer)
     }
 
@@ -221,17 +230,12 @@ impl SurfaceSet {
         self.live += n;
     }
 
-    fn writer(&mut self) -> SurfaceWriter {
-        SurfaceWriter {
-            slots: self.slots.as_mut_ptr(),
-            slot_of_voxel: self.slot_of_voxel.as_mut_ptr(),
-            tracked_rows: self.tracked_rows.as_mut_ptr(),
-            lens: [
-                self.slots.len(),
-                self.slot_of_voxel.len(),
-                self.tracked_rows.len(),
-            ],
-        }
+    fn writer(&mut self) -> SurfaceWriter<'_> {
+        SurfaceWriter::new(
+            &mut self.slots,
+            &mut self.slot_of_voxel,
+            &mut self.tracked_rows,
+        )
     }
 
     /// Frees a removed slot.
@@ -247,32 +251,51 @@ impl SurfaceSet {
 
 /// Writes to a [`SurfaceSet`] through raw pointers, for tracking's parallel pass: each task
 /// writes only the records and table entries of its own block's voxels and of the free slots
-/// it was given, so no two tasks touch one entry, and nothing else reads the set meanwhile.
+/// it was given, so no two tasks touch one entry; meanwhile the free list is only read and
+/// nothing else reads the records or tables. Bounds are checked on every write.
 #[derive(Clone, Copy)]
-pub(crate) struct SurfaceWriter {
+pub(crate) struct SurfaceWriter<'a> {
+    /// The `&mut` borrow of the tables the pointers come from.
+    tables: PhantomData<&'a mut [SlotRecord]>,
     slots: *mut SlotRecord,
     slot_of_voxel: *mut u32,
     tracked_rows: *mut [u8; BLOCK_SIDE * BLOCK_SIDE],
-    /// Lengths of the three tables (for the debug checks).
+    /// Lengths of the three tables.
     lens: [usize; 3],
 }
 
 // SAFETY: the tasks write disjoint entries (see the type's doc).
-unsafe impl Send for SurfaceWriter {}
-unsafe impl Sync for SurfaceWriter {}
+unsafe impl Send for SurfaceWriter<'_> {}
+unsafe impl Sync for SurfaceWriter<'_> {}
 
-impl SurfaceWriter {
+impl<'a> SurfaceWriter<'a> {
+    fn new(
+        slots: &'a mut [SlotRecord],
+        slot_of_voxel: &'a mut [u32],
+        tracked_rows: &'a mut [[u8; BLOCK_SIDE * BLOCK_SIDE]],
+    ) -> Self {
+        SurfaceWriter {
+            tables: PhantomData,
+            lens: [slots.len(), slot_of_voxel.len(), tracked_rows.len()],
+            slots: slots.as_mut_ptr(),
+            slot_of_voxel: slot_of_voxel.as_mut_ptr(),
+            tracked_rows: tracked_rows.as_mut_ptr(),
+        }
+    }
+
     /// Makes free slot `slot` the record of the voxel at (`block`, `local`), whose block has
     /// coordinates `coord`.
     ///
     /// # Safety
-    /// `slot` and `block` must be in range and owned by the calling task (see the type's doc).
+    /// `slot` and `block` must be owned by the calling task (see the type's doc).
     pub(crate) unsafe fn track(&self, slot: u32, block: u32, coord: [i32; 3], local: usize) {
         let s = BLOCK_SIDE as i32;
         let [x, y, z] = crate::map::Block::local_coords(local);
         let p = block as usize * VOXELS_PER_BLOCK + local;
-        debug_assert!((slot as usize) < self.lens[0] && p < self.lens[1]);
-        // SAFETY: in range and owned by this task (the caller's contract).
+        let b = block as usize;
+        assert!((slot as usize) < self.lens[0] && b < self.lens[2] && local < VOXELS_PER_BLOCK);
+        // SAFETY: in range (checked: the table has VOXELS_PER_BLOCK entries per block) and
+        // owned by this task (the caller's contract).
         unsafe {
             let record = &mut *self.slots.add(slot as usize);
             record.index = [
@@ -295,8 +318,8 @@ impl SurfaceWriter {
     /// As [`SurfaceWriter::track`], for `slot`.
     #[inline]
     pub(crate) unsafe fn set_normal(&self, slot: u32, n: [f32; 3]) {
-        debug_assert!((slot as usize) < self.lens[0]);
-        // SAFETY: in range and owned by this task (the caller's contract).
+        assert!((slot as usize) < self.lens[0]);
+        // SAFETY: in range (checked) and owned by this task (the caller's contract).
         unsafe { (*self.slots.add(slot as usize)).normal = n };
     }
 
@@ -305,14 +328,13 @@ impl SurfaceWriter {
     /// # Safety
     /// As [`SurfaceWriter::track`], for `slot` and its voxel's block.
     pub(crate) unsafe fn mark_removed(&self, slot: u32) {
-        debug_assert!((slot as usize) < self.lens[0]);
-        // SAFETY: in range and owned by this task (the caller's contract); `map_pos` was
-        // written by `track`, so it is within the tables.
+        assert!((slot as usize) < self.lens[0]);
+        // SAFETY: in range (checked) and owned by this task (the caller's contract).
         unsafe {
             let record = &mut *self.slots.add(slot as usize);
             record.status = REMOVED;
             let p = record.map_pos as usize;
-            debug_assert!(p < self.lens[1] && p / VOXELS_PER_BLOCK < self.lens[2]);
+            assert!(p < self.lens[1] && p / VOXELS_PER_BLOCK < self.lens[2]);
             *self.slot_of_voxel.add(p) = 0;
             let (block, local) = (p / VOXELS_PER_BLOCK, p % VOXELS_PER_BLOCK);
             (*self.tracked_rows.add(block))[local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));

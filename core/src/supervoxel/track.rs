@@ -116,7 +116,7 @@ pub struct SurfaceTracker {
     /// Per block: the pass (by [`Self::pass_stamp`]) that last scanned it, to drop repeats.
     seen_in_pass: Vec<u32>,
     pass_stamp: u32,
-    /// Per block of a chunk: its first change and first insert (see [`track_blocks`]).
+    /// Per block of a chunk: its first change and first insert (see [`record_in_parallel`]).
     starts: Vec<[u32; 2]>,
 }
 
@@ -149,11 +149,12 @@ impl SurfaceTracker {
         }
     }
 
-    /// False when block `b` came earlier in this pass (true beyond the map's capacity).
+    /// False when block `b` came earlier in this pass, or lies beyond the map capacity the
+    /// tracker was built for.
     fn first_in_pass(&mut self, b: u32) -> bool {
         match self.seen_in_pass.get_mut(b as usize) {
             Some(seen) => core::mem::replace(seen, self.pass_stamp) != self.pass_stamp,
-            None => true,
+            None => false,
         }
     }
 
@@ -183,7 +184,9 @@ impl SurfaceTracker {
     }
 
     /// Scans the `touched` blocks, each once however often listed (see the module doc for which
-    /// voxels a scan tests); updates `surface` and records changes.
+    /// voxels a scan tests); updates `surface` and records changes. Blocks beyond the map
+    /// capacity the tracker or `surface` was built for are skipped (policy: they have no
+    /// table entries to track their voxels in).
     pub fn track_surface(
         &mut self,
         map: &mut VoxelMap,
@@ -200,7 +203,7 @@ impl SurfaceTracker {
             let mut chunk = [BEYOND_MAP; CHUNK];
             let mut drift_test = [false; CHUNK];
             for (i, &b) in touched_chunk.iter().enumerate() {
-                if !self.first_in_pass(b) {
+                if b as usize >= surface.map_blocks() || !self.first_in_pass(b) {
                     continue;
                 }
                 chunk[i] = b;
@@ -218,10 +221,10 @@ impl SurfaceTracker {
                 .scan_blocks(map, surface, chunk, &drift_test, config);
             let changes = &mut self.changes;
             let starts = &mut self.starts;
-            if !track_blocks(changes, map, chunk, scans, surface, &mut report, starts) {
+            if !record_in_parallel(changes, map, chunk, scans, surface, &mut report, starts) {
                 for (&b, scan) in chunk.iter().zip(scans) {
                     if (b as usize) < map.block_count() {
-                        track_block(changes, map, b, scan, surface, &mut report);
+                        record_block(changes, map, b, scan, surface, &mut report);
                     }
                 }
             }
@@ -244,7 +247,7 @@ const PLACEHOLDER: Change = Change {
     label: 0,
 };
 
-/// [`track_block`] for every block of `chunk` (distinct, or beyond the map) at once, the
+/// [`record_block`] for every block of `chunk` (distinct, or beyond the map) at once, the
 /// per-voxel part in parallel, when the chunk's changes fit the buffer and its new voxels the
 /// surface set; false (and nothing done) otherwise, for the serial path's overflow policies.
 /// Each block's changes and new slots are known from its scan, so block `i` writes changes
@@ -252,7 +255,7 @@ const PLACEHOLDER: Change = Change {
 /// `starts[i][1]` on: the same slots and the same order. A tracked voxel's slot is live
 /// (removal clears the voxel's table entry), so every change is recorded. The counts and the
 /// removed voxels' `supervoxel` resets follow serially.
-fn track_blocks(
+fn record_in_parallel(
     changes: &mut Vec<Change>,
     map: &mut VoxelMap,
     chunk: &[u32],
@@ -334,7 +337,7 @@ fn track_blocks(
     true
 }
 
-/// The change buffer's free end, for [`track_blocks`]'s tasks.
+/// The change buffer's free end, for [`record_in_parallel`]'s tasks.
 #[derive(Clone, Copy)]
 struct ChangesPtr(*mut Change);
 // SAFETY: each task writes only its own block's range of entries.
@@ -373,11 +376,12 @@ fn count_change(report: &mut TrackReport, change: &ScanChange) {
     }
 }
 
-/// The serial part of [`SurfaceTracker::track_surface`] for block `b`: records the changes of
+/// The serial recording of [`SurfaceTracker::track_surface`], for a chunk that would overflow
+/// (see [`record_in_parallel`]), for block `b`: records the changes of
 /// its scan in index order, with the current normals of the changed voxels. Unchanged voxels
 /// keep the normal of their last recorded change: only changed voxels are clustered or
 /// snapshotted, so nothing reads a newer one.
-fn track_block(
+fn record_block(
     changes: &mut Vec<Change>,
     map: &mut VoxelMap,
     b: u32,
@@ -469,6 +473,7 @@ mod tests {
     use super::*;
     use crate::config::MapConfig;
     use crate::map::Block;
+    use crate::supervoxel::surface::Snapshot;
 
     /// One 1 cm block holding the plane z = 3.5 voxels (free space above), μ = 4 voxels.
     fn plane_map() -> VoxelMap {
@@ -501,7 +506,7 @@ mod tests {
             let (b, l) = surface.map_position(c.slot);
             let v = &mut map.block_mut(b).voxels[l];
             v.supervoxel = 1;
-            *surface.snapshot_mut(c.slot) = super::super::surface::Snapshot {
+            *surface.snapshot_mut(c.slot) = Snapshot {
                 normal_q: [0, 0, 32767],
                 tsdf: v.tsdf,
                 rgb: v.rgb,
@@ -652,11 +657,44 @@ mod tests {
         assert_eq!((r.changed, r.refused), (5, 44));
     }
 
-    /// Changes, on-surface count, surface size and every changed slot's normal after one
-    /// tracking pass.
-    type Outcome = (Vec<Change>, TrackReport, usize, Vec<[f32; 3]>);
+    /// Changes, report, surface size, every changed slot's normal, every slot's status,
+    /// map position and snapshot, and the map's content hash after one tracking pass.
+    type Outcome = (
+        Vec<Change>,
+        TrackReport,
+        usize,
+        Vec<[f32; 3]>,
+        Vec<(u8, (u32, usize), Snapshot)>,
+        u64,
+    );
 
-    /// Tracking `touched` the serial way: each block's scan recorded by `track_block`.
+    fn outcome(
+        changes: &[Change],
+        r: TrackReport,
+        surface: &SurfaceSet,
+        map: &VoxelMap,
+    ) -> Outcome {
+        let normals = changes.iter().map(|c| surface.normal(c.slot)).collect();
+        let slots = (0..surface.capacity() as u32)
+            .map(|s| {
+                (
+                    surface.status(s),
+                    surface.map_position(s),
+                    *surface.snapshot(s),
+                )
+            })
+            .collect();
+        (
+            changes.to_vec(),
+            r,
+            surface.len(),
+            normals,
+            slots,
+            map.content_hash(),
+        )
+    }
+
+    /// Tracking `touched` the serial way: each block's scan recorded by `record_block`.
     fn track_serially(
         map: &mut VoxelMap,
         touched: &[u32],
@@ -668,11 +706,10 @@ mod tests {
         let mut report = TrackReport::default();
         let scans = scanner.scan_blocks(map, surface, touched, &[true; CHUNK], config);
         for (&b, scan) in touched.iter().zip(scans) {
-            track_block(&mut changes, map, b, scan, surface, &mut report);
+            record_block(&mut changes, map, b, scan, surface, &mut report);
         }
         report.changed = changes.len() as u32;
-        let normals = changes.iter().map(|c| surface.normal(c.slot)).collect();
-        (changes, report, surface.len(), normals)
+        outcome(&changes, report, surface, map)
     }
 
     /// A surface set whose free list hands out 7 low slots out of order first, as a used
@@ -719,9 +756,7 @@ mod tests {
                     false => touched.to_vec(),
                 };
                 let r = tracker.track_surface(map, &t, surface, &config);
-                let changes = tracker.changes().to_vec();
-                let normals = changes.iter().map(|c| surface.normal(c.slot)).collect();
-                (changes, r, surface.len(), normals)
+                outcome(tracker.changes(), r, surface, map)
             };
             let first = frame(&mut map, &mut surface);
             snapshot_all(&mut map, &mut surface, &first.0);
@@ -746,5 +781,14 @@ mod tests {
         assert!(kinds(ChangeKind::Geometry) == moved as usize && moved >= 2);
         // Repeated blocks: the same outcome as each block once.
         assert_eq!(run(true), parallel);
+        // On one thread and on two.
+        #[cfg(feature = "rayon")]
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            assert_eq!(pool.install(|| run(false)), parallel, "{threads} threads");
+        }
     }
 }
