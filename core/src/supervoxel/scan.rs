@@ -5,10 +5,10 @@
 //! kind (`track::classify`); tracked candidates only in blocks due for the drift test
 //! (`track.rs`). The tracker then records the changes, in index order. Why: tracking scanned
 //! all 512 voxels of every touched block with eight corner reads each, most of the stage's
-//! time per frame; then the serial per-voxel test was; then reading
-//! the blocks' voxels at all (integration, which ran over every touched block before, has
-//! evicted them from the cache): the bit masks now come from the blocks' [`RowMasks`], kept
-//! by integration, and the tracked bits from the surface set, so only visited voxels are read.
+//! time per frame; then the serial per-voxel test was; then reading the blocks' voxels at all
+//! (integration, which ran over every touched block before, has evicted them from the cache):
+//! the bit masks now come from the blocks' [`RowMasks`], kept by integration, and the tracked
+//! bits from the surface set, so only visited voxels are read.
 //!
 //! The per-voxel test may run in parallel because during tracking it reads only snapshots of
 //! voxels tracked before the frame, and the tracker writes only the snapshots of slots it
@@ -195,6 +195,7 @@ type Slabs = [u64; BLOCK_SIDE];
 /// Bit x of every byte (row) of a slab.
 const COLUMN_0: u64 = 0x0101_0101_0101_0101;
 
+/// One mask of a block (`RowMasks::observed` or `negative`) as [`Slabs`].
 fn slabs(rows: &[u8; crate::map::ROWS_PER_BLOCK]) -> Slabs {
     core::array::from_fn(|z| {
         let mut word = [0u8; 8];

@@ -116,8 +116,6 @@ pub struct SurfaceTracker {
     /// Per block: the pass (by [`Self::pass_stamp`]) that last scanned it, to drop repeats.
     seen_in_pass: Vec<u32>,
     pass_stamp: u32,
-    /// Per block of a chunk: its first change and first insert (see [`record_in_parallel`]).
-    starts: Vec<[u32; 2]>,
 }
 
 impl SurfaceTracker {
@@ -136,7 +134,6 @@ impl SurfaceTracker {
             period_scans,
             seen_in_pass: vec![0; map_capacity_blocks],
             pass_stamp: 0,
-            starts: vec![[0; 2]; CHUNK],
         }
     }
 
@@ -220,8 +217,7 @@ impl SurfaceTracker {
                 .scanner
                 .scan_blocks(map, surface, chunk, &drift_test, config);
             let changes = &mut self.changes;
-            let starts = &mut self.starts;
-            if !record_in_parallel(changes, map, chunk, scans, surface, &mut report, starts) {
+            if !record_in_parallel(changes, map, chunk, scans, surface, &mut report) {
                 for (&b, scan) in chunk.iter().zip(scans) {
                     if (b as usize) < map.block_count() {
                         record_block(changes, map, b, scan, surface, &mut report);
@@ -262,10 +258,11 @@ fn record_in_parallel(
     scans: &[BlockScan],
     surface: &mut SurfaceSet,
     report: &mut TrackReport,
-    starts: &mut [[u32; 2]],
 ) -> bool {
     let blocks = map.block_count();
     let [mut recorded, mut inserts] = [0u32; 2];
+    // Per block of the chunk: its first change and its first insert.
+    let mut starts = [[0u32; 2]; CHUNK];
     for ((&b, scan), start) in chunk.iter().zip(scans).zip(starts.iter_mut()) {
         *start = [recorded, inserts];
         if (b as usize) < blocks {
@@ -281,7 +278,6 @@ fn record_in_parallel(
     changes.resize(base + recorded as usize, PLACEHOLDER);
     let out = ChangesPtr(changes[base..].as_mut_ptr());
     let map_read: &VoxelMap = map;
-    let starts: &[[u32; 2]] = starts;
     par::for_each_index(chunk.len(), 4, &|i| {
         let b = chunk[i];
         if b as usize >= blocks {
