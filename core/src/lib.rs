@@ -26,6 +26,7 @@ pub mod integrate;
 pub mod labels;
 pub mod map;
 pub mod model;
+mod num;
 pub mod par;
 pub mod segment;
 pub mod supervoxel;

@@ -207,7 +207,7 @@ fn average(stored: __m256i, sample: __m256i, wc: __m256, wc_next: __m256) -> __m
     _mm256_and_si256(rounded, _mm256_set1_epi32(0xff))
 }
 
-/// `super::march::floor_i32` in 8 lanes: bounded to ±1e9 first (`maxps` returns the bound for
+/// `crate::num::floor_i32` in 8 lanes: bounded to ±1e9 first (`maxps` returns the bound for
 /// NaN, as `f32::max` does), then floored and converted exactly.
 #[target_feature(enable = "avx2")]
 #[inline]

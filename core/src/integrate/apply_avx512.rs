@@ -188,7 +188,7 @@ fn average(stored: __m512i, sample: __m512i, wc: __m512, wc_next: __m512) -> __m
     _mm512_and_si512(rounded, _mm512_set1_epi32(0xff))
 }
 
-/// `super::march::floor_i32` in 16 lanes: bounded to ±1e9 first (`vmaxps` returns the bound
+/// `crate::num::floor_i32` in 16 lanes: bounded to ±1e9 first (`vmaxps` returns the bound
 /// for NaN, as `f32::max` does), then rounded toward −∞ and converted exactly.
 #[target_feature(enable = "avx512f")]
 #[inline]

@@ -1,11 +1,12 @@
 //! The allocation march: which blocks each valid pixel's ray crosses within ±truncation.
 
-#[cfg(target_arch = "x86_64")]
 use super::Kernel;
 use super::MAX_RAY_STEPS;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
 use crate::map::{spatial_hash, BlockCoord};
+#[cfg(target_arch = "x86_64")]
+use crate::num::floor_i32;
 
 /// Frame-constant values of the allocation march.
 pub(super) struct RayMarch<'a, 'f> {
@@ -165,18 +166,6 @@ pub(super) struct RowSetup {
     pub(super) t: [f32; 3],
     pub(super) inv_fx: f32,
     pub(super) step_scale: f32,
-}
-
-/// `floor` as an integer without libm (a software routine on every target) and without the
-/// saturating `as` conversion (a dozen instructions): the input is first bounded to ±1e9, which
-/// also maps NaN to −1e9 (`f32::max` ignores NaN), so the unchecked conversion is always defined.
-#[inline]
-pub(super) fn floor_i32(x: f32) -> i32 {
-    #[allow(clippy::manual_clamp)] // clamp would keep NaN; max/min map it into range
-    let x = x.max(-1e9).min(1e9);
-    // SAFETY: x is finite and within i32 range.
-    let i: i32 = unsafe { x.to_int_unchecked() };
-    i - ((x < i as f32) as i32)
 }
 
 /// Per-band outputs of the parallel allocation march.

@@ -2,12 +2,12 @@
 
 #[cfg(target_arch = "x86_64")]
 use super::apply_avx2::{gather_depth, RowApply, LANE_X, X_LANE};
-use super::march::floor_i32;
 #[cfg(target_arch = "x86_64")]
 use super::Kernel;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
 use crate::map::{Block, RowMasks, BLOCK_SIDE, TSDF_SCALE};
+use crate::num::floor_i32;
 use nalgebra::{Point3, Vector3};
 
 /// Frame-constant values of the per-voxel update.

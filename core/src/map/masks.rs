@@ -14,7 +14,8 @@ pub const ROWS_PER_BLOCK: usize = BLOCK_SIDE * BLOCK_SIDE;
 
 /// Per row of a block (index `y + 8 z`), bit x: which voxels are observed (`weight != 0`) and
 /// which negative (`tsdf < 0`). All zero (a new block) is consistent with all-zero voxels.
-#[repr(C)]
+/// Aligned to a cache line, so a block's masks are two lines, not three.
+#[repr(C, align(64))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RowMasks {
     /// Bit x of row `y + 8 z`: voxel (x, y, z) has `weight != 0`.

@@ -43,7 +43,7 @@ pub(crate) struct CellCounts {
 #[inline]
 pub(crate) fn cell_key(p_m: [f32; 3], inv_r: f32) -> u64 {
     p_m.iter().fold(0u64, |k, &x| {
-        let c = (libm::floorf(x * inv_r) as i64 + (1 << 20)) as u64 & ((1 << 21) - 1);
+        let c = (crate::num::floor_i32(x * inv_r) as i64 + (1 << 20)) as u64 & ((1 << 21) - 1);
         (k << 21) | c
     })
 }

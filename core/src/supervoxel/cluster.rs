@@ -88,10 +88,10 @@ pub(super) const RELEASED: u8 = 4;
 /// An old supervoxel next to the working voxels that found the anchor capacity exhausted.
 pub(super) const SKIPPED: u8 = 5;
 
-/// A unit normal as stored in snapshots (× [`NORMAL_SCALE`], rounded).
+/// A unit normal as stored in snapshots (× [`NORMAL_SCALE`], rounded half away from zero).
 #[inline]
 pub(super) fn quantise(n: [f32; 3]) -> [i16; 3] {
-    n.map(|x| libm::roundf(x * NORMAL_SCALE) as i16)
+    n.map(|x| crate::num::round_half_away(x * NORMAL_SCALE) as i16)
 }
 
 /// Counts of one clustering call.

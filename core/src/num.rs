@@ -1,0 +1,82 @@
+//! Exact float-to-integer helpers without libm's software routines: `core` has no `floor` or
+//! `round` instruction wrappers, and libm's are calls with bit tests, which the per-voxel
+//! passes (integration, snapshots, R-cell keys) pay millions of times a second.
+
+/// `floor` as an integer without libm (a software routine on every target) and without the
+/// saturating `as` conversion (a dozen instructions): the input is first bounded to ±1e9, which
+/// also maps NaN to −1e9 (`f32::max` ignores NaN), so the unchecked conversion is always defined.
+#[inline]
+pub(crate) fn floor_i32(x: f32) -> i32 {
+    #[allow(clippy::manual_clamp)] // clamp would keep NaN; max/min map it into range
+    let x = x.max(-1e9).min(1e9);
+    // SAFETY: x is finite and within i32 range.
+    let i: i32 = unsafe { x.to_int_unchecked() };
+    i - ((x < i as f32) as i32)
+}
+
+/// `libm::roundf` (half away from zero; a zero result may differ in sign), in a few
+/// instructions: `x as i32` truncates, and `x - t` is exact for |x| < 2^31; larger values,
+/// infinities and NaN are returned as they are, as `roundf` does.
+#[inline]
+pub(crate) fn round_half_away(x: f32) -> f32 {
+    if x.is_nan() || x.abs() >= 2_147_483_648.0 {
+        return x;
+    }
+    let t = x as i32 as f32;
+    let f = x - t;
+    t + f32::from(u8::from(f >= 0.5)) - f32::from(u8::from(f <= -0.5))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn floor_matches_libm_within_its_bound() {
+        for i in -100_000i32..100_000 {
+            let x = i as f32 * 0.37;
+            for y in [x, x.next_down(), x.next_up(), i as f32] {
+                assert_eq!(floor_i32(y), libm::floorf(y) as i32, "{y}");
+            }
+        }
+        assert_eq!(
+            (floor_i32(-2e9), floor_i32(f32::NAN)),
+            (-1_000_000_000, -1_000_000_000)
+        );
+    }
+
+    #[test]
+    fn rounding_matches_libm_everywhere_near_the_halves() {
+        let mut checked = 0;
+        for i in -70_000i32..70_000 {
+            let half = i as f32 * 0.5;
+            let mut x = half;
+            // Each half, its two float neighbours either side, and a value between halves.
+            for _ in 0..2 {
+                x = x.next_down();
+            }
+            for _ in 0..5 {
+                // Equal as values (the sign of a zero may differ; `as i16` drops it).
+                assert_eq!(round_half_away(x), libm::roundf(x), "{x}");
+                x = x.next_up();
+                checked += 1;
+            }
+            let y = half + 0.2;
+            assert_eq!(round_half_away(y), libm::roundf(y), "{y}");
+        }
+        for x in [
+            0.0,
+            -0.0,
+            1e9,
+            -1e9,
+            3e9,
+            -3e9,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ] {
+            assert_eq!(round_half_away(x), libm::roundf(x), "{x}");
+        }
+        assert!(round_half_away(f32::NAN).is_nan());
+        assert!(checked > 500_000);
+    }
+}
