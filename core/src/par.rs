@@ -3,6 +3,18 @@
 //! it the same loop runs in order. Callers write disjoint outputs, so results never depend on the
 //! thread count.
 
+/// Runs `f` on a worker thread of the rayon pool the caller is in (the global pool when it is
+/// in none), so the parallel loops inside `f` start from a worker. Why: a loop started from a
+/// thread outside the pool hands itself to the pool and waits for a worker to wake, about
+/// 18 µs a loop here against 2 µs from a worker, and one stage update runs about twenty.
+/// Without the `rayon` feature it just calls `f`.
+pub fn on_worker<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    #[cfg(feature = "rayon")]
+    return rayon::scope(|_| f());
+    #[cfg(not(feature = "rayon"))]
+    f()
+}
+
 /// Runs `f(i)` for every `i` in `0..n`. Ranges of at most `grain` indices run sequentially.
 pub fn for_each_index<F>(n: usize, grain: usize, f: &F)
 where

@@ -229,18 +229,20 @@ impl Supervoxels {
     /// Tracks the surface over `touched_blocks` (e.g. `Integrator::touched_blocks()`) and
     /// re-clusters what changed. Writes `Voxel::supervoxel` (slot + 1, 0 = none).
     pub fn update(&mut self, map: &mut VoxelMap, touched_blocks: &[u32]) -> SupervoxelReport {
-        let track =
-            self.tracker
-                .track_surface(map, touched_blocks, &mut self.surface, &self.config);
-        let cluster = self.clusterer.cluster(
-            map,
-            self.tracker.changes(),
-            &mut self.surface,
-            &mut self.arena,
-            &self.classes,
-            &self.config,
-        );
-        SupervoxelReport { track, cluster }
+        crate::par::on_worker(|| {
+            let track =
+                self.tracker
+                    .track_surface(map, touched_blocks, &mut self.surface, &self.config);
+            let cluster = self.clusterer.cluster(
+                map,
+                self.tracker.changes(),
+                &mut self.surface,
+                &mut self.arena,
+                &self.classes,
+                &self.config,
+            );
+            SupervoxelReport { track, cluster }
+        })
     }
 
     /// The supervoxels.
