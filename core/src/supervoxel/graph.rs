@@ -343,3 +343,84 @@ impl Lookup<'_> {
         (front as u8, (DEGREE - back) as u8)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+
+    /// The row of `neighbour_row` by probing all 26 neighbours in turn (its reference).
+    fn probed_row(g: &WorkGraph, map: &VoxelMap, surface: &SurfaceSet, u: usize) -> Vec<u32> {
+        let (home, l) = surface.map_position(g.slot[u]);
+        let v = Block::local_coords(l).map(|c| c as i32);
+        let near = map.near_blocks(home);
+        let (mut inside, mut outside) = (Vec::new(), Vec::new());
+        for d in (0..27).filter(|&d| d != 13) {
+            let o = NearBlocks::offset(d);
+            let w = [v[0] + o[0], v[1] + o[1], v[2] + o[2]];
+            let Some(b) = near.get(NearBlocks::slot(w.map(|c| c >> 3))) else {
+                continue;
+            };
+            let l = Block::local_index(
+                (w[0] & 7) as usize,
+                (w[1] & 7) as usize,
+                (w[2] & 7) as usize,
+            );
+            match surface.slot_at(b, l).map(|s| g.local(s)) {
+                Some(Some(local)) => inside.push(local),
+                Some(None) if map.block(b).voxels[l].supervoxel != 0 => {
+                    outside.push(map.block(b).voxels[l].supervoxel - 1)
+                }
+                _ => {}
+            }
+        }
+        // The row keeps out-of-set entries from its back, in the same visiting order.
+        outside.reverse();
+        [inside, outside].concat()
+    }
+
+    #[test]
+    fn rows_from_the_tracked_bits_match_probing_every_neighbour() {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 16,
+        })
+        .unwrap();
+        // 2 × 2 × 2 blocks, so every face and edge of block 0 has a neighbour block, and one
+        // block apart, so some neighbours are missing.
+        let coords: Vec<[i32; 3]> = (0..8)
+            .map(|k| [k & 1, (k >> 1) & 1, (k >> 2) & 1])
+            .chain([[3, 0, 0]])
+            .collect();
+        for &c in &coords {
+            map.find_or_allocate(c);
+        }
+        let mut surface = SurfaceSet::new(8192, map.capacity()).unwrap();
+        let mut g = WorkGraph::new(4096, 16, surface.capacity());
+        g.clear();
+        let hash = |b: usize, l: usize| (b * 512 + l).wrapping_mul(2_654_435_761) >> 7;
+        for (b, &c) in coords.iter().enumerate() {
+            for l in 0..512 {
+                let h = hash(b, l);
+                if h % 5 < 2 {
+                    let slot = surface.insert(b as u32, c, l).unwrap();
+                    match h % 7 {
+                        0..=3 => assert!(g.push(slot)),
+                        4 | 5 => map.block_mut(b as u32).voxels[l].supervoxel = (h % 40) as u32 + 1,
+                        _ => {}
+                    }
+                }
+            }
+        }
+        assert!(g.len() > 500);
+        g.build_graph(&map, &surface);
+        let mut both = 0;
+        for u in 0..g.len() {
+            let (d, o) = (g.degree[u] as usize, g.outside[u] as usize);
+            let row = [g.neighbours(u), g.outside_neighbours(u)].concat();
+            assert_eq!(row, probed_row(&g, &map, &surface, u), "voxel {u}");
+            both += usize::from(d > 0 && o > 0);
+        }
+        assert!(both > 100, "rows with both kinds of neighbour: {both}");
+    }
+}
