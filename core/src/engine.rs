@@ -196,17 +196,22 @@ impl<C: Clock> Engine<C> {
             frame: self.frames,
             ..FrameReport::default()
         };
+        // Each stage starts on a pool worker, so its parallel loops do not each hand
+        // themselves to the pool from outside (`par::on_worker`).
+        let (map, integration) = (&mut self.map, &self.config.integration);
         report.integration =
-            self.integrator
-                .integrate_depth(&mut self.map, frame, &self.config.integration)?;
+            crate::par::on_worker(|| self.integrator.integrate_depth(map, frame, integration))?;
         report.integrate_us = lap.next();
-        report.labels = self.labels.fuse_labels(
-            &mut self.map,
-            frame,
-            labels,
-            &self.config.labels,
-            &self.config.integration,
-        )?;
+        report.labels = crate::par::on_worker(|| {
+            let config = &self.config;
+            self.labels.fuse_labels(
+                &mut self.map,
+                frame,
+                labels,
+                &config.labels,
+                &config.integration,
+            )
+        })?;
         report.labels_us = lap.next();
         report.map_blocks = self.map.block_count() as u32;
         if let Some(stages) = &mut self.stages {
@@ -216,9 +221,9 @@ impl<C: Clock> Engine<C> {
             if stages.predicts() {
                 report.selection = stages.select();
                 report.select_us = lap.next();
-                stages.predict(&self.labels)?;
+                crate::par::on_worker(|| stages.predict(&self.labels))?;
                 report.predict_us = lap.next();
-                stages.smooth()?;
+                crate::par::on_worker(|| stages.smooth())?;
                 report.crf_us = lap.next();
                 let classes = self.labels.classes();
                 report.relabelled_supervoxels = stages.commit(&mut self.map, classes);
