@@ -349,38 +349,35 @@ mod tests {
     use super::*;
     use crate::config::MapConfig;
 
-    /// The row of `neighbour_row` by probing all 26 neighbours in turn (its reference).
+    /// The row of voxel `u` from world voxel indices through the block hash (independent of
+    /// `neighbour_row`'s block-relative arithmetic): in-set neighbours in the order dz, dy, dx,
+    /// then out-of-set supervoxels in reverse order, as the row stores them from its back.
     fn probed_row(g: &WorkGraph, map: &VoxelMap, surface: &SurfaceSet, u: usize) -> Vec<u32> {
-        let (home, l) = surface.map_position(g.slot[u]);
-        let v = Block::local_coords(l).map(|c| c as i32);
-        let near = map.near_blocks(home);
+        let v = surface.voxel_index(g.slot[u]);
         let (mut inside, mut outside) = (Vec::new(), Vec::new());
-        for d in (0..27).filter(|&d| d != 13) {
-            let o = NearBlocks::offset(d);
-            let w = [v[0] + o[0], v[1] + o[1], v[2] + o[2]];
-            let Some(b) = near.get(NearBlocks::slot(w.map(|c| c >> 3))) else {
-                continue;
-            };
-            let l = Block::local_index(
-                (w[0] & 7) as usize,
-                (w[1] & 7) as usize,
-                (w[2] & 7) as usize,
-            );
-            match surface.slot_at(b, l).map(|s| g.local(s)) {
-                Some(Some(local)) => inside.push(local),
-                Some(None) if map.block(b).voxels[l].supervoxel != 0 => {
-                    outside.push(map.block(b).voxels[l].supervoxel - 1)
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let w = [v[0] + dx, v[1] + dy, v[2] + dz];
+                    let Some(slot) = surface.slot_of(map, w).filter(|_| w != v) else {
+                        continue;
+                    };
+                    match g.local(slot) {
+                        Some(local) => inside.push(local),
+                        None => match map.voxel(w).unwrap().supervoxel {
+                            0 => {}
+                            sv => outside.push(sv - 1),
+                        },
+                    }
                 }
-                _ => {}
             }
         }
-        // The row keeps out-of-set entries from its back, in the same visiting order.
         outside.reverse();
         [inside, outside].concat()
     }
 
     #[test]
-    fn rows_from_the_tracked_bits_match_probing_every_neighbour() {
+    fn adjacency_rows_match_probing_every_neighbour_by_world_index() {
         let mut map = VoxelMap::new(&MapConfig {
             voxel_size_m: 0.01,
             max_blocks: 16,
