@@ -39,9 +39,27 @@ mod tests {
                 assert_eq!(floor_i32(y), libm::floorf(y) as i32, "{y}");
             }
         }
+        // Large exact integers and halves below the bound.
+        for y in [
+            16_777_217.0f32,
+            8_388_607.5,
+            -8_388_607.5,
+            999_999_936.0,
+            -1e9,
+        ] {
+            assert_eq!(floor_i32(y), libm::floorf(y) as i32, "{y}");
+        }
+        // Beyond the bound, clamped; NaN to the lower bound.
+        let clamped = [2e9, f32::INFINITY, -2e9, f32::NEG_INFINITY, f32::NAN].map(floor_i32);
         assert_eq!(
-            (floor_i32(-2e9), floor_i32(f32::NAN)),
-            (-1_000_000_000, -1_000_000_000)
+            clamped,
+            [
+                1_000_000_000,
+                1_000_000_000,
+                -1_000_000_000,
+                -1_000_000_000,
+                -1_000_000_000
+            ]
         );
     }
 
@@ -64,19 +82,20 @@ mod tests {
             let y = half + 0.2;
             assert_eq!(round_half_away(y), libm::roundf(y), "{y}");
         }
-        for x in [
-            0.0,
-            -0.0,
-            1e9,
-            -1e9,
-            3e9,
-            -3e9,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-        ] {
+        // Halves and their neighbours up to 2^23 (above it every float is an integer), the
+        // bound 2^31 and its neighbours, and the extremes.
+        let mut far = vec![0.0, -0.0, 1e-45, -1e-45, f32::MAX, f32::MIN, 3e9, -3e9];
+        for h in [1_048_576.5f32, 4_194_303.5, 8_388_607.5, 2_147_483_648.0] {
+            for y in [h, -h] {
+                far.extend([y.next_down(), y, y.next_up()]);
+            }
+        }
+        for x in far.into_iter().chain([f32::INFINITY, f32::NEG_INFINITY]) {
             assert_eq!(round_half_away(x), libm::roundf(x), "{x}");
+            assert_eq!(round_half_away(x) as i16, libm::roundf(x) as i16, "{x}");
         }
         assert!(round_half_away(f32::NAN).is_nan());
+        assert_eq!(round_half_away(f32::NAN) as i16, 0);
         assert!(checked > 500_000);
     }
 }

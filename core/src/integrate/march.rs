@@ -1,11 +1,11 @@
 //! The allocation march: which blocks each valid pixel's ray crosses within ±truncation.
 
+#[cfg(target_arch = "x86_64")]
 use super::Kernel;
 use super::MAX_RAY_STEPS;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
 use crate::map::{spatial_hash, BlockCoord};
-#[cfg(target_arch = "x86_64")]
 use crate::num::floor_i32;
 
 /// Frame-constant values of the allocation march.

@@ -389,22 +389,29 @@ mod tests {
             .map(|k| [k & 1, (k >> 1) & 1, (k >> 2) & 1])
             .chain([[3, 0, 0]])
             .collect();
-        for &c in &coords {
-            map.find_or_allocate(c);
-        }
+        let blocks: Vec<u32> = coords
+            .iter()
+            .map(|&c| match map.find_or_allocate(c) {
+                crate::map::BlockSlot::Allocated(b) => b,
+                other => panic!("{other:?}"),
+            })
+            .collect();
         let mut surface = SurfaceSet::new(8192, map.capacity()).unwrap();
         let mut g = WorkGraph::new(4096, 16, surface.capacity());
         g.clear();
-        let hash = |b: usize, l: usize| (b * 512 + l).wrapping_mul(2_654_435_761) >> 7;
-        for (b, &c) in coords.iter().enumerate() {
+        let hash = |b: u32, l: usize| (b as usize * 512 + l).wrapping_mul(2_654_435_761) >> 7;
+        for (&b, &c) in blocks.iter().zip(&coords) {
             for l in 0..512 {
                 let h = hash(b, l);
+                // Every voxel may carry a supervoxel id: the row must ignore it for voxels in
+                // the set (they are in the front) and for voxels off the surface.
+                if h % 3 == 0 {
+                    map.block_mut(b).voxels[l].supervoxel = (h % 40) as u32 + 1;
+                }
                 if h % 5 < 2 {
-                    let slot = surface.insert(b as u32, c, l).unwrap();
-                    match h % 7 {
-                        0..=3 => assert!(g.push(slot)),
-                        4 | 5 => map.block_mut(b as u32).voxels[l].supervoxel = (h % 40) as u32 + 1,
-                        _ => {}
+                    let slot = surface.insert(b, c, l).unwrap();
+                    if h % 7 < 4 {
+                        assert!(g.push(slot));
                     }
                 }
             }
