@@ -181,7 +181,8 @@ impl<C: Clock> Engine<C> {
     }
 
     /// Runs every stage of the mode on one frame and, on keyframes, its 2D labels. A frame that
-    /// fails validation returns an error and changes nothing.
+    /// fails validation returns an error and changes nothing. The parallel stages run on a
+    /// worker of the caller's rayon pool, or of the global one (`par::on_worker`).
     pub fn process(
         &mut self,
         frame: &Frame<'_>,

@@ -227,7 +227,8 @@ impl Supervoxels {
     }
 
     /// Tracks the surface over `touched_blocks` (e.g. `Integrator::touched_blocks()`) and
-    /// re-clusters what changed. Writes `Voxel::supervoxel` (slot + 1, 0 = none).
+    /// re-clusters what changed. Writes `Voxel::supervoxel` (slot + 1, 0 = none). Runs on a
+    /// worker of the caller's rayon pool, or of the global one (`par::on_worker`).
     pub fn update(&mut self, map: &mut VoxelMap, touched_blocks: &[u32]) -> SupervoxelReport {
         crate::par::on_worker(|| {
             let track =
