@@ -369,3 +369,39 @@ fn progressive_is_within_a_point_on_18_long_walks() {
         gaps.len()
     );
 }
+
+/// At R = 1 m the 16-frame scan walk counts fewer R-cells than a nominal size needs
+/// (`cluster.rs`), so every frame after the first is a full call on a map with live
+/// supervoxels. Those calls once took the new voxels' own size for the size rule, counted
+/// every fringe patch along the old surface as unreached and fixed the nominal size from the
+/// fringe: the map ended with 1099 supervoxels of 21 voxels on average against a full
+/// clustering's 73 (85 now, when last measured).
+#[test]
+fn a_large_r_keeps_progressive_supervoxels_near_a_full_clustering() {
+    let Some(stream) = scan_stream(0, FRAMES, NOISE_SEED) else {
+        return;
+    };
+    let mut bp_config = config(ClusterMethod::BoundaryPreserving);
+    bp_config.supervoxel.supervoxel_size_m = 1.0;
+    let mut vccs_config = config(ClusterMethod::Vccs);
+    vccs_config.supervoxel.supervoxel_size_m = 1.0;
+    let mut map = fuse(&stream, &bp_config, true);
+    let progressive = metrics(&map);
+    let bp = cluster_all(&mut map, &bp_config);
+    let vccs = cluster_all(&mut map, &vccs_config);
+    eprintln!("R = 1 m\n  progressive BP {progressive:?}\n  full BP {bp:?}\n  full VCCS {vccs:?}");
+    let ratio = progressive.count as f64 / bp.count as f64;
+    assert!(
+        (0.7..=1.5).contains(&ratio),
+        "progressive {} vs full {} supervoxels",
+        progressive.count,
+        bp.count
+    );
+    assert!(
+        progressive.label_purity >= bp.label_purity - 0.01,
+        "purity {} vs {}",
+        progressive.label_purity,
+        bp.label_purity
+    );
+    assert!(progressive.size_cv < 2.0, "size CV {}", progressive.size_cv);
+}

@@ -96,13 +96,7 @@ pub fn supervoxel_metrics(
         pure += parts.clone().max().unwrap_or(0);
         leak += parts.map(|k| k.min(s - k)).sum::<usize>();
     }
-    let count = size.len();
-    let mean = n as f64 / count as f64;
-    let var = size
-        .values()
-        .map(|&s| (s as f64 - mean).powi(2))
-        .sum::<f64>()
-        / count as f64;
+    let (count, mean, size_cv) = spread(&size);
     SupervoxelMetrics {
         count,
         voxels: n,
@@ -114,8 +108,55 @@ pub fn supervoxel_metrics(
         undersegmentation_error: leak as f64 / n as f64,
         label_purity: pure as f64 / n as f64,
         mean_size: mean,
-        size_cv: var.sqrt() / mean,
+        size_cv,
     }
+}
+
+/// Sizes of the supervoxels over every assigned voxel, labelled or not: what a stream without
+/// ground truth can be judged by.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SupervoxelSizes {
+    /// Supervoxels holding an assigned voxel.
+    pub count: usize,
+    /// Assigned voxels (`Voxel::supervoxel != 0`).
+    pub voxels: usize,
+    /// Mean supervoxel size, voxels.
+    pub mean_size: f64,
+    /// Coefficient of variation of supervoxel sizes.
+    pub size_cv: f64,
+}
+
+/// Computes [`SupervoxelSizes`] over the voxels of `map` with `Voxel::supervoxel != 0`.
+pub fn supervoxel_sizes(map: &VoxelMap) -> SupervoxelSizes {
+    let mut size: BTreeMap<u32, usize> = BTreeMap::new();
+    for v in map.blocks().iter().flat_map(|b| b.voxels.iter()) {
+        if v.supervoxel != 0 {
+            *size.entry(v.supervoxel).or_default() += 1;
+        }
+    }
+    let (count, mean_size, size_cv) = spread(&size);
+    SupervoxelSizes {
+        count,
+        voxels: size.values().sum(),
+        mean_size,
+        size_cv,
+    }
+}
+
+/// Count, mean and coefficient of variation (population std / mean) of the sizes; zeros for
+/// none.
+fn spread(size: &BTreeMap<u32, usize>) -> (usize, f64, f64) {
+    let count = size.len();
+    if count == 0 {
+        return (0, 0.0, 0.0);
+    }
+    let mean = size.values().sum::<usize>() as f64 / count as f64;
+    let var = size
+        .values()
+        .map(|&s| (s as f64 - mean).powi(2))
+        .sum::<f64>()
+        / count as f64;
+    (count, mean, var.sqrt() / mean)
 }
 
 /// Assigned voxels as points at their sample positions, coloured by supervoxel (a fixed hash of
@@ -186,6 +227,23 @@ mod tests {
         assert_eq!(m.boundary_recall, 1.0);
         // Sizes 3 and 1: mean 2, std 1.
         assert_eq!(m.size_cv, 0.5);
+    }
+
+    #[test]
+    fn sizes_count_unlabelled_voxels_too() {
+        let mut map = row([1, 1, 1, 2]);
+        for x in 0..4 {
+            map.voxel_mut([x, 0, 0]).unwrap().label = 0;
+        }
+        map.voxel_mut([5, 0, 0]).unwrap().supervoxel = 2;
+        assert_eq!(supervoxel_metrics(&map, |_, v| v.label).count, 0);
+        // Sizes 3 and 2: mean 2.5, std 0.5.
+        let s = supervoxel_sizes(&map);
+        assert_eq!(
+            (s.count, s.voxels, s.mean_size, s.size_cv),
+            (2, 5, 2.5, 0.2)
+        );
+        assert_eq!(supervoxel_sizes(&row([0; 4])), SupervoxelSizes::default());
     }
 
     #[test]

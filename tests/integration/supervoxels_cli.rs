@@ -52,3 +52,43 @@ fn supervoxels_command_writes_ply_and_metrics() {
     let err = run(&args("never", never)).unwrap_err().to_string();
     assert!(err.contains("supervoxel.drift_test_period_scans"), "{err}");
 }
+
+/// Without ground-truth labels the metrics are `null` and the sizes still count every assigned
+/// voxel; a frame the reader rejects is skipped and counted, and the others are clustered.
+#[test]
+fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stream = room_stream(tmp.path(), 1, 3);
+    std::fs::remove_dir_all(stream.join("label-nyu40")).unwrap();
+    std::fs::write(stream.join("depth/1.png"), b"not a png").unwrap();
+    let out = tmp.path().join("out");
+    run(&Args {
+        dataset: stream,
+        out: out.clone(),
+        method: Method::Vccs,
+        supervoxel_size_m: 0.25,
+        voxel_size_m: 0.02,
+        overrides: SupervoxelOverrides::default(),
+        format: None,
+        frames: None,
+    })
+    .unwrap();
+    let text = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        (json["frames"].as_u64(), json["frames_skipped"].as_u64()),
+        (Some(3), Some(1))
+    );
+    assert!(json["metrics"].is_null(), "{json}");
+    let sizes = &json["sizes"];
+    let (count, voxels) = (
+        sizes["count"].as_u64().unwrap(),
+        sizes["voxels"].as_u64().unwrap(),
+    );
+    assert!(count > 20 && voxels > 50 * count / 2, "{sizes}");
+    let mean = sizes["mean_size"].as_f64().unwrap();
+    assert!(
+        (mean - voxels as f64 / count as f64).abs() < 1e-9,
+        "{sizes}"
+    );
+}

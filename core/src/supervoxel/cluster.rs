@@ -42,8 +42,8 @@
 //! as members join and leave, `cells.rs`), with the λ scaled alike. Why: one view is a poor
 //! sample; on 64-frame scene0000 walks the first frame's s_nom was 78 and 152 voxels against
 //! 110 and 127 for the final map, and progressive maps ended with 1.40× and 0.90× the
-//! supervoxels of a full re-clustering (now 1.24× and 1.00×). Calls stay full until a
-//! clustering counted [`MIN_NOMINAL_CELLS`] cells. Later frames ask for round((|U′| − room) /
+//! supervoxels of a full re-clustering (now 1.24× and 1.00×). Calls stay full until the map
+//! counts [`MIN_NOMINAL_CELLS`] cells. Later frames ask for round((|U′| − room) /
 //! s_nom) new supervoxels beyond the anchors, room being what the anchors lack to s_nom (they
 //! are filled first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size
 //! rule caps merges at `max_size_ratio · s_nom` voxels, except that a region below
@@ -70,10 +70,12 @@ use crate::map::VoxelMap;
 use alloc::vec;
 use alloc::vec::Vec;
 
-/// Calls stay full clusterings until one has fixed the nominal size over at least this many
-/// counted R-cells (about 1 m² at R = 0.25 m). Why: a first view of a few voxels (its depth
-/// mostly invalid) fixed s_nom = 1 voxel, and every later frame then asked for one supervoxel
-/// per new voxel and filled the arena (`core/tests/supervoxels.rs`).
+/// Calls stay full clusterings until the map has grown to at least this many counted R-cells
+/// since the nominal size was fixed (about 1 m² at R = 0.25 m). Why: a first view of a few
+/// voxels (its depth mostly invalid) fixed s_nom = 1 voxel, and every later frame then asked
+/// for one supervoxel per new voxel and filled the arena (`core/tests/supervoxels.rs`). Of
+/// those full calls, one that clusters fewer voxels than fixed the nominal size takes that
+/// size for its size rule and only counts the nominal's cells anew (a fringe, `cluster`).
 const MIN_NOMINAL_CELLS: usize = 16;
 /// A progressive call's λ cap, in units of the λ the full clustering stopped at. With 1 (the
 /// same energy trade-off) progressive maps ended with 1.3-1.4× the supervoxels of a full
@@ -127,8 +129,8 @@ pub struct ClusterReport {
     pub dirty: u32,
 }
 
-/// What a full clustering fixed for the progressive calls: the largest so far, or the latest
-/// while none counted [`MIN_NOMINAL_CELLS`] cells.
+/// What a full clustering of an empty arena fixed for the later calls: the largest so far, or
+/// the latest while none counted [`MIN_NOMINAL_CELLS`] cells.
 #[derive(Debug, Clone, Copy)]
 struct Nominal {
     /// Its working voxels.
@@ -270,6 +272,17 @@ impl Clusterer {
             self.add_anchors(arena, &mut report);
             // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
             let progressive = self.progressive(arena);
+            // A full call on a map with live supervoxels (too small yet for progressive calls)
+            // that clusters fewer voxels than fixed the nominal size: a fringe of new voxels
+            // along the old surface. Its size rule takes the nominal size for the map as it is,
+            // and it leaves the nominal as it is but for its cells. Why: the fringe's own
+            // size, after a wide first view, was a few voxels and kept it out of the anchors;
+            // replacing the nominal by it fed its supervoxels back into s_nom, which fell call
+            // after call (R = 1 m: 1099 supervoxels against a full clustering's 73). A larger
+            // call (after a first view of a few voxels) sizes and fixes as a first one.
+            let fringe = self
+                .nominal
+                .filter(|nom| progressive.is_none() && arena.live_count() > 0 && n <= nom.voxels);
             // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
             // needs neither).
             let cells = match (progressive, config.method) {
@@ -292,8 +305,11 @@ impl Clusterer {
                 }
                 None => {
                     let rounds = expansion_rounds(r_m, voxel_m);
-                    let k = (cells + self.unreached_components(pcl, rounds)).max(1);
-                    (k, n as f32 / k as f32, f32::INFINITY)
+                    let k = cells + self.unreached_components(pcl, rounds);
+                    match fringe {
+                        Some(nominal) => (k, nominal.now(&self.occupancy).0, f32::INFINITY),
+                        None => (k.max(1), n as f32 / k.max(1) as f32, f32::INFINITY),
+                    }
                 }
             };
             report.target_clusters = k as u32;
@@ -346,8 +362,11 @@ impl Clusterer {
             // The largest full clustering so far (any while none counted enough cells) fixes
             // s_nom, the λ cap and K per R-cell, over the whole map once its voxels are
             // counted in their cells: a full call after a too-small one has old supervoxels.
+            // A fringe (above) only counts the nominal's cells anew.
             let replace = |nom: Nominal| nom.cells < MIN_NOMINAL_CELLS || n > nom.voxels;
-            if progressive.is_none() && self.nominal.is_none_or(replace) {
+            if let (Some(nom), Some(_)) = (self.nominal.as_mut(), fringe) {
+                nom.cells = self.occupancy.counted();
+            } else if progressive.is_none() && self.nominal.is_none_or(replace) {
                 let (cells, k_all) = (self.occupancy.counted(), (k + live_before).max(1));
                 self.nominal = Some(Nominal {
                     voxels: n,

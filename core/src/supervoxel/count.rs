@@ -9,11 +9,16 @@ use super::vccs::cell_seed;
 impl Clusterer {
     /// Connected components of the working voxels farther than `rounds` graph steps from
     /// every seed (the voxel nearest the centroid of each R-cell of at least `min_points`
-    /// voxels, as `vccs.rs` seeds): VCCS gives each its own supervoxel, since its growth is a
-    /// breadth-first reach of `rounds` steps, and so must the BP count, or these patches would
-    /// eat into the supervoxels of the seeded surface. Uses `labels` (0: unreached, 1:
-    /// reached or visited) and `roots` (queue, then stack) as scratch; needs `cells` from
-    /// [`Clusterer::grid_sample`].
+    /// voxels, as `vccs.rs` seeds) and from every anchor: VCCS gives each its own supervoxel,
+    /// since its growth is a breadth-first reach of `rounds` steps from its seeds and from the
+    /// voxels next to an anchor, and so must the BP count, or these patches would eat into the
+    /// supervoxels of the seeded surface. Why the anchors: a full call on a map with live
+    /// supervoxels (one too small to fix the nominal size, `cluster.rs`) clusters only the new
+    /// voxels, a fringe of small patches along the old surface; counted as unreached, each
+    /// became a supervoxel of a few voxels (2152 of them at R = 1 m on a 20-frame scan walk,
+    /// against VCCS's 75). Uses `labels` (0: unreached, 1: reached or visited) and `roots`
+    /// (queue, then stack) as scratch; needs `cells` from [`Clusterer::grid_sample`] and the
+    /// anchors linked into the rows.
     pub(super) fn unreached_components(&mut self, min_points: usize, rounds: usize) -> usize {
         let n = self.graph.len();
         self.labels[..n].fill(0);
@@ -32,6 +37,13 @@ impl Clusterer {
                 }
             }
             i = j;
+        }
+        for u in 0..n {
+            if self.labels[u] == 0 && self.graph.neighbours(u).iter().any(|&v| v as usize >= n) {
+                self.labels[u] = 1;
+                self.roots[tail] = u as u32;
+                tail += 1;
+            }
         }
         // Breadth-first reach, one ring per VCCS round.
         let mut head = 0;

@@ -1,12 +1,14 @@
 //! `svseg supervoxels <dataset> --out DIR`: fuse a stream, cluster its surface progressively,
 //! and write a PLY coloured by supervoxel and the quality metrics as JSON. Ground truth for
 //! purity, boundary recall and under-segmentation is the per-pixel GT (`label-nyu40/`) fused
-//! into the voxels by max-pooling; without it only count and sizes are meaningful.
+//! into the voxels by max-pooling; without it those metrics are written as `null` and only the
+//! sizes (`sizes`: count, assigned voxels, mean and CV over every assigned voxel) are given.
+//! Frames the reader rejects are reported on stderr, skipped and counted (`frames_skipped`).
 
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
 use crate::points::write_points_ply;
-use crate::sv_metrics::{supervoxel_metrics, supervoxel_points};
+use crate::sv_metrics::{supervoxel_metrics, supervoxel_points, supervoxel_sizes};
 use std::path::PathBuf;
 use svseg_core::integrate::Integrator;
 use svseg_core::labels::{LabelFuser, LabelImage};
@@ -72,9 +74,12 @@ pub fn run(args: &Args) -> CliResult {
         .map_or(sequence.len(), |n| n.min(sequence.len()));
     let bar = indicatif::ProgressBar::new(count as u64);
     let mut times_ms = Vec::with_capacity(count);
+    let mut skipped = 0usize;
     for index in 0..count {
         bar.inc(1);
-        if sequence.read_frame(index, &mut buffers).is_err() {
+        if let Err(e) = sequence.read_frame(index, &mut buffers) {
+            bar.suspend(|| eprintln!("frame {index} skipped: {e}"));
+            skipped += 1;
             continue;
         }
         let frame = buffers.frame(k, unit);
@@ -98,6 +103,8 @@ pub fn run(args: &Args) -> CliResult {
     std::fs::create_dir_all(&args.out)?;
     write_points_ply(&args.out.join("supervoxels.ply"), &supervoxel_points(&map))?;
     let metrics = supervoxel_metrics(&map, |_, v| v.label);
+    let sizes = supervoxel_sizes(&map);
+    let labelled = metrics.voxels > 0;
     times_ms.sort_by(f64::total_cmp);
     let median_ms = times_ms.get(times_ms.len() / 2).copied().unwrap_or(0.0);
     let json = serde_json::json!({
@@ -108,22 +115,29 @@ pub fn run(args: &Args) -> CliResult {
         "recluster_thickness_m": decimal(config.supervoxel.recluster_thickness_m),
         "drift_test_period_scans": config.supervoxel.drift_test_period_scans,
         "frames": count,
+        "frames_skipped": skipped,
         "median_update_ms": median_ms,
-        "metrics": metrics,
+        "metrics": labelled.then_some(metrics),
+        "sizes": sizes,
     });
     std::fs::write(
         args.out.join("metrics.json"),
         serde_json::to_string_pretty(&json)? + "\n",
     )?;
+    let quality = match labelled {
+        true => format!(
+            "purity {:.4}, boundary recall {:.4}, under-segmentation {:.4}",
+            metrics.label_purity, metrics.boundary_recall, metrics.undersegmentation_error
+        ),
+        false => "no ground-truth labels".to_string(),
+    };
     println!(
-        "{count} frames, {:?}: {} supervoxels, purity {:.4}, boundary recall {:.4}, \
-         under-segmentation {:.4}, size CV {:.3}; median update {median_ms:.1} ms -> {}",
+        "{} of {count} frames, {:?}: {} supervoxels, {quality}, size CV {:.3}; \
+         median update {median_ms:.1} ms -> {}",
+        count - skipped,
         args.method,
-        metrics.count,
-        metrics.label_purity,
-        metrics.boundary_recall,
-        metrics.undersegmentation_error,
-        metrics.size_cv,
+        sizes.count,
+        sizes.size_cv,
         args.out.display()
     );
     Ok(())
