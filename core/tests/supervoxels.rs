@@ -1,7 +1,7 @@
 #![allow(non_snake_case)]
 //! Supervoxel-stage behaviour on a fused analytic room: arena invariants, allocation-free
-//! frames, thread-count independence, id stability away from new data, and the full-arena
-//! policy. Tests share a counting allocator, so they run one at a time (SERIAL).
+//! frames and thread-count independence (both clustering methods), id stability away from new
+//! data, and the full-arena policy. Tests share a counting allocator, so they run one at a time (SERIAL).
 
 #[path = "../../tests/common/room.rs"]
 mod room;
@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
 use svseg_core::labels::ClassMap;
-use svseg_core::supervoxel::{SupervoxelReport, Supervoxels};
+use svseg_core::supervoxel::{ClusterMethod, SupervoxelReport, Supervoxels};
 use svseg_core::{Frame, VoxelMap};
 
 #[path = "../../tests/common/counting_alloc.rs"]
@@ -131,6 +131,16 @@ fn recluster(c: &mut Config, (changes, thickness_m): (f32, f32)) {
     c.supervoxel.recluster_thickness_m = thickness_m;
 }
 
+/// The method and re-clustering settings the allocation and thread tests run: every setting
+/// with boundary-preserving clustering, and VCCS with and without re-clustering.
+fn methods() -> impl Iterator<Item = (ClusterMethod, (f32, f32))> {
+    let vccs = [(0.0, 0.0), (0.25, 0.0)].map(|s| (ClusterMethod::Vccs, s));
+    RECLUSTER
+        .map(|s| (ClusterMethod::BoundaryPreserving, s))
+        .into_iter()
+        .chain(vccs)
+}
+
 /// The arena invariants after 5 frames with re-clustering `settings`; returns the voxels
 /// re-clustered.
 fn check_arena_after_a_stream(settings: (f32, f32)) -> u32 {
@@ -201,12 +211,15 @@ fn check_arena_after_a_stream(settings: (f32, f32)) -> u32 {
 fn frames_after_warm_up_allocate_nothing() {
     let _guard = serial();
     let stream = frames(5);
-    // With and without re-clustering of changed supervoxels.
-    for settings in RECLUSTER {
+    // With and without re-clustering of changed supervoxels, for both methods.
+    for (method, settings) in methods() {
         // In a pool: calls from outside one go through rayon's global injector queue, which
         // allocates a block every 63 jobs.
         let (working, reclustered, before, after) = counted_pool(2).install(|| {
-            let mut p = pipeline(|c| recluster(c, settings));
+            let mut p = pipeline(|c| {
+                recluster(c, settings);
+                c.supervoxel.method = method;
+            });
             p.step(&stream[0].1, stream[0].0);
             let before = allocations();
             let (mut working, mut reclustered) = (0, 0);
@@ -223,12 +236,12 @@ fn frames_after_warm_up_allocate_nothing() {
         assert_eq!(
             reclustered > 0,
             settings.0 > 0.0,
-            "{reclustered} re-clustered with {settings:?}"
+            "{reclustered} re-clustered with {method:?} {settings:?}"
         );
         assert_eq!(
             after - before,
             0,
-            "{} allocations in 4 frames (re-clustering {settings:?})",
+            "{} allocations in 4 frames ({method:?}, re-clustering {settings:?})",
             after - before
         );
     }
@@ -275,7 +288,7 @@ fn one_and_two_threads_give_identical_supervoxels() {
     let _guard = serial();
     let stream = frames(4);
     // `None`: the default settings.
-    let run = |threads: usize, settings: Option<(f32, f32)>| {
+    let run = |threads: usize, method: ClusterMethod, settings: Option<(f32, f32)>| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -285,6 +298,7 @@ fn one_and_two_threads_give_identical_supervoxels() {
                 if let Some(settings) = settings {
                     recluster(c, settings)
                 }
+                c.supervoxel.method = method;
             });
             for (pose, image) in &stream {
                 p.step(image, *pose);
@@ -292,10 +306,14 @@ fn one_and_two_threads_give_identical_supervoxels() {
             fingerprint(&p)
         })
     };
-    for settings in [None].into_iter().chain(RECLUSTER.map(Some)) {
-        let (one, two) = (run(1, settings), run(2, settings));
+    let defaults = [ClusterMethod::BoundaryPreserving, ClusterMethod::Vccs].map(|m| (m, None));
+    let cases = defaults
+        .into_iter()
+        .chain(methods().map(|(m, s)| (m, Some(s))));
+    for (method, settings) in cases {
+        let (one, two) = (run(1, method, settings), run(2, method, settings));
         assert!(one.1.len() > 20);
-        assert_eq!(one, two, "re-clustering {settings:?}");
+        assert_eq!(one, two, "{method:?}, re-clustering {settings:?}");
     }
 }
 
