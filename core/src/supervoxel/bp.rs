@@ -349,6 +349,38 @@ mod tests {
     }
 
     #[test]
+    fn the_first_fusion_pass_runs_at_lambda_scale_times_lambda_zero() {
+        // K = 19 of 20: the first merge reaches it, so fusion ends in its first pass. (At a
+        // scale of 1 no merge passes Lin's strict λ > size · d in it, and λ doubles.)
+        let g = l_shape(10);
+        let metric = Metric {
+            normal: 1.0,
+            spatial_per_m: 0.8,
+            colour: 0.0,
+        };
+        for scale in [8.0, 2.0] {
+            let p = BpParams {
+                k_target: 19,
+                s_max: 20,
+                s_min: 1,
+                lambda_scale: scale,
+                lambda_max: f32::INFINITY,
+                exchange_min_changes: 1,
+            };
+            let mut sc = BpScratch::new(20, 22);
+            let (mut labels, mut roots) = (vec![0; 22], vec![0; 20]);
+            let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
+            assert_eq!(m, 19);
+            // λ₀ = 0.8 · 0.01 m, the median nearest-neighbour distance.
+            assert!(
+                (sc.lambda_end - 0.008 * scale).abs() < 1e-7,
+                "{}",
+                sc.lambda_end
+            );
+        }
+    }
+
+    #[test]
     fn the_size_rule_refuses_oversized_merges() {
         let g = l_shape(10);
         let metric = Metric {

@@ -128,3 +128,54 @@ pub(crate) fn compact(
     }
     m as usize
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::supervoxel::graph::DEGREE;
+    use alloc::vec;
+
+    /// A chain of 10 voxels: region A = voxels 0-6 (colours 0 0 0 0 100 100 100), region
+    /// B = voxels 7-9 (colour 100). A's mean colour is 300/7, so each voxel of colour 100 in A
+    /// is nearer B's mean: voxel 6 moves in the first sweep, 5 in the second (next to a move),
+    /// 4 in the third; voxel 3 (colour 0) stays. One move a sweep.
+    fn exchange_run(min_changes: u32) -> Vec<u32> {
+        let n = 10;
+        let mut g = WorkGraph::new(n, 0, n);
+        g.clear();
+        for u in 0..n {
+            assert!(g.push(u as u32));
+            let c = if (4..10).contains(&u) { 100.0 } else { 0.0 };
+            (g.pos_m[u], g.normal[u], g.rgb[u]) = ([0.0; 3], [0.0, 0.0, 1.0], [c; 3]);
+            let mut d = 0;
+            for v in [u.wrapping_sub(1), u + 1] {
+                if v < n {
+                    g.rows[u * DEGREE + d] = v as u32;
+                    d += 1;
+                }
+            }
+            g.degree[u] = d as u8;
+        }
+        let mut sc = BpScratch::new(n, n);
+        for u in 0..n {
+            sc.parent[u] = if u < 7 { 0 } else { 7 };
+        }
+        (sc.size[0], sc.size[7]) = (7, 3);
+        let metric = Metric {
+            normal: 1.0,
+            spatial_per_m: 0.0,
+            colour: 0.01,
+        };
+        let mut labels = vec![0; n];
+        exchange(&g, &metric, 20, min_changes, &mut sc, &mut labels);
+        labels
+    }
+
+    #[test]
+    fn exchange_stops_after_a_sweep_with_fewer_moves_than_the_threshold() {
+        // Sweeps go on while each moves at least `min_changes` voxels.
+        assert_eq!(exchange_run(1), [0, 0, 0, 0, 7, 7, 7, 7, 7, 7]);
+        // With 2, the first sweep's single move ends exchange.
+        assert_eq!(exchange_run(2), [0, 0, 0, 0, 0, 0, 7, 7, 7, 7]);
+    }
+}
