@@ -371,3 +371,60 @@ impl SupervoxelArena {
         self.finish_stats(slot, 0.01);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec::Vec;
+
+    #[test]
+    fn freed_slots_are_reused_smallest_first_with_a_new_generation() {
+        let mut a = SupervoxelArena::new(70, 3, 2, 16);
+        let slots: Vec<u32> = (0..70).map(|_| a.allocate().unwrap()).collect();
+        assert_eq!(slots, (0..70).collect::<Vec<u32>>());
+        assert_eq!((a.allocate(), a.live_count()), (None, 70), "full: refused");
+        a.link_test_member(65, 3, [1, 2, 3], [0, 0, 32767], [10; 3], Some(1));
+        a.link_test_member(65, 7, [3, 2, 1], [0, 0, 32767], [30; 3], Some(1));
+        assert_eq!(a.members(65).collect::<Vec<u32>>(), [7, 3]);
+        assert_eq!((a.owner(3), a.count(65)), (Some(65), 2));
+        assert_eq!(a.centroid_m(65), [0.02, 0.02, 0.02]);
+        // Freed: 65 (in the second word of the free bits), then 2; 2 comes back first.
+        a.release(65);
+        a.release(2);
+        assert_eq!(
+            (a.owner(3), a.members(65).count(), a.live_count()),
+            (None, 0, 68)
+        );
+        assert!(
+            !a.is_live(65) && !a.claim(3),
+            "a live slot cannot be claimed"
+        );
+        assert_eq!([a.generation(2), a.generation(65)], [1, 1]);
+        assert_eq!(a.allocate(), Some(2));
+        assert_eq!(a.allocate(), Some(65));
+        assert_eq!(
+            [a.generation(2), a.generation(65), a.generation(0)],
+            [2, 2, 1]
+        );
+        // A reused slot starts empty: no members, zero sums and histogram.
+        assert_eq!((a.count(65), a.histogram(65)), (0, &[0, 0][..]));
+    }
+
+    #[test]
+    fn neighbour_arrays_are_padded_with_the_slot_itself() {
+        let mut a = SupervoxelArena::new(8, 4, 1, 8);
+        for slot in 0..8 {
+            assert_eq!(a.allocate(), Some(slot));
+        }
+        a.set_neighbours(5, &[1, 6]);
+        assert_eq!(
+            (a.neighbours(5), a.neighbour_count(5)),
+            (&[1, 6, 5, 5][..], 2)
+        );
+        a.set_neighbours(0, &[1, 2, 3, 4, 5, 6]);
+        assert_eq!(
+            (a.neighbours(0), a.neighbour_count(0)),
+            (&[1, 2, 3, 4][..], 4)
+        );
+    }
+}
