@@ -297,28 +297,18 @@ mod tests {
     /// each voxel linked to its chain neighbours.
     fn l_shape(half: usize) -> WorkGraph {
         let n = 2 * half;
-        let mut g = WorkGraph::new(n, 2, n);
-        g.clear();
-        for u in 0..n {
-            assert!(g.push(u as u32));
-            let (p, nrm) = if u < half {
-                ([(half - u) as f32 * 0.01, 0.0, 0.0], [0.0, 0.0, 1.0])
-            } else {
-                ([0.0, 0.0, (u - half) as f32 * 0.01], [1.0, 0.0, 0.0])
-            };
-            g.pos_m[u] = p;
-            g.normal[u] = nrm;
-            g.rgb[u] = [100.0; 3];
-            let mut d = 0;
-            for v in [u.wrapping_sub(1), u + 1] {
-                if v < n {
-                    g.rows[u * DEGREE + d] = v as u32;
-                    d += 1;
-                }
-            }
-            g.degree[u] = d as u8;
-        }
-        g
+        WorkGraph::chain(n, 2, |u| match u < half {
+            true => [
+                [(half - u) as f32 * 0.01, 0.0, 0.0],
+                [0.0, 0.0, 1.0],
+                [100.0; 3],
+            ],
+            false => [
+                [0.0, 0.0, (u - half) as f32 * 0.01],
+                [1.0, 0.0, 0.0],
+                [100.0; 3],
+            ],
+        })
     }
 
     #[test]
@@ -410,22 +400,9 @@ mod tests {
     /// A floor run of 10 new voxels between anchor A (floor-like, slot 7, next to voxel 0) and
     /// anchor B (wall-like, slot 8, next to voxel 9), linked through `link_anchors`.
     fn run_between_anchors() -> WorkGraph {
-        let mut g = WorkGraph::new(10, 2, 10);
-        g.clear();
-        for u in 0..10 {
-            assert!(g.push(u as u32));
-            g.pos_m[u] = [u as f32 * 0.01, 0.0, 0.0];
-            g.normal[u] = [0.0, 0.0, 1.0];
-            g.rgb[u] = [100.0; 3];
-            let mut d = 0;
-            for v in [u.wrapping_sub(1), u + 1] {
-                if v < 10 {
-                    g.rows[u * DEGREE + d] = v as u32;
-                    d += 1;
-                }
-            }
-            g.degree[u] = d as u8;
-        }
+        let mut g = WorkGraph::chain(10, 2, |u| {
+            [[u as f32 * 0.01, 0.0, 0.0], [0.0, 0.0, 1.0], [100.0; 3]]
+        });
         for (u, slot) in [(0, 7), (9, 8)] {
             g.rows[(u + 1) * DEGREE - 1] = slot;
             g.outside[u] = 1;

@@ -132,7 +132,6 @@ pub(crate) fn compact(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::supervoxel::graph::DEGREE;
     use alloc::vec;
 
     /// A chain of 10 voxels: region A = voxels 0-6 (colours 0 0 0 0 100 100 100), region
@@ -141,21 +140,10 @@ mod tests {
     /// 4 in the third; voxel 3 (colour 0) stays. One move a sweep.
     fn exchange_run(min_changes: u32) -> Vec<u32> {
         let n = 10;
-        let mut g = WorkGraph::new(n, 0, n);
-        g.clear();
-        for u in 0..n {
-            assert!(g.push(u as u32));
+        let g = WorkGraph::chain(n, 0, |u| {
             let c = if (4..10).contains(&u) { 100.0 } else { 0.0 };
-            (g.pos_m[u], g.normal[u], g.rgb[u]) = ([0.0; 3], [0.0, 0.0, 1.0], [c; 3]);
-            let mut d = 0;
-            for v in [u.wrapping_sub(1), u + 1] {
-                if v < n {
-                    g.rows[u * DEGREE + d] = v as u32;
-                    d += 1;
-                }
-            }
-            g.degree[u] = d as u8;
-        }
+            [[0.0; 3], [0.0, 0.0, 1.0], [c; 3]]
+        });
         let mut sc = BpScratch::new(n, n);
         for u in 0..n {
             sc.parent[u] = if u < 7 { 0 } else { 7 };

@@ -344,6 +344,34 @@ impl Lookup<'_> {
     }
 }
 
+/// Test support for the clustering tests.
+#[cfg(test)]
+impl WorkGraph {
+    /// Working voxels `0..n` in a chain, each linked to `u − 1` and `u + 1`, with features
+    /// `features(u)` (position, normal, colour), and room for `anchors` anchors.
+    pub(crate) fn chain(
+        n: usize,
+        anchors: usize,
+        features: impl Fn(usize) -> [[f32; 3]; 3],
+    ) -> Self {
+        let mut g = WorkGraph::new(n, anchors, n);
+        g.clear();
+        for u in 0..n {
+            assert!(g.push(u as u32));
+            [g.pos_m[u], g.normal[u], g.rgb[u]] = features(u);
+            let mut d = 0;
+            for v in [u.wrapping_sub(1), u + 1] {
+                if v < n {
+                    g.rows[u * DEGREE + d] = v as u32;
+                    d += 1;
+                }
+            }
+            g.degree[u] = d as u8;
+        }
+        g
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
