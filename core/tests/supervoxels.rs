@@ -354,6 +354,52 @@ fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
     assert_eq!(kept, far, "far supervoxels must keep id and members");
 }
 
+/// With changed supervoxels re-clustered often (0.02 changes per member, no thickness gate),
+/// dissolved supervoxels that
+/// form again from most of their members keep their id: slot and generation. Every slot whose
+/// generation survives a frame still holds more than half of its members from before that
+/// frame that are still on the surface (anchors hold all of them).
+#[test]
+fn re_clustered_supervoxels_keep_their_id_where_most_members_stay_together() {
+    let _guard = serial();
+    let mut p = pipeline(|c| recluster(c, (0.02, 0.0)));
+    let (mut dissolved, mut kept, mut checked) = (0, 0, 0);
+    for (pose, image) in frames(8) {
+        let before = p.memberships();
+        let generations: BTreeMap<u32, u32> = before
+            .keys()
+            .map(|&s| (s, p.sv.arena().generation(s)))
+            .collect();
+        let r = p.step(&image, pose).cluster;
+        (dissolved, kept) = (dissolved + r.reclustered_supervoxels, kept + r.kept_ids);
+        let after = p.memberships();
+        for (s, old) in &before {
+            let Some(new) = after.get(s) else { continue };
+            if p.sv.arena().generation(*s) != generations[s] {
+                continue;
+            }
+            let still: Vec<_> = old
+                .iter()
+                .filter(|&&w| p.sv.surface().slot_of(&p.map, w).is_some())
+                .collect();
+            let stayed = still
+                .iter()
+                .filter(|w| new.binary_search(w).is_ok())
+                .count();
+            assert!(
+                2 * stayed > still.len(),
+                "slot {s}: {stayed} of {}",
+                still.len()
+            );
+            checked += 1;
+        }
+    }
+    eprintln!("dissolved {dissolved}, ids kept {kept}, slots checked {checked}");
+    assert!(dissolved > 50, "{dissolved} dissolved");
+    // 79 of 169 when last measured (none before dissolved supervoxels could keep their ids).
+    assert!(4 * kept > dissolved, "{kept} of {dissolved} ids kept");
+}
+
 #[test]
 fn a_full_arena_refuses_clusters_and_keeps_running() {
     let _guard = serial();

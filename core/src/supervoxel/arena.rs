@@ -190,6 +190,17 @@ impl SupervoxelArena {
         true
     }
 
+    /// Takes `slot` back if it is free, keeping its generation: the supervoxel it held before
+    /// (dissolved in this call) formed again from most of its members.
+    pub(crate) fn reclaim(&mut self, slot: u32) -> bool {
+        let taken = self.claim(slot);
+        if taken {
+            let g = &mut self.generation[slot as usize];
+            *g = g.wrapping_sub(1);
+        }
+        taken
+    }
+
     /// Takes the smallest free slot.
     pub(crate) fn allocate(&mut self) -> Option<u32> {
         let w = self.free_bits.iter().position(|&w| w != 0)?;

@@ -1,5 +1,7 @@
 //! Writing one clustering result back: slots with stable ids (an anchor keeps its slot and old
-//! members and gains the new ones; a new cluster takes the smallest free slot), member lists,
+//! members and gains the new ones; a supervoxel dissolved for re-clustering keeps its slot and
+//! generation when one new cluster holds more than half of its members, SVNet's rule of the
+//! largest overlap; any other new cluster takes the smallest free slot), member lists,
 //! voxel `supervoxel` fields and snapshots, statistics, and the K-neighbour arrays of the new
 //! clusters and of the old supervoxels around them.
 //!
@@ -35,6 +37,10 @@ pub(crate) struct AssignScratch {
     adjacent: Vec<u32>,
     pairs: Vec<(u32, u32)>,
     refresh: Vec<u32>,
+    /// Per cluster: the dissolved slot it takes back (NONE: none) and how many of that slot's
+    /// members it holds; per cluster, scratch overlap counts.
+    retained: Vec<(u32, u32)>,
+    overlap: Vec<u32>,
 }
 
 impl AssignScratch {
@@ -50,6 +56,8 @@ impl AssignScratch {
             adjacent: Vec::with_capacity(MAX_ADJACENT),
             pairs: Vec::with_capacity(8 * slots),
             refresh: Vec::with_capacity(slots),
+            retained: vec![(NONE, 0); working],
+            overlap: vec![0; working],
         }
     }
 
@@ -83,8 +91,8 @@ impl AssignScratch {
 }
 
 impl Clusterer {
-    /// Gives each of the `m` clusters a slot (its anchor's, or the smallest free one) and
-    /// writes members, voxels, snapshots and statistics.
+    /// Gives each of the `m` clusters a slot (its anchor's, a dissolved one it takes back, or
+    /// the smallest free one) and writes members, voxels, snapshots and statistics.
     pub(super) fn assign_slots(
         &mut self,
         map: &mut VoxelMap,
@@ -112,10 +120,24 @@ impl Clusterer {
             sc.start[c] = sc.start[c - 1];
         }
         sc.start[0] = 0;
+        self.retain_dissolved(m);
+        // Taken back before any allocation, which could hand one of them to another cluster.
+        for c in 0..m {
+            let s = self.scratch.retained[c].0;
+            if s != NONE && arena.reclaim(s) {
+                self.set_role(s, FRESH);
+                self.restated[s as usize] = 0;
+                report.kept_ids += 1;
+            } else {
+                self.scratch.retained[c].0 = NONE;
+            }
+        }
         for c in 0..m {
             let anchor = self.graph.anchor_slot(self.roots[c] as usize);
+            let kept = self.scratch.retained[c].0;
             let s = match anchor {
                 Some(s) => s,
+                None if kept != NONE => kept,
                 None => match arena.allocate() {
                     Some(s) => {
                         self.set_role(s, FRESH);
@@ -192,6 +214,34 @@ impl Clusterer {
         if s != NONE {
             arena.finish_stats(s, map.voxel_size_m());
             self.push_dirty(s);
+        }
+    }
+
+    /// For each supervoxel dissolved in this call, the new cluster holding most of its former
+    /// members (ties: the lower cluster) takes its slot back when that is more than half of
+    /// them and the cluster is no anchor's; a cluster meeting two such takes the one it holds
+    /// more of (ties: the one dissolved first). Into `retained`, for clusters `0..m`.
+    fn retain_dissolved(&mut self, m: usize) {
+        let sc = &mut self.scratch;
+        sc.retained[..m].fill((NONE, 0));
+        for &(first, end, slot) in &self.dissolved {
+            let members = &self.labels[first as usize..end as usize];
+            members.iter().for_each(|&c| sc.overlap[c as usize] += 1);
+            let (mut best, mut most) = (NONE, 0);
+            for &c in members {
+                let k = sc.overlap[c as usize];
+                if k > most || (k == most && c < best) {
+                    (best, most) = (c, k);
+                }
+            }
+            members.iter().for_each(|&c| sc.overlap[c as usize] = 0);
+            let Some(&root) = self.roots.get(best as usize) else {
+                continue;
+            };
+            let fresh = self.graph.anchor_slot(root as usize).is_none();
+            if fresh && 2 * most as usize > members.len() && most > sc.retained[best as usize].1 {
+                sc.retained[best as usize] = (slot, most);
+            }
         }
     }
 

@@ -113,6 +113,8 @@ pub struct ClusterReport {
     pub reclustered: u32,
     /// Old supervoxels dissolved.
     pub reclustered_supervoxels: u32,
+    /// Of those, formed again from most of their members: they keep slot and generation.
+    pub kept_ids: u32,
     /// Old supervoxels beyond the anchor capacity (neighbours only).
     pub skipped_supervoxels: u32,
     /// New voxels that did not fit the working set (deferred).
@@ -181,6 +183,9 @@ pub struct Clusterer {
     pub(super) restated: Vec<u32>,
     pub(super) scratch: super::assign::AssignScratch,
     pub(super) dirty: Vec<u32>,
+    /// Supervoxels dissolved in this call: (first working voxel, end, slot); their members
+    /// are working voxels `first..end` (`recluster`).
+    pub(super) dissolved: Vec<(u32, u32, u32)>,
 }
 
 impl Clusterer {
@@ -206,6 +211,7 @@ impl Clusterer {
             restated: vec![0; a],
             scratch: super::assign::AssignScratch::new(w, a),
             dirty: Vec::with_capacity(a),
+            dissolved: Vec::with_capacity(a),
         })
     }
 
@@ -392,6 +398,7 @@ impl Clusterer {
         self.graph.clear();
         self.candidates.clear();
         self.dirty.clear();
+        self.dissolved.clear();
         self.scratch.begin();
         self.stamp = self.stamp.wrapping_add(1);
         if self.stamp == 0 {
@@ -588,6 +595,7 @@ impl Clusterer {
         }
         // One member at a time off the list's head, so each is unlinked and uncounted once
         // whether or not the working set already held it.
+        let first = self.graph.len() as u32;
         while let Some(slot) = arena.members(s).next() {
             let c = Contribution::of(surface, slot, classes);
             arena.unlink_member(slot, &c);
@@ -599,6 +607,7 @@ impl Clusterer {
         }
         self.release_slot(arena, s);
         self.push_dirty(s);
+        self.dissolved.push((first, self.graph.len() as u32, s));
         true
     }
 

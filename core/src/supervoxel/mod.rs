@@ -83,8 +83,9 @@ pub struct SupervoxelConfig {
     /// (`drift_test_period_scans`, above; the ignored test
     /// `progressive_is_within_a_point_on_18_long_walks`), at 2-85 % more voxels clustered a frame
     /// (BENCHMARKS.md). Changes are counted as tracking finds them, so with a longer drift
-    /// test period slow drift counts fewer per member. A dissolved supervoxel's voxels get
-    /// new ids, even away from new data.
+    /// test period slow drift counts fewer per member. A dissolved supervoxel keeps its id
+    /// (slot and generation) when one new cluster holds more than half of its members
+    /// (`assign.rs`); otherwise its voxels get new ids, even away from new data.
     pub recluster_changes: f32,
     /// ... and whose members spread at least this far (standard deviation, m) along its mean
     /// normal: a flat patch is kept, one that spans two layers or bends over an edge is redone.

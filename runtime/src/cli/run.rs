@@ -268,6 +268,8 @@ fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
         "changed_voxels_deferred": r.supervoxel.track.deferred,
         "working_voxels_deferred": r.supervoxel.cluster.skipped_voxels,
         "reclustered_voxels": r.supervoxel.cluster.reclustered,
+        "reclustered_supervoxels": r.supervoxel.cluster.reclustered_supervoxels,
+        "kept_ids": r.supervoxel.cluster.kept_ids,
         "cell_uncounted_voxels": r.supervoxel.cluster.uncounted_voxels,
     })
 }
@@ -386,6 +388,8 @@ mod tests {
         r.supervoxel.track.refused = 3;
         r.supervoxel.cluster.skipped_voxels = 7;
         r.supervoxel.cluster.reclustered = 9;
+        r.supervoxel.cluster.reclustered_supervoxels = 2;
+        r.supervoxel.cluster.kept_ids = 1;
         r.supervoxel.cluster.uncounted_voxels = 11;
         let line = report_json(4, &r);
         for (key, value) in [
@@ -394,6 +398,8 @@ mod tests {
             ("surface_refused", 3),
             ("working_voxels_deferred", 7),
             ("reclustered_voxels", 9),
+            ("reclustered_supervoxels", 2),
+            ("kept_ids", 1),
             ("cell_uncounted_voxels", 11),
         ] {
             assert_eq!(line[key], value, "{key}");
