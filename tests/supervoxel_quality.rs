@@ -383,13 +383,10 @@ fn a_large_r_keeps_progressive_supervoxels_near_a_full_clustering() {
     };
     let mut bp_config = config(ClusterMethod::BoundaryPreserving);
     bp_config.supervoxel.supervoxel_size_m = 1.0;
-    let mut vccs_config = config(ClusterMethod::Vccs);
-    vccs_config.supervoxel.supervoxel_size_m = 1.0;
     let mut map = fuse(&stream, &bp_config, true);
     let progressive = metrics(&map);
     let bp = cluster_all(&mut map, &bp_config);
-    let vccs = cluster_all(&mut map, &vccs_config);
-    eprintln!("R = 1 m\n  progressive BP {progressive:?}\n  full BP {bp:?}\n  full VCCS {vccs:?}");
+    eprintln!("R = 1 m\n  progressive BP {progressive:?}\n  full BP {bp:?}");
     let ratio = progressive.count as f64 / bp.count as f64;
     assert!(
         (0.7..=1.5).contains(&ratio),

@@ -1,7 +1,7 @@
 #![allow(non_snake_case)]
 //! Supervoxel-stage behaviour on a fused analytic room: arena invariants, allocation-free
-//! frames and thread-count independence (both clustering methods), id stability away from new
-//! data, and the full-arena policy. Tests share a counting allocator, so they run one at a time (SERIAL).
+//! frames and thread-count independence (both clustering methods), id stability away from
+//! new data and through re-clustering, and the full-arena policy. Tests share a counting allocator, so they run one at a time (SERIAL).
 
 #[path = "../../tests/common/room.rs"]
 mod room;
@@ -355,15 +355,16 @@ fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
 }
 
 /// With changed supervoxels re-clustered often (0.02 changes per member, no thickness gate),
-/// dissolved supervoxels that
-/// form again from most of their members keep their id: slot and generation. Every slot whose
-/// generation survives a frame still holds more than half of its members from before that
-/// frame that are still on the surface (anchors hold all of them).
+/// a dissolved supervoxel formed again from most of its members keeps its id: slot and
+/// generation. Every slot whose generation survives a frame holds more than half of its
+/// members from before that frame that are still on the surface; those that also lost some
+/// of them can only be kept ids (anchors and refreshed supervoxels lose none), and there are
+/// some.
 #[test]
 fn re_clustered_supervoxels_keep_their_id_where_most_members_stay_together() {
     let _guard = serial();
     let mut p = pipeline(|c| recluster(c, (0.02, 0.0)));
-    let (mut dissolved, mut kept, mut checked) = (0, 0, 0);
+    let (mut dissolved, mut kept, mut reformed) = (0, 0, 0);
     for (pose, image) in frames(8) {
         let before = p.memberships();
         let generations: BTreeMap<u32, u32> = before
@@ -373,6 +374,7 @@ fn re_clustered_supervoxels_keep_their_id_where_most_members_stay_together() {
         let r = p.step(&image, pose).cluster;
         (dissolved, kept) = (dissolved + r.reclustered_supervoxels, kept + r.kept_ids);
         let after = p.memberships();
+        let mut lost_some = 0;
         for (s, old) in &before {
             let Some(new) = after.get(s) else { continue };
             if p.sv.arena().generation(*s) != generations[s] {
@@ -391,13 +393,18 @@ fn re_clustered_supervoxels_keep_their_id_where_most_members_stay_together() {
                 "slot {s}: {stayed} of {}",
                 still.len()
             );
-            checked += 1;
+            lost_some += usize::from(stayed < still.len());
         }
+        assert!(lost_some <= r.kept_ids as usize, "{lost_some} vs {r:?}");
+        reformed += lost_some;
     }
-    eprintln!("dissolved {dissolved}, ids kept {kept}, slots checked {checked}");
+    eprintln!("dissolved {dissolved}, ids kept {kept}, of them with members lost {reformed}");
     assert!(dissolved > 50, "{dissolved} dissolved");
-    // 79 of 169 when last measured (none before dissolved supervoxels could keep their ids).
-    assert!(4 * kept > dissolved, "{kept} of {dissolved} ids kept");
+    // 70 of 169 when last measured (none before dissolved supervoxels could keep their ids).
+    assert!(
+        4 * kept > dissolved && reformed > 0,
+        "{kept} of {dissolved} ids kept"
+    );
 }
 
 #[test]

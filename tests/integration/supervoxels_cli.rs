@@ -86,9 +86,9 @@ fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
         sizes["voxels"].as_u64().unwrap(),
     );
     assert!(count > 20 && voxels > 50 * count / 2, "{sizes}");
-    let mean = sizes["mean_size"].as_f64().unwrap();
-    assert!(
-        (mean - voxels as f64 / count as f64).abs() < 1e-9,
-        "{sizes}"
-    );
+    // The PLY holds the assigned voxels, one vertex each.
+    let ply = std::fs::read(out.join("supervoxels.ply")).unwrap();
+    let header = String::from_utf8_lossy(&ply[..ply.len().min(1024)]).into_owned();
+    let vertices = format!("element vertex {voxels}\n");
+    assert!(header.contains(&vertices), "{header}");
 }

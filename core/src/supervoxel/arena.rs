@@ -419,6 +419,11 @@ mod tests {
         );
         // A reused slot starts empty: no members, zero sums and histogram.
         assert_eq!((a.count(65), a.histogram(65)), (0, &[0, 0][..]));
+        // Taken back (a dissolved supervoxel formed again), a slot keeps its generation; a
+        // live one cannot be.
+        a.release(65);
+        assert!(a.reclaim(65) && !a.reclaim(65) && !a.reclaim(70));
+        assert_eq!((a.generation(65), a.live_count()), (2, 70));
     }
 
     #[test]

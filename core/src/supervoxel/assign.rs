@@ -1,7 +1,7 @@
 //! Writing one clustering result back: slots with stable ids (an anchor keeps its slot and old
 //! members and gains the new ones; a supervoxel dissolved for re-clustering keeps its slot and
-//! generation when one new cluster holds more than half of its members, SVNet's rule of the
-//! largest overlap; any other new cluster takes the smallest free slot), member lists,
+//! generation when more than half of its members form more than half of one new cluster;
+//! any other new cluster takes the smallest free slot), member lists,
 //! voxel `supervoxel` fields and snapshots, statistics, and the K-neighbour arrays of the new
 //! clusters and of the old supervoxels around them.
 //!
@@ -218,29 +218,41 @@ impl Clusterer {
     }
 
     /// For each supervoxel dissolved in this call, the new cluster holding most of its former
-    /// members (ties: the lower cluster) takes its slot back when that is more than half of
-    /// them and the cluster is no anchor's; a cluster meeting two such takes the one it holds
-    /// more of (ties: the one dissolved first). Into `retained`, for clusters `0..m`.
+    /// members (ties: the lower cluster) takes its slot back when they are more than half of
+    /// those members and more than half of the cluster, and the cluster is no anchor's; a
+    /// cluster meeting two such takes the one it holds more of (ties: the one dissolved
+    /// first). Into `retained`, for clusters `0..m`. Why both halves: the id carries the
+    /// supervoxel's label votes (`segment/commit.rs`), which should not pass to a region that
+    /// is mostly new, nor to a small part of the old one.
     fn retain_dissolved(&mut self, m: usize) {
         let sc = &mut self.scratch;
         sc.retained[..m].fill((NONE, 0));
+        let labels = &self.labels;
         for &(first, end, slot) in &self.dissolved {
-            let members = &self.labels[first as usize..end as usize];
-            members.iter().for_each(|&c| sc.overlap[c as usize] += 1);
+            let members = &self.dissolved_members[first as usize..end as usize];
+            members
+                .iter()
+                .for_each(|&u| sc.overlap[labels[u as usize] as usize] += 1);
             let (mut best, mut most) = (NONE, 0);
-            for &c in members {
+            for &u in members {
+                let c = labels[u as usize];
                 let k = sc.overlap[c as usize];
                 if k > most || (k == most && c < best) {
                     (best, most) = (c, k);
                 }
             }
-            members.iter().for_each(|&c| sc.overlap[c as usize] = 0);
+            members
+                .iter()
+                .for_each(|&u| sc.overlap[labels[u as usize] as usize] = 0);
             let Some(&root) = self.roots.get(best as usize) else {
                 continue;
             };
+            let (c, most) = (best as usize, most as usize);
+            let size = (sc.start[c + 1] - sc.start[c]) as usize;
             let fresh = self.graph.anchor_slot(root as usize).is_none();
-            if fresh && 2 * most as usize > members.len() && most > sc.retained[best as usize].1 {
-                sc.retained[best as usize] = (slot, most);
+            let majority = 2 * most > members.len() && 2 * most > size;
+            if fresh && majority && most > sc.retained[c].1 as usize {
+                sc.retained[c] = (slot, most as u32);
             }
         }
     }

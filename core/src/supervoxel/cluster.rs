@@ -70,12 +70,13 @@ use crate::map::VoxelMap;
 use alloc::vec;
 use alloc::vec::Vec;
 
-/// Calls stay full clusterings until the map has grown to at least this many counted R-cells
-/// since the nominal size was fixed (about 1 m² at R = 0.25 m). Why: a first view of a few
-/// voxels (its depth mostly invalid) fixed s_nom = 1 voxel, and every later frame then asked
-/// for one supervoxel per new voxel and filled the arena (`core/tests/supervoxels.rs`). Of
-/// those full calls, one that clusters fewer voxels than fixed the nominal size takes that
-/// size for its size rule and only counts the nominal's cells anew (a fringe, `cluster`).
+/// Calls stay full clusterings until the map counts at least this many R-cells (about 1 m² at
+/// R = 0.25 m). Why: a first view of a few voxels (its depth mostly invalid) fixed s_nom = 1
+/// voxel, and every later frame then asked for one supervoxel per new voxel and filled the
+/// arena (`core/tests/supervoxels.rs`). Of those full calls, one that clusters fewer voxels
+/// than the nominal was fixed from, over at least a quarter of these cells, is a fringe: it
+/// takes that nominal size for its size rule and only counts the nominal's cells anew
+/// (`cluster`).
 const MIN_NOMINAL_CELLS: usize = 16;
 /// A progressive call's λ cap, in units of the λ the full clustering stopped at. With 1 (the
 /// same energy trade-off) progressive maps ended with 1.3-1.4× the supervoxels of a full
@@ -131,8 +132,8 @@ pub struct ClusterReport {
     pub dirty: u32,
 }
 
-/// What a full clustering of an empty arena fixed for the later calls: the largest so far, or
-/// the latest while none counted [`MIN_NOMINAL_CELLS`] cells.
+/// What a full clustering fixed for the later calls: the largest so far, or the latest while
+/// none counted [`MIN_NOMINAL_CELLS`] cells (fringe calls excepted, see `cluster`).
 #[derive(Debug, Clone, Copy)]
 struct Nominal {
     /// Its working voxels.
@@ -142,8 +143,10 @@ struct Nominal {
     size: f32,
     /// The λ its fusion stopped at.
     lambda: f32,
-    /// Counted R-cells of the map's clustered voxels after it.
+    /// Counted R-cells of the map's clustered voxels after it, then after each fringe call.
     cells: usize,
+    /// ... after it alone.
+    fixed_cells: usize,
     /// K per counted R-cell.
     per_cell: f32,
 }
@@ -183,9 +186,10 @@ pub struct Clusterer {
     pub(super) restated: Vec<u32>,
     pub(super) scratch: super::assign::AssignScratch,
     pub(super) dirty: Vec<u32>,
-    /// Supervoxels dissolved in this call: (first working voxel, end, slot); their members
-    /// are working voxels `first..end` (`recluster`).
+    /// Supervoxels dissolved in this call: (first, end, slot), their members being the
+    /// working voxels `dissolved_members[first..end]` (`recluster`).
     pub(super) dissolved: Vec<(u32, u32, u32)>,
+    pub(super) dissolved_members: Vec<u32>,
 }
 
 impl Clusterer {
@@ -212,6 +216,7 @@ impl Clusterer {
             scratch: super::assign::AssignScratch::new(w, a),
             dirty: Vec::with_capacity(a),
             dissolved: Vec::with_capacity(a),
+            dissolved_members: Vec::with_capacity(w),
         })
     }
 
@@ -227,7 +232,7 @@ impl Clusterer {
     }
 
     /// The nominal supervoxel size (voxels) progressive calls aim at, once a full clustering
-    /// fixed one (calls stay full until one counted [`MIN_NOMINAL_CELLS`] cells).
+    /// fixed one (calls stay full until the map counts [`MIN_NOMINAL_CELLS`] cells).
     pub fn nominal_size_voxels(&self) -> Option<f32> {
         self.nominal.map(|n| n.now(&self.occupancy).0)
     }
@@ -279,16 +284,20 @@ impl Clusterer {
             // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
             let progressive = self.progressive(arena);
             // A full call on a map with live supervoxels (too small yet for progressive calls)
-            // that clusters fewer voxels than fixed the nominal size: a fringe of new voxels
-            // along the old surface. Its size rule takes the nominal size for the map as it is,
-            // and it leaves the nominal as it is but for its cells. Why: the fringe's own
-            // size, after a wide first view, was a few voxels and kept it out of the anchors;
-            // replacing the nominal by it fed its supervoxels back into s_nom, which fell call
-            // after call (R = 1 m: 1099 supervoxels against a full clustering's 73). A larger
-            // call (after a first view of a few voxels) sizes and fixes as a first one.
-            let fringe = self
-                .nominal
-                .filter(|nom| progressive.is_none() && arena.live_count() > 0 && n <= nom.voxels);
+            // that clusters fewer voxels than fixed the nominal size, over a quarter of the
+            // cells progressive calls need: a fringe of new voxels along the old surface. Its
+            // size rule takes the nominal size for the map as it is, and it leaves the nominal
+            // as it is but for its cells. Why: the fringe's own size, after a wide first view,
+            // was a few voxels and kept it out of the anchors; replacing the nominal by it fed
+            // its supervoxels back into s_nom, which fell call after call (R = 1 m: 1099
+            // supervoxels against a full clustering's 73). Other calls (after a first view of
+            // a few voxels or cells) size and fix as a first one.
+            let fringe = self.nominal.filter(|nom| {
+                progressive.is_none()
+                    && arena.live_count() > 0
+                    && n <= nom.voxels
+                    && 4 * nom.fixed_cells >= MIN_NOMINAL_CELLS
+            });
             // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
             // needs neither).
             let cells = match (progressive, config.method) {
@@ -379,6 +388,7 @@ impl Clusterer {
                     size: self.occupancy.voxels().max(1) as f32 / k_all as f32,
                     lambda: self.bp.lambda_end,
                     cells,
+                    fixed_cells: cells,
                     per_cell: k_all as f32 / cells.max(1) as f32,
                 });
             }
@@ -399,6 +409,7 @@ impl Clusterer {
         self.candidates.clear();
         self.dirty.clear();
         self.dissolved.clear();
+        self.dissolved_members.clear();
         self.scratch.begin();
         self.stamp = self.stamp.wrapping_add(1);
         if self.stamp == 0 {
@@ -595,7 +606,7 @@ impl Clusterer {
         }
         // One member at a time off the list's head, so each is unlinked and uncounted once
         // whether or not the working set already held it.
-        let first = self.graph.len() as u32;
+        let first = self.dissolved_members.len() as u32;
         while let Some(slot) = arena.members(s).next() {
             let c = Contribution::of(surface, slot, classes);
             arena.unlink_member(slot, &c);
@@ -604,10 +615,15 @@ impl Clusterer {
             map.block_mut_keep_masks(b).voxels[l].supervoxel = 0;
             let pushed = self.graph.push(slot);
             debug_assert!(pushed, "room was checked");
+            // Its working index, also when the working set held it already (it moved).
+            if let Some(u) = self.graph.local(slot) {
+                self.dissolved_members.push(u);
+            }
         }
         self.release_slot(arena, s);
         self.push_dirty(s);
-        self.dissolved.push((first, self.graph.len() as u32, s));
+        let end = self.dissolved_members.len() as u32;
+        self.dissolved.push((first, end, s));
         true
     }
 

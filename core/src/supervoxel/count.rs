@@ -15,10 +15,9 @@ impl Clusterer {
     /// supervoxels of the seeded surface. Why the anchors: a full call on a map with live
     /// supervoxels (one too small to fix the nominal size, `cluster.rs`) clusters only the new
     /// voxels, a fringe of small patches along the old surface; counted as unreached, each
-    /// became a supervoxel of a few voxels (2152 of them at R = 1 m on a 20-frame scan walk,
-    /// against VCCS's 75). Uses `labels` (0: unreached, 1: reached or visited) and `roots`
-    /// (queue, then stack) as scratch; needs `cells` from [`Clusterer::grid_sample`] and the
-    /// anchors linked into the rows.
+    /// became a supervoxel of a few voxels. Uses `labels` (0: unreached, 1: reached or
+    /// visited) and `roots` (queue, then stack) as scratch; needs `cells` from
+    /// [`Clusterer::grid_sample`] and the anchors linked into the rows.
     pub(super) fn unreached_components(&mut self, min_points: usize, rounds: usize) -> usize {
         let n = self.graph.len();
         self.labels[..n].fill(0);

@@ -84,8 +84,8 @@ pub struct SupervoxelConfig {
     /// `progressive_is_within_a_point_on_18_long_walks`), at 2-85 % more voxels clustered a frame
     /// (BENCHMARKS.md). Changes are counted as tracking finds them, so with a longer drift
     /// test period slow drift counts fewer per member. A dissolved supervoxel keeps its id
-    /// (slot and generation) when one new cluster holds more than half of its members
-    /// (`assign.rs`); otherwise its voxels get new ids, even away from new data.
+    /// (slot and generation) when more than half of its members form more than half of one
+    /// new cluster (`assign.rs`); otherwise its voxels get new ids, even away from new data.
     pub recluster_changes: f32,
     /// ... and whose members spread at least this far (standard deviation, m) along its mean
     /// normal: a flat patch is kept, one that spans two layers or bends over an edge is redone.
@@ -359,8 +359,9 @@ mod tests {
 
     /// A first clustering over too few cells to fix the nominal size (2×2 blocks, 4 cells),
     /// then calls of one block each, all smaller than it: the calls are full clusterings only
-    /// until one counted 16 cells, then progressive (re-clustering, which only progressive
-    /// calls do, dissolves a recoloured supervoxel).
+    /// until the map counts 16 cells, then progressive (re-clustering, which only progressive
+    /// calls do, dissolves a recoloured supervoxel). The nominal size then is within 5 % of
+    /// the voxels per supervoxel a full clustering of the plane asks for.
     #[test]
     fn a_small_first_view_gives_way_to_a_later_nominal() {
         let mut map = plane_map();
@@ -384,6 +385,19 @@ mod tests {
         let r = sv.update(&mut map, &all).cluster;
         assert!(r.reclustered_supervoxels >= 1, "{r:?}");
         check_occupancy(&sv, &map);
+        map.blocks_mut()
+            .iter_mut()
+            .for_each(|b| b.voxels.iter_mut().for_each(|v| v.supervoxel = 0));
+        let (mut full, _) = stage_over(&map, &config);
+        let f = full.update(&mut map, &all).cluster;
+        let (nominal, full_size) = (
+            sv.nominal_size_voxels().unwrap(),
+            f.working_voxels as f32 / f.target_clusters as f32,
+        );
+        assert!(
+            (nominal / full_size - 1.0).abs() < 0.05,
+            "{nominal} vs {full_size}"
+        );
     }
 
     #[test]
