@@ -230,15 +230,14 @@ impl Clusterer {
         let labels = &self.labels;
         for &(first, end, slot) in &self.dissolved {
             let members = &self.dissolved_members[first as usize..end as usize];
-            members
-                .iter()
-                .for_each(|&u| sc.overlap[labels[u as usize] as usize] += 1);
+            // One pass: the running counts reach every cluster's final one, ties go lower.
             let (mut best, mut most) = (NONE, 0);
             for &u in members {
                 let c = labels[u as usize];
-                let k = sc.overlap[c as usize];
-                if k > most || (k == most && c < best) {
-                    (best, most) = (c, k);
+                let k = &mut sc.overlap[c as usize];
+                *k += 1;
+                if *k > most || (*k == most && c < best) {
+                    (best, most) = (c, *k);
                 }
             }
             members
