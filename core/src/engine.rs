@@ -15,7 +15,7 @@ use crate::crf::{Crf, CrfParams};
 use crate::error::{Error, Result};
 use crate::integrate::{IntegrationReport, Integrator};
 use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
-use crate::map::{Voxel, VoxelMap};
+use crate::map::{Voxel, VoxelIndex, VoxelMap};
 use crate::model::Model;
 use crate::segment::commit::Committed;
 use crate::segment::predict::Predictor;
@@ -222,7 +222,7 @@ impl<C: Clock> Engine<C> {
             if stages.predicts() {
                 report.selection = stages.select();
                 report.select_us = lap.next();
-                crate::par::on_worker(|| stages.predict(&self.labels))?;
+                crate::par::on_worker(|| stages.predict(&self.labels, &self.map))?;
                 report.predict_us = lap.next();
                 crate::par::on_worker(|| stages.smooth())?;
                 report.crf_us = lap.next();
@@ -248,6 +248,37 @@ impl<C: Clock> Engine<C> {
         }
     }
 
+    /// The output label of the voxel at `index` (NYU40 id, 0 = none or unobserved): its
+    /// [`Engine::voxel_label`] when it carries a committed label; in the supervoxel modes
+    /// otherwise the committed label of the nearest voxel within `segment.fill_radius_vox`
+    /// voxel sizes that carries one (ties to the first in x-fastest order), else its fused 2D
+    /// label. O((2r + 1)³) map look-ups, no allocation.
+    pub fn output_label(&self, index: VoxelIndex) -> u8 {
+        let Some(voxel) = self.map.voxel(index).filter(|v| v.is_observed()) else {
+            return 0;
+        };
+        if voxel.output_label != 0 || self.stages.is_none() {
+            return self.voxel_label(voxel);
+        }
+        let r = i32::from(self.config.segment.fill_radius_vox);
+        let mut best: Option<(i32, u8)> = None;
+        for dz in -r..=r {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    if d2 > r * r || best.is_some_and(|(b, _)| d2 >= b) {
+                        continue;
+                    }
+                    let at = [index[0] + dx, index[1] + dy, index[2] + dz];
+                    if let Some(v) = self.map.voxel(at).filter(|v| v.output_label != 0) {
+                        best = Some((d2, v.output_label));
+                    }
+                }
+            }
+        }
+        best.map_or(voxel.label, |(_, label)| label)
+    }
+
     /// The committed label of supervoxel `slot`, if it has one.
     pub fn supervoxel_label(&self, slot: u32) -> Option<u8> {
         let stages = self.stages.as_ref()?;
@@ -258,14 +289,11 @@ impl<C: Clock> Engine<C> {
         stages.committed.label(slot, arena.generation(slot))
     }
 
-    /// The output label at world point `p_W` (the voxel containing it; 0 when unobserved).
+    /// The [`Engine::output_label`] at world point `p_W` (the voxel nearest to it; 0 when
+    /// unobserved).
     pub fn label_at(&self, p_W: [f32; 3]) -> u8 {
         let s = self.map.voxel_size_m();
-        let index = p_W.map(|c| libm::roundf(c / s) as i32);
-        match self.map.voxel(index) {
-            Some(v) if v.is_observed() => self.voxel_label(v),
-            _ => 0,
-        }
+        self.output_label(p_W.map(|c| libm::roundf(c / s) as i32))
     }
 
     /// The voxel map (fused 2D labels per voxel: `Voxel::label`; output labels:
@@ -352,14 +380,14 @@ impl SupervoxelStages {
     }
 
     /// Class probabilities of the selection into `probabilities`.
-    fn predict(&mut self, labels: &LabelFuser) -> Result<()> {
+    fn predict(&mut self, labels: &LabelFuser, map: &VoxelMap) -> Result<()> {
         let n = self.selection.slots().len();
         let m = self.classes;
         let (slots, probabilities) = (self.selection.slots(), &mut self.probabilities[..n * m]);
         match (&mut self.predictor, labels.arena()) {
             (Some(p), _) => {
                 self.evidence[..n].fill(true);
-                p.predict_svconv(self.supervoxels.arena(), slots, probabilities)
+                p.predict_svconv(&self.supervoxels, map, slots, probabilities)
             }
             (None, Some(semantic)) => {
                 fuse_supervoxel_probabilities(

@@ -16,8 +16,9 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use svseg_core::engine::{Engine, StdClock};
 use svseg_core::labels::ClassMap;
-use svseg_core::model::features::build_inputs;
+use svseg_core::model::features::{build_inputs, InputSpec};
 use svseg_core::model::samples::{SampleHeader, SampleWriter};
+use svseg_core::model::LabelWeighting;
 use svseg_core::Config;
 
 /// What `collect_samples` wrote.
@@ -33,11 +34,13 @@ pub struct CollectReport {
     pub frames: usize,
 }
 
-/// Runs `spec` (an SVConv mode; its network is not run) and writes samples to `out`, via a
-/// temporary file renamed at the end, so a failed run never leaves a partial file at `out`.
+/// Runs `spec` (an SVConv mode; its network is not run) and writes samples with label
+/// distributions weighted by `weighting` to `out`, via a temporary file renamed at the end, so
+/// a failed run never leaves a partial file at `out`.
 pub fn collect_samples(
     spec: &RunSpec,
     every_n_frames: usize,
+    weighting: LabelWeighting,
     out: &Path,
 ) -> Result<CollectReport, RunError> {
     if !spec.mode.needs_model() {
@@ -54,7 +57,7 @@ pub fn collect_samples(
     spec.run_network = false;
     let tmp = PathBuf::from(format!("{}.partial", out.display()));
     let file = std::fs::File::create(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    let mut collector = Collector::new(&spec.config(), &gt, BufWriter::new(file))?;
+    let mut collector = Collector::new(&spec.config(), &gt, weighting, BufWriter::new(file))?;
     let mut hook = |engine: &Engine<StdClock>, index: usize, _: &_| -> Result<(), RunError> {
         match engine.supervoxels() {
             Some(sv) if (index + 1).is_multiple_of(every_n_frames.max(1)) => {
@@ -79,6 +82,7 @@ pub fn collect_samples(
 struct Collector {
     writer: SampleWriter<BufWriter<std::fs::File>>,
     gt: GtGrid,
+    weighting: LabelWeighting,
     displacements: Vec<f32>,
     features: Vec<f32>,
     votes: Vec<u32>,
@@ -89,6 +93,7 @@ impl Collector {
     fn new(
         config: &Config,
         gt: &LabelledPoints,
+        weighting: LabelWeighting,
         w: BufWriter<std::fs::File>,
     ) -> Result<Self, RunError> {
         let classes = ClassMap::new(&config.labels.class_ids)?;
@@ -98,8 +103,10 @@ impl Collector {
             k: k as u32,
             classes: m as u32,
             class_map_nyu40: classes.ids().to_vec(),
+            label_weighting: weighting,
         };
         Ok(Collector {
+            weighting,
             writer: SampleWriter::new(w, header)?,
             gt: GtGrid::new(gt, 2.0 * config.map.voxel_size_m, |id| {
                 u8::try_from(id).ok().and_then(|id| classes.index(id))
@@ -120,7 +127,11 @@ impl Collector {
             return Ok(());
         };
         let s = engine.map().voxel_size_m();
-        let (neighbourhood, mask) = (engine.mode().neighbourhood(), engine.mode().features());
+        let spec = InputSpec {
+            neighbourhood: engine.mode().neighbourhood(),
+            mask: engine.mode().features(),
+            weighting: self.weighting,
+        };
         for &slot in slots.iter().filter(|&&slot| sv.arena().is_live(slot)) {
             self.votes.fill(0);
             for v in sv.members(slot) {
@@ -142,10 +153,10 @@ impl Collector {
                 continue;
             }
             build_inputs(
-                sv.arena(),
+                sv,
+                engine.map(),
                 &[slot],
-                neighbourhood,
-                mask,
+                spec,
                 &mut self.displacements,
                 &mut self.features,
             )?;

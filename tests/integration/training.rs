@@ -2,6 +2,7 @@
 //! file whose records follow the inference input layout, and refuses a non-SVConv mode.
 
 use svseg::core::model::samples::SampleReader;
+use svseg::core::model::LabelWeighting;
 use svseg::core::segment::Mode;
 use svseg::runtime::collect::collect_samples;
 use svseg::runtime::online::{LabelSource, RunSpec};
@@ -14,9 +15,10 @@ fn collect_writes_deterministic_samples_in_the_inference_layout() {
     spec.voxel_size_m = 0.02;
     spec.threads = Some(2);
     let (a, b) = (tmp.path().join("a.smp"), tmp.path().join("b.smp"));
-    let report = collect_samples(&spec, 10, &a).unwrap();
+    let fusion = LabelWeighting::FusionWeight;
+    let report = collect_samples(&spec, 10, fusion, &a).unwrap();
     spec.threads = Some(1);
-    assert_eq!(collect_samples(&spec, 10, &b).unwrap(), report);
+    assert_eq!(collect_samples(&spec, 10, fusion, &b).unwrap(), report);
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     assert!(report.samples > 300, "{report:?}");
     assert!(!tmp.path().join("a.smp.partial").exists());
@@ -47,5 +49,38 @@ fn collect_writes_deterministic_samples_in_the_inference_layout() {
 
     let mut wrong = RunSpec::new(stream, Mode::MaxPool);
     wrong.labels = LabelSource::GroundTruth;
-    assert!(collect_samples(&wrong, 10, &tmp.path().join("c.smp")).is_err());
+    assert!(collect_samples(&wrong, 10, fusion, &tmp.path().join("c.smp")).is_err());
+
+    // The voxel-count ablation: the same supervoxels and geometry, label distributions that
+    // differ wherever members' fusion weights W differ.
+    let counts = tmp.path().join("counts.smp");
+    let counted = collect_samples(&spec, 10, LabelWeighting::VoxelCount, &counts).unwrap();
+    assert_eq!(counted.samples, report.samples);
+    let mut by_weight = SampleReader::new(std::fs::File::open(&a).unwrap()).unwrap();
+    let mut by_count = SampleReader::new(std::fs::File::open(&counts).unwrap()).unwrap();
+    assert_eq!(
+        by_count.header().label_weighting,
+        LabelWeighting::VoxelCount
+    );
+    assert_eq!(by_weight.header().label_weighting, fusion);
+    let (mut xw, mut xc) = (vec![0.0; k * f], vec![0.0; k * f]);
+    let (mut differ, mut mixed) = (0, 0);
+    while by_weight.read(&mut d, &mut xw).unwrap().is_some() {
+        by_count.read(&mut d, &mut xc).unwrap().unwrap();
+        for j in 0..k {
+            let (gw, gc) = (&xw[j * f..j * f + 9], &xc[j * f..j * f + 9]);
+            assert_eq!(gw, gc, "geometry does not depend on the weighting");
+        }
+        let (pw, pc) = (&xw[9..f], &xc[9..f]);
+        // Either weighting gives a class a share only where members carry it.
+        for (w, c) in pw.iter().zip(pc) {
+            assert_eq!(*w > 0.0, *c > 0.0);
+        }
+        mixed += usize::from(pc.iter().filter(|&&c| c > 0.0).count() > 1);
+        differ += usize::from(pw.iter().zip(pc).any(|(w, c)| (w - c).abs() > 1e-3));
+    }
+    assert!(
+        differ > 0 && differ <= mixed,
+        "{differ} differ, {mixed} mixed"
+    );
 }

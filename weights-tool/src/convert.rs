@@ -1,12 +1,14 @@
 //! `state_dict` → [`ModelWeights`]: BatchNorm (eval mode) folded into each linear layer, weights
 //! transposed to the core's `inputs × outputs` layout. Folding, per output `o`:
 //! `s = γ_o / sqrt(var_o + ε)`, `W'_o = s · W_o`, `b'_o = s · (b_o − mean_o) + β_o`, in `f64`.
+//! The optional scalars `label_residual_alpha` and `label_weighting` (0 voxel count, 1 fusion
+//! weight) give the label path; without them the model is the paper's (no residual, counts).
 
 use crate::error::{Result, ToolError};
 use crate::tensors::{Tensor, TensorMap};
 use svseg_core::crf::CrfParams;
 use svseg_core::model::format::{Dense, Layers, Normalisation};
-use svseg_core::model::{Architecture, ModelWeights};
+use svseg_core::model::{Architecture, LabelPath, LabelWeighting, ModelWeights};
 
 /// Settings that are not in the `state_dict`.
 #[derive(Clone, Copy, Debug)]
@@ -136,12 +138,29 @@ pub fn convert_state_dict(map: &TensorMap, options: &ConvertOptions) -> Result<M
             std: to_f32(vector(map, "feature_std", features)?),
         },
         crf: options.crf,
+        label_path: label_path(map)?,
         layers: Layers { weight_net, mlp },
     };
     weights
         .validate()
         .map_err(|e| core_error(map, svseg_core::Error::Weights(e)))?;
     Ok(weights)
+}
+
+/// The label path from the optional scalars, the paper's network where they are absent.
+fn label_path(map: &TensorMap) -> Result<LabelPath> {
+    let mut path = LabelPath::default();
+    if map.tensors.contains_key("label_residual_alpha") {
+        path.residual_alpha = vector(map, "label_residual_alpha", 1)?[0] as f32;
+    }
+    if map.tensors.contains_key("label_weighting") {
+        path.weighting = match vector(map, "label_weighting", 1)?[0] {
+            0.0 => LabelWeighting::VoxelCount,
+            1.0 => LabelWeighting::FusionWeight,
+            _ => return Err(map.error("label_weighting", "must be 0 or 1")),
+        };
+    }
+    Ok(path)
 }
 
 fn to_f32(v: &[f64]) -> Vec<f32> {

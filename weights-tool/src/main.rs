@@ -106,6 +106,9 @@ struct TrainArgs {
     /// Keep the epoch with the best validation accuracy (not the last).
     #[arg(long)]
     keep_best: bool,
+    /// Train without the residual label path (the paper's network; an ablation).
+    #[arg(long)]
+    no_residual: bool,
     /// Storage of the dense weights in the output file (f16 halves its size).
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     precision: PrecisionArg,
@@ -175,6 +178,7 @@ fn train_command(args: TrainArgs) -> Result<bool> {
         val_fraction: args.val_fraction,
         checkpoint_dir: args.checkpoint_dir,
         keep_best: args.keep_best,
+        residual: !args.no_residual,
     };
     if let Some(dir) = &options.checkpoint_dir {
         std::fs::create_dir_all(dir).map_err(|source| ToolError::Io {

@@ -3,6 +3,7 @@
 //! engine with the trained model on the same stream: it must beat `maxpool`, the mode whose
 //! labels it reads.
 
+use svseg_core::model::LabelWeighting;
 use svseg_core::segment::Mode;
 use svseg_runtime::cli::run::run_stream;
 use svseg_runtime::cli::synth::{run as synth, Args as SynthArgs};
@@ -30,7 +31,13 @@ fn one_epoch_on_a_room_lowers_the_loss_and_beats_maxpool_there() {
         s
     };
     let samples = tmp.path().join("room5.smp");
-    let collected = collect_samples(&spec(Mode::SvConv), 10, &samples).unwrap();
+    let collected = collect_samples(
+        &spec(Mode::SvConv),
+        10,
+        LabelWeighting::FusionWeight,
+        &samples,
+    )
+    .unwrap();
     assert!((300..2000).contains(&collected.samples), "{collected:?}");
 
     let mut dataset = Dataset::load(&[samples]).unwrap();

@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use svseg_core::model::samples::{SampleHeader, SampleWriter};
-use svseg_core::model::{Architecture, Model, SamplesError, Workspace};
+use svseg_core::model::{Architecture, LabelWeighting, Model, SamplesError, Workspace};
 use svseg_weights::train::{label_distribution_accuracy, train, Dataset, Quiet, TrainOptions};
 use svseg_weights::{convert_state_dict, read_tensors, ToolError};
 
@@ -37,6 +37,7 @@ fn write_samples(path: &Path, n: usize, seed: u64, classes: u32) {
         k: K,
         classes,
         class_map_nyu40: (1..=classes as u8).collect(),
+        label_weighting: LabelWeighting::FusionWeight,
     };
     let f = header.features();
     let file = std::fs::File::create(path).unwrap();
@@ -301,6 +302,7 @@ fn class_balancing_weights_rare_classes_by_inverse_square_root_frequency() {
             k: 1,
             classes: 3,
             class_map_nyu40: vec![1, 2, 3],
+            label_weighting: LabelWeighting::FusionWeight,
         },
         displacements_m: vec![0.0; 4 * 3],
         features: vec![0.0; 4 * 12],

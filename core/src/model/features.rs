@@ -8,14 +8,15 @@
 //! - features `[centroid xyz (m, world), mean colour rgb (0..1), mean normal xyz, label
 //!   distribution (M)]`, raw (the model normalises).
 //!
-//! Label distribution: the share of each class among the supervoxel's labelled voxels
-//! (algorithms.md §3.2 weights by the max-pooling confidence W(v); we count voxels, the guard
-//! the same section allows when Σ W = 0, because confidences restart at 0 whenever a voxel's
-//! label flips and would then drop exactly the contested voxels). All zeros when no member
-//! carries a label.
+//! Label distribution P(s), by the model's [`LabelWeighting`]: each labelled member voxel adds
+//! one (`VoxelCount`, from the arena's histogram, O(1)) or `1 + max(W(v), 0)` (`FusionWeight`,
+//! algorithms.md §3.2 with a guard for just-flipped voxels, from the map's current labels and
+//! confidences, O(members)). All zeros when no member carries a label.
 
+use super::label_path::LabelWeighting;
 use crate::error::{Error, Result};
-use crate::supervoxel::SupervoxelArena;
+use crate::map::VoxelMap;
+use crate::supervoxel::{SupervoxelArena, Supervoxels};
 
 /// Which feature groups are filled; the others are written as zeros. The paper's "w/o 3D"
 /// and "w/o 2D" ablations [paper §5.4] train and run with one group off.
@@ -46,16 +47,30 @@ impl FeatureMask {
     };
 }
 
+/// Which inputs a model takes: its mode's neighbourhood and feature groups, and the label
+/// weighting it was trained with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputSpec {
+    /// Entries 1..K.
+    pub neighbourhood: Neighbourhood,
+    /// Feature groups filled.
+    pub mask: FeatureMask,
+    /// Weighting of P(s).
+    pub weighting: LabelWeighting,
+}
+
 /// Writes the inputs of the supervoxels `slots` (all live) into `displacements_m`
-/// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count.
+/// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count. `map` is the
+/// map the supervoxels were clustered on (read for [`LabelWeighting::FusionWeight`]).
 pub fn build_inputs(
-    arena: &SupervoxelArena,
+    supervoxels: &Supervoxels,
+    map: &VoxelMap,
     slots: &[u32],
-    neighbourhood: Neighbourhood,
-    mask: FeatureMask,
+    spec: InputSpec,
     displacements_m: &mut [f32],
     features: &mut [f32],
 ) -> Result<()> {
+    let arena = supervoxels.arena();
     let k = arena.k();
     let m = arena.classes();
     let f = super::architecture::GEOMETRY_CHANNELS + m;
@@ -79,7 +94,7 @@ pub fn build_inputs(
         let c0 = arena.centroid_m(s0);
         // Entry 0 is the supervoxel itself, then K − 1 neighbours.
         let mut nearest = [s0; MAX_K];
-        let others = match neighbourhood {
+        let others = match spec.neighbourhood {
             Neighbourhood::Adjacent => arena.neighbours(s0),
             Neighbourhood::Nearest => nearest_slots(arena, s0, &mut nearest[..k - 1]),
         };
@@ -92,7 +107,7 @@ pub fn build_inputs(
             for a in 0..3 {
                 d[a] = c0[a] - ck[a];
             }
-            write_features(arena, sk, mask, x);
+            write_features(supervoxels, map, sk, spec, x);
         }
     }
     Ok(())
@@ -126,9 +141,16 @@ fn nearest_slots<'a>(arena: &SupervoxelArena, s0: u32, out: &'a mut [u32]) -> &'
 }
 
 /// The `9 + M` raw features of one supervoxel.
-fn write_features(arena: &SupervoxelArena, slot: u32, mask: FeatureMask, out: &mut [f32]) {
+fn write_features(
+    supervoxels: &Supervoxels,
+    map: &VoxelMap,
+    slot: u32,
+    spec: InputSpec,
+    out: &mut [f32],
+) {
+    let arena = supervoxels.arena();
     let (geometry, labels) = out.split_at_mut(super::architecture::GEOMETRY_CHANNELS);
-    if mask.geometry {
+    if spec.mask.geometry {
         let rgb = arena.rgb(slot);
         geometry[0..3].copy_from_slice(&arena.centroid_m(slot));
         geometry[3..6].copy_from_slice(&rgb.map(|c| c / 255.0));
@@ -136,14 +158,45 @@ fn write_features(arena: &SupervoxelArena, slot: u32, mask: FeatureMask, out: &m
     } else {
         geometry.fill(0.0);
     }
-    let histogram = arena.histogram(slot);
-    let labelled: u32 = histogram.iter().sum();
-    if mask.labels && labelled > 0 {
-        let scale = 1.0 / labelled as f32;
-        for (o, &h) in labels.iter_mut().zip(histogram) {
-            *o = h as f32 * scale;
-        }
-    } else {
-        labels.fill(0.0);
+    labels.fill(0.0);
+    if !spec.mask.labels {
+        return;
     }
+    let total = match spec.weighting {
+        LabelWeighting::VoxelCount => {
+            for (o, &h) in labels.iter_mut().zip(arena.histogram(slot)) {
+                *o = h as f32;
+            }
+            arena.histogram(slot).iter().map(|&h| h as u64).sum::<u64>()
+        }
+        LabelWeighting::FusionWeight => fusion_weights(supervoxels, map, slot, labels),
+    };
+    if total > 0 {
+        let scale = 1.0 / total as f32;
+        labels.iter_mut().for_each(|o| *o *= scale);
+    }
+}
+
+/// Writes `Σ (1 + max(W, 0))` over the labelled member voxels of each class into `weights`;
+/// returns the total. Summed as integers, so exact and independent of the members' order.
+fn fusion_weights(
+    supervoxels: &Supervoxels,
+    map: &VoxelMap,
+    slot: u32,
+    weights: &mut [f32],
+) -> u64 {
+    let (arena, surface) = (supervoxels.arena(), supervoxels.surface());
+    let classes = supervoxels.classes();
+    let mut sums = [0u64; 256];
+    for member in arena.members(slot) {
+        let (block, local) = surface.map_position(member);
+        let voxel = &map.block(block).voxels[local];
+        if let Some(c) = classes.index(voxel.label) {
+            sums[c] += 1 + i64::from(voxel.label_confidence).max(0) as u64;
+        }
+    }
+    for (w, &s) in weights.iter_mut().zip(&sums) {
+        *w = s as f32;
+    }
+    sums.iter().sum()
 }

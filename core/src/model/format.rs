@@ -6,9 +6,11 @@
 //! `inputs × outputs` row-major (`weight[i * outputs + o]`) with BatchNorm already folded in.
 //! Inputs to the model (see [`super`]): displacement `centroid_0 − centroid_k` in metres (the
 //! paper's `sc_0 − sc_k`), and per-neighbour features `[position xyz (m), colour rgb (0..1),
-//! normal xyz, label distribution (M)]`.
+//! normal xyz, label distribution (M)]`. Version 3 adds the [`LabelPath`]; version 2 files
+//! still load, as the paper's network (voxel counts, no residual path).
 
 use super::architecture::Architecture;
+use super::label_path::LabelPath;
 use crate::crf::CrfParams;
 use alloc::vec::Vec;
 use core::fmt;
@@ -17,8 +19,11 @@ use serde::{Deserialize, Serialize};
 /// First bytes of every svseg weights file.
 pub const MAGIC: [u8; 8] = *b"SVSEGWTS";
 
-/// Version written by this build; loading refuses any other. Version 2 added [`Precision`].
-pub const FORMAT_VERSION: u32 = 2;
+/// Version written by this build. Version 2 added [`Precision`], version 3 the [`LabelPath`].
+pub const FORMAT_VERSION: u32 = 3;
+
+/// Oldest version this build reads.
+pub const OLDEST_READABLE_VERSION: u32 = 2;
 
 /// How dense weights are stored. Biases, normalisation and CRF parameters are always f32.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -39,11 +44,11 @@ pub enum WeightsError {
     Truncated,
     /// The file does not start with [`MAGIC`].
     BadMagic,
-    /// The file has another format version.
+    /// The file has a format version this build does not read.
     UnsupportedVersion {
         /// Version in the file.
         found: u32,
-        /// Version this build reads.
+        /// Version this build writes (it reads [`OLDEST_READABLE_VERSION`] up to it).
         expected: u32,
     },
     /// A tensor or header field disagrees with the architecture; the string names it.
@@ -73,7 +78,10 @@ impl fmt::Display for WeightsError {
             WeightsError::Truncated => write!(f, "file is truncated"),
             WeightsError::BadMagic => write!(f, "not an svseg weights file (bad magic)"),
             WeightsError::UnsupportedVersion { found, expected } => {
-                write!(f, "format version {found}, this build reads {expected}")
+                write!(
+                    f,
+                    "format version {found}, this build reads {OLDEST_READABLE_VERSION} to {expected}"
+                )
             }
             WeightsError::ShapeMismatch {
                 what,
@@ -121,6 +129,37 @@ pub struct Header {
     pub payload_fnv1a64: u64,
     /// Storage of the dense weights in the payload.
     pub precision: Precision,
+    /// How the label distribution is weighted and whether the residual path is on.
+    pub label_path: LabelPath,
+}
+
+/// The header of format version 2 (no label path), read as [`LabelPath::default`].
+#[derive(Deserialize)]
+struct HeaderV2 {
+    version: u32,
+    architecture: Architecture,
+    class_map_nyu40: Vec<u8>,
+    normalisation: Normalisation,
+    crf: CrfParams,
+    payload_len: u64,
+    payload_fnv1a64: u64,
+    precision: Precision,
+}
+
+impl From<HeaderV2> for Header {
+    fn from(h: HeaderV2) -> Self {
+        Header {
+            version: h.version,
+            architecture: h.architecture,
+            class_map_nyu40: h.class_map_nyu40,
+            normalisation: h.normalisation,
+            crf: h.crf,
+            payload_len: h.payload_len,
+            payload_fnv1a64: h.payload_fnv1a64,
+            precision: h.precision,
+            label_path: LabelPath::default(),
+        }
+    }
 }
 
 /// One dense layer with BatchNorm folded in.
@@ -199,6 +238,8 @@ pub struct ModelWeights {
     pub normalisation: Normalisation,
     /// CRF parameters.
     pub crf: CrfParams,
+    /// Label weighting and residual path.
+    pub label_path: LabelPath,
     /// The layers.
     pub layers: Layers,
 }
@@ -241,6 +282,7 @@ impl ModelWeights {
             ));
         }
         self.crf.validate()?;
+        self.label_path.validate()?;
         check_layers(
             "weight_net",
             &arch.weight_net_widths,
@@ -276,6 +318,7 @@ impl ModelWeights {
             payload_len: payload.len() as u64,
             payload_fnv1a64: fnv1a64(&payload),
             precision,
+            label_path: self.label_path,
         };
         let mut out = Vec::from(MAGIC);
         out.extend(
@@ -295,14 +338,16 @@ impl ModelWeights {
             None => return Err(WeightsError::BadMagic),
         };
         let (version, _) = postcard::take_from_bytes::<u32>(body).map_err(decode_error)?;
-        if version != FORMAT_VERSION {
-            return Err(WeightsError::UnsupportedVersion {
-                found: version,
+        match version {
+            FORMAT_VERSION => postcard::take_from_bytes::<Header>(body).map_err(decode_error),
+            2 => postcard::take_from_bytes::<HeaderV2>(body)
+                .map(|(h, payload)| (h.into(), payload))
+                .map_err(decode_error),
+            found => Err(WeightsError::UnsupportedVersion {
+                found,
                 expected: FORMAT_VERSION,
-            });
+            }),
         }
-        let (header, payload) = postcard::take_from_bytes::<Header>(body).map_err(decode_error)?;
-        Ok((header, payload))
     }
 
     /// Decodes and validates a file from bytes (no `std` needed).
@@ -334,6 +379,7 @@ impl ModelWeights {
             class_map_nyu40: header.class_map_nyu40,
             normalisation: header.normalisation,
             crf: header.crf,
+            label_path: header.label_path,
             layers,
         };
         weights.validate()?;

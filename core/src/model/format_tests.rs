@@ -15,7 +15,7 @@ fn bytes_round_trip_exactly() {
     let w = small();
     let bytes = w.to_bytes().unwrap();
     assert_eq!(&bytes[..8], b"SVSEGWTS");
-    assert_eq!(bytes[8], 2, "version varint follows the magic");
+    assert_eq!(bytes[8], 3, "version varint follows the magic");
     assert_eq!(ModelWeights::from_bytes(&bytes).unwrap(), w);
     assert_eq!(
         ModelWeights::read_header(&bytes).unwrap().0.architecture,
@@ -89,7 +89,7 @@ fn corrupt_files_give_their_typed_errors() {
         ModelWeights::from_bytes(&version),
         Err(WeightsError::UnsupportedVersion {
             found: 1,
-            expected: 2
+            expected: 3
         })
     );
 
@@ -139,4 +139,39 @@ fn corrupt_files_give_their_typed_errors() {
     let mut std = w;
     std.normalisation.std[2] = 0.0;
     assert!(matches!(std.to_bytes(), Err(WeightsError::Malformed(_))));
+}
+
+#[test]
+fn label_path_round_trips_and_version_2_files_load_as_the_papers_network() {
+    use crate::model::label_path::{LabelPath, LabelWeighting};
+    let mut w = small();
+    w.label_path = LabelPath {
+        weighting: LabelWeighting::FusionWeight,
+        residual_alpha: 1.25,
+    };
+    let bytes = w.to_bytes().unwrap();
+    assert_eq!(ModelWeights::from_bytes(&bytes).unwrap(), w);
+
+    // A version 2 file: the same header fields in the same order, without the label path.
+    let payload = postcard::to_allocvec(&w.layers).unwrap();
+    let v2 = (
+        2u32,
+        &w.architecture,
+        &w.class_map_nyu40,
+        &w.normalisation,
+        w.crf,
+        payload.len() as u64,
+        fnv1a64(&payload),
+        Precision::F32,
+    );
+    let mut old = Vec::from(MAGIC);
+    old.extend(postcard::to_allocvec(&v2).unwrap());
+    old.extend(&payload);
+    let read = ModelWeights::from_bytes(&old).unwrap();
+    assert_eq!(read.label_path, LabelPath::default());
+    assert_eq!(read.layers, w.layers);
+
+    let mut bad = w.clone();
+    bad.label_path.residual_alpha = -1.0;
+    assert!(matches!(bad.to_bytes(), Err(WeightsError::Malformed(_))));
 }

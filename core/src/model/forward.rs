@@ -65,6 +65,7 @@ impl Model {
         let h = chain(self.kernel, hidden, block, n, mlp_a, mlp_b)?;
         self.kernel
             .dense(classifier, Activation::Identity, h, probabilities, n)?;
+        self.label_path.add_residual(features, k, f, probabilities);
         probabilities.chunks_exact_mut(m).for_each(softmax);
         Ok(())
     }

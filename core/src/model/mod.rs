@@ -10,6 +10,9 @@
 //!    `f·C + c`;
 //! 3. an MLP F·C→1024→256→128→64→M (folded BN + ReLU, the last layer linear) and a softmax.
 //!
+//! 4. optionally (a deviation from the paper, [`label_path`]) the logits get `α · ln(P_0 + ε)`
+//!    added before the softmax, P_0 the supervoxel's own label distribution.
+//!
 //! The paper's "Conv2D, Reshape" after the product is taken as the first MLP layer over the
 //! flattened block (as in the authors' Jittor code). Sizes come from the weights header.
 
@@ -18,12 +21,14 @@ pub mod features;
 pub mod format;
 mod forward;
 pub mod kernels;
+pub mod label_path;
 pub mod samples;
 mod seeded;
 
 pub use architecture::Architecture;
 pub use format::{ModelWeights, WeightsError};
 pub use kernels::Kernel;
+pub use label_path::{LabelPath, LabelWeighting};
 pub use samples::{SampleHeader, SamplesError};
 
 use crate::crf::CrfParams;
@@ -39,6 +44,7 @@ pub struct Model {
     mean: Vec<f32>,
     std: Vec<f32>,
     crf: CrfParams,
+    label_path: LabelPath,
     weight_net: Vec<PackedDense>,
     mlp: Vec<PackedDense>,
     kernel: Kernel,
@@ -63,6 +69,7 @@ impl Model {
             mean: weights.normalisation.mean.clone(),
             std: weights.normalisation.std.clone(),
             crf: weights.crf,
+            label_path: weights.label_path,
             kernel: Kernel::best(),
         })
     }
@@ -96,6 +103,11 @@ impl Model {
     /// CRF parameters stored with the weights.
     pub fn crf_params(&self) -> CrfParams {
         self.crf
+    }
+
+    /// The label weighting and residual path the model was trained with.
+    pub fn label_path(&self) -> LabelPath {
+        self.label_path
     }
 }
 

@@ -5,8 +5,9 @@
 //! | part | bytes | content |
 //! | --- | --- | --- |
 //! | header | 8 | magic `SVSEGSMP` |
-//! | | 4 | format version u32 = 1 |
+//! | | 4 | format version u32 = 2 |
 //! | | 4 + 4 + 4 | K u32 (neighbours incl. self), F u32 (= 9 + M), M u32 (classes) |
+//! | | 4 | label weighting of P(s) u32: 0 voxel count, 1 fusion weight ([`LabelWeighting`]) |
 //! | | M | NYU40 id of each class index (u8) |
 //! | record | 12·K | displacements `centroid_0 − centroid_k` f32 (m), K × 3, row 0 = self = zeros |
 //! | | 4·K·F | raw (unnormalised) features f32, K × F, in the model's order `[position xyz (m, world), colour rgb (0..1), normal xyz, label distribution (M; sums to 1, or all zeros when unlabelled)]` |
@@ -22,6 +23,7 @@
 //! a time over `std::io` with a buffer of one record.
 
 use super::architecture::{Architecture, GEOMETRY_CHANNELS};
+use super::label_path::LabelWeighting;
 use alloc::vec::Vec;
 
 #[path = "samples_error.rs"]
@@ -41,10 +43,10 @@ pub use trailer::{fnv1a64_extend, Trailer};
 pub const MAGIC: [u8; 8] = *b"SVSEGSMP";
 /// First bytes of the trailer.
 pub const END_MAGIC: [u8; 8] = *b"SVSEGEND";
-/// Version written by this build; reading refuses any other.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version written by this build; reading refuses any other (version 2 added the weighting).
+pub const FORMAT_VERSION: u32 = 2;
 /// Bytes of the header before the class map.
-pub const FIXED_HEADER_LEN: usize = 24;
+pub const FIXED_HEADER_LEN: usize = 28;
 /// Bytes of the trailer.
 pub const TRAILER_LEN: usize = 24;
 /// FNV-1a 64 offset basis: the checksum of no records.
@@ -59,6 +61,8 @@ pub struct SampleHeader {
     pub classes: u32,
     /// NYU40 id of each class index (M values).
     pub class_map_nyu40: Vec<u8>,
+    /// How the label distributions in the features were weighted.
+    pub label_weighting: LabelWeighting,
 }
 
 fn u32_at(bytes: &[u8], at: usize) -> u32 {
@@ -145,7 +149,18 @@ impl SampleHeader {
         self.validate()?;
         let mut out = Vec::with_capacity(self.encoded_len());
         out.extend_from_slice(&MAGIC);
-        for v in [FORMAT_VERSION, self.k, self.features() as u32, self.classes] {
+        let weighting = match self.label_weighting {
+            LabelWeighting::VoxelCount => 0u32,
+            LabelWeighting::FusionWeight => 1,
+        };
+        let fixed = [
+            FORMAT_VERSION,
+            self.k,
+            self.features() as u32,
+            self.classes,
+            weighting,
+        ];
+        for v in fixed {
             out.extend_from_slice(&v.to_le_bytes());
         }
         out.extend_from_slice(&self.class_map_nyu40);
@@ -174,6 +189,11 @@ impl SampleHeader {
             });
         }
         let (k, f, classes) = (u32_at(fixed, 12), u32_at(fixed, 16), u32_at(fixed, 20));
+        let label_weighting = match u32_at(fixed, 24) {
+            0 => LabelWeighting::VoxelCount,
+            1 => LabelWeighting::FusionWeight,
+            _ => return Err(SamplesError::Malformed("label weighting is not 0 or 1")),
+        };
         let m = classes as usize;
         let end = FIXED_HEADER_LEN + m.min(256);
         let class_map = bytes.get(FIXED_HEADER_LEN..end);
@@ -181,6 +201,7 @@ impl SampleHeader {
             k,
             classes,
             class_map_nyu40: class_map.map(<[u8]>::to_vec).unwrap_or_default(),
+            label_weighting,
         };
         if classes <= 255 && class_map.is_none() {
             return Err(SamplesError::Truncated);

@@ -6,6 +6,7 @@ fn header() -> SampleHeader {
         k: 2,
         classes: 3,
         class_map_nyu40: vec![1, 5, 40],
+        label_weighting: LabelWeighting::FusionWeight,
     }
 }
 
@@ -25,12 +26,12 @@ fn record(i: usize) -> Record {
 fn header_bytes_are_the_documented_layout() {
     let bytes = header().encode().unwrap();
     let mut expected = b"SVSEGSMP".to_vec();
-    for v in [1u32, 2, 12, 3] {
+    for v in [2u32, 2, 12, 3, 1] {
         expected.extend_from_slice(&v.to_le_bytes());
     }
     expected.extend_from_slice(&[1, 5, 40]);
     assert_eq!(bytes, expected);
-    assert_eq!(SampleHeader::decode(&bytes).unwrap(), (header(), 27));
+    assert_eq!(SampleHeader::decode(&bytes).unwrap(), (header(), 31));
     // 4 · (6 + 24) + 2 + 4 bytes per record.
     assert_eq!(header().record_len(), 126);
 }
@@ -71,11 +72,11 @@ fn read_all(bytes: &[u8]) -> Result<Vec<Record>, SamplesError> {
 #[test]
 fn records_round_trip_bit_for_bit() {
     let bytes = file(5);
-    assert_eq!(bytes.len(), 27 + 5 * 126 + 24);
+    assert_eq!(bytes.len(), 31 + 5 * 126 + 24);
     let records = read_all(&bytes).unwrap();
     assert_eq!(records, (0..5).map(record).collect::<Vec<_>>());
     let trailer = Trailer::decode(&bytes[bytes.len() - 24..]).unwrap();
-    let hash = fnv1a64_extend(FNV1A64_EMPTY, &bytes[27..bytes.len() - 24]);
+    let hash = fnv1a64_extend(FNV1A64_EMPTY, &bytes[31..bytes.len() - 24]);
     assert_eq!(
         trailer,
         Trailer {
@@ -95,10 +96,10 @@ fn every_truncation_is_a_typed_error() {
         5,
         20,
         26,
-        27,
+        31,
         60,
-        27 + 126,
-        27 + 3 * 126,
+        31 + 126,
+        31 + 3 * 126,
         bytes.len() - 1,
     ] {
         let result = read_all(&bytes[..cut]);
@@ -117,15 +118,18 @@ fn corrupt_files_give_their_variant() {
     bad[0] = b'X';
     assert!(matches!(read_all(&bad), Err(SamplesError::BadMagic)));
     let mut bad = good.clone();
-    bad[8] = 2;
+    bad[8] = 1;
     let version = read_all(&bad);
     assert!(matches!(
         version,
         Err(SamplesError::UnsupportedVersion {
-            found: 2,
-            expected: 1
+            found: 1,
+            expected: 2
         })
     ));
+    let mut bad = good.clone();
+    bad[24] = 7; // weighting
+    assert!(matches!(read_all(&bad), Err(SamplesError::Malformed(_))));
     let mut bad = good.clone();
     bad[16] = 11; // F != 9 + M
     assert!(matches!(
@@ -138,7 +142,7 @@ fn corrupt_files_give_their_variant() {
     ));
     // A feature byte flipped: values still finite, the checksum catches it.
     let mut bad = good.clone();
-    bad[27 + 40] ^= 1;
+    bad[31 + 40] ^= 1;
     assert!(matches!(
         read_all(&bad),
         Err(SamplesError::BadChecksum { .. })
@@ -156,7 +160,7 @@ fn corrupt_files_give_their_variant() {
     ));
     // Label of record 0 set to 3 with M = 3.
     let mut bad = good.clone();
-    bad[27 + 120] = 3;
+    bad[31 + 120] = 3;
     assert!(matches!(
         read_all(&bad),
         Err(SamplesError::LabelOutOfRange {

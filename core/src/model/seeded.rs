@@ -49,6 +49,7 @@ impl ModelWeights {
                 std: alloc::vec![1.0; f],
             },
             crf: CrfParams::default(),
+            label_path: super::label_path::LabelPath::default(),
             architecture,
         }
     }

@@ -157,7 +157,14 @@ pub struct SegmentConfig {
     /// nothing is predicted (the paper's "SV-SemanticFusion" for collecting training samples,
     /// §4.3). The per-voxel and `psf` modes ignore it.
     pub run_network: bool,
+    /// A voxel in no predicted supervoxel takes the output label of the nearest voxel within
+    /// this many voxel sizes that has one (`Engine::output_label`), so the network's labels
+    /// reach the fringe between supervoxels; 0 leaves it its fused 2D label. Default 3.
+    pub fill_radius_vox: u8,
 }
+
+/// Largest [`SegmentConfig::fill_radius_vox`]: a query reads at most (2·8 + 1)³ voxels.
+pub const MAX_FILL_RADIUS_VOX: u8 = 8;
 
 impl Default for SegmentConfig {
     fn default() -> Self {
@@ -168,6 +175,7 @@ impl Default for SegmentConfig {
             batch: 256,
             refresh: refresh::RefreshConfig::default(),
             run_network: true,
+            fill_radius_vox: 3,
         }
     }
 }
@@ -183,6 +191,9 @@ impl SegmentConfig {
         }
         if !self.refresh.is_valid() {
             return Err(Error::InvalidConfig("segment.refresh"));
+        }
+        if self.fill_radius_vox > MAX_FILL_RADIUS_VOX {
+            return Err(Error::InvalidConfig("segment.fill_radius_vox (at most 8)"));
         }
         Ok(())
     }

@@ -2,9 +2,10 @@
 //! in batches of the workspace size.
 
 use crate::error::Result;
-use crate::model::features::{build_inputs, FeatureMask, Neighbourhood};
+use crate::map::VoxelMap;
+use crate::model::features::{build_inputs, FeatureMask, InputSpec, Neighbourhood};
 use crate::model::{Model, Workspace};
-use crate::supervoxel::SupervoxelArena;
+use crate::supervoxel::Supervoxels;
 use alloc::vec;
 use alloc::vec::Vec;
 
@@ -12,14 +13,13 @@ use alloc::vec::Vec;
 pub struct Predictor {
     model: Model,
     workspace: Workspace,
-    neighbourhood: Neighbourhood,
-    mask: FeatureMask,
+    spec: InputSpec,
     displacements_m: Vec<f32>,
     features: Vec<f32>,
 }
 
 impl Predictor {
-    /// Buffers for batches of `batch` supervoxels.
+    /// Buffers for batches of `batch` supervoxels; the label weighting is the model's.
     pub fn new(
         model: Model,
         batch: usize,
@@ -28,13 +28,17 @@ impl Predictor {
     ) -> Result<Self> {
         let arch = model.architecture();
         let (k, f) = (arch.k(), arch.features());
+        let spec = InputSpec {
+            neighbourhood,
+            mask,
+            weighting: model.label_path().weighting,
+        };
         Ok(Predictor {
             workspace: Workspace::new(&model, batch)?,
             displacements_m: vec![0.0; batch * k * 3],
             features: vec![0.0; batch * k * f],
             model,
-            neighbourhood,
-            mask,
+            spec,
         })
     }
 
@@ -46,7 +50,8 @@ impl Predictor {
     /// Class probabilities (`slots.len() × M`, into `probabilities`) of the supervoxels `slots`.
     pub fn predict_svconv(
         &mut self,
-        arena: &SupervoxelArena,
+        supervoxels: &Supervoxels,
+        map: &VoxelMap,
         slots: &[u32],
         probabilities: &mut [f32],
     ) -> Result<()> {
@@ -57,7 +62,7 @@ impl Predictor {
             let n = chunk.len();
             let d = &mut self.displacements_m[..n * k * 3];
             let x = &mut self.features[..n * k * f];
-            build_inputs(arena, chunk, self.neighbourhood, self.mask, d, x)?;
+            build_inputs(supervoxels, map, chunk, self.spec, d, x)?;
             self.model
                 .forward(&mut self.workspace, d, x, &mut out[..n * m])?;
         }

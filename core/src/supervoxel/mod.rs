@@ -259,6 +259,11 @@ impl Supervoxels {
         self.clusterer.nominal_size_voxels()
     }
 
+    /// The classes the histograms count.
+    pub fn classes(&self) -> &ClassMap {
+        &self.classes
+    }
+
     /// The tracked surface voxels.
     pub fn surface(&self) -> &SurfaceSet {
         &self.surface

@@ -6,7 +6,17 @@ use super::run::{parse_mode, StreamArgs};
 use super::CliResult;
 use crate::collect::collect_samples;
 use std::path::PathBuf;
+use svseg_core::model::LabelWeighting;
 use svseg_core::segment::Mode;
+
+/// `--label-weighting` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum Weighting {
+    /// One per labelled member voxel (the ablation).
+    Count,
+    /// `1 + max(W, 0)` per labelled member voxel, W the max-pooling confidence (the paper).
+    Fusion,
+}
 
 /// Arguments of `svseg collect`.
 #[derive(clap::Args, Debug)]
@@ -22,11 +32,19 @@ pub struct Args {
     /// Write the supervoxels that changed every N frames (and all of them at the end).
     #[arg(long, default_value_t = 10)]
     pub every: usize,
+    /// Weighting of the label distribution P(s) in the features; the trained model keeps it.
+    #[arg(long, value_enum, default_value = "fusion")]
+    pub label_weighting: Weighting,
 }
 
 /// Runs the command and prints what was written.
 pub fn run(args: &Args) -> CliResult {
-    let report = collect_samples(&args.stream.spec(args.mode), args.every, &args.out)?;
+    let weighting = match args.label_weighting {
+        Weighting::Count => LabelWeighting::VoxelCount,
+        Weighting::Fusion => LabelWeighting::FusionWeight,
+    };
+    let spec = args.stream.spec(args.mode);
+    let report = collect_samples(&spec, args.every, weighting, &args.out)?;
     println!(
         "{}: {} samples from {} frames ({} supervoxels without GT skipped); per class {:?}",
         args.out.display(),

@@ -82,6 +82,10 @@ pub struct StreamArgs {
     /// drifted past the refresh thresholds since their last prediction.
     #[arg(long)]
     pub predict_every_dirty: bool,
+    /// Supervoxel modes: a voxel in no predicted supervoxel takes the nearest output label
+    /// within this many voxels (0: it keeps its fused 2D label; at most 8).
+    #[arg(long, default_value_t = 3)]
+    pub fill_radius_vox: u8,
     #[command(flatten)]
     pub overrides: online::SupervoxelOverrides,
 }
@@ -128,6 +132,7 @@ impl StreamArgs {
             run_network: true,
             temporal_window: self.temporal_window,
             predict_every_dirty: self.predict_every_dirty,
+            fill_radius_vox: self.fill_radius_vox,
             overrides: self.overrides,
         }
     }

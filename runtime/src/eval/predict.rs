@@ -17,22 +17,22 @@ pub const MAP_SEARCH_RADIUS_VOX: i32 = 2;
 /// Each point takes the label `label_of(voxel)` of the nearest surface voxel (weight > 0,
 /// |sdf| < 1, i.e. inside the truncation band) with a label ≠ 0 whose sample position
 /// `index · voxel_size_m` is within 2 voxel sizes; else 0. Ties go to the first voxel in
-/// x-fastest scan order. `label_of` is `|v| v.label` for the fused 2D labels, or
-/// `Engine::voxel_label` for an engine's output labels.
+/// x-fastest scan order. `label_of(index, voxel)` is `|_, v| v.label` for the fused 2D
+/// labels, or `Engine::output_label(index)` for an engine's output labels.
 ///
 /// Simplification: "surface" is the truncation band, not a zero-crossing test; the band is
 /// where max-pooled labels are written, so it is what the map claims to know.
 pub fn labels_from_map(
     map: &VoxelMap,
     points_m: &[[f32; 3]],
-    label_of: impl Fn(&svseg_core::Voxel) -> u8 + Sync,
+    label_of: impl Fn(VoxelIndex, &svseg_core::Voxel) -> u8 + Sync,
 ) -> Vec<u32> {
     let inv_voxel = 1.0 / map.voxel_size_m();
     points_m
         .par_iter()
         .map(|p_m| {
-            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |v| label_of(v) != 0)
-                .map_or(0, |v| u32::from(label_of(v)))
+            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |i, v| label_of(i, v) != 0)
+                .map_or(0, |(i, v)| u32::from(label_of(i, v)))
         })
         .collect()
 }
@@ -46,7 +46,7 @@ pub fn observed_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<bool> {
     points_m
         .par_iter()
         .map(|p_m| {
-            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |v| v.sdf().abs() < 0.5).is_some()
+            nearest_voxel(map, p_m.map(|c| c * inv_voxel), |_, v| v.sdf().abs() < 0.5).is_some()
         })
         .collect()
 }
@@ -56,15 +56,15 @@ pub fn observed_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<bool> {
 fn nearest_voxel(
     map: &VoxelMap,
     p_vox: [f32; 3],
-    accept: impl Fn(&svseg_core::Voxel) -> bool,
-) -> Option<&svseg_core::Voxel> {
+    accept: impl Fn(VoxelIndex, &svseg_core::Voxel) -> bool,
+) -> Option<(VoxelIndex, &svseg_core::Voxel)> {
     if !p_vox.iter().all(|c| c.is_finite()) {
         return None;
     }
     let r = MAP_SEARCH_RADIUS_VOX as f32;
     let lo = p_vox.map(|c| (c - r).ceil() as i32);
     let hi = p_vox.map(|c| (c + r).floor() as i32);
-    let mut best: Option<(f32, &svseg_core::Voxel)> = None;
+    let mut best: Option<(f32, VoxelIndex, &svseg_core::Voxel)> = None;
     for z in lo[2]..=hi[2] {
         for y in lo[1]..=hi[1] {
             for x in lo[0]..=hi[0] {
@@ -72,17 +72,17 @@ fn nearest_voxel(
                 let Some(voxel) = map.voxel(v) else {
                     continue;
                 };
-                if voxel.weight == 0 || voxel.sdf().abs() >= 1.0 || !accept(voxel) {
+                if voxel.weight == 0 || voxel.sdf().abs() >= 1.0 || !accept(v, voxel) {
                     continue;
                 }
                 let d2: f32 = (0..3).map(|a| (v[a] as f32 - p_vox[a]).powi(2)).sum();
-                if d2 <= r * r && best.is_none_or(|(bd, _)| d2 < bd) {
-                    best = Some((d2, voxel));
+                if d2 <= r * r && best.is_none_or(|(bd, ..)| d2 < bd) {
+                    best = Some((d2, v, voxel));
                 }
             }
         }
     }
-    best.map(|(_, v)| v)
+    best.map(|(_, i, v)| (i, v))
 }
 
 /// Each target takes the label of the nearest source point with a non-zero label within
@@ -213,7 +213,7 @@ mod tests {
         ];
         let points: Vec<[f32; 3]> = cases.iter().map(|c| c.0).collect();
         let expected: Vec<u32> = cases.iter().map(|c| c.1).collect();
-        assert_eq!(labels_from_map(&map, &points, |v| v.label), expected);
+        assert_eq!(labels_from_map(&map, &points, |_, v| v.label), expected);
     }
 
     #[test]
@@ -240,7 +240,7 @@ mod tests {
             let voxel = map.voxel_mut(v).unwrap();
             (voxel.label, voxel.weight) = (label as u8, 1);
         }
-        let pred = labels_from_map(&map, &gt.positions_m, |v| v.label);
+        let pred = labels_from_map(&map, &gt.positions_m, |_, v| v.label);
         let mut confusion = crate::eval::Confusion::new(&classes);
         confusion
             .accumulate(Path::new("map"), &gt.labels, &pred)

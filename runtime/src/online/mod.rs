@@ -54,6 +54,9 @@ pub struct RunSpec {
     /// Predict every dirty supervoxel, not only those whose features drifted
     /// (`svseg_core::segment::refresh`).
     pub predict_every_dirty: bool,
+    /// Supervoxel modes: voxels in no predicted supervoxel take the nearest output label
+    /// within this many voxels (`SegmentConfig::fill_radius_vox`; 0 keeps their 2D label).
+    pub fill_radius_vox: u8,
     /// Overrides of the supervoxel stage's tracking and re-clustering settings.
     pub overrides: SupervoxelOverrides,
 }
@@ -111,6 +114,7 @@ impl RunSpec {
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
+            fill_radius_vox: svseg_core::segment::SegmentConfig::default().fill_radius_vox,
             overrides: SupervoxelOverrides::default(),
         }
     }
@@ -122,6 +126,7 @@ impl RunSpec {
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
+        config.segment.fill_radius_vox = self.fill_radius_vox;
         self.overrides.apply(&mut config.supervoxel);
         if self.predict_every_dirty {
             config.segment.refresh = RefreshConfig::ALWAYS;
@@ -210,7 +215,7 @@ pub fn score(
 
 /// The engine's output label at each GT point (0 = none).
 pub fn predicted_at(gt: &LabelledPoints, engine: &Engine<StdClock>) -> Vec<u32> {
-    labels_from_map(engine.map(), &gt.positions_m, |v| engine.voxel_label(v))
+    labels_from_map(engine.map(), &gt.positions_m, |i, _| engine.output_label(i))
 }
 
 /// [`score`] for labels already computed with [`predicted_at`].

@@ -5,6 +5,7 @@ use super::data::Dataset;
 use rand::rngs::StdRng;
 use rand::Rng;
 use svseg_core::model::format::Normalisation;
+use svseg_core::model::label_path::RESIDUAL_EPSILON;
 
 /// Feature channels that are 3D vectors and turn with the scene: position and normal.
 const ROTATED_CHANNELS: [usize; 2] = [0, 6];
@@ -16,6 +17,8 @@ pub struct Batch {
     pub displacements: Vec<f32>,
     /// Normalised features `(x − mean) / std`, `B × K × F`.
     pub features: Vec<f32>,
+    /// `ln(P_0 + ε)` of the residual label path, `B × M` (P_0: entry 0's raw distribution).
+    pub log_prior: Vec<f32>,
     /// Class index per record.
     pub labels: Vec<u32>,
     /// Sample weight per record.
@@ -49,6 +52,7 @@ pub fn assemble(
     );
     batch.displacements.clear();
     batch.features.clear();
+    batch.log_prior.clear();
     batch.labels.clear();
     batch.weights.clear();
     for &i in indices {
@@ -64,6 +68,11 @@ pub fn assemble(
                 }
             }
         }
+        let m = header.classes as usize;
+        let p0 = &x[f - m..f];
+        batch
+            .log_prior
+            .extend(p0.iter().map(|p| (p + RESIDUAL_EPSILON).ln()));
         batch
             .displacements
             .extend(d.iter().map(|v| v / displacement_scale_m));

@@ -89,6 +89,7 @@ mod tests {
                 k: 3,
                 classes: 2,
                 class_map_nyu40: vec![1, 16],
+                label_weighting: svseg_core::model::LabelWeighting::VoxelCount,
             },
             displacements_m: Vec::new(),
             features: Vec::new(),

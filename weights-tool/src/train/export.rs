@@ -8,7 +8,7 @@ use safetensors::Dtype;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use svseg_core::model::format::{Dense, Precision};
-use svseg_core::model::ModelWeights;
+use svseg_core::model::{LabelWeighting, ModelWeights};
 
 /// BatchNorm ε assumed by `svseg-weights convert` (its default); the exported identity
 /// BatchNorm stores `running_var = 1 − ε` so that convert folds it to exactly 1.
@@ -138,6 +138,15 @@ pub fn write_safetensors(path: &Path, weights: &ModelWeights) -> Result<()> {
         .to_le_bytes()
         .to_vec();
     named.push(("k_neighbours".into(), Dtype::I64, vec![1], k));
+    let path_settings = &weights.label_path;
+    named.push(f32s(
+        "label_residual_alpha".into(),
+        vec![1],
+        std::iter::once(path_settings.residual_alpha),
+    ));
+    let weighting = i64::from(path_settings.weighting == LabelWeighting::FusionWeight);
+    let weighting = weighting.to_le_bytes().to_vec();
+    named.push(("label_weighting".into(), Dtype::I64, vec![1], weighting));
     let safetensors_error = |e: safetensors::SafeTensorError| ToolError::Safetensors {
         path: path.to_path_buf(),
         message: e.to_string(),

@@ -16,7 +16,7 @@ use std::time::Instant;
 use svseg_core::crf::CrfParams;
 use svseg_core::model::format::Normalisation;
 use svseg_core::model::format::Precision;
-use svseg_core::model::{Architecture, ModelWeights};
+use svseg_core::model::{Architecture, LabelPath, ModelWeights};
 use svseg_core::segment::commit::argmax;
 
 /// Seed streams of the initialisation and of the shuffles and rotations.
@@ -64,6 +64,7 @@ pub fn train(
     };
     let network = Network::new(
         architecture,
+        options.residual,
         &mut StdRng::seed_from_u64(options.seed ^ INIT_STREAM),
     )?;
     let mut adam = Adam::new(&network.variables(), options.lr, options.clip)?;
@@ -71,7 +72,7 @@ pub fn train(
     let (mut batch, mut epochs) = (Batch::default(), Vec::new());
     let batches = training.len().div_ceil(options.batch);
     let mut trained = Trained::new(network, scaling, validation, dataset, architecture)?;
-    let mut best: Option<(f64, svseg_core::model::format::Layers)> = None;
+    let mut best: Option<(f64, svseg_core::model::format::Layers, f32)> = None;
     for epoch in 1..=options.epochs {
         let start = Instant::now();
         let mut order = training.clone();
@@ -87,10 +88,12 @@ pub fn train(
                 Some(&mut rng),
                 &mut batch,
             );
-            let logits =
-                trained
-                    .network
-                    .logits(&batch.displacements, &batch.features, indices.len())?;
+            let logits = trained.network.logits(
+                &batch.displacements,
+                &batch.features,
+                &batch.log_prior,
+                indices.len(),
+            )?;
             let loss = weighted_loss(options.loss, &logits, &batch.labels, &batch.weights)?;
             let value = loss.to_scalar::<f32>()?;
             if !value.is_finite() {
@@ -110,8 +113,10 @@ pub fn train(
         trained.weights.layers = trained
             .network
             .to_layers(trained.scaling.displacement_scale_m)?;
-        if options.keep_best && best.as_ref().is_none_or(|(a, _)| validation_accuracy > *a) {
-            best = Some((validation_accuracy, trained.weights.layers.clone()));
+        trained.weights.label_path.residual_alpha = trained.network.residual_alpha()?;
+        if options.keep_best && best.as_ref().is_none_or(|(a, ..)| validation_accuracy > *a) {
+            let alpha = trained.weights.label_path.residual_alpha;
+            best = Some((validation_accuracy, trained.weights.layers.clone(), alpha));
         }
         if let Some(dir) = &options.checkpoint_dir {
             let path = dir.join(format!("epoch-{epoch:02}.svw"));
@@ -127,8 +132,9 @@ pub fn train(
         epochs.push(report);
     }
     trained.epochs = epochs;
-    if let Some((_, layers)) = best {
+    if let Some((_, layers, alpha)) = best {
         trained.weights.layers = layers;
+        trained.weights.label_path.residual_alpha = alpha;
     }
     Ok(trained)
 }
@@ -146,6 +152,10 @@ impl Trained {
             class_map_nyu40: dataset.header.class_map_nyu40.clone(),
             normalisation: scaling.normalisation.clone(),
             crf: CrfParams::default(),
+            label_path: LabelPath {
+                weighting: dataset.header.label_weighting,
+                residual_alpha: network.residual_alpha()?,
+            },
             layers: network.to_layers(scaling.displacement_scale_m)?,
         };
         Ok(Self {
@@ -174,6 +184,7 @@ impl Trained {
             out.extend(self.network.probabilities(
                 &batch.displacements,
                 &batch.features,
+                &batch.log_prior,
                 chunk.len(),
             )?);
         }

@@ -46,6 +46,8 @@ pub struct TrainOptions {
     pub checkpoint_dir: Option<PathBuf>,
     /// Return the epoch with the best validation accuracy instead of the last one.
     pub keep_best: bool,
+    /// Add the residual label path (`svseg_core::model::label_path`) with a trainable α.
+    pub residual: bool,
 }
 
 impl Default for TrainOptions {
@@ -60,6 +62,7 @@ impl Default for TrainOptions {
             val_fraction: 0.1,
             checkpoint_dir: None,
             keep_best: false,
+            residual: true,
         }
     }
 }

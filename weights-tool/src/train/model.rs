@@ -3,6 +3,10 @@
 //! Simplification of the paper: no BatchNorm. Inputs are standardised instead (features per
 //! channel, displacements by one scale folded into the first layer at export), which keeps the
 //! exported model a plain chain of dense layers that the engine's forward runs unchanged.
+//!
+//! With the residual label path (`svseg_core::model::label_path`) the logits get
+//! `α · ln(P_0 + ε)` added, α one trainable scalar started at 1; the zero classifier then
+//! starts the network at its label input.
 
 use candle_core::{DType, Device, Tensor, Var, D};
 use rand::rngs::StdRng;
@@ -67,6 +71,8 @@ pub struct Network {
     architecture: Architecture,
     weight_net: Vec<Linear>,
     mlp: Vec<Linear>,
+    /// α of the residual label path, `(1,)`; `None` without it.
+    residual_alpha: Option<Var>,
 }
 
 fn layers(widths: &[u32], rng: &mut StdRng) -> candle_core::Result<Vec<Linear>> {
@@ -98,28 +104,47 @@ fn mlp_layers(widths: &[u32], rng: &mut StdRng) -> candle_core::Result<Vec<Linea
 }
 
 impl Network {
-    /// A freshly initialised network of `architecture`.
-    pub fn new(architecture: &Architecture, rng: &mut StdRng) -> candle_core::Result<Self> {
+    /// A freshly initialised network of `architecture`, with the residual label path if
+    /// `residual`.
+    pub fn new(
+        architecture: &Architecture,
+        residual: bool,
+        rng: &mut StdRng,
+    ) -> candle_core::Result<Self> {
+        let alpha = residual
+            .then(|| Var::from_vec(vec![1.0f32], 1, &Device::Cpu))
+            .transpose()?;
         Ok(Self {
             weight_net: layers(&architecture.weight_net_widths, rng)?,
             mlp: mlp_layers(&architecture.mlp_widths, rng)?,
             architecture: architecture.clone(),
+            residual_alpha: alpha,
         })
     }
 
-    /// Every trainable variable, in forward order.
+    /// Every trainable variable, in forward order (α last).
     pub fn variables(&self) -> Vec<Var> {
         let all = self.weight_net.iter().chain(&self.mlp);
-        all.flat_map(|l| [l.weight.clone(), l.bias.clone()])
-            .collect()
+        let layers = all.flat_map(|l| [l.weight.clone(), l.bias.clone()]);
+        layers.chain(self.residual_alpha.clone()).collect()
     }
 
-    /// Class logits `(B, M)` from scaled displacements `(B·K·3)` and normalised features
-    /// `(B·K·F)` of `b` supervoxels; the engine's forward is `softmax` of this.
+    /// α of the residual label path as exported (clamped at 0), 0 without it.
+    pub fn residual_alpha(&self) -> candle_core::Result<f32> {
+        match &self.residual_alpha {
+            Some(a) => Ok(a.as_tensor().to_vec1::<f32>()?[0].max(0.0)),
+            None => Ok(0.0),
+        }
+    }
+
+    /// Class logits `(B, M)` from scaled displacements `(B·K·3)`, normalised features
+    /// `(B·K·F)` and `ln(P_0 + ε)` `(B·M)` of `b` supervoxels; the engine's forward is
+    /// `softmax` of this.
     pub fn logits(
         &self,
         displacements: &[f32],
         features: &[f32],
+        log_prior: &[f32],
         b: usize,
     ) -> candle_core::Result<Tensor> {
         let arch = &self.architecture;
@@ -140,7 +165,13 @@ impl Network {
                 h = h.relu()?;
             }
         }
-        Ok(h)
+        match &self.residual_alpha {
+            Some(alpha) => {
+                let prior = Tensor::from_slice(log_prior, (b, arch.classes()), &Device::Cpu)?;
+                h + prior.broadcast_mul(alpha.as_tensor())?
+            }
+            None => Ok(h),
+        }
     }
 
     /// Class probabilities `(B, M)` as a flat vector.
@@ -148,9 +179,10 @@ impl Network {
         &self,
         displacements: &[f32],
         features: &[f32],
+        log_prior: &[f32],
         b: usize,
     ) -> candle_core::Result<Vec<f32>> {
-        let logits = self.logits(displacements, features, b)?;
+        let logits = self.logits(displacements, features, log_prior, b)?;
         candle_nn::ops::softmax(&logits, D::Minus1)?
             .flatten_all()?
             .to_vec1()
