@@ -35,8 +35,10 @@ class SupervoxelCNN(nn.Module):
     """Weight net on displacements, X^T W per supervoxel, MLP, softmax."""
 
     def __init__(self, k_neighbours=10, classes=20, weight_net=(3, 8, 16, 32, 64),
-                 mlp_hidden=(1024, 256, 128, 64), class_map_nyu40=None):
+                 mlp_hidden=(1024, 256, 128, 64), class_map_nyu40=None, residual=True,
+                 fusion_weighting=True):
         super().__init__()
+        self.classes = classes
         features = 9 + classes
         self.weight_net = nn.ModuleList(
             DenseBnRelu(a, b) for a, b in zip(weight_net[:-1], weight_net[1:]))
@@ -49,6 +51,12 @@ class SupervoxelCNN(nn.Module):
         self.register_buffer("feature_std", torch.ones(features))
         self.register_buffer("class_map_nyu40", torch.tensor(class_map_nyu40, dtype=torch.int64))
         self.register_buffer("k_neighbours", torch.tensor([k_neighbours], dtype=torch.int64))
+        # Residual label path (svseg_core::model::label_path): logits + alpha * ln(P_0 + 0.01).
+        # alpha = 0 is the paper's network; label_weighting 1 = P(s) weighted by 1 + max(W, 0).
+        self.label_residual_alpha = nn.Parameter(torch.tensor([1.0 if residual else 0.0]),
+                                                 requires_grad=residual)
+        self.register_buffer("label_weighting",
+                             torch.tensor([int(fusion_weighting)], dtype=torch.int64))
 
     def forward(self, displacements, features):
         w = displacements
@@ -59,4 +67,6 @@ class SupervoxelCNN(nn.Module):
         h = block.reshape(block.shape[0], -1)
         for layer in self.mlp:
             h = layer(h)
-        return torch.softmax(self.classifier(h), dim=-1)
+        prior = torch.log(features[:, 0, -self.classes:] + 0.01)  # (B, M), raw P_0
+        logits = self.classifier(h) + self.label_residual_alpha.clamp(min=0) * prior
+        return torch.softmax(logits, dim=-1)
