@@ -10,9 +10,11 @@
 //! Everything is deterministic for a seed: layout and walk use [`rng::Rng`], per-pixel effects a
 //! hash of (seed, frame, pixel).
 
+mod clutter;
 mod furniture;
 pub mod noise;
 pub mod normals;
+mod palette;
 pub mod primitive;
 pub mod raycast;
 pub mod recorded;
