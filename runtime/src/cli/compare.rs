@@ -43,6 +43,11 @@ pub struct ModeRow {
     pub fps: f64,
     /// 99th percentile ms per frame.
     pub p99_ms: f64,
+    /// Share of the reconstructed part's valid GT points predicted as the most frequent class
+    /// in neither the GT nor the 2D input (`eval::Invented`).
+    pub invented: f64,
+    /// That class's name.
+    pub invented_class: Option<String>,
 }
 
 /// Runs every mode and writes the table; returns its rows.
@@ -59,6 +64,9 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
         };
         let (median_ms, p99_ms) = stage_ms(&outcome.run.reports, |r| r.total_us);
         let (a, s) = (all.metrics(), seen.metrics());
+        let invented = seen.invented(&outcome.run.input_ids);
+        let classes = seen.classes().classes();
+        let invented_class = invented.class.map(|c| classes[c].name.clone());
         rows.push(ModeRow {
             mode: mode.name().into(),
             macc: s.macc,
@@ -72,6 +80,8 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
                 0.0
             },
             p99_ms,
+            invented: invented.share,
+            invented_class,
         });
     }
     write_table(&args.out, &rows)?;
@@ -81,30 +91,44 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
 /// `compare.md`, `compare.csv`, `compare.json`, `compare.png`.
 fn write_table(out: &Path, rows: &[ModeRow]) -> Result<(), RunError> {
     let mut md = String::from(
-        "| mode | mAcc | mIoU | mAcc (all GT) | mIoU (all GT) | median ms | fps | p99 ms |\n\
-         |---|---|---|---|---|---|---|---|\n",
+        "| mode | mAcc | mIoU | mAcc (all GT) | mIoU (all GT) | invented % | median ms | fps | p99 ms |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
-    let mut csv = String::from("mode,macc,miou,macc_all,miou_all,median_ms,fps,p99_ms\n");
+    let mut csv = String::from(
+        "mode,macc,miou,macc_all,miou_all,invented,invented_class,median_ms,fps,p99_ms\n",
+    );
     for r in rows {
+        let class = r.invented_class.as_deref().unwrap_or("");
         writeln!(
             md,
-            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} | {:.2} |",
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} {} | {:.2} | {:.1} | {:.2} |",
             r.mode,
             100.0 * r.macc,
             100.0 * r.miou,
             100.0 * r.macc_all,
             100.0 * r.miou_all,
+            100.0 * r.invented,
+            class,
             r.median_ms,
             r.fps,
             r.p99_ms
         )?;
         writeln!(
             csv,
-            "{},{:.6},{:.6},{:.6},{:.6},{:.3},{:.2},{:.3}",
-            r.mode, r.macc, r.miou, r.macc_all, r.miou_all, r.median_ms, r.fps, r.p99_ms
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{},{:.3},{:.2},{:.3}",
+            r.mode,
+            r.macc,
+            r.miou,
+            r.macc_all,
+            r.miou_all,
+            r.invented,
+            class,
+            r.median_ms,
+            r.fps,
+            r.p99_ms
         )?;
     }
-    md.push_str("\nmAcc/mIoU in %, on the GT points of the reconstructed part; \"all GT\" counts never-seen points as misses.\n");
+    md.push_str("\nmAcc/mIoU in %, on the GT points of the reconstructed part; \"all GT\" counts never-seen points as misses; \"invented\": the share of the reconstructed part's points predicted as the most frequent class in neither the GT nor the 2D input.\n");
     std::fs::write(out.join("compare.md"), md)?;
     std::fs::write(out.join("compare.csv"), csv)?;
     std::fs::write(

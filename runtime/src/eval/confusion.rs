@@ -150,6 +150,43 @@ impl Confusion {
     }
 }
 
+/// The class predicted most often among those in neither the ground truth nor the 2D input,
+/// and its share of the valid GT points: a network that invents a class the scene and its
+/// label input lack shows here (each such class also adds a zero to the mean IoU).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Invented {
+    /// Class index, `None` when no point was predicted as such a class.
+    pub class: Option<usize>,
+    /// Its predicted points over the valid GT points (0 when `class` is `None`).
+    pub share: f64,
+}
+
+impl Confusion {
+    /// [`Invented`] for a 2D input whose labels held the dataset ids with `in_input[id]` true.
+    pub fn invented(&self, in_input: &[bool; 256]) -> Invented {
+        let n = self.classes.len();
+        let m = self.metrics();
+        let mut best = Invented {
+            class: None,
+            share: 0.0,
+        };
+        for (c, info) in self.classes.classes().iter().enumerate() {
+            if m.per_class[c].gt_points() > 0 || in_input[info.id as usize] {
+                continue;
+            }
+            let predicted: u64 = (0..n).map(|g| self.count(g, c)).sum();
+            let share = predicted as f64 / m.valid_points.max(1) as f64;
+            if predicted > 0 && share > best.share {
+                best = Invented {
+                    class: Some(c),
+                    share,
+                };
+            }
+        }
+        best
+    }
+}
+
 /// Mean of the values, NaN for none.
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (sum, count) = values.fold((0.0, 0usize), |(s, k), v| (s + v, k + 1));
@@ -191,6 +228,22 @@ mod tests {
     // GT 0, 40 and 7 are not evaluated: their predictions (1, 2, 5) must not count as FP.
     const GT: [u32; 11] = [1, 1, 1, 1, 2, 2, 2, 5, 0, 40, 7];
     const PRED: [u32; 11] = [1, 1, 2, 0, 2, 2, 1, 5, 1, 2, 5];
+
+    #[test]
+    fn invented_counts_classes_in_neither_gt_nor_input() {
+        // GT wall ×4, floor ×2; predicted wall, chair ×2, bed, floor ×2. Chair was in the 2D
+        // input, bed was not: bed is invented on 1 of 6 points.
+        let mut m = Confusion::new(&classes());
+        let (gt, pred) = ([1, 1, 1, 1, 2, 2], [1, 5, 5, 4, 2, 2]);
+        m.accumulate(Path::new("p"), &gt, &pred).unwrap();
+        let mut input = [false; 256];
+        input[5] = true;
+        let invented = m.invented(&input);
+        assert_eq!(invented.class, Some(3));
+        close(invented.share, 1.0 / 6.0);
+        input[4] = true;
+        assert_eq!(m.invented(&input).class, None);
+    }
 
     #[test]
     fn hand_case_follows_the_scannet_fp_rule() {

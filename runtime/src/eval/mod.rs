@@ -26,7 +26,7 @@ pub mod predict;
 pub mod report;
 
 pub use classes::{ClassInfo, ClassList, InvalidClass};
-pub use confusion::{ClassMetrics, Confusion, Metrics};
+pub use confusion::{ClassMetrics, Confusion, Invented, Metrics};
 
 use std::path::PathBuf;
 

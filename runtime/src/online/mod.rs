@@ -148,6 +148,8 @@ pub struct RunResult {
     pub gt: Option<LabelledPoints>,
     /// (frame, mIoU on the part reconstructed so far) every 100 frames.
     pub miou_over_frames: Vec<(u32, f64)>,
+    /// `input_ids[id]`: some 2D label image given to the engine held dataset id `id`.
+    pub input_ids: [bool; 256],
 }
 
 /// Called after each processed frame with the engine, the frame index and its report.
@@ -179,6 +181,7 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         skipped: Vec::new(),
         gt,
         miou_over_frames: Vec::new(),
+        input_ids: [false; 256],
     };
     for index in 0..count {
         if let Err(e) = sequence.read_frame(index, &mut buffers) {
@@ -186,6 +189,12 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
             continue;
         }
         let image = labels.labels_for(&spec.labels, index, &buffers, k, unit)?;
+        if let Some(image) = &image {
+            image
+                .ids
+                .iter()
+                .for_each(|&id| result.input_ids[id as usize] = true);
+        }
         let frame = buffers.frame(k, unit);
         let engine = &mut result.engine;
         let report = pool.install(|| engine.process(&frame, image.as_ref()))?;
