@@ -222,7 +222,8 @@ impl<C: Clock> Engine<C> {
             if stages.predicts() {
                 report.selection = stages.select();
                 report.select_us = lap.next();
-                crate::par::on_worker(|| stages.predict(&self.labels, &self.map))?;
+                let fused = report.labels.keyframe;
+                crate::par::on_worker(|| stages.predict(&self.labels, &self.map, fused))?;
                 report.predict_us = lap.next();
                 crate::par::on_worker(|| stages.smooth())?;
                 report.crf_us = lap.next();
@@ -342,7 +343,7 @@ impl SupervoxelStages {
                 check_model(&model, k, classes)?;
                 let batch = (config.segment.batch as usize).min(max_selected);
                 let (neighbourhood, mask) = (mode.neighbourhood(), mode.features());
-                Some(Predictor::new(model, batch, neighbourhood, mask)?)
+                Some(Predictor::new(model, batch, slots, neighbourhood, mask)?)
             }
         };
         if mode == Mode::Psf && m > psf::MAX_CLASSES {
@@ -380,14 +381,14 @@ impl SupervoxelStages {
     }
 
     /// Class probabilities of the selection into `probabilities`.
-    fn predict(&mut self, labels: &LabelFuser, map: &VoxelMap) -> Result<()> {
+    fn predict(&mut self, labels: &LabelFuser, map: &VoxelMap, labels_fused: bool) -> Result<()> {
         let n = self.selection.slots().len();
         let m = self.classes;
         let (slots, probabilities) = (self.selection.slots(), &mut self.probabilities[..n * m]);
         match (&mut self.predictor, labels.arena()) {
             (Some(p), _) => {
                 self.evidence[..n].fill(true);
-                p.predict_svconv(&self.supervoxels, map, slots, probabilities)
+                p.predict_svconv(&self.supervoxels, map, labels_fused, slots, probabilities)
             }
             (None, Some(semantic)) => {
                 fuse_supervoxel_probabilities(

@@ -14,9 +14,9 @@ use crate::points::LabelledPoints;
 use std::collections::HashMap;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use svseg_core::engine::{Engine, StdClock};
+use svseg_core::engine::{Engine, FrameReport, StdClock};
 use svseg_core::labels::ClassMap;
-use svseg_core::model::features::{build_inputs, InputSpec};
+use svseg_core::model::features::{InputBuilder, InputSpec};
 use svseg_core::model::samples::{SampleHeader, SampleWriter};
 use svseg_core::model::LabelWeighting;
 use svseg_core::Config;
@@ -57,15 +57,25 @@ pub fn collect_samples(
     spec.run_network = false;
     let tmp = PathBuf::from(format!("{}.partial", out.display()));
     let file = std::fs::File::create(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    let mut collector = Collector::new(&spec.config(), &gt, weighting, BufWriter::new(file))?;
-    let mut hook = |engine: &Engine<StdClock>, index: usize, _: &_| -> Result<(), RunError> {
-        match engine.supervoxels() {
-            Some(sv) if (index + 1).is_multiple_of(every_n_frames.max(1)) => {
-                collector.write_samples(engine, sv.dirty())
-            }
-            _ => Ok(()),
-        }
+    let input_spec = InputSpec {
+        neighbourhood: spec.mode.neighbourhood(),
+        mask: spec.mode.features(),
+        weighting,
     };
+    let mut collector = Collector::new(&spec.config(), &gt, input_spec, BufWriter::new(file))?;
+    let mut hook =
+        |engine: &Engine<StdClock>, index: usize, report: &FrameReport| -> Result<(), RunError> {
+            let Some(sv) = engine.supervoxels() else {
+                return Ok(());
+            };
+            collector
+                .inputs
+                .invalidate(sv.dirty(), report.labels.keyframe);
+            match (index + 1).is_multiple_of(every_n_frames.max(1)) {
+                true => collector.write_samples(engine, sv.dirty()),
+                false => Ok(()),
+            }
+        };
     let run = online::run_stream(&spec, &mut hook)?;
     if let Some(sv) = run.engine.supervoxels() {
         let live: Vec<u32> = sv.arena().live_slots().collect();
@@ -82,7 +92,7 @@ pub fn collect_samples(
 struct Collector {
     writer: SampleWriter<BufWriter<std::fs::File>>,
     gt: GtGrid,
-    weighting: LabelWeighting,
+    inputs: InputBuilder,
     displacements: Vec<f32>,
     features: Vec<f32>,
     votes: Vec<u32>,
@@ -93,7 +103,7 @@ impl Collector {
     fn new(
         config: &Config,
         gt: &LabelledPoints,
-        weighting: LabelWeighting,
+        input_spec: InputSpec,
         w: BufWriter<std::fs::File>,
     ) -> Result<Self, RunError> {
         let classes = ClassMap::new(&config.labels.class_ids)?;
@@ -103,10 +113,11 @@ impl Collector {
             k: k as u32,
             classes: m as u32,
             class_map_nyu40: classes.ids().to_vec(),
-            label_weighting: weighting,
+            label_weighting: input_spec.weighting,
         };
+        let slots = config.supervoxel.max_supervoxels as usize;
         Ok(Collector {
-            weighting,
+            inputs: InputBuilder::new(input_spec, slots, m)?,
             writer: SampleWriter::new(w, header)?,
             gt: GtGrid::new(gt, 2.0 * config.map.voxel_size_m, |id| {
                 u8::try_from(id).ok().and_then(|id| classes.index(id))
@@ -127,11 +138,6 @@ impl Collector {
             return Ok(());
         };
         let s = engine.map().voxel_size_m();
-        let spec = InputSpec {
-            neighbourhood: engine.mode().neighbourhood(),
-            mask: engine.mode().features(),
-            weighting: self.weighting,
-        };
         for &slot in slots.iter().filter(|&&slot| sv.arena().is_live(slot)) {
             self.votes.fill(0);
             for v in sv.members(slot) {
@@ -152,11 +158,10 @@ impl Collector {
                 self.report.without_gt += 1;
                 continue;
             }
-            build_inputs(
+            self.inputs.build_inputs(
                 sv,
                 engine.map(),
                 &[slot],
-                spec,
                 &mut self.displacements,
                 &mut self.features,
             )?;

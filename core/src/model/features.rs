@@ -59,58 +59,165 @@ pub struct InputSpec {
     pub weighting: LabelWeighting,
 }
 
-/// Writes the inputs of the supervoxels `slots` (all live) into `displacements_m`
-/// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count. `map` is the
-/// map the supervoxels were clustered on (read for [`LabelWeighting::FusionWeight`]).
-pub fn build_inputs(
-    supervoxels: &Supervoxels,
-    map: &VoxelMap,
-    slots: &[u32],
+/// Builds model inputs for one engine (or sample collector), keeping the label distributions
+/// of [`LabelWeighting::FusionWeight`] per slot between frames: an entry is recomputed only
+/// after its supervoxel's members changed (it was dirty) or a keyframe changed the fusion
+/// weights, so a neighbour costs O(M) instead of O(members). Sized once; no allocation after.
+pub struct InputBuilder {
     spec: InputSpec,
-    displacements_m: &mut [f32],
-    features: &mut [f32],
-) -> Result<()> {
-    let arena = supervoxels.arena();
-    let k = arena.k();
-    let m = arena.classes();
-    let f = super::architecture::GEOMETRY_CHANNELS + m;
-    let n = slots.len();
-    for (buffer, expected, actual) in [
-        ("displacements", n * k * 3, displacements_m.len()),
-        ("features", n * k * f, features.len()),
-    ] {
-        if expected != actual {
-            return Err(Error::BufferSize {
-                buffer,
-                expected,
-                actual,
-            });
-        }
-    }
-    let rows = displacements_m
-        .chunks_exact_mut(k * 3)
-        .zip(features.chunks_exact_mut(k * f));
-    for (&s0, (d_rows, f_rows)) in slots.iter().zip(rows) {
-        let c0 = arena.centroid_m(s0);
-        // Entry 0 is the supervoxel itself, then K − 1 neighbours.
-        let mut nearest = [s0; MAX_K];
-        let others = match spec.neighbourhood {
-            Neighbourhood::Adjacent => arena.neighbours(s0),
-            Neighbourhood::Nearest => nearest_slots(arena, s0, &mut nearest[..k - 1]),
+    classes: usize,
+    /// Per slot: its normalised fusion-weighted distribution (M values) ...
+    distribution: Vec<f32>,
+    /// ... and whether it is current.
+    current: Vec<bool>,
+}
+
+impl InputBuilder {
+    /// A builder for `spec` over an arena of `slots` slots and `classes` classes.
+    pub fn new(spec: InputSpec, slots: usize, classes: usize) -> Result<Self> {
+        let cached = match spec.weighting {
+            LabelWeighting::FusionWeight => slots,
+            LabelWeighting::VoxelCount => 0,
         };
-        let entries = core::iter::once(&s0).chain(others.iter().take(k - 1));
-        for ((&sk, d), x) in entries
-            .zip(d_rows.chunks_exact_mut(3))
-            .zip(f_rows.chunks_exact_mut(f))
-        {
-            let ck = arena.centroid_m(sk);
-            for a in 0..3 {
-                d[a] = c0[a] - ck[a];
+        Ok(Self {
+            spec,
+            classes,
+            distribution: filled(cached * classes, 0.0f32)?,
+            current: filled(cached, false)?,
+        })
+    }
+
+    /// The inputs this builder writes.
+    pub fn spec(&self) -> InputSpec {
+        self.spec
+    }
+
+    /// Forgets what the last frame changed: every entry after a keyframe (`labels_fused`),
+    /// else the entries of the `dirty` slots (`Supervoxels::dirty`). Call once per frame.
+    pub fn invalidate(&mut self, dirty: &[u32], labels_fused: bool) {
+        if labels_fused {
+            self.current.fill(false);
+        } else {
+            for &s in dirty {
+                if let Some(c) = self.current.get_mut(s as usize) {
+                    *c = false;
+                }
             }
-            write_features(supervoxels, map, sk, spec, x);
         }
     }
-    Ok(())
+
+    /// Writes the inputs of the supervoxels `slots` (all live) into `displacements_m`
+    /// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count. `map` is
+    /// the map the supervoxels were clustered on (read for [`LabelWeighting::FusionWeight`]).
+    pub fn build_inputs(
+        &mut self,
+        supervoxels: &Supervoxels,
+        map: &VoxelMap,
+        slots: &[u32],
+        displacements_m: &mut [f32],
+        features: &mut [f32],
+    ) -> Result<()> {
+        let arena = supervoxels.arena();
+        let k = arena.k();
+        let m = arena.classes();
+        let f = super::architecture::GEOMETRY_CHANNELS + m;
+        let n = slots.len();
+        for (buffer, expected, actual) in [
+            ("displacements", n * k * 3, displacements_m.len()),
+            ("features", n * k * f, features.len()),
+        ] {
+            if expected != actual {
+                return Err(Error::BufferSize {
+                    buffer,
+                    expected,
+                    actual,
+                });
+            }
+        }
+        if m != self.classes {
+            return Err(Error::InvalidConfig(
+                "features: class count differs from the builder's",
+            ));
+        }
+        let rows = displacements_m
+            .chunks_exact_mut(k * 3)
+            .zip(features.chunks_exact_mut(k * f));
+        for (&s0, (d_rows, f_rows)) in slots.iter().zip(rows) {
+            let c0 = arena.centroid_m(s0);
+            // Entry 0 is the supervoxel itself, then K − 1 neighbours.
+            let mut nearest = [s0; MAX_K];
+            let others = match self.spec.neighbourhood {
+                Neighbourhood::Adjacent => arena.neighbours(s0),
+                Neighbourhood::Nearest => nearest_slots(arena, s0, &mut nearest[..k - 1]),
+            };
+            let entries = core::iter::once(&s0).chain(others.iter().take(k - 1));
+            for ((&sk, d), x) in entries
+                .zip(d_rows.chunks_exact_mut(3))
+                .zip(f_rows.chunks_exact_mut(f))
+            {
+                let ck = arena.centroid_m(sk);
+                for a in 0..3 {
+                    d[a] = c0[a] - ck[a];
+                }
+                self.write_features(supervoxels, map, sk, x);
+            }
+        }
+        Ok(())
+    }
+
+    /// The `9 + M` raw features of one supervoxel.
+    fn write_features(
+        &mut self,
+        supervoxels: &Supervoxels,
+        map: &VoxelMap,
+        slot: u32,
+        out: &mut [f32],
+    ) {
+        let arena = supervoxels.arena();
+        let mask = self.spec.mask;
+        let (geometry, labels) = out.split_at_mut(super::architecture::GEOMETRY_CHANNELS);
+        if mask.geometry {
+            let rgb = arena.rgb(slot);
+            geometry[0..3].copy_from_slice(&arena.centroid_m(slot));
+            geometry[3..6].copy_from_slice(&rgb.map(|c| c / 255.0));
+            geometry[6..9].copy_from_slice(&arena.normal(slot));
+        } else {
+            geometry.fill(0.0);
+        }
+        labels.fill(0.0);
+        if !mask.labels {
+            return;
+        }
+        match self.spec.weighting {
+            LabelWeighting::VoxelCount => {
+                let histogram = arena.histogram(slot);
+                let total: u64 = histogram.iter().map(|&h| u64::from(h)).sum();
+                if total > 0 {
+                    let scale = 1.0 / total as f32;
+                    for (o, &h) in labels.iter_mut().zip(histogram) {
+                        *o = h as f32 * scale;
+                    }
+                }
+            }
+            LabelWeighting::FusionWeight => {
+                let (s, m) = (slot as usize, self.classes);
+                let cached = &mut self.distribution[s * m..(s + 1) * m];
+                if !self.current[s] {
+                    fusion_distribution(supervoxels, map, slot, cached);
+                    self.current[s] = true;
+                }
+                labels.copy_from_slice(cached);
+            }
+        }
+    }
+}
+
+/// A buffer of `len` copies of `value`, or `OutOfMemory` instead of an abort.
+fn filled<T: Clone>(len: usize, value: T) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory)?;
+    v.resize(len, value);
+    Ok(v)
 }
 
 /// K is at most this (`SupervoxelConfig::validate`).
@@ -140,51 +247,10 @@ fn nearest_slots<'a>(arena: &SupervoxelArena, s0: u32, out: &'a mut [u32]) -> &'
     out
 }
 
-/// The `9 + M` raw features of one supervoxel.
-fn write_features(
-    supervoxels: &Supervoxels,
-    map: &VoxelMap,
-    slot: u32,
-    spec: InputSpec,
-    out: &mut [f32],
-) {
-    let arena = supervoxels.arena();
-    let (geometry, labels) = out.split_at_mut(super::architecture::GEOMETRY_CHANNELS);
-    if spec.mask.geometry {
-        let rgb = arena.rgb(slot);
-        geometry[0..3].copy_from_slice(&arena.centroid_m(slot));
-        geometry[3..6].copy_from_slice(&rgb.map(|c| c / 255.0));
-        geometry[6..9].copy_from_slice(&arena.normal(slot));
-    } else {
-        geometry.fill(0.0);
-    }
-    labels.fill(0.0);
-    if !spec.mask.labels {
-        return;
-    }
-    let total = match spec.weighting {
-        LabelWeighting::VoxelCount => {
-            for (o, &h) in labels.iter_mut().zip(arena.histogram(slot)) {
-                *o = h as f32;
-            }
-            arena.histogram(slot).iter().map(|&h| h as u64).sum::<u64>()
-        }
-        LabelWeighting::FusionWeight => fusion_weights(supervoxels, map, slot, labels),
-    };
-    if total > 0 {
-        let scale = 1.0 / total as f32;
-        labels.iter_mut().for_each(|o| *o *= scale);
-    }
-}
-
-/// Writes `Σ (1 + max(W, 0))` over the labelled member voxels of each class into `weights`;
-/// returns the total. Summed as integers, so exact and independent of the members' order.
-fn fusion_weights(
-    supervoxels: &Supervoxels,
-    map: &VoxelMap,
-    slot: u32,
-    weights: &mut [f32],
-) -> u64 {
+/// Writes P(s) with each labelled member voxel weighted by `1 + max(W, 0)` into `out` (all
+/// zeros without labelled members). Summed as integers, so exact and independent of the
+/// members' order.
+fn fusion_distribution(supervoxels: &Supervoxels, map: &VoxelMap, slot: u32, out: &mut [f32]) {
     let (arena, surface) = (supervoxels.arena(), supervoxels.surface());
     let classes = supervoxels.classes();
     let mut sums = [0u64; 256];
@@ -195,8 +261,9 @@ fn fusion_weights(
             sums[c] += 1 + i64::from(voxel.label_confidence).max(0) as u64;
         }
     }
-    for (w, &s) in weights.iter_mut().zip(&sums) {
-        *w = s as f32;
+    let total: u64 = sums.iter().sum();
+    let scale = if total > 0 { 1.0 / total as f32 } else { 0.0 };
+    for (o, &s) in out.iter_mut().zip(&sums) {
+        *o = s as f32 * scale;
     }
-    sums.iter().sum()
 }

@@ -3,7 +3,7 @@
 
 use crate::error::Result;
 use crate::map::VoxelMap;
-use crate::model::features::{build_inputs, FeatureMask, InputSpec, Neighbourhood};
+use crate::model::features::{FeatureMask, InputBuilder, InputSpec, Neighbourhood};
 use crate::model::{Model, Workspace};
 use crate::supervoxel::Supervoxels;
 use alloc::vec;
@@ -13,16 +13,18 @@ use alloc::vec::Vec;
 pub struct Predictor {
     model: Model,
     workspace: Workspace,
-    spec: InputSpec,
+    inputs: InputBuilder,
     displacements_m: Vec<f32>,
     features: Vec<f32>,
 }
 
 impl Predictor {
-    /// Buffers for batches of `batch` supervoxels; the label weighting is the model's.
+    /// Buffers for batches of `batch` supervoxels of an arena of `slots` slots; the label
+    /// weighting is the model's.
     pub fn new(
         model: Model,
         batch: usize,
+        slots: usize,
         neighbourhood: Neighbourhood,
         mask: FeatureMask,
     ) -> Result<Self> {
@@ -35,10 +37,10 @@ impl Predictor {
         };
         Ok(Predictor {
             workspace: Workspace::new(&model, batch)?,
+            inputs: InputBuilder::new(spec, slots, arch.classes())?,
             displacements_m: vec![0.0; batch * k * 3],
             features: vec![0.0; batch * k * f],
             model,
-            spec,
         })
     }
 
@@ -48,13 +50,16 @@ impl Predictor {
     }
 
     /// Class probabilities (`slots.len() × M`, into `probabilities`) of the supervoxels `slots`.
+    /// Called once per frame, after clustering; `labels_fused` says the frame was a keyframe.
     pub fn predict_svconv(
         &mut self,
         supervoxels: &Supervoxels,
         map: &VoxelMap,
+        labels_fused: bool,
         slots: &[u32],
         probabilities: &mut [f32],
     ) -> Result<()> {
+        self.inputs.invalidate(supervoxels.dirty(), labels_fused);
         let arch = self.model.architecture();
         let (k, f, m) = (arch.k(), arch.features(), arch.classes());
         let batch = self.workspace.max_batch();
@@ -62,7 +67,7 @@ impl Predictor {
             let n = chunk.len();
             let d = &mut self.displacements_m[..n * k * 3];
             let x = &mut self.features[..n * k * f];
-            build_inputs(supervoxels, map, chunk, self.spec, d, x)?;
+            self.inputs.build_inputs(supervoxels, map, chunk, d, x)?;
             self.model
                 .forward(&mut self.workspace, d, x, &mut out[..n * m])?;
         }
