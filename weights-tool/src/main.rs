@@ -45,6 +45,18 @@ enum Command {
     },
     /// Train the Supervoxel-CNN (the paper's network for the samples' K and M) on samples files.
     Train(TrainArgs),
+    /// Set the residual label path's α of a weights file (how far the network defers to its
+    /// label input, chosen on validation data), keeping every layer.
+    SetAlpha {
+        /// Weights file.
+        input: PathBuf,
+        /// Output weights file.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// α (finite, ≥ 0; 0 turns the residual path off).
+        #[arg(long)]
+        alpha: f32,
+    },
     /// Run stored test vectors and compare (exit code 1 on mismatch).
     Verify {
         /// Weights file.
@@ -257,6 +269,25 @@ fn run(command: Command) -> Result<bool> {
             Ok(true)
         }
         Command::Train(args) => train_command(args),
+        Command::SetAlpha {
+            input,
+            output,
+            alpha,
+        } => {
+            let bytes = read(&input)?;
+            let (header, _) = ModelWeights::read_header(&bytes).map_err(|e| ToolError::Core {
+                path: input.clone(),
+                source: e.into(),
+            })?;
+            let mut w = load(&input)?;
+            w.label_path.residual_alpha = alpha;
+            let written = export::write_model(&output, &w, header.precision)?;
+            println!(
+                "{}: residual alpha {alpha}, {written} bytes",
+                output.display()
+            );
+            Ok(true)
+        }
         Command::Inspect { weights } => {
             let w = load(&weights)?;
             let a = &w.architecture;
@@ -271,6 +302,10 @@ fn run(command: Command) -> Result<bool> {
             println!("feature mean:  {:?}", w.normalisation.mean);
             println!("feature std:   {:?}", w.normalisation.std);
             println!("crf:           {:?}", w.crf);
+            println!(
+                "label path:    {:?}, residual alpha {}",
+                w.label_path.weighting, w.label_path.residual_alpha
+            );
             Ok(true)
         }
         Command::Verify {
