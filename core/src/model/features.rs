@@ -14,6 +14,7 @@
 //! confidences, O(members)). All zeros when no member carries a label.
 
 use super::label_path::LabelWeighting;
+use alloc::vec::Vec;
 use crate::error::{Error, Result};
 use crate::map::VoxelMap;
 use crate::supervoxel::{SupervoxelArena, Supervoxels};
