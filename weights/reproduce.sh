@@ -24,7 +24,9 @@ done
 
 # Two samples files per stream and mode, one with the stream's `typical` 2D labels and one
 # with its per-pixel GT labels (`clean`), so the model learns to keep consistent labels and
-# to correct noisy ones; the engine without its network, 2 cm voxels, the supervoxels that
+# to correct noisy ones; the engine without its network, 2 cm voxels, label distributions by
+# voxel count and the paper's network without the residual label path (the shipped models
+# predate both; weights format 2 loads as exactly that), the supervoxels that
 # changed every 30 frames and all of them at the end. `--recluster-changes 0`: the shipped
 # models were trained on supervoxels clustered before drifted thick ones were re-clustered by
 # default (issue 5, session 8), so this reproduces them; drop it to train on today's.
@@ -37,7 +39,7 @@ for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
       flag=""
       [ "$labels" = clean ] && flag="--labels-gt"
       [ -f "$f" ] || $svseg collect "$out/$s" --mode "$mode" $flag --every 30 --voxel-size-m 0.02 \
-        --recluster-changes 0 --threads 1 --out "$f"
+        --recluster-changes 0 --threads 1 --label-weighting count --out "$f"
       files+=("$f")
     done
   done
@@ -54,7 +56,7 @@ for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
   [ "$mode" = svconv-no-3d ] && extra="--context-conflicts 0.25"
   [ "$mode" = pointconv-uniform ] && extra="--balance-classes --context-conflicts 0.25"
   $weights train --samples "$list" --out "$out/w/$mode.svw" --epochs "$epochs" --batch 64 \
-    --loss soft-ce $extra --keep-best --precision f16 --threads 2 --seed 1
+    --loss soft-ce $extra --keep-best --precision f16 --threads 2 --seed 1 --no-residual
 done
 # svconv-no-crf runs the svconv model without the CRF.
 cp "$out/w/svconv.svw" "$out/w/svconv-no-crf.svw"
