@@ -270,7 +270,11 @@ impl<C: Clock> Engine<C> {
                     if d2 > r * r || best.is_some_and(|(b, _)| d2 >= b) {
                         continue;
                     }
-                    let at = [index[0] + dx, index[1] + dy, index[2] + dz];
+                    let at = [
+                        index[0].saturating_add(dx),
+                        index[1].saturating_add(dy),
+                        index[2].saturating_add(dz),
+                    ];
                     if let Some(v) = self.map.voxel(at).filter(|v| v.output_label != 0) {
                         best = Some((d2, v.output_label));
                     }

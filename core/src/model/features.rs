@@ -14,10 +14,10 @@
 //! confidences, O(members)). All zeros when no member carries a label.
 
 use super::label_path::LabelWeighting;
-use alloc::vec::Vec;
 use crate::error::{Error, Result};
 use crate::map::VoxelMap;
 use crate::supervoxel::{SupervoxelArena, Supervoxels};
+use alloc::vec::Vec;
 
 /// Which feature groups are filled; the others are written as zeros. The paper's "w/o 3D"
 /// and "w/o 2D" ablations [paper §5.4] train and run with one group off.
@@ -202,12 +202,20 @@ impl InputBuilder {
             }
             LabelWeighting::FusionWeight => {
                 let (s, m) = (slot as usize, self.classes);
-                let cached = &mut self.distribution[s * m..(s + 1) * m];
-                if !self.current[s] {
-                    fusion_distribution(supervoxels, map, slot, cached);
-                    self.current[s] = true;
+                match (
+                    self.current.get_mut(s),
+                    self.distribution.get_mut(s * m..(s + 1) * m),
+                ) {
+                    (Some(current), Some(cached)) => {
+                        if !*current {
+                            fusion_distribution(supervoxels, map, slot, cached);
+                            *current = true;
+                        }
+                        labels.copy_from_slice(cached);
+                    }
+                    // A slot beyond the builder's size (a larger arena): computed, not kept.
+                    _ => fusion_distribution(supervoxels, map, slot, labels),
                 }
-                labels.copy_from_slice(cached);
             }
         }
     }
