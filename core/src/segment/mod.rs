@@ -159,7 +159,9 @@ pub struct SegmentConfig {
     pub run_network: bool,
     /// A voxel in no predicted supervoxel takes the output label of the nearest voxel within
     /// this many voxel sizes that has one (`Engine::output_label`), so the network's labels
-    /// reach the fringe between supervoxels; 0 leaves it its fused 2D label. Default 3.
+    /// reach the fringe between supervoxels; 0 leaves it its fused 2D label. Default 0: radius
+    /// 3 took `psf` from 53.2 to 56.2 mIoU on a `typical` render of the validation scan but
+    /// from 0.89 to 0.81 with clean labels on procedural room 1 (ACCURACY.md).
     pub fill_radius_vox: u8,
 }
 
@@ -175,7 +177,7 @@ impl Default for SegmentConfig {
             batch: 256,
             refresh: refresh::RefreshConfig::default(),
             run_network: true,
-            fill_radius_vox: 3,
+            fill_radius_vox: 0,
         }
     }
 }

@@ -84,7 +84,7 @@ pub struct StreamArgs {
     pub predict_every_dirty: bool,
     /// Supervoxel modes: a voxel in no predicted supervoxel takes the nearest output label
     /// within this many voxels (0: it keeps its fused 2D label; at most 8).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 0)]
     pub fill_radius_vox: u8,
     #[command(flatten)]
     pub overrides: online::SupervoxelOverrides,
