@@ -363,3 +363,67 @@ fn kept_fusion_weighted_distributions_equal_fresh_ones() {
     assert!((3..12).contains(&keyframes), "{keyframes} keyframes");
     assert!(mixed > 0, "no supervoxel with more than one class");
 }
+
+/// `Engine::output_label` with a fill radius: an observed voxel without a committed label takes
+/// the label of a nearest voxel within the radius that has one (checked against every voxel
+/// of the cube), keeps its fused label when none is that near, and radius 0 keeps the rule
+/// of `voxel_label`.
+#[test]
+fn voxels_outside_predicted_supervoxels_take_the_nearest_committed_label() {
+    let _guard = serial();
+    let shots = stream(8);
+    let mut c = config(Mode::SvConv);
+    c.segment.fill_radius_vox = 2;
+    let mut e = engine(c);
+    for s in &shots {
+        step(&mut e, s);
+    }
+    let map = e.map();
+    let (mut filled, mut kept) = (0, 0);
+    for (index, _) in output_labels(&e) {
+        let v = map.voxel(index).unwrap();
+        if v.output_label != 0 {
+            assert_eq!(e.output_label(index), v.output_label);
+            continue;
+        }
+        // The labelled voxels within radius 2 and their squared distances.
+        let mut near = Vec::new();
+        for dz in -2i32..=2 {
+            for dy in -2i32..=2 {
+                for dx in -2i32..=2 {
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    let at = [index[0] + dx, index[1] + dy, index[2] + dz];
+                    match map.voxel(at) {
+                        Some(n) if d2 <= 4 && n.output_label != 0 => {
+                            near.push((d2, n.output_label))
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        let got = e.output_label(index);
+        match near.iter().map(|&(d2, _)| d2).min() {
+            Some(best) => {
+                assert!(
+                    near.contains(&(best, got)),
+                    "{index:?}: {got} not among {near:?}"
+                );
+                filled += 1;
+            }
+            None => {
+                assert_eq!(got, v.label);
+                kept += 1;
+            }
+        }
+    }
+    assert!(filled > 0 && kept > 0, "filled {filled}, kept {kept}");
+
+    let mut off = engine(config(Mode::SvConv));
+    for s in &shots {
+        step(&mut off, s);
+    }
+    for (index, label) in output_labels(&off) {
+        assert_eq!(off.output_label(index), label);
+    }
+}
