@@ -29,7 +29,7 @@ done
 # predate both; weights format 2 loads as exactly that), the supervoxels that
 # changed every 30 frames and all of them at the end. `--recluster-changes 0`: the shipped
 # models were trained on supervoxels clustered before drifted thick ones were re-clustered by
-# default (issue 5, session 8), so this reproduces them; drop it to train on today's.
+# default (issue 5), so this reproduces them; drop it to train on today's.
 streams="room11 room12 room13 room14 room15 room16 room17 room18 scan00 scan01 scan02"
 for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
   files=()
