@@ -109,10 +109,7 @@ pub struct Crf {
 }
 
 fn zeroed(len: usize) -> Result<Vec<f32>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory)?;
-    v.resize(len, 0.0);
-    Ok(v)
+    crate::model::filled(len, 0.0)
 }
 
 fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {

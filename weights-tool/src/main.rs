@@ -275,11 +275,12 @@ fn run(command: Command) -> Result<bool> {
             alpha,
         } => {
             let bytes = read(&input)?;
-            let (header, _) = ModelWeights::read_header(&bytes).map_err(|e| ToolError::Core {
+            let core_error = |e: svseg_core::model::WeightsError| ToolError::Core {
                 path: input.clone(),
                 source: e.into(),
-            })?;
-            let mut w = load(&input)?;
+            };
+            let (header, _) = ModelWeights::read_header(&bytes).map_err(core_error)?;
+            let mut w = ModelWeights::from_bytes(&bytes).map_err(core_error)?;
             w.label_path.residual_alpha = alpha;
             let written = export::write_model(&output, &w, header.precision)?;
             println!(

@@ -13,6 +13,7 @@
 //! algorithms.md §3.2 with a guard for just-flipped voxels, from the map's current labels and
 //! confidences, O(members)). All zeros when no member carries a label.
 
+use super::filled;
 use super::label_path::LabelWeighting;
 use crate::error::{Error, Result};
 use crate::map::VoxelMap;
@@ -86,11 +87,6 @@ impl InputBuilder {
             distribution: filled(cached * classes, 0.0f32)?,
             current: filled(cached, false)?,
         })
-    }
-
-    /// The inputs this builder writes.
-    pub fn spec(&self) -> InputSpec {
-        self.spec
     }
 
     /// Forgets what the last frame changed: every entry after a keyframe (`labels_fused`),
@@ -219,14 +215,6 @@ impl InputBuilder {
             }
         }
     }
-}
-
-/// A buffer of `len` copies of `value`, or `OutOfMemory` instead of an abort.
-fn filled<T: Clone>(len: usize, value: T) -> Result<Vec<T>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory)?;
-    v.resize(len, value);
-    Ok(v)
 }
 
 /// K is at most this (`SupervoxelConfig::validate`).

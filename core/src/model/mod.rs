@@ -129,9 +129,9 @@ impl Workspace {
         let block = max_batch * arch.features() * arch.weight_channels();
         Ok(Self {
             max_batch,
-            weight_net: [zeroed(wn)?, zeroed(wn)?],
-            block: zeroed(block)?,
-            mlp: [zeroed(mlp)?, zeroed(mlp)?],
+            weight_net: [filled(wn, 0.0)?, filled(wn, 0.0)?],
+            block: filled(block, 0.0)?,
+            mlp: [filled(mlp, 0.0)?, filled(mlp, 0.0)?],
         })
     }
 
@@ -141,11 +141,11 @@ impl Workspace {
     }
 }
 
-/// A zero-filled buffer, or `OutOfMemory` instead of an abort.
-fn zeroed(len: usize) -> Result<Vec<f32>> {
+/// A buffer of `len` copies of `value`, or `OutOfMemory` instead of an abort.
+pub(crate) fn filled<T: Clone>(len: usize, value: T) -> Result<Vec<T>> {
     let mut v = Vec::new();
     v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory)?;
-    v.resize(len, 0.0);
+    v.resize(len, value);
     Ok(v)
 }
 

@@ -64,7 +64,7 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
         };
         let (median_ms, p99_ms) = stage_ms(&outcome.run.reports, |r| r.total_us);
         let (a, s) = (all.metrics(), seen.metrics());
-        let invented = seen.invented(&outcome.run.input_ids);
+        let invented = seen.invented(&s, &outcome.run.input_ids);
         let classes = seen.classes().classes();
         let invented_class = invented.class.map(|c| classes[c].name.clone());
         rows.push(ModeRow {

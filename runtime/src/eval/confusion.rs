@@ -162,10 +162,10 @@ pub struct Invented {
 }
 
 impl Confusion {
-    /// [`Invented`] for a 2D input whose labels held the dataset ids with `in_input[id]` true.
-    pub fn invented(&self, in_input: &[bool; 256]) -> Invented {
+    /// [`Invented`] for a 2D input whose labels held the dataset ids with `in_input[id]` true;
+    /// `m` is this matrix's [`Confusion::metrics`].
+    pub fn invented(&self, m: &Metrics, in_input: &[bool; 256]) -> Invented {
         let n = self.classes.len();
-        let m = self.metrics();
         let mut best = Invented {
             class: None,
             share: 0.0,
@@ -238,11 +238,11 @@ mod tests {
         m.accumulate(Path::new("p"), &gt, &pred).unwrap();
         let mut input = [false; 256];
         input[5] = true;
-        let invented = m.invented(&input);
+        let invented = m.invented(&m.metrics(), &input);
         assert_eq!(invented.class, Some(3));
         close(invented.share, 1.0 / 6.0);
         input[4] = true;
-        assert_eq!(m.invented(&input).class, None);
+        assert_eq!(m.invented(&m.metrics(), &input).class, None);
     }
 
     #[test]
