@@ -152,7 +152,10 @@ impl<C: Clock> Engine<C> {
     /// `config.labels.mode` and `config.supervoxel.method`).
     pub fn new(mut config: Config, model: Option<Model>, clock: C) -> Result<Self> {
         let mode = config.segment.mode;
-        config.labels.mode = mode.label_fusion();
+        if let Some(model) = &model {
+            config.segment.label_weighting = model.label_path().weighting;
+        }
+        config.labels.mode = mode.label_fusion(config.segment.label_weighting);
         if let Some(method) = mode.cluster_method() {
             config.supervoxel.method = method;
         }
@@ -307,6 +310,11 @@ impl<C: Clock> Engine<C> {
         &self.map
     }
 
+    /// The per-voxel Bayes distributions, when the mode fuses labels by Bayes.
+    pub fn semantic(&self) -> Option<&crate::labels::bayes::SemanticArena> {
+        self.labels.arena()
+    }
+
     /// The supervoxel stage, in the supervoxel modes.
     pub fn supervoxels(&self) -> Option<&Supervoxels> {
         self.stages.as_ref().map(|s| &s.supervoxels)
@@ -392,7 +400,9 @@ impl SupervoxelStages {
         match (&mut self.predictor, labels.arena()) {
             (Some(p), _) => {
                 self.evidence[..n].fill(true);
-                p.predict_svconv(&self.supervoxels, map, labels_fused, slots, probabilities)
+                let semantic = labels.arena();
+                let sv = &self.supervoxels;
+                p.predict_svconv(sv, map, semantic, labels_fused, slots, probabilities)
             }
             (None, Some(semantic)) => {
                 fuse_supervoxel_probabilities(

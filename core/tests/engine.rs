@@ -319,49 +319,75 @@ fn members_of_unpredicted_supervoxels_show_their_supervoxels_label() {
     }
 }
 
-/// The fusion-weighted label distributions an `InputBuilder` keeps between frames equal those
-/// computed afresh, frame after frame, on keyframes and between them: a kept entry is never
-/// stale when the network reads it.
+/// The fusion-weighted and posterior label distributions an `InputBuilder` keeps between
+/// frames equal those computed afresh, frame after frame, on keyframes and between them: a
+/// kept entry is never stale when the network reads it. The posterior is exactly `psf`'s
+/// supervoxel distribution.
 #[test]
-fn kept_fusion_weighted_distributions_equal_fresh_ones() {
+fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
     use svseg_core::model::features::{FeatureMask, InputBuilder, InputSpec, Neighbourhood};
     use svseg_core::model::LabelWeighting;
+    use svseg_core::segment::psf::fuse_supervoxel_probabilities;
     let _guard = serial();
-    let mut c = config(Mode::SvConv);
-    c.labels.keyframes.every_n_frames = 3;
-    c.segment.run_network = false;
-    let slots = c.supervoxel.max_supervoxels as usize;
-    let mut e = Engine::new(c, None, Frozen).unwrap();
-    let spec = InputSpec {
-        neighbourhood: Neighbourhood::Adjacent,
-        mask: FeatureMask::ALL,
-        weighting: LabelWeighting::FusionWeight,
-    };
-    let (k, f) = (10, 29);
-    let mut kept = InputBuilder::new(spec, slots, 20).unwrap();
-    let (mut keyframes, mut mixed) = (0, 0);
-    for shot in stream(12) {
-        let report = step(&mut e, &shot);
-        keyframes += usize::from(report.labels.keyframe);
-        let sv = e.supervoxels().unwrap();
-        kept.invalidate(sv.dirty(), report.labels.keyframe);
-        let live: Vec<u32> = sv.arena().live_slots().collect();
-        let mut d = vec![0.0; live.len() * k * 3];
-        let (mut from_kept, mut fresh) =
-            (vec![0.0; live.len() * k * f], vec![0.0; live.len() * k * f]);
-        kept.build_inputs(sv, e.map(), &live, &mut d, &mut from_kept)
-            .unwrap();
-        let mut new = InputBuilder::new(spec, slots, 20).unwrap();
-        new.build_inputs(sv, e.map(), &live, &mut d, &mut fresh)
-            .unwrap();
-        assert_eq!(from_kept, fresh, "frame {}", report.frame);
-        mixed += fresh
-            .chunks_exact(f)
-            .filter(|x| x[9..].iter().filter(|&&p| p > 0.0).count() > 1)
-            .count();
+    for weighting in [LabelWeighting::FusionWeight, LabelWeighting::Posterior] {
+        let mut c = config(Mode::SvConv);
+        c.labels.keyframes.every_n_frames = 3;
+        c.segment.run_network = false;
+        c.segment.label_weighting = weighting;
+        let slots = c.supervoxel.max_supervoxels as usize;
+        let mut e = Engine::new(c, None, Frozen).unwrap();
+        assert_eq!(
+            e.semantic().is_some(),
+            weighting == LabelWeighting::Posterior
+        );
+        let spec = InputSpec {
+            neighbourhood: Neighbourhood::Adjacent,
+            mask: FeatureMask::ALL,
+            weighting,
+        };
+        let (k, f) = (10, 29);
+        let mut kept = InputBuilder::new(spec, slots, 20).unwrap();
+        let (mut keyframes, mut mixed) = (0, 0);
+        for shot in stream(12) {
+            let report = step(&mut e, &shot);
+            keyframes += usize::from(report.labels.keyframe);
+            let sv = e.supervoxels().unwrap();
+            kept.invalidate(sv.dirty(), report.labels.keyframe);
+            let live: Vec<u32> = sv.arena().live_slots().collect();
+            let mut d = vec![0.0; live.len() * k * 3];
+            let (mut from_kept, mut fresh) =
+                (vec![0.0; live.len() * k * f], vec![0.0; live.len() * k * f]);
+            let semantic = e.semantic();
+            kept.build_inputs(sv, e.map(), semantic, &live, &mut d, &mut from_kept)
+                .unwrap();
+            let mut new = InputBuilder::new(spec, slots, 20).unwrap();
+            new.build_inputs(sv, e.map(), semantic, &live, &mut d, &mut fresh)
+                .unwrap();
+            assert_eq!(from_kept, fresh, "frame {}", report.frame);
+            mixed += fresh
+                .chunks_exact(f)
+                .filter(|x| x[9..].iter().filter(|&&p| p > 0.01).count() > 1)
+                .count();
+            if let Some(semantic) = semantic {
+                let mut rows = vec![0.0; live.len() * 20];
+                let mut evidence = vec![false; live.len()];
+                fuse_supervoxel_probabilities(sv, semantic, &live, 20, &mut rows, &mut evidence);
+                for ((x, row), has) in fresh.chunks_exact(k * f).zip(rows.chunks(20)).zip(evidence)
+                {
+                    let p0 = &x[9..f];
+                    match has {
+                        true => assert_eq!(p0, row),
+                        false => assert!(p0.iter().all(|&p| p == 0.0)),
+                    }
+                }
+            }
+        }
+        assert!((3..12).contains(&keyframes), "{keyframes} keyframes");
+        assert!(
+            mixed > 0,
+            "{weighting:?}: no supervoxel with more than one class"
+        );
     }
-    assert!((3..12).contains(&keyframes), "{keyframes} keyframes");
-    assert!(mixed > 0, "no supervoxel with more than one class");
 }
 
 /// `Engine::output_label` with a fill radius: an observed voxel without a committed label takes

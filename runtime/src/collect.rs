@@ -62,6 +62,7 @@ pub fn collect_samples(
         mask: spec.mode.features(),
         weighting,
     };
+    spec.label_weighting = weighting;
     let mut collector = Collector::new(&spec.config(), &gt, input_spec, BufWriter::new(file))?;
     let mut hook =
         |engine: &Engine<StdClock>, index: usize, report: &FrameReport| -> Result<(), RunError> {
@@ -161,6 +162,7 @@ impl Collector {
             self.inputs.build_inputs(
                 sv,
                 engine.map(),
+                engine.semantic(),
                 &[slot],
                 &mut self.displacements,
                 &mut self.features,

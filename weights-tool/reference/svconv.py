@@ -52,7 +52,8 @@ class SupervoxelCNN(nn.Module):
         self.register_buffer("class_map_nyu40", torch.tensor(class_map_nyu40, dtype=torch.int64))
         self.register_buffer("k_neighbours", torch.tensor([k_neighbours], dtype=torch.int64))
         # Residual label path (svseg_core::model::label_path): logits + alpha * ln(P_0 + 0.01).
-        # alpha = 0 is the paper's network; label_weighting 1 = P(s) weighted by 1 + max(W, 0).
+        # alpha = 0 is the paper's network; label_weighting 1 = P(s) weighted by 1 + max(W, 0),
+        # 2 = P(s) is the supervoxel Bayes posterior (computed by the engine, not here).
         self.label_residual_alpha = nn.Parameter(torch.tensor([1.0 if residual else 0.0]),
                                                  requires_grad=residual)
         self.register_buffer("label_weighting",

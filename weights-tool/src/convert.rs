@@ -157,7 +157,8 @@ fn label_path(map: &TensorMap) -> Result<LabelPath> {
         path.weighting = match vector(map, "label_weighting", 1)?[0] {
             0.0 => LabelWeighting::VoxelCount,
             1.0 => LabelWeighting::FusionWeight,
-            _ => return Err(map.error("label_weighting", "must be 0 or 1")),
+            2.0 => LabelWeighting::Posterior,
+            _ => return Err(map.error("label_weighting", "must be 0, 1 or 2")),
         };
     }
     Ok(path)

@@ -11,12 +11,15 @@
 //! Label distribution P(s), by the model's [`LabelWeighting`]: each labelled member voxel adds
 //! one (`VoxelCount`, from the arena's histogram, O(1)) or `1 + max(W(v), 0)` (`FusionWeight`,
 //! algorithms.md §3.2 with a guard for just-flipped voxels, from the map's current labels and
-//! confidences, O(members)). All zeros when no member carries a label.
+//! confidences, O(members)), or the members' fused Bayes posterior (`Posterior`, the `psf`
+//! rule, from the Bayes side arena, O(members · M)). All zeros when no member carries a label.
 
 use super::filled;
 use super::label_path::LabelWeighting;
 use crate::error::{Error, Result};
+use crate::labels::bayes::SemanticArena;
 use crate::map::VoxelMap;
+use crate::segment::psf;
 use crate::supervoxel::{SupervoxelArena, Supervoxels};
 use alloc::vec::Vec;
 
@@ -62,7 +65,8 @@ pub struct InputSpec {
 }
 
 /// Builds model inputs for one engine (or sample collector), keeping the label distributions
-/// of [`LabelWeighting::FusionWeight`] per slot between frames: an entry is recomputed only
+/// of [`LabelWeighting::FusionWeight`] and [`LabelWeighting::Posterior`] per slot between
+/// frames: an entry is recomputed only
 /// after its supervoxel's members changed (it was dirty) or a keyframe changed the fusion
 /// weights, so a neighbour costs O(M) instead of O(members). Sized once; no allocation after.
 pub struct InputBuilder {
@@ -78,9 +82,14 @@ impl InputBuilder {
     /// A builder for `spec` over an arena of `slots` slots and `classes` classes.
     pub fn new(spec: InputSpec, slots: usize, classes: usize) -> Result<Self> {
         let cached = match spec.weighting {
-            LabelWeighting::FusionWeight => slots,
+            LabelWeighting::FusionWeight | LabelWeighting::Posterior => slots,
             LabelWeighting::VoxelCount => 0,
         };
+        if spec.weighting == LabelWeighting::Posterior && classes > psf::MAX_CLASSES {
+            return Err(Error::InvalidConfig(
+                "features: a posterior label input fuses at most 64 classes",
+            ));
+        }
         Ok(Self {
             spec,
             classes,
@@ -105,11 +114,13 @@ impl InputBuilder {
 
     /// Writes the inputs of the supervoxels `slots` (all live) into `displacements_m`
     /// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count. `map` is
-    /// the map the supervoxels were clustered on (read for [`LabelWeighting::FusionWeight`]).
+    /// the map the supervoxels were clustered on (read for [`LabelWeighting::FusionWeight`]);
+    /// `semantic` its Bayes side arena, which [`LabelWeighting::Posterior`] needs.
     pub fn build_inputs(
         &mut self,
         supervoxels: &Supervoxels,
         map: &VoxelMap,
+        semantic: Option<&SemanticArena>,
         slots: &[u32],
         displacements_m: &mut [f32],
         features: &mut [f32],
@@ -136,6 +147,14 @@ impl InputBuilder {
                 "features: class count differs from the builder's",
             ));
         }
+        let source = match (self.spec.weighting, semantic) {
+            (LabelWeighting::Posterior, None) => {
+                return Err(Error::InvalidConfig(
+                    "features: a posterior label input needs Bayes label fusion",
+                ))
+            }
+            (_, semantic) => LabelSource { map, semantic },
+        };
         let rows = displacements_m
             .chunks_exact_mut(k * 3)
             .zip(features.chunks_exact_mut(k * f));
@@ -156,7 +175,7 @@ impl InputBuilder {
                 for a in 0..3 {
                     d[a] = c0[a] - ck[a];
                 }
-                self.write_features(supervoxels, map, sk, x);
+                self.write_features(supervoxels, source, sk, x);
             }
         }
         Ok(())
@@ -166,7 +185,7 @@ impl InputBuilder {
     fn write_features(
         &mut self,
         supervoxels: &Supervoxels,
-        map: &VoxelMap,
+        source: LabelSource<'_>,
         slot: u32,
         out: &mut [f32],
     ) {
@@ -196,23 +215,52 @@ impl InputBuilder {
                     }
                 }
             }
-            LabelWeighting::FusionWeight => {
+            LabelWeighting::FusionWeight | LabelWeighting::Posterior => {
                 let (s, m) = (slot as usize, self.classes);
+                let weighting = self.spec.weighting;
                 match (
                     self.current.get_mut(s),
                     self.distribution.get_mut(s * m..(s + 1) * m),
                 ) {
                     (Some(current), Some(cached)) => {
                         if !*current {
-                            fusion_distribution(supervoxels, map, slot, cached);
+                            source.distribution(supervoxels, weighting, slot, cached);
                             *current = true;
                         }
                         labels.copy_from_slice(cached);
                     }
                     // A slot beyond the builder's size (a larger arena): computed, not kept.
-                    _ => fusion_distribution(supervoxels, map, slot, labels),
+                    _ => source.distribution(supervoxels, weighting, slot, labels),
                 }
             }
+        }
+    }
+}
+
+/// Where a weighted label distribution is read from: the map's labels and confidences, or the
+/// Bayes side arena (present when the engine fuses labels by Bayes).
+#[derive(Clone, Copy)]
+struct LabelSource<'a> {
+    map: &'a VoxelMap,
+    semantic: Option<&'a SemanticArena>,
+}
+
+impl LabelSource<'_> {
+    /// P(s) of `slot` by `weighting` (not [`LabelWeighting::VoxelCount`]) into `out`.
+    fn distribution(
+        self,
+        supervoxels: &Supervoxels,
+        weighting: LabelWeighting,
+        slot: u32,
+        out: &mut [f32],
+    ) {
+        match (weighting, self.semantic) {
+            (LabelWeighting::Posterior, Some(semantic)) => {
+                if !psf::fuse_supervoxel(supervoxels, semantic, slot, out) {
+                    out.fill(0.0);
+                }
+            }
+            _ => fusion_distribution(supervoxels, self.map, slot, out),
         }
     }
 }

@@ -23,6 +23,22 @@ pub enum LabelWeighting {
     /// confidence restarts at 0 when a voxel's label flips, and the `+ 1` keeps such contested
     /// voxels in P(s) instead of dropping exactly them.
     FusionWeight,
+    /// The supervoxel's Bayes posterior: the normalised geometric mean of its members'
+    /// SemanticFusion distributions, the `psf` rule (`segment::psf`). A model with this
+    /// weighting makes the engine fuse 2D labels by Bayes instead of max-pooling, so the
+    /// segmenter's per-pixel confidences reach the network [DESIGN: the paper max-pools].
+    Posterior,
+}
+
+impl LabelWeighting {
+    /// The per-voxel label fusion the weighting reads: Bayes for [`Self::Posterior`], the
+    /// paper's max-pooling otherwise.
+    pub fn label_fusion(self) -> crate::labels::LabelFusionMode {
+        match self {
+            LabelWeighting::Posterior => crate::labels::LabelFusionMode::Bayes,
+            _ => crate::labels::LabelFusionMode::MaxPool,
+        }
+    }
 }
 
 /// The label path settings a model was trained with (stored in its weights file).

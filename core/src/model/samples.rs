@@ -7,7 +7,7 @@
 //! | header | 8 | magic `SVSEGSMP` |
 //! | | 4 | format version u32 = 2 |
 //! | | 4 + 4 + 4 | K u32 (neighbours incl. self), F u32 (= 9 + M), M u32 (classes) |
-//! | | 4 | label weighting of P(s) u32: 0 voxel count, 1 fusion weight ([`LabelWeighting`]) |
+//! | | 4 | label weighting of P(s) u32: 0 voxel count, 1 fusion weight, 2 posterior ([`LabelWeighting`]) |
 //! | | M | NYU40 id of each class index (u8) |
 //! | record | 12·K | displacements `centroid_0 − centroid_k` f32 (m), K × 3, row 0 = self = zeros |
 //! | | 4·K·F | raw (unnormalised) features f32, K × F, in the model's order `[position xyz (m, world), colour rgb (0..1), normal xyz, label distribution (M; sums to 1, or all zeros when unlabelled)]` |
@@ -152,6 +152,7 @@ impl SampleHeader {
         let weighting = match self.label_weighting {
             LabelWeighting::VoxelCount => 0u32,
             LabelWeighting::FusionWeight => 1,
+            LabelWeighting::Posterior => 2,
         };
         let fixed = [
             FORMAT_VERSION,
@@ -192,7 +193,8 @@ impl SampleHeader {
         let label_weighting = match u32_at(fixed, 24) {
             0 => LabelWeighting::VoxelCount,
             1 => LabelWeighting::FusionWeight,
-            _ => return Err(SamplesError::Malformed("label weighting is not 0 or 1")),
+            2 => LabelWeighting::Posterior,
+            _ => return Err(SamplesError::Malformed("label weighting is not 0, 1 or 2")),
         };
         let m = classes as usize;
         let end = FIXED_HEADER_LEN + m.min(256);

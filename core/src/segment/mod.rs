@@ -15,6 +15,7 @@ pub mod select;
 use crate::error::{Error, Result};
 use crate::labels::LabelFusionMode;
 use crate::model::features::{FeatureMask, Neighbourhood};
+use crate::model::LabelWeighting;
 use crate::supervoxel::ClusterMethod;
 
 /// A segmentation system, selectable on the same stream.
@@ -77,10 +78,12 @@ impl Mode {
         Mode::ALL.into_iter().find(|m| m.name() == name)
     }
 
-    /// How 2D labels land on voxels: Bayes for SF and PsF, max-pooling otherwise.
-    pub fn label_fusion(self) -> LabelFusionMode {
+    /// How 2D labels land on voxels: Bayes for SF and PsF, the rule of the network's label
+    /// input `weighting` for the SVConv modes, max-pooling otherwise.
+    pub fn label_fusion(self, weighting: LabelWeighting) -> LabelFusionMode {
         match self {
             Mode::Sf | Mode::Psf => LabelFusionMode::Bayes,
+            m if m.needs_model() => weighting.label_fusion(),
             _ => LabelFusionMode::MaxPool,
         }
     }
@@ -139,8 +142,8 @@ impl Mode {
 /// Settings of stages 5-8.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentConfig {
-    /// The system to run. The engine derives the label-fusion rule and the clusterer from it
-    /// (overriding `labels.mode` and `supervoxel.method`).
+    /// The system to run. The engine derives the label-fusion rule (with `label_weighting`)
+    /// and the clusterer from it (overriding `labels.mode` and `supervoxel.method`).
     pub mode: Mode,
     /// Predictions per supervoxel in the temporal vote (1 = the latest only, as the paper; its
     /// §6 names the last-N vote as the remedy for flicker). At most [`commit::MAX_WINDOW`].
@@ -163,6 +166,11 @@ pub struct SegmentConfig {
     /// 3 took `psf` from 53.2 to 56.2 mIoU on a `typical` render of the validation scan but
     /// from 0.89 to 0.81 with clean labels on procedural room 1 (ACCURACY.md).
     pub fill_radius_vox: u8,
+    /// The label input of the SVConv modes' network, which also decides their per-voxel label
+    /// fusion ([`LabelWeighting::label_fusion`]). The engine takes it from the model; set it
+    /// only to run without one (`run_network: false`, sample collection). Default: fusion
+    /// weights, the paper's rule.
+    pub label_weighting: LabelWeighting,
 }
 
 /// Largest [`SegmentConfig::fill_radius_vox`]: a query reads at most (2·8 + 1)³ voxels.
@@ -178,6 +186,7 @@ impl Default for SegmentConfig {
             refresh: refresh::RefreshConfig::default(),
             run_network: true,
             fill_radius_vox: 0,
+            label_weighting: LabelWeighting::FusionWeight,
         }
     }
 }

@@ -2,6 +2,7 @@
 //! in batches of the workspace size.
 
 use crate::error::Result;
+use crate::labels::bayes::SemanticArena;
 use crate::map::VoxelMap;
 use crate::model::features::{FeatureMask, InputBuilder, InputSpec, Neighbourhood};
 use crate::model::{Model, Workspace};
@@ -50,11 +51,13 @@ impl Predictor {
     }
 
     /// Class probabilities (`slots.len() × M`, into `probabilities`) of the supervoxels `slots`.
-    /// Called once per frame, after clustering; `labels_fused` says the frame was a keyframe.
+    /// Called once per frame, after clustering; `labels_fused` says the frame was a keyframe;
+    /// `semantic` is the Bayes side arena when labels are fused by Bayes.
     pub fn predict_svconv(
         &mut self,
         supervoxels: &Supervoxels,
         map: &VoxelMap,
+        semantic: Option<&SemanticArena>,
         labels_fused: bool,
         slots: &[u32],
         probabilities: &mut [f32],
@@ -67,7 +70,8 @@ impl Predictor {
             let n = chunk.len();
             let d = &mut self.displacements_m[..n * k * 3];
             let x = &mut self.features[..n * k * f];
-            self.inputs.build_inputs(supervoxels, map, chunk, d, x)?;
+            self.inputs
+                .build_inputs(supervoxels, map, semantic, chunk, d, x)?;
             self.model
                 .forward(&mut self.workspace, d, x, &mut out[..n * m])?;
         }

@@ -34,25 +34,33 @@ pub fn fuse_supervoxel_probabilities(
     probabilities: &mut [f32],
     evidence: &mut [bool],
 ) {
-    let m = classes.min(MAX_CLASSES);
-    let surface = supervoxels.surface();
-    for ((&s, row), has) in slots
-        .iter()
-        .zip(probabilities.chunks_exact_mut(classes.max(1)))
-        .zip(evidence.iter_mut())
-    {
-        let mut sums = [0u64; MAX_CLASSES];
-        let mut members = 0u32;
-        for member in supervoxels.arena().members(s) {
-            let (block, local) = surface.map_position(member);
-            if let Some(steps) = semantic.neg_log_steps(block, local as u16) {
-                add_member(steps, &mut sums);
-                members += 1;
-            }
-        }
-        *has = members > 0;
-        normalise(&sums[..m], members, row);
+    let rows = probabilities.chunks_exact_mut(classes.max(1));
+    for ((&s, row), has) in slots.iter().zip(rows).zip(evidence.iter_mut()) {
+        *has = fuse_supervoxel(supervoxels, semantic, s, row);
     }
+}
+
+/// Writes one supervoxel's fused distribution into `row` (M = `row.len()` ≤ [`MAX_CLASSES`]
+/// values; uniform without evidence) and returns whether any member had a distribution.
+pub fn fuse_supervoxel(
+    supervoxels: &Supervoxels,
+    semantic: &SemanticArena,
+    slot: u32,
+    row: &mut [f32],
+) -> bool {
+    let m = row.len().min(MAX_CLASSES);
+    let surface = supervoxels.surface();
+    let mut sums = [0u64; MAX_CLASSES];
+    let mut members = 0u32;
+    for member in supervoxels.arena().members(slot) {
+        let (block, local) = surface.map_position(member);
+        if let Some(steps) = semantic.neg_log_steps(block, local as u16) {
+            add_member(steps, &mut sums);
+            members += 1;
+        }
+    }
+    normalise(&sums[..m], members, &mut row[..m]);
+    members > 0
 }
 
 /// Adds one member's stored negative logs, relative to its most likely class and capped at

@@ -16,6 +16,8 @@ pub enum Weighting {
     Count,
     /// `1 + max(W, 0)` per labelled member voxel, W the max-pooling confidence (the paper).
     Fusion,
+    /// The members' fused Bayes posterior (the `psf` rule); labels are fused by Bayes.
+    Posterior,
 }
 
 /// Arguments of `svseg collect`.
@@ -42,6 +44,7 @@ pub fn run(args: &Args) -> CliResult {
     let weighting = match args.label_weighting {
         Weighting::Count => LabelWeighting::VoxelCount,
         Weighting::Fusion => LabelWeighting::FusionWeight,
+        Weighting::Posterior => LabelWeighting::Posterior,
     };
     let spec = args.stream.spec(args.mode);
     let report = collect_samples(&spec, args.every, weighting, &args.out)?;

@@ -133,6 +133,7 @@ impl StreamArgs {
             temporal_window: self.temporal_window,
             predict_every_dirty: self.predict_every_dirty,
             fill_radius_vox: self.fill_radius_vox,
+            label_weighting: svseg_core::segment::SegmentConfig::default().label_weighting,
             overrides: self.overrides,
         }
     }

@@ -57,6 +57,9 @@ pub struct RunSpec {
     /// Supervoxel modes: voxels in no predicted supervoxel take the nearest output label
     /// within this many voxels (`SegmentConfig::fill_radius_vox`; 0 keeps their 2D label).
     pub fill_radius_vox: u8,
+    /// The network's label input without a model (`SegmentConfig::label_weighting`; sample
+    /// collection); a model brings its own.
+    pub label_weighting: svseg_core::model::LabelWeighting,
     /// Overrides of the supervoxel stage's tracking and re-clustering settings.
     pub overrides: SupervoxelOverrides,
 }
@@ -115,6 +118,7 @@ impl RunSpec {
             temporal_window: 1,
             predict_every_dirty: false,
             fill_radius_vox: svseg_core::segment::SegmentConfig::default().fill_radius_vox,
+            label_weighting: svseg_core::segment::SegmentConfig::default().label_weighting,
             overrides: SupervoxelOverrides::default(),
         }
     }
@@ -127,6 +131,7 @@ impl RunSpec {
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
         config.segment.fill_radius_vox = self.fill_radius_vox;
+        config.segment.label_weighting = self.label_weighting;
         self.overrides.apply(&mut config.supervoxel);
         if self.predict_every_dirty {
             config.segment.refresh = RefreshConfig::ALWAYS;

@@ -144,7 +144,11 @@ pub fn write_safetensors(path: &Path, weights: &ModelWeights) -> Result<()> {
         vec![1],
         std::iter::once(path_settings.residual_alpha),
     ));
-    let weighting = i64::from(path_settings.weighting == LabelWeighting::FusionWeight);
+    let weighting: i64 = match path_settings.weighting {
+        LabelWeighting::VoxelCount => 0,
+        LabelWeighting::FusionWeight => 1,
+        LabelWeighting::Posterior => 2,
+    };
     let weighting = weighting.to_le_bytes().to_vec();
     named.push(("label_weighting".into(), Dtype::I64, vec![1], weighting));
     let safetensors_error = |e: safetensors::SafeTensorError| ToolError::Safetensors {
