@@ -1,5 +1,6 @@
 //! Issue 3's acceptance tests for synthetic labelled streams: labels and geometry agree with
-//! the ground-truth points, segmenter profiles land in their mIoU bands, streams are
+//! the ground-truth points, segmenter profiles land in their mIoU bands with calibrated
+//! confidence, streams are
 //! deterministic per seed and for any thread count.
 #![allow(non_snake_case)]
 
@@ -10,7 +11,8 @@ use svseg_runtime::synth::raycast::raycast_frame;
 use svseg_runtime::synth::room::generate_room;
 use svseg_runtime::synth::sample::sample_surface;
 use svseg_runtime::synth::scan::scan_walk;
-use svseg_runtime::synth::segmenter::{accumulate, mean_iou_20, Confusion2d, Prediction, Profile};
+use svseg_runtime::synth::segmenter::calibration::measure;
+use svseg_runtime::synth::segmenter::{Prediction, Profile};
 use svseg_runtime::synth::splat::{splat_frame, SplatScene};
 use svseg_runtime::synth::stream::{render_labelled, room_walk, write_stream, StreamOptions};
 use svseg_runtime::synth::{scannet_depth_intrinsics, RenderedFrame};
@@ -154,41 +156,105 @@ fn splatted_scannet_labels_and_depth_agree_with_its_vertices() {
     assert!(coverage > 0.9);
 }
 
-/// 2D mIoU of a profile over 36 half-resolution frames: 12 spread over a 300-frame walk in each
-/// of rooms 1, 2 and 3 (several layouts, so the figure does not hinge on one room; the
-/// segmenter's error sizes are relative to the image, so resolution does not change them).
-fn profile_miou(profile: Profile) -> f64 {
-    let k = half_resolution();
-    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
-    let mut confusion: Confusion2d = [[0; 41]; 41];
-    for seed in 1..=3 {
-        let scene = generate_room(seed);
-        let poses = room_walk(&scene, 300).unwrap();
-        let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
-        for (i, T_W_C) in poses.iter().enumerate().step_by(25) {
-            render_labelled(
-                &render,
-                T_W_C,
-                &options(seed, profile, k),
-                i as u64,
-                &mut frame,
-                &mut prediction,
-            );
-            accumulate(&mut confusion, &frame.label, &prediction.label);
-        }
-    }
-    100.0 * mean_iou_20(&confusion)
-}
-
+/// Every profile on held-out procedural rooms 600-609 (the confidence maps are fitted on rooms
+/// 500-599), 4 half-resolution frames spread over a 300-frame walk in each (ten layouts, so the
+/// figures do not hinge on one room): 2D mIoU in the
+/// profile's band and the confidence calibrated (ECE over 15 bins ≤ 0.1). The segmenter's error
+/// sizes are relative to the image, so resolution does not change them.
 #[test]
 fn segmenter_profiles_land_in_their_miou_bands() {
-    let clean = profile_miou(Profile::Clean);
-    let typical = profile_miou(Profile::Typical);
-    let hard = profile_miou(Profile::Hard);
-    eprintln!("2D mIoU: clean {clean:.2} %, typical {typical:.2} %, hard {hard:.2} %");
-    assert_eq!(clean, 100.0);
-    assert!((55.0..=60.0).contains(&typical), "typical {typical}");
-    assert!((35.0..=45.0).contains(&hard), "hard {hard}");
+    let profiles = [
+        Profile::Clean,
+        Profile::Good,
+        Profile::Typical,
+        Profile::Hard,
+    ];
+    let reports = measure(
+        &profiles,
+        &(600..610).collect::<Vec<_>>(),
+        4,
+        &half_resolution(),
+    )
+    .unwrap();
+    for r in &reports {
+        eprintln!(
+            "{:?}: 2D pixel accuracy {:.1} %, mIoU {:.1} %, ECE {:.3}",
+            r.profile, r.pixel_accuracy_percent, r.miou_percent, r.ece
+        );
+    }
+    let [clean, good, typical, hard] = &reports[..] else {
+        panic!("one report per profile");
+    };
+    assert_eq!((clean.miou_percent, clean.ece), (100.0, 0.0));
+    assert!(
+        (62.0..=72.0).contains(&good.miou_percent),
+        "good {}",
+        good.miou_percent
+    );
+    assert!(
+        (52.0..=60.0).contains(&typical.miou_percent),
+        "typical {}",
+        typical.miou_percent
+    );
+    assert!(
+        (35.0..=45.0).contains(&hard.miou_percent),
+        "hard {}",
+        hard.miou_percent
+    );
+    assert!(good.miou_percent > typical.miou_percent && typical.miou_percent > hard.miou_percent);
+    for r in &reports {
+        assert!(r.ece <= 0.1, "{:?}: ECE {}", r.profile, r.ece);
+    }
+}
+
+/// The confidence is evidence, not an oracle: it ranks right above wrong pixels (wrong ones are
+/// clearly less confident on average), yet plenty of wrong pixels are confident and right ones
+/// unsure: it is not a function of whether the label is right.
+#[test]
+fn segmenter_confidence_is_informative_but_no_oracle() {
+    let k = half_resolution();
+    let scene = generate_room(600);
+    let poses = room_walk(&scene, 300).unwrap();
+    let render = |T_W_C: &Pose, f: &mut RenderedFrame| raycast_frame(&scene, &k, T_W_C, f);
+    let (mut frame, mut prediction) = (RenderedFrame::default(), Prediction::default());
+    let (mut right, mut wrong) = (Vec::new(), Vec::new());
+    for (i, T_W_C) in poses.iter().enumerate().step_by(50) {
+        render_labelled(
+            &render,
+            T_W_C,
+            &options(600, Profile::Typical, k),
+            i as u64,
+            &mut frame,
+            &mut prediction,
+        );
+        for ((&g, &p), &c) in frame
+            .label
+            .iter()
+            .zip(&prediction.label)
+            .zip(&prediction.confidence)
+        {
+            if g != 0 {
+                if g == p {
+                    right.push(c as f64)
+                } else {
+                    wrong.push(c as f64)
+                }
+            }
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let share_above =
+        |v: &[f64], t: f64| v.iter().filter(|&&c| c > t).count() as f64 / v.len() as f64;
+    let (mean_right, mean_wrong) = (mean(&right), mean(&wrong));
+    let (confident_wrong, unsure_right) =
+        (share_above(&wrong, 178.0), 1.0 - share_above(&right, 178.0));
+    eprintln!(
+        "typical: mean confidence {mean_right:.0} right, {mean_wrong:.0} wrong; {:.1} % of wrong pixels over 0.7, {:.1} % of right ones at most 0.7",
+        100.0 * confident_wrong,
+        100.0 * unsure_right
+    );
+    assert!(mean_right > mean_wrong + 25.0);
+    assert!(confident_wrong > 0.1 && unsure_right > 0.03);
 }
 
 /// FNV-1a over every file of a stream folder, in sorted path order.

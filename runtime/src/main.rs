@@ -34,6 +34,9 @@ enum Command {
     Synth(cli::synth::Args),
     /// Render a labelled scan to a labelled RGB-D stream by surfel splatting.
     Render(cli::render::Args),
+    /// Score the simulated 2D segmenter on procedural rooms: pixel accuracy, mIoU, calibration
+    /// (ECE, reliability plot) and the confidence map the rooms fit.
+    SegmenterReport(cli::segmenter_report::Args),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +51,7 @@ fn main() -> ExitCode {
         Command::Supervoxels(args) => cli::supervoxels::run(args),
         Command::Synth(args) => cli::synth::run(args),
         Command::Render(args) => cli::render::run(args),
+        Command::SegmenterReport(args) => cli::segmenter_report::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

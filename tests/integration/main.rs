@@ -23,6 +23,9 @@ fn room_stream(dir: &Path, seed: u64, frames: usize) -> PathBuf {
         frames,
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
+        path: None,
+        width: 640,
+        height: 480,
     })
     .unwrap();
     stream

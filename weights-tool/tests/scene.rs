@@ -22,6 +22,9 @@ fn one_epoch_on_a_room_lowers_the_loss_and_beats_maxpool_there() {
         frames: 40,
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
+        path: None,
+        width: 640,
+        height: 480,
     })
     .unwrap();
     let spec = |mode| {

@@ -50,6 +50,9 @@ pub fn run(args: &Args) -> CliResult {
         frames: args.frames,
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
+        path: None,
+        width: 640,
+        height: 480,
     })?;
     let mut spec = RunSpec::new(stream, mode);
     spec.weights = weights;

@@ -8,6 +8,7 @@ pub mod eval;
 pub mod fuse;
 pub mod render;
 pub mod run;
+pub mod segmenter_report;
 pub mod supervoxels;
 pub mod synth;
 

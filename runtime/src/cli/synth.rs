@@ -4,8 +4,9 @@ use super::CliResult;
 use crate::synth::room::generate_room;
 use crate::synth::sample::sample_surface;
 use crate::synth::segmenter::Profile;
-use crate::synth::stream::{room_walk, write_stream, StreamOptions};
-use crate::synth::{raycast::raycast_frame, scannet_depth_intrinsics};
+use crate::synth::stream::{room_path, write_stream, StreamOptions};
+use crate::synth::trajectory::PathKind;
+use crate::synth::{raycast::raycast_frame, scaled_depth_intrinsics};
 use std::path::PathBuf;
 
 /// Arguments of `svseg synth`.
@@ -26,14 +27,24 @@ pub struct Args {
     /// Spacing of the ground-truth surface points, metres.
     #[arg(long, default_value_t = 0.02)]
     pub gt_spacing_m: f32,
+    /// Kind of camera path (default: drawn from the seed).
+    #[arg(long, value_enum)]
+    pub path: Option<PathKind>,
+    /// Image width, pixels (ScanNet's depth intrinsics scaled to it).
+    #[arg(long, default_value_t = 640, value_parser = clap::value_parser!(u32).range(16..=4096))]
+    pub width: u32,
+    /// Image height, pixels (ScanNet's depth intrinsics scaled to it).
+    #[arg(long, default_value_t = 480, value_parser = clap::value_parser!(u32).range(16..=4096))]
+    pub height: u32,
 }
 
 /// Builds, renders and writes the stream.
 pub fn run(args: &Args) -> CliResult {
     let scene = generate_room(args.seed);
-    let poses = room_walk(&scene, args.frames)?;
+    let kind = args.path.unwrap_or(PathKind::for_seed(args.seed));
+    let poses = room_path(&scene, kind, args.frames)?;
     let gt_points = sample_surface(&scene, args.gt_spacing_m);
-    let intrinsics = scannet_depth_intrinsics();
+    let intrinsics = scaled_depth_intrinsics(args.width, args.height);
     let options = StreamOptions {
         seed: args.seed,
         profile: args.profile,
@@ -54,7 +65,7 @@ pub fn run(args: &Args) -> CliResult {
     )?;
     bar.finish();
     println!(
-        "room {} ({:.1} x {:.1} x {:.1} m, {} primitives, {} GT points): {} frames in {}, 2D mIoU {:.1} % ({:?})",
+        "room {} ({:.1} x {:.1} x {:.1} m, {} primitives, {} GT points): {} frames ({:?} path, {}x{}) in {}, 2D mIoU {:.1} % ({:?})",
         args.seed,
         scene.size_m.x,
         scene.size_m.y,
@@ -62,6 +73,9 @@ pub fn run(args: &Args) -> CliResult {
         scene.primitives.len(),
         gt_points.positions_m.len(),
         info.frame_count,
+        kind,
+        args.width,
+        args.height,
         args.out.display(),
         info.miou_2d_percent,
         args.profile

@@ -11,11 +11,11 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 /// Font family name the charts use.
-const FONT_FAMILY: &str = "sans-serif";
+pub(crate) const FONT_FAMILY: &str = "sans-serif";
 static FONT_TTF: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// Registers the bundled font once per process.
-fn font_registered(path: &Path) -> Result<()> {
+pub(crate) fn font_registered(path: &Path) -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok =
         *REGISTERED.get_or_init(|| register_font(FONT_FAMILY, FontStyle::Normal, FONT_TTF).is_ok());

@@ -3,16 +3,20 @@
 //! segmenter with realistic, view-consistent errors, and a writer for the ScanNet
 //! exported-frames layout.
 //!
-//! Stages, one per file: [`primitive`] (shapes, textures, ray casting), [`room`] and
-//! [`furniture`] (seeded layouts), [`sample`] (ground-truth points), [`trajectory`] (hand-held
-//! walk), [`raycast`] (room renderer), [`normals`], [`splat`] and [`scan`] (scan renderer), [`noise`]
-//! (sensor model), [`segmenter`] (simulated 2D predictions) and [`write`] (the stream on disk).
-//! Everything is deterministic for a seed: layout and walk use [`rng::Rng`], per-pixel effects a
-//! hash of (seed, frame, pixel).
+//! Stages, one per file: [`primitive`] (shapes, textures, ray casting), [`room`], [`furniture`],
+//! `clutter` and `palette` (seeded, domain-randomised layouts and appearance), [`sample`]
+//! (ground-truth points), [`trajectory`] and [`paths`] (walk, pan, perimeter and lawnmower camera
+//! paths), [`raycast`] (room renderer), [`normals`], [`splat`] and [`scan`] (scan renderer),
+//! [`noise`] (structured-light sensor and camera response), [`segmenter`] (simulated 2D
+//! predictions) and [`write`] (the stream on disk). Everything is deterministic for a seed:
+//! layout and paths use [`rng::Rng`], per-pixel effects a hash of (seed, frame, pixel).
 
+mod clutter;
 mod furniture;
 pub mod noise;
 pub mod normals;
+mod palette;
+pub mod paths;
 pub mod primitive;
 pub mod raycast;
 pub mod recorded;
@@ -76,6 +80,24 @@ pub fn scannet_depth_intrinsics() -> Intrinsics {
         cy: 239.5,
         width: 640,
         height: 480,
+    }
+}
+
+/// ScanNet's depth camera scaled to `width` × `height` (pixel centres at integers, so the
+/// principal point maps as `(c + 0.5) · scale − 0.5`); 640 × 480 gives it unchanged.
+pub fn scaled_depth_intrinsics(width: u32, height: u32) -> Intrinsics {
+    let k = scannet_depth_intrinsics();
+    let (sx, sy) = (
+        width as f32 / k.width as f32,
+        height as f32 / k.height as f32,
+    );
+    Intrinsics {
+        fx: k.fx * sx,
+        fy: k.fy * sy,
+        cx: (k.cx + 0.5) * sx - 0.5,
+        cy: (k.cy + 0.5) * sy - 0.5,
+        width,
+        height,
     }
 }
 

@@ -52,7 +52,15 @@ pub enum Texture {
         cell_m: f32,
     },
     /// Wavy grain lines, like wood.
-    Wood,
+    Wood {
+        /// Distance between grain lines.
+        period_m: f32,
+    },
+    /// Smooth blotches of the two colours, like carpet, stone or worn paint.
+    Mottled {
+        /// Blotch size.
+        cell_m: f32,
+    },
 }
 
 /// One labelled, textured primitive.
@@ -252,9 +260,13 @@ impl Primitive {
                 let s: i64 = (0..3).map(|i| libm::floorf(p_W[i] / cell_m) as i64).sum();
                 s.rem_euclid(2) as f32
             }
-            Texture::Wood => {
+            Texture::Wood { period_m } => {
                 let warp = 4.0 * value_noise(key, p_W.x, p_W.y + p_W.z, 0.25);
-                0.5 + 0.5 * libm::sinf(60.0 * (p_W.x + 0.3 * p_W.y) + warp)
+                let phase = core::f32::consts::TAU / period_m * (p_W.x + 0.3 * p_W.y);
+                0.5 + 0.5 * libm::sinf(phase + warp)
+            }
+            Texture::Mottled { cell_m } => {
+                value_noise(key, p_W.x + 0.7 * p_W.z, p_W.y - 0.4 * p_W.z, cell_m)
             }
         };
         let lerp = |a: u8, b: u8| (a as f32 + (b as f32 - a as f32) * mix).round() as u8;

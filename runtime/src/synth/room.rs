@@ -1,9 +1,14 @@
-//! Procedural rooms: a seed names a room. The room shell (floor, four walls, ceiling), wall
-//! items (door, window, curtain, picture) and furniture for all 20 ScanNet classes, built from
-//! boxes and cylinders and placed without overlap against the walls or in the middle.
-//! Rooms too small for every object leave out the ones that do not fit.
+//! Procedural rooms: a seed names a room. The rule: a shell (floor, walls, ceiling) in one of
+//! several layouts (rectangular of varying aspect, L-shaped, with a partition wall or a pillar),
+//! wall items (door, window, curtain, pictures), a varying number of pieces of each furniture
+//! class (a few classes left out at random, as real rooms lack some), then clutter on tops and
+//! on the floor. Pieces stand against the walls or, for table groups, in the middle, without
+//! overlap; pieces that find no free spot are left out. Appearance is drawn per instance from
+//! one palette for every class ([`super::palette`]), so neither colour nor layout names a
+//! class; room 0 is the demo, rooms 1-3 the test rooms.
 
-use super::primitive::{Primitive, Scene, Shape, Texture};
+use super::palette::{self, Appearance};
+use super::primitive::{Primitive, Scene, Shape};
 use super::rng::Rng;
 use nalgebra::Vector3;
 
@@ -28,6 +33,8 @@ pub(super) const TOILET: u8 = 33;
 pub(super) const SINK: u8 = 34;
 pub(super) const BATHTUB: u8 = 36;
 pub(super) const OTHERFURNITURE: u8 = 39;
+/// Small things (boxes, bottles, bins): not one of the 20 scored classes.
+pub(super) const OTHERPROP: u8 = 40;
 
 /// A floor rectangle already taken, `[x0, y0, x1, y1]`.
 type Footprint = [f32; 4];
@@ -38,6 +45,7 @@ pub fn generate_room(seed: u64) -> Scene {
         rng: Rng::new(seed, 1),
         primitives: Vec::new(),
         taken: Vec::new(),
+        tops: Vec::new(),
         next_instance: 1,
     };
     let size_m = Vector3::new(
@@ -45,33 +53,55 @@ pub fn generate_room(seed: u64) -> Scene {
         b.rng.range(4.5, 7.0),
         b.rng.range(2.5, 3.0),
     );
-    b.shell(&size_m);
+    let wall = b.shell(&size_m);
+    b.structure(&size_m, &wall);
     b.wall_items(&size_m);
-    // Large wall pieces first (shuffled, so different rooms leave out different ones when space
-    // runs out), then the table group in the middle, then the small pieces.
-    let mut large = vec![BED, SOFA, BATHTUB, COUNTER, DESK];
-    let mut small = vec![
+    // The table groups in the middle first, then large wall pieces (shuffled, so different rooms
+    // leave out different ones when space runs out), then the small pieces. One of the
+    // optional classes is left out on purpose in half the rooms.
+    let mut optional = vec![
+        BED,
+        SOFA,
+        BATHTUB,
+        COUNTER,
+        DESK,
         CABINET,
         BOOKSHELF,
         REFRIGERATOR,
         TOILET,
         SINK,
         OTHERFURNITURE,
-        CABINET,
-        OTHERFURNITURE,
     ];
-    for list in [&mut large, &mut small] {
-        for i in (1..list.len()).rev() {
-            list.swap(i, b.rng.below(i + 1));
-        }
+    b.shuffle(&mut optional);
+    let absent = b.rng.below(2);
+    let present = &optional[absent..];
+    let count = |b: &mut Builder, class: u8| match class {
+        DESK | BOOKSHELF | CABINET | OTHERFURNITURE => 1 + usize::from(b.rng.chance(0.4)),
+        _ => 1,
+    };
+    let (mut large, mut small) = (Vec::new(), Vec::new());
+    for &class in present {
+        let n = count(&mut b, class);
+        let list = if [BED, SOFA, BATHTUB, COUNTER, DESK].contains(&class) {
+            &mut large
+        } else {
+            &mut small
+        };
+        list.extend(std::iter::repeat_n(class, n));
+    }
+    b.shuffle(&mut large);
+    b.shuffle(&mut small);
+    let groups = 1 + usize::from(b.rng.chance(0.3));
+    for _ in 0..groups {
+        b.table_group(&size_m);
     }
     for class in large {
         b.against_wall(class, &size_m);
     }
-    b.table_group(&size_m);
     for class in small {
         b.against_wall(class, &size_m);
     }
+    b.clutter(&size_m);
     Scene {
         seed,
         size_m,
@@ -83,7 +113,19 @@ pub(super) struct Builder {
     pub(super) rng: Rng,
     primitives: Vec<Primitive>,
     pub(super) taken: Vec<Footprint>,
+    /// Horizontal surfaces that clutter may stand on.
+    pub(super) tops: Vec<Top>,
     next_instance: u16,
+}
+
+/// A free horizontal rectangle `[x0, y0, x1, y1]` at height `z_m` in an object's frame, with
+/// `clear_m` of free height above it.
+#[derive(Clone, Copy)]
+pub(super) struct Top {
+    pub(super) at: Place,
+    pub(super) rect: [f32; 4],
+    pub(super) z_m: f32,
+    pub(super) clear_m: f32,
 }
 
 /// Class, instance and surface of the parts of one object.
@@ -91,8 +133,7 @@ pub(super) struct Builder {
 pub(super) struct Look {
     pub(super) label: u8,
     pub(super) instance: u16,
-    pub(super) albedo: [u8; 3],
-    pub(super) texture: Texture,
+    pub(super) appearance: Appearance,
 }
 
 impl Look {
@@ -101,9 +142,9 @@ impl Look {
             shape,
             label: self.label,
             instance: self.instance,
-            albedo: self.albedo,
-            albedo2: self.albedo.map(|c| (c as f32 * 0.7) as u8),
-            texture: self.texture,
+            albedo: self.appearance.albedo,
+            albedo2: self.appearance.albedo2,
+            texture: self.appearance.texture,
         }
     }
 }
@@ -125,6 +166,18 @@ impl Place {
                 local.z,
             )
     }
+
+    /// The frame at local `(x, y)` of this one, turned by `cos_sin` relative to it.
+    pub(super) fn child(&self, x: f32, y: f32, cos_sin: [f32; 2]) -> Place {
+        let [c, s] = self.cos_sin;
+        Place {
+            origin_W: self.world(Vector3::new(x, y, 0.0)),
+            cos_sin: [
+                c * cos_sin[0] - s * cos_sin[1],
+                s * cos_sin[0] + c * cos_sin[1],
+            ],
+        }
+    }
 }
 
 impl Builder {
@@ -134,23 +187,30 @@ impl Builder {
         id
     }
 
-    pub(super) fn colour(&mut self, base: [u8; 3], spread: f32) -> [u8; 3] {
-        base.map(|c| {
-            (c as f32 * self.rng.range(1.0 - spread, 1.0 + spread)).clamp(0.0, 255.0) as u8
-        })
+    pub(super) fn shuffle<T>(&mut self, list: &mut [T]) {
+        for i in (1..list.len()).rev() {
+            list.swap(i, self.rng.below(i + 1));
+        }
     }
 
-    pub(super) fn texture(&mut self) -> Texture {
-        match self.rng.below(4) {
-            0 => Texture::Plain,
-            1 => Texture::Stripes {
-                axis: 2,
-                period_m: self.rng.range(0.05, 0.2),
-            },
-            2 => Texture::Checker {
-                cell_m: self.rng.range(0.1, 0.4),
-            },
-            _ => Texture::Wood,
+    /// A new instance of `label` with an appearance drawn from the shared palette.
+    pub(super) fn look(&mut self, label: u8) -> Look {
+        Look {
+            label,
+            instance: self.instance(),
+            appearance: palette::draw(&mut self.rng),
+        }
+    }
+
+    /// The same instance with its own appearance (metal legs under a wooden top), half the time.
+    pub(super) fn maybe_restyled(&mut self, look: &Look) -> Look {
+        if self.rng.chance(0.5) {
+            Look {
+                appearance: palette::draw(&mut self.rng),
+                ..*look
+            }
+        } else {
+            *look
         }
     }
 
@@ -196,22 +256,13 @@ impl Builder {
         self.primitives.push(look.primitive(shape));
     }
 
-    /// A new instance of `label` with a colour jittered around `base`.
-    pub(super) fn look(&mut self, label: u8, base: [u8; 3], texture: Texture) -> Look {
-        Look {
-            label,
-            instance: self.instance(),
-            albedo: self.colour(base, 0.25),
-            texture,
-        }
-    }
-
-    fn shell(&mut self, size: &Vector3<f32>) {
+    /// Floor, ceiling and four walls (one paint for all walls, as in most rooms). Returns the
+    /// walls' look for partitions and pillars.
+    fn shell(&mut self, size: &Vector3<f32>) -> Look {
         let (w, d, h, t) = (size.x, size.y, size.z, 0.1);
-        let texture = self.texture();
-        let floor = self.look(FLOOR, [150, 110, 80], texture);
+        let floor = self.look(FLOOR);
         self.aabb([-t, -t, -t], [w + t, d + t, 0.0], &floor);
-        let ceiling = self.look(0, [235, 235, 230], Texture::Plain);
+        let ceiling = self.look(0);
         self.aabb([-t, -t, h], [w + t, d + t, h + t], &ceiling);
         let walls = [
             ([-t, -t, 0.0], [w + t, 0.0, h]),
@@ -219,13 +270,76 @@ impl Builder {
             ([-t, d, 0.0], [w + t, d + t, h]),
             ([-t, -t, 0.0], [0.0, d + t, h]),
         ];
-        let wall = self.look(WALL, [200, 195, 180], Texture::Plain);
+        let wall = self.look(WALL);
         for (lo, hi) in walls {
             let look = Look {
                 instance: self.instance(),
                 ..wall
             };
             self.aabb(lo, hi, &look);
+        }
+        wall
+    }
+
+    /// The layout inside the rectangle: nothing, a corner cut out (an L-shaped room), a
+    /// partition wall from one wall into the room, and/or a pillar. Solid boxes with the walls'
+    /// label whose floor rectangles are taken, so nothing is placed in or through them.
+    fn structure(&mut self, size: &Vector3<f32>, wall: &Look) {
+        let h = size.z;
+        let kind = self.rng.below(4);
+        let solid = |b: &mut Builder, lo: [f32; 2], hi: [f32; 2]| {
+            let look = Look {
+                instance: b.instance(),
+                ..*wall
+            };
+            b.aabb([lo[0], lo[1], 0.0], [hi[0], hi[1], h], &look);
+            b.taken.push([lo[0], lo[1], hi[0], hi[1]]);
+        };
+        match kind {
+            1 => {
+                let (cx, cy) = (
+                    self.rng.range(0.25, 0.4) * size.x,
+                    self.rng.range(0.25, 0.4) * size.y,
+                );
+                let corner = self.rng.below(4);
+                let x = if corner.is_multiple_of(2) {
+                    [0.0, cx]
+                } else {
+                    [size.x - cx, size.x]
+                };
+                let y = if corner < 2 {
+                    [0.0, cy]
+                } else {
+                    [size.y - cy, size.y]
+                };
+                solid(self, [x[0], y[0]], [x[1], y[1]]);
+            }
+            2 => {
+                // Along y from wall y = 0 or y = D, at 30-70 % of the width.
+                let x = self.rng.range(0.3, 0.7) * size.x;
+                let length = self.rng.range(0.3, 0.45) * size.y;
+                let y = if self.rng.chance(0.5) {
+                    [0.0, length]
+                } else {
+                    [size.y - length, size.y]
+                };
+                solid(self, [x - 0.05, y[0]], [x + 0.05, y[1]]);
+            }
+            _ => {}
+        }
+        if kind == 3 || self.rng.chance(0.2) {
+            let half = self.rng.range(0.15, 0.3);
+            for _ in 0..20 {
+                let (x, y) = (
+                    self.rng.range(1.3, size.x - 1.3),
+                    self.rng.range(1.3, size.y - 1.3),
+                );
+                let f = [x - half, y - half, x + half, y + half];
+                if self.is_free(&f) {
+                    solid(self, [f[0], f[1]], [f[2], f[3]]);
+                    break;
+                }
+            }
         }
     }
 
@@ -264,7 +378,7 @@ impl Builder {
         width_m: f32,
         depth_m: f32,
     ) -> Option<Place> {
-        for _ in 0..80 {
+        for _ in 0..150 {
             let wall = self.rng.below(4);
             let length = if wall.is_multiple_of(2) {
                 size.x
@@ -289,15 +403,13 @@ impl Builder {
         None
     }
 
-    /// One object of `class` against a wall, if a free spot is found.
+    /// One object of `class` against a wall, if a free spot is found (with the room in front
+    /// of it that its recipe asks for, e.g. a desk's chair).
     fn against_wall(&mut self, class: u8, size: &Vector3<f32>) {
-        let (w, d) = super::furniture::footprint_size(class, &mut self.rng);
-        if let Some(at) = self.wall_spot(size, w, d) {
-            let at = Place {
-                origin_W: at.world(Vector3::new(0.0, d / 2.0, 0.0)),
-                ..at
-            };
-            self.build(class, &at, w, d);
+        let item = super::furniture::plan(class, &mut self.rng);
+        if let Some(at) = self.wall_spot(size, item.width_m, item.depth_m + item.front_m) {
+            let at = at.child(0.0, item.depth_m / 2.0, [1.0, 0.0]);
+            self.build(&item, &at);
         }
     }
 }
@@ -365,5 +477,75 @@ mod tests {
                 );
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod appearance_tests {
+    use super::generate_room;
+    use std::collections::BTreeMap;
+
+    /// Per instance of rooms `seeds`: (NYU40 class, mean of its parts' two texture colours, RGB).
+    fn instance_colours(seeds: std::ops::Range<u64>) -> Vec<(u8, [f32; 3])> {
+        let mut out = Vec::new();
+        for seed in seeds {
+            let room = generate_room(seed);
+            let mut sums: BTreeMap<u16, (u8, [f32; 3], f32)> = BTreeMap::new();
+            for p in room.primitives.iter().filter(|p| p.label != 0) {
+                let entry = sums.entry(p.instance).or_insert((p.label, [0.0; 3], 0.0));
+                for c in 0..3 {
+                    entry.1[c] += 0.5 * (p.albedo[c] as f32 + p.albedo2[c] as f32);
+                }
+                entry.2 += 1.0;
+            }
+            out.extend(sums.values().map(|&(l, s, n)| (l, s.map(|v| v / n))));
+        }
+        out
+    }
+
+    #[test]
+    fn colour_does_not_name_the_class() {
+        // A nearest-class-mean classifier on the instance colour, fitted on 100 rooms and scored
+        // (mean per-class recall) on 100 others.
+        let train = instance_colours(1000..1100);
+        let test = instance_colours(1100..1200);
+        let mut means: BTreeMap<u8, ([f32; 3], f32)> = BTreeMap::new();
+        for (label, colour) in &train {
+            let m = means.entry(*label).or_insert(([0.0; 3], 0.0));
+            (0..3).for_each(|c| m.0[c] += colour[c]);
+            m.1 += 1.0;
+        }
+        let means: Vec<(u8, [f32; 3])> = means
+            .into_iter()
+            .map(|(l, (s, n))| (l, s.map(|v| v / n)))
+            .collect();
+        let mut recall: BTreeMap<u8, (usize, usize)> = BTreeMap::new();
+        for (label, colour) in &test {
+            let distance = |m: &[f32; 3]| (0..3).map(|c| (m[c] - colour[c]).powi(2)).sum::<f32>();
+            let predicted = means
+                .iter()
+                .min_by(|a, b| distance(&a.1).total_cmp(&distance(&b.1)))
+                .map(|m| m.0);
+            let r = recall.entry(*label).or_insert((0, 0));
+            r.0 += usize::from(predicted == Some(*label));
+            r.1 += 1;
+        }
+        let classes = recall.len() as f32;
+        let balanced = recall
+            .values()
+            .map(|&(h, n)| h as f32 / n as f32)
+            .sum::<f32>()
+            / classes;
+        let chance = 1.0 / classes;
+        eprintln!(
+            "nearest-class-mean on instance colour: {:.1} % balanced accuracy over {} classes (chance {:.1} %)",
+            100.0 * balanced,
+            classes,
+            100.0 * chance
+        );
+        assert!(
+            balanced < 2.0 * chance,
+            "colour names the class: {balanced}"
+        );
     }
 }

@@ -1,13 +1,13 @@
 //! A whole labelled stream: render each pose, add sensor noise, run the simulated segmenter,
-//! score it, and write everything with [`StreamWriter`]. The procedural-room entry point builds
-//! the room, its free floor grid and the walk from one seed.
+//! score it, and write everything with [`StreamWriter`]. The procedural-room entry points build
+//! the room's free floor grid and a camera path of the seed's kind (or a chosen one).
 
 use super::noise::add_sensor_noise;
 use super::primitive::Scene;
 use super::segmenter::{
     accumulate, mean_iou_20, simulate_segmenter, Confusion2d, Prediction, Profile,
 };
-use super::trajectory::{walk, FreeGrid};
+use super::trajectory::{camera_path, FreeGrid, PathKind};
 use super::write::{StreamInfo, StreamWriter};
 use super::{RenderedFrame, SynthError};
 use crate::points::LabelledPoints;
@@ -120,9 +120,17 @@ pub fn room_free_grid(scene: &Scene) -> FreeGrid {
     })
 }
 
-/// The walk through the room of `scene` for `frames` frames.
+/// The camera path through the room of `scene` for `frames` frames, of the kind its seed
+/// names ([`PathKind::for_seed`]).
 pub fn room_walk(scene: &Scene, frames: usize) -> Result<Vec<Pose>, SynthError> {
-    walk(&room_free_grid(scene), scene.seed, frames, FPS).ok_or_else(|| SynthError::NoFreeSpace {
-        what: format!("procedural room {}", scene.seed),
+    room_path(scene, PathKind::for_seed(scene.seed), frames)
+}
+
+/// A camera path of `kind` through the room of `scene` for `frames` frames.
+pub fn room_path(scene: &Scene, kind: PathKind, frames: usize) -> Result<Vec<Pose>, SynthError> {
+    camera_path(kind, &room_free_grid(scene), scene.seed, frames, FPS).ok_or_else(|| {
+        SynthError::NoFreeSpace {
+            what: format!("procedural room {}", scene.seed),
+        }
     })
 }

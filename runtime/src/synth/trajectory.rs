@@ -1,7 +1,9 @@
-//! A hand-held camera walk through free floor space at 30 fps: a Catmull-Rom spline through
-//! random waypoints (each reachable from the last in a straight free line), walked at constant
-//! speed, with slow yaw sweeps around the walking direction, a downward pitch that keeps
-//! furniture and floor in view, eye height 1.2-1.7 m and small smooth pitch/roll jitter.
+//! Camera paths through free floor space at 30 fps: the floor grid, the kinds of path
+//! ([`PathKind`]; the default drawn from the seed) and the hand-held walk: a Catmull-Rom spline
+//! through random waypoints (each reachable from the last in a straight free line), walked at
+//! constant speed, with slow yaw sweeps around the walking direction, a downward pitch that
+//! keeps furniture and floor in view, eye height 1.2-1.7 m and small smooth pitch/roll jitter.
+//! The other kinds are in [`super::paths`].
 
 use super::rng::Rng;
 use core::f32::consts::TAU;
@@ -9,7 +11,22 @@ use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use svseg_core::Pose;
 
 /// Walking speed, metres per second.
-const SPEED_M_S: f32 = 0.35;
+pub(super) const SPEED_M_S: f32 = 0.35;
+
+/// Fastest turn of any path, radians per second (2.9° a frame at 30 fps): where a path doubles
+/// back, the view turns round over a second instead of flipping between two frames.
+pub(super) const MAX_YAW_RATE: f32 = 1.5;
+
+/// `yaw` turned towards `want` by at most `limit` radians, the short way round.
+pub(super) fn turn_towards(yaw: Option<f32>, want: f32, limit: f32) -> f32 {
+    match yaw {
+        None => want,
+        Some(y) => {
+            let d = want - y;
+            y + (d - TAU * libm::roundf(d / TAU)).clamp(-limit, limit)
+        }
+    }
+}
 
 /// Floor cells where the camera may stand (with room for a person), world xy.
 #[derive(Debug, Clone, PartialEq)]
@@ -111,8 +128,9 @@ pub fn walk(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<P
             None => break,
         }
     }
-    let path = ArcLengthPath::new(&waypoints);
+    let path = ArcLengthPath::new(&densify(&waypoints));
     let phases: [f32; 6] = core::array::from_fn(|_| rng.range(0.0, TAU));
+    let mut last_yaw = None;
     let poses = (0..frames)
         .map(|i| {
             let t = i as f32 / fps;
@@ -122,7 +140,9 @@ pub fn walk(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<P
             let behind = path.at((s - 0.4).max(0.0));
             let heading = libm::atan2f(ahead[1] - behind[1], ahead[0] - behind[0]);
             let wave = |period_s: f32, k: usize| libm::sinf(TAU * t / period_s + phases[k]);
-            let yaw = heading + 1.0 * wave(9.0, 0) + 0.3 * wave(3.1, 1);
+            let want = heading + 1.0 * wave(9.0, 0) + 0.3 * wave(3.1, 1);
+            let yaw = turn_towards(last_yaw, want, MAX_YAW_RATE / fps);
+            last_yaw = Some(yaw);
             let pitch = -0.35 + 0.15 * wave(6.3, 2) + 0.01 * wave(0.7, 3);
             let roll = 0.03 * wave(4.1, 4) + 0.008 * wave(0.9, 3);
             let height = 1.45 + 0.2 * wave(11.0, 5) + 0.01 * wave(0.55, 1);
@@ -130,6 +150,169 @@ pub fn walk(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<P
         })
         .collect();
     Some(poses)
+}
+
+/// The kinds of camera path through a room. Walks alone show every class from the few sides a
+/// walk passes, so the kind is drawn from the seed ([`PathKind::for_seed`]) unless chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PathKind {
+    /// Hand-held walk between random waypoints, looking around the walking direction.
+    Walk,
+    /// Slow 360° turns on the spot, from one or two standing spots.
+    Pan,
+    /// Along the walls, looking in towards the middle of the room.
+    Perimeter,
+    /// Back-and-forth rows across the room (lawnmower), looking ahead and aside.
+    Lawnmower,
+}
+
+impl PathKind {
+    /// Every kind, in the order [`PathKind::for_seed`] draws from.
+    pub const ALL: [PathKind; 4] = [
+        PathKind::Walk,
+        PathKind::Pan,
+        PathKind::Perimeter,
+        PathKind::Lawnmower,
+    ];
+
+    /// The kind a stream of `seed` takes by default (uniform over [`PathKind::ALL`]).
+    pub fn for_seed(seed: u64) -> PathKind {
+        Self::ALL[Rng::new(seed, 4).below(Self::ALL.len())]
+    }
+}
+
+/// `frames` poses of a path of `kind` through `grid` named by `seed`. `None` when the grid has
+/// no free cell.
+pub fn camera_path(
+    kind: PathKind,
+    grid: &FreeGrid,
+    seed: u64,
+    frames: usize,
+    fps: f32,
+) -> Option<Vec<Pose>> {
+    match kind {
+        PathKind::Walk => walk(grid, seed, frames, fps),
+        PathKind::Pan => super::paths::pan(grid, seed, frames, fps),
+        PathKind::Perimeter => super::paths::perimeter(grid, seed, frames, fps),
+        PathKind::Lawnmower => super::paths::lawnmower(grid, seed, frames, fps),
+    }
+}
+
+impl FreeGrid {
+    /// Centre of free cell `i`.
+    pub(super) fn centre(&self, i: usize) -> [f32; 2] {
+        let (x, y) = cell_centre(self.origin_m, self.cell_m, i % self.nx, i / self.nx);
+        [x, y]
+    }
+
+    fn cell_of(&self, p: [f32; 2]) -> Option<usize> {
+        let gx = libm::floorf((p[0] - self.origin_m[0]) / self.cell_m);
+        let gy = libm::floorf((p[1] - self.origin_m[1]) / self.cell_m);
+        if gx < 0.0 || gy < 0.0 || gx >= self.nx as f32 || gy >= self.ny as f32 {
+            return None;
+        }
+        Some(gy as usize * self.nx + gx as usize)
+    }
+
+    /// Breadth-first search over 8-connected free cells from cell `start`: the parent of every
+    /// reached cell (`usize::MAX` where unreached; `start` is its own parent).
+    pub(super) fn reach(&self, start: usize) -> Vec<usize> {
+        let mut parent = vec![usize::MAX; self.free.len()];
+        if !self.free.get(start).copied().unwrap_or(false) {
+            return parent;
+        }
+        parent[start] = start;
+        let mut queue = std::collections::VecDeque::from([start]);
+        while let Some(i) = queue.pop_front() {
+            let (x, y) = ((i % self.nx) as isize, (i / self.nx) as isize);
+            for (dx, dy) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= self.nx as isize || ny >= self.ny as isize {
+                    continue;
+                }
+                let j = ny as usize * self.nx + nx as usize;
+                // A diagonal step needs both cells beside it free, so it cuts no corner.
+                let beside = |a: isize, b: isize| self.free[b as usize * self.nx + a as usize];
+                if self.free[j] && parent[j] == usize::MAX && beside(nx, y) && beside(x, ny) {
+                    parent[j] = i;
+                    queue.push_back(j);
+                }
+            }
+        }
+        parent
+    }
+
+    /// The reached cell (per `parent` from [`FreeGrid::reach`]) nearest to `p`.
+    pub(super) fn nearest_reached(&self, parent: &[usize], p: [f32; 2]) -> Option<usize> {
+        (0..parent.len())
+            .filter(|&i| parent[i] != usize::MAX)
+            .min_by(|&a, &b| {
+                let d = |i: usize| {
+                    let c = self.centre(i);
+                    (c[0] - p[0]).powi(2) + (c[1] - p[1]).powi(2)
+                };
+                d(a).total_cmp(&d(b))
+            })
+    }
+
+    /// A free route from the search's start to reached cell `goal`, as few straight free
+    /// segments as greedy string-pulling finds, ending at `goal`'s centre.
+    pub(super) fn route(&self, parent: &[usize], goal: usize) -> Vec<[f32; 2]> {
+        let mut cells = vec![goal];
+        while let Some(&last) = cells.last() {
+            let up = parent[last];
+            if up == last || up == usize::MAX {
+                break;
+            }
+            cells.push(up);
+        }
+        cells.reverse();
+        let points: Vec<[f32; 2]> = cells.iter().map(|&i| self.centre(i)).collect();
+        let mut out = vec![points[0]];
+        let mut i = 0;
+        while i + 1 < points.len() {
+            let mut j = i + 1;
+            while j + 1 < points.len() && self.segment_is_free(points[i], points[j + 1]) {
+                j += 1;
+            }
+            out.push(points[j]);
+            i = j;
+        }
+        out
+    }
+
+    /// Whether `p` lies within `margin_m` of a free cell's centre.
+    pub fn near_free(&self, p: [f32; 2], margin_m: f32) -> bool {
+        let reach = (margin_m / self.cell_m).ceil() as isize + 1;
+        let Some(i) = self.cell_of(p) else {
+            return false;
+        };
+        let (x, y) = ((i % self.nx) as isize, (i / self.nx) as isize);
+        (-reach..=reach).any(|dy| {
+            (-reach..=reach).any(|dx| {
+                let (cx, cy) = (x + dx, y + dy);
+                cx >= 0
+                    && cy >= 0
+                    && cx < self.nx as isize
+                    && cy < self.ny as isize
+                    && self.free[cy as usize * self.nx + cx as usize]
+                    && {
+                        let c = self.centre(cy as usize * self.nx + cx as usize);
+                        libm::hypotf(c[0] - p[0], c[1] - p[1]) <= margin_m
+                    }
+            })
+        })
+    }
 }
 
 /// Camera-to-world pose at `position_W` looking along yaw/pitch (radians, pitch up positive),
@@ -154,15 +337,34 @@ pub fn look_pose(position_W: Vector3<f32>, yaw: f32, pitch: f32, roll: f32) -> P
     )
 }
 
+/// `points` with points added every 0.2 m or less along each straight segment: a spline through
+/// them stays within a few centimetres of the (free) segments instead of swinging wide.
+pub(super) fn densify(points: &[[f32; 2]]) -> Vec<[f32; 2]> {
+    let mut dense = points[..1.min(points.len())].to_vec();
+    for w in points.windows(2) {
+        let pieces = (libm::hypotf(w[1][0] - w[0][0], w[1][1] - w[0][1]) / 0.2)
+            .ceil()
+            .max(1.0);
+        for k in 1..=pieces as usize {
+            let t = k as f32 / pieces;
+            dense.push([
+                w[0][0] + (w[1][0] - w[0][0]) * t,
+                w[0][1] + (w[1][1] - w[0][1]) * t,
+            ]);
+        }
+    }
+    dense
+}
+
 /// A Catmull-Rom spline through waypoints, tabulated by arc length.
-struct ArcLengthPath {
+pub(super) struct ArcLengthPath {
     samples: Vec<[f32; 2]>,
     cumulative_m: Vec<f32>,
-    length_m: f32,
+    pub(super) length_m: f32,
 }
 
 impl ArcLengthPath {
-    fn new(waypoints: &[[f32; 2]]) -> Self {
+    pub(super) fn new(waypoints: &[[f32; 2]]) -> Self {
         let n = waypoints.len();
         let at = |i: isize| waypoints[i.clamp(0, n as isize - 1) as usize];
         let mut samples = vec![waypoints[0]];
@@ -193,7 +395,7 @@ impl ArcLengthPath {
         }
     }
 
-    fn at(&self, s_m: f32) -> [f32; 2] {
+    pub(super) fn at(&self, s_m: f32) -> [f32; 2] {
         let i = self
             .cumulative_m
             .partition_point(|&c| c <= s_m)
@@ -253,5 +455,92 @@ mod tests {
             .count();
         assert!(inside >= 297, "{inside} of 300 poses in free cells");
         assert!(poses.iter().all(|p| (1.2..=1.7).contains(&p.translation.z)));
+    }
+
+    /// Largest turn between consecutive poses, radians.
+    fn largest_turn(poses: &[Pose]) -> f32 {
+        poses
+            .windows(2)
+            .map(|w| w[0].rotation.angle_to(&w[1].rotation))
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn every_path_kind_stays_in_free_space_and_moves_smoothly() {
+        // The blocked-square floor, and the free grids of three procedural rooms.
+        let square = FreeGrid::from_fn([0.0, 0.0], 0.1, 40, 40, |x, y| {
+            (0.5..3.5).contains(&x)
+                && (0.5..3.5).contains(&y)
+                && !((1.5..2.5).contains(&x) && (1.5..2.5).contains(&y))
+        });
+        let rooms = [1u64, 2, 3].map(|seed| {
+            crate::synth::stream::room_free_grid(&crate::synth::room::generate_room(seed))
+        });
+        for grid in std::iter::once(&square).chain(&rooms) {
+            for kind in PathKind::ALL {
+                for seed in 0..3 {
+                    let poses = camera_path(kind, grid, seed, 450, 30.0).unwrap();
+                    assert_eq!(poses.len(), 450);
+                    let step_m = poses
+                        .windows(2)
+                        .map(|w| (w[1].translation.vector - w[0].translation.vector).norm())
+                        .fold(0.0, f32::max);
+                    let turn = largest_turn(&poses);
+                    assert!(step_m < 0.03, "{kind:?} {seed}: step {step_m} m");
+                    assert!(turn < 0.06, "{kind:?} {seed}: turn {turn} rad");
+                    let xy = |p: &Pose| [p.translation.x, p.translation.y];
+                    let inside = poses
+                        .iter()
+                        .filter(|p| grid.is_free(p.translation.x, p.translation.y))
+                        .count();
+                    assert!(
+                        inside >= 440,
+                        "{kind:?} {seed}: {inside} of 450 in free cells"
+                    );
+                    assert!(
+                        poses.iter().all(|p| grid.near_free(xy(p), 0.15)),
+                        "{kind:?} {seed}: a pose more than 15 cm from free floor"
+                    );
+                    assert!(poses.iter().all(|p| (1.2..=1.7).contains(&p.translation.z)));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn path_kind_is_fixed_by_the_seed_and_all_kinds_occur() {
+        let kinds: Vec<PathKind> = (1000..1040).map(PathKind::for_seed).collect();
+        assert_eq!(
+            kinds,
+            (1000..1040).map(PathKind::for_seed).collect::<Vec<_>>()
+        );
+        for kind in PathKind::ALL {
+            assert!(kinds.contains(&kind), "{kind:?} never drawn");
+        }
+        let grid = FreeGrid::from_fn([0.0, 0.0], 0.1, 40, 40, |x, y| {
+            (0.5..3.5).contains(&x) && (0.5..3.5).contains(&y)
+        });
+        for kind in PathKind::ALL {
+            assert_eq!(
+                camera_path(kind, &grid, 9, 60, 30.0),
+                camera_path(kind, &grid, 9, 60, 30.0)
+            );
+        }
+    }
+
+    #[test]
+    fn a_pan_turns_a_full_circle() {
+        let grid = FreeGrid::from_fn([0.0, 0.0], 0.1, 40, 40, |x, y| {
+            (0.5..3.5).contains(&x) && (0.5..3.5).contains(&y)
+        });
+        // 20 s at one turn per 8-20 s: the viewing directions cover every 30° sector.
+        let poses = camera_path(PathKind::Pan, &grid, 2, 600, 30.0).unwrap();
+        let mut sectors = [false; 12];
+        for p in &poses {
+            let forward = p.rotation * Vector3::z();
+            let a = libm::atan2f(forward.y, forward.x).rem_euclid(TAU);
+            sectors[((a / TAU * 12.0) as usize).min(11)] = true;
+        }
+        assert!(sectors.iter().all(|&s| s), "{sectors:?}");
     }
 }
