@@ -16,6 +16,7 @@ use crate::error::{Error, Result};
 use crate::integrate::{IntegrationReport, Integrator};
 use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
 use crate::map::{Voxel, VoxelIndex, VoxelMap};
+use crate::model::features::LabelSource;
 use crate::model::Model;
 use crate::segment::commit::Committed;
 use crate::segment::predict::Predictor;
@@ -398,11 +399,10 @@ impl SupervoxelStages {
         let m = self.classes;
         let (slots, probabilities) = (self.selection.slots(), &mut self.probabilities[..n * m]);
         match (&mut self.predictor, labels.arena()) {
-            (Some(p), _) => {
-                self.evidence[..n].fill(true);
-                let semantic = labels.arena();
-                let sv = &self.supervoxels;
-                p.predict_svconv(sv, map, semantic, labels_fused, slots, probabilities)
+            (Some(p), semantic) => {
+                let source = LabelSource { map, semantic };
+                let (sv, evidence) = (&self.supervoxels, &mut self.evidence[..n]);
+                p.predict_svconv(sv, source, labels_fused, slots, probabilities, evidence)
             }
             (None, Some(semantic)) => {
                 fuse_supervoxel_probabilities(

@@ -75,9 +75,34 @@ fn model() -> Model {
     seeded(10, 20, 4)
 }
 
+/// Random weights that read the supervoxel Bayes posterior, with the residual label path.
+fn posterior_model() -> Model {
+    let mut w = ModelWeights::seeded(Architecture::paper(10, 20), 4);
+    w.class_map_nyu40 = svseg_core::labels::SCANNET20_NYU40.to_vec();
+    w.label_path = svseg_core::model::LabelPath {
+        weighting: svseg_core::model::LabelWeighting::Posterior,
+        residual_alpha: 1.0,
+    };
+    Model::new(&w).unwrap()
+}
+
 fn engine(c: Config) -> Engine<Frozen> {
     let m = c.segment.mode.needs_model().then(model);
     Engine::new(c, m, Frozen).unwrap()
+}
+
+/// The modes under test: every mode with the random model, and svconv with the posterior one.
+fn engines() -> impl Iterator<Item = (String, Config, Option<Model>)> {
+    let each = Mode::ALL.into_iter().map(|mode| {
+        let c = config(mode);
+        (mode.name().to_string(), c, mode.needs_model().then(model))
+    });
+    let posterior = (
+        "svconv posterior".to_string(),
+        config(Mode::SvConv),
+        Some(posterior_model()),
+    );
+    each.chain(core::iter::once(posterior))
 }
 
 fn step(e: &mut Engine<Frozen>, s: &Shot) -> FrameReport {
@@ -132,9 +157,10 @@ fn every_mode_allocates_nothing_after_warm_up() {
     let _guard = serial();
     let shots = stream(8);
     let mut failures = Vec::new();
-    for mode in Mode::ALL {
+    for (name, c, m) in engines() {
+        let mode = c.segment.mode;
         let (n, predicted) = in_pool(|| {
-            let mut e = engine(config(mode));
+            let mut e = Engine::new(c, m, Frozen).unwrap();
             step(&mut e, &shots[0]);
             step(&mut e, &shots[1]);
             let before = allocations();
@@ -145,14 +171,10 @@ fn every_mode_allocates_nothing_after_warm_up() {
             (allocations() - before, predicted)
         });
         if n != 0 {
-            failures.push(format!("{}: {n} allocations in 6 frames", mode.name()));
+            failures.push(format!("{name}: {n} allocations in 6 frames"));
         }
         if mode.cluster_method().is_some() {
-            assert!(
-                predicted > 50,
-                "{}: predicted only {predicted}",
-                mode.name()
-            );
+            assert!(predicted > 50, "{name}: predicted only {predicted}");
         }
     }
     assert!(failures.is_empty(), "{failures:?}");
@@ -163,29 +185,33 @@ fn every_mode_allocates_nothing_after_warm_up() {
 fn one_and_two_threads_and_two_runs_give_identical_labels_and_tsdf() {
     let _guard = serial();
     let shots = stream(10);
-    let run = |threads: usize, mode: Mode| {
+    let run = |threads: usize, mode: Mode, posterior: bool| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         pool.install(|| {
-            let mut e = engine(config(mode));
+            let m = match posterior {
+                true => Some(posterior_model()),
+                false => mode.needs_model().then(model),
+            };
+            let mut e = Engine::new(config(mode), m, Frozen).unwrap();
             let reports: Vec<FrameReport> = shots.iter().map(|s| step(&mut e, s)).collect();
             (e.map().content_hash(), output_labels(&e), reports)
         })
     };
-    for mode in [Mode::SvConv, Mode::Psf] {
-        let one = run(1, mode);
-        assert!(
-            one.1.len() > 10_000,
-            "{}: {} voxels",
-            mode.name(),
-            one.1.len()
-        );
+    for (mode, posterior) in [
+        (Mode::SvConv, false),
+        (Mode::SvConv, true),
+        (Mode::Psf, false),
+    ] {
+        let name = format!("{} (posterior model: {posterior})", mode.name());
+        let one = run(1, mode, posterior);
+        assert!(one.1.len() > 10_000, "{name}: {} voxels", one.1.len());
         assert!(one.1.iter().any(|&(_, l)| l != 0));
-        let two = run(2, mode);
-        assert!(one == two, "{}: 1 and 2 threads differ", mode.name());
-        assert!(one == run(2, mode), "{}: two runs differ", mode.name());
+        let two = run(2, mode, posterior);
+        assert!(one == two, "{name}: 1 and 2 threads differ");
+        assert!(one == run(2, mode, posterior), "{name}: two runs differ");
     }
 }
 
@@ -325,7 +351,9 @@ fn members_of_unpredicted_supervoxels_show_their_supervoxels_label() {
 /// supervoxel distribution.
 #[test]
 fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
-    use svseg_core::model::features::{FeatureMask, InputBuilder, InputSpec, Neighbourhood};
+    use svseg_core::model::features::{
+        FeatureMask, InputBuilder, InputSpec, LabelSource, Neighbourhood,
+    };
     use svseg_core::model::LabelWeighting;
     use svseg_core::segment::psf::fuse_supervoxel_probabilities;
     let _guard = serial();
@@ -358,10 +386,14 @@ fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
             let (mut from_kept, mut fresh) =
                 (vec![0.0; live.len() * k * f], vec![0.0; live.len() * k * f]);
             let semantic = e.semantic();
-            kept.build_inputs(sv, e.map(), semantic, &live, &mut d, &mut from_kept)
+            let source = LabelSource {
+                map: e.map(),
+                semantic,
+            };
+            kept.build_inputs(sv, source, &live, &mut d, &mut from_kept)
                 .unwrap();
             let mut new = InputBuilder::new(spec, slots, 20).unwrap();
-            new.build_inputs(sv, e.map(), semantic, &live, &mut d, &mut fresh)
+            new.build_inputs(sv, source, &live, &mut d, &mut fresh)
                 .unwrap();
             assert_eq!(from_kept, fresh, "frame {}", report.frame);
             mixed += fresh
@@ -452,4 +484,34 @@ fn voxels_outside_predicted_supervoxels_take_the_nearest_committed_label() {
     for (index, label) in output_labels(&off) {
         assert_eq!(off.output_label(index), label);
     }
+}
+
+/// A supervoxel none of whose members carries a fused 2D label has no label evidence: the
+/// modes that read labels commit nothing for it (as `psf`), so the network cannot paint a class
+/// no 2D label gave; `svconv-no-2d`, which never reads labels, commits its guesses.
+#[test]
+fn supervoxels_without_label_evidence_are_not_committed_by_the_label_reading_modes() {
+    let _guard = serial();
+    let shots = stream(6);
+    let committed = |mode: Mode, with_labels: bool| {
+        let mut e = engine(config(mode));
+        for s in &shots {
+            let frame = Frame {
+                depth: &s.depth,
+                depth_unit_m: 0.001,
+                colour: Some(&s.colour),
+                T_W_C: s.pose,
+                intrinsics: room::K,
+            };
+            let labels = LabelImage {
+                ids: &s.labels,
+                confidence: None,
+            };
+            e.process(&frame, with_labels.then_some(&labels)).unwrap();
+        }
+        output_labels(&e).iter().filter(|(_, l)| *l != 0).count()
+    };
+    assert_eq!(committed(Mode::SvConv, false), 0);
+    assert!(committed(Mode::SvConv, true) > 1_000);
+    assert!(committed(Mode::SvConvNo2d, false) > 1_000);
 }

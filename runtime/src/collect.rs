@@ -16,7 +16,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use svseg_core::engine::{Engine, FrameReport, StdClock};
 use svseg_core::labels::ClassMap;
-use svseg_core::model::features::{InputBuilder, InputSpec};
+use svseg_core::model::features::{InputBuilder, InputSpec, LabelSource};
 use svseg_core::model::samples::{SampleHeader, SampleWriter};
 use svseg_core::model::LabelWeighting;
 use svseg_core::Config;
@@ -159,10 +159,13 @@ impl Collector {
                 self.report.without_gt += 1;
                 continue;
             }
+            let source = LabelSource {
+                map: engine.map(),
+                semantic: engine.semantic(),
+            };
             self.inputs.build_inputs(
                 sv,
-                engine.map(),
-                engine.semantic(),
+                source,
                 &[slot],
                 &mut self.displacements,
                 &mut self.features,

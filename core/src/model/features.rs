@@ -98,6 +98,11 @@ impl InputBuilder {
         })
     }
 
+    /// The inputs this builder writes.
+    pub fn spec(&self) -> InputSpec {
+        self.spec
+    }
+
     /// Forgets what the last frame changed: every entry after a keyframe (`labels_fused`),
     /// else the entries of the `dirty` slots (`Supervoxels::dirty`). Call once per frame.
     pub fn invalidate(&mut self, dirty: &[u32], labels_fused: bool) {
@@ -113,14 +118,12 @@ impl InputBuilder {
     }
 
     /// Writes the inputs of the supervoxels `slots` (all live) into `displacements_m`
-    /// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count. `map` is
-    /// the map the supervoxels were clustered on (read for [`LabelWeighting::FusionWeight`]);
-    /// `semantic` its Bayes side arena, which [`LabelWeighting::Posterior`] needs.
+    /// (`n × K × 3`) and `features` (`n × K × (9 + M)`), M = the arena's class count, with the
+    /// label distributions read from `source`.
     pub fn build_inputs(
         &mut self,
         supervoxels: &Supervoxels,
-        map: &VoxelMap,
-        semantic: Option<&SemanticArena>,
+        source: LabelSource<'_>,
         slots: &[u32],
         displacements_m: &mut [f32],
         features: &mut [f32],
@@ -147,14 +150,11 @@ impl InputBuilder {
                 "features: class count differs from the builder's",
             ));
         }
-        let source = match (self.spec.weighting, semantic) {
-            (LabelWeighting::Posterior, None) => {
-                return Err(Error::InvalidConfig(
-                    "features: a posterior label input needs Bayes label fusion",
-                ))
-            }
-            (_, semantic) => LabelSource { map, semantic },
-        };
+        if self.spec.weighting == LabelWeighting::Posterior && source.semantic.is_none() {
+            return Err(Error::InvalidConfig(
+                "features: a posterior label input needs Bayes label fusion",
+            ));
+        }
         let rows = displacements_m
             .chunks_exact_mut(k * 3)
             .zip(features.chunks_exact_mut(k * f));
@@ -237,12 +237,15 @@ impl InputBuilder {
     }
 }
 
-/// Where a weighted label distribution is read from: the map's labels and confidences, or the
-/// Bayes side arena (present when the engine fuses labels by Bayes).
+/// Where the label distributions are read from: the map the supervoxels were clustered on
+/// (its labels and confidences) and its Bayes side arena, present when the engine fuses labels
+/// by Bayes ([`LabelWeighting::Posterior`] needs it).
 #[derive(Clone, Copy)]
-struct LabelSource<'a> {
-    map: &'a VoxelMap,
-    semantic: Option<&'a SemanticArena>,
+pub struct LabelSource<'a> {
+    /// The voxel map.
+    pub map: &'a VoxelMap,
+    /// The per-voxel Bayes distributions (`Engine::semantic`).
+    pub semantic: Option<&'a SemanticArena>,
 }
 
 impl LabelSource<'_> {

@@ -2,9 +2,7 @@
 //! in batches of the workspace size.
 
 use crate::error::Result;
-use crate::labels::bayes::SemanticArena;
-use crate::map::VoxelMap;
-use crate::model::features::{FeatureMask, InputBuilder, InputSpec, Neighbourhood};
+use crate::model::features::{FeatureMask, InputBuilder, InputSpec, LabelSource, Neighbourhood};
 use crate::model::{Model, Workspace};
 use crate::supervoxel::Supervoxels;
 use alloc::vec;
@@ -51,27 +49,39 @@ impl Predictor {
     }
 
     /// Class probabilities (`slots.len() × M`, into `probabilities`) of the supervoxels `slots`.
-    /// Called once per frame, after clustering; `labels_fused` says the frame was a keyframe;
-    /// `semantic` is the Bayes side arena when labels are fused by Bayes.
+    /// Called once per frame, after clustering, with the map and its Bayes arena as `source`;
+    /// `labels_fused` says the frame was a keyframe. `evidence` gets, per
+    /// row, whether the supervoxel has label evidence: false when the model reads labels and
+    /// no member carries one, so the commit leaves it (as `psf`) instead of painting a class
+    /// from geometry alone [DESIGN: the paper commits every prediction; on the validation scan
+    /// those guesses were a few points each of classes absent from scan and input, each a zero
+    /// in the mean IoU].
     pub fn predict_svconv(
         &mut self,
         supervoxels: &Supervoxels,
-        map: &VoxelMap,
-        semantic: Option<&SemanticArena>,
+        source: LabelSource<'_>,
         labels_fused: bool,
         slots: &[u32],
         probabilities: &mut [f32],
+        evidence: &mut [bool],
     ) -> Result<()> {
         self.inputs.invalidate(supervoxels.dirty(), labels_fused);
         let arch = self.model.architecture();
         let (k, f, m) = (arch.k(), arch.features(), arch.classes());
         let batch = self.workspace.max_batch();
-        for (chunk, out) in slots.chunks(batch).zip(probabilities.chunks_mut(batch * m)) {
+        let reads_labels = self.inputs.spec().mask.labels;
+        let batches = slots
+            .chunks(batch)
+            .zip(probabilities.chunks_mut(batch * m))
+            .zip(evidence.chunks_mut(batch));
+        for ((chunk, out), has) in batches {
             let n = chunk.len();
             let d = &mut self.displacements_m[..n * k * 3];
             let x = &mut self.features[..n * k * f];
-            self.inputs
-                .build_inputs(supervoxels, map, semantic, chunk, d, x)?;
+            self.inputs.build_inputs(supervoxels, source, chunk, d, x)?;
+            for (h, row) in has.iter_mut().zip(x.chunks_exact(k * f)) {
+                *h = !reads_labels || row[f - m..f].iter().any(|&p| p > 0.0);
+            }
             self.model
                 .forward(&mut self.workspace, d, x, &mut out[..n * m])?;
         }
