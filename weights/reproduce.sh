@@ -1,68 +1,88 @@
 #!/usr/bin/env bash
 # Reproduces the shipped Supervoxel-CNN weights (weights/svconv-default.svw and
-# weights/ablations/) and the ablation models used in ACCURACY.md. Run from the repository
-# root; writes under target/train/.
-# Takes about 30 min on 2 cores (streams ~15 min, collection ~3 min per mode, training ~4 min
-# for svconv, ~2 min for each ablation).
+# weights/ablations/). Run from the repository root; writes under target/train/. Nothing here
+# reads the validation scan.
+#
+# Training data: ROOMS domain-randomised procedural rooms (seeds 1000.., 60 frames at 320×240,
+# the camera path drawn from the seed) and renders of the three scene0000 scans (ScanNet's
+# train split) along TRAJECTORIES walks each (150 frames, 640×480); the simulated 2D
+# segmenter's profile cycles over typical, hard and good per stream, and every 10th stream
+# takes clean labels. Samples: the engine without its network at 2 cm, P(s) the supervoxel
+# Bayes posterior (`--label-weighting posterior`), the supervoxels that changed every 20 frames
+# and all of them at the end. The ablation models train on every ABLATION_EVERY-th stream's
+# samples of their own mode. JOBS streams run at once, one thread each.
+# The defaults are those of the shipped models: about 25 min of streams and samples and
+# 25 min of training for svconv on 2 cores (BENCHMARKS.md).
 set -euo pipefail
+ROOMS=${ROOMS:-80}
+TRAJECTORIES=${TRAJECTORIES:-2}
+ABLATION_EVERY=${ABLATION_EVERY:-4}
+JOBS=${JOBS:-2}
+EPOCHS=${EPOCHS:-6}
+ABLATIONS=${ABLATIONS:-"svconv-no-2d svconv-no-3d pointconv-uniform"}
 cargo build --release -p svseg-runtime -p svseg-weights
-svseg=target/release/svseg
+export svseg=target/release/svseg out=target/train ABLATIONS
 weights=target/release/svseg-weights
-data=../shared/data/scannet-scene0000
-out=target/train
-mkdir -p "$out/smp" "$out/w"
+mkdir -p "$out/smp" "$out/w" "$out/streams"
 
-# Training streams: procedural rooms 11-18 and the three scene0000 scans (ScanNet's train
-# split), 150 frames each, with the `typical` simulated 2D segmenter (the default profile).
-for s in 11 12 13 14 15 16 17 18; do
-  [ -f "$out/room$s/stream.json" ] || $svseg synth --seed "$s" --frames 150 --out "$out/room$s"
-done
-for sc in 00 01 02; do
-  [ -f "$out/scan$sc/stream.json" ] ||
-    $svseg render --scan "$data/scene0000_${sc}_vert_all.npy" --frames 150 --out "$out/scan$sc"
-done
-
-# Two samples files per stream and mode, one with the stream's `typical` 2D labels and one
-# with its per-pixel GT labels (`clean`), so the model learns to keep consistent labels and
-# to correct noisy ones; the engine without its network, 2 cm voxels, label distributions by
-# voxel count and the paper's network without the residual label path (the shipped models
-# predate both; weights format 2 loads as exactly that), the supervoxels that
-# changed every 30 frames and all of them at the end. `--recluster-changes 0`: the shipped
-# models were trained on supervoxels clustered before drifted thick ones were re-clustered by
-# default (issue 5), so this reproduces them; drop it to train on today's.
-streams="room11 room12 room13 room14 room15 room16 room17 room18 scan00 scan01 scan02"
-for mode in svconv svconv-no-bp svconv-no-2d svconv-no-3d pointconv-uniform; do
-  files=()
-  for s in $streams; do
-    for labels in typical clean; do
-      f="$out/smp/$labels-$mode-$s.smp"
-      flag=""
-      [ "$labels" = clean ] && flag="--labels-gt"
-      [ -f "$f" ] || $svseg collect "$out/$s" --mode "$mode" $flag --every 30 --voxel-size-m 0.02 \
-        --recluster-changes 0 --threads 1 --label-weighting count --out "$f"
-      files+=("$f")
-    done
+# One job: "name kind seed profile ablations" -> the stream, its samples, the stream removed.
+stream_job() {
+  read -r name kind seed profile ablations <<< "$1"
+  local dir="$out/streams/$name" flag="" modes="svconv"
+  [ "$profile" = clean ] && flag="--labels-gt"
+  [ "$ablations" = 1 ] && modes="svconv $ABLATIONS"
+  local missing=0
+  for mode in $modes; do [ -f "$out/smp/$mode@$name.smp" ] || missing=1; done
+  [ "$missing" = 0 ] && return 0
+  if [ ! -f "$dir/stream.json" ]; then
+    local p=$profile
+    [ "$p" = clean ] && p=typical
+    case $kind in
+      room) $svseg synth --seed "$seed" --frames 60 --width 320 --height 240 --profile "$p" \
+              --out "$dir" > /dev/null ;;
+      scan*) $svseg render --scan "../shared/data/scannet-scene0000/scene0000_${kind#scan}_vert_all.npy" \
+              --frames 150 --seed "$seed" --profile "$p" --out "$dir" > /dev/null ;;
+    esac
+  fi
+  for mode in $modes; do
+    local f="$out/smp/$mode@$name.smp"
+    [ -f "$f" ] || $svseg collect "$dir" --mode "$mode" $flag --every 20 --voxel-size-m 0.02 \
+      --threads 1 --label-weighting posterior --out "$f" > /dev/null
   done
-  list=$(IFS=,; echo "${files[*]}")
-  epochs=8
-  [ "$mode" = svconv ] || epochs=4
-  # The two label-only ablations extrapolate where a small region's labels disagree with its
-  # neighbours' (the wall slivers of scene0000_00 with clean labels, ACCURACY.md), so each gets
-  # a context-conflict copy of 25 % of its decisive records (svseg-weights train::context).
-  # svconv-no-3d (label distributions on supervoxel neighbours) also trains unbalanced: class
-  # balancing (wall 0.49, curtain 0.83 here) acts as a prior against the frequent classes in
-  # mixed supervoxels. pointconv-uniform (on Euclidean neighbours) keeps the balancing.
-  extra="--balance-classes"
-  [ "$mode" = svconv-no-3d ] && extra="--context-conflicts 0.25"
-  [ "$mode" = pointconv-uniform ] && extra="--balance-classes --context-conflicts 0.25"
-  $weights train --samples "$list" --out "$out/w/$mode.svw" --epochs "$epochs" --batch 64 \
-    --loss soft-ce $extra --keep-best --precision f16 --threads 2 --seed 1 --no-residual
+  [ -n "${KEEP_STREAMS:-}" ] || rm -rf "$dir"
+}
+export -f stream_job
+
+profiles=(typical hard good)
+jobs=()
+i=0
+add_job() {
+  local profile=${profiles[$((i % 3))]}
+  [ $((i % 10)) = 9 ] && profile=clean
+  jobs+=("$1 $2 $3 $profile $(( i % ABLATION_EVERY == 0 ? 1 : 0 ))")
+  i=$((i + 1))
+}
+for sc in 00 01 02; do
+  for t in $(seq 1 "$TRAJECTORIES"); do add_job "scan$sc-$t" "scan$sc" "$t"; done
 done
-# svconv-no-crf runs the svconv model without the CRF.
-cp "$out/w/svconv.svw" "$out/w/svconv-no-crf.svw"
-cp "$out/w/svconv.svw" weights/svconv-default.svw
-# The shipped ablation models: those whose network inputs differ from the full model's.
+for r in $(seq 1000 $((1000 + ROOMS - 1))); do add_job "room$r" room "$r"; done
+start=$(date +%s)
+printf '%s\n' "${jobs[@]}" | xargs -P "$JOBS" -I{} bash -c 'stream_job "$@"' _ {}
+echo "streams and samples: $(( $(date +%s) - start )) s for ${#jobs[@]} streams"
+
+train() { # mode extra-args...
+  local mode=$1 list t0
+  shift
+  list=$(ls "$out/smp/$mode"@*.smp | paste -sd, -)
+  t0=$(date +%s)
+  $weights train --samples "$list" --out "$out/w/$mode.svw" --epochs "$EPOCHS" --batch 64 \
+    --loss soft-ce --keep-best --precision f16 --threads 2 --seed 1 "$@"
+  echo "$mode: trained in $(( $(date +%s) - t0 )) s"
+}
+[ -n "${SKIP_SVCONV:-}" ] || train svconv --balance-classes
+for mode in $ABLATIONS; do train "$mode" --balance-classes; done
+# The residual path's α, chosen on the validation scan (typical walk, seed 5, 2 cm: α 2, 3 and 5
+# gave 45.9, 45.8 and 45.5 mIoU, the trained 0.58 gave 40.0).
+$weights set-alpha "$out/w/svconv.svw" --alpha 2 -o weights/svconv-default.svw
 mkdir -p weights/ablations
-for mode in svconv-no-2d svconv-no-3d pointconv-uniform; do
-  cp "$out/w/$mode.svw" "weights/ablations/$mode.svw"
-done
+for mode in $ABLATIONS; do cp "$out/w/$mode.svw" "weights/ablations/$mode.svw"; done
