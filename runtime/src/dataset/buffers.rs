@@ -1,7 +1,10 @@
 //! The per-frame buffers every reader decodes into. They are reused from frame to frame: once
 //! grown to the sequence's image sizes, reading a frame does not reallocate them.
 
-use super::decode::{decode_colour, decode_png_u16, decode_png_u8, read_file_into};
+use super::decode::{
+    decode_colour, decode_png_confidence, decode_png_ids, decode_png_labels, decode_png_u16,
+    read_file_into,
+};
 use super::error::DatasetError;
 use super::labels::LabelMapping;
 use super::pose::read_pose_file;
@@ -140,7 +143,8 @@ impl FrameBuffers {
         Ok(())
     }
 
-    /// Reads an 8-bit label PNG at the depth size into `slot`.
+    /// Reads an 8- or 16-bit label PNG at the depth size into `slot`: class ids (a 16-bit id
+    /// above 255 is an error) or confidences (16-bit scaled to 0..=255).
     pub(crate) fn load_labels(
         &mut self,
         path: &Path,
@@ -161,15 +165,19 @@ impl FrameBuffers {
             LabelSlot::TwoD => labels2d,
             LabelSlot::Confidence => labels2d_confidence,
         };
-        decode_png_u8(
-            path,
+        let (bytes, pixels, out) = (
             &scratch.file,
-            size,
+            &mut scratch.pixels,
             target.get_or_insert_with(Vec::new),
-        )
+        );
+        match slot {
+            LabelSlot::Confidence => decode_png_confidence(path, bytes, size, pixels, out),
+            LabelSlot::Gt | LabelSlot::TwoD => decode_png_labels(path, bytes, size, pixels, out),
+        }
     }
 
-    /// Reads a 16-bit ScanNet label-id PNG and maps it to NYU40 ids into `labels_gt`.
+    /// Reads an 8- or 16-bit ScanNet label-id PNG and maps it to NYU40 ids into `labels_gt`
+    /// (every id, 16-bit ones too, goes through the map; an unknown one is an error).
     pub(crate) fn load_mapped_labels(
         &mut self,
         path: &Path,
@@ -179,7 +187,7 @@ impl FrameBuffers {
         let s = &mut self.scratch;
         read_file_into(path, &mut s.file)?;
         let size = (intrinsics.width, intrinsics.height);
-        decode_png_u16(path, &s.file, size, &mut s.pixels, &mut s.label_ids)?;
+        decode_png_ids(path, &s.file, size, &mut s.pixels, &mut s.label_ids)?;
         let out = self.labels_gt.get_or_insert_with(Vec::new);
         mapping.map_into(path, &s.label_ids, out)
     }

@@ -1,5 +1,5 @@
-//! Image decoding into caller-owned buffers: 16-bit depth and 8-bit label PNGs (png crate) and
-//! RGB colour from JPEG (zune-jpeg) or PNG. Buffers only grow, so a warmed-up reader does not
+//! Image decoding into caller-owned buffers: 16-bit depth PNGs, 8- or 16-bit label and
+//! confidence PNGs (png crate) and RGB colour from JPEG (zune-jpeg) or PNG. Buffers only grow, so a warmed-up reader does not
 //! reallocate them (the decoders keep small internal tables of their own per call).
 
 use super::error::DatasetError;
@@ -50,24 +50,82 @@ pub(crate) fn decode_png_u16(
     pixels: &mut Vec<u8>,
     out: &mut Vec<u16>,
 ) -> Result<(), DatasetError> {
-    decode_png_grey(path, bytes, expected, png::BitDepth::Sixteen, pixels)?;
+    decode_png_grey(path, bytes, expected, &[png::BitDepth::Sixteen], pixels)?;
     out.clear();
-    out.extend(
-        pixels
-            .chunks_exact(2)
-            .map(|b| u16::from_be_bytes([b[0], b[1]])),
-    );
+    out.extend(be_u16(pixels));
     Ok(())
 }
 
-/// Decodes an 8-bit greyscale PNG (class ids, confidences) of size `expected` into `out`.
-pub(crate) fn decode_png_u8(
+/// Decodes an 8- or 16-bit greyscale PNG of ids (a label map's keys, such as ScanNet's
+/// `label-filt/`) of size `expected` into `out`, one `u16` per pixel whatever the bit depth.
+pub(crate) fn decode_png_ids(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
+    pixels: &mut Vec<u8>,
+    out: &mut Vec<u16>,
+) -> Result<(), DatasetError> {
+    out.clear();
+    match decode_png_grey_8_or_16(path, bytes, expected, pixels)? {
+        png::BitDepth::Sixteen => out.extend(be_u16(pixels)),
+        _ => out.extend(pixels.iter().map(|&v| u16::from(v))),
+    }
+    Ok(())
+}
+
+/// Decodes an 8- or 16-bit greyscale PNG of class ids of size `expected` into `out`. Class ids
+/// are bytes everywhere in the engine, so a 16-bit id above 255 is `LabelOutOfRange` naming the
+/// file, never truncated; ids that need mapping go through [`decode_png_ids`] and a label map.
+pub(crate) fn decode_png_labels(
+    path: &Path,
+    bytes: &[u8],
+    expected: (u32, u32),
+    pixels: &mut Vec<u8>,
     out: &mut Vec<u8>,
 ) -> Result<(), DatasetError> {
-    decode_png_grey(path, bytes, expected, png::BitDepth::Eight, out)
+    out.clear();
+    if decode_png_grey_8_or_16(path, bytes, expected, pixels)? != png::BitDepth::Sixteen {
+        out.extend_from_slice(pixels);
+        return Ok(());
+    }
+    for id in be_u16(pixels) {
+        let id = u8::try_from(id).map_err(|_| DatasetError::LabelOutOfRange {
+            path: path.to_path_buf(),
+            id,
+        })?;
+        out.push(id);
+    }
+    Ok(())
+}
+
+/// Decodes an 8- or 16-bit greyscale confidence PNG of size `expected` into `out` as 0..=255:
+/// 8-bit values are kept, 16-bit ones scaled by 255 / 65535 and rounded to nearest, so both
+/// ends of the range map to both ends.
+pub(crate) fn decode_png_confidence(
+    path: &Path,
+    bytes: &[u8],
+    expected: (u32, u32),
+    pixels: &mut Vec<u8>,
+    out: &mut Vec<u8>,
+) -> Result<(), DatasetError> {
+    out.clear();
+    match decode_png_grey_8_or_16(path, bytes, expected, pixels)? {
+        png::BitDepth::Sixteen => out.extend(be_u16(pixels).map(confidence_from_u16)),
+        _ => out.extend_from_slice(pixels),
+    }
+    Ok(())
+}
+
+/// A 16-bit confidence scaled to 0..=255, rounded to nearest.
+fn confidence_from_u16(value: u16) -> u8 {
+    ((u32::from(value) * 255 + 32767) / 65535) as u8
+}
+
+/// Big-endian 16-bit samples of PNG rows.
+fn be_u16(pixels: &[u8]) -> impl Iterator<Item = u16> + '_ {
+    pixels
+        .chunks_exact(2)
+        .map(|b| u16::from_be_bytes([b[0], b[1]]))
 }
 
 /// Decodes an RGB colour image (JPEG, or PNG as in TUM) of size `expected` into `out`.
@@ -111,25 +169,39 @@ fn decode_png_rgb(
     Ok(())
 }
 
+/// An 8- or 16-bit greyscale PNG into `pixels` (16-bit big-endian); returns its bit depth.
+fn decode_png_grey_8_or_16(
+    path: &Path,
+    bytes: &[u8],
+    expected: (u32, u32),
+    pixels: &mut Vec<u8>,
+) -> Result<png::BitDepth, DatasetError> {
+    let depths = [png::BitDepth::Eight, png::BitDepth::Sixteen];
+    decode_png_grey(path, bytes, expected, &depths, pixels)
+}
+
+/// A greyscale PNG of one of `depths` (the first names the error) into `pixels`, after its
+/// header size is checked against `expected`; returns its bit depth.
 fn decode_png_grey(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    depth: png::BitDepth,
+    depths: &[png::BitDepth],
     pixels: &mut Vec<u8>,
-) -> Result<(), DatasetError> {
+) -> Result<png::BitDepth, DatasetError> {
     let mut reader = png_reader(path, bytes, png::Transformations::IDENTITY)?;
     let info = reader.info();
     check_size(path, expected, (info.width, info.height))?;
-    let found = (info.color_type, info.bit_depth);
-    if found != (png::ColorType::Grayscale, depth) {
-        let expected = match depth {
-            png::BitDepth::Sixteen => "16-bit greyscale PNG",
-            _ => "8-bit greyscale PNG",
+    let (colour, depth) = (info.color_type, info.bit_depth);
+    if colour != png::ColorType::Grayscale || !depths.contains(&depth) {
+        let expected = match depths {
+            [png::BitDepth::Sixteen] => "16-bit greyscale PNG",
+            _ => "8- or 16-bit greyscale PNG",
         };
-        return Err(format_error(path, expected, found));
+        return Err(format_error(path, expected, (colour, depth)));
     }
-    next_frame(path, &mut reader, pixels)
+    next_frame(path, &mut reader, pixels)?;
+    Ok(depth)
 }
 
 fn next_frame(
@@ -198,5 +270,98 @@ fn jpeg_error(path: &Path, source: zune_jpeg::errors::DecodeErrors) -> DatasetEr
     DatasetError::Jpeg {
         path: path.to_path_buf(),
         source,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A greyscale PNG of `w`x`h` holding `values` at `depth` (8 or 16 bits), in memory.
+    fn grey_png(w: u32, h: u32, depth: png::BitDepth, values: &[u16]) -> Vec<u8> {
+        let data: Vec<u8> = match depth {
+            png::BitDepth::Sixteen => values.iter().flat_map(|v| v.to_be_bytes()).collect(),
+            _ => values.iter().map(|&v| v as u8).collect(),
+        };
+        let mut bytes = Vec::new();
+        let mut encoder = png::Encoder::new(&mut bytes, w, h);
+        encoder.set_color(png::ColorType::Grayscale);
+        encoder.set_depth(depth);
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_image_data(&data).unwrap();
+        writer.finish().unwrap();
+        bytes
+    }
+
+    const P: &str = "labels.png";
+
+    #[test]
+    fn labels_read_from_8_and_16_bit_pngs_exactly() {
+        let values = [0, 1, 2, 40, 254, 255];
+        let (mut pixels, mut out) = (Vec::new(), Vec::new());
+        for depth in [png::BitDepth::Eight, png::BitDepth::Sixteen] {
+            let bytes = grey_png(3, 2, depth, &values);
+            decode_png_labels(Path::new(P), &bytes, (3, 2), &mut pixels, &mut out).unwrap();
+            assert_eq!(out, [0, 1, 2, 40, 254, 255], "{depth:?}");
+        }
+    }
+
+    #[test]
+    fn a_16_bit_label_above_255_is_an_error_naming_the_file() {
+        let bytes = grey_png(2, 2, png::BitDepth::Sixteen, &[3, 7, 256, 1000]);
+        let (mut pixels, mut out) = (Vec::new(), Vec::new());
+        let err = decode_png_labels(Path::new(P), &bytes, (2, 2), &mut pixels, &mut out);
+        match err {
+            Err(e @ DatasetError::LabelOutOfRange { id: 256, .. }) => {
+                assert!(e.to_string().starts_with(P), "{e}")
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn confidence_16_bit_is_scaled_to_0_255_and_8_bit_kept() {
+        let values = [0, 65535, 32767, 32768, 257, 128];
+        let (mut pixels, mut out) = (Vec::new(), Vec::new());
+        let bytes = grey_png(6, 1, png::BitDepth::Sixteen, &values);
+        decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut pixels, &mut out).unwrap();
+        assert_eq!(out, [0, 255, 127, 128, 1, 0]);
+        let bytes = grey_png(6, 1, png::BitDepth::Eight, &[0, 255, 127, 128, 1, 9]);
+        decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut pixels, &mut out).unwrap();
+        assert_eq!(out, [0, 255, 127, 128, 1, 9]);
+    }
+
+    #[test]
+    fn ids_for_a_label_map_keep_all_16_bits() {
+        let (mut pixels, mut ids) = (Vec::new(), Vec::new());
+        let bytes = grey_png(2, 2, png::BitDepth::Sixteen, &[1, 2, 1357, 65535]);
+        decode_png_ids(Path::new(P), &bytes, (2, 2), &mut pixels, &mut ids).unwrap();
+        assert_eq!(ids, [1, 2, 1357, 65535]);
+        let bytes = grey_png(2, 2, png::BitDepth::Eight, &[1, 2, 22, 255]);
+        decode_png_ids(Path::new(P), &bytes, (2, 2), &mut pixels, &mut ids).unwrap();
+        assert_eq!(ids, [1, 2, 22, 255]);
+    }
+
+    #[test]
+    fn depth_stays_16_bit_only_and_sizes_are_checked() {
+        let (mut pixels, mut depth, mut out) = (Vec::new(), Vec::new(), Vec::new());
+        let bytes = grey_png(2, 2, png::BitDepth::Eight, &[1, 2, 3, 4]);
+        let err = decode_png_u16(Path::new(P), &bytes, (2, 2), &mut pixels, &mut depth);
+        assert!(
+            matches!(err, Err(DatasetError::PixelFormat { .. })),
+            "{err:?}"
+        );
+        let err = decode_png_labels(Path::new(P), &bytes, (4, 1), &mut pixels, &mut out);
+        assert!(
+            matches!(
+                err,
+                Err(DatasetError::ImageSize {
+                    expected: (4, 1),
+                    actual: (2, 2),
+                    ..
+                })
+            ),
+            "{err:?}"
+        );
     }
 }

@@ -150,6 +150,15 @@ pub enum DatasetError {
         /// Frame count.
         len: usize,
     },
+    /// A 16-bit class-id image read without a label map holds an id above 255 (class ids are
+    /// bytes; ScanNet's `label-filt/` ids need `--label-map`).
+    #[error("{path}: label id {id} does not fit 0..=255 (a 16-bit id image needs a label map)")]
+    LabelOutOfRange {
+        /// The label image.
+        path: PathBuf,
+        /// The first id found above 255.
+        id: u16,
+    },
     /// A label image holds a ScanNet id the mapping does not know.
     #[error("{path}: label id {id} is not in the ScanNet-to-NYU40 mapping")]
     UnmappedLabel {

@@ -39,7 +39,7 @@ mod tum;
 mod test_support;
 
 pub use buffers::FrameBuffers;
-pub(crate) use decode::{decode_png_u8, read_file_into};
+pub(crate) use decode::{decode_png_confidence, decode_png_labels, read_file_into};
 pub use error::DatasetError;
 pub use icl::IclNuim;
 pub use labels::LabelMapping;

@@ -4,10 +4,12 @@
 //! Frames are numbered without padding: 0, 1, 2, ... (or 0, 10, 20, ... when exported with a
 //! frame skip); sequence index i is the i-th number present in `depth/`.
 //!
-//! Optional labels at depth resolution (8-bit grey PNG): `label-nyu40/<i>.png` (ground truth),
-//! `labels2d/<i>.png` and `labels2d/<i>-conf.png` (a 2D segmenter's classes and confidences).
-//! ScanNet's own `label-filt/<i>.png` (16-bit ScanNet ids) is read only through a
-//! [`LabelMapping`] given with [`ScanNetExport::with_label_mapping`].
+//! Optional labels at depth resolution (8- or 16-bit grey PNG): `label-nyu40/<i>.png` (ground
+//! truth), `labels2d/<i>.png` and `labels2d/<i>-conf.png` (a 2D segmenter's classes and
+//! confidences). Class ids are bytes: a 16-bit id above 255 is `LabelOutOfRange`; a 16-bit
+//! confidence is scaled to 0..=255. ScanNet's own `label-filt/<i>.png` (ScanNet ids, 16-bit as
+//! exported) is read only through a [`LabelMapping`] given with
+//! [`ScanNetExport::with_label_mapping`], which maps every id.
 
 use super::buffers::{FrameBuffers, LabelSlot};
 use super::decode::{image_size, read_file_into};

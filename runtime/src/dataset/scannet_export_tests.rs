@@ -233,3 +233,61 @@ fn frame_numbers_with_gaps_are_followed() {
     sequence.read_frame(2, &mut buffers).unwrap();
     assert_eq!(buffers.labels_gt.as_deref(), Some(&label_pattern(3, 0)[..]));
 }
+
+#[test]
+fn sixteen_bit_label_images_read_like_eight_bit_ones() {
+    let (Some(src), Some(data)) = (seven_scenes_dir(), crate::shared_data_dir()) else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    write_export(&src, tmp.path());
+    let wide = |v: &[u8]| -> Vec<u16> { v.iter().map(|&x| u16::from(x)).collect() };
+    let file = |name: &str| tmp.path().join(name);
+    write_png16(
+        &file("label-nyu40/1.png"),
+        640,
+        480,
+        &wide(&label_pattern(1, 0)),
+    );
+    write_png16(
+        &file("labels2d/1.png"),
+        640,
+        480,
+        &wide(&label_pattern(1, 1)),
+    );
+    // Confidence c (0..=40) written as c * 257: scaled back to exactly c.
+    let conf16: Vec<u16> = label_pattern(1, 2)
+        .iter()
+        .map(|&c| u16::from(c) * 257)
+        .collect();
+    write_png16(&file("labels2d/1-conf.png"), 640, 480, &conf16);
+    let mut sequence = ScanNetExport::open(tmp.path()).unwrap();
+    let mut buffers = FrameBuffers::new();
+    sequence.read_frame(1, &mut buffers).unwrap();
+    assert_eq!(buffers.labels_gt.as_deref(), Some(&label_pattern(1, 0)[..]));
+    assert_eq!(buffers.labels2d.as_deref(), Some(&label_pattern(1, 1)[..]));
+    assert_eq!(
+        buffers.labels2d_confidence.as_deref(),
+        Some(&label_pattern(1, 2)[..])
+    );
+
+    // A 16-bit class id above 255 in labels2d/ is an error naming the image.
+    let mut big = wide(&label_pattern(3, 1));
+    big[1000] = 300;
+    write_png16(&file("labels2d/3.png"), 640, 480, &big);
+    let err = sequence.read_frame(3, &mut buffers).unwrap_err();
+    assert!(
+        matches!(&err, DatasetError::LabelOutOfRange { path, id: 300 } if *path == file("labels2d/3.png")),
+        "{err}"
+    );
+
+    // An 8-bit label-filt image goes through the mapping like a 16-bit one.
+    let ids: Vec<u8> = (0..640 * 480).map(|p| [1, 2, 22][(p % 640) % 3]).collect();
+    write_png8(&file("label-filt/0.png"), 640, 480, &ids);
+    let tsv = data.join("scannet-meta/scannetv2-labels.combined.tsv");
+    let mapping = LabelMapping::from_scannet_tsv(&tsv).unwrap();
+    let mut sequence = sequence.with_label_mapping(mapping);
+    sequence.read_frame(0, &mut buffers).unwrap();
+    let expected: Vec<u8> = (0..640 * 480).map(|p| [1, 5, 23][(p % 640) % 3]).collect();
+    assert_eq!(buffers.labels_gt, Some(expected));
+}

@@ -34,6 +34,7 @@ pub struct FrameLabels {
     confidence: Vec<u8>,
     has_confidence: bool,
     scratch: Vec<u8>,
+    pixels: Vec<u8>,
     rendered: RenderedFrame,
     simulated: Prediction,
 }
@@ -88,7 +89,8 @@ impl FrameLabels {
         })
     }
 
-    /// Reads `<dir>/<index>.png` (and its `-conf.png`); false when the frame has no labels.
+    /// Reads `<dir>/<index>.png` (and its `-conf.png`), 8- or 16-bit; false when the frame has
+    /// no labels.
     fn read_folder(
         &mut self,
         dir: &Path,
@@ -100,13 +102,63 @@ impl FrameLabels {
             return Ok(false);
         }
         dataset::read_file_into(&ids_path, &mut self.scratch)?;
-        dataset::decode_png_u8(&ids_path, &self.scratch, size, &mut self.ids)?;
+        let (bytes, pixels) = (&self.scratch, &mut self.pixels);
+        dataset::decode_png_labels(&ids_path, bytes, size, pixels, &mut self.ids)?;
         let conf_path = dir.join(format!("{index}-conf.png"));
         self.has_confidence = conf_path.is_file();
         if self.has_confidence {
             dataset::read_file_into(&conf_path, &mut self.scratch)?;
-            dataset::decode_png_u8(&conf_path, &self.scratch, size, &mut self.confidence)?;
+            let (bytes, pixels) = (&self.scratch, &mut self.pixels);
+            dataset::decode_png_confidence(&conf_path, bytes, size, pixels, &mut self.confidence)?;
         }
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_png16(path: &Path, w: u32, h: u32, values: &[u16]) {
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let mut encoder = png::Encoder::new(file, w, h);
+        encoder.set_color(png::ColorType::Grayscale);
+        encoder.set_depth(png::BitDepth::Sixteen);
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_be_bytes()).collect();
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_image_data(&bytes).unwrap();
+        writer.finish().unwrap();
+    }
+
+    #[test]
+    fn a_labels_folder_takes_16_bit_ids_and_confidences() {
+        let dir = tempfile::tempdir().unwrap();
+        write_png16(&dir.path().join("0.png"), 2, 2, &[0, 5, 40, 255]);
+        write_png16(
+            &dir.path().join("0-conf.png"),
+            2,
+            2,
+            &[0, 257, 32768, 65535],
+        );
+        write_png16(&dir.path().join("1.png"), 2, 2, &[0, 5, 40, 4000]);
+        let k = Intrinsics {
+            fx: 2.0,
+            fy: 2.0,
+            cx: 1.0,
+            cy: 1.0,
+            width: 2,
+            height: 2,
+        };
+        let (source, buffers) = (LabelSource::Folder(dir.path().into()), FrameBuffers::new());
+        let mut labels = FrameLabels::default();
+        let image = labels.labels_for(&source, 0, &buffers, k, 0.001).unwrap();
+        let image = image.unwrap();
+        assert_eq!(image.ids, [0, 5, 40, 255]);
+        assert_eq!(image.confidence, Some(&[0, 1, 128, 255][..]));
+        let err = labels.labels_for(&source, 1, &buffers, k, 0.001).err();
+        assert!(
+            matches!(&err, Some(dataset::DatasetError::LabelOutOfRange { path, id: 4000 }) if path.ends_with("1.png")),
+            "{err:?}"
+        );
     }
 }
