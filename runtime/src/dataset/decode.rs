@@ -2,6 +2,7 @@
 //! confidence PNGs (png crate) and RGB colour from JPEG (zune-jpeg) or PNG. Buffers only grow, so a warmed-up reader does not
 //! reallocate them (the decoders keep small internal tables of their own per call).
 
+use super::check_pixel_cap;
 use super::error::DatasetError;
 use std::io::{Cursor, Read};
 use std::path::Path;
@@ -19,14 +20,18 @@ pub(crate) fn read_file_into(path: &Path, bytes: &mut Vec<u8>) -> Result<(), Dat
     Ok(())
 }
 
-/// Width and height of a PNG or JPEG held in `bytes`, from its header only.
+/// Width and height of a PNG or JPEG held in `bytes`, from its header only; more than
+/// `MAX_IMAGE_PIXELS` is `ImageTooLarge`.
 pub(crate) fn image_size(path: &Path, bytes: &[u8]) -> Result<(u32, u32), DatasetError> {
-    if is_png(bytes) {
+    let size = if is_png(bytes) {
         let reader = png_reader(path, bytes, png::Transformations::IDENTITY)?;
         let info = reader.info();
-        return Ok((info.width, info.height));
-    }
-    jpeg_headers(path, &mut jpeg_decoder(bytes))
+        (info.width, info.height)
+    } else {
+        jpeg_headers(path, &mut jpeg_decoder(bytes))?
+    };
+    check_pixel_cap(path, size)?;
+    Ok(size)
 }
 
 /// Decodes the JPEG headers and returns the image size.
@@ -240,7 +245,10 @@ fn is_png(bytes: &[u8]) -> bool {
     bytes.starts_with(b"\x89PNG\r\n\x1a\n")
 }
 
+/// Checks a header's size against the pixel cap and the stream's size; every decode calls it
+/// before its pixel buffer is sized.
 fn check_size(path: &Path, expected: (u32, u32), actual: (u32, u32)) -> Result<(), DatasetError> {
+    check_pixel_cap(path, actual)?;
     if expected != actual {
         return Err(DatasetError::ImageSize {
             path: path.to_path_buf(),
@@ -276,6 +284,7 @@ fn jpeg_error(path: &Path, source: zune_jpeg::errors::DecodeErrors) -> DatasetEr
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dataset::test_support::forged_png16;
 
     /// A greyscale PNG of `w`x`h` holding `values` at `depth` (8 or 16 bits), in memory.
     fn grey_png(w: u32, h: u32, depth: png::BitDepth, values: &[u16]) -> Vec<u8> {
@@ -340,6 +349,37 @@ mod tests {
         let bytes = grey_png(2, 2, png::BitDepth::Eight, &[1, 2, 22, 255]);
         decode_png_ids(Path::new(P), &bytes, (2, 2), &mut pixels, &mut ids).unwrap();
         assert_eq!(ids, [1, 2, 22, 255]);
+    }
+
+    #[test]
+    fn a_header_claiming_too_many_pixels_is_refused_before_decoding() {
+        let bytes = forged_png16(40000, 40000);
+        assert!(bytes.len() < 1024);
+        let too_large = |e: &DatasetError| {
+            matches!(e, DatasetError::ImageTooLarge { width: 40000, height: 40000, max_pixels, .. }
+                if *max_pixels == super::super::MAX_IMAGE_PIXELS)
+        };
+        let err = image_size(Path::new(P), &bytes).unwrap_err();
+        assert!(too_large(&err), "{err}");
+        let (mut pixels, mut depth, mut out) = (Vec::new(), Vec::new(), Vec::new());
+        let err = decode_png_u16(Path::new(P), &bytes, (640, 480), &mut pixels, &mut depth);
+        assert!(too_large(&err.unwrap_err()));
+        let err = decode_png_labels(Path::new(P), &bytes, (640, 480), &mut pixels, &mut out);
+        assert!(too_large(&err.unwrap_err()));
+        assert_eq!(pixels.capacity(), 0, "nothing was allocated for the pixels");
+        // Within the cap but not the stream's size: ImageSize, still before decoding.
+        let err = decode_png_u16(
+            Path::new(P),
+            &forged_png16(4, 4),
+            (640, 480),
+            &mut pixels,
+            &mut depth,
+        );
+        assert!(matches!(
+            err,
+            Err(DatasetError::ImageSize { actual: (4, 4), .. })
+        ));
+        assert_eq!(pixels.capacity(), 0);
     }
 
     #[test]

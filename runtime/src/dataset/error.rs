@@ -51,6 +51,21 @@ pub enum DatasetError {
         /// Found (width, height), pixels.
         actual: (u32, u32),
     },
+    /// An image header (or a stream's intrinsics) gives more pixels than the readers decode
+    /// (`MAX_IMAGE_PIXELS`); refused before any pixel buffer is allocated.
+    #[error(
+        "{path}: image is {width}x{height}, more than the {max_pixels} pixels a frame may have"
+    )]
+    ImageTooLarge {
+        /// The image file (or the file giving the stream's size).
+        path: PathBuf,
+        /// Width from the header, pixels.
+        width: u32,
+        /// Height from the header, pixels.
+        height: u32,
+        /// The cap, pixels.
+        max_pixels: usize,
+    },
     /// A frame has no pose file (or no pose entry in the trajectory).
     #[error("{path}: missing pose")]
     MissingPose {

@@ -53,6 +53,11 @@ pub use tum::Tum;
 use std::path::Path;
 use svseg_core::Intrinsics;
 
+/// Most pixels an image (and so a stream) may have: 8192 × 8192, a 128 MiB depth frame, far
+/// above any RGB-D camera. Every image header and every stream's size is checked against it
+/// before a pixel buffer is allocated, so a small file cannot claim gigabytes.
+pub const MAX_IMAGE_PIXELS: usize = 1 << 26;
+
 /// Supported dataset layouts. The `clap` names (`scannet`, `sens`, `7scenes`, `icl`, `tum`) let
 /// a command take `--format` to override detection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
@@ -192,10 +197,25 @@ fn intrinsics_from_matrix(k: &[f64], row_len: usize, width: u32, height: u32) ->
     }
 }
 
-/// Checks intrinsics read from `path` with the core's rules.
+/// Checks intrinsics read from `path` with the core's rules and the image size against
+/// [`MAX_IMAGE_PIXELS`].
 fn validate_intrinsics(path: &Path, k: &Intrinsics) -> Result<(), DatasetError> {
     k.validate()
-        .map_err(|e| DatasetError::parse(path, 0, format!("invalid intrinsics {k:?}: {e}")))
+        .map_err(|e| DatasetError::parse(path, 0, format!("invalid intrinsics {k:?}: {e}")))?;
+    check_pixel_cap(path, (k.width, k.height))
+}
+
+/// `ImageTooLarge` when `(width, height)` has more than [`MAX_IMAGE_PIXELS`] pixels.
+fn check_pixel_cap(path: &Path, (width, height): (u32, u32)) -> Result<(), DatasetError> {
+    if width as usize * height as usize > MAX_IMAGE_PIXELS {
+        return Err(DatasetError::ImageTooLarge {
+            path: path.to_path_buf(),
+            width,
+            height,
+            max_pixels: MAX_IMAGE_PIXELS,
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -223,6 +243,57 @@ mod tests {
         }
         assert_eq!(Format::SevenScenes.to_string(), "7scenes");
         assert!(Format::from_str("kinect", false).is_err());
+    }
+
+    #[test]
+    fn every_reader_refuses_a_header_claiming_too_many_pixels() {
+        use test_support::forged_png16;
+        let too_large = |e: &DatasetError, file: &Path| {
+            matches!(e, DatasetError::ImageTooLarge { path, width: 40000, height: 40000, .. }
+                if path == file)
+        };
+        let identity = "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+        // ScanNet export: the stream's size comes from the first depth header.
+        let export = tempfile::tempdir().unwrap();
+        let root = export.path();
+        for sub in ["depth", "color", "pose", "intrinsic"] {
+            std::fs::create_dir(root.join(sub)).unwrap();
+        }
+        std::fs::write(root.join("depth/0.png"), forged_png16(40000, 40000)).unwrap();
+        std::fs::write(root.join("pose/0.txt"), identity).unwrap();
+        let k = "585 0 320 0\n0 585 240 0\n0 0 1 0\n0 0 0 1\n";
+        std::fs::write(root.join("intrinsic/intrinsic_depth.txt"), k).unwrap();
+        let err = open(root, None).err().unwrap();
+        assert!(too_large(&err, &root.join("depth/0.png")), "{err}");
+
+        // 7-Scenes: a fixed 640x480 stream; the frame's header is refused before decoding.
+        let seven = tempfile::tempdir().unwrap();
+        let depth = seven.path().join("frame-000000.depth.png");
+        std::fs::write(&depth, forged_png16(40000, 40000)).unwrap();
+        std::fs::write(seven.path().join("frame-000000.pose.txt"), identity).unwrap();
+        let mut sequence = open(seven.path(), Some(Format::SevenScenes)).unwrap();
+        let err = sequence
+            .read_frame(0, &mut FrameBuffers::new())
+            .unwrap_err();
+        assert!(too_large(&err, &depth), "{err}");
+
+        // ICL-NUIM: the camera json gives the size.
+        let icl = tempfile::tempdir().unwrap();
+        for sub in ["depth", "color"] {
+            std::fs::create_dir(icl.path().join(sub)).unwrap();
+            std::fs::write(icl.path().join(sub).join("0.png"), forged_png16(1, 1)).unwrap();
+        }
+        std::fs::write(
+            icl.path().join("trajectory.log"),
+            format!("0 0 1\n{identity}"),
+        )
+        .unwrap();
+        let json = icl.path().join("camera_primesense.json");
+        let camera = r#"{"width": 40000, "height": 40000,
+            "intrinsic_matrix": [525, 0, 0, 0, 525, 0, 20000, 20000, 1]}"#;
+        std::fs::write(&json, camera).unwrap();
+        let err = open(icl.path(), Some(Format::IclNuim)).err().unwrap();
+        assert!(too_large(&err, &json), "{err}");
     }
 
     #[test]

@@ -21,8 +21,6 @@ use svseg_core::Intrinsics;
 const SUPPORTED_VERSION: u32 = 4;
 const COLOUR_JPEG: i32 = 2;
 const DEPTH_ZLIB_U16: i32 = 1;
-/// Upper bound on header image sizes, so a corrupt header cannot request a giant buffer.
-const MAX_PIXELS: usize = 1 << 26;
 
 /// Where one frame lives in the file.
 #[derive(Debug, Clone)]
@@ -83,11 +81,8 @@ impl ScanNetSens {
         let intrinsics = intrinsics_from_matrix(&row_major(&k_depth), 4, w_d, h_d);
         let colour_intrinsics = intrinsics_from_matrix(&row_major(&k_colour), 4, w_c, h_c);
         for k in [&intrinsics, &colour_intrinsics] {
+            // Includes the pixel cap, so a corrupt header cannot request a giant buffer.
             validate_intrinsics(path, k)?;
-            if k.pixel_count() > MAX_PIXELS {
-                let msg = format!("image size {}x{} is implausible", k.width, k.height);
-                return Err(DatasetError::parse(path, 0, msg));
-            }
         }
         if !(depth_shift.is_finite() && depth_shift > 0.0) {
             return Err(DatasetError::parse(

@@ -149,3 +149,22 @@ pub(crate) fn assert_pose_matches(pose: &Pose, m: &Matrix4<f64>, t_tol: f64, r_t
 pub(crate) fn assert_pose_matches_file(pose: &Pose, path: &Path, t_tol: f64, r_tol: f64) {
     assert_pose_matches(pose, &read_matrix(path), t_tol, r_tol);
 }
+
+/// A valid 1x1 16-bit grey PNG (under 100 bytes) whose header is rewritten to claim `w`x`h`
+/// (CRC fixed), so only a size check stands between it and a `w * h` allocation.
+pub(crate) fn forged_png16(w: u32, h: u32) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    let mut encoder = png::Encoder::new(&mut bytes, 1, 1);
+    encoder.set_color(png::ColorType::Grayscale);
+    encoder.set_depth(png::BitDepth::Sixteen);
+    let mut writer = encoder.write_header().unwrap();
+    writer.write_image_data(&[0, 7]).unwrap();
+    writer.finish().unwrap();
+    // Signature (8), IHDR length and type (8), then width and height; CRC over type + data.
+    bytes[16..20].copy_from_slice(&w.to_be_bytes());
+    bytes[20..24].copy_from_slice(&h.to_be_bytes());
+    let mut crc = flate2::Crc::new();
+    crc.update(&bytes[12..29]);
+    bytes[29..33].copy_from_slice(&crc.sum().to_be_bytes());
+    bytes
+}
