@@ -79,6 +79,34 @@ pub enum DatasetError {
         /// The pose file.
         path: PathBuf,
     },
+    /// A pose whose translation is beyond `MAX_TRANSLATION_M` (no indoor stream spans that
+    /// far; larger values are corrupt and would not even fit an f32 pose at 1e39).
+    #[error(
+        "{path}: pose translation {translation_m:e} m is beyond the {max_m:e} m a stream may span"
+    )]
+    PoseOutOfRange {
+        /// The pose file.
+        path: PathBuf,
+        /// Largest absolute translation component, metres.
+        translation_m: f64,
+        /// The bound, metres.
+        max_m: f64,
+    },
+    /// Intrinsics that no camera has: non-finite, a principal point outside the image or a
+    /// focal length outside `FOCAL_RANGE_WIDTHS` of the width. An error for the whole stream.
+    #[error(
+        "{path}: implausible intrinsics fx {} fy {} cx {} cy {} for {}x{}: {reason}",
+        intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, intrinsics.width,
+        intrinsics.height
+    )]
+    ImplausibleIntrinsics {
+        /// The file giving them.
+        path: PathBuf,
+        /// What was read.
+        intrinsics: svseg_core::Intrinsics,
+        /// Which rule failed.
+        reason: &'static str,
+    },
     /// A pose is not a rigid transform.
     #[error("{path}: pose is not rigid (deviation {deviation:.3e}: {reason})")]
     NonRigidPose {

@@ -36,14 +36,14 @@ mod seven_scenes;
 mod tum;
 
 #[cfg(test)]
-mod test_support;
+pub(crate) mod test_support;
 
 pub use buffers::FrameBuffers;
 pub(crate) use decode::{decode_png_confidence, decode_png_labels, read_file_into};
 pub use error::DatasetError;
 pub use icl::IclNuim;
 pub use labels::LabelMapping;
-pub use pose::ORTHONORMAL_TOLERANCE;
+pub use pose::{MAX_TRANSLATION_M, ORTHONORMAL_TOLERANCE};
 pub use register::{register_colour, ColourCalibration};
 pub use scannet_export::ScanNetExport;
 pub use sens::ScanNetSens;
@@ -197,12 +197,33 @@ fn intrinsics_from_matrix(k: &[f64], row_len: usize, width: u32, height: u32) ->
     }
 }
 
-/// Checks intrinsics read from `path` with the core's rules and the image size against
-/// [`MAX_IMAGE_PIXELS`].
+/// Accepted focal lengths (fx and fy), in image widths: 0.1 w is a 157° field of view, 20 w a
+/// 3° one; anything outside is a corrupt or mis-scaled calibration, not a camera.
+pub const FOCAL_RANGE_WIDTHS: (f32, f32) = (0.1, 20.0);
+
+/// Checks intrinsics read from `path`: the core's rules (finite, positive, non-empty), the
+/// image size against [`MAX_IMAGE_PIXELS`], the principal point within the image
+/// (`0 ≤ cx ≤ width`, `0 ≤ cy ≤ height`) and the focal lengths within
+/// [`FOCAL_RANGE_WIDTHS`] of the width. Garbage intrinsics would otherwise run silently and
+/// fuse nothing.
 fn validate_intrinsics(path: &Path, k: &Intrinsics) -> Result<(), DatasetError> {
+    let implausible = |reason| DatasetError::ImplausibleIntrinsics {
+        path: path.to_path_buf(),
+        intrinsics: *k,
+        reason,
+    };
     k.validate()
-        .map_err(|e| DatasetError::parse(path, 0, format!("invalid intrinsics {k:?}: {e}")))?;
-    check_pixel_cap(path, (k.width, k.height))
+        .map_err(|_| implausible("not finite, or a focal length or the size is not positive"))?;
+    check_pixel_cap(path, (k.width, k.height))?;
+    let (w, h) = (k.width as f32, k.height as f32);
+    if !((0.0..=w).contains(&k.cx) && (0.0..=h).contains(&k.cy)) {
+        return Err(implausible("principal point outside the image"));
+    }
+    let (min, max) = (FOCAL_RANGE_WIDTHS.0 * w, FOCAL_RANGE_WIDTHS.1 * w);
+    if !((min..=max).contains(&k.fx) && (min..=max).contains(&k.fy)) {
+        return Err(implausible("focal length outside 0.1..20 image widths"));
+    }
+    Ok(())
 }
 
 /// `ImageTooLarge` when `(width, height)` has more than [`MAX_IMAGE_PIXELS`] pixels.
@@ -294,6 +315,74 @@ mod tests {
         std::fs::write(&json, camera).unwrap();
         let err = open(icl.path(), Some(Format::IclNuim)).err().unwrap();
         assert!(too_large(&err, &json), "{err}");
+    }
+
+    #[test]
+    fn implausible_intrinsics_are_typed_errors() {
+        let p = Path::new("intrinsic_depth.txt");
+        let k = |fx: f32, fy: f32, cx: f32, cy: f32| Intrinsics {
+            fx,
+            fy,
+            cx,
+            cy,
+            width: 640,
+            height: 480,
+        };
+        for good in [
+            k(585.0, 585.0, 320.0, 240.0),
+            k(64.0, 12800.0, 0.0, 480.0),
+            k(12800.0, 64.0, 640.0, 0.0),
+        ] {
+            validate_intrinsics(p, &good).unwrap();
+        }
+        for (bad, why) in [
+            (k(585.0, 585.0, 1e30, 240.0), "principal point"),
+            (k(585.0, 585.0, 320.0, -0.5), "principal point"),
+            (k(585.0, 585.0, 641.0, 240.0), "principal point"),
+            (k(1e-30, 585.0, 320.0, 240.0), "focal length"),
+            (k(585.0, 63.9, 320.0, 240.0), "focal length"),
+            (k(12801.0, 585.0, 320.0, 240.0), "focal length"),
+            (k(f32::NAN, 585.0, 320.0, 240.0), "not finite"),
+        ] {
+            match validate_intrinsics(p, &bad) {
+                Err(e @ DatasetError::ImplausibleIntrinsics { .. }) => {
+                    let text = e.to_string();
+                    assert!(
+                        text.starts_with("intrinsic_depth.txt") && text.contains(why),
+                        "{text}"
+                    )
+                }
+                other => panic!("{bad:?}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_stream_with_bad_intrinsics_does_not_open_and_a_far_pose_skips_its_frame() {
+        let Some(src) = test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        test_support::copy_seven_scenes(&src, tmp.path(), 3);
+        let intrinsics = tmp.path().join("camera-intrinsics.txt");
+        std::fs::write(&intrinsics, "585 0 1e30\n0 585 240\n0 0 1\n").unwrap();
+        let err = open(tmp.path(), None).err().unwrap();
+        assert!(
+            matches!(&err, DatasetError::ImplausibleIntrinsics { path, .. } if *path == intrinsics),
+            "{err}"
+        );
+        std::fs::copy(src.join("camera-intrinsics.txt"), &intrinsics).unwrap();
+        let pose = tmp.path().join("frame-000001.pose.txt");
+        std::fs::write(&pose, "1 0 0 1e39\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").unwrap();
+        let mut sequence = open(tmp.path(), None).unwrap();
+        let mut buffers = FrameBuffers::new();
+        sequence.read_frame(0, &mut buffers).unwrap();
+        let err = sequence.read_frame(1, &mut buffers).unwrap_err();
+        assert!(
+            matches!(&err, DatasetError::PoseOutOfRange { path, .. } if *path == pose),
+            "{err}"
+        );
+        sequence.read_frame(2, &mut buffers).unwrap();
     }
 
     #[test]

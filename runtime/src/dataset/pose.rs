@@ -9,6 +9,10 @@ use svseg_core::Pose;
 /// Largest accepted deviation of `RᵀR` from identity. Dataset poses are written with a few
 /// significant digits (7-Scenes reaches 1.4e-4), so anything within this is rounding.
 pub const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
+/// Largest accepted absolute translation component of a pose, metres: far beyond any room,
+/// building or campus a stream maps, and small enough that every accepted pose is finite and
+/// representable as an f32 pose. Larger ones are corrupt (1e39 is not even a finite f32).
+pub const MAX_TRANSLATION_M: f64 = 1e4;
 /// Largest accepted deviation of the bottom row from `0 0 0 1`.
 const BOTTOM_ROW_TOLERANCE: f64 = 1e-6;
 
@@ -66,11 +70,43 @@ pub(crate) fn read_pose_file(path: &Path, text: &mut String) -> Result<Pose, Dat
             path: path.to_path_buf(),
         }),
         Err(e) => Err(DatasetError::io(path, e)),
-        Ok(_) => pose_from_matrix(path, &parse_matrix4(path, text, 1)?),
+        Ok(_) => {
+            let m = parse_matrix4(path, text, 1)?;
+            check_number_count(path, text, 16)?;
+            pose_from_matrix(path, &m)
+        }
     }
 }
 
-/// Checks that `m` is a finite rigid transform and converts it to a `Pose`. The rotation is
+/// A pose file holds exactly `expected` numbers: anything after them (a 17th number, a second
+/// matrix) means the file is not what it claims, so it is a `Parse` error at that line.
+fn check_number_count(path: &Path, text: &str, expected: usize) -> Result<(), DatasetError> {
+    let mut count = 0;
+    for (index, line) in text.lines().enumerate() {
+        count += line.split_whitespace().count();
+        if count > expected {
+            let msg = format!("more than the {expected} numbers of a pose");
+            return Err(DatasetError::parse(path, index + 1, msg));
+        }
+    }
+    Ok(())
+}
+
+/// `PoseOutOfRange` when a translation component is beyond [`MAX_TRANSLATION_M`].
+fn check_translation(path: &Path, t: &Vector3<f64>) -> Result<(), DatasetError> {
+    let translation_m = t.amax();
+    if translation_m > MAX_TRANSLATION_M {
+        return Err(DatasetError::PoseOutOfRange {
+            path: path.to_path_buf(),
+            translation_m,
+            max_m: MAX_TRANSLATION_M,
+        });
+    }
+    Ok(())
+}
+
+/// Checks that `m` is a finite rigid transform with a translation within
+/// [`MAX_TRANSLATION_M`] and converts it to a `Pose`. The rotation is
 /// re-orthonormalised (nearest rotation), so entries may move by up to the file's rounding.
 pub(crate) fn pose_from_matrix(path: &Path, m: &Matrix4<f64>) -> Result<Pose, DatasetError> {
     if !m.iter().all(|v| v.is_finite()) {
@@ -101,6 +137,7 @@ pub(crate) fn pose_from_matrix(path: &Path, m: &Matrix4<f64>) -> Result<Pose, Da
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
     let t = m.fixed_view::<3, 1>(0, 3).into_owned();
+    check_translation(path, &t)?;
     Ok(pose_from_parts(&t, &rotation))
 }
 
@@ -126,6 +163,7 @@ pub(crate) fn pose_from_quaternion(
             "quaternion is not of unit norm",
         ));
     }
+    check_translation(path, t)?;
     Ok(pose_from_parts(t, &UnitQuaternion::from_quaternion(q)))
 }
 
@@ -222,6 +260,62 @@ mod tests {
         assert!(matches!(word, Err(DatasetError::Parse { line: 2, .. })));
         parse_numbers(p, "skip me\n1 2\n3 4\nextra", 2, &mut out).unwrap();
         assert_eq!(out, [1.0, 2.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn translations_beyond_the_bound_are_out_of_range() {
+        let p = Path::new(P);
+        let at = |t: &str| matrix(&format!("1 0 0 {t}\n0 1 0 0\n0 0 1 0\n0 0 0 1"));
+        pose_from_matrix(p, &at("1e4")).unwrap();
+        pose_from_matrix(p, &at("-1e4")).unwrap();
+        for t in ["1e9", "-1.0001e4", "1e30", "1e39"] {
+            match pose_from_matrix(p, &at(t)) {
+                Err(DatasetError::PoseOutOfRange {
+                    path,
+                    translation_m,
+                    max_m,
+                }) => {
+                    assert_eq!(path, p);
+                    assert_eq!(translation_m, t.parse::<f64>().unwrap().abs());
+                    assert_eq!(max_m, MAX_TRANSLATION_M);
+                }
+                other => panic!("{t}: {other:?}"),
+            }
+        }
+        let far = Vector3::new(0.0, 2e4, 0.0);
+        let q = pose_from_quaternion(p, &far, [0.0, 0.0, 0.0, 1.0]);
+        assert!(
+            matches!(q, Err(DatasetError::PoseOutOfRange { .. })),
+            "{q:?}"
+        );
+    }
+
+    #[test]
+    fn a_pose_file_holds_exactly_16_numbers() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("0.txt");
+        let mut text = String::new();
+        let identity = "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+        std::fs::write(&file, format!("{identity}\n  \n")).unwrap();
+        read_pose_file(&file, &mut text).unwrap();
+        for (bad, line) in [
+            (format!("{identity}5\n"), 5),
+            ("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1 7\n".to_string(), 4),
+            (format!("{identity}{identity}"), 5),
+        ] {
+            std::fs::write(&file, bad).unwrap();
+            match read_pose_file(&file, &mut text) {
+                Err(DatasetError::Parse { path, line: l, .. }) => {
+                    assert_eq!((path, l), (file.clone(), line))
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        std::fs::write(&file, "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0\n").unwrap();
+        assert!(matches!(
+            read_pose_file(&file, &mut text),
+            Err(DatasetError::Parse { .. })
+        ));
     }
 
     #[test]

@@ -302,6 +302,25 @@ mod tests {
     use super::*;
     use clap::Args;
 
+    #[test]
+    fn a_frame_with_a_far_pose_is_skipped_with_its_file_and_the_run_goes_on() {
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 3);
+        let pose = tmp.path().join("frame-000001.pose.txt");
+        std::fs::write(&pose, "1 0 0 1e39\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").unwrap();
+        let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
+        spec.voxel_size_m = 0.04;
+        let result = run_stream(&spec, &mut |_, _, _| Ok(())).unwrap();
+        assert_eq!(result.reports.len(), 2);
+        assert_eq!(result.skipped.len(), 1);
+        let (index, reason) = &result.skipped[0];
+        assert_eq!(*index, 1);
+        assert!(reason.contains(&*pose.to_string_lossy()), "{reason}");
+    }
+
     /// The help text states `SupervoxelConfig`'s defaults by hand; this keeps them equal.
     #[test]
     fn the_supervoxel_overrides_help_states_the_defaults() {
