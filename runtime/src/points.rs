@@ -9,6 +9,11 @@
 //!   NYU40 ids. Arrays may be C- or Fortran-ordered, float32/float64 or any integer type.
 //! - PLY (ASCII or binary) with `x y z`, optional `red green blue`, optional `nx ny nz`, and an
 //!   integer `label` (NYU40 ids), e.g. ScanNet's `*_vh_clean_2.labels.ply`.
+//!
+//! Labels are ids, never coerced: a negative one is an ignore marker (Pointcept's -1, PyTorch's
+//! -100) and reads as 0, unannotated; one beyond u32 (or a `segment20` index past 19) or a
+//! float label that is not a finite integer is [`PointsError::Label`]. A coordinate that is
+//! not finite as f32 is [`PointsError::NonFiniteCoordinate`]. Both name the file and row.
 
 use npyz::{DType, NpyFile, Order};
 use ply_rs_bw::parser::Parser;
@@ -89,6 +94,29 @@ pub enum PointsError {
         /// The missing property.
         property: &'static str,
     },
+    /// A label that is not an id: beyond u32 (or its layout's range, e.g. a `segment20` index
+    /// past 19), or a float label that is not a finite integer. Never truncated or rounded.
+    #[error("{path}: row {row}: label {value} {reason}")]
+    Label {
+        /// The file.
+        path: PathBuf,
+        /// 0-based point index.
+        row: usize,
+        /// The value found.
+        value: f64,
+        /// Which rule it breaks.
+        reason: &'static str,
+    },
+    /// A point coordinate that is NaN or infinite (also one beyond the f32 range).
+    #[error("{path}: row {row}: coordinate {value} is not finite")]
+    NonFiniteCoordinate {
+        /// The file.
+        path: PathBuf,
+        /// 0-based point index.
+        row: usize,
+        /// The value found (after conversion to f32).
+        value: f32,
+    },
     /// No points.
     #[error("{path}: the scan has no points")]
     Empty {
@@ -133,11 +161,12 @@ fn read_scannet_npy(path: &Path) -> Result<LabelledPoints> {
     let vert_path = PathBuf::from(format!("{stem}_vert_all.npy"));
     let label_path = PathBuf::from(format!("{stem}_sem_label_all.npy"));
     let verts = read_matrix_f32(&vert_path, 6)?;
+    check_finite_rows(&vert_path, &verts, 6, 3)?;
     let labels = read_labels(&label_path)?;
     let n = verts.len() / 6;
     check_len(&label_path, labels.len(), n)?;
     let mut points = LabelledPoints {
-        labels: labels.into_iter().map(|l| l.max(0) as u32).collect(),
+        labels: label_ids(&label_path, &labels)?,
         ..Default::default()
     };
     for row in verts.chunks_exact(6) {
@@ -150,7 +179,9 @@ fn read_scannet_npy(path: &Path) -> Result<LabelledPoints> {
 }
 
 fn read_pointcept(dir: &Path) -> Result<LabelledPoints> {
-    let coord = read_matrix_f32(&dir.join("coord.npy"), 3)?;
+    let coord_path = dir.join("coord.npy");
+    let coord = read_matrix_f32(&coord_path, 3)?;
+    check_finite_rows(&coord_path, &coord, 3, 3)?;
     let n = coord.len() / 3;
     let colour_path = dir.join("color.npy");
     let colour = read_matrix_f32(&colour_path, 3)?;
@@ -168,14 +199,17 @@ fn read_pointcept(dir: &Path) -> Result<LabelledPoints> {
     check_len(&seg_path, segments.len(), n)?;
     let labels = segments
         .iter()
-        .map(|&s| {
-            usize::try_from(s)
-                .ok()
-                .and_then(|i| SCANNET20_NYU40.get(i))
-                .copied()
-                .unwrap_or(0)
+        .enumerate()
+        .map(|(row, &s)| match usize::try_from(s) {
+            Err(_) => Ok(0),
+            Ok(i) => SCANNET20_NYU40.get(i).copied().ok_or(PointsError::Label {
+                path: seg_path.clone(),
+                row,
+                value: s as f64,
+                reason: "is not a segment20 index (0..=19, negative = ignore)",
+            }),
         })
-        .collect();
+        .collect::<Result<Vec<u32>>>()?;
     Ok(LabelledPoints {
         positions_m: coord.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
         colours: colour
@@ -185,6 +219,62 @@ fn read_pointcept(dir: &Path) -> Result<LabelledPoints> {
         normals,
         labels,
     })
+}
+
+/// Label ids of integer `values` read from `path`: negative ones (ignore markers) are 0, one
+/// beyond u32 is a `Label` error at its row.
+pub(crate) fn label_ids(path: &Path, values: &[i64]) -> Result<Vec<u32>> {
+    values
+        .iter()
+        .enumerate()
+        .map(|(row, &v)| {
+            if v < 0 {
+                return Ok(0);
+            }
+            u32::try_from(v).map_err(|_| PointsError::Label {
+                path: path.into(),
+                row,
+                value: v as f64,
+                reason: "does not fit u32",
+            })
+        })
+        .collect()
+}
+
+/// The label id of a PLY `label` property at `row`: a finite integer (any PLY type), negative
+/// ones (ignore markers) 0, within u32.
+fn ply_label_id(path: &Path, row: usize, value: f64) -> Result<u32> {
+    let error = |reason| PointsError::Label {
+        path: path.into(),
+        row,
+        value,
+        reason,
+    };
+    if !value.is_finite() || value.fract() != 0.0 {
+        return Err(error("is not an integer"));
+    }
+    if value < 0.0 {
+        return Ok(0);
+    }
+    if value > f64::from(u32::MAX) {
+        return Err(error("does not fit u32"));
+    }
+    Ok(value as u32)
+}
+
+/// `NonFiniteCoordinate` for the first non-finite value among the first `coords` of each
+/// `cols`-wide row of `values`.
+fn check_finite_rows(path: &Path, values: &[f32], cols: usize, coords: usize) -> Result<()> {
+    for (row, v) in values.chunks_exact(cols).enumerate() {
+        if let Some(&value) = v[..coords].iter().find(|x| !x.is_finite()) {
+            return Err(PointsError::NonFiniteCoordinate {
+                path: path.into(),
+                row,
+                value,
+            });
+        }
+    }
+    Ok(())
 }
 
 fn to_u8(v: f32) -> u8 {
@@ -266,7 +356,7 @@ fn read_matrix_f32(path: &Path, cols: usize) -> Result<Vec<f32>> {
     Ok(to_c_order(values, shape[0] as usize, cols, order))
 }
 
-/// Reads an (N,) integer label array of any integer width.
+/// Reads an (N,) integer label array of any integer width (ids are checked by `label_ids`).
 pub(crate) fn read_labels(path: &Path) -> Result<Vec<i64>> {
     let npy = open_npy(path)?;
     let shape = npy.shape().to_vec();
@@ -317,6 +407,13 @@ pub(crate) fn read_labels(path: &Path) -> Result<Vec<i64>> {
             .map(i64::from)
             .collect(),
         "i8" => npy.into_vec::<i64>().map_err(err)?,
+        // Beyond i64::MAX is beyond u32 too: kept saturated so `label_ids` names its row.
+        "u8" => npy
+            .into_vec::<u64>()
+            .map_err(err)?
+            .into_iter()
+            .map(|v| i64::try_from(v).unwrap_or(i64::MAX))
+            .collect(),
         _ => {
             return Err(PointsError::Dtype {
                 path: path.into(),
@@ -368,13 +465,22 @@ fn read_ply(path: &Path) -> Result<LabelledPoints> {
     let (has_rgb, has_normal) = (has("red"), has("nx"));
     let mut points = LabelledPoints::default();
     let mut normals = Vec::new();
-    for v in vertices {
-        points.positions_m.push([
+    for (row, v) in vertices.iter().enumerate() {
+        let position = [
             get(v, "x")? as f32,
             get(v, "y")? as f32,
             get(v, "z")? as f32,
-        ]);
-        points.labels.push(get(v, "label")?.max(0.0) as u32);
+        ];
+        check_finite_rows(path, &position, 3, 3).map_err(|e| match e {
+            PointsError::NonFiniteCoordinate { path, value, .. } => {
+                PointsError::NonFiniteCoordinate { path, row, value }
+            }
+            other => other,
+        })?;
+        points.positions_m.push(position);
+        points
+            .labels
+            .push(ply_label_id(path, row, get(v, "label")?)?);
         points.colours.push(if has_rgb {
             [
                 get(v, "red")? as u8,
@@ -540,6 +646,140 @@ mod tests {
         };
         write_points_ply(&path, &points).unwrap();
         assert_eq!(read_points(&path).unwrap(), points);
+    }
+
+    fn i64_bytes(v: &[i64]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// `(path, row, value)` of a `Label` error.
+    fn label_error(r: Result<LabelledPoints>) -> (PathBuf, usize, f64) {
+        match r {
+            Err(PointsError::Label {
+                path, row, value, ..
+            }) => (path, row, value),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn labels_that_are_not_ids_are_errors_naming_file_and_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let (verts, labels) = (
+            dir.path().join("s_vert_all.npy"),
+            dir.path().join("s_sem_label_all.npy"),
+        );
+        write_npy(&verts, "<f4", false, "(3, 6)", &f32_bytes(&[1.0; 18]));
+        // int64 2^32 + 5 used to read as 5.
+        let big = (1i64 << 32) + 5;
+        write_npy(&labels, "<i8", false, "(3,)", &i64_bytes(&[3, 7, big]));
+        assert_eq!(
+            label_error(read_points(&verts)),
+            (labels.clone(), 2, big as f64)
+        );
+        let huge: Vec<u8> = [1u64, u64::MAX, 2]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        write_npy(&labels, "<u8", false, "(3,)", &huge);
+        assert_eq!(label_error(read_points(&verts)).1, 1);
+        // Negative ids are ignore markers, unannotated.
+        write_npy(&labels, "<i8", false, "(3,)", &i64_bytes(&[-1, -100, 40]));
+        assert_eq!(read_points(&verts).unwrap().labels, [0, 0, 40]);
+        let err = crate::eval::label_files::read_label_npy(&labels).unwrap();
+        assert_eq!(err, [0, 0, 40]);
+        write_npy(&labels, "<i8", false, "(3,)", &i64_bytes(&[1, big, 2]));
+        assert!(crate::eval::label_files::read_label_npy(&labels).is_err());
+
+        // PLY: a float label must be an integer; 3.0 is 3, 3.7 is an error.
+        let ply = dir.path().join("gt.ply");
+        let write_ply = |labels: [&str; 2]| {
+            let header = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n\
+                          property float y\nproperty float z\nproperty double label\nend_header\n";
+            let body = format!("0 0 0 {}\n1 1 1 {}\n", labels[0], labels[1]);
+            std::fs::write(&ply, format!("{header}{body}")).unwrap();
+        };
+        write_ply(["3.0", "-1"]);
+        assert_eq!(read_points(&ply).unwrap().labels, [3, 0]);
+        for (bad, value) in [("3.7", 3.7), ("4294967301", 4294967301.0)] {
+            write_ply(["5", bad]);
+            assert_eq!(label_error(read_points(&ply)), (ply.clone(), 1, value));
+        }
+        write_ply(["1e400", "5"]); // infinite as f64
+        assert_eq!(label_error(read_points(&ply)).1, 0);
+
+        // Pointcept: a segment20 index past 19.
+        let d = dir.path();
+        write_npy(
+            &d.join("coord.npy"),
+            "<f4",
+            false,
+            "(2, 3)",
+            &f32_bytes(&[0.0; 6]),
+        );
+        write_npy(&d.join("color.npy"), "|u1", false, "(2, 3)", &[0; 6]);
+        write_npy(
+            &d.join("segment20.npy"),
+            "<i8",
+            false,
+            "(2,)",
+            &i64_bytes(&[19, 20]),
+        );
+        let (path, row, value) = label_error(read_points(d));
+        assert_eq!((path, row, value), (d.join("segment20.npy"), 1, 20.0));
+    }
+
+    #[test]
+    fn non_finite_coordinates_are_errors_naming_file_and_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let (verts, labels) = (
+            dir.path().join("s_vert_all.npy"),
+            dir.path().join("s_sem_label_all.npy"),
+        );
+        write_npy(&labels, "<i8", false, "(2,)", &i64_bytes(&[1, 2]));
+        let mut v = [0.0f32; 12];
+        v[7] = f32::NAN;
+        write_npy(&verts, "<f4", false, "(2, 6)", &f32_bytes(&v));
+        match read_points(&verts) {
+            Err(PointsError::NonFiniteCoordinate {
+                path,
+                row: 1,
+                value,
+            }) => {
+                assert_eq!(path, verts);
+                assert!(value.is_nan());
+            }
+            other => panic!("{other:?}"),
+        }
+        // A colour that is NaN is not a coordinate: it clamps like any colour.
+        let mut v = [0.0f32; 12];
+        v[4] = f32::NAN;
+        write_npy(&verts, "<f4", false, "(2, 6)", &f32_bytes(&v));
+        read_points(&verts).unwrap();
+        // float64 1e39 does not fit f32.
+        let f64s: Vec<u8> = [0.0f64, 0.0, 1e39, 0.0, 0.0, 0.0]
+            .iter()
+            .chain(&[0.0; 6])
+            .flat_map(|x| x.to_le_bytes())
+            .collect();
+        write_npy(&verts, "<f8", false, "(2, 6)", &f64s);
+        assert!(matches!(
+            read_points(&verts),
+            Err(PointsError::NonFiniteCoordinate { row: 0, .. })
+        ));
+        let ply = dir.path().join("gt.ply");
+        std::fs::write(
+            &ply,
+            "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
+             property float z\nproperty int label\nend_header\n0 0 0 1\n0 1e39 0 1\n",
+        )
+        .unwrap();
+        match read_points(&ply) {
+            Err(e @ PointsError::NonFiniteCoordinate { row: 1, .. }) => {
+                assert!(e.to_string().contains("row 1"), "{e}")
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

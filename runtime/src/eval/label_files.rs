@@ -5,20 +5,23 @@ use super::{io_error, EvalError, Result};
 use std::io::Write;
 use std::path::Path;
 
-/// Reads a ScanNet benchmark prediction: one integer id per line. Negative ids read as 0.
+/// Reads a ScanNet benchmark prediction: one integer id per line. Negative ids read as 0; an
+/// id beyond u32 is a bad line, never saturated.
 pub fn read_benchmark_txt(path: &Path) -> Result<Vec<u32>> {
     let text = std::fs::read_to_string(path).map_err(io_error(path))?;
     text.lines()
         .enumerate()
         .map(|(n, line)| {
             let line = line.trim();
-            line.parse::<i64>()
-                .map(to_id)
-                .map_err(|_| EvalError::BadLabelLine {
-                    path: path.into(),
-                    line: n + 1,
-                    text: line.into(),
-                })
+            let id = line.parse::<i64>().ok().and_then(|v| match v {
+                ..0 => Some(0),
+                _ => u32::try_from(v).ok(),
+            });
+            id.ok_or_else(|| EvalError::BadLabelLine {
+                path: path.into(),
+                line: n + 1,
+                text: line.into(),
+            })
         })
         .collect()
 }
@@ -33,21 +36,11 @@ pub fn write_benchmark_txt(path: &Path, labels: &[u32]) -> Result<()> {
     w.flush().map_err(io_error(path))
 }
 
-/// Reads an (N,) npy label array of any integer dtype. Negative ids read as 0.
+/// Reads an (N,) npy label array of any integer dtype. Negative ids (Pointcept's -1 = ignore)
+/// read as 0, "no label"; an id beyond u32 is an error naming its row, never saturated.
 pub fn read_label_npy(path: &Path) -> Result<Vec<u32>> {
-    Ok(crate::points::read_labels(path)?
-        .into_iter()
-        .map(to_id)
-        .collect())
-}
-
-/// Negative ids (Pointcept's -1 = ignore) mean "no label"; ids beyond u32 are not evaluated.
-fn to_id(v: i64) -> u32 {
-    if v < 0 {
-        0
-    } else {
-        u32::try_from(v).unwrap_or(u32::MAX)
-    }
+    let values = crate::points::read_labels(path)?;
+    Ok(crate::points::label_ids(path, &values)?)
 }
 
 #[cfg(test)]
