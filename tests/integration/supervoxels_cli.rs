@@ -92,3 +92,35 @@ fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
     let vertices = format!("element vertex {voxels}\n");
     assert!(header.contains(&vertices), "{header}");
 }
+
+/// A stream most of whose depth frames are garbage (frame 0 gives the export's size, so it
+/// stays) is an error quoting the first reasons, and no metrics are written as a result.
+#[test]
+fn supervoxels_command_on_garbage_frames_fails_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stream = room_stream(tmp.path(), 1, 3);
+    for i in 1..3 {
+        std::fs::write(stream.join(format!("depth/{i}.png")), b"not a png").unwrap();
+    }
+    let out = tmp.path().join("out");
+    let err = run(&Args {
+        dataset: stream,
+        out: out.clone(),
+        method: Method::Bp,
+        supervoxel_size_m: 0.25,
+        voxel_size_m: 0.02,
+        overrides: SupervoxelOverrides::default(),
+        format: None,
+        frames: None,
+    })
+    .unwrap_err();
+    assert!(
+        err.downcast_ref::<svseg::runtime::online::StreamError>()
+            .is_some(),
+        "{err}"
+    );
+    let text = err.to_string();
+    assert!(text.contains("2 of 3 frames skipped"), "{text}");
+    assert!(text.contains("first reasons: frame 1: "), "{text}");
+    assert!(!out.join("metrics.json").exists());
+}

@@ -1,5 +1,6 @@
 //! `svseg fuse <dataset> --out DIR`: TSDF fusion of a whole RGB-D sequence, writing the mesh
-//! and a JSON-lines report with one line per frame.
+//! and a JSON-lines report with one line per frame. A run that fuses no frame, or skips more
+//! than half (`online::MAX_SKIPPED_SHARE`), is an error and writes no mesh.
 
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
@@ -77,7 +78,7 @@ pub fn run(args: &Args) -> CliResult {
     )?);
     let (intrinsics, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
     let mut times_us = Vec::with_capacity(count);
-    let mut skipped = 0;
+    let mut skipped = Vec::new();
     for index in 0..count {
         bar.inc(1);
         let mut line = FrameLine {
@@ -96,7 +97,7 @@ pub fn run(args: &Args) -> CliResult {
             Err(e) => {
                 reason = e.to_string();
                 line.skipped = Some(&reason);
-                skipped += 1;
+                skipped.push((index, reason.clone()));
             }
             Ok(()) => {
                 let frame = buffers.frame(intrinsics, unit);
@@ -119,6 +120,7 @@ pub fn run(args: &Args) -> CliResult {
     }
     bar.finish_and_clear();
     report.flush()?;
+    crate::online::check_skipped(&args.dataset, count, &skipped)?;
     let mesh = marching_cubes(&map, 1);
     let mesh_path = args.out.join("mesh.ply");
     write_mesh_ply(&mesh_path, &mesh)?;
@@ -127,9 +129,10 @@ pub fn run(args: &Args) -> CliResult {
         .get(times_us.len() / 2)
         .map_or(0.0, |&t| t as f64 / 1e3);
     println!(
-        "fused {} of {count} frames ({skipped} skipped) at {} m voxels: median {median_ms:.2} ms \
+        "fused {} of {count} frames ({} skipped) at {} m voxels: median {median_ms:.2} ms \
          per frame, {} blocks ({:.0} MiB), mesh {} vertices / {} triangles -> {}",
-        count - skipped,
+        count - skipped.len(),
+        skipped.len(),
         args.voxel_size_m,
         map.block_count(),
         map.block_count() as f64 * 8192.0 / (1 << 20) as f64,
@@ -138,4 +141,46 @@ pub fn run(args: &Args) -> CliResult {
         mesh_path.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_that_fuses_no_frame_fails_and_writes_no_mesh() {
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        let stream = tmp.path().join("stream");
+        std::fs::create_dir(&stream).unwrap();
+        crate::dataset::test_support::copy_seven_scenes(&src, &stream, 2);
+        for i in 0..2 {
+            std::fs::write(stream.join(format!("frame-{i:06}.depth.png")), b"garbage").unwrap();
+        }
+        let args = Args {
+            dataset: stream.clone(),
+            out: tmp.path().join("out"),
+            format: None,
+            voxel_size_m: 0.04,
+            max_blocks: None,
+            frames: None,
+            threads: Some(1),
+        };
+        let err = run(&args).unwrap_err();
+        let stream_error = err.downcast_ref::<crate::online::StreamError>();
+        assert!(
+            matches!(
+                stream_error,
+                Some(crate::online::StreamError::NoFrames { frames: 2, .. })
+            ),
+            "{err}"
+        );
+        assert!(!args.out.join("mesh.ply").exists());
+        assert!(
+            args.out.join("frames.jsonl").is_file(),
+            "the per-frame reasons stay"
+        );
+    }
 }

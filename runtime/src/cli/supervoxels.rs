@@ -3,7 +3,8 @@
 //! purity, boundary recall and under-segmentation is the per-pixel GT (`label-nyu40/`) fused
 //! into the voxels by max-pooling; without it those metrics are written as `null` and only the
 //! sizes (`sizes`: count, assigned voxels, mean and CV over every assigned voxel) are given.
-//! Frames the reader rejects are reported on stderr, skipped and counted (`frames_skipped`).
+//! Frames the reader rejects are reported on stderr, skipped and counted (`frames_skipped`); a
+//! run that processes none, or skips more than half, is an error and writes nothing.
 
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
@@ -74,12 +75,12 @@ pub fn run(args: &Args) -> CliResult {
         .map_or(sequence.len(), |n| n.min(sequence.len()));
     let bar = indicatif::ProgressBar::new(count as u64);
     let mut times_ms = Vec::with_capacity(count);
-    let mut skipped = 0usize;
+    let mut skipped = Vec::new();
     for index in 0..count {
         bar.inc(1);
         if let Err(e) = sequence.read_frame(index, &mut buffers) {
             bar.suspend(|| eprintln!("frame {index} skipped: {e}"));
-            skipped += 1;
+            skipped.push((index, e.to_string()));
             continue;
         }
         let frame = buffers.frame(k, unit);
@@ -100,6 +101,7 @@ pub fn run(args: &Args) -> CliResult {
         times_ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
     bar.finish_and_clear();
+    crate::online::check_skipped(&args.dataset, count, &skipped)?;
     std::fs::create_dir_all(&args.out)?;
     write_points_ply(&args.out.join("supervoxels.ply"), &supervoxel_points(&map))?;
     let metrics = supervoxel_metrics(&map, |_, v| v.label);
@@ -115,7 +117,7 @@ pub fn run(args: &Args) -> CliResult {
         "recluster_thickness_m": decimal(config.supervoxel.recluster_thickness_m),
         "drift_test_period_scans": config.supervoxel.drift_test_period_scans,
         "frames": count,
-        "frames_skipped": skipped,
+        "frames_skipped": skipped.len(),
         "median_update_ms": median_ms,
         "metrics": labelled.then_some(metrics),
         "sizes": sizes,
@@ -134,7 +136,7 @@ pub fn run(args: &Args) -> CliResult {
     println!(
         "{} of {count} frames, {:?}: {} supervoxels, {quality}, size CV {:.3}; \
          median update {median_ms:.1} ms -> {}",
-        count - skipped,
+        count - skipped.len(),
         args.method,
         sizes.count,
         sizes.size_cv,

@@ -22,6 +22,83 @@ use svseg_core::Config;
 /// Errors of a run (any stage's typed error, boxed with its context).
 pub type RunError = Box<dyn std::error::Error + Send + Sync>;
 
+/// Largest share of a run's frames that may be skipped. More, and the stream is not what the
+/// run takes it for (wrong layout, garbage or mis-encoded files): its figures would describe a
+/// fraction of it, so the run fails instead.
+pub const MAX_SKIPPED_SHARE: f64 = 0.5;
+
+/// How many skip reasons a [`StreamError`] quotes.
+pub const REASONS_QUOTED: usize = 3;
+
+/// A run whose frames were mostly unusable: no result is reported for it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StreamError {
+    /// Not one frame was processed.
+    #[error("{path}: no frame of {frames} could be processed; {}", quote(reasons))]
+    NoFrames {
+        /// The stream.
+        path: PathBuf,
+        /// Frames the run tried.
+        frames: usize,
+        /// The first skipped frames and why (at most [`REASONS_QUOTED`]).
+        reasons: Vec<(usize, String)>,
+    },
+    /// More than [`MAX_SKIPPED_SHARE`] of the frames were skipped.
+    #[error(
+        "{path}: {skipped} of {frames} frames skipped, more than half; {}",
+        quote(reasons)
+    )]
+    TooManySkipped {
+        /// The stream.
+        path: PathBuf,
+        /// Frames skipped.
+        skipped: usize,
+        /// Frames the run tried.
+        frames: usize,
+        /// The first skipped frames and why (at most [`REASONS_QUOTED`]).
+        reasons: Vec<(usize, String)>,
+    },
+}
+
+fn quote(reasons: &[(usize, String)]) -> String {
+    if reasons.is_empty() {
+        return "no frame to read".into();
+    }
+    let quoted: Vec<String> = reasons
+        .iter()
+        .map(|(index, reason)| format!("frame {index}: {reason}"))
+        .collect();
+    format!("first reasons: {}", quoted.join("; "))
+}
+
+/// Fails a run over `path` that tried `frames` frames and skipped `skipped` (index, reason)
+/// when it processed none or skipped more than [`MAX_SKIPPED_SHARE`] of them. Every command
+/// that walks a stream calls this before it reports any figure.
+pub fn check_skipped(
+    path: &Path,
+    frames: usize,
+    skipped: &[(usize, String)],
+) -> Result<(), StreamError> {
+    let reasons = || skipped.iter().take(REASONS_QUOTED).cloned().collect();
+    if skipped.len() >= frames {
+        return Err(StreamError::NoFrames {
+            path: path.to_path_buf(),
+            frames,
+            reasons: reasons(),
+        });
+    }
+    if skipped.len() as f64 > MAX_SKIPPED_SHARE * frames as f64 {
+        return Err(StreamError::TooManySkipped {
+            path: path.to_path_buf(),
+            skipped: skipped.len(),
+            frames,
+            reasons: reasons(),
+        });
+    }
+    Ok(())
+}
+
 /// What to run on which stream.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -147,7 +224,8 @@ pub struct RunResult {
     pub engine: Engine<StdClock>,
     /// One report per processed frame.
     pub reports: Vec<FrameReport>,
-    /// Frames the reader could not decode (index, reason); they were skipped.
+    /// Frames whose files could not be read (index, reason naming the file); they were
+    /// skipped. At most [`MAX_SKIPPED_SHARE`] of the frames, else the run is an error.
     pub skipped: Vec<(usize, String)>,
     /// GT points, when given or found.
     pub gt: Option<LabelledPoints>,
@@ -161,7 +239,9 @@ pub struct RunResult {
 pub type FrameHook<'a> =
     dyn FnMut(&Engine<StdClock>, usize, &FrameReport) -> Result<(), RunError> + 'a;
 
-/// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame.
+/// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame. A frame
+/// whose files (images, pose, 2D labels) cannot be read is skipped with its reason; a run that
+/// processes none, or skips more than [`MAX_SKIPPED_SHARE`], is a [`StreamError`].
 pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunResult, RunError> {
     let model = spec.weights.as_deref().map(read_model).transpose()?;
     let engine = Engine::new(spec.config(), model, StdClock::default())?;
@@ -193,7 +273,13 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
             result.skipped.push((index, e.to_string()));
             continue;
         }
-        let image = labels.labels_for(&spec.labels, index, &buffers, k, unit)?;
+        let image = match labels.labels_for(&spec.labels, index, &buffers, k, unit) {
+            Ok(image) => image,
+            Err(e) => {
+                result.skipped.push((index, e.to_string()));
+                continue;
+            }
+        };
         if let Some(image) = &image {
             image
                 .ids
@@ -212,6 +298,7 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
                 .push((index as u32 + 1, observed.metrics().miou));
         }
     }
+    check_skipped(&spec.dataset, count, &result.skipped)?;
     Ok(result)
 }
 
@@ -319,6 +406,74 @@ mod tests {
         let (index, reason) = &result.skipped[0];
         assert_eq!(*index, 1);
         assert!(reason.contains(&*pose.to_string_lossy()), "{reason}");
+    }
+
+    #[test]
+    fn a_stream_of_garbage_depth_frames_is_an_error_not_an_empty_result() {
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 3);
+        let depth = |i: usize| tmp.path().join(format!("frame-{i:06}.depth.png"));
+        for i in 0..3 {
+            std::fs::write(depth(i), b"\x89PNG\r\n\x1a\ngarbage").unwrap();
+        }
+        let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
+        spec.voxel_size_m = 0.04;
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        match err.downcast_ref::<StreamError>() {
+            Some(StreamError::NoFrames {
+                path,
+                frames: 3,
+                reasons,
+            }) => {
+                assert_eq!(path, tmp.path());
+                let indices: Vec<usize> = reasons.iter().map(|r| r.0).collect();
+                assert_eq!(indices, [0, 1, 2]);
+                assert!(reasons[0].1.contains(&*depth(0).to_string_lossy()));
+            }
+            other => panic!("{other:?}: {err}"),
+        }
+        assert!(
+            err.to_string().contains("first reasons: frame 0: "),
+            "{err}"
+        );
+
+        // Two of three skipped is more than half; one of three is not.
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 1);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(
+            matches!(
+                err.downcast_ref::<StreamError>(),
+                Some(StreamError::TooManySkipped {
+                    skipped: 2,
+                    frames: 3,
+                    ..
+                })
+            ),
+            "{err}"
+        );
+        let mut spec_one = spec.clone();
+        spec_one.frames = Some(0);
+        let err = run_stream(&spec_one, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(err.to_string().contains("no frame of 0"), "{err}");
+    }
+
+    #[test]
+    fn the_skip_rule_allows_at_most_half() {
+        let p = Path::new("s");
+        let skip = |n: usize| -> Vec<(usize, String)> { (0..n).map(|i| (i, "x".into())).collect() };
+        check_skipped(p, 4, &skip(2)).unwrap();
+        check_skipped(p, 1, &skip(0)).unwrap();
+        assert!(matches!(
+            check_skipped(p, 4, &skip(3)),
+            Err(StreamError::TooManySkipped { skipped: 3, .. })
+        ));
+        match check_skipped(p, 10, &skip(10)) {
+            Err(StreamError::NoFrames { reasons, .. }) => assert_eq!(reasons.len(), REASONS_QUOTED),
+            other => panic!("{other:?}"),
+        }
     }
 
     /// The help text states `SupervoxelConfig`'s defaults by hand; this keeps them equal.
