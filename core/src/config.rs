@@ -103,6 +103,43 @@ impl Config {
         }
         crate::labels::ClassMap::new(&self.labels.class_ids)?;
         self.supervoxel.validate()?;
+        let (min, max) = crate::supervoxel::SUPERVOXEL_SIZE_RANGE_VOXELS;
+        let r_vox = self.supervoxel.supervoxel_size_m / m.voxel_size_m;
+        if !(min..=max).contains(&r_vox) {
+            return Err(Error::InvalidConfig("supervoxel.supervoxel_size_m"));
+        }
         self.segment.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_supervoxel_size_is_bounded_in_metres_and_voxels() {
+        let with = |voxel_m: f32, r_m: f32| {
+            let mut c = Config::with_voxel_size(voxel_m);
+            c.supervoxel.supervoxel_size_m = r_m;
+            c.validate()
+        };
+        with(0.01, 0.25).unwrap();
+        with(0.02, 4.0).unwrap(); // 200 voxels
+        with(0.01, 2.56).unwrap(); // 256 voxels
+        with(0.01, 0.01).unwrap(); // one voxel
+        for (voxel_m, r_m) in [
+            (0.02, 1e9),
+            (0.02, 4.01),
+            (0.01, 2.57),
+            (0.01, 0.009),
+            (0.01, 0.0),
+            (0.01, f32::NAN),
+        ] {
+            assert_eq!(
+                with(voxel_m, r_m),
+                Err(Error::InvalidConfig("supervoxel.supervoxel_size_m")),
+                "{voxel_m} {r_m}"
+            );
+        }
     }
 }

@@ -15,6 +15,7 @@ fn supervoxels_command_writes_ply_and_metrics() {
         method: Method::Bp,
         supervoxel_size_m: 0.25,
         voxel_size_m: 0.02,
+        max_blocks: None,
         overrides,
         format: None,
         frames: None,
@@ -68,6 +69,7 @@ fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
         method: Method::Vccs,
         supervoxel_size_m: 0.25,
         voxel_size_m: 0.02,
+        max_blocks: None,
         overrides: SupervoxelOverrides::default(),
         format: None,
         frames: None,
@@ -109,6 +111,7 @@ fn supervoxels_command_on_garbage_frames_fails_and_writes_nothing() {
         method: Method::Bp,
         supervoxel_size_m: 0.25,
         voxel_size_m: 0.02,
+        max_blocks: None,
         overrides: SupervoxelOverrides::default(),
         format: None,
         frames: None,
@@ -123,4 +126,40 @@ fn supervoxels_command_on_garbage_frames_fails_and_writes_nothing() {
     assert!(text.contains("2 of 3 frames skipped"), "{text}");
     assert!(text.contains("first reasons: frame 1: "), "{text}");
     assert!(!out.join("metrics.json").exists());
+}
+
+/// `--max-blocks` as `fuse` takes it: a small arena fills and refuses blocks, the run goes on;
+/// a capacity outside 1..=2^28 is the config's typed error.
+#[test]
+fn supervoxels_command_takes_the_block_capacity() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stream = room_stream(tmp.path(), 1, 2);
+    let args = |out: &str, max_blocks| Args {
+        dataset: stream.clone(),
+        out: tmp.path().join(out),
+        method: Method::Bp,
+        supervoxel_size_m: 0.25,
+        voxel_size_m: 0.02,
+        max_blocks,
+        overrides: SupervoxelOverrides::default(),
+        format: None,
+        frames: None,
+    };
+    let voxels = |out: &str| {
+        let text = std::fs::read_to_string(tmp.path().join(out).join("metrics.json")).unwrap();
+        let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+        json["sizes"]["voxels"].as_u64().unwrap()
+    };
+    run(&args("full", None)).unwrap();
+    run(&args("small", Some(8))).unwrap();
+    assert!(
+        voxels("small") < voxels("full") / 4,
+        "{} vs {}",
+        voxels("small"),
+        voxels("full")
+    );
+    let err = run(&args("huge", Some((1 << 28) + 1)))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("map.max_blocks"), "{err}");
 }

@@ -1,25 +1,36 @@
 //! Block hash: open addressing (linear probing) keyed by block coordinates with the VoxelHashing
 //! primes (Teschner et al. via Nießner et al. 2013). Its table is sized once at construction to a
 //! power of two at least twice the arena capacity, so probes stay short and it can never fill
-//! before the arena does.
+//! before the arena does. The table is allocated fallibly and zeroed (an all-zero entry is
+//! empty), so like the arena beside it a large capacity is an `OutOfMemory` error, not an
+//! abort, and only the slots in use are backed by memory.
 
-use super::BlockCoord;
-use alloc::vec;
-use alloc::vec::Vec;
+use super::{BlockCoord, Zeroable, ZeroedArray};
+use crate::error::Error;
 
-const EMPTY: u32 = u32::MAX;
-
+/// One table slot; all zero is empty.
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     coord: BlockCoord,
-    block: u32,
+    /// Arena index + 1; 0 marks an empty slot.
+    block_plus_one: u32,
 }
 
+// SAFETY: every field is an integer or an array of them; all zero is the empty slot.
+unsafe impl Zeroable for Entry {}
+
 /// Fixed-capacity map from block coordinates to arena indices.
-#[derive(Debug, Clone)]
 pub struct BlockHash {
-    entries: Vec<Entry>,
+    entries: ZeroedArray<Entry>,
     mask: usize,
+}
+
+impl core::fmt::Debug for BlockHash {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("BlockHash")
+            .field("slots", &self.entries.len)
+            .finish()
+    }
 }
 
 /// The VoxelHashing spatial hash of a block coordinate (unsigned wrap-around arithmetic).
@@ -31,19 +42,14 @@ pub fn spatial_hash(c: BlockCoord) -> u32 {
 }
 
 impl BlockHash {
-    /// A table for up to `capacity` blocks.
-    pub fn new(capacity: u32) -> Self {
+    /// A table for up to `capacity` blocks (below 2^31); `OutOfMemory` when the allocator
+    /// cannot provide it.
+    pub fn new(capacity: u32) -> Result<Self, Error> {
         let slots = (2 * capacity as usize).next_power_of_two().max(16);
-        BlockHash {
-            entries: vec![
-                Entry {
-                    coord: [0; 3],
-                    block: EMPTY
-                };
-                slots
-            ],
+        Ok(BlockHash {
+            entries: ZeroedArray::new(slots)?,
             mask: slots - 1,
-        }
+        })
     }
 
     /// Arena index of the block at `coord`, if present.
@@ -51,12 +57,12 @@ impl BlockHash {
     pub fn find(&self, coord: BlockCoord) -> Option<u32> {
         let mut i = spatial_hash(coord) as usize & self.mask;
         loop {
-            let e = &self.entries[i];
-            if e.block == EMPTY {
+            let e = &self.entries.as_slice()[i];
+            if e.block_plus_one == 0 {
                 return None;
             }
             if e.coord == coord {
-                return Some(e.block);
+                return Some(e.block_plus_one - 1);
             }
             i = (i + 1) & self.mask;
         }
@@ -67,12 +73,12 @@ impl BlockHash {
     pub(crate) fn find_or_slot(&self, coord: BlockCoord) -> Result<u32, usize> {
         let mut i = spatial_hash(coord) as usize & self.mask;
         loop {
-            let e = &self.entries[i];
-            if e.block == EMPTY {
+            let e = &self.entries.as_slice()[i];
+            if e.block_plus_one == 0 {
                 return Err(i);
             }
             if e.coord == coord {
-                return Ok(e.block);
+                return Ok(e.block_plus_one - 1);
             }
             i = (i + 1) & self.mask;
         }
@@ -81,12 +87,16 @@ impl BlockHash {
     /// Fills a free slot returned by [`Self::find_or_slot`].
     #[inline]
     pub(crate) fn fill_slot(&mut self, slot: usize, coord: BlockCoord, block: u32) {
-        debug_assert_eq!(self.entries[slot].block, EMPTY);
-        self.entries[slot] = Entry { coord, block };
+        let entry = &mut self.entries.as_mut_slice()[slot];
+        debug_assert_eq!(entry.block_plus_one, 0);
+        *entry = Entry {
+            coord,
+            block_plus_one: block + 1,
+        };
     }
 
     /// Number of table slots (a power of two).
     pub fn slot_count(&self) -> usize {
-        self.entries.len()
+        self.entries.len
     }
 }

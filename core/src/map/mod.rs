@@ -88,7 +88,8 @@ impl NearBlocks {
 
 impl VoxelMap {
     /// Allocates the arena (zeroed: pages are only backed by memory once a block is used) and the
-    /// hash. This is the only allocation the map ever makes.
+    /// hash, all fallibly: a capacity the allocator cannot give is `OutOfMemory`, never an abort.
+    /// This is the only allocation the map ever makes.
     pub fn new(config: &MapConfig) -> Result<Self> {
         if !(config.voxel_size_m.is_finite() && config.voxel_size_m > 0.0) {
             return Err(Error::InvalidConfig("map.voxel_size_m"));
@@ -97,13 +98,19 @@ impl VoxelMap {
             return Err(Error::InvalidConfig("map.max_blocks"));
         }
         let n = config.max_blocks as usize;
+        // The largest piece first, so an impossible capacity fails before anything is held.
+        let arena = ZeroedArray::new(n)?;
+        let mut coords = Vec::new();
+        coords
+            .try_reserve_exact(n)
+            .map_err(|_| Error::OutOfMemory)?;
         Ok(VoxelMap {
             voxel_size_m: config.voxel_size_m,
-            hash: BlockHash::new(config.max_blocks),
-            arena: ZeroedArray::new(n)?,
+            hash: BlockHash::new(config.max_blocks)?,
+            arena,
             masks: ZeroedArray::new(n)?,
             masks_stale: ZeroedArray::new(n)?,
-            coords: Vec::with_capacity(n),
+            coords,
             edits: ZeroedArray::new(n)?,
             near: ZeroedArray::new(n)?,
         })
@@ -473,6 +480,38 @@ impl Fnv1a {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The largest capacity `Config::validate` allows asks for a 2 TiB arena and an 8 GiB
+    /// hash: a typed error where the allocator refuses, never an abort; where it grants the
+    /// (lazily backed) memory, a working map.
+    #[test]
+    fn the_largest_capacity_is_an_error_or_a_map_never_an_abort() {
+        let config = MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 1 << 28,
+        };
+        match VoxelMap::new(&config) {
+            Err(e) => assert_eq!(e, Error::OutOfMemory),
+            Ok(map) => assert_eq!(map.capacity(), 1 << 28),
+        }
+        let hash = BlockHash::new(1 << 28);
+        assert!(matches!(&hash, Ok(h) if h.slot_count() == 1 << 29) || hash.is_err());
+    }
+
+    #[test]
+    fn the_zeroed_hash_finds_what_it_holds() {
+        let mut hash = BlockHash::new(4).unwrap();
+        assert_eq!(hash.slot_count(), 16);
+        for (block, coord) in [[0, 0, 0], [-1, 2, 3], [7, -7, 0]].into_iter().enumerate() {
+            assert_eq!(hash.find(coord), None);
+            let slot = hash.find_or_slot(coord).unwrap_err();
+            hash.fill_slot(slot, coord, block as u32);
+        }
+        assert_eq!(hash.find([0, 0, 0]), Some(0));
+        assert_eq!(hash.find([-1, 2, 3]), Some(1));
+        assert_eq!(hash.find_or_slot([7, -7, 0]), Ok(2));
+        assert_eq!(hash.find([1, 1, 1]), None);
+    }
 
     #[test]
     fn near_blocks_agree_with_the_hash_in_any_allocation_order_and_when_full() {

@@ -38,12 +38,21 @@ pub enum ClusterMethod {
     Vccs,
 }
 
+/// Largest supervoxel size R, metres. Region growing runs about 1.8 R / voxel rounds and never
+/// stops early, so an unbounded R hangs; 4 m is 16× the paper's 0.25 m.
+pub const MAX_SUPERVOXEL_SIZE_M: f32 = 4.0;
+/// Supervoxel size R in voxels, checked by `Config::validate` where the voxel size is known:
+/// at least one voxel (a smaller R has no meaning on the grid), at most 256 (≈ 460 growing
+/// rounds, bounded work per update).
+pub const SUPERVOXEL_SIZE_RANGE_VOXELS: (f32, f32) = (1.0, 256.0);
+
 /// Supervoxel settings; `Default` follows the paper (R = 0.25 m, K = 10, 2000 exchanges).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SupervoxelConfig {
     /// Clustering algorithm.
     pub method: ClusterMethod,
     /// Supervoxel size R, metres: the target count is the number of occupied R-cells [paper §5.6].
+    /// In (0, [`MAX_SUPERVOXEL_SIZE_M`]] and [`SUPERVOXEL_SIZE_RANGE_VOXELS`] voxels.
     pub supervoxel_size_m: f32,
     /// Neighbours stored per supervoxel (the SVConv neighbourhood) [paper §3.1].
     pub k_neighbours: usize,
@@ -135,7 +144,7 @@ impl SupervoxelConfig {
     /// Checks every field against its documented range.
     pub fn validate(&self) -> Result<()> {
         let positive = |x: f32| x.is_finite() && x > 0.0;
-        if !positive(self.supervoxel_size_m) {
+        if !(positive(self.supervoxel_size_m) && self.supervoxel_size_m <= MAX_SUPERVOXEL_SIZE_M) {
             return Err(Error::InvalidConfig("supervoxel.supervoxel_size_m"));
         }
         if self.k_neighbours == 0 || self.k_neighbours > 64 {

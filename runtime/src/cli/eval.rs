@@ -27,7 +27,7 @@ pub struct Args {
     /// Class list (`id name [r g b]` per line); default: ScanNet's 20 benchmark classes.
     #[arg(long)]
     pub classes: Option<PathBuf>,
-    /// Transfer radius for PLY predictions, metres.
+    /// Transfer radius for PLY predictions, metres, 1e-4..=1.
     #[arg(long, default_value_t = 0.05)]
     pub radius_m: f32,
     /// Output folder for `classes.md`, `confusion.csv`, `summary.json` and `class_iou.png`.

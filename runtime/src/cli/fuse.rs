@@ -28,13 +28,13 @@ pub struct Args {
     /// Voxel edge length, metres (truncation stays 4 voxels).
     #[arg(long, default_value_t = 0.01)]
     pub voxel_size_m: f32,
-    /// Capacity of the block arena (8 KiB per block).
+    /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
     #[arg(long)]
     pub max_blocks: Option<u32>,
     /// Fuse at most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
-    /// Worker threads (default: all cores).
+    /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -61,9 +61,7 @@ pub fn run(args: &Args) -> CliResult {
         config.map.max_blocks = n;
     }
     config.validate()?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads.unwrap_or(0))
-        .build()?;
+    let pool = crate::online::thread_pool(args.threads)?;
     let mut sequence = dataset::open(&args.dataset, args.format)?;
     std::fs::create_dir_all(&args.out)?;
     let mut report = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);

@@ -72,9 +72,12 @@ pub struct StreamArgs {
     /// Process at most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
-    /// Worker threads (default: all cores).
+    /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
+    #[arg(long)]
+    pub max_blocks: Option<u32>,
     /// Supervoxel modes: the label is the majority of the last N predictions (1 = latest).
     #[arg(long, default_value_t = 1)]
     pub temporal_window: u8,
@@ -129,6 +132,7 @@ impl StreamArgs {
             keyframe_every: self.keyframe_every,
             frames: self.frames,
             threads: self.threads,
+            max_blocks: self.max_blocks,
             run_network: true,
             temporal_window: self.temporal_window,
             predict_every_dirty: self.predict_every_dirty,

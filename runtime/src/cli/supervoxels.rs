@@ -36,12 +36,15 @@ pub struct Args {
     /// Clustering method.
     #[arg(long, value_enum, default_value = "bp")]
     pub method: Method,
-    /// Supervoxel size R, metres.
+    /// Supervoxel size R, metres: at most 4 m and 1..=256 voxels.
     #[arg(long, default_value_t = 0.25)]
     pub supervoxel_size_m: f32,
     /// Voxel edge length, metres.
     #[arg(long, default_value_t = 0.02)]
     pub voxel_size_m: f32,
+    /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
+    #[arg(long)]
+    pub max_blocks: Option<u32>,
     #[command(flatten)]
     pub overrides: crate::online::SupervoxelOverrides,
     /// Override format detection.
@@ -55,6 +58,9 @@ pub struct Args {
 /// Runs the command.
 pub fn run(args: &Args) -> CliResult {
     let mut config = Config::with_voxel_size(args.voxel_size_m);
+    if let Some(n) = args.max_blocks {
+        config.map.max_blocks = n;
+    }
     config.supervoxel.supervoxel_size_m = args.supervoxel_size_m;
     args.overrides.apply(&mut config.supervoxel);
     config.supervoxel.method = match args.method {

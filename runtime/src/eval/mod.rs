@@ -80,8 +80,8 @@ pub enum EvalError {
         /// The path.
         path: PathBuf,
     },
-    /// A transfer radius that is not a positive finite length.
-    #[error("transfer radius {radius_m} m must be positive and finite")]
+    /// A transfer radius outside `predict::TRANSFER_RADIUS_RANGE_M`.
+    #[error("transfer radius {radius_m} m is outside 1e-4..=1 m")]
     InvalidRadius {
         /// The radius given, metres.
         radius_m: f32,

@@ -135,10 +135,19 @@ pub fn labels_from_points(
         .collect()
 }
 
+/// Accepted transfer radii, metres (checked for every prediction format). Below 0.1 mm or
+/// above 1 m the grid degenerates: at 1e30 m, or at 1e-30 m where cell indices saturate,
+/// every point lands in one cell and the search is all pairs, which never finishes on a scan.
+pub const TRANSFER_RADIUS_RANGE_M: (f32, f32) = (1e-4, 1.0);
+
 /// The prediction for the points of `gt` from a file: `.npy` label array, `.txt` benchmark
 /// file (both must have one label per GT point), or `.ply` with a `label` property (transferred
 /// by [`labels_from_points`] within `radius_m`).
 pub fn read_prediction(path: &Path, gt: &LabelledPoints, radius_m: f32) -> Result<Vec<u32>> {
+    let (min, max) = TRANSFER_RADIUS_RANGE_M;
+    if !(min..=max).contains(&radius_m) {
+        return Err(EvalError::InvalidRadius { radius_m });
+    }
     let name = path
         .file_name()
         .and_then(|n| n.to_str())
@@ -149,9 +158,6 @@ pub fn read_prediction(path: &Path, gt: &LabelledPoints, radius_m: f32) -> Resul
     } else if name.ends_with(".txt") {
         read_benchmark_txt(path)?
     } else if name.ends_with(".ply") {
-        if !(radius_m.is_finite() && radius_m > 0.0) {
-            return Err(EvalError::InvalidRadius { radius_m });
-        }
         labels_from_points(&read_points(path)?, &gt.positions_m, radius_m)
     } else {
         return Err(EvalError::UnknownPredictionFormat { path: path.into() });
@@ -169,6 +175,7 @@ pub fn read_prediction(path: &Path, gt: &LabelledPoints, radius_m: f32) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::label_files::write_benchmark_txt;
     use crate::points::write_points_ply;
     use svseg_core::config::MapConfig;
 
@@ -282,8 +289,22 @@ mod tests {
             read_prediction(&path, &gt, 0.05).unwrap(),
             vec![1, 2, 2, 1, 0]
         );
+        for radius_m in [0.0, 1e-30, 9e-5, 1.01, 1e30, f32::NAN] {
+            assert!(
+                matches!(
+                    read_prediction(&path, &gt, radius_m),
+                    Err(EvalError::InvalidRadius { .. })
+                ),
+                "{radius_m}"
+            );
+        }
+        read_prediction(&path, &gt, 1e-4).unwrap();
+        read_prediction(&path, &gt, 1.0).unwrap();
+        // Checked whatever the format, so a bad setting never passes unnoticed.
+        let txt = dir.path().join("pred.txt");
+        write_benchmark_txt(&txt, &[1; 5]).unwrap();
         assert!(matches!(
-            read_prediction(&path, &gt, 0.0),
+            read_prediction(&txt, &gt, 1e30),
             Err(EvalError::InvalidRadius { .. })
         ));
     }

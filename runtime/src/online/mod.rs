@@ -27,6 +27,32 @@ pub type RunError = Box<dyn std::error::Error + Send + Sync>;
 /// fraction of it, so the run fails instead.
 pub const MAX_SKIPPED_SHARE: f64 = 0.5;
 
+/// Accepted worker thread counts: more than 256 threads is no machine this runs on, and a
+/// pool of 100 000 threads never finishes starting.
+pub const THREADS_RANGE: std::ops::RangeInclusive<usize> = 1..=256;
+
+/// A run setting outside its documented range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SettingError {
+    /// A worker thread count outside [`THREADS_RANGE`].
+    #[error("threads {threads} is outside {}..={}", THREADS_RANGE.start(), THREADS_RANGE.end())]
+    Threads {
+        /// The count given.
+        threads: usize,
+    },
+}
+
+/// The worker pool for `threads` (None: all cores), checked against [`THREADS_RANGE`].
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, RunError> {
+    if let Some(threads) = threads.filter(|t| !THREADS_RANGE.contains(t)) {
+        return Err(SettingError::Threads { threads }.into());
+    }
+    Ok(rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()?)
+}
+
 /// How many skip reasons a [`StreamError`] quotes.
 pub const REASONS_QUOTED: usize = 3;
 
@@ -122,8 +148,11 @@ pub struct RunSpec {
     pub keyframe_every: u32,
     /// Process at most this many frames.
     pub frames: Option<usize>,
-    /// Worker threads (None: all cores).
+    /// Worker threads (None: all cores), in [`THREADS_RANGE`].
     pub threads: Option<usize>,
+    /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
+    /// `Config::validate` and allocated fallibly.
+    pub max_blocks: Option<u32>,
     /// False runs an SVConv mode without its network (`svseg collect`).
     pub run_network: bool,
     /// Predictions per supervoxel in the temporal vote (1 = the latest).
@@ -191,6 +220,7 @@ impl RunSpec {
             keyframe_every: 10,
             frames: None,
             threads: None,
+            max_blocks: None,
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
@@ -203,6 +233,9 @@ impl RunSpec {
     /// The engine configuration of this spec.
     pub fn config(&self) -> Config {
         let mut config = Config::with_voxel_size(self.voxel_size_m);
+        if let Some(n) = self.max_blocks {
+            config.map.max_blocks = n;
+        }
         config.labels.keyframes.every_n_frames = self.keyframe_every;
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
@@ -243,11 +276,9 @@ pub type FrameHook<'a> =
 /// whose files (images, pose, 2D labels) cannot be read is skipped with its reason; a run that
 /// processes none, or skips more than [`MAX_SKIPPED_SHARE`], is a [`StreamError`].
 pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunResult, RunError> {
+    let pool = thread_pool(spec.threads)?;
     let model = spec.weights.as_deref().map(read_model).transpose()?;
     let engine = Engine::new(spec.config(), model, StdClock::default())?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(spec.threads.unwrap_or(0))
-        .build()?;
     let mut sequence = open_sequence(spec)?;
     let gt_path = spec.gt.clone().or_else(|| {
         let p = spec.dataset.join("gt_points.ply");
@@ -458,6 +489,41 @@ mod tests {
         spec_one.frames = Some(0);
         let err = run_stream(&spec_one, &mut |_, _, _| Ok(())).err().unwrap();
         assert!(err.to_string().contains("no frame of 0"), "{err}");
+    }
+
+    #[test]
+    fn threads_and_capacity_are_bounded_with_typed_errors() {
+        for threads in [0, 257, 100_000] {
+            let err = thread_pool(Some(threads)).err().unwrap();
+            assert_eq!(
+                err.downcast_ref::<SettingError>(),
+                Some(&SettingError::Threads { threads })
+            );
+        }
+        assert_eq!(thread_pool(Some(1)).unwrap().current_num_threads(), 1);
+        let mut spec = RunSpec::new(PathBuf::from("nowhere"), Mode::MaxPool);
+        spec.max_blocks = Some(1 << 10);
+        assert_eq!(spec.config().map.max_blocks, 1 << 10);
+        spec.threads = Some(100_000);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(err.downcast_ref::<SettingError>().is_some(), "{err}");
+        spec.threads = Some(1);
+        for max_blocks in [0, (1 << 28) + 1] {
+            spec.max_blocks = Some(max_blocks);
+            let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+            assert_eq!(
+                err.downcast_ref::<svseg_core::Error>(),
+                Some(&svseg_core::Error::InvalidConfig("map.max_blocks"))
+            );
+        }
+        // The largest capacity is the allocator's typed refusal, not an abort (or, where the
+        // memory is granted lazily, the run goes on to open the stream, which is missing).
+        spec.max_blocks = Some(1 << 28);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let refused =
+            err.downcast_ref::<svseg_core::Error>() == Some(&svseg_core::Error::OutOfMemory);
+        let missing = err.downcast_ref::<crate::dataset::DatasetError>().is_some();
+        assert!(refused || missing, "{err}");
     }
 
     #[test]
