@@ -15,6 +15,7 @@ fn supervoxels_command_writes_ply_and_metrics() {
         method: Method::Bp,
         supervoxel_size_m: 0.25,
         voxel_size_m: 0.02,
+        max_blocks: None,
         overrides,
         format: None,
         frames: None,
@@ -68,6 +69,7 @@ fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
         method: Method::Vccs,
         supervoxel_size_m: 0.25,
         voxel_size_m: 0.02,
+        max_blocks: None,
         overrides: SupervoxelOverrides::default(),
         format: None,
         frames: None,
@@ -91,4 +93,73 @@ fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
     let header = String::from_utf8_lossy(&ply[..ply.len().min(1024)]).into_owned();
     let vertices = format!("element vertex {voxels}\n");
     assert!(header.contains(&vertices), "{header}");
+}
+
+/// A stream most of whose depth frames are garbage (frame 0 gives the export's size, so it
+/// stays) is an error quoting the first reasons, and no metrics are written as a result.
+#[test]
+fn supervoxels_command_on_garbage_frames_fails_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stream = room_stream(tmp.path(), 1, 3);
+    for i in 1..3 {
+        std::fs::write(stream.join(format!("depth/{i}.png")), b"not a png").unwrap();
+    }
+    let out = tmp.path().join("out");
+    let err = run(&Args {
+        dataset: stream,
+        out: out.clone(),
+        method: Method::Bp,
+        supervoxel_size_m: 0.25,
+        voxel_size_m: 0.02,
+        max_blocks: None,
+        overrides: SupervoxelOverrides::default(),
+        format: None,
+        frames: None,
+    })
+    .unwrap_err();
+    assert!(
+        err.downcast_ref::<svseg::runtime::online::StreamError>()
+            .is_some(),
+        "{err}"
+    );
+    let text = err.to_string();
+    assert!(text.contains("2 of 3 frames skipped"), "{text}");
+    assert!(text.contains("first reasons: frame 1: "), "{text}");
+    assert!(!out.join("metrics.json").exists());
+}
+
+/// `--max-blocks` as `fuse` takes it: a small arena fills and refuses blocks, the run goes on;
+/// a capacity outside 1..=2^28 is the config's typed error.
+#[test]
+fn supervoxels_command_takes_the_block_capacity() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stream = room_stream(tmp.path(), 1, 2);
+    let args = |out: &str, max_blocks| Args {
+        dataset: stream.clone(),
+        out: tmp.path().join(out),
+        method: Method::Bp,
+        supervoxel_size_m: 0.25,
+        voxel_size_m: 0.02,
+        max_blocks,
+        overrides: SupervoxelOverrides::default(),
+        format: None,
+        frames: None,
+    };
+    let voxels = |out: &str| {
+        let text = std::fs::read_to_string(tmp.path().join(out).join("metrics.json")).unwrap();
+        let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+        json["sizes"]["voxels"].as_u64().unwrap()
+    };
+    run(&args("full", None)).unwrap();
+    run(&args("small", Some(8))).unwrap();
+    assert!(
+        voxels("small") < voxels("full") / 4,
+        "{} vs {}",
+        voxels("small"),
+        voxels("full")
+    );
+    let err = run(&args("huge", Some((1 << 28) + 1)))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("map.max_blocks"), "{err}");
 }

@@ -51,6 +51,21 @@ pub enum DatasetError {
         /// Found (width, height), pixels.
         actual: (u32, u32),
     },
+    /// An image header (or a stream's intrinsics) gives more pixels than the readers decode
+    /// (`MAX_IMAGE_PIXELS`); refused before any pixel buffer is allocated.
+    #[error(
+        "{path}: image is {width}x{height}, more than the {max_pixels} pixels a frame may have"
+    )]
+    ImageTooLarge {
+        /// The image file (or the file giving the stream's size).
+        path: PathBuf,
+        /// Width from the header, pixels.
+        width: u32,
+        /// Height from the header, pixels.
+        height: u32,
+        /// The cap, pixels.
+        max_pixels: usize,
+    },
     /// A frame has no pose file (or no pose entry in the trajectory).
     #[error("{path}: missing pose")]
     MissingPose {
@@ -63,6 +78,34 @@ pub enum DatasetError {
     NonFinitePose {
         /// The pose file.
         path: PathBuf,
+    },
+    /// A pose whose translation is beyond `MAX_TRANSLATION_M` (no indoor stream spans that
+    /// far; larger values are corrupt and would not even fit an f32 pose at 1e39).
+    #[error(
+        "{path}: pose translation {translation_m:e} m is beyond the {max_m:e} m a stream may span"
+    )]
+    PoseOutOfRange {
+        /// The pose file.
+        path: PathBuf,
+        /// Largest absolute translation component, metres.
+        translation_m: f64,
+        /// The bound, metres.
+        max_m: f64,
+    },
+    /// Intrinsics that no camera has: non-finite, a principal point outside the image or a
+    /// focal length outside `FOCAL_RANGE_WIDTHS` of the width. An error for the whole stream.
+    #[error(
+        "{path}: implausible intrinsics fx {} fy {} cx {} cy {} for {}x{}: {reason}",
+        intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, intrinsics.width,
+        intrinsics.height
+    )]
+    ImplausibleIntrinsics {
+        /// The file giving them.
+        path: PathBuf,
+        /// What was read.
+        intrinsics: svseg_core::Intrinsics,
+        /// Which rule failed.
+        reason: &'static str,
     },
     /// A pose is not a rigid transform.
     #[error("{path}: pose is not rigid (deviation {deviation:.3e}: {reason})")]
@@ -149,6 +192,15 @@ pub enum DatasetError {
         index: usize,
         /// Frame count.
         len: usize,
+    },
+    /// A 16-bit class-id image read without a label map holds an id above 255 (class ids are
+    /// bytes; ScanNet's `label-filt/` ids need `--label-map`).
+    #[error("{path}: label id {id} does not fit 0..=255 (a 16-bit id image needs a label map)")]
+    LabelOutOfRange {
+        /// The label image.
+        path: PathBuf,
+        /// The first id found above 255.
+        id: u16,
     },
     /// A label image holds a ScanNet id the mapping does not know.
     #[error("{path}: label id {id} is not in the ScanNet-to-NYU40 mapping")]

@@ -22,6 +22,109 @@ use svseg_core::Config;
 /// Errors of a run (any stage's typed error, boxed with its context).
 pub type RunError = Box<dyn std::error::Error + Send + Sync>;
 
+/// Largest share of a run's frames that may be skipped. More, and the stream is not what the
+/// run takes it for (wrong layout, garbage or mis-encoded files): its figures would describe a
+/// fraction of it, so the run fails instead.
+pub const MAX_SKIPPED_SHARE: f64 = 0.5;
+
+/// Accepted worker thread counts: more than 256 threads is no machine this runs on, and a
+/// pool of 100 000 threads never finishes starting.
+pub const THREADS_RANGE: std::ops::RangeInclusive<usize> = 1..=256;
+
+/// A run setting outside its documented range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SettingError {
+    /// A worker thread count outside [`THREADS_RANGE`].
+    #[error("threads {threads} is outside {}..={}", THREADS_RANGE.start(), THREADS_RANGE.end())]
+    Threads {
+        /// The count given.
+        threads: usize,
+    },
+}
+
+/// The worker pool for `threads` (None: all cores), checked against [`THREADS_RANGE`].
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, RunError> {
+    if let Some(threads) = threads.filter(|t| !THREADS_RANGE.contains(t)) {
+        return Err(SettingError::Threads { threads }.into());
+    }
+    Ok(rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()?)
+}
+
+/// How many skip reasons a [`StreamError`] quotes.
+pub const REASONS_QUOTED: usize = 3;
+
+/// A run whose frames were mostly unusable: no result is reported for it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StreamError {
+    /// Not one frame was processed.
+    #[error("{path}: no frame of {frames} could be processed; {}", quote(reasons))]
+    NoFrames {
+        /// The stream.
+        path: PathBuf,
+        /// Frames the run tried.
+        frames: usize,
+        /// The first skipped frames and why (at most [`REASONS_QUOTED`]).
+        reasons: Vec<(usize, String)>,
+    },
+    /// More than [`MAX_SKIPPED_SHARE`] of the frames were skipped.
+    #[error(
+        "{path}: {skipped} of {frames} frames skipped, more than half; {}",
+        quote(reasons)
+    )]
+    TooManySkipped {
+        /// The stream.
+        path: PathBuf,
+        /// Frames skipped.
+        skipped: usize,
+        /// Frames the run tried.
+        frames: usize,
+        /// The first skipped frames and why (at most [`REASONS_QUOTED`]).
+        reasons: Vec<(usize, String)>,
+    },
+}
+
+fn quote(reasons: &[(usize, String)]) -> String {
+    if reasons.is_empty() {
+        return "no frame to read".into();
+    }
+    let quoted: Vec<String> = reasons
+        .iter()
+        .map(|(index, reason)| format!("frame {index}: {reason}"))
+        .collect();
+    format!("first reasons: {}", quoted.join("; "))
+}
+
+/// Fails a run over `path` that tried `frames` frames and skipped `skipped` (index, reason)
+/// when it processed none or skipped more than [`MAX_SKIPPED_SHARE`] of them. Every command
+/// that walks a stream calls this before it reports any figure.
+pub fn check_skipped(
+    path: &Path,
+    frames: usize,
+    skipped: &[(usize, String)],
+) -> Result<(), StreamError> {
+    let reasons = || skipped.iter().take(REASONS_QUOTED).cloned().collect();
+    if skipped.len() >= frames {
+        return Err(StreamError::NoFrames {
+            path: path.to_path_buf(),
+            frames,
+            reasons: reasons(),
+        });
+    }
+    if skipped.len() as f64 > MAX_SKIPPED_SHARE * frames as f64 {
+        return Err(StreamError::TooManySkipped {
+            path: path.to_path_buf(),
+            skipped: skipped.len(),
+            frames,
+            reasons: reasons(),
+        });
+    }
+    Ok(())
+}
+
 /// What to run on which stream.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -45,8 +148,11 @@ pub struct RunSpec {
     pub keyframe_every: u32,
     /// Process at most this many frames.
     pub frames: Option<usize>,
-    /// Worker threads (None: all cores).
+    /// Worker threads (None: all cores), in [`THREADS_RANGE`].
     pub threads: Option<usize>,
+    /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
+    /// `Config::validate` and allocated fallibly.
+    pub max_blocks: Option<u32>,
     /// False runs an SVConv mode without its network (`svseg collect`).
     pub run_network: bool,
     /// Predictions per supervoxel in the temporal vote (1 = the latest).
@@ -114,6 +220,7 @@ impl RunSpec {
             keyframe_every: 10,
             frames: None,
             threads: None,
+            max_blocks: None,
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
@@ -126,6 +233,9 @@ impl RunSpec {
     /// The engine configuration of this spec.
     pub fn config(&self) -> Config {
         let mut config = Config::with_voxel_size(self.voxel_size_m);
+        if let Some(n) = self.max_blocks {
+            config.map.max_blocks = n;
+        }
         config.labels.keyframes.every_n_frames = self.keyframe_every;
         config.segment.mode = self.mode;
         config.segment.run_network = self.run_network;
@@ -147,7 +257,8 @@ pub struct RunResult {
     pub engine: Engine<StdClock>,
     /// One report per processed frame.
     pub reports: Vec<FrameReport>,
-    /// Frames the reader could not decode (index, reason); they were skipped.
+    /// Frames whose files could not be read (index, reason naming the file); they were
+    /// skipped. At most [`MAX_SKIPPED_SHARE`] of the frames, else the run is an error.
     pub skipped: Vec<(usize, String)>,
     /// GT points, when given or found.
     pub gt: Option<LabelledPoints>,
@@ -161,13 +272,13 @@ pub struct RunResult {
 pub type FrameHook<'a> =
     dyn FnMut(&Engine<StdClock>, usize, &FrameReport) -> Result<(), RunError> + 'a;
 
-/// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame.
+/// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame. A frame
+/// whose files (images, pose, 2D labels) cannot be read is skipped with its reason; a run that
+/// processes none, or skips more than [`MAX_SKIPPED_SHARE`], is a [`StreamError`].
 pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunResult, RunError> {
+    let pool = thread_pool(spec.threads)?;
     let model = spec.weights.as_deref().map(read_model).transpose()?;
     let engine = Engine::new(spec.config(), model, StdClock::default())?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(spec.threads.unwrap_or(0))
-        .build()?;
     let mut sequence = open_sequence(spec)?;
     let gt_path = spec.gt.clone().or_else(|| {
         let p = spec.dataset.join("gt_points.ply");
@@ -193,7 +304,13 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
             result.skipped.push((index, e.to_string()));
             continue;
         }
-        let image = labels.labels_for(&spec.labels, index, &buffers, k, unit)?;
+        let image = match labels.labels_for(&spec.labels, index, &buffers, k, unit) {
+            Ok(image) => image,
+            Err(e) => {
+                result.skipped.push((index, e.to_string()));
+                continue;
+            }
+        };
         if let Some(image) = &image {
             image
                 .ids
@@ -212,6 +329,7 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
                 .push((index as u32 + 1, observed.metrics().miou));
         }
     }
+    check_skipped(&spec.dataset, count, &result.skipped)?;
     Ok(result)
 }
 
@@ -301,6 +419,128 @@ pub fn shipped_weights(mode: Mode) -> Option<PathBuf> {
 mod tests {
     use super::*;
     use clap::Args;
+
+    #[test]
+    fn a_frame_with_a_far_pose_is_skipped_with_its_file_and_the_run_goes_on() {
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 3);
+        let pose = tmp.path().join("frame-000001.pose.txt");
+        std::fs::write(&pose, "1 0 0 1e39\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").unwrap();
+        let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
+        spec.voxel_size_m = 0.04;
+        let result = run_stream(&spec, &mut |_, _, _| Ok(())).unwrap();
+        assert_eq!(result.reports.len(), 2);
+        assert_eq!(result.skipped.len(), 1);
+        let (index, reason) = &result.skipped[0];
+        assert_eq!(*index, 1);
+        assert!(reason.contains(&*pose.to_string_lossy()), "{reason}");
+    }
+
+    #[test]
+    fn a_stream_of_garbage_depth_frames_is_an_error_not_an_empty_result() {
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 3);
+        let depth = |i: usize| tmp.path().join(format!("frame-{i:06}.depth.png"));
+        for i in 0..3 {
+            std::fs::write(depth(i), b"\x89PNG\r\n\x1a\ngarbage").unwrap();
+        }
+        let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
+        spec.voxel_size_m = 0.04;
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        match err.downcast_ref::<StreamError>() {
+            Some(StreamError::NoFrames {
+                path,
+                frames: 3,
+                reasons,
+            }) => {
+                assert_eq!(path, tmp.path());
+                let indices: Vec<usize> = reasons.iter().map(|r| r.0).collect();
+                assert_eq!(indices, [0, 1, 2]);
+                assert!(reasons[0].1.contains(&*depth(0).to_string_lossy()));
+            }
+            other => panic!("{other:?}: {err}"),
+        }
+        assert!(
+            err.to_string().contains("first reasons: frame 0: "),
+            "{err}"
+        );
+
+        // Two of three skipped is more than half; one of three is not.
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 1);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(
+            matches!(
+                err.downcast_ref::<StreamError>(),
+                Some(StreamError::TooManySkipped {
+                    skipped: 2,
+                    frames: 3,
+                    ..
+                })
+            ),
+            "{err}"
+        );
+        let mut spec_one = spec.clone();
+        spec_one.frames = Some(0);
+        let err = run_stream(&spec_one, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(err.to_string().contains("no frame of 0"), "{err}");
+    }
+
+    #[test]
+    fn threads_and_capacity_are_bounded_with_typed_errors() {
+        for threads in [0, 257, 100_000] {
+            let err = thread_pool(Some(threads)).err().unwrap();
+            assert_eq!(
+                err.downcast_ref::<SettingError>(),
+                Some(&SettingError::Threads { threads })
+            );
+        }
+        assert_eq!(thread_pool(Some(1)).unwrap().current_num_threads(), 1);
+        let mut spec = RunSpec::new(PathBuf::from("nowhere"), Mode::MaxPool);
+        spec.max_blocks = Some(1 << 10);
+        assert_eq!(spec.config().map.max_blocks, 1 << 10);
+        spec.threads = Some(100_000);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(err.downcast_ref::<SettingError>().is_some(), "{err}");
+        spec.threads = Some(1);
+        for max_blocks in [0, (1 << 28) + 1] {
+            spec.max_blocks = Some(max_blocks);
+            let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+            assert_eq!(
+                err.downcast_ref::<svseg_core::Error>(),
+                Some(&svseg_core::Error::InvalidConfig("map.max_blocks"))
+            );
+        }
+        // The largest capacity is the allocator's typed refusal, not an abort (or, where the
+        // memory is granted lazily, the run goes on to open the stream, which is missing).
+        spec.max_blocks = Some(1 << 28);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let refused =
+            err.downcast_ref::<svseg_core::Error>() == Some(&svseg_core::Error::OutOfMemory);
+        let missing = err.downcast_ref::<crate::dataset::DatasetError>().is_some();
+        assert!(refused || missing, "{err}");
+    }
+
+    #[test]
+    fn the_skip_rule_allows_at_most_half() {
+        let p = Path::new("s");
+        let skip = |n: usize| -> Vec<(usize, String)> { (0..n).map(|i| (i, "x".into())).collect() };
+        check_skipped(p, 4, &skip(2)).unwrap();
+        check_skipped(p, 1, &skip(0)).unwrap();
+        assert!(matches!(
+            check_skipped(p, 4, &skip(3)),
+            Err(StreamError::TooManySkipped { skipped: 3, .. })
+        ));
+        match check_skipped(p, 10, &skip(10)) {
+            Err(StreamError::NoFrames { reasons, .. }) => assert_eq!(reasons.len(), REASONS_QUOTED),
+            other => panic!("{other:?}"),
+        }
+    }
 
     /// The help text states `SupervoxelConfig`'s defaults by hand; this keeps them equal.
     #[test]
