@@ -4,6 +4,7 @@
 #![allow(non_snake_case)]
 
 mod fusion;
+mod pictures;
 mod refresh;
 mod semantic;
 mod supervoxels_cli;

@@ -1,11 +1,14 @@
 //! `svseg compare <dataset> --modes sf,psf,svconv,... --out DIR`: several modes on one stream,
 //! one table (mAcc, mIoU, fps per mode, scored on the reconstructed part and on the whole GT)
-//! as `compare.md`, `compare.csv`, `compare.json` and `compare.png`; each mode's own outputs go
-//! to `DIR/<mode>/`. The shape of the paper's Tables 1 and 4.
+//! as `compare.md`, `compare.csv`, `compare.json` and `compare.png`, and the labelled maps side
+//! by side (`compare_map_top.png`, `compare_map_oblique.png`: GT, then each mode's prediction
+//! above its errors); each mode's own outputs go to `DIR/<mode>/`. The shape of the paper's Tables 1 and 4.
 
 use super::run::{parse_mode, run_stream, stage_ms, StreamArgs};
 use super::CliResult;
+use crate::eval::pictures::{write_map_pictures, MapPanels};
 use crate::eval::plots::plot_mode_comparison;
+use crate::eval::ClassList;
 use crate::online::RunError;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -53,6 +56,7 @@ pub struct ModeRow {
 /// Runs every mode and writes the table; returns its rows.
 pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
     let mut rows = Vec::new();
+    let mut pictures = Vec::new();
     for &mode in &args.modes {
         let outcome = run_stream(&args.stream.spec(mode), &args.out.join(mode.name()))?;
         let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) else {
@@ -83,8 +87,11 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
             invented: invented.share,
             invented_class,
         });
+        pictures.push((mode.name(), outcome.pictures));
     }
     write_table(&args.out, &rows)?;
+    let columns: Vec<(&str, &MapPanels)> = pictures.iter().map(|(m, p)| (*m, p)).collect();
+    write_map_pictures(&args.out, "compare_map", &columns, &ClassList::scannet20())?;
     Ok(rows)
 }
 

@@ -2,7 +2,7 @@
 //! with the `typical` simulated 2D segmenter and runs the full pipeline over it: SVConv with the
 //! shipped default weights when they exist, else the best mode available without weights
 //! (`psf`: supervoxels, supervoxel Bayes fusion and the CRF), said on screen. Writes the
-//! labelled mesh, the evaluation and the plots.
+//! labelled mesh, the evaluation, the plots and pictures of the labelled map.
 
 use super::run::{print_summary, run_stream};
 use super::synth::{run as synth, Args as SynthArgs};
@@ -61,7 +61,8 @@ pub fn run(args: &Args) -> CliResult {
     print_summary(&outcome);
     println!(
         "outputs in {}: mesh.ply (labelled), prediction.txt, classes.md, confusion.csv, \
-         summary.json, class_iou.png, miou_over_frames.png, frames.jsonl",
+         summary.json, class_iou.png, miou_over_frames.png, map_top.png, map_oblique.png, \
+         frames.jsonl",
         args.out.display()
     );
     Ok(())

@@ -1,11 +1,13 @@
 //! `svseg run <dataset> --mode M --out DIR`: the online engine over a stream with its 2D
-//! labels; writes `frames.jsonl` (one FrameReport per line), the labelled mesh and, with GT
-//! points (default `<dataset>/gt_points.ply`, as `svseg synth` writes), the ScanNet benchmark
-//! file, the evaluation and its plots; prints per-stage medians and fps.
+//! labels; writes `frames.jsonl` (one FrameReport per line), the labelled mesh, its pictures
+//! (`map_top.png`, `map_oblique.png`) and, with GT points (default `<dataset>/gt_points.ply`,
+//! as `svseg synth` writes), the ScanNet benchmark file, the evaluation and its plots, and the
+//! pictures show the GT and the errors beside the prediction; prints per-stage medians and fps.
 
 use super::CliResult;
 use crate::dataset::Format;
 use crate::eval::label_files::write_benchmark_txt;
+use crate::eval::pictures::{render_map_panels, write_map_pictures, MapPanels};
 use crate::eval::report::SceneMetrics;
 use crate::eval::{plots, report, ClassList, Confusion};
 use crate::mesh_io::write_mesh_ply;
@@ -161,6 +163,8 @@ pub struct RunOutcome {
     pub confusion: Option<Confusion>,
     /// Scores at the GT points of the reconstructed part only.
     pub confusion_observed: Option<Confusion>,
+    /// The rendered views of the labelled map (and of GT and errors with GT).
+    pub pictures: MapPanels,
 }
 
 /// Runs the engine with a progress bar, writes every output into `out`, returns the figures.
@@ -197,14 +201,18 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
         }
     }
     write_mesh_ply(&out.join("mesh.ply"), &mesh)?;
+    let classes = ClassList::scannet20();
+    let predicted = run.gt.as_ref().map(|gt| online::predicted_at(gt, engine));
+    let truth = run.gt.as_ref().zip(predicted.as_deref());
+    let pictures = render_map_panels(&mesh, truth, &classes, None);
+    write_map_pictures(out, "map", &[(spec.mode.name(), &pictures)], &classes)?;
     let mut outcome = RunOutcome {
         confusion: None,
         confusion_observed: None,
+        pictures,
         run,
     };
-    if let Some(gt) = &outcome.run.gt {
-        let classes = ClassList::scannet20();
-        let predicted = online::predicted_at(gt, &outcome.run.engine);
+    if let (Some(gt), Some(predicted)) = (&outcome.run.gt, predicted) {
         write_benchmark_txt(&out.join("prediction.txt"), &predicted)?;
         let (all, seen) = online::score_labels(&classes, gt, &outcome.run.engine, &predicted)?;
         let frames = outcome.run.reports.len() as u32;

@@ -4,7 +4,8 @@
 //! [`label_files`] (benchmark txt and npy label arrays), [`predict`] (a label per GT point
 //! from a voxel map, a label array or a labelled PLY),
 //! [`confusion`] (one matrix over any number of scenes and the figures derived from it),
-//! [`report`] (Markdown table, CSV, JSON) and [`plots`] (PNG charts).
+//! [`report`] (Markdown table, CSV, JSON), [`plots`] (PNG charts), [`raster`] (a software
+//! rasteriser for labelled meshes and points) and [`pictures`] (PNG views of the labelled map).
 //!
 //! ```no_run
 //! use svseg_runtime::eval::{ClassList, Confusion, predict};
@@ -21,8 +22,10 @@
 pub mod classes;
 pub mod confusion;
 pub mod label_files;
+pub mod pictures;
 pub mod plots;
 pub mod predict;
+pub mod raster;
 pub mod report;
 
 pub use classes::{ClassInfo, ClassList, InvalidClass};
