@@ -2,12 +2,14 @@
 //! one table (mAcc, mIoU, fps per mode, scored on the reconstructed part and on the whole GT)
 //! as `compare.md`, `compare.csv`, `compare.json` and `compare.png`, and the labelled maps side
 //! by side (`compare_map_top.png`, `compare_map_oblique.png`: GT, then each mode's prediction
-//! above its errors); each mode's own outputs go to `DIR/<mode>/`. The shape of the paper's Tables 1 and 4.
+//! above its errors) and the modes' curves over the stream overlaid
+//! (`compare_miou_over_frames.png`: mIoU of the reconstructed part and per-frame fps); each
+//! mode's own outputs go to `DIR/<mode>/`. The shape of the paper's Tables 1 and 4.
 
 use super::run::{parse_mode, run_stream, stage_ms, StreamArgs};
 use super::CliResult;
 use crate::eval::pictures::{write_map_pictures, MapPanels};
-use crate::eval::plots::plot_mode_comparison;
+use crate::eval::plots::{fps_per_frame, plot_miou_over_frames, plot_mode_comparison, StreamCurve};
 use crate::eval::ClassList;
 use crate::online::RunError;
 use std::fmt::Write as _;
@@ -57,6 +59,7 @@ pub struct ModeRow {
 pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
     let mut rows = Vec::new();
     let mut pictures = Vec::new();
+    let mut curves = Vec::new();
     for &mode in &args.modes {
         let outcome = run_stream(&args.stream.spec(mode), &args.out.join(mode.name()))?;
         let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) else {
@@ -88,10 +91,21 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
             invented_class,
         });
         pictures.push((mode.name(), outcome.pictures));
+        let fps = fps_per_frame(outcome.run.reports.iter().map(|r| r.total_us));
+        curves.push((mode.name(), outcome.run.miou_over_frames, fps));
     }
     write_table(&args.out, &rows)?;
     let columns: Vec<(&str, &MapPanels)> = pictures.iter().map(|(m, p)| (*m, p)).collect();
     write_map_pictures(&args.out, "compare_map", &columns, &ClassList::scannet20())?;
+    let curves: Vec<StreamCurve> = curves
+        .iter()
+        .map(|(name, miou, fps)| StreamCurve { name, miou, fps })
+        .collect();
+    plot_miou_over_frames(
+        &args.out.join("compare_miou_over_frames.png"),
+        &curves,
+        (1000, 500),
+    )?;
     Ok(rows)
 }
 

@@ -61,8 +61,8 @@ pub fn run(args: &Args) -> CliResult {
     print_summary(&outcome);
     println!(
         "outputs in {}: mesh.ply (labelled), prediction.txt, classes.md, confusion.csv, \
-         summary.json, class_iou.png, miou_over_frames.png, map_top.png, map_oblique.png, \
-         frames.jsonl",
+         summary.json, class_iou.png, miou_over_frames.png, stage_times.png, map_top.png, \
+         map_oblique.png, frames.jsonl",
         args.out.display()
     );
     Ok(())

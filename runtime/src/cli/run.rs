@@ -74,6 +74,10 @@ pub struct StreamArgs {
     /// Process at most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
+    /// With GT, score the reconstructed part every N frames for the mIoU curve over the stream
+    /// (0: only at the end).
+    #[arg(long, default_value_t = 10)]
+    pub eval_every: u32,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -130,6 +134,7 @@ impl StreamArgs {
             voxel_size_m: self.voxel_size_m,
             keyframe_every: self.keyframe_every,
             frames: self.frames,
+            eval_every: self.eval_every,
             threads: self.threads,
             run_network: true,
             temporal_window: self.temporal_window,
@@ -206,6 +211,15 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
     let truth = run.gt.as_ref().zip(predicted.as_deref());
     let pictures = render_map_panels(&mesh, truth, &classes, None);
     write_map_pictures(out, "map", &[(spec.mode.name(), &pictures)], &classes)?;
+    let (names, times) = stage_times(&run.reports);
+    let title = format!("time per frame by stage, {}", spec.mode.name());
+    plots::plot_stage_times(
+        &out.join("stage_times.png"),
+        &title,
+        &names,
+        &times,
+        (900, 450),
+    )?;
     let mut outcome = RunOutcome {
         confusion: None,
         confusion_observed: None,
@@ -216,10 +230,10 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
         write_benchmark_txt(&out.join("prediction.txt"), &predicted)?;
         let (all, seen) = online::score_labels(&classes, gt, &outcome.run.engine, &predicted)?;
         let frames = outcome.run.reports.len() as u32;
-        outcome
-            .run
-            .miou_over_frames
-            .push((frames, seen.metrics().miou));
+        let curve = &mut outcome.run.miou_over_frames;
+        if curve.last().is_none_or(|&(f, _)| f != frames) {
+            curve.push((frames, seen.metrics().miou));
+        }
         let scene = SceneMetrics {
             name: scene_name(&spec.dataset),
             metrics: all.metrics(),
@@ -231,11 +245,13 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
             &all.metrics(),
             (800, 600),
         )?;
-        plots::plot_miou_over_frames(
-            &out.join("miou_over_frames.png"),
-            &outcome.run.miou_over_frames,
-            (800, 400),
-        )?;
+        let fps = plots::fps_per_frame(outcome.run.reports.iter().map(|r| r.total_us));
+        let curve = plots::StreamCurve {
+            name: spec.mode.name(),
+            miou: &outcome.run.miou_over_frames,
+            fps: &fps,
+        };
+        plots::plot_miou_over_frames(&out.join("miou_over_frames.png"), &[curve], (900, 450))?;
         report::write_report(&out.join("reconstructed"), &seen, &[])?;
         outcome.confusion = Some(all);
         outcome.confusion_observed = Some(seen);
@@ -309,6 +325,22 @@ pub const STAGES: [(&str, StageField); 7] = [
     ("commit", |r| r.commit_us),
 ];
 
+/// The stage names and each frame's microseconds per stage, [`STAGES`] then `other` (the
+/// frame's total less its stages), for the stacked chart.
+pub fn stage_times(reports: &[FrameReport]) -> (Vec<&'static str>, Vec<Vec<u64>>) {
+    let mut names: Vec<&str> = STAGES.iter().map(|(name, _)| *name).collect();
+    names.push("other");
+    let times = reports
+        .iter()
+        .map(|r| {
+            let mut t: Vec<u64> = STAGES.iter().map(|(_, f)| f(r)).collect();
+            t.push(r.total_us.saturating_sub(t.iter().sum()));
+            t
+        })
+        .collect();
+    (names, times)
+}
+
 /// Median and 99th percentile of a per-frame figure, milliseconds.
 pub fn stage_ms(reports: &[FrameReport], f: StageField) -> (f64, f64) {
     let mut v: Vec<u64> = reports.iter().map(f).collect();
@@ -367,6 +399,16 @@ pub fn print_summary(outcome: &RunOutcome) {
             "reconstructed part only ({} GT points): mIoU {:.4} · mAcc {:.4}",
             m.valid_points, m.miou, m.macc
         );
+        let samples = outcome.run.evaluations;
+        let run_us: u64 = reports.iter().map(|r| r.total_us).sum();
+        if samples > 0 {
+            println!(
+                "  curve over the stream: scored {samples} times during the run, {:.1} ms each, \
+                 {:.1} % of the engine's time",
+                outcome.run.eval_us as f64 / 1e3 / f64::from(samples),
+                100.0 * outcome.run.eval_us as f64 / run_us.max(1) as f64
+            );
+        }
     }
 }
 

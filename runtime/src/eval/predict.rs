@@ -51,6 +51,33 @@ pub fn observed_from_map(map: &VoxelMap, points_m: &[[f32; 3]]) -> Vec<bool> {
         .collect()
 }
 
+/// For each point, `None` when [`observed_from_map`] says it is not in the reconstructed part,
+/// else the label [`labels_from_map`] gives it: both in one search, for the curve over a
+/// stream, which scores only the reconstructed part and does so every few frames.
+pub fn observed_labels_from_map(
+    map: &VoxelMap,
+    points_m: &[[f32; 3]],
+    label_of: impl Fn(VoxelIndex, &svseg_core::Voxel) -> u8 + Sync,
+) -> Vec<Option<u32>> {
+    let inv_voxel = 1.0 / map.voxel_size_m();
+    points_m
+        .par_iter()
+        .map(|p_m| {
+            let (mut observed, mut best) = (false, None::<(f32, u8)>);
+            for_each_near(map, p_m.map(|c| c * inv_voxel), |v, voxel, d2| {
+                observed |= voxel.sdf().abs() < 0.5;
+                if best.is_none_or(|(bd, _)| d2 < bd) {
+                    match label_of(v, voxel) {
+                        0 => {}
+                        l => best = Some((d2, l)),
+                    }
+                }
+            });
+            observed.then(|| best.map_or(0, |(_, l)| u32::from(l)))
+        })
+        .collect()
+}
+
 /// The nearest surface voxel (weight > 0, |sdf| < 1) within the search radius that `accept`
 /// takes; ties go to the first in x-fastest scan order.
 fn nearest_voxel(
@@ -58,31 +85,65 @@ fn nearest_voxel(
     p_vox: [f32; 3],
     accept: impl Fn(VoxelIndex, &svseg_core::Voxel) -> bool,
 ) -> Option<(VoxelIndex, &svseg_core::Voxel)> {
+    let mut best: Option<(f32, VoxelIndex, &svseg_core::Voxel)> = None;
+    for_each_near(map, p_vox, |v, voxel, d2| {
+        if best.is_none_or(|(bd, ..)| d2 < bd) && accept(v, voxel) {
+            best = Some((d2, v, voxel));
+        }
+    });
+    best.map(|(_, i, v)| (i, v))
+}
+
+/// Calls `f(index, voxel, squared distance in voxels)` for every surface voxel (weight > 0,
+/// |sdf| < 1) within the search radius of `p_vox`, in x-fastest scan order.
+fn for_each_near<'m>(
+    map: &'m VoxelMap,
+    p_vox: [f32; 3],
+    mut f: impl FnMut(VoxelIndex, &'m svseg_core::Voxel, f32),
+) {
     if !p_vox.iter().all(|c| c.is_finite()) {
-        return None;
+        return;
     }
     let r = MAP_SEARCH_RADIUS_VOX as f32;
     let lo = p_vox.map(|c| (c - r).ceil() as i32);
     let hi = p_vox.map(|c| (c + r).floor() as i32);
-    let mut best: Option<(f32, VoxelIndex, &svseg_core::Voxel)> = None;
+    // The search box spans at most two blocks per axis: look them up once, not per voxel (a
+    // point far from the map then costs a few hash probes, not 125), and stop early when none
+    // exists.
+    let block_lo = lo.map(|c| c >> 3);
+    let mut blocks: [Option<&svseg_core::map::Block>; 8] = [None; 8];
+    for (k, slot) in blocks.iter_mut().enumerate() {
+        let d = [k & 1, (k >> 1) & 1, k >> 2].map(|d| d as i32);
+        let b = [0, 1, 2].map(|a| block_lo[a] + d[a]);
+        if (0..3).all(|a| b[a] <= hi[a] >> 3) {
+            *slot = map.find_block(b).map(|i| map.block(i));
+        }
+    }
+    if blocks.iter().all(Option::is_none) {
+        return;
+    }
     for z in lo[2]..=hi[2] {
         for y in lo[1]..=hi[1] {
             for x in lo[0]..=hi[0] {
                 let v: VoxelIndex = [x, y, z];
-                let Some(voxel) = map.voxel(v) else {
+                let d = [0, 1, 2].map(|a| ((v[a] >> 3) - block_lo[a]) as usize);
+                let Some(block) = blocks.get(d[0] + 2 * d[1] + 4 * d[2]).copied().flatten() else {
                     continue;
                 };
-                if voxel.weight == 0 || voxel.sdf().abs() >= 1.0 || !accept(v, voxel) {
+                let (_, local) = VoxelMap::split_voxel_index(v);
+                let Some(voxel) = block.voxels.get(local) else {
+                    continue;
+                };
+                if voxel.weight == 0 || voxel.sdf().abs() >= 1.0 {
                     continue;
                 }
                 let d2: f32 = (0..3).map(|a| (v[a] as f32 - p_vox[a]).powi(2)).sum();
-                if d2 <= r * r && best.is_none_or(|(bd, ..)| d2 < bd) {
-                    best = Some((d2, v, voxel));
+                if d2 <= r * r {
+                    f(v, voxel, d2);
                 }
             }
         }
     }
-    best.map(|(_, i, v)| (i, v))
 }
 
 /// Each target takes the label of the nearest source point with a non-zero label within

@@ -7,7 +7,7 @@ pub mod source;
 pub use source::{FrameLabels, LabelSource};
 
 use crate::dataset::{self, Format, FrameBuffers};
-use crate::eval::predict::{labels_from_map, observed_from_map};
+use crate::eval::predict::{labels_from_map, observed_from_map, observed_labels_from_map};
 use crate::eval::{ClassList, Confusion};
 use crate::points::{read_points, LabelledPoints};
 use std::path::{Path, PathBuf};
@@ -45,6 +45,9 @@ pub struct RunSpec {
     pub keyframe_every: u32,
     /// Process at most this many frames.
     pub frames: Option<usize>,
+    /// With GT, score the reconstructed part after every this-many-th frame for the curve over
+    /// the stream (0: only at the end).
+    pub eval_every: u32,
     /// Worker threads (None: all cores).
     pub threads: Option<usize>,
     /// False runs an SVConv mode without its network (`svseg collect`).
@@ -113,6 +116,7 @@ impl RunSpec {
             voxel_size_m: 0.01,
             keyframe_every: 10,
             frames: None,
+            eval_every: 10,
             threads: None,
             run_network: true,
             temporal_window: 1,
@@ -151,8 +155,14 @@ pub struct RunResult {
     pub skipped: Vec<(usize, String)>,
     /// GT points, when given or found.
     pub gt: Option<LabelledPoints>,
-    /// (frame, mIoU on the part reconstructed so far) every 100 frames.
+    /// (frames processed, mIoU on the part reconstructed so far) every `RunSpec::eval_every`
+    /// frames.
     pub miou_over_frames: Vec<(u32, f64)>,
+    /// Microseconds spent in those evaluations (not counted in the frames' reports) and their
+    /// number.
+    pub eval_us: u64,
+    /// See `eval_us`.
+    pub evaluations: u32,
     /// `input_ids[id]`: some 2D label image given to the engine held dataset id `id`.
     pub input_ids: [bool; 256],
 }
@@ -186,6 +196,8 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         skipped: Vec::new(),
         gt,
         miou_over_frames: Vec::new(),
+        eval_us: 0,
+        evaluations: 0,
         input_ids: [false; 256],
     };
     for index in 0..count {
@@ -205,14 +217,38 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         let report = pool.install(|| engine.process(&frame, image.as_ref()))?;
         on_frame(&result.engine, index, &report)?;
         result.reports.push(report);
-        if let (Some(gt), true) = (&result.gt, (index + 1) % 100 == 0) {
-            let (_, observed) = score(&classes, gt, &result.engine)?;
-            result
-                .miou_over_frames
-                .push((index as u32 + 1, observed.metrics().miou));
+        let due = spec.eval_every > 0 && (index + 1) % spec.eval_every as usize == 0;
+        if let (Some(gt), true) = (&result.gt, due) {
+            let start = std::time::Instant::now();
+            let miou = observed_miou(&classes, gt, &result.engine)?;
+            result.miou_over_frames.push((index as u32 + 1, miou));
+            result.eval_us += start.elapsed().as_micros() as u64;
+            result.evaluations += 1;
         }
     }
     Ok(result)
+}
+
+/// mIoU of the engine's output labels at the GT points of the reconstructed part: what the
+/// curve over the stream samples, equal to [`score`]'s second figure. One map search per
+/// point finds both whether it is reconstructed and its label, so a sample every few frames
+/// stays cheap.
+pub fn observed_miou(
+    classes: &ClassList,
+    gt: &LabelledPoints,
+    engine: &Engine<StdClock>,
+) -> Result<f64, crate::eval::EvalError> {
+    let found =
+        observed_labels_from_map(engine.map(), &gt.positions_m, |i, _| engine.output_label(i));
+    let (labels, predicted): (Vec<u32>, Vec<u32>) = gt
+        .labels
+        .iter()
+        .zip(&found)
+        .filter_map(|(&l, p)| Some((l, (*p)?)))
+        .unzip();
+    let mut seen = Confusion::new(classes);
+    seen.accumulate(Path::new("map"), &labels, &predicted)?;
+    Ok(seen.metrics().miou)
 }
 
 /// The engine's output labels at the GT points, scored at all of them (ScanNet protocol:
