@@ -5,6 +5,7 @@
 
 mod fusion;
 mod guard;
+mod pictures;
 mod refresh;
 mod semantic;
 mod supervoxels_cli;
