@@ -80,9 +80,25 @@ train() { # mode extra-args...
   echo "$mode: trained in $(( $(date +%s) - t0 )) s"
 }
 [ -n "${SKIP_SVCONV:-}" ] || train svconv --balance-classes
-for mode in $ABLATIONS; do train "$mode" --balance-classes; done
-# The residual path's α, chosen on the validation scan (typical walk, seed 5, 2 cm: α 2, 3 and 5
-# gave 45.9, 45.8 and 45.5 mIoU, the trained 0.58 gave 40.0).
+# The label-only ablations also get context-conflict copies of a quarter of their decisive
+# records (svseg-weights train::context); svconv-no-3d trains unbalanced (balancing acts as a
+# prior against the frequent classes in mixed supervoxels).
+for mode in $ABLATIONS; do
+  case $mode in
+    svconv-no-3d) train "$mode" --context-conflicts 0.25 ;;
+    pointconv-uniform) train "$mode" --balance-classes --context-conflicts 0.25 ;;
+    *) train "$mode" --balance-classes ;;
+  esac
+done
+# The residual path's α. svconv: chosen on the validation scan (typical walk, seed 5, 2 cm:
+# α 2, 3 and 5 gave 45.9, 45.8 and 45.5 mIoU, the trained 0.58 gave 40.0). The label-only
+# ablations: 3, the trained 1.3 and 1.05 kept clean labels on room 1 at only 0.81 mIoU.
 $weights set-alpha "$out/w/svconv.svw" --alpha 2 -o weights/svconv-default.svw
 mkdir -p weights/ablations
-for mode in $ABLATIONS; do cp "$out/w/$mode.svw" "weights/ablations/$mode.svw"; done
+for mode in $ABLATIONS; do
+  case $mode in
+    svconv-no-3d | pointconv-uniform)
+      $weights set-alpha "$out/w/$mode.svw" --alpha 3 -o "weights/ablations/$mode.svw" ;;
+    *) cp "$out/w/$mode.svw" "weights/ablations/$mode.svw" ;;
+  esac
+done

@@ -254,16 +254,18 @@ impl<C: Clock> Engine<C> {
     }
 
     /// The output label of the voxel at `index` (NYU40 id, 0 = none or unobserved): its
-    /// [`Engine::voxel_label`] when it carries a committed label; in the supervoxel modes
-    /// otherwise the committed label of the nearest voxel within `segment.fill_radius_vox`
-    /// voxel sizes that carries one (ties to the first in x-fastest order), else its fused 2D
-    /// label. O((2r + 1)³) map look-ups, no allocation.
+    /// [`Engine::voxel_label`] when that is a label; in the supervoxel modes a voxel with
+    /// neither a committed nor a fused label takes the committed label of the nearest voxel
+    /// within `segment.fill_radius_vox` voxel sizes that carries one (ties to the first in
+    /// x-fastest order), else none. A label the voxel has is never replaced, so filling only
+    /// turns unlabelled voxels into labelled ones. O((2r + 1)³) map look-ups, no allocation.
     pub fn output_label(&self, index: VoxelIndex) -> u8 {
         let Some(voxel) = self.map.voxel(index).filter(|v| v.is_observed()) else {
             return 0;
         };
-        if voxel.output_label != 0 || self.stages.is_none() {
-            return self.voxel_label(voxel);
+        let own = self.voxel_label(voxel);
+        if own != 0 || self.stages.is_none() {
+            return own;
         }
         let r = i32::from(self.config.segment.fill_radius_vox);
         let mut best: Option<(i32, u8)> = None;
@@ -285,7 +287,7 @@ impl<C: Clock> Engine<C> {
                 }
             }
         }
-        best.map_or(voxel.label, |(_, label)| label)
+        best.map_or(0, |(_, label)| label)
     }
 
     /// The committed label of supervoxel `slot`, if it has one.

@@ -422,29 +422,32 @@ fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
     }
 }
 
-/// `Engine::output_label` with a fill radius: an observed voxel without a committed label takes
-/// the label of a nearest voxel within the radius that has one (checked against every voxel
-/// of the cube), keeps its fused label when none is that near, and radius 0 keeps the rule
-/// of `voxel_label`.
+/// `Engine::output_label` with a fill radius: an observed voxel with neither a committed nor
+/// a fused label takes the label of a nearest voxel within the radius that has a committed one
+/// (checked against every voxel of the cube) or stays unlabelled; a voxel with a label of
+/// its own keeps it; radius 0 is the rule of `voxel_label`. Keyframes every 4 frames leave
+/// voxels seen only between them without a fused label.
 #[test]
-fn voxels_outside_predicted_supervoxels_take_the_nearest_committed_label() {
+fn unlabelled_voxels_take_the_nearest_committed_label_and_labelled_ones_keep_theirs() {
     let _guard = serial();
     let shots = stream(8);
     let mut c = config(Mode::SvConv);
+    c.labels.keyframes.every_n_frames = 4;
     c.segment.fill_radius_vox = 2;
-    let mut e = engine(c);
+    let mut e = engine(c.clone());
     for s in &shots {
         step(&mut e, s);
     }
     let map = e.map();
-    let (mut filled, mut kept) = (0, 0);
+    let (mut own, mut filled, mut unfilled) = (0, 0, 0);
     for (index, _) in output_labels(&e) {
         let v = map.voxel(index).unwrap();
-        if v.output_label != 0 {
-            assert_eq!(e.output_label(index), v.output_label);
+        if e.voxel_label(v) != 0 {
+            assert_eq!(e.output_label(index), e.voxel_label(v));
+            own += 1;
             continue;
         }
-        // The labelled voxels within radius 2 and their squared distances.
+        // The voxels with a committed label within radius 2 and their squared distances.
         let mut near = Vec::new();
         for dz in -2i32..=2 {
             for dy in -2i32..=2 {
@@ -470,14 +473,18 @@ fn voxels_outside_predicted_supervoxels_take_the_nearest_committed_label() {
                 filled += 1;
             }
             None => {
-                assert_eq!(got, v.label);
-                kept += 1;
+                assert_eq!(got, 0);
+                unfilled += 1;
             }
         }
     }
-    assert!(filled > 0 && kept > 0, "filled {filled}, kept {kept}");
+    assert!(
+        own > 0 && filled > 0 && unfilled > 0,
+        "own {own}, filled {filled}, unfilled {unfilled}"
+    );
 
-    let mut off = engine(config(Mode::SvConv));
+    c.segment.fill_radius_vox = 0;
+    let mut off = engine(c);
     for s in &shots {
         step(&mut off, s);
     }

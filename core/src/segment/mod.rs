@@ -160,11 +160,11 @@ pub struct SegmentConfig {
     /// nothing is predicted (the paper's "SV-SemanticFusion" for collecting training samples,
     /// §4.3). The per-voxel and `psf` modes ignore it.
     pub run_network: bool,
-    /// A voxel in no predicted supervoxel takes the output label of the nearest voxel within
-    /// this many voxel sizes that has one (`Engine::output_label`), so the network's labels
-    /// reach the fringe between supervoxels; 0 leaves it its fused 2D label. Default 0: radius
-    /// 3 took `psf` from 53.2 to 56.2 mIoU on a `typical` render of the validation scan but
-    /// from 0.89 to 0.81 with clean labels on procedural room 1 (ACCURACY.md).
+    /// An observed voxel with neither a committed nor a fused label takes the committed label
+    /// of the nearest voxel within this many voxel sizes that has one (`Engine::output_label`),
+    /// so surface seen only between keyframes is labelled; 0 leaves it unlabelled. Default 2:
+    /// on the validation scan at 2 cm it added 2.1 mIoU to `svconv` (typical walk) and 0.7
+    /// (hard), radius 4 little more (ACCURACY.md).
     pub fill_radius_vox: u8,
     /// The label input of the SVConv modes' network, which also decides their per-voxel label
     /// fusion ([`LabelWeighting::label_fusion`]). The engine takes it from the model; set it
@@ -185,7 +185,7 @@ impl Default for SegmentConfig {
             batch: 256,
             refresh: refresh::RefreshConfig::default(),
             run_network: true,
-            fill_radius_vox: 0,
+            fill_radius_vox: 2,
             label_weighting: LabelWeighting::FusionWeight,
         }
     }

@@ -91,9 +91,9 @@ pub struct StreamArgs {
     /// drifted past the refresh thresholds since their last prediction.
     #[arg(long)]
     pub predict_every_dirty: bool,
-    /// Supervoxel modes: a voxel in no predicted supervoxel takes the nearest output label
-    /// within this many voxels (0: it keeps its fused 2D label; at most 8).
-    #[arg(long, default_value_t = 0)]
+    /// Supervoxel modes: an observed voxel with no label takes the nearest committed label
+    /// within this many voxels (0: it stays unlabelled; at most 8).
+    #[arg(long, default_value_t = 2)]
     pub fill_radius_vox: u8,
     #[command(flatten)]
     pub overrides: online::SupervoxelOverrides,

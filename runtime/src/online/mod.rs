@@ -163,8 +163,8 @@ pub struct RunSpec {
     /// Predict every dirty supervoxel, not only those whose features drifted
     /// (`svseg_core::segment::refresh`).
     pub predict_every_dirty: bool,
-    /// Supervoxel modes: voxels in no predicted supervoxel take the nearest output label
-    /// within this many voxels (`SegmentConfig::fill_radius_vox`; 0 keeps their 2D label).
+    /// Supervoxel modes: observed voxels with no label take the nearest committed label
+    /// within this many voxels (`SegmentConfig::fill_radius_vox`; 0 leaves them unlabelled).
     pub fill_radius_vox: u8,
     /// The network's label input without a model (`SegmentConfig::label_weighting`; sample
     /// collection); a model brings its own.
