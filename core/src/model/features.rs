@@ -76,7 +76,14 @@ pub struct InputBuilder {
     distribution: Vec<f32>,
     /// ... and whether it is current.
     current: Vec<bool>,
+    /// The stale slots of one call (each at most once: capacity = the arena's slots) ...
+    stale: Vec<u32>,
+    /// ... and the rows one parallel round recomputes (`REFRESH_ROUND × M`).
+    scratch: Vec<f32>,
 }
+
+/// Stale slots recomputed per parallel round (the scratch rows).
+const REFRESH_ROUND: usize = 512;
 
 impl InputBuilder {
     /// A builder for `spec` over an arena of `slots` slots and `classes` classes.
@@ -95,6 +102,8 @@ impl InputBuilder {
             classes,
             distribution: filled(cached * classes, 0.0f32)?,
             current: filled(cached, false)?,
+            stale: filled(cached, 0u32)?,
+            scratch: filled(cached.min(REFRESH_ROUND) * classes, 0.0f32)?,
         })
     }
 
@@ -155,6 +164,7 @@ impl InputBuilder {
                 "features: a posterior label input needs Bayes label fusion",
             ));
         }
+        self.refresh(supervoxels, source, slots);
         let rows = displacements_m
             .chunks_exact_mut(k * 3)
             .zip(features.chunks_exact_mut(k * f));
@@ -179,6 +189,44 @@ impl InputBuilder {
             }
         }
         Ok(())
+    }
+
+    /// Recomputes the stale kept distributions of `slots` and their adjacent neighbours, in
+    /// parallel rounds (each slot's row is independent of the others, so the result does not
+    /// depend on the thread count). Entries it does not reach (nearest neighbourhoods) are
+    /// computed when read.
+    fn refresh(&mut self, supervoxels: &Supervoxels, source: LabelSource<'_>, slots: &[u32]) {
+        let weighting = self.spec.weighting;
+        if weighting == LabelWeighting::VoxelCount
+            || self.spec.neighbourhood != Neighbourhood::Adjacent
+        {
+            return;
+        }
+        let (arena, m) = (supervoxels.arena(), self.classes);
+        let mut n = 0;
+        for &s0 in slots {
+            let entries = core::iter::once(&s0).chain(arena.neighbours(s0).iter());
+            for &s in entries.take(arena.k()) {
+                match (self.current.get_mut(s as usize), self.stale.get_mut(n)) {
+                    (Some(current), Some(stale)) if !*current => {
+                        *current = true;
+                        *stale = s;
+                        n += 1;
+                    }
+                    _ => {}
+                }
+            }
+        }
+        for round in self.stale[..n].chunks(REFRESH_ROUND) {
+            let rows = &mut self.scratch[..round.len() * m];
+            crate::par::for_each_chunk(rows, m, 16, &|i, row: &mut [f32]| {
+                source.distribution(supervoxels, weighting, round[i], row)
+            });
+            for (&s, row) in round.iter().zip(rows.chunks_exact(m)) {
+                let s = s as usize;
+                self.distribution[s * m..(s + 1) * m].copy_from_slice(row);
+            }
+        }
     }
 
     /// The `9 + M` raw features of one supervoxel.
