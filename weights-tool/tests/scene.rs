@@ -36,8 +36,8 @@ fn one_epoch_on_a_room_lowers_the_loss_and_beats_maxpool_there() {
     let samples = tmp.path().join("room5.smp");
     let collected = collect_samples(
         &spec(Mode::SvConv),
-        10,
-        LabelWeighting::FusionWeight,
+        5,
+        LabelWeighting::Posterior,
         &samples,
     )
     .unwrap();
