@@ -297,10 +297,51 @@ fn open_npy(path: &Path) -> Result<NpyFile<std::io::Cursor<Vec<u8>>>> {
         path: path.into(),
         source,
     })?;
-    NpyFile::new(std::io::Cursor::new(bytes)).map_err(|e| PointsError::Npy {
-        path: path.into(),
-        message: e.to_string(),
-    })
+    let data_offset = npy_data_offset(path, &bytes)?;
+    let data_len = (bytes.len() - data_offset) as u64;
+    let npy = NpyFile::new(std::io::Cursor::new(bytes)).map_err(|e| npy_error(path, e))?;
+    // npyz sizes its output from the shape: a shape the file cannot hold is refused first.
+    let needed = npy.dtype().num_bytes().and_then(|size| {
+        let n = npy.shape().iter().try_fold(1u64, |n, &d| n.checked_mul(d));
+        n.and_then(|n| n.checked_mul(size as u64))
+    });
+    match needed {
+        Some(needed) if needed <= data_len => Ok(npy),
+        _ => Err(npy_error(
+            path,
+            format!(
+                "shape {:?} of {} needs more than the {data_len} data bytes in the file",
+                npy.shape(),
+                type_str(&npy.dtype())
+            ),
+        )),
+    }
+}
+
+/// Offset of the data after an npy header, checked against the file: npyz allocates the header
+/// length the file states before reading it, so a length past the end (up to 4 GiB in versions
+/// 2 and 3) is refused here. Files that are not npy at all are left to npyz's own errors.
+fn npy_data_offset(path: &Path, bytes: &[u8]) -> Result<usize> {
+    if bytes.len() < 8 || !bytes.starts_with(b"\x93NUMPY") {
+        return Ok(bytes.len().min(8));
+    }
+    let field = if bytes[6] == 1 { 2 } else { 4 };
+    let Some(len_bytes) = bytes.get(8..8 + field) else {
+        return Err(npy_error(path, "header length cut short"));
+    };
+    let header_len = len_bytes
+        .iter()
+        .rev()
+        .fold(0usize, |n, &b| (n << 8) | usize::from(b));
+    let end = 8 + field + header_len;
+    if end > bytes.len() {
+        let message = format!(
+            "header of {header_len} bytes runs past the end of the {}-byte file",
+            bytes.len()
+        );
+        return Err(npy_error(path, message));
+    }
+    Ok(end)
 }
 
 fn npy_error(path: &Path, e: impl std::fmt::Display) -> PointsError {
@@ -579,6 +620,43 @@ mod tests {
 
     fn f32_bytes(v: &[f32]) -> Vec<u8> {
         v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// Found by the fuzz harness: npyz allocated a header length or a shape's data the file
+    /// does not hold (662 MB from a 1 KB file) before reading it. Both are typed errors now.
+    #[test]
+    fn npy_sizes_beyond_the_file_are_refused_before_allocation() {
+        let dir = tempfile::tempdir().unwrap();
+        let coord = dir.path().join("coord.npy");
+        // Version 2: a 4-byte header length, here 0x2779_5a76 bytes claimed by a 30-byte file.
+        let mut bytes = b"\x93NUMPY\x02\x00".to_vec();
+        bytes.extend_from_slice(&0x2779_5a76u32.to_le_bytes());
+        bytes.extend_from_slice(b"{'descr': '<f4', }\n");
+        std::fs::write(&coord, &bytes).unwrap();
+        let err = read_points(dir.path()).unwrap_err();
+        assert!(
+            matches!(&err, PointsError::Npy { message, .. } if message.contains("header of")),
+            "{err}"
+        );
+        // A shape of 2^40 points on 12 bytes of data.
+        write_npy(
+            &coord,
+            "<f4",
+            false,
+            "(1099511627776, 3)",
+            &f32_bytes(&[0.0; 3]),
+        );
+        let err = read_points(dir.path()).unwrap_err();
+        assert!(
+            matches!(&err, PointsError::Npy { message, .. } if message.contains("needs more")),
+            "{err}"
+        );
+        let labels = dir.path().join("x_sem_label_all.npy");
+        write_npy(&labels, "<u4", false, "(4611686018427387904,)", &[0; 4]);
+        assert!(matches!(
+            crate::eval::label_files::read_label_npy(&labels),
+            Err(crate::eval::EvalError::Points(PointsError::Npy { .. }))
+        ));
     }
 
     #[test]
