@@ -1,4 +1,4 @@
-//! Valid seed inputs, written at test time: a two-frame ScanNet export from the synthetic
+//! Valid seed inputs, written at test time: a one-frame ScanNet export from the synthetic
 //! stream writer (32 × 24), and small 7-Scenes, ICL-NUIM, TUM, `.sens`, npy, Pointcept, PLY,
 //! eval, weights and samples inputs encoded here.
 
@@ -69,8 +69,8 @@ fn grey16(w: u32, h: u32, value: impl Fn(usize) -> u16) -> Vec<u8> {
     )
 }
 
-/// Two frames of a ScanNet export with labels, 2D labels and confidences.
-fn scannet(root: &Path) {
+/// `frames` frames of a ScanNet export with labels, 2D labels and confidences.
+fn scannet_frames(root: &Path, frames: usize) {
     let writer = StreamWriter::create(root, &intrinsics()).unwrap();
     let n = (W * H) as usize;
     let frame = RenderedFrame {
@@ -85,11 +85,16 @@ fn scannet(root: &Path) {
         label: (0..n).map(|i| (i % 20) as u8 + 1).collect(),
         confidence: (0..n).map(|i| (i % 256) as u8).collect(),
     };
-    for i in 0..2 {
+    for i in 0..frames {
         writer
             .write_frame(i, &frame, &prediction, &Pose::identity())
             .unwrap();
     }
+}
+
+/// One frame: the mutated file is frame 0's, a second frame would only cost time.
+fn scannet(root: &Path) {
+    scannet_frames(root, 1);
 }
 
 pub fn scannet_depth(root: &Path) -> Seed {
@@ -179,7 +184,7 @@ pub fn seven_scenes_intrinsics(root: &Path) -> Seed {
 fn icl(root: &Path) {
     let tmp = root.join("scannet");
     std::fs::create_dir_all(&tmp).unwrap();
-    scannet(&tmp);
+    scannet_frames(&tmp, 2);
     for sub in ["color", "depth"] {
         std::fs::create_dir_all(root.join(sub)).unwrap();
     }
@@ -281,7 +286,7 @@ fn zlib_stored(data: &[u8]) -> Vec<u8> {
 pub fn sens(root: &Path) -> Seed {
     let tmp = root.join("scannet");
     std::fs::create_dir_all(&tmp).unwrap();
-    scannet(&tmp);
+    scannet_frames(&tmp, 2);
     let jpeg = std::fs::read(tmp.join("color/0.jpg")).unwrap();
     let depth: Vec<u8> = (0..W * H)
         .flat_map(|i| (900 + i as u16).to_le_bytes())
