@@ -78,8 +78,14 @@ pub struct InputBuilder {
     current: Vec<bool>,
     /// The stale slots of one call (each at most once: capacity = the arena's slots) ...
     stale: Vec<u32>,
-    /// ... and the rows one parallel round recomputes (`REFRESH_ROUND × M`).
+    /// ... and the rows one parallel round recomputes (`REFRESH_ROUND × M`) ...
     scratch: Vec<f32>,
+    /// ... and those slots' membership signatures.
+    scratch_signature: Vec<u64>,
+    /// Per slot: the membership signature its kept distribution was computed for (0: none).
+    /// Between keyframes a distribution depends only on which voxels are members, so a dirty
+    /// slot whose members merely moved keeps it.
+    signature: Vec<u64>,
 }
 
 /// Stale slots recomputed per parallel round (the scratch rows).
@@ -104,6 +110,8 @@ impl InputBuilder {
             current: filled(cached, false)?,
             stale: filled(cached, 0u32)?,
             scratch: filled(cached.min(REFRESH_ROUND) * classes, 0.0f32)?,
+            scratch_signature: filled(cached.min(REFRESH_ROUND), 0u64)?,
+            signature: filled(cached, 0u64)?,
         })
     }
 
@@ -117,6 +125,7 @@ impl InputBuilder {
     pub fn invalidate(&mut self, dirty: &[u32], labels_fused: bool) {
         if labels_fused {
             self.current.fill(false);
+            self.signature.fill(0);
         } else {
             for &s in dirty {
                 if let Some(c) = self.current.get_mut(s as usize) {
@@ -218,13 +227,28 @@ impl InputBuilder {
             }
         }
         for round in self.stale[..n].chunks(REFRESH_ROUND) {
+            let signatures = &mut self.scratch_signature[..round.len()];
+            crate::par::fill(signatures, 16, &|i| {
+                membership_signature(supervoxels, round[i])
+            });
+            let (kept, signatures) = (&self.signature, &*signatures);
+            let changed = |i: usize| kept[round[i] as usize] != signatures[i];
             let rows = &mut self.scratch[..round.len() * m];
             crate::par::for_each_chunk(rows, m, 16, &|i, row: &mut [f32]| {
-                source.distribution(supervoxels, weighting, round[i], row)
+                if changed(i) {
+                    source.distribution(supervoxels, weighting, round[i], row)
+                }
             });
-            for (&s, row) in round.iter().zip(rows.chunks_exact(m)) {
+            let rows = round
+                .iter()
+                .zip(rows.chunks_exact(m))
+                .zip(signatures.iter());
+            for ((&s, row), &signature) in rows {
                 let s = s as usize;
-                self.distribution[s * m..(s + 1) * m].copy_from_slice(row);
+                if self.signature[s] != signature {
+                    self.distribution[s * m..(s + 1) * m].copy_from_slice(row);
+                    self.signature[s] = signature;
+                }
             }
         }
     }
@@ -274,6 +298,9 @@ impl InputBuilder {
                         if !*current {
                             source.distribution(supervoxels, weighting, slot, cached);
                             *current = true;
+                            if let Some(signature) = self.signature.get_mut(s) {
+                                *signature = 0;
+                            }
                         }
                         labels.copy_from_slice(cached);
                     }
@@ -314,6 +341,26 @@ impl LabelSource<'_> {
             _ => fusion_distribution(supervoxels, self.map, slot, out),
         }
     }
+}
+
+/// An order-free 64-bit hash of the map positions of `slot`'s members, never 0: equal
+/// signatures mean the same members (up to a 2⁻⁶⁴ collision). O(members), no map reads.
+fn membership_signature(supervoxels: &Supervoxels, slot: u32) -> u64 {
+    let surface = supervoxels.surface();
+    let mut sum = 0u64;
+    for member in supervoxels.arena().members(slot) {
+        let (block, local) = surface.map_position(member);
+        sum = sum.wrapping_add(splitmix64((u64::from(block) << 9) | local as u64));
+    }
+    sum.max(1)
+}
+
+/// SplitMix64's finaliser: a bijective mix, so summed keys do not cancel by structure.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 /// K is at most this (`SupervoxelConfig::validate`).
