@@ -149,7 +149,8 @@ pub struct Engine<C: Clock> {
 
 impl<C: Clock> Engine<C> {
     /// Allocates everything the loop needs for `config.segment.mode`; the SVConv modes need
-    /// `model`. The mode decides the label-fusion rule and the clusterer (overriding
+    /// `model`. The mode decides the clusterer and, with the model's label input (which
+    /// replaces `config.segment.label_weighting`), the label-fusion rule (overriding
     /// `config.labels.mode` and `config.supervoxel.method`).
     pub fn new(mut config: Config, model: Option<Model>, clock: C) -> Result<Self> {
         let mode = config.segment.mode;

@@ -2,7 +2,7 @@
 //! transposed to the core's `inputs × outputs` layout. Folding, per output `o`:
 //! `s = γ_o / sqrt(var_o + ε)`, `W'_o = s · W_o`, `b'_o = s · (b_o − mean_o) + β_o`, in `f64`.
 //! The optional scalars `label_residual_alpha` and `label_weighting` (0 voxel count, 1 fusion
-//! weight) give the label path; without them the model is the paper's (no residual, counts).
+//! weight, 2 posterior) give the label path; without them the model is the paper's (no residual, counts).
 
 use crate::error::{Result, ToolError};
 use crate::tensors::{Tensor, TensorMap};

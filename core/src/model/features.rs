@@ -66,13 +66,13 @@ pub struct InputSpec {
 
 /// Builds model inputs for one engine (or sample collector), keeping the label distributions
 /// of [`LabelWeighting::FusionWeight`] and [`LabelWeighting::Posterior`] per slot between
-/// frames: an entry is recomputed only
-/// after its supervoxel's members changed (it was dirty) or a keyframe changed the fusion
-/// weights, so a neighbour costs O(M) instead of O(members). Sized once; no allocation after.
+/// frames: an entry is recomputed only after a keyframe fused labels, or after its supervoxel
+/// was dirty and its members are not the same voxels as before, so a neighbour usually costs
+/// O(M) instead of O(members · M). Sized once; no allocation after.
 pub struct InputBuilder {
     spec: InputSpec,
     classes: usize,
-    /// Per slot: its normalised fusion-weighted distribution (M values) ...
+    /// Per slot: its normalised weighted distribution (M values) ...
     distribution: Vec<f32>,
     /// ... and whether it is current.
     current: Vec<bool>,
@@ -207,6 +207,7 @@ impl InputBuilder {
     fn refresh(&mut self, supervoxels: &Supervoxels, source: LabelSource<'_>, slots: &[u32]) {
         let weighting = self.spec.weighting;
         if weighting == LabelWeighting::VoxelCount
+            || !self.spec.mask.labels
             || self.spec.neighbourhood != Neighbourhood::Adjacent
         {
             return;

@@ -26,7 +26,9 @@ pub enum LabelWeighting {
     /// The supervoxel's Bayes posterior: the normalised geometric mean of its members'
     /// SemanticFusion distributions, the `psf` rule (`segment::psf`). A model with this
     /// weighting makes the engine fuse 2D labels by Bayes instead of max-pooling, so the
-    /// segmenter's per-pixel confidences reach the network [DESIGN: the paper max-pools].
+    /// segmenter's per-pixel confidences reach the network [DESIGN: the paper max-pools]. The
+    /// Bayes side arena (`labels.sf_max_voxels`, 2 M voxels ≈ 80 MB at 20 classes) then caps
+    /// the labelled voxels; votes beyond it are refused and counted, as in `sf`.
     Posterior,
 }
 

@@ -21,8 +21,9 @@ use crate::supervoxel::ClusterMethod;
 /// A segmentation system, selectable on the same stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Mode {
-    /// The paper's system: max-pooled voxel labels, boundary-preserving supervoxels, SVConv on
-    /// 2D + 3D features, CRF.
+    /// The paper's system: voxel labels fused by the rule of the model's label input
+    /// (max-pooling, or Bayes for [`LabelWeighting::Posterior`]), boundary-preserving
+    /// supervoxels, SVConv on 2D + 3D features, CRF.
     SvConv,
     /// Ablation "w/o BP": SVConv on VCCS supervoxels [paper §5.4].
     SvConvNoBp,

@@ -14,7 +14,8 @@
 //! Its defaults keep mIoU within 0.3 point of gating off on the procedural rooms (see
 //! `ACCURACY.md` and `tests/integration/refresh.rs`). In `psf` the label term is the histogram
 //! of the members' argmax labels, so a member distribution that sharpens without changing its
-//! argmax waits for another trigger.
+//! argmax waits for another trigger; the same holds for the SVConv modes whose model reads
+//! fusion weights or the posterior (`LabelWeighting`), whose P(s) can change that way too.
 
 use crate::supervoxel::SupervoxelArena;
 use alloc::vec;
