@@ -27,8 +27,14 @@ pub(crate) fn image_size(path: &Path, bytes: &[u8]) -> Result<(u32, u32), Datase
         let reader = png_reader(path, bytes, png::Transformations::IDENTITY)?;
         let info = reader.info();
         (info.width, info.height)
-    } else {
+    } else if bytes.starts_with(&[0xFF, 0xD8]) {
         jpeg_headers(path, &mut jpeg_decoder(bytes))?
+    } else {
+        return Err(DatasetError::PixelFormat {
+            path: path.to_path_buf(),
+            expected: "PNG or JPEG",
+            found: "neither signature".into(),
+        });
     };
     check_pixel_cap(path, size)?;
     Ok(size)
@@ -283,6 +289,16 @@ fn jpeg_error(path: &Path, source: zune_jpeg::errors::DecodeErrors) -> DatasetEr
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn bytes_with_neither_signature_are_named_as_such_not_as_a_bad_jpeg() {
+        let path = std::path::Path::new("depth/0.png");
+        let e = super::image_size(path, b"garbage, not an image").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "depth/0.png: expected a PNG or JPEG image, found neither signature"
+        );
+    }
+
     use super::*;
     use crate::dataset::test_support::forged_png16;
 
