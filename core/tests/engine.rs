@@ -65,10 +65,14 @@ fn config(mode: Mode) -> Config {
 
 /// Random weights over the ScanNet-20 classes (enough to exercise every stage).
 fn seeded(k: u32, classes: u32, seed: u32) -> Model {
+    Model::new(&seeded_weights(k, classes, seed)).unwrap()
+}
+
+fn seeded_weights(k: u32, classes: u32, seed: u32) -> ModelWeights {
     let mut w = ModelWeights::seeded(Architecture::paper(k, classes), seed);
     let ids = &svseg_core::labels::SCANNET20_NYU40;
     w.class_map_nyu40 = ids.iter().copied().cycle().take(classes as usize).collect();
-    Model::new(&w).unwrap()
+    w
 }
 
 fn model() -> Model {
@@ -77,8 +81,7 @@ fn model() -> Model {
 
 /// Random weights that read the supervoxel Bayes posterior, with the residual label path.
 fn posterior_model() -> Model {
-    let mut w = ModelWeights::seeded(Architecture::paper(10, 20), 4);
-    w.class_map_nyu40 = svseg_core::labels::SCANNET20_NYU40.to_vec();
+    let mut w = seeded_weights(10, 20, 4);
     w.label_path = svseg_core::model::LabelPath {
         weighting: svseg_core::model::LabelWeighting::Posterior,
         residual_alpha: 1.0,
@@ -106,6 +109,11 @@ fn engines() -> impl Iterator<Item = (String, Config, Option<Model>)> {
 }
 
 fn step(e: &mut Engine<Frozen>, s: &Shot) -> FrameReport {
+    step_with_labels(e, s, true)
+}
+
+/// One frame of `s`, with its 2D labels or without any.
+fn step_with_labels(e: &mut Engine<Frozen>, s: &Shot, with_labels: bool) -> FrameReport {
     let frame = Frame {
         depth: &s.depth,
         depth_unit_m: 0.001,
@@ -117,7 +125,7 @@ fn step(e: &mut Engine<Frozen>, s: &Shot) -> FrameReport {
         ids: &s.labels,
         confidence: None,
     };
-    e.process(&frame, Some(&labels)).unwrap()
+    e.process(&frame, with_labels.then_some(&labels)).unwrap()
 }
 
 /// Output label of every observed voxel near the surface, in map order, with its position.
@@ -503,18 +511,7 @@ fn supervoxels_without_label_evidence_are_not_committed_by_the_label_reading_mod
     let committed = |mode: Mode, with_labels: bool| {
         let mut e = engine(config(mode));
         for s in &shots {
-            let frame = Frame {
-                depth: &s.depth,
-                depth_unit_m: 0.001,
-                colour: Some(&s.colour),
-                T_W_C: s.pose,
-                intrinsics: room::K,
-            };
-            let labels = LabelImage {
-                ids: &s.labels,
-                confidence: None,
-            };
-            e.process(&frame, with_labels.then_some(&labels)).unwrap();
+            step_with_labels(&mut e, s, with_labels);
         }
         output_labels(&e).iter().filter(|(_, l)| *l != 0).count()
     };
