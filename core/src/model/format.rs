@@ -53,7 +53,7 @@ pub enum WeightsError {
     },
     /// A tensor or header field disagrees with the architecture; the string names it.
     ShapeMismatch {
-        /// Which field ("weight_net[2].weight", "class_map_nyu40", ...).
+        /// Which field (`"weight_net[2].weight"`, "class_map_nyu40", ...).
         what: &'static str,
         /// Elements the architecture needs.
         expected: usize,

@@ -74,7 +74,7 @@ impl Model {
         })
     }
 
-    /// Decodes a weights file (see [`format`]) and packs it.
+    /// Decodes a weights file (see [`format`](mod@format)) and packs it.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
         Self::new(&ModelWeights::from_bytes(bytes)?)
     }

@@ -6,7 +6,7 @@ use core::fmt;
 #[derive(Debug)]
 #[non_exhaustive]
 pub enum SamplesError {
-    /// The file does not start with [`MAGIC`] or the trailer with [`END_MAGIC`].
+    /// The file does not start with [`MAGIC`](crate::model::samples::MAGIC) or the trailer with [`END_MAGIC`](crate::model::samples::END_MAGIC).
     BadMagic,
     /// The file has another format version.
     UnsupportedVersion {

@@ -9,7 +9,7 @@
 //! threshold stale, and [`RefreshConfig::ALWAYS`] re-predicts every dirty supervoxel that
 //! changed at all.
 //!
-//! [DESIGN] The paper predicts every updated supervoxel; this gate is our addition for speed
+//! DESIGN: The paper predicts every updated supervoxel; this gate is our addition for speed
 //! (the network was a third of the frame at 1 cm; the gate halves the predictions per frame).
 //! Its defaults keep mIoU within 0.3 point of gating off on the procedural rooms (see
 //! `ACCURACY.md` and `tests/integration/refresh.rs`). In `psf` the label term is the histogram

@@ -9,7 +9,7 @@
 //! Members are an intrinsic doubly linked list through a side table indexed by surface slot
 //! (links and owner in one record per member), so iterating a supervoxel's voxels is O(|s|), a
 //! member joins or leaves in O(1), and nothing allocates. Statistics are kept as exact running
-//! sums (`stats.rs`) and turned into means by [`SupervoxelArena::finish_stats`].
+//! sums (`stats.rs`) and turned into means by `SupervoxelArena::finish_stats`.
 //!
 //! Neighbour padding rule [DESIGN, §1.12]: the first `neighbour_count` entries are adjacent
 //! supervoxels by increasing centroid distance (ties by slot); the rest of the K entries repeat

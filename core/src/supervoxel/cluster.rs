@@ -43,9 +43,9 @@
 //! sample; on 64-frame scene0000 walks the first frame's s_nom was 78 and 152 voxels against
 //! 110 and 127 for the final map, and progressive maps ended with 1.40× and 0.90× the
 //! supervoxels of a full re-clustering (now 1.24× and 1.00×). Calls stay full until the map
-//! counts [`MIN_NOMINAL_CELLS`] cells. Later frames ask for round((|U′| − room) /
+//! counts `MIN_NOMINAL_CELLS` cells. Later frames ask for round((|U′| − room) /
 //! s_nom) new supervoxels beyond the anchors, room being what the anchors lack to s_nom (they
-//! are filled first), with fusion capped at [`LAMBDA_CAP`] times that λ (`bp.rs`). The size
+//! are filled first), with fusion capped at `LAMBDA_CAP` times that λ (`bp.rs`). The size
 //! rule caps merges at `max_size_ratio · s_nom` voxels, except that a region below
 //! `min_size_ratio · s_nom` may still join one of up to twice that.
 //!
@@ -232,7 +232,7 @@ impl Clusterer {
     }
 
     /// The nominal supervoxel size (voxels) progressive calls aim at, once a full clustering
-    /// fixed one (calls stay full until the map counts [`MIN_NOMINAL_CELLS`] cells).
+    /// fixed one (calls stay full until the map counts `MIN_NOMINAL_CELLS` cells).
     pub fn nominal_size_voxels(&self) -> Option<f32> {
         self.nominal.map(|n| n.now(&self.occupancy).0)
     }

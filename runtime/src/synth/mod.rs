@@ -3,12 +3,12 @@
 //! segmenter with realistic, view-consistent errors, and a writer for the ScanNet
 //! exported-frames layout.
 //!
-//! Stages, one per file: [`primitive`] (shapes, textures, ray casting), [`room`], [`furniture`],
+//! Stages, one per file: [`primitive`] (shapes, textures, ray casting), [`room`], `furniture`,
 //! `clutter` and `palette` (seeded, domain-randomised layouts and appearance), [`sample`]
 //! (ground-truth points), [`trajectory`] and [`paths`] (walk, pan, perimeter and lawnmower camera
 //! paths), [`raycast`] (room renderer), [`normals`], [`splat`] and [`scan`] (scan renderer),
 //! [`noise`] (structured-light sensor and camera response), [`segmenter`] (simulated 2D
-//! predictions) and [`write`] (the stream on disk). Everything is deterministic for a seed:
+//! predictions) and [`write`](mod@write) (the stream on disk). Everything is deterministic for a seed:
 //! layout and paths use [`rng::Rng`], per-pixel effects a hash of (seed, frame, pixel).
 
 mod clutter;

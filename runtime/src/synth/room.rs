@@ -4,7 +4,7 @@
 //! class (a few classes left out at random, as real rooms lack some), then clutter on tops and
 //! on the floor. Pieces stand against the walls or, for table groups, in the middle, without
 //! overlap; pieces that find no free spot are left out. Appearance is drawn per instance from
-//! one palette for every class ([`super::palette`]), so neither colour nor layout names a
+//! one palette for every class (`palette`), so neither colour nor layout names a
 //! class; room 0 is the demo, rooms 1-3 the test rooms.
 
 use super::palette::{self, Appearance};

@@ -1,5 +1,5 @@
-//! AVX-512F dense kernel: tiles of [`MR`] rows × two panels (32 columns) in 24 zmm
-//! accumulators, with the inputs cut into blocks of [`KC`] so a tile's two panel slices
+//! AVX-512F dense kernel: tiles of `MR` rows × two panels (32 columns) in 24 zmm
+//! accumulators, with the inputs cut into blocks of `KC` so a tile's two panel slices
 //! (KC × 32 floats = 32 KB) are read from L1 by every row tile of the task. Partial sums wait
 //! in a per-task buffer between input blocks; per output element the fused multiply-adds run
 //! in input order from 0, exactly as in [`super::scalar`], so the bits agree.
