@@ -33,7 +33,7 @@ fn integrate(c: &mut Criterion) {
                 .unwrap();
             let config = Config::with_voxel_size(voxel_m);
             let mut map = VoxelMap::new(&config.map).unwrap();
-            let mut integrator = Integrator::new(map.capacity());
+            let mut integrator = Integrator::new(map.capacity()).unwrap();
             let mut updates = 0;
             for f in &frames {
                 let r = pool

@@ -68,7 +68,7 @@ impl Stream {
         config.supervoxel.max_working_voxels = 1 << 18;
         config.supervoxel.max_changed_voxels = 1 << 18;
         let map = VoxelMap::new(&config.map).unwrap();
-        let integrator = Integrator::new(map.capacity());
+        let integrator = Integrator::new(map.capacity()).unwrap();
         let intrinsics = match &source {
             Source::Rendered(_) => scannet_depth_intrinsics(),
             Source::Recorded(s, _) => s.intrinsics(),

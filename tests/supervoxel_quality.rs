@@ -111,7 +111,7 @@ fn render(
 /// Fuses depth and GT labels; with `progressive`, updates the supervoxels after every frame.
 fn fuse(stream: &[(Pose, RenderedFrame)], c: &Config, progressive: bool) -> VoxelMap {
     let mut map = VoxelMap::new(&c.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let mut labels = LabelFuser::new(&c.labels).unwrap();
     let mut sv = Supervoxels::new(&c.supervoxel, map.capacity(), labels.classes()).unwrap();
     for (pose, f) in stream {

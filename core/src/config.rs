@@ -19,6 +19,10 @@ pub struct Config {
     pub supervoxel: SupervoxelConfig,
     /// The segmentation mode and the prediction, CRF and commit stages.
     pub segment: SegmentConfig,
+    /// Largest fixed storage `Engine::new` may allocate ([`crate::MemoryBudget`]), bytes.
+    /// Default 8 GiB: far above the defaults (about 0.85 GiB at 1 cm), it stops settings that
+    /// would exhaust a device; set it to the memory the engine may use.
+    pub memory_limit_bytes: u64,
 }
 
 /// Voxel map geometry and its fixed capacity.
@@ -66,6 +70,7 @@ impl Default for Config {
             labels: LabelConfig::default(),
             supervoxel: SupervoxelConfig::default(),
             segment: SegmentConfig::default(),
+            memory_limit_bytes: 8 << 30,
         }
     }
 }
@@ -77,6 +82,39 @@ impl Config {
         c.map.voxel_size_m = voxel_size_m;
         c.integration.truncation_m = 4.0 * voxel_size_m;
         c
+    }
+
+    /// The configuration `Engine::new` runs for its mode, validated: the mode decides the
+    /// clusterer, and the label-fusion rule follows from the model's label input (which
+    /// replaces `segment.label_weighting`) or, without a model, from `segment.label_weighting`.
+    pub fn resolved(&self, model: Option<&crate::model::Model>) -> Result<Config> {
+        let mut config = self.clone();
+        let mode = config.segment.mode;
+        if let Some(model) = model {
+            config.segment.label_weighting = model.label_path().weighting;
+        }
+        config.labels.mode = mode.label_fusion(config.segment.label_weighting);
+        if let Some(method) = mode.cluster_method() {
+            config.supervoxel.method = method;
+        }
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Whether the mode runs the Supervoxel-CNN.
+    pub(crate) fn runs_network(&self) -> bool {
+        self.segment.mode.needs_model() && self.segment.run_network
+    }
+
+    /// Whether the mode smooths its predictions with the CRF.
+    pub(crate) fn runs_crf(&self) -> bool {
+        let mode = self.segment.mode;
+        mode.uses_crf() && (self.runs_network() || !mode.needs_model())
+    }
+
+    /// Supervoxels per forward pass.
+    pub(crate) fn batch(&self) -> usize {
+        (self.segment.batch as usize).min(self.segment.max_predicted as usize)
     }
 
     /// Checks every field against its documented range.

@@ -109,7 +109,7 @@ pub struct Crf {
 }
 
 fn zeroed(len: usize) -> Result<Vec<f32>> {
-    crate::model::filled(len, 0.0)
+    crate::mem::filled(len, 0.0)
 }
 
 fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
@@ -122,6 +122,11 @@ fn gauss(d2: f32, theta: f32) -> f32 {
 }
 
 impl Crf {
+    /// Bytes [`Crf::new`] allocates.
+    pub fn memory_bytes(k: usize, classes: usize, max_nodes: usize) -> usize {
+        crate::mem::bytes::<f32>(max_nodes * (k + 1) + 3 * max_nodes * classes)
+    }
+
     /// Allocates every buffer for graphs of up to `max_nodes` nodes.
     pub fn new(params: CrfParams, k: usize, classes: usize, max_nodes: usize) -> Result<Self> {
         params.validate()?;

@@ -9,6 +9,7 @@
 //! it): a call from outside a pool hands its jobs to rayon's global injector queue, which
 //! allocates a small block every 63 jobs.
 
+use crate::budget::MemoryBudget;
 use crate::camera::Frame;
 use crate::config::Config;
 use crate::crf::{Crf, CrfParams};
@@ -16,6 +17,7 @@ use crate::error::{Error, Result};
 use crate::integrate::{IntegrationReport, Integrator};
 use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
 use crate::map::{Voxel, VoxelIndex, VoxelMap};
+use crate::mem::filled;
 use crate::model::features::LabelSource;
 use crate::model::Model;
 use crate::segment::commit::Committed;
@@ -24,7 +26,6 @@ use crate::segment::psf::{self, fuse_supervoxel_probabilities};
 use crate::segment::select::{SelectReport, Selection};
 use crate::segment::Mode;
 use crate::supervoxel::{SupervoxelReport, Supervoxels};
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// A monotonic clock in microseconds. The core has no clock of its own (no_std); the runtime
@@ -148,22 +149,16 @@ pub struct Engine<C: Clock> {
 }
 
 impl<C: Clock> Engine<C> {
-    /// Allocates everything the loop needs for `config.segment.mode`; the SVConv modes need
-    /// `model`. The mode decides the clusterer and, with the model's label input (which
-    /// replaces `config.segment.label_weighting`), the label-fusion rule (overriding
-    /// `config.labels.mode` and `config.supervoxel.method`).
-    pub fn new(mut config: Config, model: Option<Model>, clock: C) -> Result<Self> {
+    /// Allocates everything the loop needs for `config.segment.mode` (as
+    /// [`Config::resolved`] sets it up); the SVConv modes need `model`. Refuses a
+    /// configuration whose [`MemoryBudget`] exceeds `config.memory_limit_bytes` before
+    /// allocating anything.
+    pub fn new(config: Config, model: Option<Model>, clock: C) -> Result<Self> {
+        let config = config.resolved(model.as_ref())?;
+        MemoryBudget::of_resolved(&config, model.as_ref()).check(config.memory_limit_bytes)?;
         let mode = config.segment.mode;
-        if let Some(model) = &model {
-            config.segment.label_weighting = model.label_path().weighting;
-        }
-        config.labels.mode = mode.label_fusion(config.segment.label_weighting);
-        if let Some(method) = mode.cluster_method() {
-            config.supervoxel.method = method;
-        }
-        config.validate()?;
         let map = VoxelMap::new(&config.map)?;
-        let integrator = Integrator::new(map.capacity());
+        let integrator = Integrator::new(map.capacity())?;
         let labels = LabelFuser::new(&config.labels)?;
         let stages = match mode.cluster_method() {
             Some(_) => Some(SupervoxelStages::new(
@@ -351,15 +346,19 @@ impl SupervoxelStages {
         let (k, m) = (config.supervoxel.k_neighbours, classes.len());
         let max_selected = config.segment.max_predicted as usize;
         let slots = config.supervoxel.max_supervoxels as usize;
-        let network = mode.needs_model() && config.segment.run_network;
-        let predictor = match (network, model) {
+        let predictor = match (config.runs_network(), model) {
             (false, _) => None,
             (true, None) => return Err(Error::ModelRequired(mode.name())),
             (true, Some(model)) => {
                 check_model(&model, k, classes)?;
-                let batch = (config.segment.batch as usize).min(max_selected);
                 let (neighbourhood, mask) = (mode.neighbourhood(), mode.features());
-                Some(Predictor::new(model, batch, slots, neighbourhood, mask)?)
+                Some(Predictor::new(
+                    model,
+                    config.batch(),
+                    slots,
+                    neighbourhood,
+                    mask,
+                )?)
             }
         };
         if mode == Mode::Psf && m > psf::MAX_CLASSES {
@@ -368,20 +367,20 @@ impl SupervoxelStages {
         let crf_params = predictor
             .as_ref()
             .map_or_else(CrfParams::default, |p| p.model().crf_params());
-        let crf = match mode.uses_crf() && (network || !mode.needs_model()) {
+        let crf = match config.runs_crf() {
             true => Some(Crf::new(crf_params, k, m, max_selected)?),
             false => None,
         };
         Ok(SupervoxelStages {
             supervoxels: Supervoxels::new(&config.supervoxel, map_blocks, classes)?,
-            selection: Selection::new(max_selected, k, m, slots, config.segment.refresh),
+            selection: Selection::new(max_selected, k, m, slots, config.segment.refresh)?,
             predictor,
             crf,
-            probabilities: vec![0.0; max_selected * m],
-            refined: vec![0.0; max_selected * m],
-            evidence: vec![true; max_selected],
+            probabilities: filled(max_selected * m, 0.0)?,
+            refined: filled(max_selected * m, 0.0)?,
+            evidence: filled(max_selected, true)?,
             classes: m,
-            committed: Committed::new(slots, config.segment.temporal_window as usize),
+            committed: Committed::new(slots, config.segment.temporal_window as usize)?,
         })
     }
 

@@ -27,6 +27,14 @@ pub enum Error {
     InvalidConfig(&'static str),
     /// The allocator could not provide the fixed-capacity storage asked for at construction.
     OutOfMemory,
+    /// The configuration's fixed storage ([`crate::MemoryBudget`]) exceeds
+    /// `Config::memory_limit_bytes`; nothing was allocated.
+    MemoryBudget {
+        /// Bytes the configuration needs.
+        needed_bytes: u64,
+        /// The limit.
+        limit_bytes: u64,
+    },
     /// A caller buffer (model input/output, CRF graph) has the wrong number of elements.
     BufferSize {
         /// Which buffer ("displacements", "features", "probabilities", ...).
@@ -66,6 +74,17 @@ impl fmt::Display for Error {
             Error::NonFinitePose => write!(f, "pose has a NaN or infinite component"),
             Error::InvalidConfig(field) => write!(f, "configuration value out of range: {field}"),
             Error::OutOfMemory => write!(f, "could not allocate the fixed-capacity storage"),
+            Error::MemoryBudget {
+                needed_bytes,
+                limit_bytes,
+            } => write!(
+                f,
+                "the configuration needs {needed_bytes} bytes ({:.1} MiB) of fixed storage, above \
+                 the limit of {limit_bytes} bytes ({:.1} MiB, Config::memory_limit_bytes): lower \
+                 the capacities or raise the limit",
+                *needed_bytes as f64 / 1048576.0,
+                *limit_bytes as f64 / 1048576.0
+            ),
             Error::BufferSize {
                 buffer,
                 expected,

@@ -6,6 +6,7 @@
 
 extern crate alloc;
 
+mod budget;
 pub mod camera;
 pub mod config;
 mod cpu;
@@ -15,6 +16,7 @@ pub mod error;
 pub mod integrate;
 pub mod labels;
 pub mod map;
+mod mem;
 pub mod model;
 mod num;
 pub mod par;
@@ -22,6 +24,7 @@ pub mod segment;
 pub mod supervoxel;
 pub mod surface;
 
+pub use budget::MemoryBudget;
 pub use camera::{Frame, Intrinsics, Pose};
 pub use config::Config;
 #[cfg(feature = "std")]

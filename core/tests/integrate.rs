@@ -70,7 +70,7 @@ fn integration_allocates_nothing_after_the_first_frame() {
     let _guard = serial();
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let poses: Vec<_> = (0..6)
         .map(|i| pose(0.05 * i as f32, 0.1 * i as f32))
         .collect();
@@ -111,7 +111,7 @@ fn integration_allocates_nothing_after_the_first_frame() {
 fn fused_floor(frames: usize) -> (Config, VoxelMap) {
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let colour = vec![[10u8, 20, 30]; K.pixel_count()];
     for i in 0..frames {
         let p = pose(0.1 * i as f32, 0.0);
@@ -197,7 +197,7 @@ fn a_tiny_capacity_refuses_and_counts_new_blocks() {
     let mut config = Config::with_voxel_size(0.02);
     config.map.max_blocks = 10;
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let colour = vec![[0u8; 3]; K.pixel_count()];
     let mut refused = 0;
     for i in 0..3 {
@@ -218,7 +218,7 @@ fn empty_and_invalid_frames_leave_the_map_unchanged() {
     let _guard = serial();
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let colour = vec![[0u8; 3]; K.pixel_count()];
     let p = pose(0.0, 0.0);
     let d = floor_depth(&p);
@@ -267,7 +267,7 @@ fn one_and_two_threads_give_bit_identical_maps() {
         pool.install(|| {
             let config = Config::with_voxel_size(0.01);
             let mut map = VoxelMap::new(&config.map).unwrap();
-            let mut integrator = Integrator::new(map.capacity());
+            let mut integrator = Integrator::new(map.capacity()).unwrap();
             let colour: Vec<[u8; 3]> = (0..K.pixel_count())
                 .map(|i| [(i % 251) as u8, (i % 13) as u8, 7])
                 .collect();
@@ -297,7 +297,7 @@ mod labels {
         config.labels.mode = mode;
         config.labels.keyframes.every_n_frames = 1;
         let mut map = VoxelMap::new(&config.map).unwrap();
-        let mut integrator = Integrator::new(map.capacity());
+        let mut integrator = Integrator::new(map.capacity()).unwrap();
         let mut fuser = LabelFuser::new(&config.labels).unwrap();
         let colour = vec![[0u8; 3]; K.pixel_count()];
         let labels = LabelImage {
@@ -397,7 +397,7 @@ mod labels {
             config.labels.mode = mode;
             config.labels.keyframes.every_n_frames = 1;
             let mut map = VoxelMap::new(&config.map).unwrap();
-            let mut integrator = Integrator::new(map.capacity());
+            let mut integrator = Integrator::new(map.capacity()).unwrap();
             let mut fuser = LabelFuser::new(&config.labels).unwrap();
             let colour = vec![[0u8; 3]; K.pixel_count()];
             let ids: Vec<u8> = (0..K.pixel_count()).map(|i| [1, 2, 5][i % 3]).collect();
@@ -460,7 +460,7 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
     let run = |kernel: Kernel| {
         let config = Config::with_voxel_size(0.01);
         let mut map = VoxelMap::new(&config.map).unwrap();
-        let mut integrator = Integrator::new(map.capacity());
+        let mut integrator = Integrator::new(map.capacity()).unwrap();
         assert!(integrator.set_kernel(kernel) || kernel != Kernel::Scalar);
         let colour: Vec<[u8; 3]> = (0..K.pixel_count())
             .map(|i| [(i % 251) as u8, (i % 13) as u8, 7])
@@ -504,7 +504,7 @@ fn row_masks_kept_by_integration_match_the_voxels() {
     for kernel in kernels {
         let config = Config::with_voxel_size(0.01);
         let mut map = VoxelMap::new(&config.map).unwrap();
-        let mut integrator = Integrator::new(map.capacity());
+        let mut integrator = Integrator::new(map.capacity()).unwrap();
         assert!(integrator.set_kernel(kernel));
         let colour = vec![[90u8, 90, 90]; K.pixel_count()];
         let integrate = |map: &mut VoxelMap, integrator: &mut Integrator, i: usize| {
@@ -606,7 +606,7 @@ fn scalar_and_simd_kernels_agree_on_every_branch() {
     // kernel's unit) 0..=16.
     let run = |kernel: Kernel| {
         let mut map = VoxelMap::new(&config.map).unwrap();
-        let mut integrator = Integrator::new(map.capacity());
+        let mut integrator = Integrator::new(map.capacity()).unwrap();
         assert!(integrator.set_kernel(kernel));
         let mut rows_with = [0u32; 9];
         let mut pairs_with = [0u32; 17];

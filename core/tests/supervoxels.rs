@@ -35,7 +35,7 @@ fn pipeline(edit: impl FnOnce(&mut Config)) -> Pipeline {
     config.supervoxel.max_supervoxels = 4096;
     edit(&mut config);
     let map = VoxelMap::new(&config.map).unwrap();
-    let integrator = Integrator::new(map.capacity());
+    let integrator = Integrator::new(map.capacity()).unwrap();
     let sv = Supervoxels::new(&config.supervoxel, map.capacity(), &ClassMap::scannet20()).unwrap();
     Pipeline {
         config,

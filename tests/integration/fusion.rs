@@ -52,7 +52,7 @@ fn raycast_depth_of_the_fused_kitchen_matches_the_input_within_a_centimetre() {
     let (k, unit) = (seq.intrinsics(), seq.depth_unit_m());
     let config = Config::default(); // 1 cm voxels, 4 cm truncation
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let mut frames = Vec::new();
     for i in 0..seq.len() {
         let mut b = FrameBuffers::new();
@@ -102,7 +102,7 @@ fn a_corrupt_frame_mid_stream_is_a_typed_error_and_changes_nothing() {
     let (k, unit) = (seq.intrinsics(), seq.depth_unit_m());
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let mut buffers = FrameBuffers::new();
     seq.read_frame(0, &mut buffers).unwrap();
     integrator

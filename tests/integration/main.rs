@@ -26,6 +26,7 @@ fn room_stream(dir: &Path, seed: u64, frames: usize) -> PathBuf {
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
         path: None,
+        fps: 30,
         width: 640,
         height: 480,
     })

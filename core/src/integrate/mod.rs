@@ -7,6 +7,7 @@ use crate::config::IntegrationConfig;
 use crate::cpu::{self, Feature};
 use crate::error::Result;
 use crate::map::{BlockCoord, BlockSlot, VoxelMap, BLOCK_SIDE};
+use crate::mem::{bytes, filled, reserved};
 use crate::par;
 use alloc::vec;
 use alloc::vec::Vec;
@@ -98,16 +99,22 @@ const MAX_RAY_STEPS: usize = 64;
 
 impl Integrator {
     /// State for a map with `capacity` blocks.
-    pub fn new(capacity: usize) -> Self {
-        Integrator {
-            touched: Vec::with_capacity(capacity),
-            stamp: vec![0; capacity],
+    pub fn new(capacity: usize) -> Result<Self> {
+        Ok(Integrator {
+            touched: reserved(capacity)?,
+            stamp: filled(capacity, 0)?,
             frame_stamp: 0,
-            updates: vec![0; capacity],
+            updates: filled(capacity, 0)?,
             candidates: Vec::new(),
             band_counts: Vec::new(),
             kernel: Kernel::best(),
-        }
+        })
+    }
+
+    /// Bytes [`Integrator::new`] allocates (the per-frame candidate lists grow with the image
+    /// at the first frames and are not counted).
+    pub fn memory_bytes(capacity: usize) -> usize {
+        3 * bytes::<u32>(capacity)
     }
 
     /// Selects the kernel (default [`Kernel::best`]); all give identical maps. Returns `false`

@@ -16,7 +16,7 @@ use super::project::Vote;
 use super::ClassMap;
 use crate::error::{Error, Result};
 use crate::map::VoxelMap;
-use alloc::vec;
+use crate::mem::{bytes, filled};
 use alloc::vec::Vec;
 
 const EMPTY: u64 = u64::MAX;
@@ -37,13 +37,24 @@ pub struct SemanticArena {
 }
 
 impl SemanticArena {
+    /// Hash slots for `capacity` voxels: a power of two at least twice the capacity.
+    fn slots(capacity: usize) -> usize {
+        capacity.saturating_mul(2).next_power_of_two()
+    }
+
+    /// Bytes [`SemanticArena::new`] allocates for `capacity` voxels and `classes` classes.
+    pub fn memory_bytes(capacity: usize, classes: usize) -> usize {
+        let slots = Self::slots(capacity);
+        bytes::<u64>(slots) + bytes::<u32>(slots) + bytes::<u16>(capacity.saturating_mul(classes))
+    }
+
     /// An arena for `capacity` voxels and `classes.len()` classes.
     pub fn new(capacity: usize, classes: &ClassMap) -> Result<Self> {
         let m = classes.len();
         if capacity == 0 || m < 2 {
             return Err(Error::InvalidConfig("labels.sf_max_voxels"));
         }
-        let slots = (2 * capacity).next_power_of_two();
+        let slots = Self::slots(capacity);
         let mut penalty = [0u16; 256];
         for (c, p) in penalty.iter_mut().enumerate() {
             let conf = (c as f32 / 255.0).clamp(1.0 / m as f32 + 0.01, 0.99);
@@ -53,10 +64,10 @@ impl SemanticArena {
         }
         Ok(SemanticArena {
             classes: m,
-            keys: vec![EMPTY; slots],
-            slot_of_entry: vec![0; slots],
+            keys: filled(slots, EMPTY)?,
+            slot_of_entry: filled(slots, 0)?,
             mask: slots - 1,
-            neg_log: vec![0; capacity * m],
+            neg_log: filled(capacity.saturating_mul(m), 0)?,
             len: 0,
             capacity,
             penalty,

@@ -69,6 +69,17 @@ pub struct LabelFuser {
 }
 
 impl LabelFuser {
+    /// Bytes [`LabelFuser::new`] allocates for `config` (the Bayes mode's side arena; the
+    /// per-frame vote lists grow with the image at the first frames and are not counted).
+    pub fn memory_bytes(config: &LabelConfig) -> usize {
+        match config.mode {
+            LabelFusionMode::MaxPool => 0,
+            LabelFusionMode::Bayes => {
+                SemanticArena::memory_bytes(config.sf_max_voxels as usize, config.class_ids.len())
+            }
+        }
+    }
+
     /// Builds the stage; the Bayesian arena is allocated here, once.
     pub fn new(config: &LabelConfig) -> Result<Self> {
         let classes = ClassMap::new(&config.class_ids)?;

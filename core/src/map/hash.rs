@@ -45,11 +45,22 @@ impl BlockHash {
     /// A table for up to `capacity` blocks (below 2^31); `OutOfMemory` when the allocator
     /// cannot provide it.
     pub fn new(capacity: u32) -> Result<Self, Error> {
-        let slots = (2 * capacity as usize).next_power_of_two().max(16);
+        let slots = Self::slots(capacity);
         Ok(BlockHash {
             entries: ZeroedArray::new(slots)?,
             mask: slots - 1,
         })
+    }
+
+    /// Table slots for `capacity` blocks: a power of two at least twice the capacity, so
+    /// probes stay short at full load.
+    fn slots(capacity: u32) -> usize {
+        (2 * capacity as usize).next_power_of_two().max(16)
+    }
+
+    /// Bytes [`BlockHash::new`] allocates.
+    pub fn memory_bytes(capacity: u32) -> usize {
+        crate::mem::bytes::<Entry>(Self::slots(capacity))
     }
 
     /// Arena index of the block at `coord`, if present.

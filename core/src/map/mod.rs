@@ -100,10 +100,7 @@ impl VoxelMap {
         let n = config.max_blocks as usize;
         // The largest piece first, so an impossible capacity fails before anything is held.
         let arena = ZeroedArray::new(n)?;
-        let mut coords = Vec::new();
-        coords
-            .try_reserve_exact(n)
-            .map_err(|_| Error::OutOfMemory)?;
+        let coords = crate::mem::reserved(n)?;
         Ok(VoxelMap {
             voxel_size_m: config.voxel_size_m,
             hash: BlockHash::new(config.max_blocks)?,
@@ -114,6 +111,20 @@ impl VoxelMap {
             edits: ZeroedArray::new(n)?,
             near: ZeroedArray::new(n)?,
         })
+    }
+
+    /// Bytes [`VoxelMap::new`] allocates for `config` (the arena's pages are backed only
+    /// once blocks are used, but a budget must assume they all will be).
+    pub fn memory_bytes(config: &MapConfig) -> usize {
+        use crate::mem::bytes;
+        let n = config.max_blocks as usize;
+        bytes::<Block>(n)
+            + BlockHash::memory_bytes(config.max_blocks)
+            + bytes::<RowMasks>(n)
+            + bytes::<bool>(n)
+            + bytes::<BlockCoord>(n)
+            + bytes::<u32>(n)
+            + bytes::<NearBlocks>(n)
     }
 
     /// Voxel edge length, metres.

@@ -14,11 +14,11 @@
 //! confidences, O(members)), or the members' fused Bayes posterior (`Posterior`, the `psf`
 //! rule, from the Bayes side arena, O(members · M)). All zeros when no member carries a label.
 
-use super::filled;
 use super::label_path::LabelWeighting;
 use crate::error::{Error, Result};
 use crate::labels::bayes::SemanticArena;
 use crate::map::VoxelMap;
+use crate::mem::{bytes, filled};
 use crate::segment::psf;
 use crate::supervoxel::{SupervoxelArena, Supervoxels};
 use alloc::vec::Vec;
@@ -94,10 +94,7 @@ const REFRESH_ROUND: usize = 512;
 impl InputBuilder {
     /// A builder for `spec` over an arena of `slots` slots and `classes` classes.
     pub fn new(spec: InputSpec, slots: usize, classes: usize) -> Result<Self> {
-        let cached = match spec.weighting {
-            LabelWeighting::FusionWeight | LabelWeighting::Posterior => slots,
-            LabelWeighting::VoxelCount => 0,
-        };
+        let cached = Self::cached_slots(spec.weighting, slots);
         if spec.weighting == LabelWeighting::Posterior && classes > psf::MAX_CLASSES {
             return Err(Error::InvalidConfig(
                 "features: a posterior label input fuses at most 64 classes",
@@ -113,6 +110,26 @@ impl InputBuilder {
             scratch_signature: filled(cached.min(REFRESH_ROUND), 0u64)?,
             signature: filled(cached, 0u64)?,
         })
+    }
+
+    /// Slots whose label distribution is kept (every slot, unless the input counts voxels).
+    fn cached_slots(weighting: LabelWeighting, slots: usize) -> usize {
+        match weighting {
+            LabelWeighting::FusionWeight | LabelWeighting::Posterior => slots,
+            LabelWeighting::VoxelCount => 0,
+        }
+    }
+
+    /// Bytes [`InputBuilder::new`] allocates.
+    pub fn memory_bytes(weighting: LabelWeighting, slots: usize, classes: usize) -> usize {
+        let cached = Self::cached_slots(weighting, slots);
+        let round = cached.min(REFRESH_ROUND);
+        bytes::<f32>(cached.saturating_mul(classes))
+            + bytes::<bool>(cached)
+            + bytes::<u32>(cached)
+            + bytes::<f32>(round * classes)
+            + bytes::<u64>(round)
+            + bytes::<u64>(cached)
     }
 
     /// The inputs this builder writes.

@@ -32,7 +32,8 @@ pub use label_path::{LabelPath, LabelWeighting};
 pub use samples::{SampleHeader, SamplesError};
 
 use crate::crf::CrfParams;
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::mem::filled;
 use alloc::vec::Vec;
 use kernels::PackedDense;
 
@@ -121,6 +122,14 @@ pub struct Workspace {
 }
 
 impl Workspace {
+    /// Bytes [`Workspace::new`] allocates for `arch` and `max_batch` supervoxels.
+    pub fn memory_bytes(arch: &Architecture, max_batch: usize) -> usize {
+        let wn = max_batch * arch.k() * arch.max_weight_net_width();
+        let mlp = max_batch * arch.max_mlp_width();
+        let block = max_batch * arch.features() * arch.weight_channels();
+        crate::mem::bytes::<f32>(2 * wn + block + 2 * mlp)
+    }
+
     /// Buffers for batches of up to `max_batch` supervoxels of `model`.
     pub fn new(model: &Model, max_batch: usize) -> Result<Self> {
         let arch = &model.architecture;
@@ -141,17 +150,10 @@ impl Workspace {
     }
 }
 
-/// A buffer of `len` copies of `value`, or `OutOfMemory` instead of an abort.
-pub(crate) fn filled<T: Clone>(len: usize, value: T) -> Result<Vec<T>> {
-    let mut v = Vec::new();
-    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory)?;
-    v.resize(len, value);
-    Ok(v)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::Error;
     use alloc::vec;
 
     fn inputs(n: usize, arch: &Architecture) -> (Vec<f32>, Vec<f32>) {

@@ -10,9 +10,10 @@
 //! label is always its supervoxel's; a slot's label is valid only for the arena generation it
 //! was committed for, so a reused slot never shows its previous occupant's label.
 
+use crate::error::Result;
 use crate::map::VoxelMap;
+use crate::mem::{bytes, filled};
 use crate::supervoxel::Supervoxels;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// Longest temporal vote window.
@@ -34,16 +35,22 @@ pub struct Committed {
 
 impl Committed {
     /// Storage for `slots` arena slots and a vote over `window` predictions.
-    pub fn new(slots: usize, window: usize) -> Self {
+    pub fn new(slots: usize, window: usize) -> Result<Self> {
         let window = window.clamp(1, MAX_WINDOW);
-        Committed {
+        Ok(Committed {
             window,
-            label: vec![0; slots],
-            generation: vec![u32::MAX; slots],
-            history: vec![0; slots * window],
-            filled: vec![0; slots],
-            head: vec![0; slots],
-        }
+            label: filled(slots, 0)?,
+            generation: filled(slots, u32::MAX)?,
+            history: filled(slots * window, 0)?,
+            filled: filled(slots, 0)?,
+            head: filled(slots, 0)?,
+        })
+    }
+
+    /// Bytes [`Committed::new`] allocates.
+    pub fn memory_bytes(slots: usize, window: usize) -> usize {
+        let window = window.clamp(1, MAX_WINDOW);
+        3 * bytes::<u8>(slots) + bytes::<u32>(slots) + bytes::<u8>(slots * window)
     }
 
     /// Commits the argmax of each row of `probabilities` (`slots.len() × M`) for `slots` and
@@ -169,19 +176,19 @@ mod tests {
 
     #[test]
     fn vote_takes_the_majority_and_breaks_ties_by_recency() {
-        let mut c = Committed::new(1, 3);
+        let mut c = Committed::new(1, 3).unwrap();
         for class in [2u8, 1, 2] {
             c.push(0, class);
         }
         assert_eq!(c.vote(0), 2);
         c.push(0, 1); // ring now 1, 2, 1 (oldest 2 dropped)
         assert_eq!(c.vote(0), 1);
-        let mut tie = Committed::new(1, 4);
+        let mut tie = Committed::new(1, 4).unwrap();
         for class in [3u8, 4, 3, 4] {
             tie.push(0, class);
         }
         assert_eq!(tie.vote(0), 4);
-        let mut latest = Committed::new(1, 1);
+        let mut latest = Committed::new(1, 1).unwrap();
         latest.push(0, 5);
         latest.push(0, 6);
         assert_eq!(latest.vote(0), 6);

@@ -2,10 +2,10 @@
 //! in batches of the workspace size.
 
 use crate::error::Result;
+use crate::mem::{bytes, filled};
 use crate::model::features::{FeatureMask, InputBuilder, InputSpec, LabelSource, Neighbourhood};
 use crate::model::{Model, Workspace};
 use crate::supervoxel::Supervoxels;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// The network and its per-batch input buffers.
@@ -37,10 +37,19 @@ impl Predictor {
         Ok(Predictor {
             workspace: Workspace::new(&model, batch)?,
             inputs: InputBuilder::new(spec, slots, arch.classes())?,
-            displacements_m: vec![0.0; batch * k * 3],
-            features: vec![0.0; batch * k * f],
+            displacements_m: filled(batch * k * 3, 0.0)?,
+            features: filled(batch * k * f, 0.0)?,
             model,
         })
+    }
+
+    /// Bytes [`Predictor::new`] allocates for `model` (not counting the model itself).
+    pub fn memory_bytes(model: &Model, batch: usize, slots: usize) -> usize {
+        let arch = model.architecture();
+        let (k, f) = (arch.k(), arch.features());
+        Workspace::memory_bytes(arch, batch)
+            + InputBuilder::memory_bytes(model.label_path().weighting, slots, arch.classes())
+            + bytes::<f32>(batch * k * (3 + f))
     }
 
     /// The model.

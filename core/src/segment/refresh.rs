@@ -17,8 +17,9 @@
 //! argmax waits for another trigger; the same holds for the SVConv modes whose model reads
 //! fusion weights or the posterior (`LabelWeighting`), whose P(s) can change that way too.
 
+use crate::error::Result;
+use crate::mem::{bytes, filled};
 use crate::supervoxel::SupervoxelArena;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// How far a supervoxel's features may drift before it is predicted again.
@@ -96,18 +97,26 @@ pub struct PredictedState {
 
 impl PredictedState {
     /// Room for `slots` arena slots of `k` neighbours and `m` classes.
-    pub fn new(config: RefreshConfig, slots: usize, k: usize, m: usize) -> Self {
-        PredictedState {
+    pub fn new(config: RefreshConfig, slots: usize, k: usize, m: usize) -> Result<Self> {
+        Ok(PredictedState {
             config,
             cos_normal: libm::cosf(config.normal_deg.to_radians()),
             k,
             m,
-            generation: vec![NEVER; slots],
-            count: vec![0; slots],
-            means: vec![[[0.0; 3]; 3]; slots],
-            histogram: vec![0; slots * m],
-            neighbours: vec![0; slots * k],
-        }
+            generation: filled(slots, NEVER)?,
+            count: filled(slots, 0)?,
+            means: filled(slots, [[0.0; 3]; 3])?,
+            histogram: filled(slots * m, 0)?,
+            neighbours: filled(slots * k, 0)?,
+        })
+    }
+
+    /// Bytes [`PredictedState::new`] allocates.
+    pub fn memory_bytes(slots: usize, k: usize, m: usize) -> usize {
+        2 * bytes::<u32>(slots)
+            + bytes::<[[f32; 3]; 3]>(slots)
+            + bytes::<u32>(slots * m)
+            + bytes::<u32>(slots * k)
     }
 
     /// True when `s` has drifted from its last prediction (or was never predicted).
@@ -196,7 +205,7 @@ mod tests {
     /// Two supervoxels of 10 members each at x = 0 and x = 1 m (voxel 0 and 100), neighbours
     /// of each other, members labelled class 0.
     fn arena() -> SupervoxelArena {
-        let mut a = SupervoxelArena::new(4, 2, 3, 64);
+        let mut a = SupervoxelArena::new(4, 2, 3, 64).unwrap();
         for s in 0..2u32 {
             assert_eq!(a.allocate(), Some(s));
             for m in 0..10 {
@@ -210,7 +219,7 @@ mod tests {
     }
 
     fn recorded(a: &SupervoxelArena) -> PredictedState {
-        let mut p = PredictedState::new(RefreshConfig::default(), 4, 2, 3);
+        let mut p = PredictedState::new(RefreshConfig::default(), 4, 2, 3).unwrap();
         assert!(p.needs_prediction(0, a), "never predicted");
         p.record(0, a);
         p.record(1, a);
@@ -245,7 +254,8 @@ mod tests {
             4,
             2,
             3,
-        );
+        )
+        .unwrap();
         q.record(0, &arena());
         // A second member 14 voxels away (count +20 %, ignored by `q`):
         a.link_test_member(0, 41, [14, 0, 0], [0, 0, 32767], [100; 3], Some(0));
@@ -255,7 +265,7 @@ mod tests {
 
     #[test]
     fn labels_colour_and_normal_drift_are_measured() {
-        let only = |c: RefreshConfig| PredictedState::new(c, 4, 2, 3);
+        let only = |c: RefreshConfig| PredictedState::new(c, 4, 2, 3).unwrap();
         let loose = RefreshConfig {
             count_fraction: 1.0,
             ..RefreshConfig::default()
@@ -291,12 +301,12 @@ mod tests {
 
     #[test]
     fn neighbour_order_never_matters_and_one_replacement_is_tolerated() {
-        let mut a = SupervoxelArena::new(6, 3, 1, 8);
+        let mut a = SupervoxelArena::new(6, 3, 1, 8).unwrap();
         for s in 0..6u32 {
             assert_eq!(a.allocate(), Some(s));
         }
         a.set_neighbours(0, &[1, 2, 3]);
-        let mut p = PredictedState::new(RefreshConfig::default(), 6, 3, 1);
+        let mut p = PredictedState::new(RefreshConfig::default(), 6, 3, 1).unwrap();
         p.record(0, &a);
         a.set_neighbours(0, &[3, 1, 2]);
         assert!(!p.needs_prediction(0, &a), "re-sorted");
@@ -305,7 +315,7 @@ mod tests {
         a.set_neighbours(0, &[1, 4, 5]);
         assert!(p.needs_prediction(0, &a), "two replaced");
         // A reused slot is a new supervoxel.
-        let mut p = PredictedState::new(RefreshConfig::default(), 6, 3, 1);
+        let mut p = PredictedState::new(RefreshConfig::default(), 6, 3, 1).unwrap();
         p.record(5, &a);
         a.release(5);
         assert_eq!(a.allocate(), Some(5));

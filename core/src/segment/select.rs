@@ -7,8 +7,9 @@
 
 use super::refresh::{PredictedState, RefreshConfig};
 use crate::crf::CrfGraph;
+use crate::error::Result;
+use crate::mem::{bytes, filled, reserved};
 use crate::supervoxel::SupervoxelArena;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// Neighbour slot marking "not in the selection" for the CRF (skipped there).
@@ -53,23 +54,32 @@ impl Selection {
         m: usize,
         slots: usize,
         refresh: RefreshConfig,
-    ) -> Self {
-        Selection {
+    ) -> Result<Self> {
+        Ok(Selection {
             k,
             max_selected,
-            slots: Vec::with_capacity(max_selected),
-            local: vec![0; slots],
-            stamp: vec![0; slots],
+            slots: reserved(max_selected)?,
+            local: filled(slots, 0)?,
+            stamp: filled(slots, 0)?,
             current: 0,
-            pending: Vec::with_capacity(slots),
-            next_pending: Vec::with_capacity(slots),
-            pending_stamp: vec![0; slots],
-            neighbours: Vec::with_capacity(max_selected * k),
-            centroids_m: Vec::with_capacity(max_selected),
-            colours: Vec::with_capacity(max_selected),
-            normals: Vec::with_capacity(max_selected),
-            predicted: PredictedState::new(refresh, slots, k, m),
-        }
+            pending: reserved(slots)?,
+            next_pending: reserved(slots)?,
+            pending_stamp: filled(slots, 0)?,
+            neighbours: reserved(max_selected * k)?,
+            centroids_m: reserved(max_selected)?,
+            colours: reserved(max_selected)?,
+            normals: reserved(max_selected)?,
+            predicted: PredictedState::new(refresh, slots, k, m)?,
+        })
+    }
+
+    /// Bytes [`Selection::new`] allocates.
+    pub fn memory_bytes(max_selected: usize, k: usize, m: usize, slots: usize) -> usize {
+        bytes::<u32>(max_selected)
+            + 5 * bytes::<u32>(slots)
+            + bytes::<u32>(max_selected * k)
+            + 3 * bytes::<[f32; 3]>(max_selected)
+            + PredictedState::memory_bytes(slots, k, m)
     }
 
     /// Selects the deferred and the `dirty` supervoxels with their neighbours, then builds the

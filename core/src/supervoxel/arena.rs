@@ -16,7 +16,8 @@
 //! the slot itself, so a fixed-size gather stays valid and adds the centre's own features.
 
 use super::stats::{Contribution, Sums};
-use alloc::vec;
+use crate::error::Result;
+use crate::mem::{bytes, filled};
 use alloc::vec::Vec;
 
 const NONE: u32 = u32::MAX;
@@ -60,27 +61,44 @@ pub struct SupervoxelArena {
 impl SupervoxelArena {
     /// `capacity` slots with `k` neighbours and `classes` histogram bins each, over a surface
     /// set of `surface_capacity` voxels.
-    pub fn new(capacity: usize, k: usize, classes: usize, surface_capacity: usize) -> Self {
-        let mut free_bits = vec![0u64; capacity.div_ceil(64)];
+    pub fn new(capacity: usize, k: usize, classes: usize, surface_capacity: usize) -> Result<Self> {
+        let mut free_bits = filled(capacity.div_ceil(64), 0u64)?;
         for s in 0..capacity {
             free_bits[s / 64] |= 1 << (s % 64);
         }
-        SupervoxelArena {
+        Ok(SupervoxelArena {
             k,
             classes,
-            sums: vec![Sums::default(); capacity],
-            centroid_m: vec![[0.0; 3]; capacity],
-            normal: vec![[0.0; 3]; capacity],
-            rgb: vec![[0.0; 3]; capacity],
-            histogram: vec![0; capacity * classes],
-            neighbours: vec![0; capacity * k],
-            neighbour_count: vec![0; capacity],
-            generation: vec![0; capacity],
-            head: vec![NONE; capacity],
-            links: vec![MemberLinks::UNLINKED; surface_capacity],
+            sums: filled(capacity, Sums::default())?,
+            centroid_m: filled(capacity, [0.0; 3])?,
+            normal: filled(capacity, [0.0; 3])?,
+            rgb: filled(capacity, [0.0; 3])?,
+            histogram: filled(capacity.saturating_mul(classes), 0)?,
+            neighbours: filled(capacity.saturating_mul(k), 0)?,
+            neighbour_count: filled(capacity, 0)?,
+            generation: filled(capacity, 0)?,
+            head: filled(capacity, NONE)?,
+            links: filled(surface_capacity, MemberLinks::UNLINKED)?,
             free_bits,
             live: 0,
-        }
+        })
+    }
+
+    /// Bytes [`SupervoxelArena::new`] allocates.
+    pub fn memory_bytes(
+        capacity: usize,
+        k: usize,
+        classes: usize,
+        surface_capacity: usize,
+    ) -> usize {
+        bytes::<u64>(capacity.div_ceil(64))
+            + bytes::<Sums>(capacity)
+            + 3 * bytes::<[f32; 3]>(capacity)
+            + bytes::<u32>(capacity.saturating_mul(classes))
+            + bytes::<u32>(capacity.saturating_mul(k))
+            + bytes::<u8>(capacity)
+            + 2 * bytes::<u32>(capacity)
+            + bytes::<MemberLinks>(surface_capacity)
     }
 
     /// Slots in total.
@@ -390,7 +408,7 @@ mod tests {
 
     #[test]
     fn freed_slots_are_reused_smallest_first_with_a_new_generation() {
-        let mut a = SupervoxelArena::new(70, 3, 2, 16);
+        let mut a = SupervoxelArena::new(70, 3, 2, 16).unwrap();
         let slots: Vec<u32> = (0..70).map(|_| a.allocate().unwrap()).collect();
         assert_eq!(slots, (0..70).collect::<Vec<u32>>());
         assert_eq!((a.allocate(), a.live_count()), (None, 70), "full: refused");
@@ -428,7 +446,7 @@ mod tests {
 
     #[test]
     fn neighbour_arrays_are_padded_with_the_slot_itself() {
-        let mut a = SupervoxelArena::new(8, 4, 1, 8);
+        let mut a = SupervoxelArena::new(8, 4, 1, 8).unwrap();
         for slot in 0..8 {
             assert_eq!(a.allocate(), Some(slot));
         }

@@ -16,9 +16,10 @@ use super::graph::DEGREE;
 use super::stats::Contribution;
 use super::surface::{Snapshot, SurfaceSet};
 use crate::cpu::{prefetch, PREFETCH_AHEAD};
+use crate::error::Result;
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
-use alloc::vec;
+use crate::mem::{bytes, filled, reserved};
 use alloc::vec::Vec;
 
 const NONE: u32 = u32::MAX;
@@ -44,21 +45,31 @@ pub(crate) struct AssignScratch {
 }
 
 impl AssignScratch {
-    pub fn new(working: usize, slots: usize) -> Self {
-        AssignScratch {
-            order: vec![0; working],
-            start: vec![0; working + 1],
-            cluster_slot: vec![NONE; working],
-            mark: vec![0; slots],
+    pub fn new(working: usize, slots: usize) -> Result<Self> {
+        Ok(AssignScratch {
+            order: filled(working, 0)?,
+            start: filled(working + 1, 0)?,
+            cluster_slot: filled(working, NONE)?,
+            mark: filled(slots, 0)?,
             mark_stamp: 0,
-            dirty_mark: vec![0; slots],
+            dirty_mark: filled(slots, 0)?,
             dirty_stamp: 1,
-            adjacent: Vec::with_capacity(MAX_ADJACENT),
-            pairs: Vec::with_capacity(8 * slots),
-            refresh: Vec::with_capacity(slots),
-            retained: vec![(NONE, 0); working],
-            overlap: vec![0; working],
-        }
+            adjacent: reserved(MAX_ADJACENT)?,
+            pairs: reserved(8 * slots)?,
+            refresh: reserved(slots)?,
+            retained: filled(working, (NONE, 0))?,
+            overlap: filled(working, 0)?,
+        })
+    }
+
+    /// Bytes [`AssignScratch::new`] allocates.
+    pub fn memory_bytes(working: usize, slots: usize) -> usize {
+        3 * bytes::<u32>(working)
+            + bytes::<u32>(working + 1)
+            + bytes::<(u32, u32)>(working)
+            + 3 * bytes::<u32>(slots)
+            + bytes::<(u32, u32)>(8 * slots)
+            + bytes::<u32>(MAX_ADJACENT)
     }
 
     fn next_mark(&mut self) -> u32 {

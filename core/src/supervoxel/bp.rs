@@ -32,8 +32,9 @@
 
 use super::exchange::{compact, exchange};
 use super::graph::{Metric, WorkGraph, DEGREE};
+use crate::error::Result;
+use crate::mem::{bytes, filled, reserved};
 use crate::par;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// Fusion passes at most (λ grows by 2^MAX_PASSES).
@@ -70,30 +71,38 @@ const GRAPH: u8 = 2;
 
 impl BpScratch {
     /// Room for `voxels` working voxels and `nodes` ≥ `voxels` graph nodes.
-    pub fn new(voxels: usize, nodes: usize) -> Self {
-        BpScratch {
-            parent: vec![0; nodes],
-            size: vec![0; nodes],
-            visited: vec![0; nodes],
+    pub fn new(voxels: usize, nodes: usize) -> Result<Self> {
+        Ok(BpScratch {
+            parent: filled(nodes, 0)?,
+            size: filled(nodes, 0)?,
+            visited: filled(nodes, 0)?,
             stamp: 0,
-            queue: Vec::with_capacity(nodes),
-            reps: Vec::with_capacity(voxels),
-            list_start: vec![0; voxels],
-            list_len: vec![0; voxels],
-            list_pool: vec![GRAPH; voxels],
-            pools: [
-                Vec::with_capacity(voxels * DEGREE),
-                Vec::with_capacity(voxels * DEGREE),
-            ],
-            dist: vec![0.0; voxels],
-            boundary: vec![false; voxels],
-            active: Vec::with_capacity(voxels),
-            next: Vec::with_capacity(voxels),
-            min_dist: Vec::with_capacity(voxels),
-            rep: vec![[[0.0; 3]; 3]; nodes],
+            queue: reserved(nodes)?,
+            reps: reserved(voxels)?,
+            list_start: filled(voxels, 0)?,
+            list_len: filled(voxels, 0)?,
+            list_pool: filled(voxels, GRAPH)?,
+            pools: [reserved(voxels * DEGREE)?, reserved(voxels * DEGREE)?],
+            dist: filled(voxels, 0.0)?,
+            boundary: filled(voxels, false)?,
+            active: reserved(voxels)?,
+            next: reserved(voxels)?,
+            min_dist: reserved(voxels)?,
+            rep: filled(nodes, [[0.0; 3]; 3])?,
             lambda_end: 0.0,
             truncated: 0,
-        }
+        })
+    }
+
+    /// Bytes [`BpScratch::new`] allocates.
+    pub fn memory_bytes(voxels: usize, nodes: usize) -> usize {
+        4 * bytes::<u32>(nodes)
+            + bytes::<[[f32; 3]; 3]>(nodes)
+            + 5 * bytes::<u32>(voxels)
+            + 2 * bytes::<u32>(voxels * DEGREE)
+            + bytes::<u8>(voxels)
+            + 2 * bytes::<f32>(voxels)
+            + bytes::<bool>(voxels)
     }
 
     #[inline]
@@ -327,7 +336,7 @@ mod tests {
             lambda_max: f32::INFINITY,
             exchange_min_changes: 1,
         };
-        let mut sc = BpScratch::new(20, 22);
+        let mut sc = BpScratch::new(20, 22).unwrap();
         let mut labels = vec![0; 22];
         let mut roots = vec![0; 20];
         let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
@@ -357,7 +366,7 @@ mod tests {
                 lambda_max: f32::INFINITY,
                 exchange_min_changes: 1,
             };
-            let mut sc = BpScratch::new(20, 22);
+            let mut sc = BpScratch::new(20, 22).unwrap();
             let (mut labels, mut roots) = (vec![0; 22], vec![0; 20]);
             let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
             assert_eq!(m, 19);
@@ -386,7 +395,7 @@ mod tests {
             lambda_max: f32::INFINITY,
             exchange_min_changes: 1,
         };
-        let mut sc = BpScratch::new(20, 22);
+        let mut sc = BpScratch::new(20, 22).unwrap();
         let mut labels = vec![0; 22];
         let mut roots = vec![0; 20];
         let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
@@ -434,7 +443,7 @@ mod tests {
             lambda_max: f32::INFINITY,
             exchange_min_changes: 1,
         };
-        let mut sc = BpScratch::new(10, 12);
+        let mut sc = BpScratch::new(10, 12).unwrap();
         let (mut labels, mut roots) = (vec![0; 12], vec![0; 10]);
         let m = cluster_boundary_preserving(&g, &metric, &p, &mut sc, &mut labels, &mut roots);
         // K = 0 new supervoxels: every voxel joins the floor anchor, none the wall anchor.
@@ -455,7 +464,7 @@ mod tests {
         let g = l_shape(10);
         // Cells of R = 0.25 m hold the whole L: one seed, so everything joins it.
         let cells: Vec<(u64, u32)> = (0..20).map(|u| (0, u)).collect();
-        let mut sc = VccsScratch::new(20, 20);
+        let mut sc = VccsScratch::new(20, 20).unwrap();
         let params = VccsParams {
             supervoxel_size_m: 0.25,
             voxel_size_m: 0.01,

@@ -17,7 +17,8 @@
 //! its entry, so a full table stays full; at the default sizes (cells for a sixteenth of the
 //! surface capacity, a cell counting from min_points voxels on) the surface set fills first.
 
-use alloc::vec;
+use crate::error::Result;
+use crate::mem::{bytes, filled};
 use alloc::vec::Vec;
 
 const EMPTY: u64 = u64::MAX;
@@ -50,11 +51,11 @@ pub(crate) fn cell_key(p_m: [f32; 3], inv_r: f32) -> u64 {
 
 impl CellCounts {
     /// Room for about `cells` occupied cells (the table holds twice that, a power of two).
-    pub fn new(cells: usize) -> Self {
-        let n = (2 * cells.max(16)).next_power_of_two();
-        CellCounts {
-            keys: vec![EMPTY; n],
-            counts: vec![0; n],
+    pub fn new(cells: usize) -> Result<Self> {
+        let n = Self::slots(cells);
+        Ok(CellCounts {
+            keys: filled(n, EMPTY)?,
+            counts: filled(n, 0)?,
             used: 0,
             inv_r: 1.0,
             voxel_m: 1.0,
@@ -62,7 +63,18 @@ impl CellCounts {
             counted: 0,
             voxels: 0,
             lost: 0,
-        }
+        })
+    }
+
+    /// Bytes [`CellCounts::new`] allocates.
+    pub fn memory_bytes(cells: usize) -> usize {
+        let n = Self::slots(cells);
+        bytes::<u64>(n) + bytes::<u32>(n)
+    }
+
+    /// Hash slots for `cells` cells: a power of two at least twice as many.
+    fn slots(cells: usize) -> usize {
+        (2 * cells.max(16)).next_power_of_two()
     }
 
     /// Sets the grid: cells of `r_m`, voxels of `voxel_m`, a cell counted from `min_points`
@@ -126,7 +138,7 @@ mod tests {
 
     #[test]
     fn counts_cells_over_the_threshold_as_voxels_come_and_go() {
-        let mut t = CellCounts::new(4);
+        let mut t = CellCounts::new(4).unwrap();
         // 0.25 m cells of 2 cm voxels: x = 5 and 12 share cell 0, x = 13 is in cell 1.
         t.set_grid(0.25, 0.02, 3);
         for x in [5, 12, 5] {
@@ -145,7 +157,7 @@ mod tests {
 
     #[test]
     fn a_full_table_loses_new_cells_and_keeps_the_old_ones() {
-        let mut t = CellCounts::new(1);
+        let mut t = CellCounts::new(1).unwrap();
         t.set_grid(1.0, 1.0, 1);
         for x in 0..40 {
             t.count_voxel([x, 0, 0], true);

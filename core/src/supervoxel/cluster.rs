@@ -55,6 +55,7 @@
 //! `supervoxel = 0` until a later frame clusters them.
 
 use super::arena::SupervoxelArena;
+use super::assign::AssignScratch;
 use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::cells::CellCounts;
 use super::graph::{Metric, WorkGraph, DEGREE};
@@ -67,7 +68,7 @@ use crate::cpu::PREFETCH_AHEAD;
 use crate::error::Result;
 use crate::labels::ClassMap;
 use crate::map::VoxelMap;
-use alloc::vec;
+use crate::mem::{bytes, filled, reserved};
 use alloc::vec::Vec;
 
 /// Calls stay full clusterings until the map counts at least this many R-cells (about 1 m² at
@@ -199,25 +200,43 @@ impl Clusterer {
         let a = config.max_supervoxels as usize;
         let anchors = a.min(w);
         Ok(Clusterer {
-            graph: WorkGraph::new(w, anchors, config.max_surface_voxels as usize),
-            bp: BpScratch::new(w, w + anchors),
-            vccs: VccsScratch::new(w, w + anchors),
-            labels: vec![0; w + anchors],
-            roots: vec![0; w],
-            cells: Vec::with_capacity(w),
-            candidates: Vec::with_capacity(a),
-            state: vec![0; a],
-            state_stamp: vec![0; a],
-            anchor_node: vec![0; a],
+            graph: WorkGraph::new(w, anchors, config.max_surface_voxels as usize)?,
+            bp: BpScratch::new(w, w + anchors)?,
+            vccs: VccsScratch::new(w, w + anchors)?,
+            labels: filled(w + anchors, 0)?,
+            roots: filled(w, 0)?,
+            cells: reserved(w)?,
+            candidates: reserved(a)?,
+            state: filled(a, 0)?,
+            state_stamp: filled(a, 0)?,
+            anchor_node: filled(a, 0)?,
             stamp: 0,
             nominal: None,
-            occupancy: CellCounts::new(config.max_surface_voxels as usize / 16),
-            restated: vec![0; a],
-            scratch: super::assign::AssignScratch::new(w, a),
-            dirty: Vec::with_capacity(a),
-            dissolved: Vec::with_capacity(a),
-            dissolved_members: Vec::with_capacity(w),
+            occupancy: CellCounts::new(config.max_surface_voxels as usize / 16)?,
+            restated: filled(a, 0)?,
+            scratch: AssignScratch::new(w, a)?,
+            dirty: reserved(a)?,
+            dissolved: reserved(a)?,
+            dissolved_members: reserved(w)?,
         })
+    }
+
+    /// Bytes [`Clusterer::new`] allocates for `config`.
+    pub fn memory_bytes(config: &SupervoxelConfig) -> usize {
+        let w = config.max_working_voxels as usize;
+        let a = config.max_supervoxels as usize;
+        let anchors = a.min(w);
+        WorkGraph::memory_bytes(w, anchors, config.max_surface_voxels as usize)
+            + BpScratch::memory_bytes(w, w + anchors)
+            + VccsScratch::memory_bytes(w, w + anchors)
+            + bytes::<u32>(w + anchors)
+            + 2 * bytes::<u32>(w)
+            + bytes::<(u64, u32)>(w)
+            + 5 * bytes::<u32>(a)
+            + bytes::<u8>(a)
+            + CellCounts::memory_bytes(config.max_surface_voxels as usize / 16)
+            + AssignScratch::memory_bytes(w, a)
+            + bytes::<(u32, u32, u32)>(a)
     }
 
     /// The nominal of a progressive call, `None` for a full clustering.

@@ -172,7 +172,7 @@ mod tests {
                 voxel_size_m: voxel_m,
                 min_seed_points: pcl,
             };
-            let mut sc = VccsScratch::new(64, 64);
+            let mut sc = VccsScratch::new(64, 64).unwrap();
             let (mut labels, mut roots) = (vec![0; 64], vec![0; 64]);
             let m = cluster_vccs(
                 &c.graph,

@@ -144,7 +144,7 @@ mod tests {
             let c = if (4..10).contains(&u) { 100.0 } else { 0.0 };
             [[0.0; 3], [0.0, 0.0, 1.0], [c; 3]]
         });
-        let mut sc = BpScratch::new(n, n);
+        let mut sc = BpScratch::new(n, n).unwrap();
         for u in 0..n {
             sc.parent[u] = if u < 7 { 0 } else { 7 };
         }

@@ -11,9 +11,10 @@
 
 use super::surface::SurfaceSet;
 use crate::cpu::PREFETCH_AHEAD;
+use crate::error::Result;
 use crate::map::{Block, NearBlocks, VoxelMap};
+use crate::mem::{bytes, filled, reserved};
 use crate::par;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// Neighbours of a voxel in the 26-neighbourhood.
@@ -82,20 +83,32 @@ unsafe impl Sync for RowsPtr {}
 impl WorkGraph {
     /// Room for `capacity` voxels and `anchors` anchors drawn from a surface set of
     /// `surface_capacity` slots.
-    pub fn new(capacity: usize, anchors: usize, surface_capacity: usize) -> Self {
+    pub fn new(capacity: usize, anchors: usize, surface_capacity: usize) -> Result<Self> {
         let nodes = capacity + anchors;
-        WorkGraph {
-            slot: Vec::with_capacity(capacity),
-            pos_m: vec![[0.0; 3]; nodes],
-            normal: vec![[0.0; 3]; nodes],
-            rgb: vec![[0.0; 3]; nodes],
-            degree: vec![0; nodes],
-            outside: vec![0; capacity],
-            rows: vec![0; capacity * DEGREE],
-            anchors: Vec::with_capacity(anchors),
-            member: vec![[0; 2]; surface_capacity],
+        Ok(WorkGraph {
+            slot: reserved(capacity)?,
+            pos_m: filled(nodes, [0.0; 3])?,
+            normal: filled(nodes, [0.0; 3])?,
+            rgb: filled(nodes, [0.0; 3])?,
+            degree: filled(nodes, 0)?,
+            outside: filled(capacity, 0)?,
+            rows: filled(capacity * DEGREE, 0)?,
+            anchors: reserved(anchors)?,
+            member: filled(surface_capacity, [0; 2])?,
             stamp: 0,
-        }
+        })
+    }
+
+    /// Bytes [`WorkGraph::new`] allocates.
+    pub fn memory_bytes(capacity: usize, anchors: usize, surface_capacity: usize) -> usize {
+        let nodes = capacity + anchors;
+        bytes::<u32>(capacity)
+            + 3 * bytes::<[f32; 3]>(nodes)
+            + bytes::<u8>(nodes)
+            + bytes::<u8>(capacity)
+            + bytes::<u32>(capacity * DEGREE)
+            + bytes::<(u32, u32)>(anchors)
+            + bytes::<[u32; 2]>(surface_capacity)
     }
 
     pub fn len(&self) -> usize {
@@ -354,7 +367,7 @@ impl WorkGraph {
         anchors: usize,
         features: impl Fn(usize) -> [[f32; 3]; 3],
     ) -> Self {
-        let mut g = WorkGraph::new(n, anchors, n);
+        let mut g = WorkGraph::new(n, anchors, n).unwrap();
         g.clear();
         for u in 0..n {
             assert!(g.push(u as u32));
@@ -425,7 +438,7 @@ mod tests {
             })
             .collect();
         let mut surface = SurfaceSet::new(8192, map.capacity()).unwrap();
-        let mut g = WorkGraph::new(4096, 16, surface.capacity());
+        let mut g = WorkGraph::new(4096, 16, surface.capacity()).unwrap();
         g.clear();
         let hash = |b: u32, l: usize| (b as usize * 512 + l).wrapping_mul(2_654_435_761) >> 7;
         for (&b, &c) in blocks.iter().zip(&coords) {

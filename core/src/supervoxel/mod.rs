@@ -222,18 +222,37 @@ impl Supervoxels {
         config.validate()?;
         let surface = SurfaceSet::new(config.max_surface_voxels as usize, map_capacity_blocks)?;
         Ok(Supervoxels {
-            tracker: track::SurfaceTracker::new(config, map_capacity_blocks),
+            tracker: track::SurfaceTracker::new(config, map_capacity_blocks)?,
             clusterer: cluster::Clusterer::new(config)?,
             arena: SupervoxelArena::new(
                 config.max_supervoxels as usize,
                 config.k_neighbours,
                 classes.len(),
                 config.max_surface_voxels as usize,
-            ),
+            )?,
             surface,
             classes: classes.clone(),
             config: config.clone(),
         })
+    }
+
+    /// Bytes [`Supervoxels::new`] allocates for `config`, a map of `map_capacity_blocks`
+    /// blocks and `classes` classes.
+    pub fn memory_bytes(
+        config: &SupervoxelConfig,
+        map_capacity_blocks: usize,
+        classes: usize,
+    ) -> usize {
+        let surface = config.max_surface_voxels as usize;
+        SurfaceSet::memory_bytes(surface, map_capacity_blocks)
+            + track::SurfaceTracker::memory_bytes(config, map_capacity_blocks)
+            + cluster::Clusterer::memory_bytes(config)
+            + SupervoxelArena::memory_bytes(
+                config.max_supervoxels as usize,
+                config.k_neighbours,
+                classes,
+                surface,
+            )
     }
 
     /// Tracks the surface over `touched_blocks` (e.g. `Integrator::touched_blocks()`) and

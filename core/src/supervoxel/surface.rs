@@ -9,7 +9,7 @@
 use crate::cpu::{prefetch, prefetch_at, PREFETCH_AHEAD};
 use crate::error::{Error, Result};
 use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
-use alloc::vec;
+use crate::mem::{bytes, filled, reserved};
 use alloc::vec::Vec;
 use core::marker::PhantomData;
 
@@ -65,13 +65,23 @@ impl SurfaceSet {
             .checked_mul(VOXELS_PER_BLOCK)
             .filter(|&n| n <= u32::MAX as usize)
             .ok_or(Error::InvalidConfig("supervoxel.max_surface_voxels"))?;
+        let mut free = reserved(capacity)?;
+        free.extend((0..capacity as u32).rev());
         Ok(SurfaceSet {
-            slot_of_voxel: vec![0; table],
-            tracked_rows: vec![[0; BLOCK_SIDE * BLOCK_SIDE]; map_blocks],
-            slots: vec![SlotRecord::default(); capacity],
-            free: (0..capacity as u32).rev().collect(),
+            slot_of_voxel: filled(table, 0)?,
+            tracked_rows: filled(map_blocks, [0; BLOCK_SIDE * BLOCK_SIDE])?,
+            slots: filled(capacity, SlotRecord::default())?,
+            free,
             live: 0,
         })
+    }
+
+    /// Bytes [`SurfaceSet::new`] allocates.
+    pub fn memory_bytes(capacity: usize, map_blocks: usize) -> usize {
+        bytes::<u32>(map_blocks.saturating_mul(VOXELS_PER_BLOCK))
+            + bytes::<[u8; BLOCK_SIDE * BLOCK_SIDE]>(map_blocks)
+            + bytes::<SlotRecord>(capacity)
+            + bytes::<u32>(capacity)
     }
 
     /// Surface voxels currently tracked (including those released at the next clustering).

@@ -42,9 +42,10 @@ use super::scan::{BlockScan, BlockScanner, ScanChange, CHUNK, UNTRACKED};
 use super::surface::{SurfaceSet, LIVE, NORMAL_SCALE};
 use super::SupervoxelConfig;
 use crate::cpu::PREFETCH_AHEAD;
+use crate::error::Result;
 use crate::map::{VoxelMap, TSDF_SCALE};
+use crate::mem::{bytes, filled, reserved};
 use crate::par;
-use alloc::vec;
 use alloc::vec::Vec;
 
 /// Why a voxel is re-examined by clustering.
@@ -122,19 +123,28 @@ impl SurfaceTracker {
     /// A tracker recording at most `config.max_changed_voxels` changes per frame, for a map of
     /// `map_capacity_blocks` blocks, testing for drift every `config.drift_test_period_scans`
     /// scans of a block (fixed here: later calls' configs do not change it).
-    pub fn new(config: &SupervoxelConfig, map_capacity_blocks: usize) -> Self {
+    pub fn new(config: &SupervoxelConfig, map_capacity_blocks: usize) -> Result<Self> {
         let period_scans = config.drift_test_period_scans.max(1);
-        SurfaceTracker {
-            changes: Vec::with_capacity(config.max_changed_voxels as usize),
+        let mut drift_countdown_scans = reserved(map_capacity_blocks)?;
+        drift_countdown_scans
+            .extend((0..map_capacity_blocks).map(|b| (b % period_scans as usize) as u8));
+        Ok(SurfaceTracker {
+            changes: reserved(config.max_changed_voxels as usize)?,
             scanner: BlockScanner::new(),
-            drift_countdown_scans: (0..map_capacity_blocks)
-                .map(|b| (b % period_scans as usize) as u8)
-                .collect(),
-            edits_seen: vec![0; map_capacity_blocks],
+            drift_countdown_scans,
+            edits_seen: filled(map_capacity_blocks, 0)?,
             period_scans,
-            seen_in_pass: vec![0; map_capacity_blocks],
+            seen_in_pass: filled(map_capacity_blocks, 0)?,
             pass_stamp: 0,
-        }
+        })
+    }
+
+    /// Bytes [`SurfaceTracker::new`] allocates.
+    pub fn memory_bytes(config: &SupervoxelConfig, map_capacity_blocks: usize) -> usize {
+        bytes::<Change>(config.max_changed_voxels as usize)
+            + bytes::<BlockScan>(CHUNK)
+            + bytes::<u8>(map_capacity_blocks)
+            + 2 * bytes::<u32>(map_capacity_blocks)
     }
 
     /// Starts a tracking pass for [`Self::first_in_pass`].
@@ -522,7 +532,7 @@ mod tests {
                 ..SupervoxelConfig::default()
             };
             let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
-            let mut tracker = SurfaceTracker::new(&config, map.capacity());
+            let mut tracker = SurfaceTracker::new(&config, map.capacity()).unwrap();
             let mut scan = |map: &mut VoxelMap, surface: &mut SurfaceSet| {
                 let r = tracker.track_surface(map, &[0], surface, &config);
                 let kinds: Vec<_> = tracker.changes().iter().map(|c| c.kind).collect();
@@ -574,7 +584,7 @@ mod tests {
         let config = SupervoxelConfig::default();
         assert_eq!(config.drift_test_period_scans, 4);
         let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
-        let mut tracker = SurfaceTracker::new(&config, map.capacity());
+        let mut tracker = SurfaceTracker::new(&config, map.capacity()).unwrap();
         let blocks = [0, 1, 2, 3];
         tracker.track_surface(&mut map, &blocks, &mut surface, &config);
         assert_eq!(tracker.changes().len(), 4 * 49);
@@ -603,7 +613,7 @@ mod tests {
         let mut map = plane_map();
         let config = SupervoxelConfig::default();
         let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
-        let mut tracker = SurfaceTracker::new(&config, map.capacity());
+        let mut tracker = SurfaceTracker::new(&config, map.capacity()).unwrap();
         let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
         // Cubes at z = 3 cross the plane; x = 7 or y = 7 would need the missing +x/+y block.
         assert_eq!((r.on_surface, r.changed, r.deferred), (49, 49, 0));
@@ -642,13 +652,13 @@ mod tests {
             ..SupervoxelConfig::default()
         };
         let mut surface = SurfaceSet::new(1024, map.capacity()).unwrap();
-        let mut tracker = SurfaceTracker::new(&config, map.capacity());
+        let mut tracker = SurfaceTracker::new(&config, map.capacity()).unwrap();
         let r = tracker.track_surface(&mut map, &[0], &mut surface, &config);
         assert_eq!((r.changed, r.deferred), (10, 39));
         assert_eq!(surface.len(), 10, "deferred voxels are not tracked yet");
         let mut small = SurfaceSet::new(5, map.capacity()).unwrap();
         config.max_changed_voxels = 100;
-        let mut tracker = SurfaceTracker::new(&config, map.capacity());
+        let mut tracker = SurfaceTracker::new(&config, map.capacity()).unwrap();
         let r = tracker.track_surface(&mut map, &[0], &mut small, &config);
         assert_eq!((r.changed, r.refused), (5, 44));
     }
@@ -743,7 +753,7 @@ mod tests {
         let run = |repeat: bool| -> [Outcome; 2] {
             let mut map = planes_map(&coords);
             let mut surface = used_surface(&map);
-            let mut tracker = SurfaceTracker::new(&config, map.capacity());
+            let mut tracker = SurfaceTracker::new(&config, map.capacity()).unwrap();
             let mut frame = |map: &mut VoxelMap, surface: &mut SurfaceSet| -> Outcome {
                 let t: Vec<u32> = match repeat {
                     // Repeats in the first chunk and, past 260 blocks beyond the map, in

@@ -16,7 +16,8 @@
 //! anchor (unless it is a seed) and joins the frontier, so old supervoxels keep growing.
 
 use super::graph::{Metric, WorkGraph};
-use alloc::vec;
+use crate::error::Result;
+use crate::mem::{bytes, filled, reserved};
 use alloc::vec::Vec;
 
 const NONE: u32 = u32::MAX;
@@ -50,17 +51,26 @@ pub(crate) struct VccsScratch {
 
 impl VccsScratch {
     /// Room for `capacity` voxels and `nodes` ≥ `capacity` graph nodes.
-    pub fn new(capacity: usize, nodes: usize) -> Self {
-        VccsScratch {
-            best: vec![0.0; capacity],
-            frontier: Vec::with_capacity(capacity),
-            next: Vec::with_capacity(capacity),
-            seen: vec![0; capacity],
+    pub fn new(capacity: usize, nodes: usize) -> Result<Self> {
+        Ok(VccsScratch {
+            best: filled(capacity, 0.0)?,
+            frontier: reserved(capacity)?,
+            next: reserved(capacity)?,
+            seen: filled(capacity, 0)?,
             stamp: 0,
-            centroid: vec![[[0.0; 3]; 3]; capacity],
-            sums: vec![[0.0; 10]; capacity],
-            remap: vec![0; nodes],
-        }
+            centroid: filled(capacity, [[0.0; 3]; 3])?,
+            sums: filled(capacity, [0.0; 10])?,
+            remap: filled(nodes, 0)?,
+        })
+    }
+
+    /// Bytes [`VccsScratch::new`] allocates.
+    pub fn memory_bytes(capacity: usize, nodes: usize) -> usize {
+        bytes::<f32>(capacity)
+            + 3 * bytes::<u32>(capacity)
+            + bytes::<[[f32; 3]; 3]>(capacity)
+            + bytes::<[f32; 10]>(capacity)
+            + bytes::<u32>(nodes)
     }
 
     fn next_stamp(&mut self) -> u32 {

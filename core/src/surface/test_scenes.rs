@@ -267,7 +267,7 @@ pub fn fuse(scene: &Scene, voxel_size_m: f32) -> VoxelMap {
     config.map.max_blocks = 1 << 15;
     config.integration.truncation_m = TRUNCATION_VOX * voxel_size_m;
     let mut map = VoxelMap::new(&config.map).unwrap();
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
     let k = intrinsics();
     for T_W_C in &scene.poses {
         let depth: Vec<u16> = render(scene, &k, T_W_C)

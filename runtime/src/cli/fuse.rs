@@ -66,7 +66,7 @@ pub fn run(args: &Args) -> CliResult {
     std::fs::create_dir_all(&args.out)?;
     let mut report = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);
     let mut map = VoxelMap::new(&config.map)?;
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity())?;
     let mut buffers = FrameBuffers::new();
     let count = args
         .frames

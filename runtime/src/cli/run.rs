@@ -84,6 +84,10 @@ pub struct StreamArgs {
     /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
     #[arg(long)]
     pub max_blocks: Option<u32>,
+    /// Largest fixed storage the engine may allocate, MiB [default: 8192]; a configuration
+    /// above it is refused with its size before anything is allocated.
+    #[arg(long)]
+    pub memory_limit_mib: Option<u64>,
     /// Supervoxel modes: the label is the majority of the last N predictions (1 = latest).
     #[arg(long, default_value_t = 1)]
     pub temporal_window: u8,
@@ -140,6 +144,7 @@ impl StreamArgs {
             eval_every: self.eval_every,
             threads: self.threads,
             max_blocks: self.max_blocks,
+            memory_limit_mib: self.memory_limit_mib,
             run_network: true,
             temporal_window: self.temporal_window,
             predict_every_dirty: self.predict_every_dirty,

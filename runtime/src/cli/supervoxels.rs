@@ -71,7 +71,7 @@ pub fn run(args: &Args) -> CliResult {
     config.validate()?;
     let mut sequence = dataset::open(&args.dataset, args.format)?;
     let mut map = VoxelMap::new(&config.map)?;
-    let mut integrator = Integrator::new(map.capacity());
+    let mut integrator = Integrator::new(map.capacity())?;
     let mut labels = LabelFuser::new(&config.labels)?;
     let mut supervoxels = Supervoxels::new(&config.supervoxel, map.capacity(), labels.classes())?;
     let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());

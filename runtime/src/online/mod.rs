@@ -156,6 +156,9 @@ pub struct RunSpec {
     /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
     /// `Config::validate` and allocated fallibly.
     pub max_blocks: Option<u32>,
+    /// Largest fixed storage the engine may allocate, MiB (None: `Config`'s default, 8 GiB);
+    /// a configuration above it is refused before anything is allocated.
+    pub memory_limit_mib: Option<u64>,
     /// False runs an SVConv mode without its network (`svseg collect`).
     pub run_network: bool,
     /// Predictions per supervoxel in the temporal vote (1 = the latest).
@@ -225,6 +228,7 @@ impl RunSpec {
             eval_every: 10,
             threads: None,
             max_blocks: None,
+            memory_limit_mib: None,
             run_network: true,
             temporal_window: 1,
             predict_every_dirty: false,
@@ -239,6 +243,9 @@ impl RunSpec {
         let mut config = Config::with_voxel_size(self.voxel_size_m);
         if let Some(n) = self.max_blocks {
             config.map.max_blocks = n;
+        }
+        if let Some(mib) = self.memory_limit_mib {
+            config.memory_limit_bytes = mib.saturating_mul(1 << 20);
         }
         config.labels.keyframes.every_n_frames = self.keyframe_every;
         config.segment.mode = self.mode;
@@ -552,9 +559,20 @@ mod tests {
                 Some(&svseg_core::Error::InvalidConfig("map.max_blocks"))
             );
         }
-        // The largest capacity is the allocator's typed refusal, not an abort (or, where the
-        // memory is granted lazily, the run goes on to open the stream, which is missing).
+        // The largest capacity (2 TiB of voxels) is above the memory limit: refused with its
+        // size before anything is allocated; a limit raised to it lets the allocator decide
+        // (its typed refusal, or, where memory is granted lazily, the missing stream).
         spec.max_blocks = Some(1 << 28);
+        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        assert!(
+            matches!(
+                err.downcast_ref::<svseg_core::Error>(),
+                Some(svseg_core::Error::MemoryBudget { needed_bytes, limit_bytes: 0x2_0000_0000 })
+                    if *needed_bytes > 1 << 41
+            ),
+            "{err}"
+        );
+        spec.memory_limit_mib = Some(u64::MAX);
         let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
         let refused =
             err.downcast_ref::<svseg_core::Error>() == Some(&svseg_core::Error::OutOfMemory);
