@@ -49,7 +49,7 @@ fn main() -> ExitCode {
         Command::Compare(args) => cli::compare::run(args),
         Command::Collect(args) => cli::collect::run(args),
         Command::Supervoxels(args) => cli::supervoxels::run(args),
-        Command::Synth(args) => cli::synth::run(args),
+        Command::Synth(args) => cli::synth::run(args).map(drop),
         Command::Render(args) => cli::render::run(args),
         Command::SegmenterReport(args) => cli::segmenter_report::run(args),
     };

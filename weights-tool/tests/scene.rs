@@ -23,6 +23,7 @@ fn one_epoch_on_a_room_lowers_the_loss_and_beats_maxpool_there() {
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
         path: None,
+        fps: 30,
         width: 640,
         height: 480,
     })

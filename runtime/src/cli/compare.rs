@@ -42,6 +42,8 @@ pub struct ModeRow {
     pub macc_all: f64,
     /// See `macc_all`.
     pub miou_all: f64,
+    /// Share of all valid GT points that lie in the reconstructed part.
+    pub reconstructed_share: f64,
     /// Median ms per frame of the whole loop and its fps.
     pub median_ms: f64,
     /// 1000 / median_ms.
@@ -80,6 +82,7 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
             miou: s.miou,
             macc_all: a.macc,
             miou_all: a.miou,
+            reconstructed_share: s.valid_points as f64 / a.valid_points.max(1) as f64,
             median_ms,
             fps: if median_ms > 0.0 {
                 1e3 / median_ms

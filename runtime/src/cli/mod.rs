@@ -12,5 +12,8 @@ pub mod segmenter_report;
 pub mod supervoxels;
 pub mod synth;
 
-/// Result of a subcommand; errors are printed by `main` with their source chain.
-pub type CliResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+/// Error of a subcommand; printed by `main` with its source chain.
+pub type CliError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Result of a subcommand.
+pub type CliResult = Result<(), CliError>;

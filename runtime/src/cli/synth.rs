@@ -1,11 +1,12 @@
 //! `svseg synth`: a procedural room named by a seed, rendered to a labelled RGB-D stream.
 
-use super::CliResult;
+use super::CliError;
 use crate::synth::room::generate_room;
 use crate::synth::sample::sample_surface;
 use crate::synth::segmenter::Profile;
 use crate::synth::stream::{room_path, write_stream, StreamOptions};
 use crate::synth::trajectory::PathKind;
+use crate::synth::write::StreamInfo;
 use crate::synth::{raycast::raycast_frame, scaled_depth_intrinsics};
 use std::path::PathBuf;
 
@@ -30,6 +31,10 @@ pub struct Args {
     /// Kind of camera path (default: drawn from the seed).
     #[arg(long, value_enum)]
     pub path: Option<PathKind>,
+    /// Frames per second along the path: the camera moves at walking speed, so a lower rate
+    /// covers more of the room in as many frames.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=120))]
+    pub fps: u32,
     /// Image width, pixels (ScanNet's depth intrinsics scaled to it).
     #[arg(long, default_value_t = 640, value_parser = clap::value_parser!(u32).range(16..=4096))]
     pub width: u32,
@@ -38,11 +43,11 @@ pub struct Args {
     pub height: u32,
 }
 
-/// Builds, renders and writes the stream.
-pub fn run(args: &Args) -> CliResult {
+/// Builds, renders and writes the stream; returns what was written.
+pub fn run(args: &Args) -> Result<StreamInfo, CliError> {
     let scene = generate_room(args.seed);
     let kind = args.path.unwrap_or(PathKind::for_seed(args.seed));
-    let poses = room_path(&scene, kind, args.frames)?;
+    let poses = room_path(&scene, kind, args.frames, args.fps as f32)?;
     let gt_points = sample_surface(&scene, args.gt_spacing_m);
     let intrinsics = scaled_depth_intrinsics(args.width, args.height);
     let options = StreamOptions {
@@ -80,5 +85,5 @@ pub fn run(args: &Args) -> CliResult {
         info.miou_2d_percent,
         args.profile
     );
-    Ok(())
+    Ok(info)
 }

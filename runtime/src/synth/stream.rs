@@ -123,12 +123,18 @@ pub fn room_free_grid(scene: &Scene) -> FreeGrid {
 /// The camera path through the room of `scene` for `frames` frames, of the kind its seed
 /// names ([`PathKind::for_seed`]).
 pub fn room_walk(scene: &Scene, frames: usize) -> Result<Vec<Pose>, SynthError> {
-    room_path(scene, PathKind::for_seed(scene.seed), frames)
+    room_path(scene, PathKind::for_seed(scene.seed), frames, FPS)
 }
 
-/// A camera path of `kind` through the room of `scene` for `frames` frames.
-pub fn room_path(scene: &Scene, kind: PathKind, frames: usize) -> Result<Vec<Pose>, SynthError> {
-    camera_path(kind, &room_free_grid(scene), scene.seed, frames, FPS).ok_or_else(|| {
+/// A camera path of `kind` through the room of `scene`: `frames` frames taken `fps` times a
+/// second (fewer a second cover more of the room in as many frames).
+pub fn room_path(
+    scene: &Scene,
+    kind: PathKind,
+    frames: usize,
+    fps: f32,
+) -> Result<Vec<Pose>, SynthError> {
+    camera_path(kind, &room_free_grid(scene), scene.seed, frames, fps).ok_or_else(|| {
         SynthError::NoFreeSpace {
             what: format!("procedural room {}", scene.seed),
         }
