@@ -225,6 +225,113 @@ pub fn lawnmower(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<
     Some(follow(&points, &mut rng, frames, fps, SPEED_M_S, &view))
 }
 
+/// Standing spots covering the reachable floor (each new spot the reachable cell farthest from
+/// those chosen, until every cell is within `SURVEY_SPACING_M` of one), visited nearest first;
+/// at each the camera turns once round while looking from the floor near its feet up to the
+/// walls, and walks to the next between turns. Made to see most of a room in few frames: the
+/// demo's path (at a low frame rate), never drawn by [`super::trajectory::PathKind::for_seed`].
+pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<Pose>> {
+    let mut rng = Rng::new(seed, 5);
+    let (first, parent) = start(grid, &mut rng)?;
+    let reached: Vec<usize> = (0..parent.len())
+        .filter(|&i| parent[i] != usize::MAX)
+        .collect();
+    let spots = survey_spots(grid, first, &reached);
+    let dt = 1.0 / fps;
+    let spin_s = TAU / (0.8 * MAX_YAW_RATE);
+    let (eye_m, phase) = (rng.range(1.3, 1.6), rng.range(0.0, TAU));
+    let turn = if rng.chance(0.5) { 1.0 } else { -1.0 };
+    let mut yaw = rng.range(0.0, TAU);
+    let (mut spot, mut position) = (0, grid.centre(spots[0]));
+    let mut poses = Vec::with_capacity(frames);
+    while poses.len() < frames {
+        // One turn on the spot, the look going down and up twice.
+        let mut t = 0.0;
+        while t < spin_s && poses.len() < frames {
+            let pitch = -0.45 - 0.3 * libm::cosf(2.0 * TAU * t / spin_s);
+            poses.push(survey_pose(
+                position,
+                eye_m,
+                yaw,
+                pitch,
+                poses.len() as f32 * dt + phase,
+            ));
+            yaw += turn * 0.8 * MAX_YAW_RATE * dt;
+            t += dt;
+        }
+        // The walk to the next spot (back to the first after the last), facing ahead.
+        spot = (spot + 1) % spots.len();
+        let route = densify(&grid.route(
+            &grid.reach(spots[(spot + spots.len() - 1) % spots.len()]),
+            spots[spot],
+        ));
+        let path = ArcLengthPath::new(&route);
+        let mut s_m = 0.0;
+        while s_m < path.length_m && poses.len() < frames {
+            let (ahead, here) = (path.at((s_m + 0.4).min(path.length_m)), path.at(s_m));
+            if libm::hypotf(ahead[0] - here[0], ahead[1] - here[1]) > 1e-3 {
+                let heading = libm::atan2f(ahead[1] - here[1], ahead[0] - here[0]);
+                yaw = turn_towards(Some(yaw), heading, MAX_YAW_RATE * dt);
+            }
+            position = here;
+            poses.push(survey_pose(
+                position,
+                eye_m,
+                yaw,
+                -0.35,
+                poses.len() as f32 * dt + phase,
+            ));
+            s_m += SPEED_M_S * dt;
+        }
+        position = path.at(path.length_m);
+    }
+    Some(poses)
+}
+
+/// Spacing of the survey's standing spots: from 1.6 m apart the turns' views overlap.
+const SURVEY_SPACING_M: f32 = 1.6;
+
+/// The survey's spots (free cells, the first being `first`), in nearest-next order.
+fn survey_spots(grid: &FreeGrid, first: usize, reached: &[usize]) -> Vec<usize> {
+    let distance = |a: usize, b: usize| {
+        let (p, q) = (grid.centre(a), grid.centre(b));
+        libm::hypotf(p[0] - q[0], p[1] - q[1])
+    };
+    let mut spots = vec![first];
+    let mut nearest: Vec<f32> = reached.iter().map(|&c| distance(c, first)).collect();
+    while let Some((i, &d)) = nearest.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
+        if d <= SURVEY_SPACING_M || spots.len() >= 32 {
+            break;
+        }
+        let cell = reached[i];
+        spots.push(cell);
+        for (n, &c) in nearest.iter_mut().zip(reached) {
+            *n = n.min(distance(c, cell));
+        }
+    }
+    let mut ordered = vec![spots.swap_remove(0)];
+    while !spots.is_empty() {
+        let last = ordered[ordered.len() - 1];
+        let next = (0..spots.len())
+            .min_by(|&a, &b| distance(spots[a], last).total_cmp(&distance(spots[b], last)))
+            .unwrap_or(0);
+        ordered.push(spots.swap_remove(next));
+    }
+    ordered
+}
+
+/// A survey pose at floor point `p`, with a slow sway and bob (`t`: seconds plus a phase).
+fn survey_pose(p: [f32; 2], eye_m: f32, yaw: f32, pitch: f32, t: f32) -> Pose {
+    let sway = 0.02 * libm::sinf(TAU * t / 3.7);
+    let height = eye_m + 0.02 * libm::sinf(TAU * t / 2.3);
+    look_pose(
+        Vector3::new(p[0] + sway, p[1], height),
+        yaw,
+        pitch,
+        0.02 * libm::sinf(TAU * t / 4.1),
+    )
+}
+
 /// Bounding rectangle of `points`, shrunk by `inset_m` on every side (not past its middle).
 fn bounds(points: &[[f32; 2]], inset_m: f32) -> ([f32; 2], [f32; 2]) {
     let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);

@@ -165,6 +165,9 @@ pub enum PathKind {
     Perimeter,
     /// Back-and-forth rows across the room (lawnmower), looking ahead and aside.
     Lawnmower,
+    /// Turns on standing spots that cover the floor, looking down and up (the demo's path; not
+    /// among [`PathKind::ALL`], so no seed draws it).
+    Survey,
 }
 
 impl PathKind {
@@ -196,6 +199,7 @@ pub fn camera_path(
         PathKind::Pan => super::paths::pan(grid, seed, frames, fps),
         PathKind::Perimeter => super::paths::perimeter(grid, seed, frames, fps),
         PathKind::Lawnmower => super::paths::lawnmower(grid, seed, frames, fps),
+        PathKind::Survey => super::paths::survey(grid, seed, frames, fps),
     }
 }
 
