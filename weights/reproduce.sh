@@ -21,9 +21,12 @@ JOBS=${JOBS:-2}
 EPOCHS=${EPOCHS:-6}
 ABLATIONS=${ABLATIONS:-"svconv-no-2d svconv-no-3d pointconv-uniform"}
 cargo build --release -p svseg-runtime -p svseg-weights
-export svseg=target/release/svseg out=target/train ABLATIONS
-weights=target/release/svseg-weights
-mkdir -p "$out/smp" "$out/w" "$out/streams"
+out=target/train
+mkdir -p "$out/smp" "$out/w" "$out/streams" "$out/bin"
+# Private copies of the binaries, so that a rebuild during the run changes nothing.
+cp target/release/svseg target/release/svseg-weights "$out/bin/"
+export svseg=$out/bin/svseg out ABLATIONS
+weights=$out/bin/svseg-weights
 
 # One job: "name kind seed profile ablations" -> the stream, its samples, the stream removed.
 stream_job() {
