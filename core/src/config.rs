@@ -25,10 +25,18 @@ pub struct Config {
     pub memory_limit_bytes: u64,
 }
 
+/// Valid voxel sizes, metres: from 1 mm (finer than any depth camera resolves) to 0.5 m (a
+/// 4 m block, coarser than a room's furniture).
+pub const VOXEL_SIZE_RANGE_M: (f32, f32) = (0.001, 0.5);
+
+/// Largest Bayes side arena, voxels (2^28: as many as the largest map's blocks hold voxels
+/// on a surface).
+const MAX_SF_VOXELS: u32 = 1 << 28;
+
 /// Voxel map geometry and its fixed capacity.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MapConfig {
-    /// Edge length of one voxel, metres. Paper: 0.01.
+    /// Edge length of one voxel, metres, in [`VOXEL_SIZE_RANGE_M`]. Paper: 0.01.
     pub voxel_size_m: f32,
     /// Number of 8³ blocks the arena holds (8 KiB each). When it is full new blocks are refused
     /// and counted in the integration report; blocks already in the map are never touched by
@@ -51,6 +59,21 @@ pub struct IntegrationConfig {
     /// Colour is averaged only where |sdf| ≤ this fraction of the truncation (InfiniTAM 0.25),
     /// so colour comes from the surface and not from the free space in front of it.
     pub colour_band: f32,
+}
+
+impl MapConfig {
+    /// Checks the voxel size against [`VOXEL_SIZE_RANGE_M`] and the capacity (1 to 2^28
+    /// blocks).
+    pub fn validate(&self) -> Result<()> {
+        let (min_m, max_m) = VOXEL_SIZE_RANGE_M;
+        if !(min_m..=max_m).contains(&self.voxel_size_m) {
+            return Err(Error::InvalidConfig("map.voxel_size_m (0.001 to 0.5)"));
+        }
+        if self.max_blocks == 0 || self.max_blocks > (1 << 28) {
+            return Err(Error::InvalidConfig("map.max_blocks"));
+        }
+        Ok(())
+    }
 }
 
 impl Default for Config {
@@ -121,12 +144,7 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         let m = &self.map;
         let i = &self.integration;
-        if !(m.voxel_size_m.is_finite() && m.voxel_size_m > 0.0) {
-            return Err(Error::InvalidConfig("map.voxel_size_m"));
-        }
-        if m.max_blocks == 0 || m.max_blocks > (1 << 28) {
-            return Err(Error::InvalidConfig("map.max_blocks"));
-        }
+        m.validate()?;
         if !(i.truncation_m.is_finite() && i.truncation_m >= m.voxel_size_m) {
             return Err(Error::InvalidConfig("integration.truncation_m"));
         }
@@ -140,6 +158,17 @@ impl Config {
             return Err(Error::InvalidConfig("integration.colour_band"));
         }
         crate::labels::ClassMap::new(&self.labels.class_ids)?;
+        let k = &self.labels.keyframes;
+        let threshold = |x: f32| x >= 0.0 && !x.is_nan();
+        if k.every_n_frames == 0
+            || !threshold(k.min_translation_m)
+            || !threshold(k.min_rotation_rad)
+        {
+            return Err(Error::InvalidConfig("labels.keyframes"));
+        }
+        if self.labels.sf_max_voxels == 0 || self.labels.sf_max_voxels > MAX_SF_VOXELS {
+            return Err(Error::InvalidConfig("labels.sf_max_voxels"));
+        }
         self.supervoxel.validate()?;
         let (min, max) = crate::supervoxel::SUPERVOXEL_SIZE_RANGE_VOXELS;
         let r_vox = self.supervoxel.supervoxel_size_m / m.voxel_size_m;
@@ -153,6 +182,45 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn voxel_size_keyframe_policy_and_bayes_capacity_have_ranges() {
+        let voxel = |m: f32| {
+            let mut c = Config::default();
+            c.map.voxel_size_m = m;
+            c.integration.truncation_m = 4.0 * m;
+            c.supervoxel.supervoxel_size_m = (20.0 * m).min(4.0);
+            c.validate()
+        };
+        voxel(0.001).unwrap();
+        voxel(0.5).unwrap();
+        for m in [0.0009, 0.51, 0.0, -0.01, f32::NAN, f32::INFINITY] {
+            assert_eq!(
+                voxel(m),
+                Err(Error::InvalidConfig("map.voxel_size_m (0.001 to 0.5)")),
+                "{m}"
+            );
+        }
+        let labels = |edit: fn(&mut Config)| {
+            let mut c = Config::default();
+            edit(&mut c);
+            c.validate()
+        };
+        assert!(labels(|c| c.labels.keyframes.min_translation_m = f32::INFINITY).is_ok());
+        let keyframes = Err(Error::InvalidConfig("labels.keyframes"));
+        assert_eq!(labels(|c| c.labels.keyframes.every_n_frames = 0), keyframes);
+        assert_eq!(
+            labels(|c| c.labels.keyframes.min_rotation_rad = f32::NAN),
+            keyframes
+        );
+        assert_eq!(
+            labels(|c| c.labels.keyframes.min_translation_m = -1.0),
+            keyframes
+        );
+        let capacity = Err(Error::InvalidConfig("labels.sf_max_voxels"));
+        assert_eq!(labels(|c| c.labels.sf_max_voxels = 0), capacity);
+        assert_eq!(labels(|c| c.labels.sf_max_voxels = (1 << 28) + 1), capacity);
+    }
 
     #[test]
     fn the_supervoxel_size_is_bounded_in_metres_and_voxels() {

@@ -91,12 +91,7 @@ impl VoxelMap {
     /// hash, all fallibly: a capacity the allocator cannot give is `OutOfMemory`, never an abort.
     /// This is the only allocation the map ever makes.
     pub fn new(config: &MapConfig) -> Result<Self> {
-        if !(config.voxel_size_m.is_finite() && config.voxel_size_m > 0.0) {
-            return Err(Error::InvalidConfig("map.voxel_size_m"));
-        }
-        if config.max_blocks == 0 || config.max_blocks > (1 << 28) {
-            return Err(Error::InvalidConfig("map.max_blocks"));
-        }
+        config.validate()?;
         let n = config.max_blocks as usize;
         // The largest piece first, so an impossible capacity fails before anything is held.
         let arena = ZeroedArray::new(n)?;
