@@ -148,7 +148,9 @@ fn for_each_near<'m>(
 
 /// Each target takes the label of the nearest source point with a non-zero label within
 /// `radius_m`, else 0. A uniform grid hash with cells of `radius_m` finds the candidates in the
-/// 27 cells around the target. Ties go to the lower source index.
+/// 27 cells around the target. Ties go to the lower source index, so of source points at the
+/// same position only the first is kept: a file of many copies of one point is not an
+/// all-pairs search.
 pub fn labels_from_points(
     source: &LabelledPoints,
     targets_m: &[[f32; 3]],
@@ -157,8 +159,9 @@ pub fn labels_from_points(
     let inv_cell = 1.0 / radius_m;
     let cell_of = |p: &[f32; 3]| p.map(|c| (c * inv_cell).floor() as i32);
     let mut grid: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
+    let mut seen = std::collections::HashSet::new();
     for (i, (p, &label)) in source.positions_m.iter().zip(&source.labels).enumerate() {
-        if label != 0 && p.iter().all(|c| c.is_finite()) {
+        if label != 0 && p.iter().all(|c| c.is_finite()) && seen.insert(p.map(f32::to_bits)) {
             grid.entry(cell_of(p)).or_default().push(i as u32);
         }
     }
@@ -322,6 +325,21 @@ mod tests {
             "scene0000_00 via a 2 cm map: OA {:.4}, mIoU {:.4}",
             m.overall_acc, m.miou
         );
+    }
+
+    #[test]
+    fn copies_of_one_point_keep_the_first_label_without_an_all_pairs_search() {
+        let n = 200_000;
+        let source = LabelledPoints {
+            positions_m: vec![[1.0, 2.0, 3.0]; n],
+            colours: vec![[0; 3]; n],
+            normals: None,
+            labels: (0..n as u32).map(|i| 1 + i % 7).collect(),
+        };
+        let targets = vec![[1.01, 2.0, 3.0]; n];
+        // Without the de-duplication this is 4e10 distance tests; with it, one per target.
+        let labels = labels_from_points(&source, &targets, 0.05);
+        assert!(labels.iter().all(|&l| l == 1), "the first copy's label");
     }
 
     #[test]
