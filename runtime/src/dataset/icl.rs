@@ -20,6 +20,8 @@ pub struct IclNuim {
     depth_files: Vec<PathBuf>,
     /// One camera-to-world matrix per frame, validated when the frame is read.
     trajectory: Vec<Matrix4<f64>>,
+    /// `trajectory.log`, which pose errors name.
+    trajectory_path: PathBuf,
     intrinsics: Intrinsics,
 }
 
@@ -49,11 +51,13 @@ impl IclNuim {
                 path: root.join("depth"),
             });
         }
+        let trajectory_path = root.join("trajectory.log");
         Ok(Self {
             root: root.to_path_buf(),
             colour_files,
             depth_files,
-            trajectory: read_trajectory(&root.join("trajectory.log"))?,
+            trajectory: read_trajectory(&trajectory_path)?,
+            trajectory_path,
             intrinsics,
         })
     }
@@ -135,14 +139,13 @@ impl Sequence for IclNuim {
 
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
         check_index(&self.root, index, self.len())?;
-        let trajectory_path = self.root.join("trajectory.log");
         let m = self
             .trajectory
             .get(index)
             .ok_or_else(|| DatasetError::MissingPose {
-                path: trajectory_path.clone(),
+                path: self.trajectory_path.clone(),
             })?;
-        out.T_W_C = pose_from_matrix(&trajectory_path, m)?;
+        out.T_W_C = pose_from_matrix(&self.trajectory_path, m)?;
         out.load_depth_png(&self.depth_files[index], &self.intrinsics)?;
         let calibration = ColourCalibration {
             intrinsics: self.intrinsics,

@@ -50,7 +50,7 @@ pub use sens::ScanNetSens;
 pub use seven_scenes::SevenScenes;
 pub use tum::Tum;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use svseg_core::Intrinsics;
 
 /// Most pixels an image (and so a stream) may have: 8192 × 8192, a 128 MiB depth frame, far
@@ -156,6 +156,28 @@ fn check_index(path: &Path, index: usize, len: usize) -> Result<(), DatasetError
         });
     }
     Ok(())
+}
+
+/// A file path rebuilt in place, `<root>/<name>`, for each file a reader opens: kept by the
+/// reader, so naming a frame's files allocates nothing once the buffers have grown.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct FilePath {
+    path: PathBuf,
+    name: String,
+}
+
+impl FilePath {
+    /// `root.join(name)`, with `name` formatted into the kept buffers.
+    pub(crate) fn join(&mut self, root: &Path, name: std::fmt::Arguments<'_>) -> &Path {
+        self.name.clear();
+        // Writing to a `String` fails only if a formatted value's `Display` does; the readers
+        // format numbers and strings.
+        let _ = std::fmt::Write::write_fmt(&mut self.name, name);
+        self.path.as_mut_os_string().clear();
+        self.path.push(root);
+        self.path.push(&self.name);
+        &self.path
+    }
 }
 
 /// Numbers `n` of the files `<prefix><n><suffix>` in `dir` (digits only, any padding), sorted.
@@ -383,6 +405,18 @@ mod tests {
             "{err}"
         );
         sequence.read_frame(2, &mut buffers).unwrap();
+    }
+
+    #[test]
+    fn a_kept_file_path_equals_join() {
+        let mut path = FilePath::default();
+        for root in ["data/scene", "data/scene/", "/abs"] {
+            for number in [0u64, 7, 123456] {
+                let name = format!("depth/{number}.png");
+                let joined = path.join(Path::new(root), format_args!("depth/{number}.png"));
+                assert_eq!(joined, Path::new(root).join(name));
+            }
+        }
     }
 
     #[test]

@@ -18,7 +18,7 @@ use super::labels::LabelMapping;
 use super::pose::{parse_matrix4, pose_from_matrix};
 use super::register::ColourCalibration;
 use super::{check_index, intrinsics_from_matrix, numbered_files, validate_intrinsics};
-use super::{Format, Sequence};
+use super::{FilePath, Format, Sequence};
 use std::path::{Path, PathBuf};
 use svseg_core::{Intrinsics, Pose};
 
@@ -41,6 +41,7 @@ pub struct ScanNetExport {
     ground_truth: GroundTruth,
     has_labels2d: bool,
     has_confidence: bool,
+    path: FilePath,
 }
 
 impl ScanNetExport {
@@ -77,6 +78,7 @@ impl ScanNetExport {
             },
             ground_truth,
             has_labels2d: root.join("labels2d").is_dir(),
+            path: FilePath::default(),
         })
     }
 
@@ -92,8 +94,10 @@ impl ScanNetExport {
         self.calibration
     }
 
-    fn file(&self, folder: &str, number: u64, suffix: &str) -> PathBuf {
-        self.root.join(format!("{folder}/{number}{suffix}"))
+    /// `<folder>/<number><suffix>`, in the kept path buffer.
+    fn file(&mut self, folder: &str, number: u64, suffix: &str) -> &Path {
+        self.path
+            .join(&self.root, format_args!("{folder}/{number}{suffix}"))
     }
 }
 
@@ -135,27 +139,31 @@ impl Sequence for ScanNetExport {
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
         check_index(&self.root, index, self.len())?;
         let (k, number) = (self.intrinsics, self.frame_numbers[index]);
-        out.load_pose_file(&self.file("pose", number, ".txt"))?;
-        out.load_depth_png(&self.file("depth", number, ".png"), &k)?;
-        let colour = self.file("color", number, ".jpg");
-        out.load_colour(&colour, &k, self.depth_unit_m(), &self.calibration)?;
+        let (unit, calibration) = (self.depth_unit_m(), self.calibration);
+        out.load_pose_file(self.file("pose", number, ".txt"))?;
+        out.load_depth_png(self.file("depth", number, ".png"), &k)?;
+        out.load_colour(self.file("color", number, ".jpg"), &k, unit, &calibration)?;
         match &self.ground_truth {
             GroundTruth::None => out.clear_labels(LabelSlot::Gt),
             GroundTruth::Nyu40 => {
-                out.load_labels(&self.file("label-nyu40", number, ".png"), &k, LabelSlot::Gt)?
+                out.load_labels(self.file("label-nyu40", number, ".png"), &k, LabelSlot::Gt)?
             }
             GroundTruth::Mapped(mapping) => {
-                out.load_mapped_labels(&self.file("label-filt", number, ".png"), &k, mapping)?
+                // Not `self.file`: `mapping` borrows `self.ground_truth`.
+                let path = self
+                    .path
+                    .join(&self.root, format_args!("label-filt/{number}.png"));
+                out.load_mapped_labels(path, &k, mapping)?
             }
         }
         if self.has_labels2d {
-            out.load_labels(&self.file("labels2d", number, ".png"), &k, LabelSlot::TwoD)?;
+            out.load_labels(self.file("labels2d", number, ".png"), &k, LabelSlot::TwoD)?;
         } else {
             out.clear_labels(LabelSlot::TwoD);
         }
         if self.has_confidence {
             let path = self.file("labels2d", number, "-conf.png");
-            out.load_labels(&path, &k, LabelSlot::Confidence)?;
+            out.load_labels(path, &k, LabelSlot::Confidence)?;
         } else {
             out.clear_labels(LabelSlot::Confidence);
         }

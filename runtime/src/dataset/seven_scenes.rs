@@ -12,7 +12,7 @@ use super::error::DatasetError;
 use super::pose::parse_numbers;
 use super::register::ColourCalibration;
 use super::{check_index, intrinsics_from_matrix, numbered_files, validate_intrinsics};
-use super::{Format, Sequence};
+use super::{FilePath, Format, Sequence};
 use std::path::{Path, PathBuf};
 use svseg_core::{Intrinsics, Pose};
 
@@ -27,6 +27,7 @@ pub struct SevenScenes {
     root: PathBuf,
     frame_numbers: Vec<u64>,
     intrinsics: Intrinsics,
+    path: FilePath,
 }
 
 impl SevenScenes {
@@ -45,11 +46,14 @@ impl SevenScenes {
             root: root.to_path_buf(),
             frame_numbers: numbered_files(root, "frame-", ".depth.png")?,
             intrinsics,
+            path: FilePath::default(),
         })
     }
 
-    fn file(&self, number: u64, suffix: &str) -> PathBuf {
-        self.root.join(format!("frame-{number:06}.{suffix}"))
+    /// `frame-NNNNNN.<suffix>` of frame `number`, in the kept path buffer.
+    fn file(&mut self, number: u64, suffix: &str) -> &Path {
+        self.path
+            .join(&self.root, format_args!("frame-{number:06}.{suffix}"))
     }
 }
 
@@ -77,14 +81,10 @@ impl Sequence for SevenScenes {
             intrinsics: self.intrinsics,
             T_C_D: Pose::identity(),
         };
-        out.load_pose_file(&self.file(number, "pose.txt"))?;
-        out.load_depth_png(&self.file(number, "depth.png"), &self.intrinsics)?;
-        out.load_colour(
-            &self.file(number, "color.jpg"),
-            &self.intrinsics,
-            self.depth_unit_m(),
-            &calibration,
-        )?;
+        let (k, unit) = (self.intrinsics, self.depth_unit_m());
+        out.load_pose_file(self.file(number, "pose.txt"))?;
+        out.load_depth_png(self.file(number, "depth.png"), &k)?;
+        out.load_colour(self.file(number, "color.jpg"), &k, unit, &calibration)?;
         for slot in [LabelSlot::Gt, LabelSlot::TwoD, LabelSlot::Confidence] {
             out.clear_labels(slot);
         }

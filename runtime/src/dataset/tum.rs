@@ -33,6 +33,8 @@ struct TumFrame {
 #[derive(Debug, Clone)]
 pub struct Tum {
     root: PathBuf,
+    /// `groundtruth.txt`, which pose errors name.
+    gt_path: PathBuf,
     frames: Vec<TumFrame>,
     intrinsics: Intrinsics,
 }
@@ -68,6 +70,7 @@ impl Tum {
         }
         Ok(Self {
             root: root.to_path_buf(),
+            gt_path,
             frames,
             intrinsics: intrinsics_for(root),
         })
@@ -159,8 +162,8 @@ impl Sequence for Tum {
         check_index(&self.root, index, self.len())?;
         let frame = &self.frames[index];
         let [tx, ty, tz, qx, qy, qz, qw] = frame.pose;
-        let gt_path = self.root.join("groundtruth.txt");
-        out.T_W_C = pose_from_quaternion(&gt_path, &Vector3::new(tx, ty, tz), [qx, qy, qz, qw])?;
+        out.T_W_C =
+            pose_from_quaternion(&self.gt_path, &Vector3::new(tx, ty, tz), [qx, qy, qz, qw])?;
         out.load_depth_png(&frame.depth, &self.intrinsics)?;
         let calibration = ColourCalibration {
             intrinsics: self.intrinsics,

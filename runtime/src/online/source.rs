@@ -35,6 +35,7 @@ pub struct FrameLabels {
     has_confidence: bool,
     scratch: Vec<u8>,
     pixels: Vec<u8>,
+    path: dataset::FilePath,
     rendered: RenderedFrame,
     simulated: Prediction,
 }
@@ -97,19 +98,19 @@ impl FrameLabels {
         index: usize,
         size: (u32, u32),
     ) -> Result<bool, dataset::DatasetError> {
-        let ids_path = dir.join(format!("{index}.png"));
+        let ids_path = self.path.join(dir, format_args!("{index}.png"));
         if !ids_path.is_file() {
             return Ok(false);
         }
-        dataset::read_file_into(&ids_path, &mut self.scratch)?;
+        dataset::read_file_into(ids_path, &mut self.scratch)?;
         let (bytes, pixels) = (&self.scratch, &mut self.pixels);
-        dataset::decode_png_labels(&ids_path, bytes, size, pixels, &mut self.ids)?;
-        let conf_path = dir.join(format!("{index}-conf.png"));
+        dataset::decode_png_labels(ids_path, bytes, size, pixels, &mut self.ids)?;
+        let conf_path = self.path.join(dir, format_args!("{index}-conf.png"));
         self.has_confidence = conf_path.is_file();
         if self.has_confidence {
-            dataset::read_file_into(&conf_path, &mut self.scratch)?;
+            dataset::read_file_into(conf_path, &mut self.scratch)?;
             let (bytes, pixels) = (&self.scratch, &mut self.pixels);
-            dataset::decode_png_confidence(&conf_path, bytes, size, pixels, &mut self.confidence)?;
+            dataset::decode_png_confidence(conf_path, bytes, size, pixels, &mut self.confidence)?;
         }
         Ok(true)
     }
