@@ -186,7 +186,8 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
     bar.set_message(spec.mode.name());
     let mut hook = |_: &_, index: usize, report: &FrameReport| -> Result<(), RunError> {
         bar.inc(1);
-        writeln!(lines, "{}", report_json(index, report))?;
+        serde_json::to_writer(&mut lines, &ReportLine { index, report })?;
+        lines.write_all(b"\n")?;
         Ok(())
     };
     let run = online::run_stream(spec, &mut hook)?;
@@ -269,43 +270,66 @@ fn scene_name(dataset: &Path) -> String {
         .map_or_else(|| "scene".into(), |n| n.to_string_lossy().into_owned())
 }
 
-/// One `frames.jsonl` line.
-fn report_json(index: usize, r: &FrameReport) -> serde_json::Value {
-    serde_json::json!({
-        "frame": index,
-        "integrate_us": r.integrate_us,
-        "labels_us": r.labels_us,
-        "supervoxels_us": r.supervoxels_us,
-        "select_us": r.select_us,
-        "predict_us": r.predict_us,
-        "crf_us": r.crf_us,
-        "commit_us": r.commit_us,
-        "total_us": r.total_us,
-        "map_blocks": r.map_blocks,
-        "surface_voxels": r.surface_voxels,
-        "supervoxels": r.supervoxels,
-        "predicted": r.selection.selected,
-        "deferred": r.selection.deferred,
-        "dirty": r.supervoxel.cluster.dirty,
-        "dirty_unchanged": r.selection.unchanged,
-        "relabelled_supervoxels": r.relabelled_supervoxels,
-        "valid_pixels": r.integration.valid_pixels,
-        "touched_blocks": r.integration.touched_blocks,
-        "allocated_blocks": r.integration.allocated_blocks,
-        "refused_blocks": r.integration.refused_blocks,
-        "keyframe": r.labels.keyframe,
-        "label_votes": r.labels.votes,
-        "relabelled": r.labels.relabelled,
-        "label_refused": r.labels.refused,
-        "surface_refused": r.supervoxel.track.refused,
-        "supervoxels_refused": r.supervoxel.cluster.refused_clusters,
-        "changed_voxels_deferred": r.supervoxel.track.deferred,
-        "working_voxels_deferred": r.supervoxel.cluster.skipped_voxels,
-        "reclustered_voxels": r.supervoxel.cluster.reclustered,
-        "reclustered_supervoxels": r.supervoxel.cluster.reclustered_supervoxels,
-        "kept_ids": r.supervoxel.cluster.kept_ids,
-        "cell_uncounted_voxels": r.supervoxel.cluster.uncounted_voxels,
-    })
+/// One `frames.jsonl` line: frame `index` and its report. Serialised straight into the
+/// writer, so a line allocates nothing; keys in alphabetical order, as the lines have always
+/// been written.
+struct ReportLine<'a> {
+    index: usize,
+    report: &'a FrameReport,
+}
+
+impl serde::Serialize for ReportLine<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let r = self.report;
+        let mut s = serializer.serialize_struct("ReportLine", 33)?;
+        s.serialize_field("allocated_blocks", &r.integration.allocated_blocks)?;
+        s.serialize_field(
+            "cell_uncounted_voxels",
+            &r.supervoxel.cluster.uncounted_voxels,
+        )?;
+        s.serialize_field("changed_voxels_deferred", &r.supervoxel.track.deferred)?;
+        s.serialize_field("commit_us", &r.commit_us)?;
+        s.serialize_field("crf_us", &r.crf_us)?;
+        s.serialize_field("deferred", &r.selection.deferred)?;
+        s.serialize_field("dirty", &r.supervoxel.cluster.dirty)?;
+        s.serialize_field("dirty_unchanged", &r.selection.unchanged)?;
+        s.serialize_field("frame", &self.index)?;
+        s.serialize_field("integrate_us", &r.integrate_us)?;
+        s.serialize_field("kept_ids", &r.supervoxel.cluster.kept_ids)?;
+        s.serialize_field("keyframe", &r.labels.keyframe)?;
+        s.serialize_field("label_refused", &r.labels.refused)?;
+        s.serialize_field("label_votes", &r.labels.votes)?;
+        s.serialize_field("labels_us", &r.labels_us)?;
+        s.serialize_field("map_blocks", &r.map_blocks)?;
+        s.serialize_field("predict_us", &r.predict_us)?;
+        s.serialize_field("predicted", &r.selection.selected)?;
+        s.serialize_field(
+            "reclustered_supervoxels",
+            &r.supervoxel.cluster.reclustered_supervoxels,
+        )?;
+        s.serialize_field("reclustered_voxels", &r.supervoxel.cluster.reclustered)?;
+        s.serialize_field("refused_blocks", &r.integration.refused_blocks)?;
+        s.serialize_field("relabelled", &r.labels.relabelled)?;
+        s.serialize_field("relabelled_supervoxels", &r.relabelled_supervoxels)?;
+        s.serialize_field("select_us", &r.select_us)?;
+        s.serialize_field("supervoxels", &r.supervoxels)?;
+        s.serialize_field(
+            "supervoxels_refused",
+            &r.supervoxel.cluster.refused_clusters,
+        )?;
+        s.serialize_field("supervoxels_us", &r.supervoxels_us)?;
+        s.serialize_field("surface_refused", &r.supervoxel.track.refused)?;
+        s.serialize_field("surface_voxels", &r.surface_voxels)?;
+        s.serialize_field("total_us", &r.total_us)?;
+        s.serialize_field("touched_blocks", &r.integration.touched_blocks)?;
+        s.serialize_field("valid_pixels", &r.integration.valid_pixels)?;
+        s.serialize_field(
+            "working_voxels_deferred",
+            &r.supervoxel.cluster.skipped_voxels,
+        )?;
+        s.end()
+    }
 }
 
 /// Runs the command and prints per-stage medians, fps and the scores.
@@ -451,7 +475,17 @@ mod tests {
         r.supervoxel.cluster.reclustered_supervoxels = 2;
         r.supervoxel.cluster.kept_ids = 1;
         r.supervoxel.cluster.uncounted_voxels = 11;
-        let line = report_json(4, &r);
+        let text = serde_json::to_string(&ReportLine {
+            index: 4,
+            report: &r,
+        })
+        .unwrap();
+        let line: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            text,
+            line.to_string(),
+            "keys in the order a JSON map sorts them"
+        );
         for (key, value) in [
             ("frame", 4),
             ("changed_voxels_deferred", 5),
