@@ -70,6 +70,7 @@ fn write_labelled_stream(out: &Path) {
         profile: svseg_runtime::synth::segmenter::Profile::Typical,
         gt_spacing_m: 0.5,
         path: None,
+        fps: 30,
         width: 64,
         height: 48,
     };
