@@ -36,12 +36,14 @@ pub struct CollectReport {
 
 /// Runs `spec` (an SVConv mode; its network is not run) and writes samples with label
 /// distributions weighted by `weighting` to `out`, via a temporary file renamed at the end, so
-/// a failed run never leaves a partial file at `out`.
+/// a failed run never leaves a partial file at `out`. `on_frame` is called after every frame
+/// (the CLI's progress bar).
 pub fn collect_samples(
     spec: &RunSpec,
     every_n_frames: usize,
     weighting: LabelWeighting,
     out: &Path,
+    on_frame: &mut dyn FnMut(),
 ) -> Result<CollectReport, RunError> {
     if !spec.mode.needs_model() {
         return Err(format!("collect needs an SVConv mode, not {}", spec.mode.name()).into());
@@ -66,6 +68,7 @@ pub fn collect_samples(
     let mut collector = Collector::new(&spec.config(), &gt, input_spec, BufWriter::new(file))?;
     let mut hook =
         |engine: &Engine<StdClock>, index: usize, report: &FrameReport| -> Result<(), RunError> {
+            on_frame();
             let Some(sv) = engine.supervoxels() else {
                 return Ok(());
             };

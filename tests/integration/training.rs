@@ -16,9 +16,12 @@ fn collect_writes_deterministic_samples_in_the_inference_layout() {
     spec.threads = Some(2);
     let (a, b) = (tmp.path().join("a.smp"), tmp.path().join("b.smp"));
     let fusion = LabelWeighting::FusionWeight;
-    let report = collect_samples(&spec, 10, fusion, &a).unwrap();
+    let report = collect_samples(&spec, 10, fusion, &a, &mut || {}).unwrap();
     spec.threads = Some(1);
-    assert_eq!(collect_samples(&spec, 10, fusion, &b).unwrap(), report);
+    assert_eq!(
+        collect_samples(&spec, 10, fusion, &b, &mut || {}).unwrap(),
+        report
+    );
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     assert!(report.samples > 300, "{report:?}");
     assert!(!tmp.path().join("a.smp.partial").exists());
@@ -49,12 +52,13 @@ fn collect_writes_deterministic_samples_in_the_inference_layout() {
 
     let mut wrong = RunSpec::new(stream, Mode::MaxPool);
     wrong.labels = LabelSource::GroundTruth;
-    assert!(collect_samples(&wrong, 10, fusion, &tmp.path().join("c.smp")).is_err());
+    assert!(collect_samples(&wrong, 10, fusion, &tmp.path().join("c.smp"), &mut || {}).is_err());
 
     // The voxel-count ablation: the same supervoxels and geometry, label distributions that
     // differ wherever members' fusion weights W differ.
     let counts = tmp.path().join("counts.smp");
-    let counted = collect_samples(&spec, 10, LabelWeighting::VoxelCount, &counts).unwrap();
+    let counted =
+        collect_samples(&spec, 10, LabelWeighting::VoxelCount, &counts, &mut || {}).unwrap();
     assert_eq!(counted.samples, report.samples);
     let mut by_weight = SampleReader::new(std::fs::File::open(&a).unwrap()).unwrap();
     let mut by_count = SampleReader::new(std::fs::File::open(&counts).unwrap()).unwrap();

@@ -35,8 +35,14 @@ fn one_epoch_on_a_room_lowers_the_loss_and_beats_maxpool_there() {
         s
     };
     let samples = tmp.path().join("room5.smp");
-    let collected =
-        collect_samples(&spec(Mode::SvConv), 5, LabelWeighting::Posterior, &samples).unwrap();
+    let collected = collect_samples(
+        &spec(Mode::SvConv),
+        5,
+        LabelWeighting::Posterior,
+        &samples,
+        &mut || {},
+    )
+    .unwrap();
     assert!((300..2000).contains(&collected.samples), "{collected:?}");
 
     let mut dataset = Dataset::load(&[samples]).unwrap();

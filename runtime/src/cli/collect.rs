@@ -47,7 +47,9 @@ pub fn run(args: &Args) -> CliResult {
         Weighting::Posterior => LabelWeighting::Posterior,
     };
     let spec = args.stream.spec(args.mode);
-    let report = collect_samples(&spec, args.every, weighting, &args.out)?;
+    let bar = indicatif::ProgressBar::new(spec.frames.unwrap_or(0) as u64);
+    let report = collect_samples(&spec, args.every, weighting, &args.out, &mut || bar.inc(1))?;
+    bar.finish_and_clear();
     println!(
         "{}: {} samples from {} frames ({} supervoxels without GT skipped); per class {:?}",
         args.out.display(),
