@@ -1,6 +1,6 @@
-//! `svseg demo`: the built-in default, offline. Renders procedural room 0 along a walk round its
-//! walls (looking in, 5 frames a second, so 240 frames see most of the room) with the
-//! `typical` simulated 2D segmenter, then runs the engine (SVConv with the shipped default
+//! `svseg demo`: the built-in default, offline. Renders procedural room 4 along a survey (turns
+//! on standing spots covering its floor, 5 frames a second, so 400 frames see about three
+//! quarters of its surface) with the `typical` simulated 2D segmenter, then runs the engine (SVConv with the shipped default
 //! weights, else `psf`, the best mode without weights, said on screen) and `maxpool` (the 2D
 //! labels max-pooled into the map: what the engine must beat) over it, and prints one block:
 //! how much of the room was reconstructed, the 2D input's mIoU, both modes' mIoU and the gain.
@@ -24,9 +24,13 @@ pub struct Args {
     #[arg(long, default_value = "target/demo")]
     pub out: PathBuf,
     /// Frames to render and process.
-    #[arg(long, default_value_t = 240)]
+    #[arg(long, default_value_t = 400)]
     pub frames: usize,
 }
+
+/// The demo's procedural room (4.7 × 6.3 m, 61 primitives): of rooms 0-10 the one the survey
+/// reconstructs most of (about three quarters of its ground-truth points in 400 frames).
+const DEMO_ROOM: u64 = 4;
 
 /// `svseg compare`'s arguments parsed from a command line, so the demo runs at the CLI's
 /// defaults.
@@ -53,12 +57,12 @@ pub fn run(args: &Args) -> CliResult {
     }
     let stream = args.out.join("stream");
     let info = synth(&SynthArgs {
-        seed: 0,
+        seed: DEMO_ROOM,
         out: stream.clone(),
         frames: args.frames,
         profile: Profile::Typical,
         gt_spacing_m: 0.02,
-        path: Some(PathKind::Perimeter),
+        path: Some(PathKind::Survey),
         fps: 5,
         width: 640,
         height: 480,

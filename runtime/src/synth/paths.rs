@@ -232,13 +232,11 @@ pub fn lawnmower(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<
 /// demo's path (at a low frame rate), never drawn by [`super::trajectory::PathKind::for_seed`].
 pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec<Pose>> {
     let mut rng = Rng::new(seed, 5);
-    let (first, parent) = start(grid, &mut rng)?;
-    let reached: Vec<usize> = (0..parent.len())
-        .filter(|&i| parent[i] != usize::MAX)
-        .collect();
+    let reached = largest_region(grid);
+    let first = *reached.get(rng.below(reached.len().max(1)))?;
     let spots = survey_spots(grid, first, &reached);
     let dt = 1.0 / fps;
-    let spin_s = TAU / (0.8 * MAX_YAW_RATE);
+    let spin_s = TAU / MAX_YAW_RATE;
     let (eye_m, phase) = (rng.range(1.3, 1.6), rng.range(0.0, TAU));
     let turn = if rng.chance(0.5) { 1.0 } else { -1.0 };
     let mut yaw = rng.range(0.0, TAU);
@@ -248,7 +246,7 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
         // One turn on the spot, the look going down and up twice.
         let mut t = 0.0;
         while t < spin_s && poses.len() < frames {
-            let pitch = -0.45 - 0.3 * libm::cosf(2.0 * TAU * t / spin_s);
+            let pitch = -0.33 - 0.43 * libm::cosf(2.0 * TAU * t / spin_s);
             poses.push(survey_pose(
                 position,
                 eye_m,
@@ -256,7 +254,7 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
                 pitch,
                 poses.len() as f32 * dt + phase,
             ));
-            yaw += turn * 0.8 * MAX_YAW_RATE * dt;
+            yaw += turn * MAX_YAW_RATE * dt;
             t += dt;
         }
         // The walk to the next spot (back to the first after the last), facing ahead.
@@ -281,12 +279,37 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
                 -0.35,
                 poses.len() as f32 * dt + phase,
             ));
-            s_m += SPEED_M_S * dt;
+            s_m += SURVEY_SPEED_M_S * dt;
         }
         position = path.at(path.length_m);
     }
     Some(poses)
 }
+
+/// The free cells of the grid's largest connected region (the survey sees all of it).
+fn largest_region(grid: &FreeGrid) -> Vec<usize> {
+    let mut region = vec![usize::MAX; grid.free.len()];
+    let mut best: Vec<usize> = Vec::new();
+    for cell in 0..grid.free.len() {
+        if !grid.free[cell] || region[cell] != usize::MAX {
+            continue;
+        }
+        let parent = grid.reach(cell);
+        let cells: Vec<usize> = (0..parent.len())
+            .filter(|&i| parent[i] != usize::MAX)
+            .collect();
+        for &c in &cells {
+            region[c] = cell;
+        }
+        if cells.len() > best.len() {
+            best = cells;
+        }
+    }
+    best
+}
+
+/// Walking speed between the survey's spots: a brisk walk (1.4 × a hand-held walk's).
+const SURVEY_SPEED_M_S: f32 = 1.4 * SPEED_M_S;
 
 /// Spacing of the survey's standing spots: from 1.6 m apart the turns' views overlap.
 const SURVEY_SPACING_M: f32 = 1.6;

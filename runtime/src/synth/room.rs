@@ -5,7 +5,7 @@
 //! on the floor. Pieces stand against the walls or, for table groups, in the middle, without
 //! overlap; pieces that find no free spot are left out. Appearance is drawn per instance from
 //! one palette for every class (`palette`), so neither colour nor layout names a
-//! class; room 0 is the demo, rooms 1-3 the test rooms.
+//! class; room 4 is the demo, rooms 1-3 the test rooms.
 
 use super::palette::{self, Appearance};
 use super::primitive::{Primitive, Scene, Shape};
