@@ -16,7 +16,7 @@ mod room;
 mod counting_alloc;
 use counting_alloc::{allocations, counted_pool, serial};
 
-use nalgebra::Isometry3;
+use room::Shot;
 use std::time::{Duration, Instant};
 use svseg_core::engine::{Clock, Engine, FrameReport};
 use svseg_core::labels::LabelImage;
@@ -48,28 +48,6 @@ impl Clock for Frozen {
     fn now_us(&self) -> u64 {
         0
     }
-}
-
-struct Shot {
-    pose: Isometry3<f32>,
-    depth: Vec<u16>,
-    colour: Vec<[u8; 3]>,
-    labels: Vec<u8>,
-}
-
-fn shots() -> Vec<Shot> {
-    room::trajectory(SHOTS)
-        .into_iter()
-        .map(|pose| {
-            let (depth, colour) = room::render(&pose);
-            Shot {
-                labels: room::render_labels(&pose),
-                pose,
-                depth,
-                colour,
-            }
-        })
-        .collect()
 }
 
 /// Shot index of stream frame `i`: 0, 1, ..., 59, 58, ..., 1, 0, 1, ...
@@ -315,7 +293,7 @@ fn soak(
 /// Runs every case on a counted 2-thread pool (see `counting_alloc`) and asserts no failures.
 fn soak_every_mode(frames: usize, rss_every: usize) -> Vec<(String, Soak)> {
     let _guard = serial();
-    let shots = shots();
+    let shots = room::shots(SHOTS);
     let pool = counted_pool(2);
     let results: Vec<_> = cases()
         .into_iter()

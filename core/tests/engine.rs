@@ -12,8 +12,9 @@ mod counting_alloc;
 #[cfg(feature = "rayon")]
 use counting_alloc::counted_pool;
 use counting_alloc::{allocations, serial};
+use room::Shot;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Point3;
 use svseg_core::engine::{Clock, Engine, FrameReport};
 use svseg_core::labels::LabelImage;
 use svseg_core::model::{Architecture, Model, ModelWeights};
@@ -26,28 +27,6 @@ impl Clock for Frozen {
     fn now_us(&self) -> u64 {
         0
     }
-}
-
-struct Shot {
-    pose: Isometry3<f32>,
-    depth: Vec<u16>,
-    colour: Vec<[u8; 3]>,
-    labels: Vec<u8>,
-}
-
-fn stream(n: usize) -> Vec<Shot> {
-    room::trajectory(n)
-        .into_iter()
-        .map(|pose| {
-            let (depth, colour) = room::render(&pose);
-            Shot {
-                labels: room::render_labels(&pose),
-                pose,
-                depth,
-                colour,
-            }
-        })
-        .collect()
 }
 
 fn config(mode: Mode) -> Config {
@@ -163,7 +142,7 @@ fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 #[test]
 fn every_mode_allocates_nothing_after_warm_up() {
     let _guard = serial();
-    let shots = stream(8);
+    let shots = room::shots(8);
     let mut failures = Vec::new();
     for (name, c, m) in engines() {
         let mode = c.segment.mode;
@@ -192,7 +171,7 @@ fn every_mode_allocates_nothing_after_warm_up() {
 #[test]
 fn one_and_two_threads_and_two_runs_give_identical_labels_and_tsdf() {
     let _guard = serial();
-    let shots = stream(10);
+    let shots = room::shots(10);
     let run = |threads: usize, mode: Mode, posterior: bool| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -246,7 +225,7 @@ fn svconv_without_or_with_a_mismatched_model_is_a_typed_error() {
 #[test]
 fn exact_2d_labels_give_accurate_output_labels_in_every_label_mode() {
     let _guard = serial();
-    let shots = stream(12);
+    let shots = room::shots(12);
     for mode in [Mode::MaxPool, Mode::Sf, Mode::Psf] {
         let mut e = engine(config(mode));
         shots.iter().for_each(|s| {
@@ -284,7 +263,7 @@ fn exact_2d_labels_give_accurate_output_labels_in_every_label_mode() {
 #[test]
 fn exhausted_capacity_mid_stream_keeps_running_and_keeps_committed_labels() {
     let _guard = serial();
-    let shots = stream(12);
+    let shots = room::shots(12);
     let mut c = config(Mode::Psf);
     c.supervoxel.max_supervoxels = 64;
     let mut e = engine(c.clone());
@@ -326,7 +305,7 @@ fn exhausted_capacity_mid_stream_keeps_running_and_keeps_committed_labels() {
 #[test]
 fn members_of_unpredicted_supervoxels_show_their_supervoxels_label() {
     let _guard = serial();
-    let shots = stream(10);
+    let shots = room::shots(10);
     for mode in [Mode::SvConv, Mode::Psf] {
         let mut e = engine(config(mode));
         let unchanged: u32 = shots
@@ -384,7 +363,7 @@ fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
         let (k, f) = (10, 29);
         let mut kept = InputBuilder::new(spec, slots, 20).unwrap();
         let (mut keyframes, mut mixed) = (0, 0);
-        for shot in stream(12) {
+        for shot in room::shots(12) {
             let report = step(&mut e, &shot);
             keyframes += usize::from(report.labels.keyframe);
             let sv = e.supervoxels().unwrap();
@@ -438,7 +417,7 @@ fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
 #[test]
 fn unlabelled_voxels_take_the_nearest_committed_label_and_labelled_ones_keep_theirs() {
     let _guard = serial();
-    let shots = stream(8);
+    let shots = room::shots(8);
     let mut c = config(Mode::SvConv);
     c.labels.keyframes.every_n_frames = 4;
     c.segment.fill_radius_vox = 2;
@@ -507,7 +486,7 @@ fn unlabelled_voxels_take_the_nearest_committed_label_and_labelled_ones_keep_the
 #[test]
 fn supervoxels_without_label_evidence_are_not_committed_by_the_label_reading_modes() {
     let _guard = serial();
-    let shots = stream(6);
+    let shots = room::shots(6);
     let committed = |mode: Mode, with_labels: bool| {
         let mut e = engine(config(mode));
         for s in &shots {

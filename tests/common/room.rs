@@ -204,3 +204,27 @@ pub fn render_labels(T_W_C: &Isometry3<f32>) -> Vec<u8> {
         })
         .collect()
 }
+
+/// One rendered frame of the room with its exact 2D labels.
+pub struct Shot {
+    pub pose: Isometry3<f32>,
+    pub depth: Vec<u16>,
+    pub colour: Vec<[u8; 3]>,
+    pub labels: Vec<u8>,
+}
+
+/// The `n` frames of [`trajectory`]`(n)`, rendered.
+pub fn shots(n: usize) -> Vec<Shot> {
+    trajectory(n)
+        .into_iter()
+        .map(|pose| {
+            let (depth, colour) = render(&pose);
+            Shot {
+                labels: render_labels(&pose),
+                pose,
+                depth,
+                colour,
+            }
+        })
+        .collect()
+}
