@@ -11,12 +11,11 @@
 # Bayes posterior (`--label-weighting posterior`), the supervoxels that changed every 20 frames
 # and all of them at the end. The ablation models train on every ABLATION_EVERY-th stream's
 # samples of their own mode. JOBS streams run at once, one thread each.
-# The defaults are those of the shipped svconv model (301,197 records): about 1.8 h of streams
-# and samples and 40 min of training on 2 cores (BENCHMARKS.md). The shipped ablations are
-# still those of ROOMS=80 TRAJECTORIES=2 (20,422 records each).
+# The defaults are those of the shipped models: about 25 min of streams and samples and
+# 25 min of training for svconv on 2 cores (BENCHMARKS.md).
 set -euo pipefail
-ROOMS=${ROOMS:-330}
-TRAJECTORIES=${TRAJECTORIES:-8}
+ROOMS=${ROOMS:-80}
+TRAJECTORIES=${TRAJECTORIES:-2}
 ABLATION_EVERY=${ABLATION_EVERY:-4}
 JOBS=${JOBS:-2}
 EPOCHS=${EPOCHS:-6}
