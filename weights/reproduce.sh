@@ -19,7 +19,7 @@ TRAJECTORIES=${TRAJECTORIES:-2}
 ABLATION_EVERY=${ABLATION_EVERY:-4}
 JOBS=${JOBS:-2}
 EPOCHS=${EPOCHS:-6}
-ABLATIONS=${ABLATIONS:-"svconv-no-2d svconv-no-3d pointconv-uniform"}
+ABLATIONS=${ABLATIONS-"svconv-no-2d svconv-no-3d pointconv-uniform"}  # ABLATIONS="": none
 cargo build --release -p svseg-runtime -p svseg-weights
 out=target/train
 mkdir -p "$out/smp" "$out/w" "$out/streams" "$out/bin"
