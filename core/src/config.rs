@@ -20,7 +20,7 @@ pub struct Config {
     /// The segmentation mode and the prediction, CRF and commit stages.
     pub segment: SegmentConfig,
     /// Largest fixed storage `Engine::new` may allocate ([`crate::MemoryBudget`]), bytes.
-    /// Default 8 GiB: far above the defaults (about 0.85 GiB at 1 cm), it stops settings that
+    /// Default 8 GiB: far above the default capacities (0.5-0.9 GiB by mode), it stops settings that
     /// would exhaust a device; set it to the memory the engine may use.
     pub memory_limit_bytes: u64,
 }
