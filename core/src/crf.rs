@@ -11,6 +11,7 @@
 //! and the thread count changes nothing.
 
 use crate::error::{Error, Result};
+use crate::mem::filled;
 use crate::model::kernels::SharedOut;
 use crate::model::WeightsError;
 use alloc::vec::Vec;
@@ -108,10 +109,6 @@ pub struct Crf {
     q: [Vec<f32>; 2],
 }
 
-fn zeroed(len: usize) -> Result<Vec<f32>> {
-    crate::mem::filled(len, 0.0)
-}
-
 fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
@@ -139,9 +136,9 @@ impl Crf {
             k,
             classes,
             max_nodes,
-            edges: zeroed(max_nodes * (k + 1))?,
-            unary: zeroed(q)?,
-            q: [zeroed(q)?, zeroed(q)?],
+            edges: filled(max_nodes * (k + 1), 0.0)?,
+            unary: filled(q, 0.0)?,
+            q: [filled(q, 0.0)?, filled(q, 0.0)?],
         })
     }
 

@@ -258,12 +258,9 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
             t += dt;
         }
         // The walk to the next spot (back to the first after the last), facing ahead.
+        let from = spots[spot];
         spot = (spot + 1) % spots.len();
-        let route = densify(&grid.route(
-            &grid.reach(spots[(spot + spots.len() - 1) % spots.len()]),
-            spots[spot],
-        ));
-        let path = ArcLengthPath::new(&route);
+        let path = ArcLengthPath::new(&densify(&grid.route(&grid.reach(from), spots[spot])));
         let mut s_m = 0.0;
         while s_m < path.length_m && poses.len() < frames {
             let (ahead, here) = (path.at((s_m + 0.4).min(path.length_m)), path.at(s_m));
@@ -271,9 +268,8 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
                 let heading = libm::atan2f(ahead[1] - here[1], ahead[0] - here[0]);
                 yaw = turn_towards(Some(yaw), heading, MAX_YAW_RATE * dt);
             }
-            position = here;
             poses.push(survey_pose(
-                position,
+                here,
                 eye_m,
                 yaw,
                 -0.35,
@@ -288,10 +284,10 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
 
 /// The free cells of the grid's largest connected region (the survey sees all of it).
 fn largest_region(grid: &FreeGrid) -> Vec<usize> {
-    let mut region = vec![usize::MAX; grid.free.len()];
+    let mut seen = vec![false; grid.free.len()];
     let mut best: Vec<usize> = Vec::new();
     for cell in 0..grid.free.len() {
-        if !grid.free[cell] || region[cell] != usize::MAX {
+        if !grid.free[cell] || seen[cell] {
             continue;
         }
         let parent = grid.reach(cell);
@@ -299,7 +295,7 @@ fn largest_region(grid: &FreeGrid) -> Vec<usize> {
             .filter(|&i| parent[i] != usize::MAX)
             .collect();
         for &c in &cells {
-            region[c] = cell;
+            seen[c] = true;
         }
         if cells.len() > best.len() {
             best = cells;
