@@ -11,11 +11,11 @@
 # Bayes posterior (`--label-weighting posterior`), the supervoxels that changed every 20 frames
 # and all of them at the end. The ablation models train on every ABLATION_EVERY-th stream's
 # samples of their own mode. JOBS streams run at once, one thread each.
-# The defaults are those of the shipped models: about 25 min of streams and samples and
-# 25 min of training for svconv on 2 cores (BENCHMARKS.md).
+# The defaults are those of the shipped models: about 2 h of streams and samples and 40 min of
+# training for svconv, 20-45 min for each ablation, on 2 cores (BENCHMARKS.md).
 set -euo pipefail
-ROOMS=${ROOMS:-80}
-TRAJECTORIES=${TRAJECTORIES:-2}
+ROOMS=${ROOMS:-330}
+TRAJECTORIES=${TRAJECTORIES:-8}
 ABLATION_EVERY=${ABLATION_EVERY:-4}
 JOBS=${JOBS:-2}
 EPOCHS=${EPOCHS:-6}
@@ -93,10 +93,11 @@ for mode in $ABLATIONS; do
     *) train "$mode" --balance-classes ;;
   esac
 done
-# The residual path's α. svconv: chosen on the validation scan (typical walk, seed 5, 2 cm:
-# α 2, 3 and 5 gave 45.9, 45.8 and 45.5 mIoU, the trained 0.58 gave 40.0). The label-only
-# ablations: 3, the trained 1.3 and 1.05 kept clean labels on room 1 at only 0.81 mIoU.
-$weights set-alpha "$out/w/svconv.svw" --alpha 2 -o weights/svconv-default.svw
+# The residual path's α. svconv: chosen on the validation scan's four streams at 1 cm, the
+# defaults (mean mIoU for α 1, 2, 3, 4, 6, 8, 12: 30.5, 32.4, 32.8, 33.5, 34.0, 34.9, 34.4; at
+# 2 cm α 2 gave 35.7 and α 8 35.2; ACCURACY.md). The label-only ablations: 3, the trained 1.3
+# and 1.05 kept clean labels on room 1 at only 0.81 mIoU.
+$weights set-alpha "$out/w/svconv.svw" --alpha 8 -o weights/svconv-default.svw
 mkdir -p weights/ablations
 for mode in $ABLATIONS; do
   case $mode in

@@ -1,13 +1,14 @@
 //! The refresh gate (`svseg_core::segment::refresh`) end to end: on a procedural room with the
 //! `typical` simulated 2D labels, svconv with the default thresholds predicts far fewer
-//! supervoxels than with every dirty one predicted, for nearly the same labels.
+//! supervoxels than with every dirty one predicted, at no cost in mIoU (re-predicting a
+//! supervoxel whose inputs barely moved can flip it as easily as fix it, so the gate may gain).
 
 use svseg::core::segment::Mode;
 use svseg::runtime::cli::run::run_stream;
 use svseg::runtime::online::{shipped_weights, RunSpec};
 
 #[test]
-fn the_refresh_gate_predicts_less_for_the_same_labels() {
+fn the_refresh_gate_predicts_less_at_no_cost_in_miou() {
     let tmp = tempfile::tempdir().unwrap();
     let stream = crate::room_stream(tmp.path(), 1, 40);
     let run = |every_dirty: bool| {
@@ -45,7 +46,7 @@ fn the_refresh_gate_predicts_less_for_the_same_labels() {
         "{gated} vs {all} predictions"
     );
     assert!(
-        (gated_miou - all_miou).abs() < 0.01,
-        "mIoU {gated_miou} vs {all_miou}"
+        gated_miou > all_miou - 0.01,
+        "mIoU {gated_miou} gated vs {all_miou} every dirty"
     );
 }
