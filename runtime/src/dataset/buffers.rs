@@ -7,6 +7,7 @@ use super::decode::{
 };
 use super::error::DatasetError;
 use super::labels::LabelMapping;
+use super::plain_png::PngScratch;
 use super::pose::read_pose_file;
 use super::register::{register_colour, ColourCalibration};
 use std::path::Path;
@@ -39,8 +40,9 @@ pub struct FrameBuffers {
 pub(crate) struct Scratch {
     /// Raw bytes of the file (or `.sens` blob) being decoded.
     pub(crate) file: Vec<u8>,
-    /// Decoded pixel bytes (PNG rows, inflated `.sens` depth).
-    pub(crate) pixels: Vec<u8>,
+    /// Decoded PNG pixels and the inflater kept for them; its pixel buffer also holds the
+    /// inflated `.sens` depth.
+    pub(crate) png: PngScratch,
     /// Colour at its own resolution, before registration.
     pub(crate) colour_raw: Vec<[u8; 3]>,
     /// 16-bit ScanNet label ids before mapping to NYU40.
@@ -88,7 +90,7 @@ impl FrameBuffers {
         let s = &mut self.scratch;
         read_file_into(path, &mut s.file)?;
         let size = (intrinsics.width, intrinsics.height);
-        decode_png_u16(path, &s.file, size, &mut s.pixels, &mut self.depth)?;
+        decode_png_u16(path, &s.file, size, &mut s.png, &mut self.depth)?;
         self.finish_depth();
         Ok(())
     }
@@ -129,9 +131,9 @@ impl FrameBuffers {
         let k_c = &calibration.intrinsics;
         let size = (k_c.width, k_c.height);
         if calibration.is_identity_for(depth_intrinsics) {
-            return decode_colour(path, &s.file, size, &mut s.pixels, &mut self.colour);
+            return decode_colour(path, &s.file, size, &mut s.png, &mut self.colour);
         }
-        decode_colour(path, &s.file, size, &mut s.pixels, &mut s.colour_raw)?;
+        decode_colour(path, &s.file, size, &mut s.png, &mut s.colour_raw)?;
         register_colour(
             &self.depth,
             depth_unit_m,
@@ -165,14 +167,14 @@ impl FrameBuffers {
             LabelSlot::TwoD => labels2d,
             LabelSlot::Confidence => labels2d_confidence,
         };
-        let (bytes, pixels, out) = (
+        let (bytes, png, out) = (
             &scratch.file,
-            &mut scratch.pixels,
+            &mut scratch.png,
             target.get_or_insert_with(Vec::new),
         );
         match slot {
-            LabelSlot::Confidence => decode_png_confidence(path, bytes, size, pixels, out),
-            LabelSlot::Gt | LabelSlot::TwoD => decode_png_labels(path, bytes, size, pixels, out),
+            LabelSlot::Confidence => decode_png_confidence(path, bytes, size, png, out),
+            LabelSlot::Gt | LabelSlot::TwoD => decode_png_labels(path, bytes, size, png, out),
         }
     }
 
@@ -187,7 +189,7 @@ impl FrameBuffers {
         let s = &mut self.scratch;
         read_file_into(path, &mut s.file)?;
         let size = (intrinsics.width, intrinsics.height);
-        decode_png_ids(path, &s.file, size, &mut s.pixels, &mut s.label_ids)?;
+        decode_png_ids(path, &s.file, size, &mut s.png, &mut s.label_ids)?;
         let out = self.labels_gt.get_or_insert_with(Vec::new);
         mapping.map_into(path, &s.label_ids, out)
     }

@@ -1,9 +1,12 @@
 //! Image decoding into caller-owned buffers: 16-bit depth PNGs, 8- or 16-bit label and
-//! confidence PNGs (png crate) and RGB colour from JPEG (zune-jpeg) or PNG. Buffers only grow, so a warmed-up reader does not
-//! reallocate them (the decoders keep small internal tables of their own per call).
+//! confidence PNGs and RGB colour from JPEG (zune-jpeg) or PNG. Plain PNGs go through
+//! [`PngScratch`], which keeps its inflater across images; other PNGs through the png crate.
+//! Buffers only grow, so a warmed-up reader does not reallocate them (zune-jpeg still
+//! allocates its component and row buffers inside each decode: it has no way to keep them).
 
 use super::check_pixel_cap;
 use super::error::DatasetError;
+use super::plain_png::{Layout, PngScratch};
 use std::io::{Cursor, Read};
 use std::path::Path;
 use zune_jpeg::zune_core::bytestream::ZCursor;
@@ -53,17 +56,17 @@ fn jpeg_headers(
 }
 
 /// Decodes a 16-bit greyscale PNG (depth, ScanNet label ids) of size `expected` into `out`.
-/// `pixels` is scratch for the big-endian bytes.
+/// `scratch` keeps the big-endian bytes.
 pub(crate) fn decode_png_u16(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
     out: &mut Vec<u16>,
 ) -> Result<(), DatasetError> {
-    decode_png_grey(path, bytes, expected, &[png::BitDepth::Sixteen], pixels)?;
+    decode_png_grey(path, bytes, expected, &[png::BitDepth::Sixteen], scratch)?;
     out.clear();
-    out.extend(be_u16(pixels));
+    out.extend(be_u16(&scratch.pixels));
     Ok(())
 }
 
@@ -73,13 +76,13 @@ pub(crate) fn decode_png_ids(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
     out: &mut Vec<u16>,
 ) -> Result<(), DatasetError> {
     out.clear();
-    match decode_png_grey_8_or_16(path, bytes, expected, pixels)? {
-        png::BitDepth::Sixteen => out.extend(be_u16(pixels)),
-        _ => out.extend(pixels.iter().map(|&v| u16::from(v))),
+    match decode_png_grey_8_or_16(path, bytes, expected, scratch)? {
+        png::BitDepth::Sixteen => out.extend(be_u16(&scratch.pixels)),
+        _ => out.extend(scratch.pixels.iter().map(|&v| u16::from(v))),
     }
     Ok(())
 }
@@ -91,15 +94,15 @@ pub(crate) fn decode_png_labels(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
     out: &mut Vec<u8>,
 ) -> Result<(), DatasetError> {
     out.clear();
-    if decode_png_grey_8_or_16(path, bytes, expected, pixels)? != png::BitDepth::Sixteen {
-        out.extend_from_slice(pixels);
+    if decode_png_grey_8_or_16(path, bytes, expected, scratch)? != png::BitDepth::Sixteen {
+        out.extend_from_slice(&scratch.pixels);
         return Ok(());
     }
-    for id in be_u16(pixels) {
+    for id in be_u16(&scratch.pixels) {
         let id = u8::try_from(id).map_err(|_| DatasetError::LabelOutOfRange {
             path: path.to_path_buf(),
             id,
@@ -116,13 +119,13 @@ pub(crate) fn decode_png_confidence(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
     out: &mut Vec<u8>,
 ) -> Result<(), DatasetError> {
     out.clear();
-    match decode_png_grey_8_or_16(path, bytes, expected, pixels)? {
-        png::BitDepth::Sixteen => out.extend(be_u16(pixels).map(confidence_from_u16)),
-        _ => out.extend_from_slice(pixels),
+    match decode_png_grey_8_or_16(path, bytes, expected, scratch)? {
+        png::BitDepth::Sixteen => out.extend(be_u16(&scratch.pixels).map(confidence_from_u16)),
+        _ => out.extend_from_slice(&scratch.pixels),
     }
     Ok(())
 }
@@ -144,11 +147,11 @@ pub(crate) fn decode_colour(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
     out: &mut Vec<[u8; 3]>,
 ) -> Result<(), DatasetError> {
     if is_png(bytes) {
-        return decode_png_rgb(path, bytes, expected, pixels, out);
+        return decode_png_rgb(path, bytes, expected, scratch, out);
     }
     let mut decoder = jpeg_decoder(bytes);
     let (w, h) = jpeg_headers(path, &mut decoder)?;
@@ -159,47 +162,70 @@ pub(crate) fn decode_colour(
         .map_err(|e| jpeg_error(path, e))
 }
 
+/// An RGB or RGBA PNG (the png crate expands palettes and strips 16 bits) into `out`.
 fn decode_png_rgb(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
     out: &mut Vec<[u8; 3]>,
 ) -> Result<(), DatasetError> {
-    let mut reader = png_reader(path, bytes, png::Transformations::normalize_to_color8())?;
-    let info = reader.info();
-    check_size(path, expected, (info.width, info.height))?;
-    let channels = match reader.output_color_type().0 {
-        png::ColorType::Rgb => 3,
-        png::ColorType::Rgba => 4,
-        other => return Err(format_error(path, "8-bit RGB or RGBA PNG", other)),
+    let accepted = [Layout::Rgb8, Layout::Rgba8];
+    let channels = match scratch.decode_plain(bytes, expected, &accepted) {
+        Some(layout) => layout.bytes_per_pixel(),
+        None => {
+            let mut reader = png_reader(path, bytes, png::Transformations::normalize_to_color8())?;
+            let info = reader.info();
+            check_size(path, expected, (info.width, info.height))?;
+            let channels = match reader.output_color_type().0 {
+                png::ColorType::Rgb => 3,
+                png::ColorType::Rgba => 4,
+                other => return Err(format_error(path, "8-bit RGB or RGBA PNG", other)),
+            };
+            next_frame(path, &mut reader, &mut scratch.pixels)?;
+            channels
+        }
     };
-    next_frame(path, &mut reader, pixels)?;
     out.clear();
-    out.extend(pixels.chunks_exact(channels).map(|p| [p[0], p[1], p[2]]));
+    out.extend(
+        scratch
+            .pixels
+            .chunks_exact(channels)
+            .map(|p| [p[0], p[1], p[2]]),
+    );
     Ok(())
 }
 
-/// An 8- or 16-bit greyscale PNG into `pixels` (16-bit big-endian); returns its bit depth.
+/// An 8- or 16-bit greyscale PNG into `scratch.pixels` (16-bit big-endian); returns its depth.
 fn decode_png_grey_8_or_16(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
 ) -> Result<png::BitDepth, DatasetError> {
     let depths = [png::BitDepth::Eight, png::BitDepth::Sixteen];
-    decode_png_grey(path, bytes, expected, &depths, pixels)
+    decode_png_grey(path, bytes, expected, &depths, scratch)
 }
 
-/// A greyscale PNG of one of `depths` (the first names the error) into `pixels`, after its
-/// header size is checked against `expected`; returns its bit depth.
+/// A greyscale PNG of one of `depths` (the first names the error) into `scratch.pixels`, after
+/// its header size is checked against `expected`; returns its bit depth.
 fn decode_png_grey(
     path: &Path,
     bytes: &[u8],
     expected: (u32, u32),
     depths: &[png::BitDepth],
-    pixels: &mut Vec<u8>,
+    scratch: &mut PngScratch,
 ) -> Result<png::BitDepth, DatasetError> {
+    // A depth outside `depths` is an error, which the png crate path below names.
+    let plain = scratch.decode_plain(bytes, expected, &[Layout::Grey8, Layout::Grey16]);
+    let plain = plain.map(|layout| match layout {
+        Layout::Grey16 => png::BitDepth::Sixteen,
+        _ => png::BitDepth::Eight,
+    });
+    if let Some(depth) = plain.filter(|depth| depths.contains(depth)) {
+        return Ok(depth);
+    }
+    let pixels = &mut scratch.pixels;
     let mut reader = png_reader(path, bytes, png::Transformations::IDENTITY)?;
     let info = reader.info();
     check_size(path, expected, (info.width, info.height))?;
@@ -323,7 +349,7 @@ mod tests {
     #[test]
     fn labels_read_from_8_and_16_bit_pngs_exactly() {
         let values = [0, 1, 2, 40, 254, 255];
-        let (mut pixels, mut out) = (Vec::new(), Vec::new());
+        let (mut pixels, mut out) = (PngScratch::default(), Vec::new());
         for depth in [png::BitDepth::Eight, png::BitDepth::Sixteen] {
             let bytes = grey_png(3, 2, depth, &values);
             decode_png_labels(Path::new(P), &bytes, (3, 2), &mut pixels, &mut out).unwrap();
@@ -334,7 +360,7 @@ mod tests {
     #[test]
     fn a_16_bit_label_above_255_is_an_error_naming_the_file() {
         let bytes = grey_png(2, 2, png::BitDepth::Sixteen, &[3, 7, 256, 1000]);
-        let (mut pixels, mut out) = (Vec::new(), Vec::new());
+        let (mut pixels, mut out) = (PngScratch::default(), Vec::new());
         let err = decode_png_labels(Path::new(P), &bytes, (2, 2), &mut pixels, &mut out);
         match err {
             Err(e @ DatasetError::LabelOutOfRange { id: 256, .. }) => {
@@ -347,7 +373,7 @@ mod tests {
     #[test]
     fn confidence_16_bit_is_scaled_to_0_255_and_8_bit_kept() {
         let values = [0, 65535, 32767, 32768, 257, 128];
-        let (mut pixels, mut out) = (Vec::new(), Vec::new());
+        let (mut pixels, mut out) = (PngScratch::default(), Vec::new());
         let bytes = grey_png(6, 1, png::BitDepth::Sixteen, &values);
         decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut pixels, &mut out).unwrap();
         assert_eq!(out, [0, 255, 127, 128, 1, 0]);
@@ -358,7 +384,7 @@ mod tests {
 
     #[test]
     fn ids_for_a_label_map_keep_all_16_bits() {
-        let (mut pixels, mut ids) = (Vec::new(), Vec::new());
+        let (mut pixels, mut ids) = (PngScratch::default(), Vec::new());
         let bytes = grey_png(2, 2, png::BitDepth::Sixteen, &[1, 2, 1357, 65535]);
         decode_png_ids(Path::new(P), &bytes, (2, 2), &mut pixels, &mut ids).unwrap();
         assert_eq!(ids, [1, 2, 1357, 65535]);
@@ -377,12 +403,16 @@ mod tests {
         };
         let err = image_size(Path::new(P), &bytes).unwrap_err();
         assert!(too_large(&err), "{err}");
-        let (mut pixels, mut depth, mut out) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut pixels, mut depth, mut out) = (PngScratch::default(), Vec::new(), Vec::new());
         let err = decode_png_u16(Path::new(P), &bytes, (640, 480), &mut pixels, &mut depth);
         assert!(too_large(&err.unwrap_err()));
         let err = decode_png_labels(Path::new(P), &bytes, (640, 480), &mut pixels, &mut out);
         assert!(too_large(&err.unwrap_err()));
-        assert_eq!(pixels.capacity(), 0, "nothing was allocated for the pixels");
+        assert_eq!(
+            pixels.pixels.capacity(),
+            0,
+            "nothing was allocated for the pixels"
+        );
         // Within the cap but not the stream's size: ImageSize, still before decoding.
         let err = decode_png_u16(
             Path::new(P),
@@ -395,12 +425,12 @@ mod tests {
             err,
             Err(DatasetError::ImageSize { actual: (4, 4), .. })
         ));
-        assert_eq!(pixels.capacity(), 0);
+        assert_eq!(pixels.pixels.capacity(), 0);
     }
 
     #[test]
     fn depth_stays_16_bit_only_and_sizes_are_checked() {
-        let (mut pixels, mut depth, mut out) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut pixels, mut depth, mut out) = (PngScratch::default(), Vec::new(), Vec::new());
         let bytes = grey_png(2, 2, png::BitDepth::Eight, &[1, 2, 3, 4]);
         let err = decode_png_u16(Path::new(P), &bytes, (2, 2), &mut pixels, &mut depth);
         assert!(

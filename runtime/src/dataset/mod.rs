@@ -27,6 +27,7 @@ mod decode;
 mod error;
 mod icl;
 mod labels;
+mod plain_png;
 mod pose;
 mod register;
 mod scannet_export;
@@ -43,6 +44,7 @@ pub(crate) use decode::{decode_png_confidence, decode_png_labels, read_file_into
 pub use error::DatasetError;
 pub use icl::IclNuim;
 pub use labels::LabelMapping;
+pub(crate) use plain_png::PngScratch;
 pub use pose::{MAX_TRANSLATION_M, ORTHONORMAL_TOLERANCE};
 pub use register::{register_colour, ColourCalibration};
 pub use scannet_export::ScanNetExport;

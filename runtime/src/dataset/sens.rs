@@ -161,7 +161,7 @@ impl Sequence for ScanNetSens {
             entry.depth_bytes,
             &mut scratch.file,
         )?;
-        let (compressed, bytes) = (&scratch.file, &mut scratch.pixels);
+        let (compressed, bytes) = (&scratch.file, &mut scratch.png.pixels);
         inflate_depth(
             &mut self.inflater,
             path,

@@ -34,7 +34,7 @@ pub struct FrameLabels {
     confidence: Vec<u8>,
     has_confidence: bool,
     scratch: Vec<u8>,
-    pixels: Vec<u8>,
+    png: dataset::PngScratch,
     path: dataset::FilePath,
     rendered: RenderedFrame,
     simulated: Prediction,
@@ -103,14 +103,14 @@ impl FrameLabels {
             return Ok(false);
         }
         dataset::read_file_into(ids_path, &mut self.scratch)?;
-        let (bytes, pixels) = (&self.scratch, &mut self.pixels);
-        dataset::decode_png_labels(ids_path, bytes, size, pixels, &mut self.ids)?;
+        let (bytes, png) = (&self.scratch, &mut self.png);
+        dataset::decode_png_labels(ids_path, bytes, size, png, &mut self.ids)?;
         let conf_path = self.path.join(dir, format_args!("{index}-conf.png"));
         self.has_confidence = conf_path.is_file();
         if self.has_confidence {
             dataset::read_file_into(conf_path, &mut self.scratch)?;
-            let (bytes, pixels) = (&self.scratch, &mut self.pixels);
-            dataset::decode_png_confidence(conf_path, bytes, size, pixels, &mut self.confidence)?;
+            let (bytes, png) = (&self.scratch, &mut self.png);
+            dataset::decode_png_confidence(conf_path, bytes, size, png, &mut self.confidence)?;
         }
         Ok(true)
     }
