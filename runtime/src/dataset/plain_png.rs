@@ -83,7 +83,7 @@ impl PngScratch {
         let layout = Layout::from_header(ihdr[9], ihdr[8])?;
         // Compression and filter method 0, no interlacing.
         let plain = ihdr[10..13] == [0, 0, 0];
-        let pixel_count = size.0 as usize * size.1 as usize;
+        let pixel_count = (size.0 as usize).checked_mul(size.1 as usize)?;
         if !plain || size != expected || pixel_count == 0 || pixel_count > MAX_IMAGE_PIXELS {
             return None;
         }
