@@ -349,10 +349,10 @@ mod tests {
     #[test]
     fn labels_read_from_8_and_16_bit_pngs_exactly() {
         let values = [0, 1, 2, 40, 254, 255];
-        let (mut pixels, mut out) = (PngScratch::default(), Vec::new());
+        let (mut scratch, mut out) = (PngScratch::default(), Vec::new());
         for depth in [png::BitDepth::Eight, png::BitDepth::Sixteen] {
             let bytes = grey_png(3, 2, depth, &values);
-            decode_png_labels(Path::new(P), &bytes, (3, 2), &mut pixels, &mut out).unwrap();
+            decode_png_labels(Path::new(P), &bytes, (3, 2), &mut scratch, &mut out).unwrap();
             assert_eq!(out, [0, 1, 2, 40, 254, 255], "{depth:?}");
         }
     }
@@ -360,8 +360,8 @@ mod tests {
     #[test]
     fn a_16_bit_label_above_255_is_an_error_naming_the_file() {
         let bytes = grey_png(2, 2, png::BitDepth::Sixteen, &[3, 7, 256, 1000]);
-        let (mut pixels, mut out) = (PngScratch::default(), Vec::new());
-        let err = decode_png_labels(Path::new(P), &bytes, (2, 2), &mut pixels, &mut out);
+        let (mut scratch, mut out) = (PngScratch::default(), Vec::new());
+        let err = decode_png_labels(Path::new(P), &bytes, (2, 2), &mut scratch, &mut out);
         match err {
             Err(e @ DatasetError::LabelOutOfRange { id: 256, .. }) => {
                 assert!(e.to_string().starts_with(P), "{e}")
@@ -373,23 +373,23 @@ mod tests {
     #[test]
     fn confidence_16_bit_is_scaled_to_0_255_and_8_bit_kept() {
         let values = [0, 65535, 32767, 32768, 257, 128];
-        let (mut pixels, mut out) = (PngScratch::default(), Vec::new());
+        let (mut scratch, mut out) = (PngScratch::default(), Vec::new());
         let bytes = grey_png(6, 1, png::BitDepth::Sixteen, &values);
-        decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut pixels, &mut out).unwrap();
+        decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut scratch, &mut out).unwrap();
         assert_eq!(out, [0, 255, 127, 128, 1, 0]);
         let bytes = grey_png(6, 1, png::BitDepth::Eight, &[0, 255, 127, 128, 1, 9]);
-        decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut pixels, &mut out).unwrap();
+        decode_png_confidence(Path::new(P), &bytes, (6, 1), &mut scratch, &mut out).unwrap();
         assert_eq!(out, [0, 255, 127, 128, 1, 9]);
     }
 
     #[test]
     fn ids_for_a_label_map_keep_all_16_bits() {
-        let (mut pixels, mut ids) = (PngScratch::default(), Vec::new());
+        let (mut scratch, mut ids) = (PngScratch::default(), Vec::new());
         let bytes = grey_png(2, 2, png::BitDepth::Sixteen, &[1, 2, 1357, 65535]);
-        decode_png_ids(Path::new(P), &bytes, (2, 2), &mut pixels, &mut ids).unwrap();
+        decode_png_ids(Path::new(P), &bytes, (2, 2), &mut scratch, &mut ids).unwrap();
         assert_eq!(ids, [1, 2, 1357, 65535]);
         let bytes = grey_png(2, 2, png::BitDepth::Eight, &[1, 2, 22, 255]);
-        decode_png_ids(Path::new(P), &bytes, (2, 2), &mut pixels, &mut ids).unwrap();
+        decode_png_ids(Path::new(P), &bytes, (2, 2), &mut scratch, &mut ids).unwrap();
         assert_eq!(ids, [1, 2, 22, 255]);
     }
 
@@ -403,13 +403,13 @@ mod tests {
         };
         let err = image_size(Path::new(P), &bytes).unwrap_err();
         assert!(too_large(&err), "{err}");
-        let (mut pixels, mut depth, mut out) = (PngScratch::default(), Vec::new(), Vec::new());
-        let err = decode_png_u16(Path::new(P), &bytes, (640, 480), &mut pixels, &mut depth);
+        let (mut scratch, mut depth, mut out) = (PngScratch::default(), Vec::new(), Vec::new());
+        let err = decode_png_u16(Path::new(P), &bytes, (640, 480), &mut scratch, &mut depth);
         assert!(too_large(&err.unwrap_err()));
-        let err = decode_png_labels(Path::new(P), &bytes, (640, 480), &mut pixels, &mut out);
+        let err = decode_png_labels(Path::new(P), &bytes, (640, 480), &mut scratch, &mut out);
         assert!(too_large(&err.unwrap_err()));
         assert_eq!(
-            pixels.pixels.capacity(),
+            scratch.pixels.capacity(),
             0,
             "nothing was allocated for the pixels"
         );
@@ -418,26 +418,26 @@ mod tests {
             Path::new(P),
             &forged_png16(4, 4),
             (640, 480),
-            &mut pixels,
+            &mut scratch,
             &mut depth,
         );
         assert!(matches!(
             err,
             Err(DatasetError::ImageSize { actual: (4, 4), .. })
         ));
-        assert_eq!(pixels.pixels.capacity(), 0);
+        assert_eq!(scratch.pixels.capacity(), 0);
     }
 
     #[test]
     fn depth_stays_16_bit_only_and_sizes_are_checked() {
-        let (mut pixels, mut depth, mut out) = (PngScratch::default(), Vec::new(), Vec::new());
+        let (mut scratch, mut depth, mut out) = (PngScratch::default(), Vec::new(), Vec::new());
         let bytes = grey_png(2, 2, png::BitDepth::Eight, &[1, 2, 3, 4]);
-        let err = decode_png_u16(Path::new(P), &bytes, (2, 2), &mut pixels, &mut depth);
+        let err = decode_png_u16(Path::new(P), &bytes, (2, 2), &mut scratch, &mut depth);
         assert!(
             matches!(err, Err(DatasetError::PixelFormat { .. })),
             "{err:?}"
         );
-        let err = decode_png_labels(Path::new(P), &bytes, (4, 1), &mut pixels, &mut out);
+        let err = decode_png_labels(Path::new(P), &bytes, (4, 1), &mut scratch, &mut out);
         assert!(
             matches!(
                 err,
