@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
 use svseg_core::labels::ClassMap;
-use svseg_core::supervoxel::Supervoxels;
+use svseg_core::supervoxel::{ClusterMethod, Supervoxels};
 use svseg_core::{Intrinsics, Pose, VoxelMap};
 use svseg_runtime::dataset::{self, FrameBuffers, Sequence};
 use svseg_runtime::synth::noise::add_sensor_noise;
@@ -117,6 +117,7 @@ impl Stream {
     fn stage(&self) -> Supervoxels {
         Supervoxels::new(
             &self.config.supervoxel,
+            ClusterMethod::BoundaryPreserving,
             self.map.capacity(),
             &ClassMap::scannet20(),
         )

@@ -20,7 +20,7 @@
 
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
-use svseg_core::labels::{LabelFuser, LabelImage};
+use svseg_core::labels::{LabelFuser, LabelFusionMode, LabelImage};
 use svseg_core::supervoxel::{ClusterMethod, Supervoxels};
 use svseg_core::{Frame, Intrinsics, Pose, VoxelMap};
 use svseg_runtime::points::read_points;
@@ -40,6 +40,9 @@ const FRAMES: usize = 16;
 const LONG_FRAMES: usize = 64;
 const STEP: usize = 5;
 
+/// The paper's clusterer, which progressive updates run.
+const BP: ClusterMethod = ClusterMethod::BoundaryPreserving;
+
 /// Half-resolution ScanNet depth camera (speed; the geometry per voxel is the same at 2 cm).
 const K: Intrinsics = Intrinsics {
     fx: 288.935,
@@ -50,10 +53,9 @@ const K: Intrinsics = Intrinsics {
     height: 240,
 };
 
-fn config(method: ClusterMethod) -> Config {
+fn config() -> Config {
     let mut c = Config::with_voxel_size(VOXEL_M);
     c.map.max_blocks = 1 << 15;
-    c.supervoxel.method = method;
     c.supervoxel.max_surface_voxels = 1 << 19;
     c.supervoxel.max_working_voxels = 1 << 19;
     c.supervoxel.max_changed_voxels = 1 << 19;
@@ -112,8 +114,8 @@ fn render(
 fn fuse(stream: &[(Pose, RenderedFrame)], c: &Config, progressive: bool) -> VoxelMap {
     let mut map = VoxelMap::new(&c.map).unwrap();
     let mut integrator = Integrator::new(map.capacity()).unwrap();
-    let mut labels = LabelFuser::new(&c.labels).unwrap();
-    let mut sv = Supervoxels::new(&c.supervoxel, map.capacity(), labels.classes()).unwrap();
+    let mut labels = LabelFuser::new(&c.labels, LabelFusionMode::MaxPool).unwrap();
+    let mut sv = Supervoxels::new(&c.supervoxel, BP, map.capacity(), labels.classes()).unwrap();
     for (pose, f) in stream {
         let frame = Frame {
             depth: &f.depth_mm,
@@ -141,12 +143,12 @@ fn fuse(stream: &[(Pose, RenderedFrame)], c: &Config, progressive: bool) -> Voxe
 }
 
 /// Clusters the whole map at once with a fresh stage and scores it.
-fn cluster_all(map: &mut VoxelMap, c: &Config) -> SupervoxelMetrics {
+fn cluster_all(map: &mut VoxelMap, c: &Config, method: ClusterMethod) -> SupervoxelMetrics {
     for b in map.blocks_mut() {
         b.voxels.iter_mut().for_each(|v| v.supervoxel = 0);
     }
     let classes = svseg_core::labels::ClassMap::scannet20();
-    let mut sv = Supervoxels::new(&c.supervoxel, map.capacity(), &classes).unwrap();
+    let mut sv = Supervoxels::new(&c.supervoxel, method, map.capacity(), &classes).unwrap();
     let all: Vec<u32> = (0..map.block_count() as u32).collect();
     let r = sv.update(map, &all);
     assert_eq!(
@@ -171,18 +173,18 @@ struct Figures {
 }
 
 fn figures(name: &str, stream: &[(Pose, RenderedFrame)]) -> Figures {
-    let bp_config = config(ClusterMethod::BoundaryPreserving);
+    let bp_config = config();
     let mut map = fuse(stream, &bp_config, true);
     let progressive = metrics(&map);
-    let bp = cluster_all(&mut map, &bp_config);
-    let vccs = cluster_all(&mut map, &config(ClusterMethod::Vccs));
+    let bp = cluster_all(&mut map, &bp_config, BP);
+    let vccs = cluster_all(&mut map, &bp_config, ClusterMethod::Vccs);
     // Counts scale with 1/R², but not smoothly (cells and unreached patches come and go):
     // a few steps towards VCCS's count, keeping the nearest.
     let mut matched = bp_config.clone();
     let (mut best, mut best_r, mut count) = (bp, matched.supervoxel.supervoxel_size_m, bp.count);
     for _ in 0..4 {
         matched.supervoxel.supervoxel_size_m *= (count as f32 / vccs.count as f32).sqrt();
-        let m = cluster_all(&mut map, &matched);
+        let m = cluster_all(&mut map, &matched, BP);
         if m.count.abs_diff(vccs.count) < best.count.abs_diff(vccs.count) {
             (best, best_r) = (m, matched.supervoxel.supervoxel_size_m);
         }
@@ -337,11 +339,11 @@ fn progressive_is_within_a_point_on_18_long_walks() {
                 let Some(stream) = scan_stream(walk, LONG_FRAMES, noise_seed) else {
                     return;
                 };
-                let mut c = config(ClusterMethod::BoundaryPreserving);
+                let mut c = config();
                 c.supervoxel.supervoxel_size_m = r_m;
                 let mut map = fuse(&stream, &c, true);
                 let progressive = metrics(&map);
-                let full = cluster_all(&mut map, &c);
+                let full = cluster_all(&mut map, &c, BP);
                 let gap = progressive.label_purity - full.label_purity;
                 let ratio = progressive.count as f64 / full.count as f64;
                 eprintln!(
@@ -385,11 +387,11 @@ fn a_large_r_keeps_progressive_supervoxels_near_a_full_clustering() {
     let Some(stream) = scan_stream(0, FRAMES, NOISE_SEED) else {
         return;
     };
-    let mut bp_config = config(ClusterMethod::BoundaryPreserving);
+    let mut bp_config = config();
     bp_config.supervoxel.supervoxel_size_m = 1.0;
     let mut map = fuse(&stream, &bp_config, true);
     let progressive = metrics(&map);
-    let bp = cluster_all(&mut map, &bp_config);
+    let bp = cluster_all(&mut map, &bp_config, BP);
     eprintln!("R = 1 m\n  progressive BP {progressive:?}\n  full BP {bp:?}");
     // 0.70 under the structured-light sensor model (102 against 146); the bug this guards
     // against gave 15.

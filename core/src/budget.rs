@@ -33,24 +33,21 @@ pub struct MemoryBudget {
 }
 
 impl MemoryBudget {
-    /// The budget of `config` as `Engine::new` resolves it for its mode and `model`.
+    /// The budget of `config` as `Engine::new` allocates it for its mode and `model`; checks
+    /// the configuration first.
     pub fn of(config: &Config, model: Option<&Model>) -> Result<Self> {
-        let config = config.resolved(model)?;
-        Ok(Self::of_resolved(&config, model))
-    }
-
-    /// The budget of a configuration already resolved and validated.
-    pub(crate) fn of_resolved(config: &Config, model: Option<&Model>) -> Self {
+        config.validate()?;
+        let fusion = config.label_fusion(model)?;
         let blocks = config.map.max_blocks as usize;
         let classes = config.labels.class_ids.len();
         let mut budget = MemoryBudget {
             map_bytes: VoxelMap::memory_bytes(&config.map),
             integration_bytes: Integrator::memory_bytes(blocks),
-            labels_bytes: LabelFuser::memory_bytes(&config.labels),
+            labels_bytes: LabelFuser::memory_bytes(&config.labels, fusion),
             ..MemoryBudget::default()
         };
         if config.segment.mode.cluster_method().is_none() {
-            return budget;
+            return Ok(budget);
         }
         let (k, s) = (config.supervoxel.k_neighbours, &config.segment);
         let selected = s.max_predicted as usize;
@@ -70,7 +67,7 @@ impl MemoryBudget {
             + 2 * bytes::<f32>(selected * classes)
             + bytes::<bool>(selected)
             + Committed::memory_bytes(slots, s.temporal_window as usize);
-        budget
+        Ok(budget)
     }
 
     /// All stages together.

@@ -2,7 +2,8 @@
 //! `Default` gives the paper's settings (voxel 1 cm) and InfiniTAM's fusion constants.
 
 use crate::error::{Error, Result};
-use crate::labels::LabelConfig;
+use crate::labels::{LabelConfig, LabelFusionMode};
+use crate::model::{LabelWeighting, Model};
 use crate::segment::SegmentConfig;
 use crate::supervoxel::SupervoxelConfig;
 
@@ -107,21 +108,24 @@ impl Config {
         c
     }
 
-    /// The configuration `Engine::new` runs for its mode, validated: the mode decides the
-    /// clusterer, and the label-fusion rule follows from the model's label input (which
-    /// replaces `segment.label_weighting`) or, without a model, from `segment.label_weighting`.
-    pub fn resolved(&self, model: Option<&crate::model::Model>) -> Result<Config> {
-        let mut config = self.clone();
-        let mode = config.segment.mode;
-        if let Some(model) = model {
-            config.segment.label_weighting = model.label_path().weighting;
+    /// The label input of the SVConv modes' network: the model's, or without one
+    /// `segment.label_weighting` (fusion weights, the paper's rule, when unset). A setting that
+    /// differs from the model's is refused: the network reads P(s) as it was trained to.
+    pub fn label_weighting(&self, model: Option<&Model>) -> Result<LabelWeighting> {
+        let set = self.segment.label_weighting;
+        match model.map(|m| m.label_path().weighting) {
+            Some(trained) if set.is_some_and(|w| w != trained) => Err(Error::InvalidConfig(
+                "segment.label_weighting (differs from the model's label input)",
+            )),
+            Some(trained) => Ok(trained),
+            None => Ok(set.unwrap_or(LabelWeighting::FusionWeight)),
         }
-        config.labels.mode = mode.label_fusion(config.segment.label_weighting);
-        if let Some(method) = mode.cluster_method() {
-            config.supervoxel.method = method;
-        }
-        config.validate()?;
-        Ok(config)
+    }
+
+    /// The per-voxel label-fusion rule of the mode ([`crate::Mode::label_fusion`]) with
+    /// [`Self::label_weighting`].
+    pub fn label_fusion(&self, model: Option<&Model>) -> Result<LabelFusionMode> {
+        Ok(self.segment.mode.label_fusion(self.label_weighting(model)?))
     }
 
     /// Whether the mode runs the Supervoxel-CNN.

@@ -25,7 +25,7 @@ use crate::segment::predict::Predictor;
 use crate::segment::psf::{self, fuse_supervoxel_probabilities};
 use crate::segment::select::{SelectReport, Selection};
 use crate::segment::Mode;
-use crate::supervoxel::{SupervoxelReport, Supervoxels};
+use crate::supervoxel::{ClusterMethod, SupervoxelReport, Supervoxels};
 use alloc::vec::Vec;
 
 /// A monotonic clock in microseconds. The core has no clock of its own (no_std); the runtime
@@ -149,20 +149,20 @@ pub struct Engine<C: Clock> {
 }
 
 impl<C: Clock> Engine<C> {
-    /// Allocates everything the loop needs for `config.segment.mode` (as
-    /// [`Config::resolved`] sets it up); the SVConv modes need `model`. Refuses a
-    /// configuration whose [`MemoryBudget`] exceeds `config.memory_limit_bytes` before
-    /// allocating anything.
+    /// Allocates everything the loop needs for `config.segment.mode`, which picks the
+    /// label-fusion rule ([`Config::label_fusion`]) and the clusterer; the SVConv modes need
+    /// `model`. Refuses a configuration whose [`MemoryBudget`] exceeds
+    /// `config.memory_limit_bytes` before allocating anything.
     pub fn new(config: Config, model: Option<Model>, clock: C) -> Result<Self> {
-        let config = config.resolved(model.as_ref())?;
-        MemoryBudget::of_resolved(&config, model.as_ref()).check(config.memory_limit_bytes)?;
-        let mode = config.segment.mode;
+        let budget = MemoryBudget::of(&config, model.as_ref())?;
+        budget.check(config.memory_limit_bytes)?;
         let map = VoxelMap::new(&config.map)?;
         let integrator = Integrator::new(map.capacity())?;
-        let labels = LabelFuser::new(&config.labels)?;
-        let stages = match mode.cluster_method() {
-            Some(_) => Some(SupervoxelStages::new(
+        let labels = LabelFuser::new(&config.labels, config.label_fusion(model.as_ref())?)?;
+        let stages = match config.segment.mode.cluster_method() {
+            Some(method) => Some(SupervoxelStages::new(
                 &config,
+                method,
                 map.capacity(),
                 labels.classes(),
                 model,
@@ -338,6 +338,7 @@ impl<C: Clock> Engine<C> {
 impl SupervoxelStages {
     fn new(
         config: &Config,
+        method: ClusterMethod,
         map_blocks: usize,
         classes: &ClassMap,
         model: Option<Model>,
@@ -372,7 +373,7 @@ impl SupervoxelStages {
             false => None,
         };
         Ok(SupervoxelStages {
-            supervoxels: Supervoxels::new(&config.supervoxel, map_blocks, classes)?,
+            supervoxels: Supervoxels::new(&config.supervoxel, method, map_blocks, classes)?,
             selection: Selection::new(max_selected, k, m, slots, config.segment.refresh)?,
             predictor,
             crf,

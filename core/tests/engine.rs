@@ -68,6 +68,37 @@ fn posterior_model() -> Model {
     Model::new(&w).unwrap()
 }
 
+/// The label weighting comes from the model: unset it follows the model (a posterior model
+/// fuses per voxel by Bayes, so the engine keeps a semantic arena), set to the model's it is
+/// accepted, set to another it is refused before anything is allocated.
+#[test]
+fn the_label_weighting_follows_the_model_and_a_contrary_setting_is_refused() {
+    use svseg_core::labels::LabelFusionMode;
+    use svseg_core::model::LabelWeighting;
+    let c = config(Mode::SvConv);
+    let posterior = posterior_model();
+    assert_eq!(
+        c.label_weighting(Some(&posterior)),
+        Ok(LabelWeighting::Posterior)
+    );
+    assert_eq!(c.label_fusion(Some(&posterior)), Ok(LabelFusionMode::Bayes));
+    assert_eq!(c.label_weighting(None), Ok(LabelWeighting::FusionWeight));
+    assert_eq!(c.label_fusion(None), Ok(LabelFusionMode::MaxPool));
+    assert!(Engine::new(c.clone(), Some(posterior_model()), Frozen)
+        .unwrap()
+        .semantic()
+        .is_some());
+    let mut same = c.clone();
+    same.segment.label_weighting = Some(LabelWeighting::Posterior);
+    assert!(Engine::new(same, Some(posterior_model()), Frozen).is_ok());
+    let mut contrary = c;
+    contrary.segment.label_weighting = Some(LabelWeighting::FusionWeight);
+    assert!(matches!(
+        Engine::new(contrary, Some(posterior_model()), Frozen),
+        Err(svseg_core::Error::InvalidConfig(field)) if field.starts_with("segment.label_weighting")
+    ));
+}
+
 fn engine(c: Config) -> Engine<Frozen> {
     let m = c.segment.mode.needs_model().then(model);
     Engine::new(c, m, Frozen).unwrap()
@@ -348,7 +379,7 @@ fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
         let mut c = config(Mode::SvConv);
         c.labels.keyframes.every_n_frames = 3;
         c.segment.run_network = false;
-        c.segment.label_weighting = weighting;
+        c.segment.label_weighting = Some(weighting);
         let slots = c.supervoxel.max_supervoxels as usize;
         let mut e = Engine::new(c, None, Frozen).unwrap();
         assert_eq!(

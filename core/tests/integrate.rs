@@ -294,11 +294,10 @@ mod labels {
     /// fuser and the per-frame vote counts.
     fn fuse_floor(mode: LabelFusionMode, ids: &[u8], n: usize) -> (VoxelMap, Vec<u32>) {
         let mut config = Config::with_voxel_size(0.02);
-        config.labels.mode = mode;
         config.labels.keyframes.every_n_frames = 1;
         let mut map = VoxelMap::new(&config.map).unwrap();
         let mut integrator = Integrator::new(map.capacity()).unwrap();
-        let mut fuser = LabelFuser::new(&config.labels).unwrap();
+        let mut fuser = LabelFuser::new(&config.labels, mode).unwrap();
         let colour = vec![[0u8; 3]; K.pixel_count()];
         let labels = LabelImage {
             ids,
@@ -360,7 +359,7 @@ mod labels {
         let (mut map, votes) = fuse_floor(LabelFusionMode::MaxPool, &ids, 2);
         assert_eq!(votes, vec![0, 0]);
         let config = Config::with_voxel_size(0.02);
-        let mut fuser = LabelFuser::new(&config.labels).unwrap();
+        let mut fuser = LabelFuser::new(&config.labels, LabelFusionMode::MaxPool).unwrap();
         let p = pose(0.0, 0.0);
         let d = floor_depth(&p);
         let colour = vec![[0u8; 3]; K.pixel_count()];
@@ -394,11 +393,10 @@ mod labels {
         let _guard = serial();
         for mode in [LabelFusionMode::MaxPool, LabelFusionMode::Bayes] {
             let mut config = Config::with_voxel_size(0.02);
-            config.labels.mode = mode;
             config.labels.keyframes.every_n_frames = 1;
             let mut map = VoxelMap::new(&config.map).unwrap();
             let mut integrator = Integrator::new(map.capacity()).unwrap();
-            let mut fuser = LabelFuser::new(&config.labels).unwrap();
+            let mut fuser = LabelFuser::new(&config.labels, mode).unwrap();
             let colour = vec![[0u8; 3]; K.pixel_count()];
             let ids: Vec<u8> = (0..K.pixel_count()).map(|i| [1, 2, 5][i % 3]).collect();
             let labels = LabelImage {

@@ -18,15 +18,19 @@ use svseg_core::{Frame, VoxelMap};
 mod counting_alloc;
 use counting_alloc::{allocations, counted_pool, serial};
 
+/// The paper's clusterer.
+const BP: ClusterMethod = ClusterMethod::BoundaryPreserving;
+
 /// Map, integrator and supervoxel stage for the room at 2 cm.
 struct Pipeline {
     config: Config,
+    method: ClusterMethod,
     map: VoxelMap,
     integrator: Integrator,
     sv: Supervoxels,
 }
 
-fn pipeline(edit: impl FnOnce(&mut Config)) -> Pipeline {
+fn pipeline(method: ClusterMethod, edit: impl FnOnce(&mut Config)) -> Pipeline {
     let mut config = Config::with_voxel_size(0.02);
     config.map.max_blocks = 1 << 14;
     config.supervoxel.max_surface_voxels = 1 << 18;
@@ -36,9 +40,11 @@ fn pipeline(edit: impl FnOnce(&mut Config)) -> Pipeline {
     edit(&mut config);
     let map = VoxelMap::new(&config.map).unwrap();
     let integrator = Integrator::new(map.capacity()).unwrap();
-    let sv = Supervoxels::new(&config.supervoxel, map.capacity(), &ClassMap::scannet20()).unwrap();
+    let classes = ClassMap::scannet20();
+    let sv = Supervoxels::new(&config.supervoxel, method, map.capacity(), &classes).unwrap();
     Pipeline {
         config,
+        method,
         map,
         integrator,
         sv,
@@ -144,7 +150,7 @@ fn methods() -> impl Iterator<Item = (ClusterMethod, (f32, f32))> {
 /// The arena invariants after 5 frames with re-clustering `settings`; returns the voxels
 /// re-clustered.
 fn check_arena_after_a_stream(settings: (f32, f32)) -> u32 {
-    let mut p = pipeline(|c| recluster(c, settings));
+    let mut p = pipeline(BP, |c| recluster(c, settings));
     let mut reports = Vec::new();
     for (pose, image) in frames(5) {
         reports.push(p.step(&image, pose));
@@ -216,10 +222,7 @@ fn frames_after_warm_up_allocate_nothing() {
         // In a pool: calls from outside one go through rayon's global injector queue, which
         // allocates a block every 63 jobs.
         let (working, reclustered, before, after) = counted_pool(2).install(|| {
-            let mut p = pipeline(|c| {
-                recluster(c, settings);
-                c.supervoxel.method = method;
-            });
+            let mut p = pipeline(method, |c| recluster(c, settings));
             p.step(&stream[0].1, stream[0].0);
             let before = allocations();
             let (mut working, mut reclustered) = (0, 0);
@@ -271,7 +274,7 @@ fn two_runs_give_identical_supervoxels() {
     let _guard = serial();
     let stream = frames(3);
     let run = || {
-        let mut p = pipeline(|_| {});
+        let mut p = pipeline(BP, |_| {});
         for (pose, image) in &stream {
             p.step(image, *pose);
         }
@@ -294,11 +297,10 @@ fn one_and_two_threads_give_identical_supervoxels() {
             .build()
             .unwrap();
         pool.install(|| {
-            let mut p = pipeline(|c| {
+            let mut p = pipeline(method, |c| {
                 if let Some(settings) = settings {
                     recluster(c, settings)
                 }
-                c.supervoxel.method = method;
             });
             for (pose, image) in &stream {
                 p.step(image, *pose);
@@ -320,7 +322,7 @@ fn one_and_two_threads_give_identical_supervoxels() {
 #[test]
 fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
     let _guard = serial();
-    let mut p = pipeline(|_| {});
+    let mut p = pipeline(BP, |_| {});
     for (pose, image) in frames(5) {
         p.step(&image, pose);
     }
@@ -363,7 +365,7 @@ fn a_frame_seeing_one_corner_leaves_far_supervoxels_alone() {
 #[test]
 fn re_clustered_supervoxels_keep_their_id_where_most_members_stay_together() {
     let _guard = serial();
-    let mut p = pipeline(|c| recluster(c, (0.02, 0.0)));
+    let mut p = pipeline(BP, |c| recluster(c, (0.02, 0.0)));
     let (mut dissolved, mut kept, mut reformed) = (0, 0, 0);
     for (pose, image) in frames(8) {
         let before = p.memberships();
@@ -410,7 +412,7 @@ fn re_clustered_supervoxels_keep_their_id_where_most_members_stay_together() {
 #[test]
 fn a_full_arena_refuses_clusters_and_keeps_running() {
     let _guard = serial();
-    let mut p = pipeline(|c| c.supervoxel.max_supervoxels = 8);
+    let mut p = pipeline(BP, |c| c.supervoxel.max_supervoxels = 8);
     let mut refused = 0;
     for (pose, image) in frames(3) {
         refused += p.step(&image, pose).cluster.refused_clusters;
@@ -459,7 +461,7 @@ fn a_full_arena_refuses_clusters_and_keeps_running() {
 #[test]
 fn the_nominal_size_follows_the_map() {
     let _guard = serial();
-    let mut p = pipeline(|_| {});
+    let mut p = pipeline(BP, |_| {});
     let mut first = None;
     for (i, (pose, mut image)) in frames(8).into_iter().enumerate() {
         if i == 0 {
@@ -481,6 +483,7 @@ fn the_nominal_size_follows_the_map() {
     }
     let mut full = Supervoxels::new(
         &p.config.supervoxel,
+        p.method,
         p.map.capacity(),
         &ClassMap::scannet20(),
     )
@@ -512,7 +515,7 @@ fn bad_re_clustering_settings_are_refused() {
         config.supervoxel.recluster_changes = changes;
         config.supervoxel.recluster_budget = budget;
         config.supervoxel.recluster_thickness_m = thickness_m;
-        let r = Supervoxels::new(&config.supervoxel, 16, &ClassMap::scannet20());
+        let r = Supervoxels::new(&config.supervoxel, BP, 16, &ClassMap::scannet20());
         assert!(
             matches!(
                 r,

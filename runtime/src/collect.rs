@@ -64,7 +64,7 @@ pub fn collect_samples(
         mask: spec.mode.features(),
         weighting,
     };
-    spec.label_weighting = weighting;
+    spec.label_weighting = Some(weighting);
     let mut collector = Collector::new(&spec.config(), &gt, input_spec, BufWriter::new(file))?;
     let mut hook =
         |engine: &Engine<StdClock>, index: usize, report: &FrameReport| -> Result<(), RunError> {

@@ -24,8 +24,6 @@ pub enum LabelFusionMode {
 /// Label-fusion settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LabelConfig {
-    /// Fusion rule.
-    pub mode: LabelFusionMode,
     /// Which frames' labels are fused.
     pub keyframes: KeyframePolicy,
     /// Class ids the engine predicts (default: ScanNet's 20 as NYU40 ids); other ids in label
@@ -38,7 +36,6 @@ pub struct LabelConfig {
 impl Default for LabelConfig {
     fn default() -> Self {
         LabelConfig {
-            mode: LabelFusionMode::MaxPool,
             keyframes: KeyframePolicy::default(),
             class_ids: super::SCANNET20_NYU40.to_vec(),
             sf_max_voxels: 2_000_000,
@@ -69,10 +66,11 @@ pub struct LabelFuser {
 }
 
 impl LabelFuser {
-    /// Bytes [`LabelFuser::new`] allocates for `config` (the Bayes mode's side arena; the
-    /// per-frame vote lists grow with the image at the first frames and are not counted).
-    pub fn memory_bytes(config: &LabelConfig) -> usize {
-        match config.mode {
+    /// Bytes [`LabelFuser::new`] allocates for `config` and `rule` (the Bayes rule's side
+    /// arena; the per-frame vote lists grow with the image at the first frames and are not
+    /// counted).
+    pub fn memory_bytes(config: &LabelConfig, rule: LabelFusionMode) -> usize {
+        match rule {
             LabelFusionMode::MaxPool => 0,
             LabelFusionMode::Bayes => {
                 SemanticArena::memory_bytes(config.sf_max_voxels as usize, config.class_ids.len())
@@ -80,10 +78,11 @@ impl LabelFuser {
         }
     }
 
-    /// Builds the stage; the Bayesian arena is allocated here, once.
-    pub fn new(config: &LabelConfig) -> Result<Self> {
+    /// Builds the stage for fusion `rule` (the engine takes it from its mode,
+    /// [`crate::Config::label_fusion`]); the Bayesian arena is allocated here, once.
+    pub fn new(config: &LabelConfig, rule: LabelFusionMode) -> Result<Self> {
         let classes = ClassMap::new(&config.class_ids)?;
-        let arena = match config.mode {
+        let arena = match rule {
             LabelFusionMode::MaxPool => None,
             LabelFusionMode::Bayes => {
                 Some(SemanticArena::new(config.sf_max_voxels as usize, &classes)?)

@@ -143,8 +143,8 @@ impl Mode {
 /// Settings of stages 5-8.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentConfig {
-    /// The system to run. The engine derives the label-fusion rule (with `label_weighting`)
-    /// and the clusterer from it (overriding `labels.mode` and `supervoxel.method`).
+    /// The system to run. The engine derives the label-fusion rule (with `label_weighting`,
+    /// [`crate::Config::label_fusion`]) and the clusterer ([`Mode::cluster_method`]) from it.
     pub mode: Mode,
     /// Predictions per supervoxel in the temporal vote (1 = the latest only, as the paper; its
     /// §6 names the last-N vote as the remedy for flicker). At most [`commit::MAX_WINDOW`].
@@ -168,10 +168,10 @@ pub struct SegmentConfig {
     /// (hard), radius 4 little more (ACCURACY.md).
     pub fill_radius_vox: u8,
     /// The label input of the SVConv modes' network, which also decides their per-voxel label
-    /// fusion ([`LabelWeighting::label_fusion`]). The engine takes it from the model; set it
-    /// only to run without one (`run_network: false`, sample collection). Default: fusion
-    /// weights, the paper's rule.
-    pub label_weighting: LabelWeighting,
+    /// fusion ([`LabelWeighting::label_fusion`]). `None` (default): the model's, or fusion
+    /// weights (the paper's rule) without one; set it to run without a model
+    /// (`run_network: false`, sample collection). With a model it must match the model's.
+    pub label_weighting: Option<LabelWeighting>,
 }
 
 /// Largest [`SegmentConfig::fill_radius_vox`]: a query reads at most (2·8 + 1)³ voxels.
@@ -187,7 +187,7 @@ impl Default for SegmentConfig {
             refresh: refresh::RefreshConfig::default(),
             run_network: true,
             fill_radius_vox: 2,
-            label_weighting: LabelWeighting::FusionWeight,
+            label_weighting: None,
         }
     }
 }

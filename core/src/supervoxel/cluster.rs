@@ -168,6 +168,8 @@ impl Nominal {
 
 /// Reusable state of the clustering stage.
 pub struct Clusterer {
+    /// The clustering algorithm.
+    method: ClusterMethod,
     pub(super) graph: WorkGraph,
     bp: BpScratch,
     vccs: VccsScratch,
@@ -194,12 +196,14 @@ pub struct Clusterer {
 }
 
 impl Clusterer {
-    /// Allocates the scratch for `config`'s working-set and arena capacities.
-    pub fn new(config: &SupervoxelConfig) -> Result<Self> {
+    /// Allocates the scratch for `config`'s working-set and arena capacities, to cluster by
+    /// `method`.
+    pub fn new(config: &SupervoxelConfig, method: ClusterMethod) -> Result<Self> {
         let w = config.max_working_voxels as usize;
         let a = config.max_supervoxels as usize;
         let anchors = a.min(w);
         Ok(Clusterer {
+            method,
             graph: WorkGraph::new(w, anchors, config.max_surface_voxels as usize)?,
             bp: BpScratch::new(w, w + anchors)?,
             vccs: VccsScratch::new(w, w + anchors)?,
@@ -319,7 +323,7 @@ impl Clusterer {
             });
             // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
             // needs neither).
-            let cells = match (progressive, config.method) {
+            let cells = match (progressive, self.method) {
                 (Some(_), ClusterMethod::BoundaryPreserving) => 0,
                 _ => self.grid_sample(r_m, pcl),
             };
@@ -348,7 +352,7 @@ impl Clusterer {
             };
             report.target_clusters = k as u32;
             let live_before = arena.live_count();
-            let m = match config.method {
+            let m = match self.method {
                 ClusterMethod::BoundaryPreserving => {
                     let params = BpParams {
                         k_target: k,

@@ -116,7 +116,7 @@ mod tests {
     use crate::supervoxel::vccs::{
         cluster_vccs, expansion_rounds, min_points, VccsParams, VccsScratch,
     };
-    use crate::supervoxel::SupervoxelConfig;
+    use crate::supervoxel::{ClusterMethod, SupervoxelConfig};
     use alloc::vec;
 
     /// A chain of 60 voxels (2 cm voxels, R = 0.25 m: 23 VCCS rounds, 6 voxels to seed):
@@ -129,7 +129,7 @@ mod tests {
             max_supervoxels: 64,
             ..SupervoxelConfig::default()
         };
-        let mut c = Clusterer::new(&config).unwrap();
+        let mut c = Clusterer::new(&config, ClusterMethod::BoundaryPreserving).unwrap();
         let g = &mut c.graph;
         g.clear();
         for u in 0..60usize {

@@ -49,8 +49,6 @@ pub const SUPERVOXEL_SIZE_RANGE_VOXELS: (f32, f32) = (1.0, 256.0);
 /// Supervoxel settings; `Default` follows the paper (R = 0.25 m, K = 10, 2000 exchanges).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SupervoxelConfig {
-    /// Clustering algorithm.
-    pub method: ClusterMethod,
     /// Supervoxel size R, metres: the target count is the number of occupied R-cells [paper §5.6].
     /// In (0, [`MAX_SUPERVOXEL_SIZE_M`]] and [`SUPERVOXEL_SIZE_RANGE_VOXELS`] voxels.
     pub supervoxel_size_m: f32,
@@ -116,7 +114,6 @@ pub struct SupervoxelConfig {
 impl Default for SupervoxelConfig {
     fn default() -> Self {
         SupervoxelConfig {
-            method: ClusterMethod::BoundaryPreserving,
             supervoxel_size_m: 0.25,
             k_neighbours: 10,
             exchange_min_changes: 2000,
@@ -212,10 +209,12 @@ pub struct SupervoxelReport {
 }
 
 impl Supervoxels {
-    /// Allocates every buffer for a map of `map_capacity_blocks` blocks. Histograms count the
-    /// classes of `classes`.
+    /// Allocates every buffer for clustering by `method` (the engine takes it from its mode,
+    /// [`crate::Mode::cluster_method`]) on a map of `map_capacity_blocks` blocks. Histograms
+    /// count the classes of `classes`.
     pub fn new(
         config: &SupervoxelConfig,
+        method: ClusterMethod,
         map_capacity_blocks: usize,
         classes: &ClassMap,
     ) -> Result<Self> {
@@ -223,7 +222,7 @@ impl Supervoxels {
         let surface = SurfaceSet::new(config.max_surface_voxels as usize, map_capacity_blocks)?;
         Ok(Supervoxels {
             tracker: track::SurfaceTracker::new(config, map_capacity_blocks)?,
-            clusterer: cluster::Clusterer::new(config)?,
+            clusterer: cluster::Clusterer::new(config, method)?,
             arena: SupervoxelArena::new(
                 config.max_supervoxels as usize,
                 config.k_neighbours,
@@ -324,6 +323,9 @@ mod tests {
     use alloc::collections::BTreeMap;
     use alloc::vec::Vec;
 
+    /// The paper's clusterer.
+    const BP: ClusterMethod = ClusterMethod::BoundaryPreserving;
+
     /// 8×8 blocks of 2 cm voxels holding the plane z = 3.5 voxels, RGB 100.
     fn plane_map() -> VoxelMap {
         surface_map(|_| 3.5)
@@ -356,7 +358,7 @@ mod tests {
 
     /// A stage for `map` with `config`, and every block of the map (a full update's list).
     fn stage_over(map: &VoxelMap, config: &SupervoxelConfig) -> (Supervoxels, Vec<u32>) {
-        let sv = Supervoxels::new(config, map.capacity(), &ClassMap::scannet20()).unwrap();
+        let sv = Supervoxels::new(config, BP, map.capacity(), &ClassMap::scannet20()).unwrap();
         (sv, (0..map.block_count() as u32).collect())
     }
 
@@ -403,7 +405,7 @@ mod tests {
             recluster_thickness_m: 0.0,
             ..SupervoxelConfig::default()
         };
-        let mut sv = Supervoxels::new(&config, map.capacity(), &ClassMap::scannet20()).unwrap();
+        let mut sv = Supervoxels::new(&config, BP, map.capacity(), &ClassMap::scannet20()).unwrap();
         let first = sv.update(&mut map, &[0, 1, 8, 9]).cluster;
         assert!(first.working_voxels > 64, "{first:?}");
         for b in (0..64).filter(|b| ![0, 1, 8, 9].contains(b)) {

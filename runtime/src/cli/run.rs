@@ -403,10 +403,14 @@ pub fn settings_line(config: &svseg_core::config::Config) -> String {
         1 => "drift tested every scan".into(),
         n => format!("drift tested every {n} scans"),
     };
-    format!(
-        "settings: voxel {} m · {:?} supervoxels, R {} m · {recluster} · {drift}",
-        config.map.voxel_size_m, sv.method, sv.supervoxel_size_m
-    )
+    let voxel_m = config.map.voxel_size_m;
+    match config.segment.mode.cluster_method() {
+        Some(method) => format!(
+            "settings: voxel {voxel_m} m · {method:?} supervoxels, R {} m · {recluster} · {drift}",
+            sv.supervoxel_size_m
+        ),
+        None => format!("settings: voxel {voxel_m} m · no supervoxels"),
+    }
 }
 
 /// Per-stage medians, fps, the settings and, with GT, the score table.

@@ -12,7 +12,7 @@ use crate::points::write_points_ply;
 use crate::sv_metrics::{supervoxel_metrics, supervoxel_points, supervoxel_sizes};
 use std::path::PathBuf;
 use svseg_core::integrate::Integrator;
-use svseg_core::labels::{LabelFuser, LabelImage};
+use svseg_core::labels::{LabelFuser, LabelFusionMode, LabelImage};
 use svseg_core::supervoxel::{ClusterMethod, Supervoxels};
 use svseg_core::{Config, VoxelMap};
 
@@ -63,17 +63,18 @@ pub fn run(args: &Args) -> CliResult {
     }
     config.supervoxel.supervoxel_size_m = args.supervoxel_size_m;
     args.overrides.apply(&mut config.supervoxel);
-    config.supervoxel.method = match args.method {
-        Method::Bp => ClusterMethod::BoundaryPreserving,
-        Method::Vccs => ClusterMethod::Vccs,
-    };
     config.labels.keyframes.every_n_frames = 1;
     config.validate()?;
     let mut sequence = dataset::open(&args.dataset, args.format)?;
     let mut map = VoxelMap::new(&config.map)?;
     let mut integrator = Integrator::new(map.capacity())?;
-    let mut labels = LabelFuser::new(&config.labels)?;
-    let mut supervoxels = Supervoxels::new(&config.supervoxel, map.capacity(), labels.classes())?;
+    let mut labels = LabelFuser::new(&config.labels, LabelFusionMode::MaxPool)?;
+    let method = match args.method {
+        Method::Bp => ClusterMethod::BoundaryPreserving,
+        Method::Vccs => ClusterMethod::Vccs,
+    };
+    let mut supervoxels =
+        Supervoxels::new(&config.supervoxel, method, map.capacity(), labels.classes())?;
     let (k, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
     let mut buffers = FrameBuffers::new();
     let count = args

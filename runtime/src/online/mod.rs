@@ -170,8 +170,8 @@ pub struct RunSpec {
     /// within this many voxels (`SegmentConfig::fill_radius_vox`; 0 leaves them unlabelled).
     pub fill_radius_vox: u8,
     /// The network's label input without a model (`SegmentConfig::label_weighting`; sample
-    /// collection); a model brings its own.
-    pub label_weighting: svseg_core::model::LabelWeighting,
+    /// collection); `None` takes the model's.
+    pub label_weighting: Option<svseg_core::model::LabelWeighting>,
     /// Overrides of the supervoxel stage's tracking and re-clustering settings.
     pub overrides: SupervoxelOverrides,
 }
