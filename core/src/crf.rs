@@ -12,7 +12,6 @@
 
 use crate::error::{Error, Result};
 use crate::mem::filled;
-use crate::model::kernels::SharedOut;
 use crate::model::WeightsError;
 use alloc::vec::Vec;
 use serde::{Deserialize, Serialize};
@@ -255,11 +254,7 @@ fn iterate(
     next: &mut [f32],
 ) {
     let n = q.len() / m.max(1);
-    let out = SharedOut::new(next.as_mut_ptr());
-    crate::par::for_each_index(n, 64, &|i| {
-        // SAFETY: node i owns next[i·M .. (i+1)·M] (next holds ≥ n·M values, sized at
-        // construction) and only this call writes it.
-        let q_next = unsafe { core::slice::from_raw_parts_mut(out.at(i * m), m) };
+    crate::par::for_each_chunk(&mut next[..n * m], m, 64, &|i, q_next| {
         let (Some(u_i), Some(q_i), Some(e_i)) = (
             unary.get(i * m..(i + 1) * m),
             q.get(i * m..(i + 1) * m),

@@ -1,6 +1,6 @@
 //! The batched forward pass (see [`super`] for the network).
 
-use super::kernels::{check_len, Activation, Kernel, PackedDense, SharedOut};
+use super::kernels::{check_len, Activation, Kernel, PackedDense};
 use super::{Model, Workspace};
 use crate::error::{Error, Result};
 
@@ -74,14 +74,10 @@ impl Model {
     fn combine(&self, weights: &[f32], features: &[f32], block: &mut [f32], n: usize) {
         let arch = &self.architecture;
         let (k, f, c) = (arch.k(), arch.features(), arch.weight_channels());
-        let out = SharedOut::new(block.as_mut_ptr());
-        crate::par::for_each_index(n.div_ceil(PRODUCT_GRAIN), 1, &|task| {
-            let s0 = task * PRODUCT_GRAIN;
-            let s1 = (s0 + PRODUCT_GRAIN).min(n);
-            for s in s0..s1 {
-                // SAFETY: supervoxel s owns block[s·F·C .. (s+1)·F·C], inside `block` (sized
-                // by the caller) and written by this task only.
-                let dst = unsafe { core::slice::from_raw_parts_mut(out.at(s * f * c), f * c) };
+        let block = &mut block[..n * f * c];
+        crate::par::for_each_chunk(block, PRODUCT_GRAIN * f * c, 1, &|task, products| {
+            let first = task * PRODUCT_GRAIN;
+            for (s, dst) in (first..).zip(products.chunks_exact_mut(f * c)) {
                 dst.fill(0.0);
                 let x_s = features.get(s * k * f..(s + 1) * k * f).unwrap_or(&[]);
                 let w_s = weights.get(s * k * c..(s + 1) * k * c).unwrap_or(&[]);

@@ -233,22 +233,25 @@ impl Kernel {
         }
         let panels = layer.panel_count();
         let groups = panels.div_ceil(TASK_PANELS);
-        let out = SharedOut(c.as_mut_ptr());
+        let out = crate::par::Disjoint::new(c);
         crate::par::for_each_index(rows.div_ceil(ROW_BLOCK) * groups, 1, &|task| {
             let (block, group) = (task / groups, task % groups);
             let r0 = block * ROW_BLOCK;
             let r1 = (r0 + ROW_BLOCK).min(rows);
             let p0 = group * TASK_PANELS;
             let a_block = a.get(r0 * k..r1 * k).unwrap_or(&[]);
-            // SAFETY: rows r0..r1 lie inside `c` (checked above); each (row block, panel
-            // group) is one task, so tasks write disjoint elements.
+            // The task's rows share their elements with the other panel groups' tasks, so
+            // they are not a claim: the task writes only its own panels' columns of them.
+            let c_rows = out.raw_range(r0 * n..r1 * n);
+            // SAFETY: `c_rows` holds rows r0..r1 (`raw_range` checked them); each (row block,
+            // panel group) is one task, so tasks write disjoint elements.
             unsafe {
                 self.dense_block(
                     layer,
                     act,
                     a_block,
                     r1 - r0,
-                    out.at(r0 * n),
+                    c_rows,
                     p0..(p0 + TASK_PANELS).min(panels),
                 )
             };
@@ -293,24 +296,6 @@ pub(crate) fn check_len(buffer: &'static str, expected: usize, actual: usize) ->
         })
     } else {
         Ok(())
-    }
-}
-
-/// A raw output pointer shared by parallel tasks that write disjoint ranges.
-pub(crate) struct SharedOut(*mut f32);
-
-// SAFETY: tasks only write disjoint ranges through it (see each use).
-unsafe impl Sync for SharedOut {}
-
-impl SharedOut {
-    /// Wraps the start of an output buffer.
-    pub(crate) fn new(ptr: *mut f32) -> Self {
-        SharedOut(ptr)
-    }
-
-    /// Pointer to element `offset` (a method, so closures capture the whole `Sync` wrapper).
-    pub(crate) fn at(&self, offset: usize) -> *mut f32 {
-        self.0.wrapping_add(offset)
     }
 }
 
