@@ -168,29 +168,6 @@ pub(super) struct RowSetup {
     pub(super) step_scale: f32,
 }
 
-/// Per-band outputs of the parallel allocation march.
-#[derive(Clone, Copy)]
-pub(super) struct BandOutput {
-    pub(super) candidates: *mut BlockCoord,
-    pub(super) counts: *mut (u32, u32),
-}
-// SAFETY: each band task touches only its own region and count slot.
-unsafe impl Send for BandOutput {}
-unsafe impl Sync for BandOutput {}
-impl BandOutput {
-    /// # Safety
-    /// `band` in bounds, written by one task only.
-    #[allow(clippy::mut_from_ref)]
-    pub(super) unsafe fn band(&self, band: usize, capacity: usize) -> &mut [BlockCoord] {
-        unsafe { core::slice::from_raw_parts_mut(self.candidates.add(band * capacity), capacity) }
-    }
-    /// # Safety
-    /// As [`Self::band`].
-    pub(super) unsafe fn set_count(&self, band: usize, counts: (u32, u32)) {
-        unsafe { *self.counts.add(band) = counts }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

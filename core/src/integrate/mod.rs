@@ -26,7 +26,7 @@ mod update;
 #[cfg(target_arch = "x86_64")]
 mod update_avx512;
 
-use march::{BandOutput, RayMarch};
+use march::RayMarch;
 use update::VoxelUpdate;
 
 /// What one integration did; copied into the engine's frame report.
@@ -173,7 +173,7 @@ impl Integrator {
         let steps = (libm::ceilf(2.0 * mu / half_block) as usize + 1).clamp(2, MAX_RAY_STEPS);
         let band_capacity = ROWS_PER_BAND * w * steps;
         let bands = h.div_ceil(ROWS_PER_BAND);
-        if self.candidates.len() < bands * band_capacity {
+        if self.candidates.len() < bands * band_capacity || self.band_counts.len() < bands {
             self.candidates = vec![[0; 3]; bands * band_capacity];
             self.band_counts = vec![(0, 0); bands];
         }
@@ -185,18 +185,15 @@ impl Integrator {
             #[cfg(target_arch = "x86_64")]
             kernel: self.kernel,
         };
-        let out = BandOutput {
-            candidates: self.candidates.as_mut_ptr(),
-            counts: self.band_counts.as_mut_ptr(),
-        };
-        par::for_each_index(bands, 1, &|band| {
+        let outputs = (
+            par::Chunks::new(&mut self.candidates[..bands * band_capacity], band_capacity),
+            &mut self.band_counts[..bands],
+        );
+        par::for_each_part(outputs, 1, &|band, (slice, count)| {
             let rows = band * ROWS_PER_BAND..((band + 1) * ROWS_PER_BAND).min(h);
-            // SAFETY: band `band` owns candidates[band * band_capacity ..][..band_capacity] and
-            // counts[band]; every band index is visited by exactly one task.
-            let slice = unsafe { out.band(band, band_capacity) };
             let (n, valid) = march.collect(rows, slice);
             let kept = march::drop_repeats(&mut slice[..n as usize]);
-            unsafe { out.set_count(band, (kept as u32, valid)) };
+            *count = (kept as u32, valid);
         });
         let mut last = [i32::MIN; 3];
         for (band, &(n, valid)) in self.band_counts[..bands].iter().enumerate() {
@@ -249,8 +246,7 @@ impl Integrator {
             #[cfg(target_arch = "x86_64")]
             kernel: self.kernel,
         };
-        let blocks = map.blocks_ptr();
-        let coords: &[[i32; 3]] = map.block_coords();
+        let (blocks, coords) = map.parallel_blocks();
         let origins_C = |b: [i32; 3]| {
             let s = BLOCK_SIDE as i32;
             let p_W = Point3::new(
@@ -261,33 +257,16 @@ impl Integrator {
             T_C_W * p_W
         };
         let touched = &self.touched;
-        let updates = UpdateCounts(self.updates.as_mut_ptr());
         let origin_of = |i: usize| origins_C(coords[touched[i] as usize]);
-        par::for_each_index(touched.len(), 8, &|i| {
-            let index = touched[i];
+        par::fill(&mut self.updates[..touched.len()], 8, &|i| {
             // SAFETY: `touched` holds each block index once (stamp de-duplication), so this
-            // task is the only one writing this block and this count slot.
-            let (block, masks) = unsafe { blocks.block_mut(index) };
-            let n = params.update_block(block, masks, origin_of(i));
-            unsafe { updates.set(i, n) };
+            // task is the only one claiming this block.
+            let (block, masks) = unsafe { blocks.block_mut(touched[i]) };
+            params.update_block(block, masks, origin_of(i))
         });
         self.updates[..touched.len()]
             .iter()
             .map(|&n| n as u64)
             .sum()
-    }
-}
-
-/// Per-slot update counts written by the parallel block tasks.
-#[derive(Clone, Copy)]
-struct UpdateCounts(*mut u32);
-// SAFETY: each task writes only its own index.
-unsafe impl Send for UpdateCounts {}
-unsafe impl Sync for UpdateCounts {}
-impl UpdateCounts {
-    /// # Safety
-    /// `i` must be in bounds and written by one task only.
-    unsafe fn set(&self, i: usize, n: u32) {
-        unsafe { *self.0.add(i) = n }
     }
 }

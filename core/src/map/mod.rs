@@ -14,6 +14,7 @@ pub use voxel::{Block, Voxel, BLOCK_SIDE, FLAG_LABEL_VOTED, TSDF_SCALE, VOXELS_P
 
 use crate::config::MapConfig;
 use crate::error::{Error, Result};
+use crate::par::Disjoint;
 use alloc::alloc::{alloc_zeroed, dealloc, Layout};
 use alloc::vec::Vec;
 use core::ptr::NonNull;
@@ -332,16 +333,17 @@ impl VoxelMap {
         [v[0] as f32 * s, v[1] as f32 * s, v[2] as f32 * s]
     }
 
-    /// Raw pointers to the blocks and their masks, for stages that write disjoint blocks in
-    /// parallel.
+    /// The blocks and their masks shared for parallel writes of distinct blocks, with the
+    /// block coordinates (still readable meanwhile).
     #[inline]
-    pub(crate) fn blocks_ptr(&mut self) -> BlocksPtr {
-        BlocksPtr {
-            blocks: self.arena.ptr,
-            masks: self.masks.ptr,
-            stale: self.masks_stale.ptr,
-            len: self.coords.len(),
-        }
+    pub(crate) fn parallel_blocks(&mut self) -> (BlockWriter<'_>, &[BlockCoord]) {
+        let n = self.coords.len();
+        let writer = BlockWriter {
+            blocks: Disjoint::new(&mut self.arena.as_mut_slice()[..n]),
+            masks: Disjoint::new(&mut self.masks.as_mut_slice()[..n]),
+            stale: Disjoint::new(&mut self.masks_stale.as_mut_slice()[..n]),
+        };
+        (writer, &self.coords)
     }
 
     /// FNV-1a hash of every block coordinate and voxel byte in arena order: equal maps give equal
@@ -372,43 +374,40 @@ impl VoxelMap {
     }
 }
 
-/// Pointers to the arena's blocks and masks shared across threads. Safe to use only when every
-/// thread writes a distinct block index below the stored length.
-#[derive(Clone, Copy)]
-pub(crate) struct BlocksPtr {
-    blocks: NonNull<Block>,
-    masks: NonNull<RowMasks>,
-    stale: NonNull<bool>,
-    len: usize,
+/// The blocks in use and their masks, for parallel tasks that each write distinct blocks.
+pub(crate) struct BlockWriter<'a> {
+    blocks: Disjoint<'a, Block>,
+    masks: Disjoint<'a, RowMasks>,
+    stale: Disjoint<'a, bool>,
 }
 
-// SAFETY: the pointer is only dereferenced at distinct indices by the parallel stages (each
-// block index appears once in a touched list), so no two threads alias a block.
-unsafe impl Send for BlocksPtr {}
-unsafe impl Sync for BlocksPtr {}
-
-impl BlocksPtr {
+impl BlockWriter<'_> {
     /// Mutable block at `index` and its row masks, made current first if they were stale
     /// (the caller keeps them current as it writes voxels).
     ///
     /// # Safety
-    /// `index` must be below the length and no other reference to that block may be live.
+    /// No other reference to block `index` from this writer may be live: each task claims its
+    /// own blocks, once (debug builds check, see [`Disjoint`]).
+    ///
+    /// # Panics
+    /// When `index` is not below the block count.
     #[inline]
     #[allow(clippy::mut_from_ref)]
     pub(crate) unsafe fn block_mut(&self, index: u32) -> (&mut Block, &mut RowMasks) {
         let i = index as usize;
-        debug_assert!(i < self.len);
-        // SAFETY (caller): i < len, and this task alone touches index i of the three arrays.
-        unsafe {
-            let block = &mut *self.blocks.as_ptr().add(i);
-            let masks = &mut *self.masks.as_ptr().add(i);
-            let stale = &mut *self.stale.as_ptr().add(i);
-            if *stale {
-                *masks = RowMasks::of(&block.voxels);
-                *stale = false;
-            }
-            (block, masks)
+        // SAFETY: this task alone claims index i of the three arrays (the caller's contract).
+        let (block, masks, stale) = unsafe {
+            (
+                self.blocks.get_mut(i),
+                self.masks.get_mut(i),
+                self.stale.get_mut(i),
+            )
+        };
+        if *stale {
+            *masks = RowMasks::of(&block.voxels);
+            *stale = false;
         }
+        (block, masks)
     }
 }
 
