@@ -92,9 +92,8 @@ impl LabelProjector {
         let inv_voxel = 1.0 / map.voxel_size_m();
         let R = frame.T_W_C.rotation.to_rotation_matrix();
         let t = frame.T_W_C.translation.vector;
-        let targets = TargetRows(self.targets.as_mut_ptr());
-        par::for_each_index(k.height as usize, 16, &|row| {
-            for col in 0..w {
+        par::for_each_chunk(&mut self.targets, w, 16, &|row, targets| {
+            for (col, out) in targets.iter_mut().enumerate() {
                 let pixel = row * w + col;
                 let raw = frame.depth[pixel];
                 let d = raw as f32 * frame.depth_unit_m;
@@ -117,23 +116,8 @@ impl LabelProjector {
                         }
                     }
                 }
-                // SAFETY: each row index is visited by exactly one task, so pixels are
-                // written by one task only, within the buffer (len = width * height).
-                unsafe { targets.set(pixel, target) };
+                *out = target;
             }
         });
-    }
-}
-
-#[derive(Clone, Copy)]
-struct TargetRows(*mut (u32, u16));
-// SAFETY: tasks write disjoint rows.
-unsafe impl Send for TargetRows {}
-unsafe impl Sync for TargetRows {}
-impl TargetRows {
-    /// # Safety
-    /// `i` in bounds and written by one task only.
-    unsafe fn set(&self, i: usize, v: (u32, u16)) {
-        unsafe { *self.0.add(i) = v }
     }
 }

@@ -126,15 +126,11 @@ pub fn raycast(
         max_depth_m,
     };
     let width = intrinsics.width as usize;
-    let rows = Rows {
-        depth: out.depth_m.as_mut_ptr(),
-        normals: out.normals_W.as_mut_ptr(),
-        width,
-    };
-    par::for_each_index(intrinsics.height as usize, 4, &|row| {
-        // SAFETY: each row index is visited once, rows are disjoint and inside the buffers
-        // (their length was checked against width × height above).
-        let (depth, normals) = unsafe { rows.row(row) };
+    let rows = (
+        par::Chunks::new(&mut out.depth_m, width),
+        par::Chunks::new(&mut out.normals_W, width),
+    );
+    par::for_each_part(rows, 4, &|row, (depth, normals)| {
         let mut sampler = Sampler::new(map);
         for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
             let (hit_depth_m, normal_W) = march.pixel(&mut sampler, col as f32, row as f32);
@@ -143,32 +139,6 @@ pub fn raycast(
         }
     });
     Ok(())
-}
-
-/// Raw row access to the output buffers for the parallel loop.
-struct Rows {
-    depth: *mut f32,
-    normals: *mut [f32; 3],
-    width: usize,
-}
-
-// SAFETY: rows are written by one task each (see `raycast`).
-unsafe impl Send for Rows {}
-unsafe impl Sync for Rows {}
-
-impl Rows {
-    /// # Safety
-    /// `row` must be inside the image and no other reference to that row may be live.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn row(&self, row: usize) -> (&mut [f32], &mut [[f32; 3]]) {
-        let start = row * self.width;
-        unsafe {
-            (
-                core::slice::from_raw_parts_mut(self.depth.add(start), self.width),
-                core::slice::from_raw_parts_mut(self.normals.add(start), self.width),
-            )
-        }
-    }
 }
 
 /// Frame-constant state of the march.
