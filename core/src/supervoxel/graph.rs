@@ -72,14 +72,6 @@ pub(crate) struct WorkGraph {
     stamp: u32,
 }
 
-/// Pointers for disjoint per-voxel writes from parallel tasks: rows, in-set and out-of-set
-/// counts, and the features (position, normal, colour).
-#[derive(Clone, Copy)]
-struct RowsPtr(*mut u32, *mut u8, *mut u8, [*mut [f32; 3]; 3]);
-// SAFETY: each task writes only the row, counts and features of its own voxel index.
-unsafe impl Send for RowsPtr {}
-unsafe impl Sync for RowsPtr {}
-
 impl WorkGraph {
     /// Room for `capacity` voxels and `anchors` anchors drawn from a surface set of
     /// `surface_capacity` slots.
@@ -234,25 +226,30 @@ impl WorkGraph {
     /// Fills features and adjacency rows for every voxel in the set, in parallel, one task
     /// per voxel.
     pub fn build_graph(&mut self, map: &VoxelMap, surface: &SurfaceSet) {
-        // The unchecked writes below rely on this (`push` caps at the Vec's capacity).
-        debug_assert!(self.slot.len() <= self.outside.len());
         let s = map.voxel_size_m();
-        let ptr = RowsPtr(
-            self.rows.as_mut_ptr(),
-            self.degree.as_mut_ptr(),
-            self.outside.as_mut_ptr(),
-            [
-                self.pos_m.as_mut_ptr(),
-                self.normal.as_mut_ptr(),
-                self.rgb.as_mut_ptr(),
-            ],
+        let n = self.slot.len();
+        let outputs = (
+            par::Chunks::new(&mut self.rows[..n * DEGREE], DEGREE),
+            &mut self.degree[..n],
+            &mut self.outside[..n],
+            &mut self.pos_m[..n],
+            &mut self.normal[..n],
+            &mut self.rgb[..n],
         );
         let lookup = Lookup {
             slot: &self.slot,
             member: &self.member,
             stamp: self.stamp,
         };
-        par::for_each_index(lookup.slot.len(), 256, &|u| {
+        par::for_each_part(outputs, 256, &|u,
+                                           (
+            row_out,
+            degree,
+            outside,
+            pos_m,
+            normal,
+            rgb,
+        )| {
             if let Some(&later) = lookup.slot.get(u + PREFETCH_AHEAD) {
                 surface.prefetch_slot(later);
             }
@@ -265,25 +262,10 @@ impl WorkGraph {
             ];
             let mut row = [0u32; DEGREE];
             let (d, o) = lookup.neighbour_row(map, surface, (b, l), &mut row);
-            // SAFETY: task u writes only row u, counts u and features u, all in bounds
-            // (u < len ≤ capacity ≤ nodes), and the lookup borrows other fields.
-            unsafe { ptr.write(u, &row, d, o, features) };
+            row_out.copy_from_slice(&row);
+            (*degree, *outside) = (d, o);
+            [*pos_m, *normal, *rgb] = features;
         });
-    }
-}
-
-impl RowsPtr {
-    /// # Safety
-    /// `u` must be below the capacity and written by one task only.
-    unsafe fn write(&self, u: usize, row: &[u32; DEGREE], d: u8, o: u8, f: [[f32; 3]; 3]) {
-        unsafe {
-            core::ptr::copy_nonoverlapping(row.as_ptr(), self.0.add(u * DEGREE), DEGREE);
-            *self.1.add(u) = d;
-            *self.2.add(u) = o;
-            for (p, x) in self.3.iter().zip(f) {
-                *p.add(u) = x;
-            }
-        }
     }
 }
 

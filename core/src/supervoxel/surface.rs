@@ -10,8 +10,8 @@ use crate::cpu::{prefetch, prefetch_at, PREFETCH_AHEAD};
 use crate::error::{Error, Result};
 use crate::map::{VoxelIndex, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use crate::mem::{bytes, filled, reserved};
+use crate::par::Disjoint;
 use alloc::vec::Vec;
-use core::marker::PhantomData;
 
 /// Slot status: free, on the surface, or left the surface this frame (released by clustering).
 pub(crate) const FREE: u8 = 0;
@@ -210,27 +210,31 @@ impl SurfaceSet {
         if let Some(i) = self.free.len().checked_sub(PREFETCH_AHEAD) {
             self.prefetch_slot(self.free[i]);
         }
-        // SAFETY: `&mut self` excludes every other access; `track` checks the bounds.
-        unsafe { self.writer().track(slot, block, coord, local) };
+        let entries = BlockEntries::of(&mut self.slot_of_voxel, &mut self.tracked_rows, block);
+        track(&mut self.slots[slot as usize], slot, coord, local, entries);
         self.live += 1;
         Some(slot)
     }
 
     /// Marks `slot` as having left the surface; [`SurfaceSet::release`] frees it later.
     pub(crate) fn mark_removed(&mut self, slot: u32) {
-        // SAFETY: `&mut self` excludes every other access; `mark_removed` checks the bounds.
-        unsafe { self.writer().mark_removed(slot) };
+        let record = &mut self.slots[slot as usize];
+        let block = record.map_pos / VOXELS_PER_BLOCK as u32;
+        untrack(
+            record,
+            BlockEntries::of(&mut self.slot_of_voxel, &mut self.tracked_rows, block),
+        );
     }
 
     /// The free list in pop order from its end (the next insert takes the last entry) and a
     /// [`SurfaceWriter`] for a parallel pass of inserts that take slots off that end; the
     /// pass ends with [`SurfaceSet::commit_inserts`].
     pub(crate) fn parallel_inserts(&mut self) -> (&[u32], SurfaceWriter<'_>) {
-        let writer = SurfaceWriter::new(
-            &mut self.slots,
-            &mut self.slot_of_voxel,
-            &mut self.tracked_rows,
-        );
+        let writer = SurfaceWriter {
+            slots: Disjoint::new(&mut self.slots),
+            slot_of_voxel: Disjoint::new(&mut self.slot_of_voxel),
+            tracked_rows: Disjoint::new(&mut self.tracked_rows),
+        };
         (&self.free, writer)
     }
 
@@ -238,14 +242,6 @@ impl SurfaceSet {
     pub(crate) fn commit_inserts(&mut self, n: usize) {
         self.free.truncate(self.free.len() - n);
         self.live += n;
-    }
-
-    fn writer(&mut self) -> SurfaceWriter<'_> {
-        SurfaceWriter::new(
-            &mut self.slots,
-            &mut self.slot_of_voxel,
-            &mut self.tracked_rows,
-        )
     }
 
     /// Frees a removed slot.
@@ -259,104 +255,152 @@ impl SurfaceSet {
     }
 }
 
-/// Writes to a [`SurfaceSet`] through raw pointers, for tracking's parallel pass: each task
-/// writes only the records and table entries of its own block's voxels and of the free slots
-/// it was given, so no two tasks touch one entry; meanwhile the free list is only read and
-/// nothing else reads the records or tables. Bounds are checked on every write.
-#[derive(Clone, Copy)]
-pub(crate) struct SurfaceWriter<'a> {
-    /// The `&mut` borrow of the tables the pointers come from.
-    tables: PhantomData<&'a mut [SlotRecord]>,
-    slots: *mut SlotRecord,
-    slot_of_voxel: *mut u32,
-    tracked_rows: *mut [u8; BLOCK_SIDE * BLOCK_SIDE],
-    /// Lengths of the three tables.
-    lens: [usize; 3],
+/// What tracking or removing a voxel writes besides its slot's record: its block's entries in
+/// the voxel → slot table and the block's tracked-row bits.
+struct BlockEntries<'t> {
+    block: u32,
+    slot_of_voxel: &'t mut [u32],
+    tracked_rows: &'t mut [u8; BLOCK_SIDE * BLOCK_SIDE],
 }
 
-// SAFETY: the tasks write disjoint entries (see the type's doc).
-unsafe impl Send for SurfaceWriter<'_> {}
-unsafe impl Sync for SurfaceWriter<'_> {}
-
-impl<'a> SurfaceWriter<'a> {
-    fn new(
-        slots: &'a mut [SlotRecord],
-        slot_of_voxel: &'a mut [u32],
-        tracked_rows: &'a mut [[u8; BLOCK_SIDE * BLOCK_SIDE]],
+impl<'t> BlockEntries<'t> {
+    /// Block `block`'s entries of the two tables.
+    fn of(
+        slot_of_voxel: &'t mut [u32],
+        tracked_rows: &'t mut [[u8; BLOCK_SIDE * BLOCK_SIDE]],
+        block: u32,
     ) -> Self {
-        SurfaceWriter {
-            tables: PhantomData,
-            lens: [slots.len(), slot_of_voxel.len(), tracked_rows.len()],
-            slots: slots.as_mut_ptr(),
-            slot_of_voxel: slot_of_voxel.as_mut_ptr(),
-            tracked_rows: tracked_rows.as_mut_ptr(),
-        }
-    }
-
-    /// Makes free slot `slot` the record of the voxel at (`block`, `local`), whose block has
-    /// coordinates `coord`.
-    ///
-    /// # Safety
-    /// `slot` and `block` must be owned by the calling task (see the type's doc).
-    pub(crate) unsafe fn track(&self, slot: u32, block: u32, coord: [i32; 3], local: usize) {
-        let s = BLOCK_SIDE as i32;
-        let [x, y, z] = crate::map::Block::local_coords(local);
-        let p = block as usize * VOXELS_PER_BLOCK + local;
         let b = block as usize;
-        assert!((slot as usize) < self.lens[0] && b < self.lens[2] && local < VOXELS_PER_BLOCK);
-        // SAFETY: in range (checked: the table has VOXELS_PER_BLOCK entries per block) and
-        // owned by this task (the caller's contract).
-        unsafe {
-            let record = &mut *self.slots.add(slot as usize);
-            record.index = [
-                coord[0] * s + x as i32,
-                coord[1] * s + y as i32,
-                coord[2] * s + z as i32,
-            ];
-            record.map_pos = p as u32;
-            record.status = LIVE;
-            record.snapshot = Snapshot::default();
-            *self.slot_of_voxel.add(p) = slot + 1;
-            (*self.tracked_rows.add(block as usize))[local / BLOCK_SIDE] |=
-                1 << (local % BLOCK_SIDE);
+        BlockEntries {
+            block,
+            slot_of_voxel: &mut slot_of_voxel[b * VOXELS_PER_BLOCK..][..VOXELS_PER_BLOCK],
+            tracked_rows: &mut tracked_rows[b],
         }
     }
+}
 
-    /// Sets tracked `slot`'s normal.
+/// Makes free slot `slot`'s `record` the record of the voxel at local index `local` of the
+/// entries' block, whose coordinates are `coord`.
+fn track(
+    record: &mut SlotRecord,
+    slot: u32,
+    coord: [i32; 3],
+    local: usize,
+    entries: BlockEntries<'_>,
+) {
+    let s = BLOCK_SIDE as i32;
+    let [x, y, z] = crate::map::Block::local_coords(local);
+    record.index = [
+        coord[0] * s + x as i32,
+        coord[1] * s + y as i32,
+        coord[2] * s + z as i32,
+    ];
+    record.map_pos = (entries.block as usize * VOXELS_PER_BLOCK + local) as u32;
+    record.status = LIVE;
+    record.snapshot = Snapshot::default();
+    entries.slot_of_voxel[local] = slot + 1;
+    entries.tracked_rows[local / BLOCK_SIDE] |= 1 << (local % BLOCK_SIDE);
+}
+
+/// Marks tracked `record` as having left the surface (see [`SurfaceSet::mark_removed`]);
+/// `entries` are its voxel's block's.
+fn untrack(record: &mut SlotRecord, entries: BlockEntries<'_>) {
+    record.status = REMOVED;
+    let p = record.map_pos as usize;
+    assert_eq!(p / VOXELS_PER_BLOCK, entries.block as usize);
+    let local = p % VOXELS_PER_BLOCK;
+    entries.slot_of_voxel[local] = 0;
+    entries.tracked_rows[local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));
+}
+
+/// A [`SurfaceSet`]'s records and tables shared by tracking's parallel pass, where each task
+/// claims its own block's table entries and the records of that block's changed voxels and of
+/// the free slots it was given; meanwhile the free list is only read and nothing else reads
+/// the records or tables.
+pub(crate) struct SurfaceWriter<'a> {
+    slots: Disjoint<'a, SlotRecord>,
+    slot_of_voxel: Disjoint<'a, u32>,
+    tracked_rows: Disjoint<'a, [u8; BLOCK_SIDE * BLOCK_SIDE]>,
+}
+
+impl SurfaceWriter<'_> {
+    /// Claims block `block`'s table entries, for the changes of its voxels.
     ///
     /// # Safety
-    /// As [`SurfaceWriter::track`], for `slot`.
-    #[inline]
-    pub(crate) unsafe fn set_normal(&self, slot: u32, n: [f32; 3]) {
-        assert!((slot as usize) < self.lens[0]);
-        // SAFETY: in range (checked) and owned by this task (the caller's contract).
-        unsafe { (*self.slots.add(slot as usize)).normal = n };
-    }
-
-    /// Marks tracked `slot` as having left the surface (see [`SurfaceSet::mark_removed`]).
+    /// No other task may claim `block` from this writer.
     ///
-    /// # Safety
-    /// As [`SurfaceWriter::track`], for `slot` and its voxel's block.
-    pub(crate) unsafe fn mark_removed(&self, slot: u32) {
-        assert!((slot as usize) < self.lens[0]);
-        // SAFETY: in range (checked) and owned by this task (the caller's contract).
-        unsafe {
-            let record = &mut *self.slots.add(slot as usize);
-            record.status = REMOVED;
-            let p = record.map_pos as usize;
-            assert!(p < self.lens[1] && p / VOXELS_PER_BLOCK < self.lens[2]);
-            *self.slot_of_voxel.add(p) = 0;
-            let (block, local) = (p / VOXELS_PER_BLOCK, p % VOXELS_PER_BLOCK);
-            (*self.tracked_rows.add(block))[local / BLOCK_SIDE] &= !(1 << (local % BLOCK_SIDE));
+    /// # Panics
+    /// When `block` lies beyond the set's map capacity.
+    pub(crate) unsafe fn block(&self, block: u32) -> BlockClaim<'_> {
+        let b = block as usize;
+        // SAFETY: block `b`'s entries are this task's alone (the caller's contract).
+        let (slot_of_voxel, tracked_rows) = unsafe {
+            (
+                self.slot_of_voxel
+                    .range_mut(b * VOXELS_PER_BLOCK..(b + 1) * VOXELS_PER_BLOCK),
+                self.tracked_rows.get_mut(b),
+            )
+        };
+        BlockClaim {
+            slots: &self.slots,
+            block,
+            slot_of_voxel,
+            tracked_rows,
         }
     }
 
     /// Asks the cache for `slot`'s record (see [`SurfaceSet::prefetch_slot`]).
     #[inline]
     pub(crate) fn prefetch_slot(&self, slot: u32) {
-        if (slot as usize) < self.lens[0] {
-            // SAFETY: in range; a prefetch reads nothing.
-            crate::cpu::prefetch_ptr(unsafe { self.slots.add(slot as usize) });
+        let s = slot as usize;
+        if s < self.slots.len() {
+            crate::cpu::prefetch_ptr(self.slots.raw_range(s..s + 1));
+        }
+    }
+}
+
+/// One block's claim on a [`SurfaceWriter`]: its table entries, and the records of its voxels.
+pub(crate) struct BlockClaim<'w> {
+    slots: &'w Disjoint<'w, SlotRecord>,
+    block: u32,
+    slot_of_voxel: &'w mut [u32],
+    tracked_rows: &'w mut [u8; BLOCK_SIDE * BLOCK_SIDE],
+}
+
+impl BlockClaim<'_> {
+    /// Records one change of the block's voxel at local index `local` in `slot`: makes it the
+    /// voxel's record first if `new_in` gives the block's coordinates (a free slot), sets its
+    /// normal if given, and marks it removed if `removed`.
+    ///
+    /// # Safety
+    /// No other task or call may claim `slot` from this writer: it is a free slot given to
+    /// this task, or the slot of one of the block's voxels, each changed once.
+    pub(crate) unsafe fn record_change(
+        &mut self,
+        slot: u32,
+        local: usize,
+        new_in: Option<[i32; 3]>,
+        normal: Option<[f32; 3]>,
+        removed: bool,
+    ) {
+        // SAFETY: `slot` is claimed once, here (the caller's contract).
+        let record = unsafe { self.slots.get_mut(slot as usize) };
+        if let Some(coord) = new_in {
+            track(record, slot, coord, local, self.entries());
+        }
+        if let Some(n) = normal {
+            record.normal = n;
+        }
+        if removed {
+            untrack(record, self.entries());
+        }
+    }
+
+    fn entries(&mut self) -> BlockEntries<'_> {
+        BlockEntries {
+            block: self.block,
+            slot_of_voxel: self.slot_of_voxel,
+            tracked_rows: self.tracked_rows,
         }
     }
 }

@@ -286,7 +286,7 @@ fn record_in_parallel(
         return false;
     }
     changes.resize(base + recorded as usize, PLACEHOLDER);
-    let out = ChangesPtr(changes[base..].as_mut_ptr());
+    let out = par::Disjoint::new(&mut changes[base..]);
     let map_read: &VoxelMap = map;
     par::for_each_index(chunk.len(), 4, &|i| {
         let b = chunk[i];
@@ -294,13 +294,22 @@ fn record_in_parallel(
             return;
         }
         let coord = map_read.block_coord(b);
-        let [mut next, mut taken] = starts[i];
+        let [first, mut taken] = starts[i];
         let scanned = scans[i].changes();
-        for (j, change) in scanned.iter().enumerate() {
+        // SAFETY: the blocks' ranges of changes are consecutive (prefix sums), and the
+        // chunk's blocks are distinct (repeats in `touched` were dropped), so the range and
+        // the block's entries are this task's alone.
+        let (recorded, mut block) = unsafe {
+            (
+                out.range_mut(first as usize..first as usize + scanned.len()),
+                writer.block(b),
+            )
+        };
+        for (j, (change, entry)) in scanned.iter().zip(recorded).enumerate() {
             if let Some(later) = scanned.get(j + PREFETCH_AHEAD) {
                 writer.prefetch_slot(later.slot);
             }
-            let slot = match change.slot {
+            let (slot, new_in) = match change.slot {
                 UNTRACKED => {
                     // The k-th insert of the chunk pops the k-th slot from the list's end.
                     let at = free.len() - 1 - taken as usize;
@@ -308,23 +317,18 @@ fn record_in_parallel(
                     if let Some(&ahead) = at.checked_sub(PREFETCH_AHEAD).map(|a| &free[a]) {
                         writer.prefetch_slot(ahead);
                     }
-                    // SAFETY: this task's share of the free list, and its own block.
-                    unsafe { writer.track(free[at], b, coord, change.local as usize) };
-                    free[at]
+                    (free[at], Some(coord))
                 }
-                s => s,
+                s => (s, None),
             };
-            // SAFETY: `slot` holds a voxel of this task's block (tracked or just inserted).
+            let removed = change.kind == ChangeKind::Removed;
+            // SAFETY: `slot` is a free slot from this task's share of the list (the slots the
+            // serial path would pop for this block), or the slot of one of its block's
+            // voxels, each changed once.
             unsafe {
-                if let Some(n) = change.normal {
-                    writer.set_normal(slot, n);
-                }
-                if change.kind == ChangeKind::Removed {
-                    writer.mark_removed(slot);
-                }
-                out.write(next as usize, recorded_change(slot, change));
-            }
-            next += 1;
+                block.record_change(slot, change.local as usize, new_in, change.normal, removed)
+            };
+            *entry = recorded_change(slot, change);
         }
     });
     surface.commit_inserts(inserts as usize);
@@ -341,22 +345,6 @@ fn record_in_parallel(
         }
     }
     true
-}
-
-/// The change buffer's free end, for [`record_in_parallel`]'s tasks.
-#[derive(Clone, Copy)]
-struct ChangesPtr(*mut Change);
-// SAFETY: each task writes only its own block's range of entries.
-unsafe impl Send for ChangesPtr {}
-unsafe impl Sync for ChangesPtr {}
-
-impl ChangesPtr {
-    /// # Safety
-    /// `i` must be within the resized range and written by one task only.
-    unsafe fn write(&self, i: usize, change: Change) {
-        // SAFETY: the caller's contract.
-        unsafe { *self.0.add(i) = change };
-    }
 }
 
 /// The change recorded for scanned `change` of the voxel in `slot`.
