@@ -1,6 +1,8 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![warn(missing_docs)]
+// Every unsafe operation sits in its own block with a `// SAFETY:` note saying why it holds.
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 // Frame names such as `T_W_C` and `p_C` carry the coordinate frame in capitals on purpose.
 #![allow(non_snake_case)]
 

@@ -91,7 +91,8 @@ impl RayMarch<'_, '_> {
                         differ,
                         _mm256_xor_si256(_mm256_cmpeq_epi32(c, prev), _mm256_set1_epi32(-1)),
                     );
-                    _mm256_storeu_si256(coords[s][a].as_mut_ptr() as *mut __m256i, c);
+                    // SAFETY: `coords[s][a]` is 8 i32.
+                    unsafe { _mm256_storeu_si256(coords[s][a].as_mut_ptr() as *mut __m256i, c) };
                     last[s][a] = coords[s][a][7];
                 }
                 emit[s] = _mm256_movemask_ps(_mm256_castsi256_ps(differ)) as u32 & valid_bits;

@@ -143,8 +143,11 @@ impl VoxelUpdate<'_, '_> {
         use core::arch::x86_64::*;
         let k = &self.frame.intrinsics;
         let cfg = self.config;
-        let xs = _mm256_cvtepi32_ps(_mm256_loadu_si256(LANE_X.as_ptr() as *const __m256i));
-        let x_lane = _mm256_loadu_si256(X_LANE.as_ptr() as *const __m256i);
+        // SAFETY: `LANE_X` is 8 i32.
+        let xs =
+            _mm256_cvtepi32_ps(unsafe { _mm256_loadu_si256(LANE_X.as_ptr() as *const __m256i) });
+        // SAFETY: `X_LANE` is 8 i32.
+        let x_lane = unsafe { _mm256_loadu_si256(X_LANE.as_ptr() as *const __m256i) };
         let apply = RowApply {
             colour: self.frame.colour,
             max_w: cfg.max_weight as f32,
@@ -232,8 +235,11 @@ impl VoxelUpdate<'_, '_> {
                     continue;
                 }
                 let row = z * BLOCK_SIDE + y;
-                // This kernel only runs where AVX2 is available (see `update_block`).
-                let negative = apply.apply(&mut rows[row], mask, _mm256_min_ps(f, one), pixel);
+                // SAFETY: AVX2 as this function; every lane is a pixel inside the image
+                // (`inside`, or pixel 0), whose colour image (if any) has as many pixels
+                // (`Frame::validate`).
+                let negative =
+                    unsafe { apply.apply(&mut rows[row], mask, _mm256_min_ps(f, one), pixel) };
                 let updated = _mm256_movemask_ps(_mm256_permutevar8x32_ps(mask, x_lane)) as u8;
                 masks.note_row(row, updated, negative);
                 n += bits.count_ones();

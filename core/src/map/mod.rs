@@ -423,15 +423,21 @@ struct ZeroedArray<T: Zeroable> {
 /// # Safety
 /// An all-zero bit pattern must be a valid `Self`.
 unsafe trait Zeroable {}
-// SAFETY: every field of these is an integer, a bool or an array of them.
+// SAFETY: every field of a block's voxels is an integer or an array of integers.
 unsafe impl Zeroable for Block {}
+// SAFETY: row masks are arrays of integers.
 unsafe impl Zeroable for RowMasks {}
+// SAFETY: all-zero is `false`.
 unsafe impl Zeroable for bool {}
+// SAFETY: all-zero is 0.
 unsafe impl Zeroable for u32 {}
+// SAFETY: an array of integers (all-zero reads as no neighbours).
 unsafe impl Zeroable for NearBlocks {}
 
-// SAFETY: ZeroedArray owns its allocation like a Box<[T]>.
+// SAFETY: ZeroedArray owns its allocation like a Box<[T]>, so it may move to another thread
+// when `T` may.
 unsafe impl<T: Zeroable + Send> Send for ZeroedArray<T> {}
+// SAFETY: as a Box<[T]>, shared access hands out only `&T`, so sharing needs `T: Sync`.
 unsafe impl<T: Zeroable + Sync> Sync for ZeroedArray<T> {}
 
 impl<T: Zeroable> ZeroedArray<T> {

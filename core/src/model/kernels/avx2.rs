@@ -71,7 +71,7 @@ pub unsafe fn dense_block(
 /// Bias, activation and store of one 16-wide accumulator pair into `c[0..width]`.
 #[inline(always)]
 unsafe fn finish(lo: __m256, hi: __m256, bias: &[f32], act: Activation, c: *mut f32, width: usize) {
-    // SAFETY (caller): AVX2 available; `bias` has PANEL values; `c[0..width]` is writable.
+    // SAFETY: the caller's contract: AVX2 available; `bias` has PANEL values; `c[0..width]` is writable.
     unsafe {
         let mut lo = _mm256_add_ps(lo, _mm256_loadu_ps(bias.as_ptr()));
         let mut hi = _mm256_add_ps(hi, _mm256_loadu_ps(bias.as_ptr().add(8)));
@@ -104,7 +104,7 @@ unsafe fn tile4(
     n: usize,
     width: usize,
 ) {
-    // SAFETY (caller): 4 rows of `k` inputs at `a`; `panel` holds k × PANEL values.
+    // SAFETY: the caller's contract: 4 rows of `k` inputs at `a`; `panel` holds k × PANEL values.
     unsafe {
         let mut acc = [_mm256_setzero_ps(); 8];
         let b = panel.as_ptr();
@@ -134,7 +134,7 @@ unsafe fn tile1(
     c: *mut f32,
     width: usize,
 ) {
-    // SAFETY (caller): one row of `k` inputs at `a`; `panel` holds k × PANEL values.
+    // SAFETY: the caller's contract: one row of `k` inputs at `a`; `panel` holds k × PANEL values.
     unsafe {
         let (mut lo, mut hi) = (_mm256_setzero_ps(), _mm256_setzero_ps());
         let b = panel.as_ptr();

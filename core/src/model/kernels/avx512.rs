@@ -122,7 +122,7 @@ unsafe fn tile<const R: usize, const NP: usize>(
     inputs: Range<usize>,
     partial: &mut [[f32; TASK_COLS]],
 ) {
-    // SAFETY (caller): AVX-512F; R rows of k inputs at `a`; panels hold k × PANEL values;
+    // SAFETY: the caller's contract: AVX-512F; R rows of k inputs at `a`; panels hold k × PANEL values;
     // `partial` has at least R rows.
     unsafe {
         let mut acc = [[_mm512_setzero_ps(); NP]; R];

@@ -275,11 +275,14 @@ impl Kernel {
     ) {
         let rows = rows.min(a.len() / layer.inputs.max(1));
         match self.0 {
-            // SAFETY (all arms): the caller's contract on `c`; a `Kind::Avx2`/`Kind::Avx512`
-            // kernel exists only when the CPU supports its instructions.
+            // SAFETY: the caller's contract on `c`.
             Kind::Scalar => unsafe { scalar::dense_block(layer, act, a, rows, c, panels) },
+            // SAFETY: the caller's contract on `c`; a `Kind::Avx2` kernel exists only when the
+            // CPU has AVX2 and FMA.
             #[cfg(target_arch = "x86_64")]
             Kind::Avx2 => unsafe { avx2::dense_block(layer, act, a, rows, c, panels) },
+            // SAFETY: the caller's contract on `c`; a `Kind::Avx512` kernel exists only when the
+            // CPU has AVX-512F.
             #[cfg(target_arch = "x86_64")]
             Kind::Avx512 => unsafe { avx512::dense_block(layer, act, a, rows, c, panels) },
         }
