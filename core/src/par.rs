@@ -50,22 +50,25 @@ fn split<F: Fn(usize) + Sync>(lo: usize, hi: usize, _grain: usize, f: &F) {
 
 /// Outputs that a parallel loop hands out by index, each index its own part: a slice (element
 /// `i` to index `i`), [`Chunks`] of one, or a tuple of these, zipped (as long as the shortest,
-/// like `Iterator::zip`). Why: the parts come from `split_at_mut`, so tasks writing
-/// per-index outputs (rows of an image, a record per voxel in several arrays) need no unsafe
-/// code.
+/// like `Iterator::zip`). Why: the parts come from `split_at_mut` and slice iterators, so tasks
+/// writing per-index outputs (rows of an image, a record per voxel in several arrays) need no
+/// unsafe code, and a run of indices walks its outputs with one counter.
 pub trait Parts: Send + Sized {
     /// What one index receives.
     type Part;
+    /// The parts in index order.
+    type Iter: Iterator<Item = Self::Part>;
     /// Number of indices.
     fn count(&self) -> usize;
     /// The parts of indices `..index` and `index..` (`index <= count()`).
     fn split_at(self, index: usize) -> (Self, Self);
-    /// The first index's part and the rest; `None` when there is none.
-    fn split_first(self) -> Option<(Self::Part, Self)>;
+    /// The parts in index order.
+    fn into_parts(self) -> Self::Iter;
 }
 
 impl<'a, T: Send> Parts for &'a mut [T] {
     type Part = &'a mut T;
+    type Iter = core::slice::IterMut<'a, T>;
 
     fn count(&self) -> usize {
         self.len()
@@ -75,8 +78,8 @@ impl<'a, T: Send> Parts for &'a mut [T] {
         self.split_at_mut(index)
     }
 
-    fn split_first(self) -> Option<(Self::Part, Self)> {
-        self.split_first_mut()
+    fn into_parts(self) -> Self::Iter {
+        self.iter_mut()
     }
 }
 
@@ -98,6 +101,7 @@ impl<'a, T> Chunks<'a, T> {
 
 impl<'a, T: Send> Parts for Chunks<'a, T> {
     type Part = &'a mut [T];
+    type Iter = core::slice::ChunksMut<'a, T>;
 
     fn count(&self) -> usize {
         self.slice.len().div_ceil(self.len)
@@ -109,34 +113,55 @@ impl<'a, T: Send> Parts for Chunks<'a, T> {
         (Chunks::new(a, self.len), Chunks::new(b, self.len))
     }
 
-    fn split_first(self) -> Option<(Self::Part, Self)> {
-        if self.slice.is_empty() {
-            return None;
-        }
-        let (first, rest) = self.slice.split_at_mut(self.len.min(self.slice.len()));
-        Some((first, Chunks::new(rest, self.len)))
+    fn into_parts(self) -> Self::Iter {
+        self.slice.chunks_mut(self.len)
     }
 }
 
+/// `Zip<Zip<A, B>, C>` and so on: the parts of a tuple, zipped left to right.
+macro_rules! nested_zip {
+    ($a:ty) => { $a };
+    ($a:ty, $b:ty $(, $rest:ty)*) => { nested_zip!(core::iter::Zip<$a, $b> $(, $rest)*) };
+}
+
+/// `((a, b), c)` and so on: what [`nested_zip!`] yields, as a type or a pattern.
+macro_rules! nested_tuple {
+    ($a:ty) => { $a };
+    ($a:ty, $b:ty $(, $rest:ty)*) => { nested_tuple!(($a, $b) $(, $rest)*) };
+}
+macro_rules! nested_pattern {
+    ($a:pat) => { $a };
+    ($a:pat, $b:pat $(, $rest:pat)*) => { nested_pattern!(($a, $b) $(, $rest)*) };
+}
+
 macro_rules! zipped_parts {
-    ($($p:ident $i:tt),+) => {
-        impl<$($p: Parts),+> Parts for ($($p,)+) {
-            type Part = ($($p::Part,)+);
+    ($first:ident $first_i:tt $(, $p:ident $i:tt)+) => {
+        impl<$first: Parts $(, $p: Parts)+> Parts for ($first, $($p,)+) {
+            type Part = ($first::Part, $($p::Part,)+);
+            type Iter = core::iter::Map<
+                nested_zip!($first::Iter $(, $p::Iter)+),
+                fn(nested_tuple!($first::Part $(, $p::Part)+)) -> Self::Part,
+            >;
 
             fn count(&self) -> usize {
-                let mut n = usize::MAX;
-                $(n = n.min(self.$i.count());)+
+                let n = self.$first_i.count();
+                $(let n = n.min(self.$i.count());)+
                 n
             }
 
             fn split_at(self, index: usize) -> (Self, Self) {
-                let halves = ($(self.$i.split_at(index),)+);
-                (($(halves.$i.0,)+), ($(halves.$i.1,)+))
+                let halves = (self.$first_i.split_at(index), $(self.$i.split_at(index),)+);
+                (
+                    (halves.$first_i.0, $(halves.$i.0,)+),
+                    (halves.$first_i.1, $(halves.$i.1,)+),
+                )
             }
 
-            fn split_first(self) -> Option<(Self::Part, Self)> {
-                let firsts = ($(self.$i.split_first()?,)+);
-                Some((($(firsts.$i.0,)+), ($(firsts.$i.1,)+)))
+            #[allow(non_snake_case)]
+            fn into_parts(self) -> Self::Iter {
+                self.$first_i.into_parts()
+                    $(.zip(self.$i.into_parts()))+
+                    .map(|nested_pattern!($first $(, $p)+)| ($first, $($p,)+))
             }
         }
     };
@@ -178,10 +203,8 @@ where
     }
     #[cfg(not(feature = "rayon"))]
     let _ = grain;
-    let (mut rest, mut i) = (parts, first);
-    while let Some((part, tail)) = rest.split_first() {
-        f(i, part);
-        (rest, i) = (tail, i + 1);
+    for (k, part) in parts.into_parts().enumerate() {
+        f(first + k, part);
     }
 }
 

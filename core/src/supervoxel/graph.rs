@@ -228,8 +228,9 @@ impl WorkGraph {
     pub fn build_graph(&mut self, map: &VoxelMap, surface: &SurfaceSet) {
         let s = map.voxel_size_m();
         let n = self.slot.len();
+        let (rows, _) = self.rows[..n * DEGREE].as_chunks_mut::<DEGREE>();
         let outputs = (
-            par::Chunks::new(&mut self.rows[..n * DEGREE], DEGREE),
+            rows,
             &mut self.degree[..n],
             &mut self.outside[..n],
             &mut self.pos_m[..n],
@@ -241,30 +242,20 @@ impl WorkGraph {
             member: &self.member,
             stamp: self.stamp,
         };
-        par::for_each_part(outputs, 256, &|u,
-                                           (
-            row_out,
-            degree,
-            outside,
-            pos_m,
-            normal,
-            rgb,
-        )| {
+        par::for_each_part(outputs, 256, &|u, out| {
+            let (row, degree, outside, pos_m, normal, rgb) = out;
             if let Some(&later) = lookup.slot.get(u + PREFETCH_AHEAD) {
                 surface.prefetch_slot(later);
             }
             let slot = lookup.slot[u];
             let (b, l) = surface.map_position(slot);
-            let features = [
+            [*pos_m, *normal, *rgb] = [
                 surface.voxel_index(slot).map(|c| c as f32 * s),
                 surface.normal(slot),
                 map.block(b).voxels[l].rgb.map(f32::from),
             ];
-            let mut row = [0u32; DEGREE];
-            let (d, o) = lookup.neighbour_row(map, surface, (b, l), &mut row);
-            row_out.copy_from_slice(&row);
-            (*degree, *outside) = (d, o);
-            [*pos_m, *normal, *rgb] = features;
+            *row = [0; DEGREE];
+            (*degree, *outside) = lookup.neighbour_row(map, surface, (b, l), row);
         });
     }
 }
@@ -293,6 +284,7 @@ impl Lookup<'_> {
 
     /// The row of the voxel at `(home, l)` (block, local index); returns (in-set count,
     /// out-of-set count).
+    #[inline]
     fn neighbour_row(
         &self,
         map: &VoxelMap,

@@ -232,7 +232,7 @@ impl SurfaceSet {
     pub(crate) fn parallel_inserts(&mut self) -> (&[u32], SurfaceWriter<'_>) {
         let writer = SurfaceWriter {
             slots: Disjoint::new(&mut self.slots),
-            slot_of_voxel: Disjoint::new(&mut self.slot_of_voxel),
+            slot_of_voxel: Disjoint::new(self.slot_of_voxel.as_chunks_mut().0),
             tracked_rows: Disjoint::new(&mut self.tracked_rows),
         };
         (&self.free, writer)
@@ -259,7 +259,7 @@ impl SurfaceSet {
 /// the voxel → slot table and the block's tracked-row bits.
 struct BlockEntries<'t> {
     block: u32,
-    slot_of_voxel: &'t mut [u32],
+    slot_of_voxel: &'t mut [u32; VOXELS_PER_BLOCK],
     tracked_rows: &'t mut [u8; BLOCK_SIDE * BLOCK_SIDE],
 }
 
@@ -273,7 +273,7 @@ impl<'t> BlockEntries<'t> {
         let b = block as usize;
         BlockEntries {
             block,
-            slot_of_voxel: &mut slot_of_voxel[b * VOXELS_PER_BLOCK..][..VOXELS_PER_BLOCK],
+            slot_of_voxel: &mut slot_of_voxel.as_chunks_mut().0[b],
             tracked_rows: &mut tracked_rows[b],
         }
     }
@@ -319,7 +319,8 @@ fn untrack(record: &mut SlotRecord, entries: BlockEntries<'_>) {
 /// the records or tables.
 pub(crate) struct SurfaceWriter<'a> {
     slots: Disjoint<'a, SlotRecord>,
-    slot_of_voxel: Disjoint<'a, u32>,
+    /// The voxel → slot table by block.
+    slot_of_voxel: Disjoint<'a, [u32; VOXELS_PER_BLOCK]>,
     tracked_rows: Disjoint<'a, [u8; BLOCK_SIDE * BLOCK_SIDE]>,
 }
 
@@ -334,13 +335,8 @@ impl SurfaceWriter<'_> {
     pub(crate) unsafe fn block(&self, block: u32) -> BlockClaim<'_> {
         let b = block as usize;
         // SAFETY: block `b`'s entries are this task's alone (the caller's contract).
-        let (slot_of_voxel, tracked_rows) = unsafe {
-            (
-                self.slot_of_voxel
-                    .range_mut(b * VOXELS_PER_BLOCK..(b + 1) * VOXELS_PER_BLOCK),
-                self.tracked_rows.get_mut(b),
-            )
-        };
+        let (slot_of_voxel, tracked_rows) =
+            unsafe { (self.slot_of_voxel.get_mut(b), self.tracked_rows.get_mut(b)) };
         BlockClaim {
             slots: &self.slots,
             block,
@@ -363,7 +359,7 @@ impl SurfaceWriter<'_> {
 pub(crate) struct BlockClaim<'w> {
     slots: &'w Disjoint<'w, SlotRecord>,
     block: u32,
-    slot_of_voxel: &'w mut [u32],
+    slot_of_voxel: &'w mut [u32; VOXELS_PER_BLOCK],
     tracked_rows: &'w mut [u8; BLOCK_SIDE * BLOCK_SIDE],
 }
 
@@ -375,6 +371,7 @@ impl BlockClaim<'_> {
     /// # Safety
     /// No other task or call may claim `slot` from this writer: it is a free slot given to
     /// this task, or the slot of one of the block's voxels, each changed once.
+    #[inline]
     pub(crate) unsafe fn record_change(
         &mut self,
         slot: u32,
