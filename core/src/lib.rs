@@ -21,7 +21,7 @@ pub mod map;
 mod mem;
 pub mod model;
 mod num;
-pub mod par;
+mod par;
 pub mod segment;
 pub mod supervoxel;
 pub mod surface;

@@ -269,11 +269,6 @@ impl<'a, T> Disjoint<'a, T> {
         self.len
     }
 
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
     /// Claims the elements in `range`.
     ///
     /// # Safety

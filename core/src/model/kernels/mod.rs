@@ -6,7 +6,7 @@
 //! accumulated by one fused multiply-add per input, in input order, starting from 0, then the
 //! bias is added and the activation applied: all kernels follow that order and give
 //! bit-identical results. The work is cut into tasks of [`ROW_BLOCK`] rows × [`TASK_PANELS`]
-//! panels, run through [`crate::par::for_each_index`]: a task's rows of `A` stay in L2 while
+//! panels, run through `par::for_each_index`: a task's rows of `A` stay in L2 while
 //! its panels are read once, small batches still split into enough tasks for every core, and
 //! tasks write disjoint parts of `C`, so the thread count never changes a bit.
 
