@@ -5,13 +5,11 @@
 //! sweeps stop once fewer than `exchange_min_changes` voxels move (paper); the graph is the
 //! 26-neighbourhood, not a kNN graph; a merge or exchange move is refused when the supervoxel
 //! would exceed `s_max` voxels (the size rule of §1.8), except a merge of a region smaller
-//! than `s_min` into one of at most `2·s_max` (so none exceeds `2·s_max + s_min`; with the
-//! bound at `s_max` stragglers next to full regions stayed, and purity fell up to 0.5 point):
-//! without that exception, voxels at creases and edges (normals between two
-//! faces, far from every neighbour) were left as one- to three-voxel regions between regions
-//! already at `s_max`, a fifth of all supervoxels on the procedural rooms; fusion stops at K,
+//! than `s_min` into one of at most `2·s_max` (so none exceeds `2·s_max + s_min`): without
+//! it, voxels at creases and edges (normals between two faces, far from every neighbour) stay
+//! one- to three-voxel regions between full ones; fusion stops at K,
 //! or after a pass in which only the size rule refused merges (K unreachable), or after
-//! [`MAX_PASSES`] passes (Lin caps λ for the same reason, issue #6). Exchange measures a
+//! [`MAX_PASSES`] passes (Lin caps λ for the same reason). Exchange measures a
 //! voxel's distance to each region's mean (position, normalised normal, colour), not to its
 //! root voxel: the root is the voxel that started the region's search, usually on its rim, and
 //! anchors are represented by their means too.

@@ -1,53 +1,28 @@
 //! Stage 4, `cluster`: progressive clustering with transferred centres (the paper's §3.1
 //! variant of SVNet's progressive scheme, algorithms.md §1.11).
 //!
-//! Each frame clusters only the new voxels U′ (newly on the surface, or without a supervoxel).
-//! The old supervoxels they touch (26-neighbourhood) join the graph as anchors, one node each
-//! with their centroid, mean normal and colour as representative (the paper's "transfer the
-//! previous cluster centres to S"), so a new voxel either grows an old supervoxel, whose id is
-//! kept, or joins a new one (`bp.rs`, `vccs.rs`). Old supervoxels are kept (unless drifted,
-//! below): a voxel whose geometry or colour moved past the thresholds stays where it is, its
-//! snapshot is renewed (it fires again only after moving further) and its supervoxel's
-//! statistics are refreshed. Why: re-clustering every supervoxel a changed voxel belongs to
-//! (SVNet's code) re-clustered most of the view every frame while the TSDF of a young map
-//! converges (≈ 1.3e5 voxels and 360 ms per frame at 1 cm, BENCHMARKS.md); now the cost
-//! follows the new surface.
-//!
-//! Re-clustering of drifted supervoxels (`recluster_changes` > 0; on by default): a touched
-//! supervoxel whose members changed that many times per member since it formed, and whose
-//! members spread at least `recluster_thickness_m` along its mean normal (exact from integer
-//! second moments, `stats.rs`), is dissolved and its voxels are clustered again with the new
-//! ones, as many as `recluster_budget` × (new voxels + s_nom) a frame, each dissolved one asked
-//! for again in the target count. Why: the supervoxels formed from a young map's first
-//! observations keep their boundaries; on 64-frame scene0000 walks progressive purity fell 0.8
-//! point short of a full re-clustering on average (1.4 at worst). Re-clustering every changed
-//! one (0.5 changes, no thickness test) closed half of that at up to 3× the clustered voxels a
-//! frame at 1 cm; the impurity sits mostly in thick supervoxels (a curtain with the wall behind
-//! it, a patch bent over an edge: the thickest fifth of the voxels held half the impure ones),
-//! and with the test (0.25 changes, 2 cm thick) the gap is 0.4 on average, 0.85 at worst
-//! (0.63 with `track.rs`'s staggered drift test at its default period); the
-//! re-clustered voxels are 2 % of the new ones on the room at 1 cm and 60-85 % on 7-Scenes
-//! (BENCHMARKS.md).
-//!
-//! Target count: a clustering with no live supervoxel (the first frame, a full re-clustering)
-//! asks for VCCS's count at the same R (`count.rs`): Lin's GridSample over R-cells, counting
-//! only cells with at least VCCS's min_points voxels, plus one per patch that VCCS's growth
-//! from those cells' seeds does not reach in its ⌈1.8·R/voxel⌉ rounds. Why: the paper compares
-//! the two at the same R, and with one per unseeded patch only (the previous rule) BP made
-//! 4-12 % fewer supervoxels (scene0000: 217 vs VCCS's 247 holding a labelled voxel; now 249),
-//! so each was larger and mixed more classes (scene0000 purity 0.9869 → 0.9880, recall 0.9865
-//! → 0.9946; the rooms within 0.02 point). It also fixes the nominal size s_nom = N / K, the
-//! λ its fusion ended at, and K per counted R-cell. Later frames re-estimate s_nom for the map
-//! as it is: its clustered voxels over K per cell times the R-cells they occupy now (counted
-//! as members join and leave, `cells.rs`), with the λ scaled alike. Why: one view is a poor
-//! sample; on 64-frame scene0000 walks the first frame's s_nom was 78 and 152 voxels against
-//! 110 and 127 for the final map, and progressive maps ended with 1.40× and 0.90× the
-//! supervoxels of a full re-clustering (now 1.24× and 1.00×). Calls stay full until the map
-//! counts `MIN_NOMINAL_CELLS` cells. Later frames ask for round((|U′| − room) /
-//! s_nom) new supervoxels beyond the anchors, room being what the anchors lack to s_nom (they
-//! are filled first), with fusion capped at `LAMBDA_CAP` times that λ (`bp.rs`). The size
-//! rule caps merges at `max_size_ratio · s_nom` voxels, except that a region below
-//! `min_size_ratio · s_nom` may still join one of up to twice that.
+//! - **New voxels only.** Each frame clusters the voxels newly on the surface or without a
+//!   supervoxel. The old supervoxels they touch (26-neighbourhood) join the graph as anchors,
+//!   one node each with their centroid, mean normal and colour, so a new voxel grows an old
+//!   supervoxel (its id kept) or joins a new one (`bp.rs`, `vccs.rs`). A voxel that moved past
+//!   the change thresholds stays where it is and refreshes its supervoxel's statistics. Why:
+//!   re-clustering every supervoxel a changed voxel belongs to (SVNet) redoes most of the view
+//!   every frame while a young map converges; this way the cost follows the new surface.
+//! - **Drifted supervoxels** (`recluster_changes` > 0, default on): a touched supervoxel whose
+//!   members changed that often per member and that is at least `recluster_thickness_m` thick
+//!   along its normal (`stats.rs`) is dissolved and clustered again with the new voxels, up to
+//!   `recluster_budget` × (new voxels + s_nom) voxels a frame. Why: supervoxels formed from a
+//!   young map's first views keep their boundaries, and the impure ones are the thick ones.
+//! - **Target count.** A clustering with no live supervoxel asks for VCCS's count at the same
+//!   R (`count.rs`): occupied R-cells with at least VCCS's min_points voxels, plus one per patch
+//!   VCCS's growth does not reach; it fixes the nominal size s_nom = N / K and the λ its fusion
+//!   ended at. Later frames re-estimate both from the map's R-cells (`cells.rs`) and ask for
+//!   round((|U′| − room) / s_nom) new supervoxels, room being what the anchors lack to s_nom,
+//!   with fusion capped at `LAMBDA_CAP` times that λ. Calls stay full until the map counts
+//!   `MIN_NOMINAL_CELLS` cells. Why: the paper compares BP and VCCS at the same R, and one view is a poor sample
+//!   of the map's supervoxel size.
+//! - **Size rule.** Merges stop at `max_size_ratio` · s_nom voxels, except that a region below
+//!   `min_size_ratio` · s_nom may still join one of up to twice that.
 //!
 //! Capacity policies (all counted in [`ClusterReport`], none panics): new voxels beyond the
 //! working set wait for a later frame; old supervoxels beyond the anchor capacity are only

@@ -75,24 +75,17 @@ pub struct SupervoxelConfig {
     /// ... or when its colour moved by more than this L1 distance (sum over RGB, 0..765).
     pub colour_change: u16,
     /// Tracked voxels still on the surface are tested against these thresholds on every
-    /// this-many-th scan of their block, the blocks staggered so that each frame tests about
-    /// one in this many; new and removed voxels are found on every scan, and every tracked
-    /// voxel of an edited block (label fusion, a public `&mut` write: `VoxelMap::block_edits`)
-    /// on that block's next scan. 1 tests every voxel on every scan. Default 4: in a one-off
-    /// measurement the block scan cost about 38 % less at 1 cm, and changes from integration's
-    /// drift are found at most 3 scans late (`track.rs`, BENCHMARKS.md).
+    /// this-many-th scan of their block (blocks staggered); new, removed and edited voxels
+    /// (`VoxelMap::block_edits`) are found on every scan. 1 tests every voxel every scan.
+    /// Default 4: the block scan costs about 38 % less at 1 cm, and drift is found at most
+    /// 3 scans late (`track.rs`).
     pub drift_test_period_scans: u8,
-    /// A touched supervoxel whose members' geometry or colour changed this many times per
-    /// member since it formed (and that is thick, below) is dissolved and its voxels clustered
-    /// again with their current features (`cluster.rs`); 0 turns this off. Default 0.25: with
-    /// the thickness test it keeps 64-frame scene0000 walks within 0.85 point of a full
-    /// re-clustering's purity (1.44 without), or 0.63 with the default drift test period
-    /// (`drift_test_period_scans`, above; the ignored test
-    /// `progressive_is_within_a_point_on_18_long_walks`), at 2-85 % more voxels clustered a frame
-    /// (BENCHMARKS.md). Changes are counted as tracking finds them, so with a longer drift
-    /// test period slow drift counts fewer per member. A dissolved supervoxel keeps its id
-    /// (slot and generation) when more than half of its members form more than half of one
-    /// new cluster (`assign.rs`); otherwise its voxels get new ids, even away from new data.
+    /// A touched supervoxel whose members changed this many times per member since it formed
+    /// (and that is thick, below) is dissolved and its voxels clustered again (`cluster.rs`);
+    /// 0 turns this off. It keeps its id when most of its members form most of one new
+    /// cluster (`assign.rs`). Default 0.25: with the thickness test, progressive purity stays
+    /// within a point of a full re-clustering on long walks (the ignored test
+    /// `progressive_is_within_a_point_on_18_long_walks`) at 2-85 % more voxels clustered.
     pub recluster_changes: f32,
     /// ... and whose members spread at least this far (standard deviation, m) along its mean
     /// normal: a flat patch is kept, one that spans two layers or bends over an edge is redone.

@@ -21,7 +21,7 @@
 //! integration's gradual drift, which only renews snapshots, refreshes statistics and counts
 //! towards re-clustering a drifted supervoxel. Found up to `period - 1` scans late, drift over
 //! several frames is often one change instead of several, so a frame records fewer changes
-//! (room at 1 cm: 14 k instead of 17 k) and `recluster_changes` counts fewer per member.
+//! and `recluster_changes` counts fewer per member.
 //! A tracked voxel still without a supervoxel (one the working set or the arena had no room
 //! for, `cluster.rs`'s policies) is likewise found again at its block's next drift test.
 //! Simplification: an untested tracked candidate is counted on the surface without its normal
