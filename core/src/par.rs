@@ -59,8 +59,10 @@ pub trait Parts: Send + Sized {
     /// The parts in index order.
     type Iter: Iterator<Item = Self::Part>;
     /// Number of indices.
+    #[cfg_attr(not(feature = "rayon"), allow(dead_code, reason = "only rayon splits"))]
     fn count(&self) -> usize;
     /// The parts of indices `..index` and `index..` (`index <= count()`).
+    #[cfg_attr(not(feature = "rayon"), allow(dead_code, reason = "only rayon splits"))]
     fn split_at(self, index: usize) -> (Self, Self);
     /// The parts in index order.
     fn into_parts(self) -> Self::Iter;
