@@ -10,7 +10,8 @@
 # takes clean labels. Samples: the engine without its network at 2 cm, P(s) the supervoxel
 # Bayes posterior (`--label-weighting posterior`), the supervoxels that changed every 20 frames
 # and all of them at the end. The ablation models train on every ABLATION_EVERY-th stream's
-# samples of their own mode. JOBS streams run at once, one thread each.
+# samples of their own mode; svconv-count is svconv with P(s) from member counts
+# (`--label-weighting count`). JOBS streams run at once, one thread each.
 # The defaults are those of the shipped models: about 2 h of streams and samples and 40 min of
 # training for svconv, 20-45 min for each ablation, on 2 cores (BENCHMARKS.md).
 set -euo pipefail
@@ -19,7 +20,7 @@ TRAJECTORIES=${TRAJECTORIES:-8}
 ABLATION_EVERY=${ABLATION_EVERY:-4}
 JOBS=${JOBS:-2}
 EPOCHS=${EPOCHS:-6}
-ABLATIONS=${ABLATIONS-"svconv-no-2d svconv-no-3d pointconv-uniform"}  # ABLATIONS="": none
+ABLATIONS=${ABLATIONS-"svconv-no-2d svconv-no-3d pointconv-uniform svconv-count"}  # "": none
 cargo build --release -p svseg-runtime -p svseg-weights
 out=target/train
 mkdir -p "$out/smp" "$out/w" "$out/streams" "$out/bin"
@@ -48,9 +49,10 @@ stream_job() {
     esac
   fi
   for mode in $modes; do
-    local f="$out/smp/$mode@$name.smp"
-    [ -f "$f" ] || $svseg collect "$dir" --mode "$mode" $flag --every 20 --voxel-size-m 0.02 \
-      --threads 1 --label-weighting posterior --out "$f" > /dev/null
+    local f="$out/smp/$mode@$name.smp" engine_mode=$mode weighting=posterior
+    [ "$mode" = svconv-count ] && engine_mode=svconv weighting=count
+    [ -f "$f" ] || $svseg collect "$dir" --mode "$engine_mode" $flag --every 20 \
+      --voxel-size-m 0.02 --threads 1 --label-weighting "$weighting" --out "$f" > /dev/null
   done
   [ -n "${KEEP_STREAMS:-}" ] || rm -rf "$dir"
 }
@@ -95,14 +97,17 @@ for mode in $ABLATIONS; do
 done
 # The residual path's α. svconv: chosen on the validation scan's four streams at 1 cm, the
 # defaults (mean mIoU for α 1, 2, 3, 4, 6, 8, 12: 30.5, 32.4, 32.8, 33.5, 34.0, 34.9, 34.4; at
-# 2 cm α 2 gave 35.7 and α 8 35.2; ACCURACY.md). The label-only ablations: 3, the trained 1.3
-# and 1.05 kept clean labels on room 1 at only 0.81 mIoU.
+# 2 cm α 2 gave 35.7 and α 8 35.2; ACCURACY.md), and svconv-count takes the same. The
+# label-only ablations: 3, the trained 1.3 and 1.05 kept clean labels on room 1 at only 0.81
+# mIoU.
 $weights set-alpha "$out/w/svconv.svw" --alpha 8 -o weights/svconv-default.svw
 mkdir -p weights/ablations
 for mode in $ABLATIONS; do
   case $mode in
     svconv-no-3d | pointconv-uniform)
       $weights set-alpha "$out/w/$mode.svw" --alpha 3 -o "weights/ablations/$mode.svw" ;;
+    svconv-count)
+      $weights set-alpha "$out/w/$mode.svw" --alpha 8 -o "weights/ablations/$mode.svw" ;;
     *) cp "$out/w/$mode.svw" "weights/ablations/$mode.svw" ;;
   esac
 done
