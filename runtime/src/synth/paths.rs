@@ -225,8 +225,9 @@ pub fn lawnmower(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<
     Some(follow(&points, &mut rng, frames, fps, SPEED_M_S, &view))
 }
 
-/// Standing spots covering the reachable floor (each new spot the reachable cell farthest from
-/// those chosen, until every cell is within `SURVEY_SPACING_M` of one), visited nearest first;
+/// Standing spots covering the largest connected region of `grid` (each new spot the cell
+/// farthest from those chosen, until every cell is within `SURVEY_SPACING_M` of one; rooms use
+/// the survey's clearance, [`super::trajectory::PathKind::clearance_m`]), visited nearest first;
 /// at each the camera turns once round while looking from the floor near its feet up to the
 /// walls, and walks to the next between turns. Made to see most of a room in few frames: the
 /// demo's path (at a low frame rate), never drawn by [`super::trajectory::PathKind::for_seed`].
@@ -371,4 +372,53 @@ fn rough_length(points: &[[f32; 2]]) -> f32 {
         .windows(2)
         .map(|w| libm::hypotf(w[1][0] - w[0][0], w[1][1] - w[0][1]))
         .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::room::generate_room;
+    use crate::synth::stream::room_free_grid;
+    use crate::synth::trajectory::PathKind;
+
+    #[test]
+    fn survey_stays_clear_and_reaches_the_whole_floor() {
+        // Rooms 0 and 4: at the walk's 0.45 m clearance furniture splits their floor in parts.
+        for seed in [0u64, 4] {
+            let grid = room_free_grid(&generate_room(seed), PathKind::Survey.clearance_m());
+            let (frames, fps) = (400, 5.0);
+            let poses = survey(&grid, seed, frames, fps).unwrap();
+            assert_eq!(poses, survey(&grid, seed, frames, fps).unwrap());
+            assert_eq!(poses.len(), frames);
+            let xy = |p: &Pose| [p.translation.x, p.translation.y];
+            // Within 10 cm of a free cell's centre: at least 15 cm from every object.
+            assert!(
+                poses.iter().all(|p| grid.near_free(xy(p), 0.1)),
+                "room {seed}: a pose more than 10 cm from free floor"
+            );
+            assert!(poses.iter().all(|p| (1.2..=1.7).contains(&p.translation.z)));
+            let step_m = poses
+                .windows(2)
+                .map(|w| (w[1].translation.vector - w[0].translation.vector).norm())
+                .fold(0.0, f32::max);
+            assert!(
+                step_m < SURVEY_SPEED_M_S / fps + 0.05,
+                "room {seed}: step {step_m} m"
+            );
+            // Every cell of the largest region lies within a spot's spacing of the camera.
+            let region = largest_region(&grid);
+            let far = region.iter().filter(|&&c| {
+                let p = grid.centre(c);
+                poses.iter().all(|q| {
+                    let q = xy(q);
+                    libm::hypotf(q[0] - p[0], q[1] - p[1]) > SURVEY_SPACING_M + 0.1
+                })
+            });
+            assert_eq!(
+                far.count(),
+                0,
+                "room {seed}: cells the survey never comes near"
+            );
+        }
+    }
 }

@@ -101,9 +101,9 @@ pub fn render_labelled(
     simulate_segmenter(frame, options.profile, options.seed, index, prediction);
 }
 
-/// Floor cells of a room at least 0.45 m from every wall and object (the floor and the ceiling
-/// do not block), checked at knee, hip and chest height on a 10 cm grid.
-pub fn room_free_grid(scene: &Scene) -> FreeGrid {
+/// Floor cells of a room at least `clearance_m` from every wall and object (the floor and the
+/// ceiling do not block), checked at knee, hip and chest height on a 10 cm grid.
+pub fn room_free_grid(scene: &Scene, clearance_m: f32) -> FreeGrid {
     let cell_m = 0.1;
     let nx = (scene.size_m.x / cell_m).ceil() as usize;
     let ny = (scene.size_m.y / cell_m).ceil() as usize;
@@ -115,7 +115,7 @@ pub fn room_free_grid(scene: &Scene) -> FreeGrid {
             .all(|p| {
                 [0.3, 0.9, 1.5]
                     .iter()
-                    .all(|&z| !p.shape.contains(&Vector3::new(x, y, z), 0.45))
+                    .all(|&z| !p.shape.contains(&Vector3::new(x, y, z), clearance_m))
             })
     })
 }
@@ -134,9 +134,8 @@ pub fn room_path(
     frames: usize,
     fps: f32,
 ) -> Result<Vec<Pose>, SynthError> {
-    camera_path(kind, &room_free_grid(scene), scene.seed, frames, fps).ok_or_else(|| {
-        SynthError::NoFreeSpace {
-            what: format!("procedural room {}", scene.seed),
-        }
+    let grid = room_free_grid(scene, kind.clearance_m());
+    camera_path(kind, &grid, scene.seed, frames, fps).ok_or_else(|| SynthError::NoFreeSpace {
+        what: format!("procedural room {}", scene.seed),
     })
 }

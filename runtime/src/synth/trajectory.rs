@@ -179,6 +179,16 @@ impl PathKind {
         PathKind::Lawnmower,
     ];
 
+    /// How far the camera keeps from walls and objects: 0.45 m, room for a person walking with
+    /// it; 0.25 m for the survey (a person squeezing past furniture), so its spots reach every
+    /// part of a room, which furniture can cut in two at 0.45 m.
+    pub fn clearance_m(self) -> f32 {
+        match self {
+            PathKind::Survey => 0.25,
+            _ => 0.45,
+        }
+    }
+
     /// The kind a stream of `seed` takes by default (uniform over [`PathKind::ALL`]).
     pub fn for_seed(seed: u64) -> PathKind {
         Self::ALL[Rng::new(seed, 4).below(Self::ALL.len())]
@@ -478,7 +488,10 @@ mod tests {
                 && !((1.5..2.5).contains(&x) && (1.5..2.5).contains(&y))
         });
         let rooms = [1u64, 2, 3].map(|seed| {
-            crate::synth::stream::room_free_grid(&crate::synth::room::generate_room(seed))
+            crate::synth::stream::room_free_grid(
+                &crate::synth::room::generate_room(seed),
+                PathKind::Walk.clearance_m(),
+            )
         });
         for grid in std::iter::once(&square).chain(&rooms) {
             for kind in PathKind::ALL {
