@@ -244,10 +244,11 @@ pub fn survey(grid: &FreeGrid, seed: u64, frames: usize, fps: f32) -> Option<Vec
     let (mut spot, mut position) = (0, grid.centre(spots[0]));
     let mut poses = Vec::with_capacity(frames);
     while poses.len() < frames {
-        // One turn on the spot, the look going down and up twice.
+        // One turn on the spot, the look going down and up twice: from 43° below the horizon
+        // (the floor near the feet) to 17° above it (the walls up to the ceiling).
         let mut t = 0.0;
         while t < spin_s && poses.len() < frames {
-            let pitch = -0.33 - 0.43 * libm::cosf(2.0 * TAU * t / spin_s);
+            let pitch = -0.225 - 0.525 * libm::cosf(2.0 * TAU * t / spin_s);
             poses.push(survey_pose(
                 position,
                 eye_m,
@@ -305,8 +306,8 @@ fn largest_region(grid: &FreeGrid) -> Vec<usize> {
     best
 }
 
-/// Walking speed between the survey's spots: a brisk walk (1.4 × a hand-held walk's).
-const SURVEY_SPEED_M_S: f32 = 1.4 * SPEED_M_S;
+/// Walking speed between the survey's spots: a brisk walk, since the walks add few views.
+const SURVEY_SPEED_M_S: f32 = 1.0;
 
 /// Spacing of the survey's standing spots: from 1.6 m apart the turns' views overlap.
 const SURVEY_SPACING_M: f32 = 1.6;
