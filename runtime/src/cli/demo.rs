@@ -1,6 +1,6 @@
 //! `svseg demo`: the built-in default, offline. Renders procedural room 4 along a survey (turns
-//! on standing spots covering its floor, 5 frames a second, so 400 frames see about three
-//! quarters of its surface) with the `typical` simulated 2D segmenter, then runs the engine (SVConv with the shipped default
+//! on standing spots covering its floor, 5 frames a second, so 400 frames see about 85 % of
+//! its surface) with the `typical` simulated 2D segmenter, then runs the engine (SVConv with the shipped default
 //! weights, else `psf`, the best mode without weights, said on screen) and `maxpool` (the 2D
 //! labels max-pooled into the map: what the engine must beat) over it, and prints one block:
 //! how much of the room was reconstructed, the 2D input's mIoU, both modes' mIoU and the gain.
@@ -28,8 +28,8 @@ pub struct Args {
     pub frames: usize,
 }
 
-/// The demo's procedural room (4.7 × 6.3 m, 61 primitives): of rooms 0-10 the one the survey
-/// reconstructs most of (about three quarters of its ground-truth points in 400 frames).
+/// The demo's procedural room (4.7 × 6.3 m, 61 primitives): the survey reconstructs 86 % of its
+/// ground-truth points in 400 frames (rooms 0 and 3: 84 and 85 %).
 const DEMO_ROOM: u64 = 4;
 
 /// `svseg compare`'s arguments parsed from a command line, so the demo runs at the CLI's
