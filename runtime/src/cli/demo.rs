@@ -29,7 +29,7 @@ pub struct Args {
 }
 
 /// The demo's procedural room (4.7 × 6.3 m, 61 primitives): the survey reconstructs 86 % of its
-/// ground-truth points in 400 frames (rooms 0 and 3: 84 and 85 %).
+/// ground-truth points in 400 frames (rooms 0, 3 and 8: 84, 85 and 82 %).
 const DEMO_ROOM: u64 = 4;
 
 /// `svseg compare`'s arguments parsed from a command line, so the demo runs at the CLI's
