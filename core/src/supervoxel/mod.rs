@@ -15,6 +15,7 @@ mod config;
 mod count;
 mod exchange;
 mod graph;
+mod record;
 mod scan;
 mod stats;
 mod surface;
