@@ -70,7 +70,7 @@ pub struct SupervoxelConfig {
     /// Surface voxels tracked at once (about 70 bytes each: the surface record, 44; member
     /// links, 12; working-set entry, 8; free list, 4); further ones are refused and counted.
     pub max_surface_voxels: u32,
-    /// Changed voxels recorded per frame; the rest are deferred (see [`track`]).
+    /// Changed voxels recorded per frame; the rest are deferred (see [`super::track`]).
     pub max_changed_voxels: u32,
     /// New voxels clustered per frame (about 400 bytes each of scratch); further ones wait.
     pub max_working_voxels: u32,
