@@ -66,20 +66,23 @@ pub fn collect_samples(
     };
     spec.label_weighting = weighting;
     let mut collector = Collector::new(&spec.config(), &gt, input_spec, BufWriter::new(file))?;
-    let mut hook =
-        |engine: &Engine<StdClock>, index: usize, report: &FrameReport| -> Result<(), RunError> {
-            on_frame();
-            let Some(sv) = engine.supervoxels() else {
-                return Ok(());
-            };
-            collector
-                .inputs
-                .invalidate(sv.dirty(), report.labels.keyframe);
-            match (index + 1).is_multiple_of(every_n_frames.max(1)) {
-                true => collector.write_samples(engine, sv.dirty()),
-                false => Ok(()),
-            }
+    let mut hook = |engine: &Engine<StdClock>,
+                    index: usize,
+                    report: &FrameReport,
+                    _: &online::FrameInput<'_>|
+     -> Result<(), RunError> {
+        on_frame();
+        let Some(sv) = engine.supervoxels() else {
+            return Ok(());
         };
+        collector
+            .inputs
+            .invalidate(sv.dirty(), report.labels.keyframe);
+        match (index + 1).is_multiple_of(every_n_frames.max(1)) {
+            true => collector.write_samples(engine, sv.dirty()),
+            false => Ok(()),
+        }
+    };
     let run = online::run_stream(&spec, &mut hook)?;
     if let Some(sv) = run.engine.supervoxels() {
         let live: Vec<u32> = sv.arena().live_slots().collect();

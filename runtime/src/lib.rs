@@ -2,6 +2,9 @@
 //! report writers, synthetic labelled streams, evaluation, and the `svseg` command line.
 //!
 //! Each area has its own typed error; only the CLI (`src/main.rs`, `src/cli/`) prints.
+//!
+//! Cargo feature `rerun` (off by default: the Rerun SDK is a large build and needs rustc
+//! 1.95): `rerun_log`, the Rerun recording of `svseg run --rerun FILE.rrd`.
 
 // Frames in names (`T_W_C`, `p_C`), as in svseg-core.
 #![allow(non_snake_case)]
@@ -13,6 +16,8 @@ pub mod eval;
 pub mod mesh_io;
 pub mod online;
 pub mod points;
+#[cfg(feature = "rerun")]
+pub mod rerun_log;
 pub mod sv_metrics;
 pub mod synth;
 

@@ -11,14 +11,14 @@ use crate::eval::pictures::{render_map_panels, write_map_pictures, MapPanels};
 use crate::eval::report::SceneMetrics;
 use crate::eval::{plots, report, ClassList, Confusion};
 use crate::mesh_io::write_mesh_ply;
-use crate::online::{self, LabelSource, RunError, RunResult, RunSpec};
+use crate::online::{self, FrameInput, LabelSource, RunError, RunResult, RunSpec};
 use crate::synth::segmenter::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use svseg_core::engine::FrameReport;
+use svseg_core::engine::{Clock, Engine, FrameReport};
 use svseg_core::segment::Mode;
-use svseg_core::surface::marching_cubes;
+use svseg_core::surface::{marching_cubes, Mesh};
 
 /// Parses a mode name (`svconv`, `svconv-no-bp`, `svconv-no-2d`, `svconv-no-3d`,
 /// `svconv-no-crf`, `maxpool`, `sf`, `psf`).
@@ -167,6 +167,32 @@ pub struct Args {
     /// sf, psf.
     #[arg(long, value_parser = parse_mode, default_value = "maxpool")]
     pub mode: Mode,
+    /// Also log the run to this Rerun recording (`.rrd`): images, pose, the labelled map,
+    /// supervoxels, stage times. Needs a build with the `rerun` feature; without it the run
+    /// stops with an error before it starts, rather than silently writing no recording.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
+    /// With `--rerun`: log the labelled map and the supervoxels every N frames and after the
+    /// last one (0: only after the last one).
+    #[arg(long, default_value_t = RERUN_MAP_EVERY, requires = "rerun")]
+    pub rerun_map_every: u32,
+}
+
+/// Default of `--rerun-map-every`: a labelled 1 cm mesh of a room is tens of MB, so logging
+/// it every frame would make the recording far larger than the stream.
+pub const RERUN_MAP_EVERY: u32 = 50;
+
+/// `--rerun` given to a binary built without the `rerun` feature.
+#[cfg(not(feature = "rerun"))]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "--rerun {}: this svseg was built without the `rerun` feature; rebuild with \
+     `cargo build --release -p svseg-runtime --features rerun`",
+    path.display()
+)]
+pub struct RerunUnavailable {
+    /// The recording asked for.
+    pub path: PathBuf,
 }
 
 /// What a run produced, for callers that go on with it (`demo`, `compare`, tests).
@@ -183,17 +209,26 @@ pub struct RunOutcome {
 
 /// Runs the engine with a progress bar, writes every output into `out`, returns the figures.
 pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
+    run_stream_with(spec, out, &mut |_, _, _, _| Ok(()))
+}
+
+/// [`run_stream`], calling `on_frame` after each processed frame as well.
+pub fn run_stream_with(
+    spec: &RunSpec,
+    out: &Path,
+    on_frame: &mut online::FrameHook<'_>,
+) -> Result<RunOutcome, RunError> {
     std::fs::create_dir_all(out)?;
     let mut lines = std::io::BufWriter::new(std::fs::File::create(out.join("frames.jsonl"))?);
     let bar = ProgressBar::new(spec.frames.unwrap_or(0) as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos} frames {per_sec} {msg}")?,
     );
     bar.set_message(spec.mode.name());
-    let mut hook = |_: &_, index: usize, report: &FrameReport| -> Result<(), RunError> {
+    let mut hook = |engine: &_, index: usize, report: &FrameReport, input: &FrameInput<'_>| {
         bar.inc(1);
         serde_json::to_writer(&mut lines, &ReportLine { index, report })?;
         lines.write_all(b"\n")?;
-        Ok(())
+        on_frame(engine, index, report, input)
     };
     let run = online::run_stream(spec, &mut hook)?;
     bar.finish_and_clear();
@@ -207,14 +242,7 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
     lines.flush()?;
     drop(lines);
     let engine = &run.engine;
-    let mut mesh = marching_cubes(engine.map(), 1);
-    // Vertex labels: the engine's output label of the nearest voxel where it has one.
-    for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
-        match engine.label_at(*p_W) {
-            0 => {}
-            l => *label = l,
-        }
-    }
+    let mesh = labelled_mesh(engine);
     write_mesh_ply(&out.join("mesh.ply"), &mesh)?;
     let classes = ClassList::scannet20();
     let predicted = run.gt.as_ref().map(|gt| online::predicted_at(gt, engine));
@@ -267,6 +295,19 @@ pub fn run_stream(spec: &RunSpec, out: &Path) -> Result<RunOutcome, RunError> {
         outcome.confusion_observed = Some(seen);
     }
     Ok(outcome)
+}
+
+/// The map's mesh (marching cubes); a vertex's label is the engine's output label of the
+/// nearest voxel where it has one, else the fused label marching cubes gave it.
+pub fn labelled_mesh<C: Clock>(engine: &Engine<C>) -> Mesh {
+    let mut mesh = marching_cubes(engine.map(), 1);
+    for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
+        match engine.label_at(*p_W) {
+            0 => {}
+            l => *label = l,
+        }
+    }
+    mesh
 }
 
 fn scene_name(dataset: &Path) -> String {
@@ -337,11 +378,55 @@ impl serde::Serialize for ReportLine<'_> {
     }
 }
 
-/// Runs the command and prints per-stage medians, fps and the scores.
+/// Runs the command and prints per-stage medians, fps and the scores; with `--rerun`, logs
+/// the run to a Rerun recording as well (feature `rerun`).
 pub fn run(args: &Args) -> CliResult {
-    let outcome = run_stream(&args.stream.spec(args.mode), &args.out)?;
+    let spec = args.stream.spec(args.mode);
+    let outcome = match &args.rerun {
+        None => run_stream(&spec, &args.out)?,
+        Some(path) => run_logged(&spec, &args.out, path, args.rerun_map_every)?,
+    };
     print_summary(&outcome);
+    if let Some(path) = &args.rerun {
+        println!(
+            "  Rerun recording: {} (open with `rerun {0}`)",
+            path.display()
+        );
+    }
     Ok(())
+}
+
+/// [`run_stream`] logging every frame to the Rerun recording `path`, the map every
+/// `map_every` frames and after the last one.
+#[cfg(feature = "rerun")]
+pub fn run_logged(
+    spec: &RunSpec,
+    out: &Path,
+    path: &Path,
+    map_every: u32,
+) -> Result<RunOutcome, RunError> {
+    let mut log = crate::rerun_log::RerunLog::create(path, map_every)?;
+    let mut last = None;
+    let outcome = run_stream_with(spec, out, &mut |engine, index, report, input| {
+        last = Some(index);
+        Ok(log.log_frame(engine, index, report, input)?)
+    })?;
+    log.finish(&outcome.run.engine, last)?;
+    Ok(outcome)
+}
+
+/// Without the `rerun` feature: the [`RerunUnavailable`] error, before anything runs.
+#[cfg(not(feature = "rerun"))]
+pub fn run_logged(
+    _spec: &RunSpec,
+    _out: &Path,
+    path: &Path,
+    _map_every: u32,
+) -> Result<RunOutcome, RunError> {
+    Err(RerunUnavailable {
+        path: path.to_path_buf(),
+    }
+    .into())
 }
 
 /// A per-frame figure of a report, microseconds.
@@ -448,6 +533,45 @@ pub fn print_summary(outcome: &RunOutcome) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Without the feature, `--rerun` is refused with the way to enable it, before anything
+    /// runs (the dataset here does not exist).
+    #[cfg(not(feature = "rerun"))]
+    #[test]
+    fn rerun_without_the_feature_is_an_error_naming_the_feature() {
+        let spec = RunSpec::new(PathBuf::from("nowhere"), Mode::MaxPool);
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("run.rrd");
+        let err = run_logged(&spec, &tmp.path().join("out"), &path, 1)
+            .err()
+            .unwrap();
+        assert_eq!(
+            err.downcast_ref::<RerunUnavailable>(),
+            Some(&RerunUnavailable { path: path.clone() })
+        );
+        assert!(err.to_string().contains("--features rerun"), "{err}");
+        assert!(!path.exists() && !tmp.path().join("out").exists());
+    }
+
+    #[test]
+    fn rerun_map_every_needs_rerun() {
+        #[derive(clap::Parser)]
+        struct Line {
+            #[command(flatten)]
+            args: Args,
+        }
+        use clap::Parser;
+        let parse = |extra: &[&str]| {
+            let mut line = vec!["run", "data", "--out", "o"];
+            line.extend(extra);
+            Line::try_parse_from(line).map(|l| l.args)
+        };
+        assert!(parse(&["--rerun-map-every", "5"]).is_err());
+        let args = parse(&["--rerun", "r.rrd"]).unwrap();
+        assert_eq!(args.rerun, Some(PathBuf::from("r.rrd")));
+        assert_eq!(args.rerun_map_every, RERUN_MAP_EVERY);
+        assert_eq!(parse(&[]).unwrap().rerun, None);
+    }
 
     #[test]
     fn the_settings_line_names_resolution_method_size_reclustering_and_drift_test() {

@@ -11,7 +11,9 @@ use crate::eval::predict::{labels_from_map, observed_from_map, observed_labels_f
 use crate::eval::{ClassList, Confusion};
 use crate::points::{read_points, LabelledPoints};
 use std::path::{Path, PathBuf};
+use svseg_core::camera::Frame;
 use svseg_core::engine::{Engine, FrameReport, StdClock};
+use svseg_core::labels::LabelImage;
 use svseg_core::model::features::{FeatureMask, Neighbourhood};
 use svseg_core::model::Model;
 use svseg_core::segment::refresh::RefreshConfig;
@@ -285,9 +287,20 @@ pub struct RunResult {
     pub input_ids: [bool; 256],
 }
 
-/// Called after each processed frame with the engine, the frame index and its report.
+/// What the engine was given for one processed frame: the frame (depth, colour, pose,
+/// intrinsics) and, when there was one, its 2D label image.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameInput<'a> {
+    /// The frame as the engine read it.
+    pub frame: &'a Frame<'a>,
+    /// Its 2D labels (None: the frame came without, or the source gave none).
+    pub labels: Option<&'a LabelImage<'a>>,
+}
+
+/// Called after each processed frame with the engine, the frame index, its report and what
+/// the engine was given.
 pub type FrameHook<'a> =
-    dyn FnMut(&Engine<StdClock>, usize, &FrameReport) -> Result<(), RunError> + 'a;
+    dyn FnMut(&Engine<StdClock>, usize, &FrameReport, &FrameInput<'_>) -> Result<(), RunError> + 'a;
 
 /// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame. A frame
 /// whose files (images, pose, 2D labels) cannot be read is skipped with its reason; a run that
@@ -339,7 +352,11 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         let frame = buffers.frame(k, unit);
         let engine = &mut result.engine;
         let report = pool.install(|| engine.process(&frame, image.as_ref()))?;
-        on_frame(&result.engine, index, &report)?;
+        let input = FrameInput {
+            frame: &frame,
+            labels: image.as_ref(),
+        };
+        on_frame(&result.engine, index, &report, &input)?;
         result.reports.push(report);
         let due = spec.eval_every > 0 && (index + 1) % spec.eval_every as usize == 0;
         if let (Some(gt), true) = (&result.gt, due) {
@@ -474,7 +491,7 @@ mod tests {
         std::fs::write(&pose, "1 0 0 1e39\n0 1 0 0\n0 0 1 0\n0 0 0 1\n").unwrap();
         let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
         spec.voxel_size_m = 0.04;
-        let result = run_stream(&spec, &mut |_, _, _| Ok(())).unwrap();
+        let result = run_stream(&spec, &mut |_, _, _, _| Ok(())).unwrap();
         assert_eq!(result.reports.len(), 2);
         assert_eq!(result.skipped.len(), 1);
         let (index, reason) = &result.skipped[0];
@@ -495,7 +512,7 @@ mod tests {
         }
         let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
         spec.voxel_size_m = 0.04;
-        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
         match err.downcast_ref::<StreamError>() {
             Some(StreamError::NoFrames {
                 path,
@@ -516,7 +533,7 @@ mod tests {
 
         // Two of three skipped is more than half; one of three is not.
         crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 1);
-        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
         assert!(
             matches!(
                 err.downcast_ref::<StreamError>(),
@@ -530,7 +547,9 @@ mod tests {
         );
         let mut spec_one = spec.clone();
         spec_one.frames = Some(0);
-        let err = run_stream(&spec_one, &mut |_, _, _| Ok(())).err().unwrap();
+        let err = run_stream(&spec_one, &mut |_, _, _, _| Ok(()))
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("no frame of 0"), "{err}");
     }
 
@@ -548,12 +567,12 @@ mod tests {
         spec.max_blocks = Some(1 << 10);
         assert_eq!(spec.config().map.max_blocks, 1 << 10);
         spec.threads = Some(100_000);
-        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
         assert!(err.downcast_ref::<SettingError>().is_some(), "{err}");
         spec.threads = Some(1);
         for max_blocks in [0, (1 << 28) + 1] {
             spec.max_blocks = Some(max_blocks);
-            let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+            let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
             assert_eq!(
                 err.downcast_ref::<svseg_core::Error>(),
                 Some(&svseg_core::Error::InvalidConfig("map.max_blocks"))
@@ -563,7 +582,7 @@ mod tests {
         // size before anything is allocated; a limit raised to it lets the allocator decide
         // (its typed refusal, or, where memory is granted lazily, the missing stream).
         spec.max_blocks = Some(1 << 28);
-        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
         assert!(
             matches!(
                 err.downcast_ref::<svseg_core::Error>(),
@@ -573,7 +592,7 @@ mod tests {
             "{err}"
         );
         spec.memory_limit_mib = Some(u64::MAX);
-        let err = run_stream(&spec, &mut |_, _, _| Ok(())).err().unwrap();
+        let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
         let refused =
             err.downcast_ref::<svseg_core::Error>() == Some(&svseg_core::Error::OutOfMemory);
         let missing = err.downcast_ref::<crate::dataset::DatasetError>().is_some();
