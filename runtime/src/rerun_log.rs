@@ -41,8 +41,8 @@ pub enum RerunLogError {
     Open {
         /// The `.rrd` file.
         path: PathBuf,
-        /// Rerun's error.
-        source: rerun::RecordingStreamError,
+        /// Rerun's error (boxed: it is large).
+        source: Box<rerun::RecordingStreamError>,
     },
     /// An entity could not be logged.
     #[error("{}: cannot log {entity} to the Rerun recording: {source}", path.display())]
@@ -51,8 +51,8 @@ pub enum RerunLogError {
         path: PathBuf,
         /// The entity path.
         entity: String,
-        /// Rerun's error.
-        source: rerun::RecordingStreamError,
+        /// Rerun's error (boxed: it is large).
+        source: Box<rerun::RecordingStreamError>,
     },
     /// The recording could not be flushed to the file at the end.
     #[error("{}: cannot flush the Rerun recording: {source}", path.display())]
@@ -80,7 +80,7 @@ impl RerunLog {
     pub fn create(path: &Path, map_every: u32) -> Result<Self, RerunLogError> {
         let open = |source| RerunLogError::Open {
             path: path.to_path_buf(),
-            source,
+            source: Box::new(source),
         };
         // Enabled whatever `RERUN` says in the environment: the user asked for the file.
         let stream = RecordingStreamBuilder::new("svseg")
@@ -276,7 +276,7 @@ impl RerunLog {
         RerunLogError::Log {
             path: self.path.clone(),
             entity: entity.into(),
-            source,
+            source: Box::new(source),
         }
     }
 }
