@@ -1,6 +1,6 @@
 //! Rerun logging of a run, for `svseg run --rerun FILE.rrd`: writes an `.rrd` recording to
 //! open in the Rerun viewer (`rerun FILE.rrd`). Behind the cargo feature `rerun`, off by
-//! default: the Rerun SDK triples the runtime's dependency tree and needs rustc 1.95.
+//! default: the Rerun SDK takes the runtime from 160 to about 600 crates and needs rustc 1.95.
 //!
 //! Entities, on the `frame` timeline (the stream's frame index):
 //! - `world`: z-up view coordinates (ScanNet's and `svseg synth`'s world frames) and the
