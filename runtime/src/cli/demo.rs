@@ -1,8 +1,10 @@
 //! `svseg demo`: the built-in default, offline. Renders procedural room 4 along a survey (turns
 //! on standing spots covering its floor, 5 frames a second, so 400 frames see about 85 % of
-//! its surface) with the `typical` simulated 2D segmenter, then runs the engine (SVConv with the shipped default
-//! weights, else `psf`, the best mode without weights, said on screen) and `maxpool` (the 2D
-//! labels max-pooled into the map: what the engine must beat) over it, and prints one block:
+//! its surface) at 320×240 (the training rooms' size; 640×480 takes 2.3× the CPU, mostly in
+//! rendering) with the `typical` simulated 2D segmenter, then runs the engine (SVConv with the
+//! shipped default weights, else `psf`, the best mode without weights, said on screen) and
+//! `maxpool` (the 2D labels max-pooled into the map: what the engine must beat) over it, and
+//! prints one block:
 //! how much of the room was reconstructed, the 2D input's mIoU, both modes' mIoU and the gain.
 //! Writes everything `svseg compare` writes: the table, the labelled maps side by side, the
 //! curves, and each mode's mesh, evaluation and pictures in its own folder.
@@ -31,6 +33,9 @@ pub struct Args {
 /// The demo's procedural room (4.7 × 6.3 m, 61 primitives): the survey reconstructs 86 % of its
 /// ground-truth points in 400 frames (rooms 0, 3 and 8: 84, 85 and 82 %).
 const DEMO_ROOM: u64 = 4;
+
+/// The demo's image size: a minute's work on 2 cores, where 640×480 takes 2.3× the CPU.
+const DEMO_SIZE: (u32, u32) = (320, 240);
 
 /// `svseg compare`'s arguments parsed from a command line, so the demo runs at the CLI's
 /// defaults.
@@ -64,8 +69,8 @@ pub fn run(args: &Args) -> CliResult {
         gt_spacing_m: 0.02,
         path: Some(PathKind::Survey),
         fps: 5,
-        width: 640,
-        height: 480,
+        width: DEMO_SIZE.0,
+        height: DEMO_SIZE.1,
     })?;
     let modes = format!("{},{}", Mode::MaxPool.name(), engine.name());
     let line = CompareLine::try_parse_from([
