@@ -127,6 +127,27 @@ struct Nominal {
     per_cell: f32,
 }
 
+/// The kind of a clustering call.
+#[derive(Debug, Clone, Copy)]
+enum Call {
+    /// New voxels against the old supervoxels, sized by the nominal.
+    Progressive(Nominal),
+    /// A full call on a fringe of new voxels along old supervoxels, sized by the nominal.
+    Fringe(Nominal),
+    /// A full call that sizes itself (and may fix the nominal).
+    Full,
+}
+
+/// What a call asks of its clusterer.
+struct Target {
+    /// Target count K (new supervoxels; anchors are not counted).
+    k: usize,
+    /// Nominal size s_nom of the size rule, voxels.
+    s_nom: f32,
+    /// λ at which fusion stops.
+    lambda_max: f32,
+}
+
 impl Nominal {
     /// s_nom of the map as it is now: its clustered voxels over the count a full clustering
     /// would ask for, estimated as `per_cell` times its counted R-cells; with the λ cap scaled
@@ -279,117 +300,14 @@ impl Clusterer {
         if n > 0 {
             self.graph.build_graph(map, surface);
             self.add_anchors(arena, &mut report);
-            // (s_nom, λ cap) of a progressive call, or a full clustering by GridSample.
-            let progressive = self.progressive(arena);
-            // A full call on a map with live supervoxels (too small yet for progressive calls)
-            // that clusters fewer voxels than fixed the nominal size, over a quarter of the
-            // cells progressive calls need: a fringe of new voxels along the old surface. Its
-            // size rule takes the nominal size for the map as it is, and it leaves the nominal
-            // as it is but for its cells. Why: the fringe's own size, after a wide first view,
-            // was a few voxels and kept it out of the anchors; replacing the nominal by it fed
-            // its supervoxels back into s_nom, which fell call after call (R = 1 m: 1099
-            // supervoxels against a full clustering's 73). Other calls (after a first view of
-            // a few voxels or cells) size and fix as a first one.
-            let fringe = self.nominal.filter(|nom| {
-                progressive.is_none()
-                    && arena.live_count() > 0
-                    && n <= nom.voxels
-                    && 4 * nom.fixed_cells >= MIN_NOMINAL_CELLS
-            });
-            // The R-cells: a full clustering's count, and VCCS's seeds (a progressive BP call
-            // needs neither).
-            let cells = match (progressive, self.method) {
-                (Some(_), ClusterMethod::BoundaryPreserving) => 0,
-                _ => self.grid_sample(r_m, pcl),
-            };
-            let (k, s_nom, lambda_max) = match progressive {
-                Some(nominal) => {
-                    let (s_nom, lambda) = nominal.now(&self.occupancy);
-                    // Anchors below s_nom take new voxels first; the rest forms new ones.
-                    let room: f32 = (0..self.graph.anchor_count())
-                        .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
-                        .sum();
-                    // Dissolved supervoxels are asked for again, one each. (Had every live one
-                    // been dissolved, this would be a full call, which counts them anew.)
-                    let fresh = n.saturating_sub(report.reclustered as usize);
-                    let k = libm::roundf((fresh as f32 - room).max(0.0) / s_nom) as usize
-                        + report.reclustered_supervoxels as usize;
-                    (k, s_nom, lambda * LAMBDA_CAP)
-                }
-                None => {
-                    let rounds = expansion_rounds(r_m, voxel_m);
-                    let k = cells + self.unreached_components(pcl, rounds);
-                    match fringe {
-                        Some(nominal) => (k, nominal.now(&self.occupancy).0, f32::INFINITY),
-                        None => (k.max(1), n as f32 / k.max(1) as f32, f32::INFINITY),
-                    }
-                }
-            };
-            report.target_clusters = k as u32;
+            let call = self.call_kind(arena, n);
+            let target = self.target(call, n, config, voxel_m, pcl, &report);
+            report.target_clusters = target.k as u32;
             let live_before = arena.live_count();
-            let m = match self.method {
-                ClusterMethod::BoundaryPreserving => {
-                    let params = BpParams {
-                        k_target: k,
-                        s_max: libm::ceilf(config.max_size_ratio * s_nom) as u32,
-                        s_min: libm::ceilf(config.min_size_ratio * s_nom) as u32,
-                        lambda_scale: config.lambda_scale,
-                        lambda_max,
-                        exchange_min_changes: config.exchange_min_changes,
-                    };
-                    let metric = Metric {
-                        normal: 1.0,
-                        spatial_per_m: config.spatial_weight / r_m,
-                        colour: config.colour_weight,
-                    };
-                    cluster_boundary_preserving(
-                        &self.graph,
-                        &metric,
-                        &params,
-                        &mut self.bp,
-                        &mut self.labels,
-                        &mut self.roots,
-                    )
-                }
-                ClusterMethod::Vccs => {
-                    let params = VccsParams {
-                        supervoxel_size_m: r_m,
-                        voxel_size_m: voxel_m,
-                        min_seed_points: match progressive {
-                            Some(_) => pcl.max(libm::ceilf(s_nom / 2.0) as usize),
-                            None => pcl,
-                        },
-                    };
-                    cluster_vccs(
-                        &self.graph,
-                        &self.cells,
-                        &params,
-                        &mut self.vccs,
-                        &mut self.labels,
-                        &mut self.roots,
-                    )
-                }
-            };
+            let m = self.run_clusterer(call, &target, config, voxel_m, pcl);
             report.clusters = m as u32;
             self.assign_slots(map, surface, arena, classes, m, &mut report);
-            // The largest full clustering so far (any while none counted enough cells) fixes
-            // s_nom, the λ cap and K per R-cell, over the whole map once its voxels are
-            // counted in their cells: a full call after a too-small one has old supervoxels.
-            // A fringe (above) only counts the nominal's cells anew.
-            let replace = |nom: Nominal| nom.cells < MIN_NOMINAL_CELLS || n > nom.voxels;
-            if let (Some(nom), Some(_)) = (self.nominal.as_mut(), fringe) {
-                nom.cells = self.occupancy.counted();
-            } else if progressive.is_none() && self.nominal.is_none_or(replace) {
-                let (cells, k_all) = (self.occupancy.counted(), (k + live_before).max(1));
-                self.nominal = Some(Nominal {
-                    voxels: n,
-                    size: self.occupancy.voxels().max(1) as f32 / k_all as f32,
-                    lambda: self.bp.lambda_end,
-                    cells,
-                    fixed_cells: cells,
-                    per_cell: k_all as f32 / cells.max(1) as f32,
-                });
-            }
+            self.fix_nominal(call, n, target.k + live_before);
         }
         for c in changes {
             if c.kind == ChangeKind::Removed {
@@ -400,6 +318,159 @@ impl Clusterer {
         report.dirty = self.dirty.len() as u32;
         report.uncounted_voxels = self.occupancy.lost.wrapping_sub(lost_before);
         report
+    }
+
+    /// What kind of call this is (module doc, "Target count").
+    fn call_kind(&self, arena: &SupervoxelArena, n: usize) -> Call {
+        if let Some(nominal) = self.progressive(arena) {
+            return Call::Progressive(nominal);
+        }
+        // A full call on a map with live supervoxels (too small yet for progressive calls)
+        // that clusters fewer voxels than fixed the nominal size, over a quarter of the cells
+        // progressive calls need: a fringe of new voxels along the old surface. Its size rule
+        // takes the nominal size for the map as it is, and it leaves the nominal as it is but
+        // for its cells. Why: the fringe's own size, after a wide first view, is a few voxels;
+        // fed back into s_nom it shrinks call after call. Other calls (after a first view of a
+        // few voxels or cells) size and fix as a first one.
+        let fringe = self.nominal.filter(|nom| {
+            arena.live_count() > 0 && n <= nom.voxels && 4 * nom.fixed_cells >= MIN_NOMINAL_CELLS
+        });
+        fringe.map_or(Call::Full, Call::Fringe)
+    }
+
+    /// The call's target count K, the nominal size of its size rule and its λ cap (module
+    /// doc, "Target count"); counts the R-cells (VCCS's seeds) unless a progressive BP call
+    /// needs none.
+    fn target(
+        &mut self,
+        call: Call,
+        n: usize,
+        config: &SupervoxelConfig,
+        voxel_m: f32,
+        pcl: usize,
+        report: &ClusterReport,
+    ) -> Target {
+        let r_m = config.supervoxel_size_m;
+        let cells = match (call, self.method) {
+            (Call::Progressive(_), ClusterMethod::BoundaryPreserving) => 0,
+            _ => self.grid_sample(r_m, pcl),
+        };
+        let full = |k: usize, s_nom: f32| Target {
+            k,
+            s_nom,
+            lambda_max: f32::INFINITY,
+        };
+        match call {
+            Call::Progressive(nominal) => {
+                let (s_nom, lambda) = nominal.now(&self.occupancy);
+                // Anchors below s_nom take new voxels first; the rest forms new ones.
+                let room: f32 = (0..self.graph.anchor_count())
+                    .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
+                    .sum();
+                // Dissolved supervoxels are asked for again, one each. (Had every live one
+                // been dissolved, this would be a full call, which counts them anew.)
+                let fresh = n.saturating_sub(report.reclustered as usize);
+                let k = libm::roundf((fresh as f32 - room).max(0.0) / s_nom) as usize
+                    + report.reclustered_supervoxels as usize;
+                Target {
+                    k,
+                    s_nom,
+                    lambda_max: lambda * LAMBDA_CAP,
+                }
+            }
+            Call::Fringe(nominal) => {
+                let k = cells + self.unreached_components(pcl, expansion_rounds(r_m, voxel_m));
+                full(k, nominal.now(&self.occupancy).0)
+            }
+            Call::Full => {
+                let k = cells + self.unreached_components(pcl, expansion_rounds(r_m, voxel_m));
+                full(k.max(1), n as f32 / k.max(1) as f32)
+            }
+        }
+    }
+
+    /// Runs the clusterer on the working graph for `target`; returns the clusters made.
+    fn run_clusterer(
+        &mut self,
+        call: Call,
+        target: &Target,
+        config: &SupervoxelConfig,
+        voxel_m: f32,
+        pcl: usize,
+    ) -> usize {
+        let r_m = config.supervoxel_size_m;
+        match self.method {
+            ClusterMethod::BoundaryPreserving => {
+                let params = BpParams {
+                    k_target: target.k,
+                    s_max: libm::ceilf(config.max_size_ratio * target.s_nom) as u32,
+                    s_min: libm::ceilf(config.min_size_ratio * target.s_nom) as u32,
+                    lambda_scale: config.lambda_scale,
+                    lambda_max: target.lambda_max,
+                    exchange_min_changes: config.exchange_min_changes,
+                };
+                let metric = Metric {
+                    normal: 1.0,
+                    spatial_per_m: config.spatial_weight / r_m,
+                    colour: config.colour_weight,
+                };
+                cluster_boundary_preserving(
+                    &self.graph,
+                    &metric,
+                    &params,
+                    &mut self.bp,
+                    &mut self.labels,
+                    &mut self.roots,
+                )
+            }
+            ClusterMethod::Vccs => {
+                let params = VccsParams {
+                    supervoxel_size_m: r_m,
+                    voxel_size_m: voxel_m,
+                    min_seed_points: match call {
+                        Call::Progressive(_) => pcl.max(libm::ceilf(target.s_nom / 2.0) as usize),
+                        _ => pcl,
+                    },
+                };
+                cluster_vccs(
+                    &self.graph,
+                    &self.cells,
+                    &params,
+                    &mut self.vccs,
+                    &mut self.labels,
+                    &mut self.roots,
+                )
+            }
+        }
+    }
+
+    /// After a full call of `n` working voxels that leaves `k_all` supervoxels: the largest
+    /// full clustering so far (any while none counted enough cells) fixes s_nom, the λ cap
+    /// and K per R-cell, over the whole map once its voxels are counted in their cells (a
+    /// full call after a too-small one has old supervoxels). A fringe only counts the
+    /// nominal's cells anew.
+    fn fix_nominal(&mut self, call: Call, n: usize, k_all: usize) {
+        let replace = |nom: Nominal| nom.cells < MIN_NOMINAL_CELLS || n > nom.voxels;
+        match call {
+            Call::Progressive(_) => {}
+            Call::Fringe(_) => {
+                if let Some(nom) = self.nominal.as_mut() {
+                    nom.cells = self.occupancy.counted();
+                }
+            }
+            Call::Full if self.nominal.is_none_or(replace) => {
+                let (cells, k_all) = (self.occupancy.counted(), k_all.max(1));
+                self.nominal = Some(Nominal {
+                    voxels: n,
+                    size: self.occupancy.voxels().max(1) as f32 / k_all as f32,
+                    lambda: self.bp.lambda_end,
+                    cells,
+                    fixed_cells: cells,
+                    per_cell: k_all as f32 / cells.max(1) as f32,
+                });
+            }
+            Call::Full => {}
+        }
     }
 
     fn begin(&mut self) {
