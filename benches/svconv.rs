@@ -4,9 +4,9 @@
 //! `cargo bench --bench svconv -- --warm-up-time 1 --measurement-time 3`.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use svseg_core::crf::{Crf, CrfGraph, CrfParams};
 use svseg_core::model::kernels::{Activation, PackedDense};
 use svseg_core::model::{Architecture, Kernel, Model, ModelWeights, Workspace};
+use svseg_core::segment::crf::{Crf, CrfGraph, CrfParams};
 
 const N: usize = 1000;
 const K: usize = 10;

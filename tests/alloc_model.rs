@@ -2,8 +2,8 @@
 //! this binary holds only these tests, serialised by a mutex) and bit-identical results for 1
 //! and 2 rayon threads, at the paper's sizes (K = 10, M = 20).
 
-use svseg_core::crf::{Crf, CrfGraph, CrfParams};
 use svseg_core::model::{Architecture, Model, ModelWeights, Workspace};
+use svseg_core::segment::crf::{Crf, CrfGraph, CrfParams};
 
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;

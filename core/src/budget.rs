@@ -3,7 +3,6 @@
 //! size instead of failing halfway (or being killed) on a device.
 
 use crate::config::Config;
-use crate::crf::Crf;
 use crate::error::{Error, Result};
 use crate::integrate::Integrator;
 use crate::labels::LabelFuser;
@@ -11,6 +10,7 @@ use crate::map::VoxelMap;
 use crate::mem::bytes;
 use crate::model::Model;
 use crate::segment::commit::Committed;
+use crate::segment::crf::Crf;
 use crate::segment::predict::Predictor;
 use crate::segment::select::Selection;
 use crate::supervoxel::Supervoxels;

@@ -12,15 +12,15 @@
 use crate::budget::MemoryBudget;
 use crate::camera::Frame;
 use crate::config::Config;
-use crate::crf::{Crf, CrfParams};
 use crate::error::{Error, Result};
 use crate::integrate::{IntegrationReport, Integrator};
 use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
 use crate::map::{Voxel, VoxelIndex, VoxelMap};
 use crate::mem::filled;
-use crate::model::features::LabelSource;
 use crate::model::Model;
 use crate::segment::commit::Committed;
+use crate::segment::crf::{Crf, CrfParams};
+use crate::segment::features::LabelSource;
 use crate::segment::predict::Predictor;
 use crate::segment::psf::{self, fuse_supervoxel_probabilities};
 use crate::segment::select::{SelectReport, Selection};

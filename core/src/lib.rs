@@ -12,9 +12,9 @@ mod budget;
 pub mod camera;
 pub mod config;
 mod cpu;
-pub mod crf;
 pub mod engine;
 pub mod error;
+pub mod extract;
 pub mod integrate;
 pub mod labels;
 pub mod map;
@@ -24,7 +24,6 @@ mod num;
 mod par;
 pub mod segment;
 pub mod supervoxel;
-pub mod surface;
 
 pub use budget::MemoryBudget;
 pub use camera::{Frame, Intrinsics, Pose};

@@ -369,10 +369,10 @@ fn members_of_unpredicted_supervoxels_show_their_supervoxels_label() {
 /// supervoxel distribution.
 #[test]
 fn kept_weighted_distributions_equal_fresh_ones_and_the_posterior_is_psfs() {
-    use svseg_core::model::features::{
+    use svseg_core::model::LabelWeighting;
+    use svseg_core::segment::features::{
         FeatureMask, InputBuilder, InputSpec, LabelSource, Neighbourhood,
     };
-    use svseg_core::model::LabelWeighting;
     use svseg_core::segment::psf::fuse_supervoxel_probabilities;
     let _guard = serial();
     for weighting in [LabelWeighting::FusionWeight, LabelWeighting::Posterior] {

@@ -1,7 +1,7 @@
 //! Training samples the way the paper builds them (§4.3, "SV-SemanticFusion"): run the engine
 //! without its network on a labelled stream and, every N frames and at the end, write one
 //! sample per changed supervoxel: its K×3 displacements and K×(9+M) features from
-//! `svseg_core::model::features::build_inputs` (the inference code path itself), and the GT
+//! `svseg_core::segment::features::build_inputs` (the inference code path itself), and the GT
 //! label of its voxels. Streamed to disk, deterministic.
 //!
 //! GT label [DESIGN; the paper only says it is sought from the annotated mesh]: the majority
@@ -16,9 +16,9 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use svseg_core::engine::{Engine, FrameReport, StdClock};
 use svseg_core::labels::ClassMap;
-use svseg_core::model::features::{InputBuilder, InputSpec, LabelSource};
 use svseg_core::model::samples::{SampleHeader, SampleWriter};
 use svseg_core::model::LabelWeighting;
+use svseg_core::segment::features::{InputBuilder, InputSpec, LabelSource};
 use svseg_core::Config;
 
 /// What `collect_samples` wrote.

@@ -10,7 +10,7 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use svseg_core::surface::Mesh;
+use svseg_core::extract::Mesh;
 
 /// Why a PLY file could not be written; every variant names the file.
 #[derive(Debug, thiserror::Error)]
@@ -165,8 +165,8 @@ mod tests {
     use ply_rs_bw::parser::Parser;
     use ply_rs_bw::ply::{DefaultElement, Encoding, Property, PropertyType, ScalarType};
     use svseg_core::config::MapConfig;
+    use svseg_core::extract::marching_cubes;
     use svseg_core::map::{BlockSlot, VoxelMap, TSDF_SCALE};
-    use svseg_core::surface::marching_cubes;
 
     /// A marching-cubes sphere whose vertex colours and labels vary with position.
     fn sphere_mesh() -> Mesh {

@@ -2,8 +2,8 @@
 //! the fused TSDF back into input views, and bad input in the middle of a stream.
 
 use std::path::Path;
+use svseg::core::extract::{raycast, RaycastImage};
 use svseg::core::integrate::Integrator;
-use svseg::core::surface::{raycast, RaycastImage};
 use svseg::core::{Config, VoxelMap};
 use svseg::runtime::dataset::{self, DatasetError, FrameBuffers};
 

@@ -6,9 +6,9 @@
 
 use crate::error::{Result, ToolError};
 use crate::tensors::{Tensor, TensorMap};
-use svseg_core::crf::CrfParams;
 use svseg_core::model::format::{Dense, Layers, Normalisation};
 use svseg_core::model::{Architecture, LabelPath, LabelWeighting, ModelWeights};
+use svseg_core::segment::crf::CrfParams;
 
 /// Settings that are not in the `state_dict`.
 #[derive(Clone, Copy, Debug)]

@@ -11,7 +11,7 @@
 
 use super::architecture::Architecture;
 use super::label_path::LabelPath;
-use crate::crf::CrfParams;
+use crate::segment::crf::CrfParams;
 use alloc::vec::Vec;
 use core::fmt;
 use serde::{Deserialize, Serialize};
@@ -411,5 +411,4 @@ fn check_layers(what: &'static str, widths: &[u32], layers: &[Dense]) -> Result<
 }
 
 #[cfg(test)]
-#[path = "format_tests.rs"]
 mod tests;

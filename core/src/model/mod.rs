@@ -17,7 +17,6 @@
 //! flattened block (as in the authors' Jittor code). Sizes come from the weights header.
 
 pub mod architecture;
-pub mod features;
 pub mod format;
 mod forward;
 pub mod kernels;
@@ -31,9 +30,9 @@ pub use kernels::Kernel;
 pub use label_path::{LabelPath, LabelWeighting};
 pub use samples::{SampleHeader, SamplesError};
 
-use crate::crf::CrfParams;
 use crate::error::Result;
 use crate::mem::filled;
+use crate::segment::crf::CrfParams;
 use alloc::vec::Vec;
 use kernels::PackedDense;
 

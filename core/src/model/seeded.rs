@@ -3,7 +3,7 @@
 
 use super::architecture::Architecture;
 use super::format::{Dense, Layers, ModelWeights, Normalisation};
-use crate::crf::CrfParams;
+use crate::segment::crf::CrfParams;
 use alloc::vec::Vec;
 
 /// xorshift32 mapped to `[-1, 1)`.

@@ -1,12 +1,14 @@
 //! Stages 5-8: from supervoxels to labels. Which supervoxels are predicted this frame
-//! ([`select`]), their class probabilities (SVConv in [`predict`], or ProgressiveFusion-style
-//! supervoxel Bayes in [`psf`]), the CRF over the selection (`crate::crf`), and the commit with
-//! an optional temporal vote ([`commit`]).
+//! ([`select`]), their network inputs ([`features`]) and class probabilities (SVConv in
+//! [`predict`], or ProgressiveFusion-style supervoxel Bayes in [`psf`]), the CRF over the
+//! selection ([`crf`]), and the commit with an optional temporal vote ([`commit`]).
 //!
 //! [`Mode`] names the comparison systems of the paper's Tables 1 and 4 on one code path; each
 //! mode picks the label-fusion rule, the clusterer, the feature groups and whether the CRF runs.
 
 pub mod commit;
+pub mod crf;
+pub mod features;
 pub mod predict;
 pub mod psf;
 pub mod refresh;
@@ -14,8 +16,8 @@ pub mod select;
 
 use crate::error::{Error, Result};
 use crate::labels::LabelFusionMode;
-use crate::model::features::{FeatureMask, Neighbourhood};
 use crate::model::LabelWeighting;
+use crate::segment::features::{FeatureMask, Neighbourhood};
 use crate::supervoxel::ClusterMethod;
 
 /// A segmentation system, selectable on the same stream.

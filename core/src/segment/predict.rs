@@ -3,8 +3,8 @@
 
 use crate::error::Result;
 use crate::mem::{bytes, filled};
-use crate::model::features::{FeatureMask, InputBuilder, InputSpec, LabelSource, Neighbourhood};
 use crate::model::{Model, Workspace};
+use crate::segment::features::{FeatureMask, InputBuilder, InputSpec, LabelSource, Neighbourhood};
 use crate::supervoxel::Supervoxels;
 use alloc::vec::Vec;
 

@@ -6,9 +6,9 @@
 //! with batch-local indices.
 
 use super::refresh::{PredictedState, RefreshConfig};
-use crate::crf::CrfGraph;
 use crate::error::Result;
 use crate::mem::{bytes, filled, reserved};
+use crate::segment::crf::CrfGraph;
 use crate::supervoxel::SupervoxelArena;
 use alloc::vec::Vec;
 

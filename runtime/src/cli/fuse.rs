@@ -10,8 +10,8 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
+use svseg_core::extract::marching_cubes;
 use svseg_core::integrate::Integrator;
-use svseg_core::surface::marching_cubes;
 use svseg_core::{Config, VoxelMap};
 
 /// Arguments of `svseg fuse`.

@@ -17,8 +17,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use svseg_core::engine::{Clock, Engine, FrameReport};
+use svseg_core::extract::{marching_cubes, Mesh};
 use svseg_core::segment::Mode;
-use svseg_core::surface::{marching_cubes, Mesh};
 
 /// Parses a mode name (`svconv`, `svconv-no-bp`, `svconv-no-2d`, `svconv-no-3d`,
 /// `svconv-no-crf`, `maxpool`, `sf`, `psf`).

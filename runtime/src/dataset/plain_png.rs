@@ -274,5 +274,4 @@ fn paeth(a: i16, b: i16, c: i16) -> u8 {
 }
 
 #[cfg(test)]
-#[path = "plain_png_tests.rs"]
 mod tests;

@@ -172,5 +172,4 @@ impl Sequence for ScanNetExport {
 }
 
 #[cfg(test)]
-#[path = "scannet_export_tests.rs"]
 mod tests;

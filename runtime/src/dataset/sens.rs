@@ -194,5 +194,4 @@ impl Sequence for ScanNetSens {
 }
 
 #[cfg(test)]
-#[path = "sens_tests.rs"]
 mod tests;

@@ -179,5 +179,4 @@ impl Sequence for Tum {
 }
 
 #[cfg(test)]
-#[path = "tum_tests.rs"]
 mod tests;

@@ -18,7 +18,7 @@ use crate::points::LabelledPoints;
 use plotters::prelude::*;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
-use svseg_core::surface::Mesh;
+use svseg_core::extract::Mesh;
 
 /// Geometry higher than this above the floor (metres) is left out of every view: about eye
 /// height plus a little, so walls and tall furniture keep their shape while a ceiling, lamps

@@ -13,11 +13,11 @@ use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use std::time::Instant;
-use svseg_core::crf::CrfParams;
 use svseg_core::model::format::Normalisation;
 use svseg_core::model::format::Precision;
 use svseg_core::model::{Architecture, LabelPath, ModelWeights};
 use svseg_core::segment::commit::argmax;
+use svseg_core::segment::crf::CrfParams;
 
 /// Seed streams of the initialisation and of the shuffles and rotations.
 const INIT_STREAM: u64 = 0x1a17_0000_0000_0002;

@@ -14,11 +14,11 @@
 //! confidences, O(members)), or the members' fused Bayes posterior (`Posterior`, the `psf`
 //! rule, from the Bayes side arena, O(members · M)). All zeros when no member carries a label.
 
-use super::label_path::LabelWeighting;
 use crate::error::{Error, Result};
 use crate::labels::bayes::SemanticArena;
 use crate::map::VoxelMap;
 use crate::mem::{bytes, filled};
+use crate::model::LabelWeighting;
 use crate::segment::psf;
 use crate::supervoxel::{SupervoxelArena, Supervoxels};
 use alloc::vec::Vec;
@@ -166,7 +166,7 @@ impl InputBuilder {
         let arena = supervoxels.arena();
         let k = arena.k();
         let m = arena.classes();
-        let f = super::architecture::GEOMETRY_CHANNELS + m;
+        let f = crate::model::architecture::GEOMETRY_CHANNELS + m;
         let n = slots.len();
         for (buffer, expected, actual) in [
             ("displacements", n * k * 3, displacements_m.len()),
@@ -281,7 +281,7 @@ impl InputBuilder {
     ) {
         let arena = supervoxels.arena();
         let mask = self.spec.mask;
-        let (geometry, labels) = out.split_at_mut(super::architecture::GEOMETRY_CHANNELS);
+        let (geometry, labels) = out.split_at_mut(crate::model::architecture::GEOMETRY_CHANNELS);
         if mask.geometry {
             let rgb = arena.rgb(slot);
             geometry[0..3].copy_from_slice(&arena.centroid_m(slot));

@@ -26,12 +26,9 @@ use super::architecture::{Architecture, GEOMETRY_CHANNELS};
 use super::label_path::LabelWeighting;
 use alloc::vec::Vec;
 
-#[path = "samples_error.rs"]
 mod error;
 #[cfg(feature = "std")]
-#[path = "samples_stream.rs"]
 mod stream;
-#[path = "samples_trailer.rs"]
 mod trailer;
 
 pub use error::SamplesError;
@@ -291,5 +288,4 @@ impl SampleHeader {
 }
 
 #[cfg(test)]
-#[path = "samples_tests.rs"]
 mod tests;

@@ -287,5 +287,4 @@ fn iterate(
 }
 
 #[cfg(test)]
-#[path = "crf_tests.rs"]
 mod tests;

@@ -195,7 +195,7 @@ fn weld(per_block: Vec<BlockMesh>) -> Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::surface::test_scenes::{exact_map, vertex_error_m, Shape};
+    use crate::extract::test_scenes::{exact_map, vertex_error_m, Shape};
     use alloc::collections::BTreeMap;
     use nalgebra::Vector3;
 
@@ -336,7 +336,7 @@ mod tests {
     #[cfg(feature = "rayon")]
     #[test]
     fn one_and_two_threads_give_identical_meshes() {
-        use crate::surface::test_scenes::fused_scenes;
+        use crate::extract::test_scenes::fused_scenes;
         let map = &fused_scenes(2)[2].1;
         let run = |threads| {
             let pool = rayon::ThreadPoolBuilder::new()

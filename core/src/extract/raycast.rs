@@ -276,7 +276,7 @@ impl March<'_> {
 mod tests {
     use super::*;
     use crate::config::MapConfig;
-    use crate::surface::test_scenes::intrinsics;
+    use crate::extract::test_scenes::intrinsics;
 
     #[test]
     fn empty_map_gives_no_hits_and_bad_input_is_rejected() {
@@ -326,7 +326,7 @@ mod tests {
     #[cfg(feature = "rayon")]
     #[test]
     fn one_and_two_threads_give_identical_images() {
-        use crate::surface::test_scenes::fused_scenes;
+        use crate::extract::test_scenes::fused_scenes;
         let (scene, map) = &fused_scenes(2)[1];
         let k = intrinsics();
         let run = |threads| {
