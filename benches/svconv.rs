@@ -5,8 +5,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use svseg_core::model::kernels::{Activation, PackedDense};
-use svseg_core::model::{Architecture, Kernel, Model, ModelWeights, Workspace};
+use svseg_core::model::{Architecture, Model, ModelWeights, Workspace};
 use svseg_core::segment::crf::{Crf, CrfGraph, CrfParams};
+use svseg_core::Kernel;
 
 const N: usize = 1000;
 const K: usize = 10;

@@ -3,9 +3,9 @@
 //! it (a no_std build cannot ask the CPU). And the cache hint the passes over scattered tables
 //! give ahead of their reads.
 
-/// An instruction set a SIMD kernel needs.
+/// An x86_64 instruction set a SIMD kernel needs.
+#[cfg(target_arch = "x86_64")]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))] // the network asks on x86_64 only
 pub(crate) enum Feature {
     Avx2,
     Fma,
@@ -13,18 +13,19 @@ pub(crate) enum Feature {
 }
 
 /// True when this CPU (or, without `std`, the compilation target) has `feature`.
+#[cfg(target_arch = "x86_64")]
 pub(crate) fn has(feature: Feature) -> bool {
-    #[cfg(all(target_arch = "x86_64", feature = "std"))]
+    #[cfg(feature = "std")]
     return match feature {
         Feature::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
         Feature::Fma => std::arch::is_x86_feature_detected!("fma"),
         Feature::Avx512f => std::arch::is_x86_feature_detected!("avx512f"),
     };
-    #[cfg(not(all(target_arch = "x86_64", feature = "std")))]
+    #[cfg(not(feature = "std"))]
     match feature {
-        Feature::Avx2 => cfg!(all(target_arch = "x86_64", target_feature = "avx2")),
-        Feature::Fma => cfg!(all(target_arch = "x86_64", target_feature = "fma")),
-        Feature::Avx512f => cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
+        Feature::Avx2 => cfg!(target_feature = "avx2"),
+        Feature::Fma => cfg!(target_feature = "fma"),
+        Feature::Avx512f => cfg!(target_feature = "avx512f"),
     }
 }
 

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
-use svseg_core::{Error, Frame, Intrinsics, VoxelMap};
+use svseg_core::{Error, Frame, Intrinsics, Kernel, VoxelMap};
 
 #[path = "../../tests/common/counting_alloc.rs"]
 mod counting_alloc;
@@ -453,13 +453,12 @@ mod labels {
 
 #[test]
 fn scalar_and_simd_kernels_give_bit_identical_maps() {
-    use svseg_core::integrate::Kernel;
     let _guard = serial();
     let run = |kernel: Kernel| {
         let config = Config::with_voxel_size(0.01);
         let mut map = VoxelMap::new(&config.map).unwrap();
         let mut integrator = Integrator::new(map.capacity()).unwrap();
-        assert!(integrator.set_kernel(kernel) || kernel != Kernel::Scalar);
+        integrator.set_kernel(kernel);
         let colour: Vec<[u8; 3]> = (0..K.pixel_count())
             .map(|i| [(i % 251) as u8, (i % 13) as u8, 7])
             .collect();
@@ -474,7 +473,7 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
         }
         (updates, map.content_hash())
     };
-    let scalar = run(Kernel::Scalar);
+    let scalar = run(Kernel::scalar());
     assert!(scalar.0 > 100_000);
     for kernel in simd_kernels() {
         assert_eq!(run(kernel), scalar, "{kernel:?}");
@@ -482,28 +481,24 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
 }
 
 /// The SIMD kernels this CPU runs (each reported when it is not).
-fn simd_kernels() -> Vec<svseg_core::integrate::Kernel> {
-    use svseg_core::integrate::Kernel;
-    let (supported, missing): (Vec<_>, Vec<_>) = [Kernel::Avx2, Kernel::Avx512]
-        .into_iter()
-        .partition(|k| k.is_supported());
-    for kernel in missing {
-        eprintln!("{kernel:?} not available on this CPU: not compared");
+fn simd_kernels() -> Vec<Kernel> {
+    let named = [("avx2", Kernel::avx2()), ("avx512", Kernel::avx512())];
+    for (name, _) in named.iter().filter(|(_, k)| k.is_none()) {
+        eprintln!("{name} not available on this CPU: not compared");
     }
-    supported
+    named.into_iter().filter_map(|(_, k)| k).collect()
 }
 
 #[test]
 fn row_masks_kept_by_integration_match_the_voxels() {
-    use svseg_core::integrate::Kernel;
     use svseg_core::map::RowMasks;
     let from_voxels = |map: &VoxelMap, b: u32| RowMasks::of(&map.block(b).voxels);
-    let kernels = [Kernel::Scalar].into_iter().chain(simd_kernels());
+    let kernels = [Kernel::scalar()].into_iter().chain(simd_kernels());
     for kernel in kernels {
         let config = Config::with_voxel_size(0.01);
         let mut map = VoxelMap::new(&config.map).unwrap();
         let mut integrator = Integrator::new(map.capacity()).unwrap();
-        assert!(integrator.set_kernel(kernel));
+        integrator.set_kernel(kernel);
         let colour = vec![[90u8, 90, 90]; K.pixel_count()];
         let integrate = |map: &mut VoxelMap, integrator: &mut Integrator, i: usize| {
             let p = pose(0.05 * i as f32, 0.1 * i as f32);
@@ -578,7 +573,6 @@ fn noisy_floor_depth(T_W_C: &Isometry3<f32>, seed: u32) -> Vec<u16> {
 
 #[test]
 fn scalar_and_simd_kernels_agree_on_every_branch() {
-    use svseg_core::integrate::Kernel;
     let _guard = serial();
     let kernels = simd_kernels();
     if kernels.is_empty() {
@@ -605,7 +599,7 @@ fn scalar_and_simd_kernels_agree_on_every_branch() {
     let run = |kernel: Kernel| {
         let mut map = VoxelMap::new(&config.map).unwrap();
         let mut integrator = Integrator::new(map.capacity()).unwrap();
-        assert!(integrator.set_kernel(kernel));
+        integrator.set_kernel(kernel);
         let mut rows_with = [0u32; 9];
         let mut pairs_with = [0u32; 17];
         for (i, (d, p)) in depths.iter().zip(&poses).enumerate() {
@@ -635,7 +629,7 @@ fn scalar_and_simd_kernels_agree_on_every_branch() {
         }
         (map, rows_with, pairs_with)
     };
-    let (scalar, rows_with, pairs_with) = run(Kernel::Scalar);
+    let (scalar, rows_with, pairs_with) = run(Kernel::scalar());
     assert!(
         rows_with[1..].iter().all(|&n| n > 0) && pairs_with[1..].iter().all(|&n| n > 0),
         "rows by updated voxel count {rows_with:?}, row pairs {pairs_with:?}"

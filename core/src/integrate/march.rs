@@ -1,10 +1,12 @@
 //! The allocation march: which blocks each valid pixel's ray crosses within ±truncation.
 
-#[cfg(target_arch = "x86_64")]
-use super::Kernel;
 use super::MAX_RAY_STEPS;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
+#[cfg(target_arch = "x86_64")]
+use crate::kernel::Kernel;
+#[cfg(target_arch = "x86_64")]
+use crate::kernel::Kind;
 use crate::map::{spatial_hash, BlockCoord};
 use crate::num::floor_i32;
 
@@ -79,14 +81,14 @@ impl RayMarch<'_, '_> {
         // the selected kernel's.
         #[cfg(target_arch = "x86_64")]
         let (mut lanes8, mut lanes16) = (
-            (self.kernel == Kernel::Avx2).then(LaneBlocks::<8>::new),
-            (self.kernel == Kernel::Avx512).then(LaneBlocks::<16>::new),
+            (self.kernel.0 == Kind::Avx2).then(LaneBlocks::<8>::new),
+            (self.kernel.0 == Kind::Avx512).then(LaneBlocks::<16>::new),
         );
         for row in rows {
             let mut last = [NONE; MAX_RAY_STEPS];
             #[cfg(target_arch = "x86_64")]
             let col = match (&mut lanes8, &mut lanes16) {
-                // SAFETY: `Integrator` only selects a kernel this CPU supports.
+                // SAFETY: a `Kernel` exists only for instruction sets this CPU has.
                 (_, Some(lanes)) => unsafe {
                     self.collect_row_avx512(row, &mut last, lanes, out, &mut n, &mut valid)
                 },

@@ -4,8 +4,8 @@
 
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
-use crate::cpu::{self, Feature};
 use crate::error::Result;
+use crate::kernel::Kernel;
 use crate::map::{BlockCoord, BlockSlot, VoxelMap, BLOCK_SIDE};
 use crate::mem::{bytes, filled, reserved};
 use crate::par;
@@ -14,17 +14,9 @@ use alloc::vec::Vec;
 use nalgebra::{Point3, Vector3};
 
 #[cfg(target_arch = "x86_64")]
-mod apply_avx2;
-#[cfg(target_arch = "x86_64")]
-mod apply_avx512;
+mod kernels;
 mod march;
-#[cfg(target_arch = "x86_64")]
-mod march_avx2;
-#[cfg(target_arch = "x86_64")]
-mod march_avx512;
 mod update;
-#[cfg(target_arch = "x86_64")]
-mod update_avx512;
 
 use march::RayMarch;
 use update::VoxelUpdate;
@@ -58,37 +50,6 @@ pub struct Integrator {
     kernel: Kernel,
 }
 
-/// Which implementation of the per-voxel update and the allocation march runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kernel {
-    /// Portable scalar code, always available.
-    Scalar,
-    /// AVX2 (x86_64), 8 voxels or pixels at a time.
-    Avx2,
-    /// AVX-512F (x86_64): 16 voxels (two x-rows) or pixels at a time.
-    Avx512,
-}
-
-impl Kernel {
-    /// The fastest kernel this CPU runs.
-    pub fn best() -> Kernel {
-        [Kernel::Avx512, Kernel::Avx2]
-            .into_iter()
-            .find(|k| k.is_supported())
-            .unwrap_or(Kernel::Scalar)
-    }
-
-    /// Whether this CPU runs `self`: detected at run time with `std`, fixed at compile time
-    /// (`-C target-feature=+avx2` / `+avx512f`) without it.
-    pub fn is_supported(self) -> bool {
-        match self {
-            Kernel::Scalar => true,
-            Kernel::Avx2 => cfg!(target_arch = "x86_64") && cpu::has(Feature::Avx2),
-            Kernel::Avx512 => cfg!(target_arch = "x86_64") && cpu::has(Feature::Avx512f),
-        }
-    }
-}
-
 /// Image rows per allocation band: the unit of parallel work, fixed so results never depend on
 /// the thread count.
 const ROWS_PER_BAND: usize = 16;
@@ -117,14 +78,9 @@ impl Integrator {
         3 * bytes::<u32>(capacity)
     }
 
-    /// Selects the kernel (default [`Kernel::best`]); all give identical maps. Returns `false`
-    /// and keeps the current one if this CPU cannot run `kernel`.
-    pub fn set_kernel(&mut self, kernel: Kernel) -> bool {
-        if !kernel.is_supported() {
-            return false;
-        }
+    /// Selects the kernel (default [`Kernel::best`]); all give identical maps.
+    pub fn set_kernel(&mut self, kernel: Kernel) {
         self.kernel = kernel;
-        true
     }
 
     /// Arena indices of the blocks the last frame touched, in first-visit order.

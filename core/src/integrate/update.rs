@@ -1,11 +1,11 @@
 //! The per-voxel projective TSDF and colour update of one block.
 
 #[cfg(target_arch = "x86_64")]
-use super::apply_avx2::{gather_depth, RowApply, LANE_X, X_LANE};
-#[cfg(target_arch = "x86_64")]
-use super::Kernel;
+use super::kernels::apply_avx2::{gather_depth, RowApply, LANE_X, X_LANE};
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
+#[cfg(target_arch = "x86_64")]
+use crate::kernel::{Kernel, Kind};
 use crate::map::{Block, RowMasks, BLOCK_SIDE, TSDF_SCALE};
 use crate::num::floor_i32;
 use nalgebra::{Point3, Vector3};
@@ -34,12 +34,12 @@ impl VoxelUpdate<'_, '_> {
         origin_C: Point3<f32>,
     ) -> u32 {
         #[cfg(target_arch = "x86_64")]
-        match self.kernel {
-            // SAFETY: `Integrator` only selects a kernel this CPU supports.
-            Kernel::Avx512 => return unsafe { self.update_block_avx512(block, masks, origin_C) },
+        match self.kernel.0 {
+            // SAFETY: a `Kernel` exists only for instruction sets this CPU has.
+            Kind::Avx512 => return unsafe { self.update_block_avx512(block, masks, origin_C) },
             // SAFETY: as above.
-            Kernel::Avx2 => return unsafe { self.update_block_avx2(block, masks, origin_C) },
-            Kernel::Scalar => {}
+            Kind::Avx2 => return unsafe { self.update_block_avx2(block, masks, origin_C) },
+            Kind::Scalar => {}
         }
         self.update_block_scalar(block, masks, origin_C)
     }

@@ -1,8 +1,9 @@
 //! The batched forward pass (see [`super`] for the network).
 
-use super::kernels::{check_len, Activation, Kernel, PackedDense};
+use super::kernels::{check_len, Activation, PackedDense};
 use super::{Model, Workspace};
 use crate::error::{Error, Result};
+use crate::Kernel;
 
 /// Supervoxels per parallel task in the feature product.
 const PRODUCT_GRAIN: usize = 16;

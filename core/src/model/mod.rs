@@ -26,13 +26,13 @@ mod seeded;
 
 pub use architecture::Architecture;
 pub use format::{ModelWeights, WeightsError};
-pub use kernels::Kernel;
 pub use label_path::{LabelPath, LabelWeighting};
 pub use samples::{SampleHeader, SamplesError};
 
 use crate::error::Result;
 use crate::mem::filled;
 use crate::segment::crf::CrfParams;
+use crate::Kernel;
 use alloc::vec::Vec;
 use kernels::PackedDense;
 

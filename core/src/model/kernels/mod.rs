@@ -16,9 +16,8 @@ pub mod avx2;
 pub mod avx512;
 pub mod scalar;
 
-#[cfg(target_arch = "x86_64")]
-use crate::cpu::{self, Feature};
 use crate::error::{Error, Result};
+use crate::kernel::{Kernel, Kind};
 use alloc::vec::Vec;
 
 /// Output columns per packed panel (two 8-lane AVX2 registers).
@@ -138,71 +137,8 @@ impl PackedDense {
     }
 }
 
-/// The kernel a model runs. Only constructible for kernels the CPU supports, so dispatching to
-/// the AVX2 code is always sound.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Kernel(Kind);
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Kind {
-    Scalar,
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
+/// The network's GEMM on each kernel.
 impl Kernel {
-    /// The portable scalar kernel (always available).
-    pub fn scalar() -> Self {
-        Kernel(Kind::Scalar)
-    }
-
-    /// The AVX2+FMA kernel if this CPU has both (detected at run time with `std`, from the
-    /// compile-time target features without it).
-    pub fn avx2() -> Option<Self> {
-        #[cfg(target_arch = "x86_64")]
-        if cpu::has(Feature::Avx2) && cpu::has(Feature::Fma) {
-            return Some(Kernel(Kind::Avx2));
-        }
-        None
-    }
-
-    /// The AVX-512F kernel if this CPU has it (detected at run time with `std`, from the
-    /// compile-time target features without it).
-    pub fn avx512() -> Option<Self> {
-        #[cfg(target_arch = "x86_64")]
-        if cpu::has(Feature::Avx512f) {
-            return Some(Kernel(Kind::Avx512));
-        }
-        None
-    }
-
-    /// The fastest kernel available here.
-    pub fn best() -> Self {
-        Self::avx512()
-            .or_else(Self::avx2)
-            .unwrap_or_else(Self::scalar)
-    }
-
-    /// Every kernel this CPU supports, fastest first (for tests and benches).
-    pub fn available() -> impl Iterator<Item = Kernel> {
-        [Self::avx512(), Self::avx2(), Some(Self::scalar())]
-            .into_iter()
-            .flatten()
-    }
-
-    /// Short name for reports ("scalar", "avx2").
-    pub fn name(self) -> &'static str {
-        match self.0 {
-            Kind::Scalar => "scalar",
-            #[cfg(target_arch = "x86_64")]
-            Kind::Avx2 => "avx2",
-            #[cfg(target_arch = "x86_64")]
-            Kind::Avx512 => "avx512",
-        }
-    }
-
     /// Computes `c = act(a · layer + bias)` for `rows = c.len() / outputs` rows on this thread.
     /// `a` holds `rows × inputs` values; extra values in either buffer are not touched.
     pub fn dense_rows(self, layer: &PackedDense, act: Activation, a: &[f32], c: &mut [f32]) {

@@ -5,8 +5,8 @@
 //! same IEEE operations in the same order per pixel (no FMA; `floor` after the same ±1e9
 //! bound), the same validity test and the same emission order.
 
-use super::march::{LaneBlocks, RayMarch, NONE};
-use super::MAX_RAY_STEPS;
+use crate::integrate::march::{LaneBlocks, RayMarch, NONE};
+use crate::integrate::MAX_RAY_STEPS;
 use crate::map::BlockCoord;
 use core::arch::x86_64::*;
 
@@ -18,7 +18,7 @@ impl RayMarch<'_, '_> {
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn collect_row_avx2(
+    pub(in crate::integrate) unsafe fn collect_row_avx2(
         &self,
         row: usize,
         last: &mut [BlockCoord; MAX_RAY_STEPS],

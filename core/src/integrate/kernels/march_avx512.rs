@@ -10,8 +10,8 @@
 //! step-minor, a block skipped when equal to the same step's block of the pixel to its left).
 
 use super::apply_avx512::floor_epi32;
-use super::march::{LaneBlocks, RayMarch, NONE};
-use super::MAX_RAY_STEPS;
+use crate::integrate::march::{LaneBlocks, RayMarch, NONE};
+use crate::integrate::MAX_RAY_STEPS;
 use crate::map::BlockCoord;
 use core::arch::x86_64::*;
 
@@ -22,7 +22,7 @@ impl RayMarch<'_, '_> {
     /// # Safety
     /// The CPU must support AVX-512F.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn collect_row_avx512(
+    pub(in crate::integrate) unsafe fn collect_row_avx512(
         &self,
         row: usize,
         last: &mut [BlockCoord; MAX_RAY_STEPS],
@@ -144,8 +144,8 @@ mod tests {
     use crate::camera::{Frame, Intrinsics};
     use crate::config::{Config, IntegrationConfig};
     use crate::integrate::march::RayMarch;
-    use crate::integrate::Kernel;
     use crate::map::BlockCoord;
+    use crate::Kernel;
     use alloc::vec;
     use alloc::vec::Vec;
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -217,7 +217,7 @@ mod tests {
         };
         for steps in [2, 4, 9] {
             let list = |kernel: Kernel| candidates(&frame, &config, steps, kernel);
-            let scalar = list(Kernel::Scalar);
+            let scalar = list(Kernel::scalar());
             let in_range = |&&raw: &&u16| {
                 let d_m = raw as f32 * 0.001;
                 raw != 0 && d_m >= config.min_depth_m && d_m <= config.max_depth_m
@@ -226,10 +226,8 @@ mod tests {
             assert!(valid > 300 && valid < depth.len() - 200, "{valid} valid");
             assert_eq!(scalar.1 as usize, valid);
             assert!(scalar.0.len() > valid, "{} candidates", scalar.0.len());
-            for kernel in [Kernel::Avx2, Kernel::Avx512] {
-                if kernel.is_supported() {
-                    assert_eq!(list(kernel), scalar, "{kernel:?}, {steps} steps");
-                }
+            for kernel in Kernel::available() {
+                assert_eq!(list(kernel), scalar, "{kernel:?}, {steps} steps");
             }
         }
     }
@@ -265,13 +263,11 @@ mod tests {
                 intrinsics: k,
             };
             let list = |kernel: Kernel| candidates(&frame, &config, 3, kernel);
-            let scalar = list(Kernel::Scalar);
+            let scalar = list(Kernel::scalar());
             // Depths 0.7-4.8 m: the ones past `max_depth_m` are skipped, the rest march.
             assert!(scalar.1 > 150_000, "{} valid", scalar.1);
-            for kernel in [Kernel::Avx2, Kernel::Avx512] {
-                if kernel.is_supported() {
-                    assert!(list(kernel) == scalar, "{kernel:?}, pose {pose}");
-                }
+            for kernel in Kernel::available() {
+                assert!(list(kernel) == scalar, "{kernel:?}, pose {pose}");
             }
         }
     }

@@ -8,7 +8,7 @@
 //! by [`RowPairApply::apply`], which matches the scalar apply.
 
 use super::apply_avx512::{gather_depth, RowPairApply, LANE_VOXEL};
-use super::update::VoxelUpdate;
+use crate::integrate::update::VoxelUpdate;
 use crate::map::{Block, RowMasks, BLOCK_SIDE};
 use core::arch::x86_64::*;
 use nalgebra::Point3;
@@ -20,7 +20,7 @@ impl VoxelUpdate<'_, '_> {
     /// # Safety
     /// The CPU must support AVX-512F.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn update_block_avx512(
+    pub(in crate::integrate) unsafe fn update_block_avx512(
         &self,
         block: &mut Block,
         masks: &mut RowMasks,

@@ -2,7 +2,7 @@
 //! the depth and colour gathers it reads its samples with.
 //!
 //! Why: applying a row's accepted lanes one by one with the scalar
-//! [`super::update::VoxelUpdate`] apply (five divisions per voxel) took most of the kernel's
+//! [`crate::integrate::update::VoxelUpdate`] apply (five divisions per voxel) took most of the kernel's
 //! time. Here the row's 8 voxels (128 bytes) are loaded as four 32-byte vectors and transposed
 //! to four vectors of 32-bit voxel words; each field is updated in 8 lanes with the scalar
 //! path's IEEE operations in the same order (`divps`/`mulps`/`addps` round exactly as their
@@ -18,9 +18,9 @@ use crate::map::{Voxel, BLOCK_SIDE, TSDF_SCALE};
 use core::arch::x86_64::*;
 
 /// Voxel x of each lane after [`transpose`] (and of each lane the caller samples).
-pub(super) const LANE_X: [i32; 8] = [0, 2, 4, 6, 1, 3, 5, 7];
+pub(in crate::integrate) const LANE_X: [i32; 8] = [0, 2, 4, 6, 1, 3, 5, 7];
 /// Lane holding voxel x, for each x: the inverse of [`LANE_X`].
-pub(super) const X_LANE: [i32; 8] = [0, 4, 1, 5, 2, 6, 3, 7];
+pub(in crate::integrate) const X_LANE: [i32; 8] = [0, 4, 1, 5, 2, 6, 3, 7];
 
 // The word layout the apply relies on (little-endian x86_64): tsdf in bytes 4-5, weight,
 // colour_weight, r, g in bytes 8-11, b in byte 12.
@@ -32,13 +32,13 @@ const _: () = {
 };
 
 /// Frame-constant inputs of [`RowApply::apply`].
-pub(super) struct RowApply<'f> {
+pub(in crate::integrate) struct RowApply<'f> {
     /// The frame's colour image, if it has one.
-    pub(super) colour: Option<&'f [[u8; 3]]>,
+    pub(in crate::integrate) colour: Option<&'f [[u8; 3]]>,
     /// `IntegrationConfig::max_weight` as `f32` (caps the depth and colour weights).
-    pub(super) max_w: f32,
+    pub(in crate::integrate) max_w: f32,
     /// `IntegrationConfig::colour_band`: colour is averaged only where |f| is within it.
-    pub(super) colour_band: f32,
+    pub(in crate::integrate) colour_band: f32,
 }
 
 impl RowApply<'_> {
@@ -50,7 +50,7 @@ impl RowApply<'_> {
     /// The CPU must support AVX2 and every lane of `pixels` must index the colour image.
     #[target_feature(enable = "avx2")]
     #[inline]
-    pub(super) unsafe fn apply(
+    pub(in crate::integrate) unsafe fn apply(
         &self,
         row: &mut [Voxel; BLOCK_SIDE],
         accept: __m256,
@@ -144,7 +144,7 @@ impl RowApply<'_> {
 /// The CPU must support AVX2 and every lane of `pixel` must be in `0..depth.len()`.
 #[target_feature(enable = "avx2")]
 #[inline]
-pub(super) unsafe fn gather_depth(depth: &[u16], pixel: __m256i) -> __m256i {
+pub(in crate::integrate) unsafe fn gather_depth(depth: &[u16], pixel: __m256i) -> __m256i {
     let Some(&last_depth) = depth.last() else {
         return _mm256_setzero_si256();
     };

@@ -2,7 +2,7 @@
 //! and the depth and colour gathers it reads its samples with.
 //!
 //! Why: [`super::apply_avx2`] with twice the lanes, so a block's 64 rows take 32 passes instead
-//! of 64. It matches the scalar [`super::update::VoxelUpdate`] apply bit for bit the same way:
+//! of 64. It matches the scalar [`crate::integrate::update::VoxelUpdate`] apply bit for bit the same way:
 //! the two rows (256 bytes) are loaded as four 64-byte vectors and transposed to four vectors of
 //! 32-bit voxel words, each field is updated with the scalar path's IEEE operations in the same
 //! order (`vdivps`/`vmulps`/`vaddps` round as their scalar forms; no FMA, no reciprocal
@@ -18,16 +18,17 @@ use crate::map::{Voxel, BLOCK_SIDE, TSDF_SCALE};
 use core::arch::x86_64::*;
 
 /// Voxel (`8 · row + x` within the row pair) of each lane after [`transpose`].
-pub(super) const LANE_VOXEL: [i32; 16] = [0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15];
+pub(in crate::integrate) const LANE_VOXEL: [i32; 16] =
+    [0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15];
 
 /// Frame-constant inputs of [`RowPairApply::apply`].
-pub(super) struct RowPairApply<'f> {
+pub(in crate::integrate) struct RowPairApply<'f> {
     /// The frame's colour image, if it has one.
-    pub(super) colour: Option<&'f [[u8; 3]]>,
+    pub(in crate::integrate) colour: Option<&'f [[u8; 3]]>,
     /// `IntegrationConfig::max_weight` as `f32` (caps the depth and colour weights).
-    pub(super) max_w: f32,
+    pub(in crate::integrate) max_w: f32,
     /// `IntegrationConfig::colour_band`: colour is averaged only where |f| is within it.
-    pub(super) colour_band: f32,
+    pub(in crate::integrate) colour_band: f32,
 }
 
 impl RowPairApply<'_> {
@@ -40,7 +41,7 @@ impl RowPairApply<'_> {
     /// image.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(super) unsafe fn apply(
+    pub(in crate::integrate) unsafe fn apply(
         &self,
         rows: &mut [Voxel; 2 * BLOCK_SIDE],
         accept: __mmask16,
@@ -126,7 +127,11 @@ impl RowPairApply<'_> {
 /// `0..depth.len()`.
 #[target_feature(enable = "avx512f")]
 #[inline]
-pub(super) unsafe fn gather_depth(depth: &[u16], lanes: __mmask16, pixel: __m512i) -> __m512i {
+pub(in crate::integrate) unsafe fn gather_depth(
+    depth: &[u16],
+    lanes: __mmask16,
+    pixel: __m512i,
+) -> __m512i {
     let Some(&last_depth) = depth.last() else {
         return _mm512_setzero_si512();
     };
@@ -192,7 +197,7 @@ fn average(stored: __m512i, sample: __m512i, wc: __m512, wc_next: __m512) -> __m
 /// for NaN, as `f32::max` does), then rounded toward −∞ and converted exactly.
 #[target_feature(enable = "avx512f")]
 #[inline]
-pub(super) fn floor_epi32(x: __m512) -> __m512i {
+pub(in crate::integrate) fn floor_epi32(x: __m512) -> __m512i {
     let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-1e9)), _mm512_set1_ps(1e9));
     _mm512_cvttps_epi32(_mm512_roundscale_ps::<
         { _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC },
