@@ -5,8 +5,10 @@
 use svseg_core::model::{Architecture, Model, ModelWeights, Workspace};
 use svseg_core::segment::crf::{Crf, CrfGraph, CrfParams};
 
-#[path = "common/counting_alloc.rs"]
-mod counting_alloc;
+use svseg_test_support::counting_alloc::{self, CountingAlloc};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 use counting_alloc::{allocations, allocations_of_this_thread, counted_pool, serial};
 
 const N: usize = 300;

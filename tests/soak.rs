@@ -9,11 +9,12 @@
 //! `cargo test --release --test soak -- --ignored --nocapture`.
 //! One binary per counting allocator: its tests run one at a time (`serial`).
 
-#[path = "common/room.rs"]
-mod room;
+use svseg_test_support::room;
 
-#[path = "common/counting_alloc.rs"]
-mod counting_alloc;
+use svseg_test_support::counting_alloc::{self, CountingAlloc};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 use counting_alloc::{allocations, counted_pool, serial};
 
 use room::Shot;

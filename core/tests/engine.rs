@@ -4,11 +4,12 @@
 //! missing or mismatched model, accuracy with exact 2D labels, and capacity exhaustion
 //! mid-stream. Tests share a counting allocator, so they run one at a time (SERIAL).
 
-#[path = "../../tests/common/room.rs"]
-mod room;
+use svseg_test_support::room;
 
-#[path = "../../tests/common/counting_alloc.rs"]
-mod counting_alloc;
+use svseg_test_support::counting_alloc::{self, CountingAlloc};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 #[cfg(feature = "rayon")]
 use counting_alloc::counted_pool;
 use counting_alloc::{allocations, serial};

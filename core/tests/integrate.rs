@@ -7,8 +7,10 @@ use svseg_core::config::Config;
 use svseg_core::integrate::Integrator;
 use svseg_core::{Error, Frame, Intrinsics, Kernel, VoxelMap};
 
-#[path = "../../tests/common/counting_alloc.rs"]
-mod counting_alloc;
+use svseg_test_support::counting_alloc::{self, CountingAlloc};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 use counting_alloc::{allocations, serial};
 
 /// Runs `f` on a worker of a counted pool when the core has the rayon feature. Why: a stage

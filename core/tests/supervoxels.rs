@@ -3,8 +3,7 @@
 //! frames and thread-count independence (both clustering methods), id stability away from
 //! new data and through re-clustering, and the full-arena policy. Tests share a counting allocator, so they run one at a time (SERIAL).
 
-#[path = "../../tests/common/room.rs"]
-mod room;
+use svseg_test_support::room;
 
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
@@ -14,8 +13,10 @@ use svseg_core::labels::ClassMap;
 use svseg_core::supervoxel::{ClusterMethod, SupervoxelReport, Supervoxels};
 use svseg_core::{Frame, VoxelMap};
 
-#[path = "../../tests/common/counting_alloc.rs"]
-mod counting_alloc;
+use svseg_test_support::counting_alloc::{self, CountingAlloc};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 use counting_alloc::{allocations, counted_pool, serial};
 
 /// The paper's clusterer.

@@ -6,8 +6,10 @@
 use std::path::Path;
 use svseg_runtime::dataset::{self, FrameBuffers, Sequence};
 
-#[path = "../../tests/common/counting_alloc.rs"]
-mod counting_alloc;
+use svseg_test_support::counting_alloc::{self, CountingAlloc};
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 use counting_alloc::{allocations, serial};
 
 /// Allocations of one zune-jpeg 0.5.15 decode of a 4:2:0 JPEG (7-Scenes): its component

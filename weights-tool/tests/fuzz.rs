@@ -1,13 +1,13 @@
-//! The fuzz harness of the workspace (`tests/fuzz.rs`) for this crate's readers: safetensors
+//! The fuzz harness of the workspace (`tests/fuzz/`) for this crate's readers: safetensors
 //! state dicts through `convert` and samples files through `Dataset::load`. Same mutations,
 //! allocation cap, case bound and `SVSEG_FUZZ_ITERS` (inputs per parser, default 200); the long
 //! run is `SVSEG_FUZZ_ITERS=100000 cargo test --release -p svseg-weights --test fuzz`.
 
-#[path = "../../tests/fuzz/allocator.rs"]
-mod allocator;
-#[allow(dead_code)] // the PNG repair is for the workspace harness
-#[path = "../../tests/fuzz/mutate.rs"]
-mod mutate;
+use svseg_test_support::capped_alloc::{self as allocator, CappedAlloc};
+use svseg_test_support::mutate;
+
+#[global_allocator]
+static ALLOC: CappedAlloc = CappedAlloc;
 
 use allocator::{largest_request_of_this_thread, reset_this_thread, ALLOC_CAP};
 use mutate::{case_strategy, Case, Repair};

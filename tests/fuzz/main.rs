@@ -6,14 +6,14 @@
 //! and a failure). `SVSEG_FUZZ_ITERS` sets the inputs per parser (default 200, a few thousand in
 //! all); the long run is `SVSEG_FUZZ_ITERS=100000 cargo test --release --test fuzz`.
 
-#[path = "fuzz/allocator.rs"]
-mod allocator;
-#[path = "fuzz/mutate.rs"]
-mod mutate;
-#[path = "fuzz/seeds.rs"]
 mod seeds;
-#[path = "fuzz/targets.rs"]
 mod targets;
+
+use svseg_test_support::capped_alloc::{self as allocator, CappedAlloc};
+use svseg_test_support::mutate;
+
+#[global_allocator]
+static ALLOC: CappedAlloc = CappedAlloc;
 
 use allocator::{largest_request_of_this_thread, reset_this_thread, ALLOC_CAP};
 use mutate::{case_strategy, Case};

@@ -1,7 +1,6 @@
 //! An analytic room for supervoxel tests: floor, two walls, a box and a cylinder, each with its
 //! own colour and NYU40 id. Depth frames are ray-cast exactly; voxels are labelled with the id
 //! of the nearest object surface, so the ground truth is exact.
-#![allow(dead_code, non_snake_case)]
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use svseg_core::{Intrinsics, VoxelMap};

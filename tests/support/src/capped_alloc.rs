@@ -73,6 +73,3 @@ unsafe impl GlobalAlloc for CappedAlloc {
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
-
-#[global_allocator]
-static GLOBAL: CappedAlloc = CappedAlloc;

@@ -1,4 +1,4 @@
-//! A counting global allocator shared by the allocation tests (included with `#[path]`).
+//! A counting global allocator for the allocation tests.
 //! It counts the allocations of the threads taking part in a test: the one holding [`serial`]
 //! and the rayon workers of the global pool and of pools from [`counted_pool`]. Why not every
 //! thread: the test harness's own thread allocates too (its "has been running for over 60
@@ -71,16 +71,12 @@ unsafe impl GlobalAlloc for CountingAlloc {
     }
 }
 
-#[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
-
 /// Allocations counted so far.
 pub fn allocations() -> usize {
     ALLOCATIONS.load(Ordering::SeqCst)
 }
 
 /// Allocations counted so far on the calling thread.
-#[allow(dead_code)] // only the counter's own test reads it
 pub fn allocations_of_this_thread() -> usize {
     THREAD_ALLOCATIONS.with(Cell::get)
 }
@@ -116,7 +112,6 @@ pub fn serial() -> Serial {
 }
 
 /// A rayon pool of `threads` workers whose allocations count.
-#[allow(dead_code)] // not every including test binary builds its own pool
 pub fn counted_pool(threads: usize) -> rayon::ThreadPool {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
