@@ -8,23 +8,30 @@
 
 extern crate alloc;
 
+// One frame's flow (`Engine::process`), every stage on the `map`: `integrate` (TSDF fusion) →
+// `labels` (label fusion) → `supervoxel` (surface tracking, clustering) → `segment` (select,
+// features, predict, crf, commit); `extract` reads the map out (raycast, marching cubes).
+pub mod engine;
+pub mod extract;
+pub mod integrate;
+pub mod labels;
+pub mod map;
+pub mod segment;
+pub mod supervoxel;
+
+// The inputs, settings and the network.
 mod budget;
 pub mod camera;
 pub mod config;
-mod cpu;
-pub mod engine;
 pub mod error;
-pub mod extract;
-pub mod integrate;
 mod kernel;
-pub mod labels;
-pub mod map;
-mod mem;
 pub mod model;
+
+// Internals: CPU detection, parallel disjoint writes, fallible allocation, number helpers.
+mod cpu;
+mod mem;
 mod num;
 mod par;
-pub mod segment;
-pub mod supervoxel;
 
 pub use budget::MemoryBudget;
 pub use camera::{Frame, Intrinsics, Pose};
