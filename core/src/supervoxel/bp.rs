@@ -176,12 +176,54 @@ pub(crate) fn cluster_boundary_preserving(
     compact(labels, n, g.nodes(), &mut sc.parent, roots)
 }
 
-/// Step 0 and 1: λ₀ from the median nearest-neighbour distance, then fusion passes.
+/// Step 0 and 1: λ₀ from the median nearest-neighbour distance, then fusion passes with λ
+/// doubling until about `k_target` clusters remain, λ passes `lambda_max`, or a pass finds
+/// nothing to merge.
 fn fuse(g: &WorkGraph, m: &Metric, p: &BpParams, sc: &mut BpScratch) {
-    let (k, s_max, s_min) = (p.k_target, p.s_max, p.s_min);
     let (n, nodes) = (g.len(), g.nodes());
+    let mut lambda = start(g, m, sc) * p.lambda_scale;
+    sc.lambda_end = lambda;
+    let target = p.k_target + (nodes - n);
+    let mut count = nodes;
+    sc.reps.clear();
+    sc.reps.extend(0..n as u32);
+    for pass in 0..MAX_PASSES {
+        if count <= target || lambda > p.lambda_max {
+            return;
+        }
+        sc.lambda_end = lambda;
+        let fusion = Pass {
+            g,
+            m,
+            s_max: p.s_max,
+            s_min: p.s_min,
+            target,
+            lambda,
+            pool: pass % 2,
+        };
+        let (merges, lambda_refusals) = fusion.run(sc, &mut count);
+        if count <= target || (merges == 0 && lambda_refusals == 0) {
+            return;
+        }
+        let mut kept = 0;
+        for ri in 0..sc.reps.len() {
+            let r = sc.reps[ri];
+            if sc.parent[r as usize] == r {
+                sc.reps[kept] = r;
+                kept += 1;
+            }
+        }
+        sc.reps.truncate(kept);
+        lambda *= 2.0;
+    }
+}
+
+/// Resets the forest (every node its own root) and every voxel's candidate list (its graph
+/// neighbours); returns λ₀, the median of the finite nearest-neighbour distances.
+fn start(g: &WorkGraph, m: &Metric, sc: &mut BpScratch) -> f32 {
+    let n = g.len();
     sc.min_dist.clear();
-    for u in 0..nodes {
+    for u in 0..g.nodes() {
         sc.parent[u] = u as u32;
         sc.size[u] = g.node_size(u);
     }
@@ -206,92 +248,96 @@ fn fuse(g: &WorkGraph, m: &Metric, p: &BpParams, sc: &mut BpScratch) {
         let mid = sc.min_dist.len() / 2;
         *sc.min_dist.select_nth_unstable_by(mid, f32::total_cmp).1
     };
-    let mut lambda = lambda0.max(f32::EPSILON) * p.lambda_scale;
-    sc.lambda_end = lambda;
-    let target = k + (nodes - n);
-    let mut count = nodes;
-    sc.reps.clear();
-    sc.reps.extend(0..n as u32);
-    for pass in 0..MAX_PASSES {
-        if count <= target || lambda > p.lambda_max {
-            return;
-        }
-        sc.lambda_end = lambda;
-        let pool = pass % 2;
-        sc.pools[pool].clear();
-        let (mut merges, mut lambda_refusals) = (0usize, 0usize);
+    lambda0.max(f32::EPSILON)
+}
+
+/// One fusion pass at a fixed λ: every live region, in representative order, absorbs the
+/// candidates whose merge cost is below λ and whose sizes fit; the refused candidates form its
+/// list for the next pass (in `pools[pool]`, the other pool holding this pass's lists).
+struct Pass<'a> {
+    g: &'a WorkGraph,
+    m: &'a Metric,
+    s_max: u32,
+    s_min: u32,
+    /// Stop once this many clusters remain.
+    target: usize,
+    lambda: f32,
+    pool: usize,
+}
+
+impl Pass<'_> {
+    /// Runs the pass; returns (merges, merges the size rule allowed but λ refused). `count`
+    /// (clusters left) goes down by one per merge.
+    fn run(&self, sc: &mut BpScratch, count: &mut usize) -> (usize, usize) {
+        sc.pools[self.pool].clear();
+        let mut counts = (0, 0);
         for ri in 0..sc.reps.len() {
             let r = sc.reps[ri];
             if sc.find(r) != r {
                 continue;
             }
-            let stamp = sc.next_stamp();
-            sc.visited[r as usize] = stamp;
-            sc.queue.clear();
-            sc.push_list(g, r, stamp);
-            let start = sc.pools[pool].len() as u32;
-            let mut head = 0;
-            let mut anchored = false;
-            while head < sc.queue.len() && count > target {
-                let j = sc.queue[head];
-                head += 1;
-                let (ru, ju) = (r as usize, j as usize);
-                let (a, b) = (sc.size[ru].min(sc.size[ju]), sc.size[ru].max(sc.size[ju]));
-                let fits = a + b <= s_max || (a < s_min && b <= 2 * s_max);
-                // An anchor keeps its root: the region moves into it (roles swapped). The
-                // distance only when the size rule allows the merge (late passes often not).
-                let into_anchor = ju >= n;
-                let cost = || match into_anchor {
-                    true => sc.size[ru] as f32 * m.voxels(g, ju, ru),
-                    false => sc.size[ju] as f32 * m.voxels(g, ru, ju),
-                };
-                if fits && lambda - cost() > 0.0 {
-                    count -= 1;
-                    merges += 1;
-                    if into_anchor {
-                        sc.parent[ru] = j;
-                        sc.size[ju] += sc.size[ru];
-                        anchored = true;
-                        break;
-                    }
-                    sc.parent[ju] = r;
-                    sc.size[ru] += sc.size[ju];
-                    sc.push_list(g, j, stamp);
-                    sc.list_len[ju] = 0;
+            self.grow(sc, r, count, &mut counts);
+            if *count <= self.target {
+                break;
+            }
+        }
+        counts
+    }
+
+    /// Grows root `r` breadth-first over its candidate list; a region that merges into an
+    /// anchor stops there (the anchor keeps its root).
+    fn grow(&self, sc: &mut BpScratch, r: u32, count: &mut usize, counts: &mut (usize, usize)) {
+        let (g, m, pool, n) = (self.g, self.m, self.pool, self.g.len());
+        let stamp = sc.next_stamp();
+        sc.visited[r as usize] = stamp;
+        sc.queue.clear();
+        sc.push_list(g, r, stamp);
+        let start = sc.pools[pool].len() as u32;
+        let mut head = 0;
+        let mut anchored = false;
+        while head < sc.queue.len() && *count > self.target {
+            let j = sc.queue[head];
+            head += 1;
+            let (ru, ju) = (r as usize, j as usize);
+            let (a, b) = (sc.size[ru].min(sc.size[ju]), sc.size[ru].max(sc.size[ju]));
+            let fits = a + b <= self.s_max || (a < self.s_min && b <= 2 * self.s_max);
+            // An anchor keeps its root: the region moves into it (roles swapped). The
+            // distance only when the size rule allows the merge (late passes often not).
+            let into_anchor = ju >= n;
+            let cost = || match into_anchor {
+                true => sc.size[ru] as f32 * m.voxels(g, ju, ru),
+                false => sc.size[ju] as f32 * m.voxels(g, ru, ju),
+            };
+            if fits && self.lambda - cost() > 0.0 {
+                *count -= 1;
+                counts.0 += 1;
+                if into_anchor {
+                    sc.parent[ru] = j;
+                    sc.size[ju] += sc.size[ru];
+                    anchored = true;
+                    break;
+                }
+                sc.parent[ju] = r;
+                sc.size[ru] += sc.size[ju];
+                sc.push_list(g, j, stamp);
+                sc.list_len[ju] = 0;
+            } else {
+                counts.1 += usize::from(fits);
+                if sc.pools[pool].len() < sc.pools[pool].capacity() {
+                    sc.pools[pool].push(j);
                 } else {
-                    lambda_refusals += usize::from(fits);
-                    if sc.pools[pool].len() < sc.pools[pool].capacity() {
-                        sc.pools[pool].push(j);
-                    } else {
-                        sc.truncated += 1;
-                    }
+                    sc.truncated += 1;
                 }
             }
-            let ri_ = r as usize;
-            sc.list_pool[ri_] = pool as u8;
-            sc.list_start[ri_] = start;
-            sc.list_len[ri_] = if anchored {
-                0
-            } else {
-                sc.pools[pool].len() as u32 - start
-            };
-            if count <= target {
-                return;
-            }
         }
-        if merges == 0 && lambda_refusals == 0 {
-            return;
-        }
-        let mut kept = 0;
-        for ri in 0..sc.reps.len() {
-            let r = sc.reps[ri];
-            if sc.parent[r as usize] == r {
-                sc.reps[kept] = r;
-                kept += 1;
-            }
-        }
-        sc.reps.truncate(kept);
-        lambda *= 2.0;
+        let ri = r as usize;
+        sc.list_pool[ri] = pool as u8;
+        sc.list_start[ri] = start;
+        sc.list_len[ri] = if anchored {
+            0
+        } else {
+            sc.pools[pool].len() as u32 - start
+        };
     }
 }
 
