@@ -110,9 +110,34 @@ pub(crate) fn cluster_vccs(
 ) -> usize {
     let n = g.len();
     let m = vccs_metric(p.supervoxel_size_m);
-    let min_points = p.min_seed_points;
     labels[..n].iter_mut().for_each(|l| *l = NONE);
     sc.frontier.clear();
+    let seeds = plant_seeds(g, cells, p.min_seed_points, sc, labels);
+    attach_to_anchors(g, &m, sc, labels);
+    sc.frontier.sort_unstable();
+    let rounds = expansion_rounds(p.supervoxel_size_m, p.voxel_size_m);
+    for _ in 0..rounds {
+        if sc.frontier.is_empty() {
+            break;
+        }
+        expand(g, &m, sc, labels);
+        update_centroids(g, labels, seeds as usize, sc);
+        sc.next.sort_unstable();
+        core::mem::swap(&mut sc.frontier, &mut sc.next);
+    }
+    label_leftovers(g, labels, seeds, sc);
+    super::exchange::compact(labels, n, g.nodes(), &mut sc.remap, roots)
+}
+
+/// Seeds one supervoxel per R-cell holding at least `min_points` voxels (at the voxel
+/// nearest the cell's centre) and puts the seeds on the frontier; returns the seed count.
+fn plant_seeds(
+    g: &WorkGraph,
+    cells: &[(u64, u32)],
+    min_points: usize,
+    sc: &mut VccsScratch,
+    labels: &mut [u32],
+) -> u32 {
     let mut seeds = 0u32;
     let mut i = 0;
     while i < cells.len() {
@@ -132,6 +157,13 @@ pub(crate) fn cluster_vccs(
         }
         i = j;
     }
+    seeds
+}
+
+/// Gives every unseeded voxel beside an anchor (a live supervoxel outside the working set)
+/// the nearest such anchor and puts it on the frontier, so anchors grow like seeds.
+fn attach_to_anchors(g: &WorkGraph, m: &Metric, sc: &mut VccsScratch, labels: &mut [u32]) {
+    let n = g.len();
     for (u, label) in labels[..n].iter_mut().enumerate() {
         if *label != NONE {
             continue;
@@ -150,46 +182,41 @@ pub(crate) fn cluster_vccs(
             sc.frontier.push(u as u32);
         }
     }
-    sc.frontier.sort_unstable();
-    let rounds = expansion_rounds(p.supervoxel_size_m, p.voxel_size_m);
-    for _ in 0..rounds {
-        if sc.frontier.is_empty() {
-            break;
-        }
-        let stamp = sc.next_stamp();
-        sc.next.clear();
-        for fi in 0..sc.frontier.len() {
-            let u = sc.frontier[fi] as usize;
-            let c = labels[u];
-            let [cp, cn, cc] = match c as usize {
-                a if a >= n => [&g.pos_m[a], &g.normal[a], &g.rgb[a]],
-                s => {
-                    let [p, q, r] = &sc.centroid[s];
-                    [p, q, r]
-                }
-            };
-            for &v in g.neighbours(u) {
-                let vi = v as usize;
-                if vi >= n || labels[vi] == c {
-                    continue;
-                }
-                let d = m.between([&g.pos_m[vi], cp], [&g.normal[vi], cn], [&g.rgb[vi], cc]);
-                if labels[vi] == NONE || d < sc.best[vi] {
-                    labels[vi] = c;
-                    sc.best[vi] = d;
-                    if sc.seen[vi] != stamp {
-                        sc.seen[vi] = stamp;
-                        sc.next.push(v);
-                    }
+}
+
+/// One expansion round: each frontier voxel offers its cluster to its neighbours, which take
+/// the nearest offer (against the cluster's centroid, or the anchor's own features); the
+/// voxels that changed form the next frontier in `sc.next`.
+fn expand(g: &WorkGraph, m: &Metric, sc: &mut VccsScratch, labels: &mut [u32]) {
+    let n = g.len();
+    let stamp = sc.next_stamp();
+    sc.next.clear();
+    for fi in 0..sc.frontier.len() {
+        let u = sc.frontier[fi] as usize;
+        let c = labels[u];
+        let [cp, cn, cc] = match c as usize {
+            a if a >= n => [&g.pos_m[a], &g.normal[a], &g.rgb[a]],
+            s => {
+                let [p, q, r] = &sc.centroid[s];
+                [p, q, r]
+            }
+        };
+        for &v in g.neighbours(u) {
+            let vi = v as usize;
+            if vi >= n || labels[vi] == c {
+                continue;
+            }
+            let d = m.between([&g.pos_m[vi], cp], [&g.normal[vi], cn], [&g.rgb[vi], cc]);
+            if labels[vi] == NONE || d < sc.best[vi] {
+                labels[vi] = c;
+                sc.best[vi] = d;
+                if sc.seen[vi] != stamp {
+                    sc.seen[vi] = stamp;
+                    sc.next.push(v);
                 }
             }
         }
-        update_centroids(g, labels, seeds as usize, sc);
-        sc.next.sort_unstable();
-        core::mem::swap(&mut sc.frontier, &mut sc.next);
     }
-    label_leftovers(g, labels, seeds, sc);
-    super::exchange::compact(labels, n, g.nodes(), &mut sc.remap, roots)
 }
 
 /// The seed of one R-cell (its (key, voxel) entries): the voxel nearest the cell's centroid,
