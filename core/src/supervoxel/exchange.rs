@@ -20,6 +20,37 @@ pub(super) fn exchange(
     sc: &mut BpScratch,
     labels: &mut [u32],
 ) {
+    let n = g.len();
+    representatives(g, sc, labels);
+    let rep = &sc.rep;
+    par::fill(&mut sc.dist[..n], 512, &|u| {
+        to_rep(g, m, u, &rep[labels[u] as usize])
+    });
+    let labels_now: &[u32] = labels;
+    par::fill(&mut sc.boundary[..n], 512, &|u| {
+        g.neighbours(u)
+            .iter()
+            .any(|&v| labels_now[v as usize] != labels_now[u])
+    });
+    sc.active.clear();
+    for u in 0..n {
+        if sc.boundary[u] {
+            sc.active.push(u as u32);
+        }
+    }
+    for _ in 0..MAX_SWEEPS {
+        let changes = sweep(g, m, s_max, sc, labels);
+        if changes == 0 || changes < min_changes {
+            break;
+        }
+        sc.next.sort_unstable();
+        core::mem::swap(&mut sc.active, &mut sc.next);
+    }
+}
+
+/// Labels every voxel with its fusion root and sets each cluster's representative: the mean
+/// position and colour and the normalised mean normal of its voxels (an anchor's own features).
+fn representatives(g: &WorkGraph, sc: &mut BpScratch, labels: &mut [u32]) {
     let (n, nodes) = (g.len(), g.nodes());
     sc.rep[..n].iter_mut().for_each(|r| *r = [[0.0; 3]; 3]);
     for (u, label) in labels[..n].iter_mut().enumerate() {
@@ -41,59 +72,44 @@ pub(super) fn exchange(
             (0..3).for_each(|a| (p[a], q[a], c[a]) = (p[a] * inv, q[a] / len, c[a] * inv));
         }
     }
-    let rep = &sc.rep;
-    par::fill(&mut sc.dist[..n], 512, &|u| {
-        to_rep(g, m, u, &rep[labels[u] as usize])
-    });
-    let labels_now: &[u32] = labels;
-    par::fill(&mut sc.boundary[..n], 512, &|u| {
-        g.neighbours(u)
-            .iter()
-            .any(|&v| labels_now[v as usize] != labels_now[u])
-    });
-    sc.active.clear();
-    for u in 0..n {
-        if sc.boundary[u] {
-            sc.active.push(u as u32);
-        }
-    }
-    for _ in 0..MAX_SWEEPS {
-        let stamp = sc.next_stamp();
-        sc.next.clear();
-        let mut changes = 0u32;
-        for ai in 0..sc.active.len() {
-            let u = sc.active[ai] as usize;
-            let (mut best, mut best_d) = (labels[u], sc.dist[u]);
-            for &v in g.neighbours(u) {
-                let b = labels[v as usize];
-                if b != labels[u] && b != best && sc.size[b as usize] < s_max {
-                    let d = to_rep(g, m, u, &sc.rep[b as usize]);
-                    if d < best_d {
-                        (best, best_d) = (b, d);
-                    }
-                }
-            }
-            if best == labels[u] {
-                continue;
-            }
-            sc.size[labels[u] as usize] -= 1;
-            sc.size[best as usize] += 1;
-            labels[u] = best;
-            sc.dist[u] = best_d;
-            changes += 1;
-            for &v in g.neighbours(u) {
-                if (v as usize) < n && sc.visited[v as usize] != stamp {
-                    sc.visited[v as usize] = stamp;
-                    sc.next.push(v);
+}
+
+/// One sweep over the active voxels: each moves to the adjacent cluster whose representative
+/// is nearest, if nearer than its own and that cluster is below `s_max`; the moved voxels'
+/// neighbours form the next active list in `sc.next`. Returns the moves.
+fn sweep(g: &WorkGraph, m: &Metric, s_max: u32, sc: &mut BpScratch, labels: &mut [u32]) -> u32 {
+    let n = g.len();
+    let stamp = sc.next_stamp();
+    sc.next.clear();
+    let mut changes = 0u32;
+    for ai in 0..sc.active.len() {
+        let u = sc.active[ai] as usize;
+        let (mut best, mut best_d) = (labels[u], sc.dist[u]);
+        for &v in g.neighbours(u) {
+            let b = labels[v as usize];
+            if b != labels[u] && b != best && sc.size[b as usize] < s_max {
+                let d = to_rep(g, m, u, &sc.rep[b as usize]);
+                if d < best_d {
+                    (best, best_d) = (b, d);
                 }
             }
         }
-        if changes == 0 || changes < min_changes {
-            break;
+        if best == labels[u] {
+            continue;
         }
-        sc.next.sort_unstable();
-        core::mem::swap(&mut sc.active, &mut sc.next);
+        sc.size[labels[u] as usize] -= 1;
+        sc.size[best as usize] += 1;
+        labels[u] = best;
+        sc.dist[u] = best_d;
+        changes += 1;
+        for &v in g.neighbours(u) {
+            if (v as usize) < n && sc.visited[v as usize] != stamp {
+                sc.visited[v as usize] = stamp;
+                sc.next.push(v);
+            }
+        }
     }
+    changes
 }
 
 /// Distance from voxel `u` to a region mean.

@@ -40,16 +40,7 @@ pub(super) fn record_in_parallel(
     report: &mut TrackReport,
 ) -> bool {
     let blocks = map.block_count();
-    let [mut recorded, mut inserts] = [0u32; 2];
-    // Per block of the chunk: its first change and its first insert.
-    let mut starts = [[0u32; 2]; CHUNK];
-    for ((&b, scan), start) in chunk.iter().zip(scans).zip(starts.iter_mut()) {
-        *start = [recorded, inserts];
-        if (b as usize) < blocks {
-            recorded += scan.changes().len() as u32;
-            inserts += scan.untracked;
-        }
-    }
+    let (starts, [recorded, inserts]) = chunk_starts(chunk, scans, blocks);
     let base = changes.len();
     let (free, writer) = surface.parallel_inserts();
     if base + recorded as usize > changes.capacity() || inserts as usize > free.len() {
@@ -102,6 +93,33 @@ pub(super) fn record_in_parallel(
         }
     });
     surface.commit_inserts(inserts as usize);
+    count_chunk(map, chunk, scans, report);
+    true
+}
+
+/// Per block of the chunk, its first change and its first insert (prefix sums over the
+/// scans); with the chunk's totals.
+fn chunk_starts(
+    chunk: &[u32],
+    scans: &[BlockScan],
+    blocks: usize,
+) -> ([[u32; 2]; CHUNK], [u32; 2]) {
+    let [mut recorded, mut inserts] = [0u32; 2];
+    let mut starts = [[0u32; 2]; CHUNK];
+    for ((&b, scan), start) in chunk.iter().zip(scans).zip(starts.iter_mut()) {
+        *start = [recorded, inserts];
+        if (b as usize) < blocks {
+            recorded += scan.changes().len() as u32;
+            inserts += scan.untracked;
+        }
+    }
+    (starts, [recorded, inserts])
+}
+
+/// The serial tail of a recorded chunk: its counts into `report`, and removed voxels leave
+/// their supervoxel in the map.
+fn count_chunk(map: &mut VoxelMap, chunk: &[u32], scans: &[BlockScan], report: &mut TrackReport) {
+    let blocks = map.block_count();
     for (&b, scan) in chunk.iter().zip(scans) {
         if (b as usize) >= blocks {
             continue;
@@ -114,7 +132,6 @@ pub(super) fn record_in_parallel(
             }
         }
     }
-    true
 }
 
 /// The change recorded for scanned `change` of the voxel in `slot`.
