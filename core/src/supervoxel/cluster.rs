@@ -19,7 +19,7 @@
 //!   ended at. Later frames re-estimate both from the map's R-cells (`cells.rs`) and ask for
 //!   round((|U′| − room) / s_nom) new supervoxels, room being what the anchors lack to s_nom,
 //!   with fusion capped at `LAMBDA_CAP` times that λ. Calls stay full until the map counts
-//!   `MIN_NOMINAL_CELLS` cells. Why: the paper compares BP and VCCS at the same R, and one view is a poor sample
+//!   `MIN_NOMINAL_CELLS` cells (the rules: `nominal.rs`). Why: the paper compares BP and VCCS at the same R, and one view is a poor sample
 //!   of the map's supervoxel size.
 //! - **Size rule.** Merges stop at `max_size_ratio` · s_nom voxels, except that a region below
 //!   `min_size_ratio` · s_nom may still join one of up to twice that.
@@ -34,6 +34,7 @@ use super::assign::AssignScratch;
 use super::bp::{cluster_boundary_preserving, BpParams, BpScratch};
 use super::cells::CellCounts;
 use super::graph::{Metric, WorkGraph, DEGREE};
+use super::nominal::{Call, Nominal, Target};
 use super::stats::Contribution;
 use super::surface::{Snapshot, SurfaceSet, NORMAL_SCALE};
 use super::track::{Change, ChangeKind};
@@ -46,19 +47,6 @@ use crate::map::VoxelMap;
 use crate::mem::{bytes, filled, reserved};
 use alloc::vec::Vec;
 
-/// Calls stay full clusterings until the map counts at least this many R-cells (about 1 m² at
-/// R = 0.25 m). Why: a first view of a few voxels (its depth mostly invalid) fixed s_nom = 1
-/// voxel, and every later frame then asked for one supervoxel per new voxel and filled the
-/// arena (`core/tests/supervoxels.rs`). Of those full calls, one that clusters fewer voxels
-/// than the nominal was fixed from, over at least a quarter of these cells, is a fringe: it
-/// takes that nominal size for its size rule and only counts the nominal's cells anew
-/// (`cluster`).
-const MIN_NOMINAL_CELLS: usize = 16;
-/// A progressive call's λ cap, in units of the λ the full clustering stopped at. With 1 (the
-/// same energy trade-off) progressive maps ended with 1.3-1.4× the supervoxels of a full
-/// re-clustering, frontier regions stopping one or two doublings short of joining their
-/// neighbours; with 4 the counts are within 0.98-1.23× and purity stays within 0.4 point.
-const LAMBDA_CAP: f32 = 4.0;
 /// Per-slot roles within one clustering call.
 pub(super) const ANCHOR: u8 = 1;
 pub(super) const TOUCHED: u8 = 2;
@@ -106,60 +94,6 @@ pub struct ClusterReport {
     pub released: u32,
     /// Slots reported dirty.
     pub dirty: u32,
-}
-
-/// What a full clustering fixed for the later calls: the largest so far, or the latest while
-/// none counted [`MIN_NOMINAL_CELLS`] cells (fringe calls excepted, see `cluster`).
-#[derive(Debug, Clone, Copy)]
-struct Nominal {
-    /// Its working voxels.
-    voxels: usize,
-    /// s_nom: the map's clustered voxels over its supervoxels K (those the call asked for
-    /// plus the ones that existed before it).
-    size: f32,
-    /// The λ its fusion stopped at.
-    lambda: f32,
-    /// Counted R-cells of the map's clustered voxels after it, then after each fringe call.
-    cells: usize,
-    /// ... after it alone.
-    fixed_cells: usize,
-    /// K per counted R-cell.
-    per_cell: f32,
-}
-
-/// The kind of a clustering call.
-#[derive(Debug, Clone, Copy)]
-enum Call {
-    /// New voxels against the old supervoxels, sized by the nominal.
-    Progressive(Nominal),
-    /// A full call on a fringe of new voxels along old supervoxels, sized by the nominal.
-    Fringe(Nominal),
-    /// A full call that sizes itself (and may fix the nominal).
-    Full,
-}
-
-/// What a call asks of its clusterer.
-struct Target {
-    /// Target count K (new supervoxels; anchors are not counted).
-    k: usize,
-    /// Nominal size s_nom of the size rule, voxels.
-    s_nom: f32,
-    /// λ at which fusion stops.
-    lambda_max: f32,
-}
-
-impl Nominal {
-    /// s_nom of the map as it is now: its clustered voxels over the count a full clustering
-    /// would ask for, estimated as `per_cell` times its counted R-cells; with the λ cap scaled
-    /// alike (λ per nominal supervoxel stays as the full clustering set it).
-    fn now(&self, occupancy: &CellCounts) -> (f32, f32) {
-        let k = self.per_cell * occupancy.counted() as f32;
-        if k < 1.0 {
-            return (self.size, self.lambda);
-        }
-        let size = occupancy.voxels() as f32 / k;
-        (size, self.lambda * size / self.size)
-    }
 }
 
 /// Reusable state of the clustering stage.
@@ -239,12 +173,6 @@ impl Clusterer {
             + bytes::<(u32, u32, u32)>(a)
     }
 
-    /// The nominal of a progressive call, `None` for a full clustering.
-    fn progressive(&self, arena: &SupervoxelArena) -> Option<Nominal> {
-        self.nominal
-            .filter(|nom| arena.live_count() > 0 && nom.cells >= MIN_NOMINAL_CELLS)
-    }
-
     /// Slots changed by the last call.
     pub fn dirty(&self) -> &[u32] {
         &self.dirty
@@ -300,14 +228,22 @@ impl Clusterer {
         if n > 0 {
             self.graph.build_graph(map, surface);
             self.add_anchors(arena, &mut report);
-            let call = self.call_kind(arena, n);
+            let call = Call::of(self.nominal, arena.live_count(), n);
             let target = self.target(call, n, config, voxel_m, pcl, &report);
             report.target_clusters = target.k as u32;
             let live_before = arena.live_count();
             let m = self.run_clusterer(call, &target, config, voxel_m, pcl);
             report.clusters = m as u32;
             self.assign_slots(map, surface, arena, classes, m, &mut report);
-            self.fix_nominal(call, n, target.k + live_before);
+            let (k_all, lambda_end) = (target.k + live_before, self.bp.lambda_end);
+            Nominal::fix(
+                &mut self.nominal,
+                call,
+                n,
+                k_all,
+                &self.occupancy,
+                lambda_end,
+            );
         }
         for c in changes {
             if c.kind == ChangeKind::Removed {
@@ -318,24 +254,6 @@ impl Clusterer {
         report.dirty = self.dirty.len() as u32;
         report.uncounted_voxels = self.occupancy.lost.wrapping_sub(lost_before);
         report
-    }
-
-    /// What kind of call this is (module doc, "Target count").
-    fn call_kind(&self, arena: &SupervoxelArena, n: usize) -> Call {
-        if let Some(nominal) = self.progressive(arena) {
-            return Call::Progressive(nominal);
-        }
-        // A full call on a map with live supervoxels (too small yet for progressive calls)
-        // that clusters fewer voxels than fixed the nominal size, over a quarter of the cells
-        // progressive calls need: a fringe of new voxels along the old surface. Its size rule
-        // takes the nominal size for the map as it is, and it leaves the nominal as it is but
-        // for its cells. Why: the fringe's own size, after a wide first view, is a few voxels;
-        // fed back into s_nom it shrinks call after call. Other calls (after a first view of a
-        // few voxels or cells) size and fix as a first one.
-        let fringe = self.nominal.filter(|nom| {
-            arena.live_count() > 0 && n <= nom.voxels && 4 * nom.fixed_cells >= MIN_NOMINAL_CELLS
-        });
-        fringe.map_or(Call::Full, Call::Fringe)
     }
 
     /// The call's target count K, the nominal size of its size rule and its λ cap (module
@@ -355,36 +273,27 @@ impl Clusterer {
             (Call::Progressive(_), ClusterMethod::BoundaryPreserving) => 0,
             _ => self.grid_sample(r_m, pcl),
         };
-        let full = |k: usize, s_nom: f32| Target {
-            k,
-            s_nom,
-            lambda_max: f32::INFINITY,
-        };
         match call {
             Call::Progressive(nominal) => {
-                let (s_nom, lambda) = nominal.now(&self.occupancy);
-                // Anchors below s_nom take new voxels first; the rest forms new ones.
-                let room: f32 = (0..self.graph.anchor_count())
-                    .map(|a| (s_nom - self.graph.node_size(n + a) as f32).max(0.0))
-                    .sum();
+                let graph = &self.graph;
+                let room_of = |s_nom: f32| {
+                    (0..graph.anchor_count())
+                        .map(|a| (s_nom - graph.node_size(n + a) as f32).max(0.0))
+                        .sum()
+                };
                 // Dissolved supervoxels are asked for again, one each. (Had every live one
                 // been dissolved, this would be a full call, which counts them anew.)
                 let fresh = n.saturating_sub(report.reclustered as usize);
-                let k = libm::roundf((fresh as f32 - room).max(0.0) / s_nom) as usize
-                    + report.reclustered_supervoxels as usize;
-                Target {
-                    k,
-                    s_nom,
-                    lambda_max: lambda * LAMBDA_CAP,
-                }
+                let dissolved = report.reclustered_supervoxels as usize;
+                Target::progressive(&nominal, &self.occupancy, room_of, fresh, dissolved)
             }
             Call::Fringe(nominal) => {
                 let k = cells + self.unreached_components(pcl, expansion_rounds(r_m, voxel_m));
-                full(k, nominal.now(&self.occupancy).0)
+                Target::full(k, nominal.now(&self.occupancy).0)
             }
             Call::Full => {
                 let k = cells + self.unreached_components(pcl, expansion_rounds(r_m, voxel_m));
-                full(k.max(1), n as f32 / k.max(1) as f32)
+                Target::full(k.max(1), n as f32 / k.max(1) as f32)
             }
         }
     }
@@ -441,35 +350,6 @@ impl Clusterer {
                     &mut self.roots,
                 )
             }
-        }
-    }
-
-    /// After a full call of `n` working voxels that leaves `k_all` supervoxels: the largest
-    /// full clustering so far (any while none counted enough cells) fixes s_nom, the λ cap
-    /// and K per R-cell, over the whole map once its voxels are counted in their cells (a
-    /// full call after a too-small one has old supervoxels). A fringe only counts the
-    /// nominal's cells anew.
-    fn fix_nominal(&mut self, call: Call, n: usize, k_all: usize) {
-        let replace = |nom: Nominal| nom.cells < MIN_NOMINAL_CELLS || n > nom.voxels;
-        match call {
-            Call::Progressive(_) => {}
-            Call::Fringe(_) => {
-                if let Some(nom) = self.nominal.as_mut() {
-                    nom.cells = self.occupancy.counted();
-                }
-            }
-            Call::Full if self.nominal.is_none_or(replace) => {
-                let (cells, k_all) = (self.occupancy.counted(), k_all.max(1));
-                self.nominal = Some(Nominal {
-                    voxels: n,
-                    size: self.occupancy.voxels().max(1) as f32 / k_all as f32,
-                    lambda: self.bp.lambda_end,
-                    cells,
-                    fixed_cells: cells,
-                    per_cell: k_all as f32 / cells.max(1) as f32,
-                });
-            }
-            Call::Full => {}
         }
     }
 
@@ -614,7 +494,7 @@ impl Clusterer {
         config: &SupervoxelConfig,
         report: &mut ClusterReport,
     ) {
-        let (mut budget, s_nom) = match self.progressive(arena) {
+        let (mut budget, s_nom) = match Nominal::progressive(self.nominal, arena.live_count()) {
             Some(nom) if config.recluster_changes > 0.0 => {
                 let s_nom = nom.now(&self.occupancy).0;
                 let budget = config.recluster_budget * (self.graph.len() as f32 + s_nom);

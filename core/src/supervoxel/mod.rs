@@ -15,6 +15,7 @@ mod config;
 mod count;
 mod exchange;
 mod graph;
+mod nominal;
 mod record;
 mod scan;
 mod stats;
