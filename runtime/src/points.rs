@@ -748,7 +748,7 @@ mod tests {
             dir.path().join("s_sem_label_all.npy"),
         );
         write_npy(&verts, "<f4", false, "(3, 6)", &f32_bytes(&[1.0; 18]));
-        // int64 2^32 + 5 used to read as 5.
+        // int64 2^32 + 5 must not wrap to 5.
         let big = (1i64 << 32) + 5;
         write_npy(&labels, "<i8", false, "(3,)", &i64_bytes(&[3, 7, big]));
         assert_eq!(

@@ -16,12 +16,9 @@
 //! arrived (candidate, untracked) or left (tracked, no longer a candidate). A block edited since
 //! its last scan (`VoxelMap::block_edits`: a voxel relabelled by label fusion, a public write
 //! to it or to a +x/+y/+z neighbour its cubes reach into) is tested whatever its count, so
-//! label changes are found on the next scan. Why: the change test of the tracked voxels was
-//! most of the block scan, the stage's largest phase at 1 cm, and what it finds there is
-//! integration's gradual drift, which only renews snapshots, refreshes statistics and counts
-//! towards re-clustering a drifted supervoxel. Found up to `period - 1` scans late, drift over
-//! several frames is often one change instead of several, so a frame records fewer changes
-//! and `recluster_changes` counts fewer per member.
+//! label changes are found on the next scan. Why: testing every tracked voxel is most of the
+//! block scan at 1 cm, and what it finds there is integration's gradual drift; found up to
+//! `period - 1` scans late, drift over several frames often counts as one change.
 //! A tracked voxel still without a supervoxel (one the working set or the arena had no room
 //! for, `cluster.rs`'s policies) is likewise found again at its block's next drift test.
 //! Simplification: an untested tracked candidate is counted on the surface without its normal
