@@ -1,6 +1,6 @@
 //! `marching_cubes`: the fused surface as a welded, consistently oriented triangle mesh in world
 //! metres, with each vertex's colour and label taken from the nearer voxel of its edge. An export
-//! path: it allocates freely.
+//! path: it allocates its output and a vertex and a triangle buffer per run of blocks.
 //!
 //! Every cube whose lowest corner is a voxel of an allocated block is visited, including cubes
 //! that reach into the +x/+y/+z neighbour blocks. A cube counts only when all eight corners have
@@ -39,7 +39,7 @@ struct Vertex {
     label: u8,
 }
 
-/// What one block's cubes produced.
+/// What the cubes of a run of blocks produced.
 #[derive(Default)]
 struct BlockMesh {
     vertices: Vec<Vertex>,
@@ -52,23 +52,33 @@ pub fn marching_cubes(map: &VoxelMap, min_weight: u8) -> Mesh {
     let min_weight = min_weight.max(1);
     let mut order: Vec<u32> = (0..map.block_count() as u32).collect();
     order.sort_unstable_by_key(|&i| map.block_coord(i));
-    let per_block = map_blocks(&order, |i| block_mesh(map, map.block_coord(i), min_weight));
-    weld(per_block)
+    let per_run = map_runs(&order, |run| {
+        let mut out = BlockMesh::default();
+        for &i in run {
+            block_mesh(map, map.block_coord(i), min_weight, &mut out);
+        }
+        out
+    });
+    weld(per_run)
 }
 
+/// Blocks per parallel task: enough that the buffers a task grows cost few allocations, few
+/// enough that a map of a few hundred blocks still splits across the cores.
+const BLOCKS_PER_RUN: usize = 32;
+
 #[cfg(feature = "rayon")]
-fn map_blocks<F: Fn(u32) -> BlockMesh + Sync>(order: &[u32], f: F) -> Vec<BlockMesh> {
+fn map_runs<F: Fn(&[u32]) -> BlockMesh + Sync>(order: &[u32], f: F) -> Vec<BlockMesh> {
     use rayon::prelude::*;
-    order.par_iter().map(|&i| f(i)).collect()
+    order.par_chunks(BLOCKS_PER_RUN).map(&f).collect()
 }
 
 #[cfg(not(feature = "rayon"))]
-fn map_blocks<F: Fn(u32) -> BlockMesh>(order: &[u32], f: F) -> Vec<BlockMesh> {
-    order.iter().map(|&i| f(i)).collect()
+fn map_runs<F: Fn(&[u32]) -> BlockMesh>(order: &[u32], f: F) -> Vec<BlockMesh> {
+    order.chunks(BLOCKS_PER_RUN).map(f).collect()
 }
 
-/// Triangles of the 512 cubes whose lowest corner lies in block `coord`.
-fn block_mesh(map: &VoxelMap, coord: BlockCoord, min_weight: u8) -> BlockMesh {
+/// Appends the triangles of the 512 cubes whose lowest corner lies in block `coord`.
+fn block_mesh(map: &VoxelMap, coord: BlockCoord, min_weight: u8, out: &mut BlockMesh) {
     // Block `coord + (k & 1, k >> 1 & 1, k >> 2)` for k in 0..8: the cube corners reach these.
     let mut blocks: [Option<&Block>; 8] = [None; 8];
     for (k, slot) in blocks.iter_mut().enumerate() {
@@ -81,18 +91,16 @@ fn block_mesh(map: &VoxelMap, coord: BlockCoord, min_weight: u8) -> BlockMesh {
     }
     let side = BLOCK_SIDE as i32;
     let origin = [coord[0] * side, coord[1] * side, coord[2] * side];
-    let mut out = BlockMesh::default();
     for z in 0..side {
         for y in 0..side {
             for x in 0..side {
                 if let Some(corners) = cube_corners(&blocks, [x, y, z], min_weight) {
                     let base = [origin[0] + x, origin[1] + y, origin[2] + z];
-                    polygonise(map.voxel_size_m(), base, &corners, &mut out);
+                    polygonise(map.voxel_size_m(), base, &corners, out);
                 }
             }
         }
     }
-    out
 }
 
 /// The cube's eight corner voxels (classic numbering), if all are present and observed enough.
@@ -161,8 +169,8 @@ fn polygonise(voxel_m: f32, base: VoxelIndex, corners: &[&Voxel; 8], out: &mut B
 
 /// Joins the blocks' outputs: vertices sorted by edge name with duplicates dropped (a shared
 /// edge gives bit-identical vertices from either cube), triangles in block order.
-fn weld(per_block: Vec<BlockMesh>) -> Mesh {
-    let mut vertices: Vec<Vertex> = per_block
+fn weld(per_run: Vec<BlockMesh>) -> Mesh {
+    let mut vertices: Vec<Vertex> = per_run
         .iter()
         .flat_map(|b| b.vertices.iter().copied())
         .collect();
@@ -174,10 +182,10 @@ fn weld(per_block: Vec<BlockMesh>) -> Mesh {
             .map(|i| i as u32)
     };
     let mut mesh = Mesh {
-        triangles: Vec::with_capacity(per_block.iter().map(|b| b.triangles.len()).sum()),
+        triangles: Vec::with_capacity(per_run.iter().map(|b| b.triangles.len()).sum()),
         ..Mesh::default()
     };
-    for block in &per_block {
+    for block in &per_run {
         for tri in &block.triangles {
             // Every triangle key was pushed as a vertex by the same cube.
             if let (Ok(a), Ok(b), Ok(c)) = (index_of(&tri[0]), index_of(&tri[1]), index_of(&tri[2]))
