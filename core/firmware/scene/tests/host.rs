@@ -1,6 +1,7 @@
 //! The firmware example's workload on the host: the same map for 1 and 2 threads, what the
-//! frames leave in it, the budget against what `Engine::new` allocates, and no allocation in
-//! the frames after warm-up. CI compares the summary with the firmware's (`.ci/run`).
+//! frames leave in it, the same map as the firmware built on the emulated Cortex-M4 (when CI
+//! names its output), the budget against what `Engine::new` allocates, and no allocation in
+//! the frames after warm-up.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicIsize, AtomicUsize, Ordering};
@@ -99,6 +100,34 @@ fn one_and_two_threads_build_the_same_labelled_map() {
     assert!(
         s.supervoxels >= 20 && s.labelled_voxels >= s.surface_voxels / 2,
         "{s}"
+    );
+}
+
+/// CI (`.ci/run`) runs the firmware under QEMU first and names the file holding what it printed.
+const FIRMWARE_OUTPUT: &str = "SVSEG_FIRMWARE_OUTPUT";
+
+#[test]
+fn the_firmware_built_the_same_map_bit_for_bit() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(path) = std::env::var_os(FIRMWARE_OUTPUT) else {
+        println!("skipped: {FIRMWARE_OUTPUT} does not name the firmware's output (README, On a microcontroller)");
+        return;
+    };
+    let printed = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{FIRMWARE_OUTPUT}={}: {e}", path.display()));
+    let firmware = printed.lines().find(|l| l.starts_with("map "));
+    let host = pool(2).install(|| {
+        let mut engine = Engine::new(config(), None, Frozen).unwrap();
+        run(&mut engine, &mut Images::new()).unwrap().to_string()
+    });
+    println!(
+        "host     {host}\nfirmware {}",
+        firmware.unwrap_or("(no map line)")
+    );
+    assert_eq!(
+        firmware,
+        Some(host.as_str()),
+        "the Cortex-M4 firmware's map differs from the host's; it printed:\n{printed}"
     );
 }
 
