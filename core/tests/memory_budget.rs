@@ -75,7 +75,7 @@ fn model(k: usize, weighting: LabelWeighting) -> Model {
 /// A change to a configuration.
 type Edit = fn(&mut Config);
 
-/// Every mode at 2 cm, and svconv with each capacity doubled, halved or set odd.
+/// Every mode at 2 cm, svconv with each capacity doubled, halved or set odd, and the defaults.
 fn configs() -> Vec<(String, Config, Option<LabelWeighting>)> {
     let base = |mode: Mode| {
         let mut c = Config::with_voxel_size(0.02);
@@ -115,6 +115,8 @@ fn configs() -> Vec<(String, Config, Option<LabelWeighting>)> {
         edit(&mut c);
         out.push((format!("svconv {name}"), c, posterior));
     }
+    // The desktop row of README's budget table: the defaults (1 cm, 65,536 blocks).
+    out.push(("svconv defaults".into(), Config::default(), posterior));
     let mut sf = base(Mode::Sf);
     sf.labels.sf_max_voxels = 12345;
     out.push(("sf voxels 12345".into(), sf, None));
