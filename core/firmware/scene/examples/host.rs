@@ -1,6 +1,6 @@
 //! The firmware example's workload on the host, in a 2-thread rayon pool with the SIMD kernels
-//! the CPU has: prints the summary line the firmware prints over semihosting, which CI
-//! compares (`.ci/run`), and the engine's memory budget.
+//! the CPU has: prints the summary line the firmware prints over semihosting (the test `host`
+//! compares the two), and the engine's memory budget.
 
 use svseg_core::{Engine, MemoryBudget, StdClock};
 use svseg_firmware_scene::{config, run, BudgetLine, Images};

@@ -1,7 +1,7 @@
 //! The firmware example's workload, shared by the Cortex-M4 firmware
-//! (`core/firmware/mps2-an386`) and its host twin (`examples/host.rs`), so both integrate the
-//! same frames with the same configuration and print the same summary line; CI compares the
-//! two lines (`.ci/run`).
+//! (`core/firmware/mps2-an386`) and the host (`tests/host.rs`, `examples/host.rs`), so both
+//! integrate the same frames with the same configuration and print the same summary line;
+//! CI has the host test compare the two (`.ci/run`).
 //!
 //! The scene is a floor plane with a box on it, seen by an 80×60 depth camera pitched down
 //! that slides sideways over [`FRAMES`] frames; depth, colour and 2D labels (with a sprinkle of
@@ -38,7 +38,7 @@ const BOX_MAX_M: [f32; 3] = [0.12, FLOOR_Y_M, 1.14];
 /// The microcontroller configuration: 2 cm voxels, room for 160 blocks (1.25 MiB of voxels),
 /// depth to 1.2 m, four classes, and the `psf` mode, which runs label fusion, supervoxels,
 /// their Bayes fusion and the CRF without a network. Every capacity is sized to the scene
-/// (1.3-2 times what it uses).
+/// (1.4-2.3 times what it uses).
 pub fn config() -> Config {
     let mut c = Config::with_voxel_size(0.02);
     c.segment.mode = Mode::Psf;
