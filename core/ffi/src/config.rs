@@ -204,3 +204,24 @@ pub unsafe extern "C" fn svseg_config_default(out: *mut SvsegConfig) -> SvsegSta
         })())
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_c_view_of_a_configuration_maps_back_to_it() {
+        let mut psf = Config::with_voxel_size(0.02);
+        psf.segment.mode = Mode::Psf;
+        psf.integration.truncation_m = 0.05;
+        psf.map.max_blocks = 1234;
+        for config in [Config::default(), psf] {
+            assert_eq!(SvsegConfig::from_core(&config).to_core(), Ok(config));
+        }
+        for (i, mode) in MODES.iter().enumerate() {
+            let mut c = Config::default();
+            c.segment.mode = *mode;
+            assert_eq!(SvsegConfig::from_core(&c).mode, i as i32);
+        }
+    }
+}

@@ -41,10 +41,11 @@ impl Shared {
     }
 }
 
-/// The pool and its call-running worker.
+/// The pool and its call-running worker (the pool's threads end once the worker has returned
+/// and the pool is dropped).
 pub(crate) struct Driver {
     shared: Arc<Shared>,
-    pool: rayon::ThreadPool,
+    _pool: rayon::ThreadPool,
 }
 
 impl Driver {
@@ -60,7 +61,10 @@ impl Driver {
         });
         let worker = Arc::clone(&shared);
         pool.spawn(move || serve(&worker));
-        Ok(Driver { shared, pool })
+        Ok(Driver {
+            shared,
+            _pool: pool,
+        })
     }
 
     /// Runs `f` on the pool's call worker and returns when it has finished. Callers hold the
@@ -85,8 +89,6 @@ impl Drop for Driver {
     fn drop(&mut self) {
         *self.shared.lock() = Slot::Quit;
         self.shared.changed.notify_all();
-        // The pool's drop lets its threads finish once the worker has returned.
-        let _ = &self.pool;
     }
 }
 
