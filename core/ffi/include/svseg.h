@@ -27,8 +27,8 @@ enum SvsegStatus
    */
   SVSEG_ERR_NULL = 1,
   /**
-   * An argument outside its range: a non-finite query point, a depth unit that is not
-   * finite and positive, a buffer length that is not a whole number of pixels.
+   * An argument outside its range: a non-finite query point, a misaligned buffer pointer,
+   * a length beyond the address space, confidences without labels.
    */
   SVSEG_ERR_ARGUMENT = 2,
   /**
@@ -45,7 +45,8 @@ enum SvsegStatus
    */
   SVSEG_ERR_POSE = 5,
   /**
-   * A configuration value outside its documented range.
+   * A configuration value outside its documented range (also a depth unit that is not
+   * finite and positive).
    */
   SVSEG_ERR_CONFIG = 6,
   /**
@@ -418,15 +419,16 @@ typedef struct SvsegFrameReport {
    */
   uint32_t supervoxels;
   /**
-   * New supervoxels the full supervoxel arena refused (capacity event).
+   * Clusters the full supervoxel arena refused (capacity event).
    */
   uint32_t supervoxels_refused;
   /**
-   * Voxels left out of clustering because the working set was full (capacity event).
+   * New voxels that did not fit the clustering working set, deferred (capacity event).
    */
   uint32_t cluster_skipped_voxels;
   /**
-   * Voxels of overfull cells left out of the cluster counts (capacity event).
+   * Voxels that joined a supervoxel uncounted because the size-cell table was full
+   * (capacity event).
    */
   uint32_t cluster_uncounted_voxels;
   /**

@@ -98,11 +98,12 @@ pub struct SvsegFrameReport {
     pub surface_refused: u32,
     /// Live supervoxels after the frame.
     pub supervoxels: u32,
-    /// New supervoxels the full supervoxel arena refused (capacity event).
+    /// Clusters the full supervoxel arena refused (capacity event).
     pub supervoxels_refused: u32,
-    /// Voxels left out of clustering because the working set was full (capacity event).
+    /// New voxels that did not fit the clustering working set, deferred (capacity event).
     pub cluster_skipped_voxels: u32,
-    /// Voxels of overfull cells left out of the cluster counts (capacity event).
+    /// Voxels that joined a supervoxel uncounted because the size-cell table was full
+    /// (capacity event).
     pub cluster_uncounted_voxels: u32,
     /// Supervoxels predicted this frame.
     pub predicted: u32,

@@ -12,8 +12,8 @@ pub enum SvsegStatus {
     SVSEG_OK = 0,
     /// A required pointer argument was NULL.
     SVSEG_ERR_NULL = 1,
-    /// An argument outside its range: a non-finite query point, a depth unit that is not
-    /// finite and positive, a buffer length that is not a whole number of pixels.
+    /// An argument outside its range: a non-finite query point, a misaligned buffer pointer,
+    /// a length beyond the address space, confidences without labels.
     SVSEG_ERR_ARGUMENT = 2,
     /// An image buffer's length does not match `width * height` (colour: 3 bytes a pixel).
     SVSEG_ERR_IMAGE_SIZE = 3,
@@ -22,7 +22,8 @@ pub enum SvsegStatus {
     /// `T_W_C` is not finite, not rigid (rotation off orthonormal by more than 1e-3, a
     /// reflection, bottom row not 0 0 0 1) or translated by more than 1e4 m.
     SVSEG_ERR_POSE = 5,
-    /// A configuration value outside its documented range.
+    /// A configuration value outside its documented range (also a depth unit that is not
+    /// finite and positive).
     SVSEG_ERR_CONFIG = 6,
     /// The allocator could not provide the engine's fixed storage or an export buffer.
     SVSEG_ERR_OUT_OF_MEMORY = 7,
