@@ -102,14 +102,22 @@ fn decode(dataset: &Path, raw: &Path, labels: &Path) {
     }
 }
 
-/// The static library of this build (`target/<profile>/libsvseg_ffi.a`, beside the test's
-/// `deps/` folder).
+/// The static library of this build: the newest `libsvseg_ffi*.a` in the test's `deps/`
+/// folder (where `cargo test` leaves it) or beside it (where `cargo build` puts it).
 fn static_library() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
-    let profile_dir = exe.parent().and_then(Path::parent).unwrap();
-    let lib = profile_dir.join("libsvseg_ffi.a");
-    assert!(lib.is_file(), "{} not built", lib.display());
-    lib
+    let deps = exe.parent().unwrap();
+    let candidates = [deps, deps.parent().unwrap()]
+        .into_iter()
+        .flat_map(|dir| std::fs::read_dir(dir).unwrap())
+        .map(|entry| entry.unwrap().path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            name.starts_with("libsvseg_ffi") && name.ends_with(".a")
+        });
+    candidates
+        .max_by_key(|p| p.metadata().unwrap().modified().unwrap())
+        .expect("libsvseg_ffi.a is built with the tests")
 }
 
 /// Compiles the example; `None` (with a message) when there is no C compiler.
