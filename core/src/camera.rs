@@ -1,10 +1,87 @@
 //! Camera model and the borrowed view of one RGB-D frame that every stage reads.
 
 use crate::error::{Error, Result};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Quaternion, Rotation3, Translation3, UnitQuaternion,
+    Vector3,
+};
 
 /// A rigid camera-to-world transform (`T_W_C`).
 pub type Pose = Isometry3<f32>;
+
+/// Largest accepted deviation of `RᵀR` from identity. Dataset poses are written with a few
+/// significant digits (7-Scenes reaches 1.4e-4), so anything within this is rounding.
+pub const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
+/// Largest accepted absolute translation component of a pose, metres: far beyond any room,
+/// building or campus a stream maps, and small enough that every accepted pose is finite and
+/// representable as an f32 pose. Larger ones are corrupt (1e39 is not even a finite f32).
+pub const MAX_TRANSLATION_M: f64 = 1e4;
+/// Largest accepted deviation of the bottom row from `0 0 0 1`.
+const BOTTOM_ROW_TOLERANCE: f64 = 1e-6;
+
+/// Why a 4×4 camera-to-world matrix is not a usable pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PoseError {
+    /// An entry is NaN or infinite.
+    NonFinite,
+    /// Not a rigid transform: `deviation` from it, and which test failed.
+    NonRigid {
+        /// How far the failing test is from rigid.
+        deviation: f64,
+        /// The failing test.
+        reason: &'static str,
+    },
+    /// A translation component beyond [`MAX_TRANSLATION_M`].
+    OutOfRange {
+        /// The largest absolute translation component, metres.
+        translation_m: f64,
+    },
+}
+
+/// Checks that `m` is a finite rigid transform with a translation within
+/// [`MAX_TRANSLATION_M`] and converts it to a `Pose`. The rotation is re-orthonormalised
+/// (nearest rotation), so entries may move by up to the input's rounding.
+pub fn pose_from_matrix(m: &Matrix4<f64>) -> core::result::Result<Pose, PoseError> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return Err(PoseError::NonFinite);
+    }
+    let non_rigid = |deviation, reason| Err(PoseError::NonRigid { deviation, reason });
+    let bottom = m.row(3) - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0);
+    if bottom.amax() > BOTTOM_ROW_TOLERANCE {
+        return non_rigid(bottom.amax(), "bottom row is not 0 0 0 1");
+    }
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let orthonormal_deviation = (r.transpose() * r - Matrix3::identity()).amax();
+    if orthonormal_deviation > ORTHONORMAL_TOLERANCE {
+        return non_rigid(orthonormal_deviation, "rotation is not orthonormal");
+    }
+    if r.determinant() <= 0.0 {
+        return non_rigid(r.determinant(), "rotation is a reflection");
+    }
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    let t = m.fixed_view::<3, 1>(0, 3).into_owned();
+    check_translation(&t)?;
+    Ok(pose_from_parts(&t, &rotation))
+}
+
+/// [`PoseError::OutOfRange`] when a component of `t` is beyond [`MAX_TRANSLATION_M`].
+pub fn check_translation(t: &Vector3<f64>) -> core::result::Result<(), PoseError> {
+    let translation_m = t.amax();
+    match translation_m > MAX_TRANSLATION_M {
+        true => Err(PoseError::OutOfRange { translation_m }),
+        false => Ok(()),
+    }
+}
+
+/// The f32 `Pose` of an f64 translation and rotation (the quaternion rounded to f32).
+pub fn pose_from_parts(t: &Vector3<f64>, rotation: &UnitQuaternion<f64>) -> Pose {
+    let q = rotation.quaternion().coords;
+    let q_f32 = Quaternion::new(q.w as f32, q.x as f32, q.y as f32, q.z as f32);
+    Pose::from_parts(
+        Translation3::new(t.x as f32, t.y as f32, t.z as f32),
+        UnitQuaternion::from_quaternion(q_f32),
+    )
+}
 
 /// Pinhole intrinsics of the depth image (colour is registered to it by the readers).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -2,7 +2,8 @@
 
 use crate::engine::{handle, State, SvsegEngine};
 use crate::status::{guard, status, SvsegStatus};
-use nalgebra::{Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::Matrix4;
+use svseg_core::camera;
 use svseg_core::{Frame, FrameReport, Intrinsics, LabelImage, Pose};
 
 use SvsegStatus::*;
@@ -146,45 +147,10 @@ impl From<&FrameReport> for SvsegFrameReport {
     }
 }
 
-/// Largest deviation of `RᵀR` from the identity accepted in a pose (the readers' tolerance).
-const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
-/// Largest deviation of the bottom row from `0 0 0 1`.
-const BOTTOM_ROW_TOLERANCE: f64 = 1e-6;
-/// Largest translation component, metres (every accepted pose is a finite f32 pose).
-const MAX_TRANSLATION_M: f64 = 1e4;
-
-/// A rigid row-major 4x4 as a `Pose`, converted as the dataset readers convert pose files (so
-/// the same numbers give the same bits).
-#[allow(
-    clippy::arithmetic_side_effects,
-    reason = "f64 matrix products: no overflow check to panic"
-)]
+/// A row-major 4x4 as a `Pose`, checked and converted as the dataset readers convert pose
+/// files ([`camera::pose_from_matrix`]), so the same numbers give the same bits.
 pub(crate) fn pose_from_rows(m: &[f64; 16]) -> Result<Pose, SvsegStatus> {
-    let [r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz, b0, b1, b2, b3] = *m;
-    if !m.iter().all(|v| v.is_finite()) {
-        return Err(SVSEG_ERR_POSE);
-    }
-    let bottom = [b0, b1, b2, b3 - 1.0];
-    if bottom.iter().any(|v| v.abs() > BOTTOM_ROW_TOLERANCE) {
-        return Err(SVSEG_ERR_POSE);
-    }
-    let r = Matrix3::new(r00, r01, r02, r10, r11, r12, r20, r21, r22);
-    if (r.transpose() * r - Matrix3::identity()).amax() > ORTHONORMAL_TOLERANCE
-        || r.determinant() <= 0.0
-    {
-        return Err(SVSEG_ERR_POSE);
-    }
-    if [tx, ty, tz].iter().any(|t| t.abs() > MAX_TRANSLATION_M) {
-        return Err(SVSEG_ERR_POSE);
-    }
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r))
-        .into_inner()
-        .coords;
-    let q_f32 = Quaternion::new(q.w as f32, q.x as f32, q.y as f32, q.z as f32);
-    Ok(Pose::from_parts(
-        Translation3::new(tx as f32, ty as f32, tz as f32),
-        UnitQuaternion::from_quaternion(q_f32),
-    ))
+    camera::pose_from_matrix(&Matrix4::from_row_slice(m)).map_err(|_| SVSEG_ERR_POSE)
 }
 
 /// `len` elements at `ptr` as a slice: `None` for NULL with length 0, `SVSEG_ERR_NULL` for

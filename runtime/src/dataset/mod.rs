@@ -45,11 +45,11 @@ pub use error::DatasetError;
 pub use icl::IclNuim;
 pub use labels::LabelMapping;
 pub(crate) use plain_png::PngScratch;
-pub use pose::{MAX_TRANSLATION_M, ORTHONORMAL_TOLERANCE};
 pub use register::{register_colour, ColourCalibration};
 pub use scannet_export::ScanNetExport;
 pub use sens::ScanNetSens;
 pub use seven_scenes::SevenScenes;
+pub use svseg_core::camera::{MAX_TRANSLATION_M, ORTHONORMAL_TOLERANCE};
 pub use tum::Tum;
 
 use std::path::{Path, PathBuf};

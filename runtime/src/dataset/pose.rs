@@ -2,19 +2,10 @@
 //! camera-to-world matrices, and convert the accepted ones to `Pose` (`Isometry3<f32>`).
 
 use super::error::DatasetError;
-use nalgebra::{Matrix3, Matrix4, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3};
 use std::path::Path;
+use svseg_core::camera::{self, PoseError, MAX_TRANSLATION_M, ORTHONORMAL_TOLERANCE};
 use svseg_core::Pose;
-
-/// Largest accepted deviation of `RᵀR` from identity. Dataset poses are written with a few
-/// significant digits (7-Scenes reaches 1.4e-4), so anything within this is rounding.
-pub const ORTHONORMAL_TOLERANCE: f64 = 1e-3;
-/// Largest accepted absolute translation component of a pose, metres: far beyond any room,
-/// building or campus a stream maps, and small enough that every accepted pose is finite and
-/// representable as an f32 pose. Larger ones are corrupt (1e39 is not even a finite f32).
-pub const MAX_TRANSLATION_M: f64 = 1e4;
-/// Largest accepted deviation of the bottom row from `0 0 0 1`.
-const BOTTOM_ROW_TOLERANCE: f64 = 1e-6;
 
 /// Parses exactly `out.len()` whitespace-separated numbers from `text` (the contents of `path`),
 /// skipping `first_line - 1` lines. Errors give the 1-based line number.
@@ -92,53 +83,9 @@ fn check_number_count(path: &Path, text: &str, expected: usize) -> Result<(), Da
     Ok(())
 }
 
-/// `PoseOutOfRange` when a translation component is beyond [`MAX_TRANSLATION_M`].
-fn check_translation(path: &Path, t: &Vector3<f64>) -> Result<(), DatasetError> {
-    let translation_m = t.amax();
-    if translation_m > MAX_TRANSLATION_M {
-        return Err(DatasetError::PoseOutOfRange {
-            path: path.to_path_buf(),
-            translation_m,
-            max_m: MAX_TRANSLATION_M,
-        });
-    }
-    Ok(())
-}
-
-/// Checks that `m` is a finite rigid transform with a translation within
-/// [`MAX_TRANSLATION_M`] and converts it to a `Pose`. The rotation is
-/// re-orthonormalised (nearest rotation), so entries may move by up to the file's rounding.
+/// [`camera::pose_from_matrix`], its errors naming `path`.
 pub(crate) fn pose_from_matrix(path: &Path, m: &Matrix4<f64>) -> Result<Pose, DatasetError> {
-    if !m.iter().all(|v| v.is_finite()) {
-        return Err(DatasetError::NonFinitePose {
-            path: path.to_path_buf(),
-        });
-    }
-    let bottom = m.row(3) - nalgebra::RowVector4::new(0.0, 0.0, 0.0, 1.0);
-    let bottom_deviation = bottom.amax();
-    if bottom_deviation > BOTTOM_ROW_TOLERANCE {
-        return Err(non_rigid(
-            path,
-            bottom_deviation,
-            "bottom row is not 0 0 0 1",
-        ));
-    }
-    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-    let orthonormal_deviation = (r.transpose() * r - Matrix3::identity()).amax();
-    if orthonormal_deviation > ORTHONORMAL_TOLERANCE {
-        return Err(non_rigid(
-            path,
-            orthonormal_deviation,
-            "rotation is not orthonormal",
-        ));
-    }
-    if r.determinant() <= 0.0 {
-        return Err(non_rigid(path, r.determinant(), "rotation is a reflection"));
-    }
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    let t = m.fixed_view::<3, 1>(0, 3).into_owned();
-    check_translation(path, &t)?;
-    Ok(pose_from_parts(&t, &rotation))
+    camera::pose_from_matrix(m).map_err(|e| pose_error(path, e))
 }
 
 /// Builds a `Pose` from a translation and a quaternion `(qx, qy, qz, qw)` as in TUM's
@@ -163,17 +110,28 @@ pub(crate) fn pose_from_quaternion(
             "quaternion is not of unit norm",
         ));
     }
-    check_translation(path, t)?;
-    Ok(pose_from_parts(t, &UnitQuaternion::from_quaternion(q)))
+    camera::check_translation(t).map_err(|e| pose_error(path, e))?;
+    Ok(camera::pose_from_parts(
+        t,
+        &UnitQuaternion::from_quaternion(q),
+    ))
 }
 
-fn pose_from_parts(t: &Vector3<f64>, rotation: &UnitQuaternion<f64>) -> Pose {
-    let q = rotation.quaternion().coords;
-    let q_f32 = Quaternion::new(q.w as f32, q.x as f32, q.y as f32, q.z as f32);
-    Pose::from_parts(
-        Translation3::new(t.x as f32, t.y as f32, t.z as f32),
-        UnitQuaternion::from_quaternion(q_f32),
-    )
+fn pose_error(path: &Path, e: PoseError) -> DatasetError {
+    let path = path.to_path_buf();
+    match e {
+        PoseError::NonFinite => DatasetError::NonFinitePose { path },
+        PoseError::NonRigid { deviation, reason } => DatasetError::NonRigidPose {
+            path,
+            deviation,
+            reason,
+        },
+        PoseError::OutOfRange { translation_m } => DatasetError::PoseOutOfRange {
+            path,
+            translation_m,
+            max_m: MAX_TRANSLATION_M,
+        },
+    }
 }
 
 fn non_rigid(path: &Path, deviation: f64, reason: &'static str) -> DatasetError {
@@ -187,6 +145,7 @@ fn non_rigid(path: &Path, deviation: f64, reason: &'static str) -> DatasetError 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Matrix3;
 
     const P: &str = "pose.txt";
 
