@@ -3,6 +3,26 @@
 //! it (a no_std build cannot ask the CPU). And the cache hint the passes over scattered tables
 //! give ahead of their reads.
 
+/// An aarch64 instruction set a SIMD kernel needs.
+#[cfg(target_arch = "aarch64")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Feature {
+    Neon,
+}
+
+/// True when this CPU (or, without `std`, the compilation target) has `feature`.
+#[cfg(target_arch = "aarch64")]
+pub(crate) fn has(feature: Feature) -> bool {
+    #[cfg(feature = "std")]
+    return match feature {
+        Feature::Neon => std::arch::is_aarch64_feature_detected!("neon"),
+    };
+    #[cfg(not(feature = "std"))]
+    match feature {
+        Feature::Neon => cfg!(target_feature = "neon"),
+    }
+}
+
 /// An x86_64 instruction set a SIMD kernel needs.
 #[cfg(target_arch = "x86_64")]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

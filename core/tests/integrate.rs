@@ -484,7 +484,11 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
 
 /// The SIMD kernels this CPU runs (each reported when it is not).
 fn simd_kernels() -> Vec<Kernel> {
-    let named = [("avx2", Kernel::avx2()), ("avx512", Kernel::avx512())];
+    let named = [
+        ("avx2", Kernel::avx2()),
+        ("avx512", Kernel::avx512()),
+        ("neon", Kernel::neon()),
+    ];
     for (name, _) in named.iter().filter(|(_, k)| k.is_none()) {
         eprintln!("{name} not available on this CPU: not compared");
     }

@@ -3,9 +3,8 @@
 use super::MAX_RAY_STEPS;
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
-#[cfg(target_arch = "x86_64")]
 use crate::kernel::Kernel;
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 use crate::kernel::Kind;
 use crate::map::{spatial_hash, BlockCoord};
 use crate::num::floor_i32;
@@ -16,7 +15,11 @@ pub(super) struct RayMarch<'a, 'f> {
     pub(super) config: &'a IntegrationConfig,
     pub(super) inv_block: f32,
     pub(super) steps: usize,
-    #[cfg(target_arch = "x86_64")]
+    /// Read only on targets with a SIMD march.
+    #[cfg_attr(
+        not(any(target_arch = "x86_64", target_arch = "aarch64")),
+        allow(dead_code)
+    )]
     pub(super) kernel: Kernel,
 }
 
@@ -25,13 +28,13 @@ pub(super) const NONE: BlockCoord = [i32::MIN; 3];
 
 /// Scratch of an `L`-lane march pass: per ray step, the block coordinates of each lane and
 /// which lanes emit them.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 pub(super) struct LaneBlocks<const L: usize> {
     pub(super) coords: [[[i32; L]; 3]; MAX_RAY_STEPS],
     pub(super) emit: [u32; MAX_RAY_STEPS],
 }
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 impl<const L: usize> LaneBlocks<L> {
     fn new() -> Self {
         LaneBlocks {
@@ -84,6 +87,8 @@ impl RayMarch<'_, '_> {
             (self.kernel.0 == Kind::Avx2).then(LaneBlocks::<8>::new),
             (self.kernel.0 == Kind::Avx512).then(LaneBlocks::<16>::new),
         );
+        #[cfg(target_arch = "aarch64")]
+        let mut lanes4 = (self.kernel.0 == Kind::Neon).then(LaneBlocks::<4>::new);
         for row in rows {
             let mut last = [NONE; MAX_RAY_STEPS];
             #[cfg(target_arch = "x86_64")]
@@ -98,7 +103,15 @@ impl RayMarch<'_, '_> {
                 },
                 (None, None) => 0,
             };
-            #[cfg(not(target_arch = "x86_64"))]
+            #[cfg(target_arch = "aarch64")]
+            let col = match &mut lanes4 {
+                // SAFETY: a `Kernel` exists only for instruction sets this CPU has.
+                Some(lanes) => unsafe {
+                    self.collect_row_neon(row, &mut last, lanes, out, &mut n, &mut valid)
+                },
+                None => 0,
+            };
+            #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
             let col = 0;
             self.collect_row_scalar(row, col, &mut last, out, &mut n, &mut valid);
         }
@@ -173,7 +186,11 @@ pub(super) struct RowSetup {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::Intrinsics;
+    use crate::config::Config;
+    use alloc::vec;
     use alloc::vec::Vec;
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
     #[test]
     fn drop_repeats_keeps_first_appearances_in_order() {
@@ -209,5 +226,120 @@ mod tests {
         seen.sort_unstable();
         seen.dedup();
         assert_eq!(seen.len(), 3000);
+    }
+
+    /// The candidate list and valid-pixel count of a whole frame, 8 cm blocks.
+    fn candidates(
+        frame: &Frame<'_>,
+        config: &IntegrationConfig,
+        steps: usize,
+        kernel: Kernel,
+    ) -> (Vec<BlockCoord>, u32) {
+        let march = RayMarch {
+            frame,
+            config,
+            inv_block: 1.0 / 0.08,
+            steps,
+            kernel,
+        };
+        let k = &frame.intrinsics;
+        let mut out: Vec<BlockCoord> = vec![[0; 3]; k.pixel_count() * steps];
+        let (n, valid) = march.collect(0..k.height as usize, &mut out);
+        out.truncate(n as usize);
+        (out, valid)
+    }
+
+    #[test]
+    fn every_kernel_writes_the_scalar_candidate_list() {
+        // 37 columns: two 16-pixel passes (four 8-pixel ones, nine 4-pixel ones) and a scalar
+        // tail.
+        let k = Intrinsics {
+            fx: 30.0,
+            fy: 31.0,
+            cx: 18.0,
+            cy: 11.5,
+            width: 37,
+            height: 23,
+        };
+        let config = Config::with_voxel_size(0.01).integration;
+        // Holes, too near, too far, both range ends exactly, and runs of equal depth (so
+        // neighbours share blocks and the left-neighbour skip matters).
+        let depth: Vec<u16> = (0..k.pixel_count() as u32)
+            .map(|i| {
+                let h = i.wrapping_mul(0x9e37_79b9) >> 22;
+                match h % 11 {
+                    0 => 0,
+                    1 => 150,
+                    2 => 3500,
+                    3 => 200,
+                    4 => 3000,
+                    _ => 400 + (i / 5 % 40) as u16 * 60,
+                }
+            })
+            .collect();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.3);
+        let frame = Frame {
+            depth: &depth,
+            depth_unit_m: 0.001,
+            colour: None,
+            T_W_C: Isometry3::from_parts(Translation3::new(0.31, -0.77, 1.3), turn),
+            intrinsics: k,
+        };
+        for steps in [2, 4, 9] {
+            let list = |kernel: Kernel| candidates(&frame, &config, steps, kernel);
+            let scalar = list(Kernel::scalar());
+            let in_range = |&&raw: &&u16| {
+                let d_m = raw as f32 * 0.001;
+                raw != 0 && d_m >= config.min_depth_m && d_m <= config.max_depth_m
+            };
+            let valid = depth.iter().filter(in_range).count();
+            assert!(valid > 300 && valid < depth.len() - 200, "{valid} valid");
+            assert_eq!(scalar.1 as usize, valid);
+            assert!(scalar.0.len() > valid, "{} candidates", scalar.0.len());
+            for kernel in Kernel::available() {
+                assert_eq!(list(kernel), scalar, "{kernel:?}, {steps} steps");
+            }
+        }
+    }
+
+    /// Full 640×480 frames at four poses: a one-ulp change in a block coordinate (e.g. an FMA
+    /// in `t + ray·z`) moves a `floor` somewhere among their 2.8 M coordinates, which the
+    /// small image above almost never shows (checked: such an FMA fails this test).
+    #[test]
+    fn every_kernel_writes_the_scalar_list_of_full_frames() {
+        let k = Intrinsics {
+            fx: 577.87,
+            fy: 577.87,
+            cx: 319.5,
+            cy: 239.5,
+            width: 640,
+            height: 480,
+        };
+        let config = Config::with_voxel_size(0.01).integration;
+        let depth: Vec<u16> = (0..k.pixel_count() as u32)
+            .map(|i| 700 + (i.wrapping_mul(0x9e37_79b9) >> 20) as u16)
+            .collect();
+        for pose in 0..4 {
+            let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4 + 0.1 * pose as f32)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.3);
+            let frame = Frame {
+                depth: &depth,
+                depth_unit_m: 0.001,
+                colour: None,
+                T_W_C: Isometry3::from_parts(
+                    Translation3::new(0.31 + 0.07 * pose as f32, -0.77, 1.3),
+                    turn,
+                ),
+                intrinsics: k,
+            };
+            let list = |kernel: Kernel| candidates(&frame, &config, 3, kernel);
+            let scalar = list(Kernel::scalar());
+            // Depths 0.7-4.8 m: the ones past `max_depth_m` are skipped, the rest march.
+            assert!(scalar.1 > 150_000, "{} valid", scalar.1);
+            for kernel in Kernel::available() {
+                assert!(list(kernel) == scalar, "{kernel:?}, pose {pose}");
+            }
+        }
     }
 }

@@ -13,7 +13,7 @@ use alloc::vec;
 use alloc::vec::Vec;
 use nalgebra::{Point3, Vector3};
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 mod kernels;
 mod march;
 mod update;
@@ -138,7 +138,6 @@ impl Integrator {
             config,
             inv_block: 1.0 / map.block_size_m(),
             steps,
-            #[cfg(target_arch = "x86_64")]
             kernel: self.kernel,
         };
         let outputs = (
@@ -199,7 +198,6 @@ impl Integrator {
                 R_C_W * Vector3::z() * voxel_size,
             ],
             inv_mu: 1.0 / config.truncation_m,
-            #[cfg(target_arch = "x86_64")]
             kernel: self.kernel,
         };
         let (blocks, coords) = map.parallel_blocks();

@@ -2,7 +2,6 @@
 
 use crate::camera::Frame;
 use crate::config::IntegrationConfig;
-#[cfg(target_arch = "x86_64")]
 use crate::kernel::{Kernel, Kind};
 use crate::map::{Block, RowMasks, BLOCK_SIDE, TSDF_SCALE};
 use crate::num::floor_i32;
@@ -15,15 +14,15 @@ pub(super) struct VoxelUpdate<'a, 'f> {
     /// Camera-frame displacement of one voxel step along world x, y, z.
     pub(super) e: [Vector3<f32>; 3],
     pub(super) inv_mu: f32,
-    #[cfg(target_arch = "x86_64")]
     pub(super) kernel: Kernel,
 }
 
 impl VoxelUpdate<'_, '_> {
     /// Updates the 512 voxels of one block whose voxel (0,0,0) sits at `origin_C` in the camera
-    /// frame; returns how many were updated. All kernels give bit-identical results: the AVX2
-    /// and AVX-512 ones evaluate the same operations in the same order, 8 voxels along x (16:
-    /// two rows) at a time. The block's `masks` are kept current for every row written.
+    /// frame; returns how many were updated. All kernels give bit-identical results: the AVX2,
+    /// AVX-512 and NEON ones evaluate the same operations in the same order, 8 voxels along x
+    /// (16: two rows; 4: half a row) at a time. The block's `masks` are kept current for every
+    /// row written.
     #[inline]
     pub(super) fn update_block(
         &self,
@@ -31,15 +30,18 @@ impl VoxelUpdate<'_, '_> {
         masks: &mut RowMasks,
         origin_C: Point3<f32>,
     ) -> u32 {
-        #[cfg(target_arch = "x86_64")]
         match self.kernel.0 {
             // SAFETY: a `Kernel` exists only for instruction sets this CPU has.
-            Kind::Avx512 => return unsafe { self.update_block_avx512(block, masks, origin_C) },
+            #[cfg(target_arch = "x86_64")]
+            Kind::Avx512 => unsafe { self.update_block_avx512(block, masks, origin_C) },
             // SAFETY: as above.
-            Kind::Avx2 => return unsafe { self.update_block_avx2(block, masks, origin_C) },
-            Kind::Scalar => {}
+            #[cfg(target_arch = "x86_64")]
+            Kind::Avx2 => unsafe { self.update_block_avx2(block, masks, origin_C) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "aarch64")]
+            Kind::Neon => unsafe { self.update_block_neon(block, masks, origin_C) },
+            Kind::Scalar => self.update_block_scalar(block, masks, origin_C),
         }
-        self.update_block_scalar(block, masks, origin_C)
     }
 
     fn update_block_scalar(

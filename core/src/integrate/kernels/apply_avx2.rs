@@ -14,6 +14,7 @@
 //! The transpose leaves lanes in the order voxel x = [`LANE_X`]; the caller samples in that
 //! order too, so no lane is permuted here.
 
+use super::LaneApply;
 use crate::map::{Voxel, BLOCK_SIDE, TSDF_SCALE};
 use core::arch::x86_64::*;
 
@@ -31,17 +32,7 @@ const _: () = {
     assert!(offset_of!(Voxel, rgb) == 10 && core::mem::size_of::<Voxel>() == 16);
 };
 
-/// Frame-constant inputs of [`RowApply::apply`].
-pub(in crate::integrate) struct RowApply<'f> {
-    /// The frame's colour image, if it has one.
-    pub(in crate::integrate) colour: Option<&'f [[u8; 3]]>,
-    /// `IntegrationConfig::max_weight` as `f32` (caps the depth and colour weights).
-    pub(in crate::integrate) max_w: f32,
-    /// `IntegrationConfig::colour_band`: colour is averaged only where |f| is within it.
-    pub(in crate::integrate) colour_band: f32,
-}
-
-impl RowApply<'_> {
+impl LaneApply<'_> {
     /// Updates the voxels of `row` whose lane is set in `accept` with the truncated normalised
     /// SDF `f` (already clamped to ≤ 1) and colour pixel `pixels`, lanes in [`LANE_X`] order;
     /// returns the row's TSDF sign bits afterwards (bit x: voxel x negative).
@@ -50,7 +41,7 @@ impl RowApply<'_> {
     /// The CPU must support AVX2 and every lane of `pixels` must index the colour image.
     #[target_feature(enable = "avx2")]
     #[inline]
-    pub(in crate::integrate) unsafe fn apply(
+    pub(in crate::integrate) unsafe fn apply_row(
         &self,
         row: &mut [Voxel; BLOCK_SIDE],
         accept: __m256,

@@ -14,6 +14,7 @@
 //! The transpose leaves lanes in the order voxel = [`LANE_VOXEL`] (voxel `8 · row + x` of the
 //! pair); the caller samples in that order too, so no lane is permuted here.
 
+use super::LaneApply;
 use crate::map::{Voxel, BLOCK_SIDE, TSDF_SCALE};
 use core::arch::x86_64::*;
 
@@ -21,17 +22,7 @@ use core::arch::x86_64::*;
 pub(in crate::integrate) const LANE_VOXEL: [i32; 16] =
     [0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15];
 
-/// Frame-constant inputs of [`RowPairApply::apply`].
-pub(in crate::integrate) struct RowPairApply<'f> {
-    /// The frame's colour image, if it has one.
-    pub(in crate::integrate) colour: Option<&'f [[u8; 3]]>,
-    /// `IntegrationConfig::max_weight` as `f32` (caps the depth and colour weights).
-    pub(in crate::integrate) max_w: f32,
-    /// `IntegrationConfig::colour_band`: colour is averaged only where |f| is within it.
-    pub(in crate::integrate) colour_band: f32,
-}
-
-impl RowPairApply<'_> {
+impl LaneApply<'_> {
     /// Updates the voxels of the two rows `rows` whose lane is set in `accept` with the
     /// truncated normalised SDF `f` (already clamped to ≤ 1) and colour pixel `pixels`, lanes in
     /// [`LANE_VOXEL`] order; returns the TSDF sign bits afterwards, in lane order.
@@ -41,7 +32,7 @@ impl RowPairApply<'_> {
     /// image.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub(in crate::integrate) unsafe fn apply(
+    pub(in crate::integrate) unsafe fn apply_row_pair(
         &self,
         rows: &mut [Voxel; 2 * BLOCK_SIDE],
         accept: __mmask16,

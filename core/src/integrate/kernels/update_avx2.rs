@@ -1,14 +1,15 @@
 //! The AVX2 per-voxel update of one block: one x-row (8 voxels) per pass, bit-identical to the
 //! scalar `update_block`.
 
-use super::apply_avx2::{gather_depth, RowApply, LANE_X, X_LANE};
+use super::apply_avx2::{gather_depth, LANE_X, X_LANE};
+use super::LaneApply;
 use crate::integrate::update::VoxelUpdate;
 use crate::map::{Block, RowMasks, BLOCK_SIDE};
 use nalgebra::Point3;
 
 impl VoxelUpdate<'_, '_> {
     /// [`VoxelUpdate::sample`] for the 8 voxels of each x-row at once, lanes in the voxel order of
-    /// [`LANE_X`]; the accepted lanes are then applied together by [`RowApply::apply`], which
+    /// [`LANE_X`]; the accepted lanes are then applied together by [`LaneApply::apply_row`], which
     /// gives the same bits as [`VoxelUpdate::apply`].
     #[target_feature(enable = "avx2")]
     pub(in crate::integrate) unsafe fn update_block_avx2(
@@ -25,11 +26,7 @@ impl VoxelUpdate<'_, '_> {
             _mm256_cvtepi32_ps(unsafe { _mm256_loadu_si256(LANE_X.as_ptr() as *const __m256i) });
         // SAFETY: `X_LANE` is 8 i32.
         let x_lane = unsafe { _mm256_loadu_si256(X_LANE.as_ptr() as *const __m256i) };
-        let apply = RowApply {
-            colour: self.frame.colour,
-            max_w: cfg.max_weight as f32,
-            colour_band: cfg.colour_band,
-        };
+        let apply = LaneApply::of(self);
         let (rows, _) = block.voxels.as_chunks_mut::<BLOCK_SIDE>();
         let [e0x, e0y, e0z] = [self.e[0].x, self.e[0].y, self.e[0].z].map(|v| _mm256_set1_ps(v));
         let (dx, dy, dz) = (
@@ -116,7 +113,7 @@ impl VoxelUpdate<'_, '_> {
                 // (`inside`, or pixel 0), whose colour image (if any) has as many pixels
                 // (`Frame::validate`).
                 let negative =
-                    unsafe { apply.apply(&mut rows[row], mask, _mm256_min_ps(f, one), pixel) };
+                    unsafe { apply.apply_row(&mut rows[row], mask, _mm256_min_ps(f, one), pixel) };
                 let updated = _mm256_movemask_ps(_mm256_permutevar8x32_ps(mask, x_lane)) as u8;
                 masks.note_row(row, updated, negative);
                 n += bits.count_ones();

@@ -5,9 +5,10 @@
 //! each lane's camera-frame position is built with the scalar expressions
 //! (`(pz + e1 · y) + e0 · x`, per component), projected, range-checked and converted with the
 //! same IEEE operations and comparisons as the AVX2 kernel, and the accepted lanes are applied
-//! by [`RowPairApply::apply`], which matches the scalar apply.
+//! by [`LaneApply::apply_row_pair`], which matches the scalar apply.
 
-use super::apply_avx512::{gather_depth, RowPairApply, LANE_VOXEL};
+use super::apply_avx512::{gather_depth, LANE_VOXEL};
+use super::LaneApply;
 use crate::integrate::update::VoxelUpdate;
 use crate::map::{Block, RowMasks, BLOCK_SIDE};
 use core::arch::x86_64::*;
@@ -32,11 +33,7 @@ impl VoxelUpdate<'_, '_> {
         let lane_voxel = unsafe { _mm512_loadu_si512(LANE_VOXEL.as_ptr() as *const __m512i) };
         let xs = _mm512_cvtepi32_ps(_mm512_and_si512(lane_voxel, _mm512_set1_epi32(7)));
         let row_of_lane = _mm512_cvtepi32_ps(_mm512_srli_epi32::<3>(lane_voxel));
-        let apply = RowPairApply {
-            colour: self.frame.colour,
-            max_w: cfg.max_weight as f32,
-            colour_band: cfg.colour_band,
-        };
+        let apply = LaneApply::of(self);
         let (pairs, _) = block.voxels.as_chunks_mut::<{ 2 * BLOCK_SIDE }>();
         let [e0x, e0y, e0z] = [self.e[0].x, self.e[0].y, self.e[0].z].map(|v| _mm512_set1_ps(v));
         let [e1x, e1y, e1z] = [self.e[1].x, self.e[1].y, self.e[1].z].map(|v| _mm512_set1_ps(v));
@@ -111,8 +108,9 @@ impl VoxelUpdate<'_, '_> {
                 let row = z * BLOCK_SIDE + y;
                 // SAFETY: AVX-512F as this function; the accepted lanes index the image, whose
                 // colour image (if any) has as many pixels (`Frame::validate`).
-                let negative =
-                    unsafe { apply.apply(&mut pairs[row / 2], mask, _mm512_min_ps(f, one), pixel) };
+                let negative = unsafe {
+                    apply.apply_row_pair(&mut pairs[row / 2], mask, _mm512_min_ps(f, one), pixel)
+                };
                 let (updated, negative) = (lanes_to_voxels(mask), lanes_to_voxels(negative));
                 masks.note_row(row, updated as u8, negative as u8);
                 masks.note_row(row + 1, (updated >> 8) as u8, (negative >> 8) as u8);

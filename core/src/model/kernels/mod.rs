@@ -2,7 +2,7 @@
 //! batch of rows (supervoxels, or supervoxel × neighbour pairs for the weight net).
 //!
 //! The weights `B` are packed once at load into column panels of [`PANEL`] floats, so the
-//! AVX-512, AVX2+FMA and scalar kernels all stream contiguous panels. Every output element is
+//! AVX-512, AVX2+FMA, NEON and scalar kernels all stream contiguous panels. Every output element is
 //! accumulated by one fused multiply-add per input, in input order, starting from 0, then the
 //! bias is added and the activation applied: all kernels follow that order and give
 //! bit-identical results. The work is cut into tasks of [`ROW_BLOCK`] rows × [`TASK_PANELS`]
@@ -14,6 +14,8 @@
 pub mod avx2;
 #[cfg(target_arch = "x86_64")]
 pub mod avx512;
+#[cfg(target_arch = "aarch64")]
+pub mod neon;
 pub mod scalar;
 
 use crate::error::{Error, Result};
@@ -221,6 +223,10 @@ impl Kernel {
             // CPU has AVX-512F.
             #[cfg(target_arch = "x86_64")]
             Kind::Avx512 => unsafe { avx512::dense_block(layer, act, a, rows, c, panels) },
+            // SAFETY: the caller's contract on `c`; a `Kind::Neon` kernel exists only when the
+            // CPU has NEON.
+            #[cfg(target_arch = "aarch64")]
+            Kind::Neon => unsafe { neon::dense_block(layer, act, a, rows, c, panels) },
         }
     }
 }
@@ -278,6 +284,47 @@ mod tests {
                 prop_assert_eq!(&tasks, &reference, "{} tasks", kernel.name());
             }
         }
+    }
+
+    /// ReLU of NaN and of -0.0 is +0.0 in every kernel, bit for bit (a `fmax` would keep NaN
+    /// and some `max` instructions keep -0.0); the identity keeps both.
+    #[test]
+    fn every_kernel_maps_nan_and_negative_zero_as_scalar() {
+        let n = 2 * PANEL + 3;
+        let weight: Vec<f32> = (0..n)
+            .map(|o| match o % 3 {
+                0 => f32::NAN,
+                1 => -0.0,
+                _ => 1.5,
+            })
+            .collect();
+        let layer = PackedDense::pack(1, n, &weight, &alloc::vec![0.0; n]).unwrap();
+        let a = [1.0f32; 5];
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for act in [Activation::Relu, Activation::Identity] {
+            let mut reference = alloc::vec![7.0; 5 * n];
+            Kernel::scalar().dense_rows(&layer, act, &a, &mut reference);
+            if act == Activation::Relu {
+                assert_eq!(&bits(&reference[..3]), &[0, 0, 1.5f32.to_bits()]);
+            }
+            for kernel in Kernel::available() {
+                let mut c = alloc::vec![7.0; 5 * n];
+                kernel.dense_rows(&layer, act, &a, &mut c);
+                assert_eq!(bits(&c), bits(&reference), "{} {act:?}", kernel.name());
+            }
+        }
+    }
+
+    #[test]
+    #[cfg(all(target_arch = "aarch64", feature = "std"))]
+    fn this_cpu_runs_its_fastest_kernel() {
+        let expected = if std::arch::is_aarch64_feature_detected!("neon") {
+            "neon"
+        } else {
+            "scalar"
+        };
+        assert_eq!(Kernel::best().name(), expected);
+        assert_eq!(Kernel::available().last().map(Kernel::name), Some("scalar"));
     }
 
     #[test]
