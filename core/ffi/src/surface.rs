@@ -156,26 +156,11 @@ pub unsafe extern "C" fn svseg_label_at(
     z_m: f32,
     label: *mut u8,
 ) -> SvsegStatus {
-    guard(|| {
-        status((|| {
-            if label.is_null() {
-                return Err(SVSEG_ERR_NULL);
-            }
-            if ![x_m, y_m, z_m].iter().all(|c| c.is_finite()) {
-                return Err(SVSEG_ERR_ARGUMENT);
-            }
-            // SAFETY: the caller's promise.
-            let h = unsafe { handle(engine)? };
-            let mut out = 0;
-            to_result(h.call(|s| {
-                out = s.engine.label_at([x_m, y_m, z_m]);
-                Ok(())
-            }))?;
-            // SAFETY: not NULL, writable (the caller's promise).
-            unsafe { label.write(out) };
-            Ok(())
-        })())
-    })
+    if !label.is_null() && ![x_m, y_m, z_m].iter().all(|c| c.is_finite()) {
+        return SVSEG_ERR_ARGUMENT;
+    }
+    // SAFETY: the caller's promise.
+    unsafe { query_label(engine, label, |s| s.engine.label_at([x_m, y_m, z_m])) }
 }
 
 /// Writes to `*label` the output label of voxel (`x`, `y`, `z`) in global integer voxel
@@ -191,6 +176,19 @@ pub unsafe extern "C" fn svseg_voxel_label(
     z: i32,
     label: *mut u8,
 ) -> SvsegStatus {
+    // SAFETY: the caller's promise.
+    unsafe { query_label(engine, label, |s| s.engine.output_label([x, y, z])) }
+}
+
+/// Runs one label query on the engine's thread pool and writes its answer to `*label`.
+///
+/// # Safety
+/// As the label queries: `engine` from `svseg_engine_create`, `label` NULL or writable.
+unsafe fn query_label(
+    engine: *mut SvsegEngine,
+    label: *mut u8,
+    query: impl Fn(&State) -> u8 + Sync,
+) -> SvsegStatus {
     guard(|| {
         status((|| {
             if label.is_null() {
@@ -200,7 +198,7 @@ pub unsafe extern "C" fn svseg_voxel_label(
             let h = unsafe { handle(engine)? };
             let mut out = 0;
             to_result(h.call(|s| {
-                out = s.engine.output_label([x, y, z]);
+                out = query(s);
                 Ok(())
             }))?;
             // SAFETY: not NULL, writable (the caller's promise).
