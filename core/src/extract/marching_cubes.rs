@@ -1,6 +1,7 @@
 //! `marching_cubes`: the fused surface as a welded, consistently oriented triangle mesh in world
 //! metres, with each vertex's colour and label taken from the nearer voxel of its edge. An export
-//! path: it allocates its output and a vertex and a triangle buffer per run of blocks.
+//! path: it allocates its output and, per run of blocks, a vertex and a triangle buffer of
+//! exactly the size a counting pass over the run's cubes found.
 //!
 //! Every cube whose lowest corner is a voxel of an allocated block is visited, including cubes
 //! that reach into the +x/+y/+z neighbour blocks. A cube counts only when all eight corners have
@@ -53,13 +54,32 @@ pub fn marching_cubes(map: &VoxelMap, min_weight: u8) -> Mesh {
     let mut order: Vec<u32> = (0..map.block_count() as u32).collect();
     order.sort_unstable_by_key(|&i| map.block_coord(i));
     let per_run = map_runs(&order, |run| {
-        let mut out = BlockMesh::default();
+        let (vertices, triangles) = count_run(map, run, min_weight);
+        let mut out = BlockMesh {
+            vertices: Vec::with_capacity(vertices),
+            triangles: Vec::with_capacity(triangles),
+        };
         for &i in run {
-            block_mesh(map, map.block_coord(i), min_weight, &mut out);
+            for_each_cube(map, map.block_coord(i), min_weight, |base, corners| {
+                polygonise(map.voxel_size_m(), base, corners, &mut out)
+            });
         }
         out
     });
     weld(per_run)
+}
+
+/// The vertices and triangles (before welding) the cubes of the blocks `run` emit.
+fn count_run(map: &VoxelMap, run: &[u32], min_weight: u8) -> (usize, usize) {
+    let (mut vertices, mut triangles) = (0, 0);
+    for &i in run {
+        for_each_cube(map, map.block_coord(i), min_weight, |_, corners| {
+            let case = cube_case(corners);
+            vertices += EDGE_TABLE[case].count_ones() as usize;
+            triangles += triangle_count(case);
+        });
+    }
+    (vertices, triangles)
 }
 
 /// Blocks per parallel task: enough that the buffers a task grows cost few allocations, few
@@ -77,8 +97,14 @@ fn map_runs<F: Fn(&[u32]) -> BlockMesh>(order: &[u32], f: F) -> Vec<BlockMesh> {
     order.chunks(BLOCKS_PER_RUN).map(f).collect()
 }
 
-/// Appends the triangles of the 512 cubes whose lowest corner lies in block `coord`.
-fn block_mesh(map: &VoxelMap, coord: BlockCoord, min_weight: u8, out: &mut BlockMesh) {
+/// Calls `visit` with the lowest voxel and the corners of each of the 512 cubes whose lowest
+/// corner lies in block `coord` and whose corners are all observed enough, in voxel order.
+fn for_each_cube(
+    map: &VoxelMap,
+    coord: BlockCoord,
+    min_weight: u8,
+    mut visit: impl FnMut(VoxelIndex, &[&Voxel; 8]),
+) {
     // Block `coord + (k & 1, k >> 1 & 1, k >> 2)` for k in 0..8: the cube corners reach these.
     let mut blocks: [Option<&Block>; 8] = [None; 8];
     for (k, slot) in blocks.iter_mut().enumerate() {
@@ -95,8 +121,7 @@ fn block_mesh(map: &VoxelMap, coord: BlockCoord, min_weight: u8, out: &mut Block
         for y in 0..side {
             for x in 0..side {
                 if let Some(corners) = cube_corners(&blocks, [x, y, z], min_weight) {
-                    let base = [origin[0] + x, origin[1] + y, origin[2] + z];
-                    polygonise(map.voxel_size_m(), base, &corners, out);
+                    visit([origin[0] + x, origin[1] + y, origin[2] + z], &corners);
                 }
             }
         }
@@ -133,10 +158,23 @@ fn cube_corners<'a>(
     Some(out)
 }
 
+/// The marching-cubes case of a cube: bit k set when corner k is inside (sdf < 0).
+fn cube_case(corners: &[&Voxel; 8]) -> usize {
+    (0..8).fold(0usize, |c, k| c | ((corners[k].sdf() < 0.0) as usize) << k)
+}
+
+/// Triangles of case `case` (its row of `TRI_TABLE` ends at the first -1).
+fn triangle_count(case: usize) -> usize {
+    TRI_TABLE[case]
+        .chunks_exact(3)
+        .take_while(|tri| tri[0] >= 0)
+        .count()
+}
+
 /// Emits the triangles of one cube with lowest voxel `base`.
 fn polygonise(voxel_m: f32, base: VoxelIndex, corners: &[&Voxel; 8], out: &mut BlockMesh) {
     let sdf = corners.map(|v| v.sdf());
-    let cube = (0..8).fold(0usize, |c, k| c | ((sdf[k] < 0.0) as usize) << k);
+    let cube = cube_case(corners);
     if EDGE_TABLE[cube] == 0 {
         return;
     }
@@ -252,6 +290,37 @@ mod tests {
         let (max_m, _) = vertex_error_m(&mesh.positions, |p| sphere.sdf(p));
         // Linear interpolation of an exact sphere SDF: well under a millimetre at 2 cm voxels.
         assert!(max_m < 0.001, "max vertex error {max_m}");
+    }
+
+    /// The counting pass sizes each run's buffers exactly (one allocation each, no growth).
+    #[test]
+    fn counting_pass_predicts_every_runs_buffers_exactly() {
+        let sphere = Shape::Sphere {
+            centre: Vector3::new(0.013, -0.021, 0.007),
+            radius: 0.3,
+        };
+        let map = exact_map(&sphere, 0.02, 0.08, 0.4);
+        let order: Vec<u32> = (0..map.block_count() as u32).collect();
+        let mut runs = 0;
+        for run in order.chunks(BLOCKS_PER_RUN) {
+            let (vertices, triangles) = count_run(&map, run, 1);
+            let mut out = BlockMesh {
+                vertices: Vec::with_capacity(vertices),
+                triangles: Vec::with_capacity(triangles),
+            };
+            for &i in run {
+                for_each_cube(&map, map.block_coord(i), 1, |base, corners| {
+                    polygonise(map.voxel_size_m(), base, corners, &mut out)
+                });
+            }
+            assert_eq!(
+                (out.vertices.len(), out.triangles.len()),
+                (vertices, triangles)
+            );
+            assert_eq!(out.vertices.capacity(), vertices, "the vertex buffer grew");
+            runs += usize::from(triangles > 0);
+        }
+        assert!(runs > 3, "{runs} runs with triangles");
     }
 
     /// A plane x = 3.7 voxels across 2×2×2 blocks: one welded vertex per crossed x-edge, cubes
