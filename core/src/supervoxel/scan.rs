@@ -18,12 +18,20 @@ use super::surface::SurfaceSet;
 use super::track::{classify, normal_turned, ChangeKind};
 use super::SupervoxelConfig;
 use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
+use crate::error::Result;
+use crate::mem::filled;
 use crate::par;
-use alloc::vec;
 use alloc::vec::Vec;
 
-/// Blocks scanned per parallel pass (the output buffer holds this many records).
+/// Most blocks scanned per parallel pass; a map of fewer blocks scans at most its capacity
+/// per pass ([`chunk_blocks`]), so a small map's output buffer is as small (each record holds
+/// 512 possible changes, about 18 KiB).
 pub(crate) const CHUNK: usize = 256;
+
+/// Blocks per pass for a map of `map_capacity_blocks` blocks: its capacity, at most [`CHUNK`].
+pub(crate) fn chunk_blocks(map_capacity_blocks: usize) -> usize {
+    map_capacity_blocks.clamp(1, CHUNK)
+}
 
 /// Surface slot of an untracked voxel in [`ScanChange::slot`].
 pub(crate) const UNTRACKED: u32 = u32::MAX;
@@ -90,14 +98,20 @@ pub(crate) struct BlockScanner {
 }
 
 impl BlockScanner {
-    pub fn new() -> Self {
-        BlockScanner {
-            out: vec![BlockScan::EMPTY; CHUNK],
-        }
+    /// The buffer for passes over a map of `map_capacity_blocks` blocks ([`chunk_blocks`]).
+    pub fn new(map_capacity_blocks: usize) -> Result<Self> {
+        Ok(BlockScanner {
+            out: filled(chunk_blocks(map_capacity_blocks), BlockScan::EMPTY)?,
+        })
     }
 
-    /// Scans `blocks` (at most [`CHUNK`]; indices beyond the map give empty records), testing
-    /// the tracked voxels of block `i` for drift when `drift_test[i]`.
+    /// Blocks one pass scans at most.
+    pub fn chunk_len(&self) -> usize {
+        self.out.len()
+    }
+
+    /// Scans `blocks` (at most [`Self::chunk_len`]; indices beyond the map give empty
+    /// records), testing the tracked voxels of block `i` for drift when `drift_test[i]`.
     pub fn scan_blocks(
         &mut self,
         map: &VoxelMap,
@@ -106,7 +120,7 @@ impl BlockScanner {
         drift_test: &[bool; CHUNK],
         config: &SupervoxelConfig,
     ) -> &[BlockScan] {
-        let n = blocks.len().min(CHUNK);
+        let n = blocks.len().min(self.out.len());
         par::for_each_chunk(&mut self.out[..n], 1, 8, &|i, scan: &mut [BlockScan]| {
             scan_block(map, surface, blocks[i], drift_test[i], config, &mut scan[0]);
         });

@@ -34,7 +34,7 @@
 //! relabelled voxel at the block's next drift test).
 
 use super::record::{record_block, record_in_parallel};
-use super::scan::{BlockScan, BlockScanner, CHUNK};
+use super::scan::{chunk_blocks, BlockScan, BlockScanner, CHUNK};
 use super::surface::{SurfaceSet, NORMAL_SCALE};
 use super::SupervoxelConfig;
 use crate::error::Result;
@@ -124,7 +124,7 @@ impl SurfaceTracker {
             .extend((0..map_capacity_blocks).map(|b| (b % period_scans as usize) as u8));
         Ok(SurfaceTracker {
             changes: reserved(config.max_changed_voxels as usize)?,
-            scanner: BlockScanner::new(),
+            scanner: BlockScanner::new(map_capacity_blocks)?,
             drift_countdown_scans,
             edits_seen: filled(map_capacity_blocks, 0)?,
             period_scans,
@@ -136,7 +136,7 @@ impl SurfaceTracker {
     /// Bytes [`SurfaceTracker::new`] allocates.
     pub fn memory_bytes(config: &SupervoxelConfig, map_capacity_blocks: usize) -> usize {
         bytes::<Change>(config.max_changed_voxels as usize)
-            + bytes::<BlockScan>(CHUNK)
+            + bytes::<BlockScan>(chunk_blocks(map_capacity_blocks))
             + bytes::<u8>(map_capacity_blocks)
             + 2 * bytes::<u32>(map_capacity_blocks)
     }
@@ -200,7 +200,7 @@ impl SurfaceTracker {
         // A block repeated in `touched` is scanned once: two scans in one chunk would both see
         // the state before the frame and record its changes twice.
         self.next_pass();
-        for touched_chunk in touched.chunks(CHUNK) {
+        for touched_chunk in touched.chunks(self.scanner.chunk_len()) {
             let mut chunk = [BEYOND_MAP; CHUNK];
             let mut drift_test = [false; CHUNK];
             for (i, &b) in touched_chunk.iter().enumerate() {
@@ -506,7 +506,7 @@ mod tests {
         surface: &mut SurfaceSet,
         config: &SupervoxelConfig,
     ) -> Outcome {
-        let mut scanner = BlockScanner::new();
+        let mut scanner = BlockScanner::new(CHUNK).unwrap();
         let mut changes = Vec::with_capacity(config.max_changed_voxels as usize);
         let mut report = TrackReport::default();
         let scans = scanner.scan_blocks(map, surface, touched, &[true; CHUNK], config);

@@ -27,10 +27,9 @@ use embedded_alloc::LlffHeap;
 use svseg_core::{Clock, Engine, Error, MemoryBudget};
 use svseg_firmware_scene::{config, run, BudgetLine, Images};
 
-/// Heap size, bytes: the engine's budget for `svseg_firmware_scene::config()` (8.32 MiB, 4.5 MiB
-/// of it surface tracking's block-scan buffer, fixed whatever the capacities) plus the frame
-/// images and the per-image lists the first frames grow (0.25 MiB at 80×60), with 1.4 MiB to
-/// spare.
+/// Heap size, bytes: the engine's budget for `svseg_firmware_scene::config()` (6.63 MiB, 2.8 MiB
+/// of it surface tracking's block-scan buffer) plus the frame images and the per-image lists
+/// the first frames grow (0.25 MiB at 80×60), with 3 MiB to spare.
 const HEAP_BYTES: usize = 10 << 20;
 
 #[link_section = ".heap"]
