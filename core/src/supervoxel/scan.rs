@@ -17,8 +17,8 @@
 use super::surface::SurfaceSet;
 use super::track::{classify, normal_turned, ChangeKind};
 use super::SupervoxelConfig;
-use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use crate::error::Result;
+use crate::map::{Block, RowMasks, VoxelMap, BLOCK_SIDE, VOXELS_PER_BLOCK};
 use crate::mem::filled;
 use crate::par;
 use alloc::vec::Vec;
