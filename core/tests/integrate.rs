@@ -482,6 +482,43 @@ fn scalar_and_simd_kernels_give_bit_identical_maps() {
     }
 }
 
+/// Settings no validation has seen (NaN depth cut-offs; a zero truncation, whose 1/μ is
+/// infinite) give every kernel the scalar path's map: the kernels keep exactly the samples the
+/// scalar tests keep, NaN included.
+#[test]
+fn every_kernel_follows_the_scalar_path_on_unvalidated_settings() {
+    let _guard = serial();
+    let config = Config::with_voxel_size(0.01);
+    let base = config.integration.clone();
+    let mut variants = [base.clone(), base.clone(), base];
+    variants[0].min_depth_m = f32::NAN;
+    variants[1].max_depth_m = f32::NAN;
+    variants[2].truncation_m = 0.0;
+    let colour = vec![[90u8, 120, 30]; K.pixel_count()];
+    for integration in &variants {
+        let run = |kernel: Kernel| {
+            let mut map = VoxelMap::new(&config.map).unwrap();
+            let mut integrator = Integrator::new(map.capacity()).unwrap();
+            integrator.set_kernel(kernel);
+            let mut updates = 0;
+            for i in 0..3 {
+                let p = pose(0.04 * i as f32, 0.07 * i as f32);
+                let d = floor_depth(&p);
+                updates += integrator
+                    .integrate_depth(&mut map, &frame(&d, &colour, p), integration)
+                    .unwrap()
+                    .voxel_updates;
+            }
+            (updates, map.content_hash())
+        };
+        let scalar = run(Kernel::scalar());
+        assert!(scalar.0 > 1000, "{integration:?}: {} updates", scalar.0);
+        for kernel in simd_kernels() {
+            assert_eq!(run(kernel), scalar, "{kernel:?}, {integration:?}");
+        }
+    }
+}
+
 /// The SIMD kernels this CPU runs (each reported when it is not).
 fn simd_kernels() -> Vec<Kernel> {
     let named = [

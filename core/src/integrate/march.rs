@@ -261,7 +261,10 @@ mod tests {
             width: 37,
             height: 23,
         };
-        let config = Config::with_voxel_size(0.01).integration;
+        let base = Config::with_voxel_size(0.01).integration;
+        // Also no near cut and a truncation past the nearest depths, so `max(d − μ, 0)` clamps.
+        let mut shallow = base.clone();
+        (shallow.min_depth_m, shallow.truncation_m) = (0.0, 0.3);
         // Holes, too near, too far, both range ends exactly, and runs of equal depth (so
         // neighbours share blocks and the left-neighbour skip matters).
         let depth: Vec<u16> = (0..k.pixel_count() as u32)
@@ -286,15 +289,15 @@ mod tests {
             T_W_C: Isometry3::from_parts(Translation3::new(0.31, -0.77, 1.3), turn),
             intrinsics: k,
         };
-        for steps in [2, 4, 9] {
-            let list = |kernel: Kernel| candidates(&frame, &config, steps, kernel);
+        for (config, steps) in [(&base, 2), (&base, 4), (&base, 9), (&shallow, 3)] {
+            let list = |kernel: Kernel| candidates(&frame, config, steps, kernel);
             let scalar = list(Kernel::scalar());
             let in_range = |&&raw: &&u16| {
                 let d_m = raw as f32 * 0.001;
                 raw != 0 && d_m >= config.min_depth_m && d_m <= config.max_depth_m
             };
             let valid = depth.iter().filter(in_range).count();
-            assert!(valid > 300 && valid < depth.len() - 200, "{valid} valid");
+            assert!(valid > 300 && valid < depth.len() - 50, "{valid} valid");
             assert_eq!(scalar.1 as usize, valid);
             assert!(scalar.0.len() > valid, "{} candidates", scalar.0.len());
             for kernel in Kernel::available() {

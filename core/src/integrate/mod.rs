@@ -46,7 +46,6 @@ pub struct Integrator {
     updates: Vec<u32>,
     candidates: Vec<BlockCoord>,
     band_counts: Vec<(u32, u32)>,
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     kernel: Kernel,
 }
 

@@ -5,8 +5,8 @@
 //! four vectors of 32-bit voxel words with the lanes in voxel order; each field is updated with
 //! the scalar path's IEEE operations in the same order (`fdiv`/`fmul`/`fadd` round as their
 //! scalar forms; no fused multiply-add, no reciprocal estimate; `fmaxnm`/`fminnm` bound to ±1e9
-//! and map NaN to the bound as `f32::max`/`min` do, then `frintm` floors as `floor_i32`; the same
-//! truncating `as i16`/`as u8` conversions); the untouched lanes and fields are selected back
+//! and map NaN to the bound as `f32::max`/`min` do, then `frintm` floors as `floor_i32`; the
+//! same `as i16`/`as u8` results, on values in range); the untouched lanes and fields are selected back
 //! under the accept mask before `st4` stores the voxels whole.
 
 use super::LaneApply;

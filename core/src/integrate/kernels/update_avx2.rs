@@ -94,12 +94,14 @@ impl VoxelUpdate<'_, '_> {
                     _mm256_cmpeq_epi32(raw, _mm256_setzero_si256()),
                     _mm256_set1_epi32(-1),
                 ));
+                // The scalar tests `d < min || d > max` and `f < -1` reject; their negations
+                // (unordered: NaN passes) keep the same lanes for any settings.
                 let in_range = _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_GE_OQ>(d, d_min),
-                    _mm256_cmp_ps::<_CMP_LE_OQ>(d, d_max),
+                    _mm256_cmp_ps::<_CMP_NLT_UQ>(d, d_min),
+                    _mm256_cmp_ps::<_CMP_NGT_UQ>(d, d_max),
                 );
                 let f = _mm256_mul_ps(_mm256_sub_ps(d, pz_), inv_mu);
-                let near = _mm256_cmp_ps::<_CMP_GE_OQ>(f, minus_one);
+                let near = _mm256_cmp_ps::<_CMP_NLT_UQ>(f, minus_one);
                 mask = _mm256_and_ps(
                     mask,
                     _mm256_and_ps(has_depth, _mm256_and_ps(in_range, near)),

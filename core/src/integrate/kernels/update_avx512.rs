@@ -97,10 +97,11 @@ impl VoxelUpdate<'_, '_> {
                 let raw = unsafe { gather_depth(self.frame.depth, mask, pixel) };
                 let d = _mm512_mul_ps(_mm512_cvtepi32_ps(raw), unit);
                 let has_depth = _mm512_test_epi32_mask(raw, raw);
-                let in_range = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(d, d_min)
-                    & _mm512_cmp_ps_mask::<_CMP_LE_OQ>(d, d_max);
+                // The negations of the scalar rejections (unordered: NaN passes), as AVX2's.
+                let in_range = _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(d, d_min)
+                    & _mm512_cmp_ps_mask::<_CMP_NGT_UQ>(d, d_max);
                 let f = _mm512_mul_ps(_mm512_sub_ps(d, pz_), inv_mu);
-                let near = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(f, minus_one);
+                let near = _mm512_cmp_ps_mask::<_CMP_NLT_UQ>(f, minus_one);
                 mask &= has_depth & in_range & near;
                 if mask == 0 {
                     continue;

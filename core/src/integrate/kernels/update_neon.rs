@@ -91,9 +91,11 @@ impl VoxelUpdate<'_, '_> {
                     let raw = unsafe { vld1q_u32(samples.as_ptr()) };
                     let d = vmulq_f32(vcvtq_f32_u32(raw), unit);
                     let has_depth = vtstq_u32(raw, raw);
-                    let in_range = vandq_u32(vcgeq_f32(d, d_min), vcleq_f32(d, d_max));
+                    // The negations of the scalar rejections `d < min || d > max` and
+                    // `f < -1`, so NaN passes as there.
+                    let in_range = vmvnq_u32(vorrq_u32(vcltq_f32(d, d_min), vcgtq_f32(d, d_max)));
                     let f = vmulq_f32(vsubq_f32(d, pz_), inv_mu);
-                    let near = vcgeq_f32(f, minus_one);
+                    let near = vmvnq_u32(vcltq_f32(f, minus_one));
                     mask = vandq_u32(mask, vandq_u32(has_depth, vandq_u32(in_range, near)));
                     let bits = lane_bits(mask);
                     if bits == 0 {

@@ -1,10 +1,11 @@
-//! Portable twin of the AVX2 kernel: same packed panels, same fused multiply-add per input in
-//! input order, so it gives the same bits (it is also the kernel of MCUs and non-x86 CPUs).
+//! Portable twin of the SIMD kernels: same packed panels, same fused multiply-add per input in
+//! input order, so it gives the same bits (it is also the kernel of MCUs and of CPUs with
+//! neither x86 nor aarch64 SIMD).
 
 use super::{Activation, PackedDense, PANEL};
 use core::ops::Range;
 
-/// Fused multiply-add `a * b + c` with one rounding, as `vfmadd` does.
+/// Fused multiply-add `a * b + c` with one rounding, as `vfmadd` and `fmla` do.
 #[inline(always)]
 pub fn fma(a: f32, b: f32, c: f32) -> f32 {
     #[cfg(feature = "std")]
