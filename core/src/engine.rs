@@ -13,6 +13,7 @@ use crate::budget::MemoryBudget;
 use crate::camera::Frame;
 use crate::config::Config;
 use crate::error::{Error, Result};
+use crate::extract::{marching_cubes, Mesh};
 use crate::integrate::{IntegrationReport, Integrator};
 use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
 use crate::map::{Voxel, VoxelIndex, VoxelMap};
@@ -301,6 +302,21 @@ impl<C: Clock> Engine<C> {
     pub fn label_at(&self, p_W: [f32; 3]) -> u8 {
         let s = self.map.voxel_size_m();
         self.output_label(p_W.map(|c| libm::roundf(c / s) as i32))
+    }
+
+    /// The map's labelled surface, as `svseg run` writes it to `mesh.ply` and the C ABI exports
+    /// it: marching-cubes vertices (weight ≥ 1), each labelled with the [`Engine::label_at`] of
+    /// its position where that is a label, else the fused label marching cubes gave it. An
+    /// export path: it allocates the mesh.
+    pub fn labelled_mesh(&self) -> Mesh {
+        let mut mesh = marching_cubes(&self.map, 1);
+        for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
+            match self.label_at(*p_W) {
+                0 => {}
+                l => *label = l,
+            }
+        }
+        mesh
     }
 
     /// The voxel map (fused 2D labels per voxel: `Voxel::label`; output labels:

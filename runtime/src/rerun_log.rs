@@ -202,7 +202,7 @@ impl RerunLog {
     /// The labelled mesh and, in the supervoxel modes, the centroids and their graph.
     fn log_map<C: Clock>(&mut self, engine: &Engine<C>, index: usize) -> Result<(), RerunLogError> {
         self.last_map = Some(index);
-        let mesh = crate::cli::run::labelled_mesh(engine);
+        let mesh = engine.labelled_mesh();
         let colours = mesh
             .labels
             .iter()

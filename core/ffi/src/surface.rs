@@ -2,31 +2,14 @@
 
 use crate::engine::{handle, State, SvsegEngine};
 use crate::status::{guard, status, SvsegStatus};
-use svseg_core::extract::{marching_cubes, Mesh};
-use svseg_core::{Clock, Engine};
+use svseg_core::extract::Mesh;
 
 use SvsegStatus::*;
-
-/// The map's labelled surface as `svseg run` writes it to `mesh.ply`: marching-cubes vertices
-/// (weight ≥ 1), each labelled with the output label of its nearest voxel, else the fused
-/// label marching cubes gave it.
-fn labelled_surface<C: Clock>(engine: &Engine<C>) -> Mesh {
-    let mut mesh = marching_cubes(engine.map(), 1);
-    for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
-        match engine.label_at(*p_W) {
-            0 => {}
-            l => *label = l,
-        }
-    }
-    mesh
-}
 
 /// The cached surface (dropped by every frame that changes the map), built if absent.
 fn surface(state: &mut State) -> &Mesh {
     let engine = &state.engine;
-    state
-        .surface
-        .get_or_insert_with(|| labelled_surface(engine))
+    state.surface.get_or_insert_with(|| engine.labelled_mesh())
 }
 
 /// Writes to `*count` the number of labelled surface points (marching-cubes vertices of the

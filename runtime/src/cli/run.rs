@@ -16,8 +16,7 @@ use crate::synth::segmenter::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use svseg_core::engine::{Clock, Engine, FrameReport};
-use svseg_core::extract::{marching_cubes, Mesh};
+use svseg_core::engine::FrameReport;
 use svseg_core::segment::Mode;
 
 /// Parses a mode name (`svconv`, `svconv-no-bp`, `svconv-no-2d`, `svconv-no-3d`,
@@ -242,7 +241,7 @@ pub fn run_stream_with(
     lines.flush()?;
     drop(lines);
     let engine = &run.engine;
-    let mesh = labelled_mesh(engine);
+    let mesh = engine.labelled_mesh();
     write_mesh_ply(&out.join("mesh.ply"), &mesh)?;
     let classes = ClassList::scannet20();
     let predicted = run.gt.as_ref().map(|gt| online::predicted_at(gt, engine));
@@ -295,19 +294,6 @@ pub fn run_stream_with(
         outcome.confusion_observed = Some(seen);
     }
     Ok(outcome)
-}
-
-/// The map's mesh (marching cubes); a vertex's label is the engine's output label of the
-/// nearest voxel where it has one, else the fused label marching cubes gave it.
-pub fn labelled_mesh<C: Clock>(engine: &Engine<C>) -> Mesh {
-    let mut mesh = marching_cubes(engine.map(), 1);
-    for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
-        match engine.label_at(*p_W) {
-            0 => {}
-            l => *label = l,
-        }
-    }
-    mesh
 }
 
 fn scene_name(dataset: &Path) -> String {
