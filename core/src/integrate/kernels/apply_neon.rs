@@ -75,8 +75,9 @@ impl LaneApply<'_> {
         let coloured = vandq_u32(accept, in_band);
         if let Some(colour) = self.colour.filter(|_| vmaxvq_u32(coloured) != 0) {
             let mut rgb = [0u32; LANES];
+            let coloured_bits = lane_bits(coloured);
             for (lane, (out, &pixel)) in rgb.iter_mut().zip(pixels).enumerate() {
-                if lane_set(coloured, lane) {
+                if coloured_bits >> lane & 1 != 0 {
                     let [r, g, b] = colour[pixel];
                     *out = u32::from_le_bytes([r, g, b, 0]);
                 }
@@ -119,13 +120,6 @@ pub(in crate::integrate) fn lane_bits(mask: uint32x4_t) -> u32 {
     const BIT: [u32; LANES] = [1, 2, 4, 8];
     // SAFETY: `BIT` is 4 u32.
     vaddvq_u32(vandq_u32(mask, unsafe { vld1q_u32(BIT.as_ptr()) }))
-}
-
-/// True when lane `lane` of `mask` is set.
-#[target_feature(enable = "neon")]
-#[inline]
-fn lane_set(mask: uint32x4_t, lane: usize) -> bool {
-    lane_bits(mask) >> lane & 1 != 0
 }
 
 /// `floor_i32(avg + 0.5) as u8` of `avg = (stored * wc + sample) / wc_next`, the scalar colour
