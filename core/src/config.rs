@@ -24,6 +24,20 @@ pub struct Config {
     /// Default 8 GiB: far above the default capacities (0.5-0.9 GiB by mode), it stops settings that
     /// would exhaust a device; set it to the memory the engine may use.
     pub memory_limit_bytes: u64,
+    /// Where TSDF integration and the Supervoxel-CNN forward run. Default [`Compute::Cpu`].
+    pub compute: Compute,
+}
+
+/// Where the data-parallel stages (TSDF integration, the Supervoxel-CNN forward) run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Compute {
+    /// The CPU kernels: bit-identical to the scalar twin for any thread count.
+    #[default]
+    Cpu,
+    /// A wgpu adapter (feature `gpu`) when one is found, else the CPU path;
+    /// `Engine::compute` says which runs and why. Results agree with the CPU path within
+    /// tolerances, not bit for bit (README, "GPU").
+    Gpu,
 }
 
 /// Valid voxel sizes, metres: from 1 mm (finer than any depth camera resolves) to 0.5 m (a
@@ -95,6 +109,7 @@ impl Default for Config {
             supervoxel: SupervoxelConfig::default(),
             segment: SegmentConfig::default(),
             memory_limit_bytes: 8 << 30,
+            compute: Compute::Cpu,
         }
     }
 }

@@ -11,7 +11,7 @@
 
 use crate::budget::MemoryBudget;
 use crate::camera::Frame;
-use crate::config::Config;
+use crate::config::{Compute, Config};
 use crate::error::{Error, Result};
 use crate::extract::{marching_cubes, Mesh};
 use crate::integrate::{IntegrationReport, Integrator};
@@ -27,6 +27,7 @@ use crate::segment::psf::{self, fuse_supervoxel_probabilities};
 use crate::segment::select::{SelectReport, Selection};
 use crate::segment::Mode;
 use crate::supervoxel::{ClusterMethod, SupervoxelReport, Supervoxels};
+use alloc::string::String;
 use alloc::vec::Vec;
 
 /// A monotonic clock in microseconds. The core has no clock of its own (no_std); the runtime
@@ -124,6 +125,25 @@ impl<'a, C: Clock> Laps<'a, C> {
     }
 }
 
+/// Where the engine runs TSDF integration and the Supervoxel-CNN forward, settled at
+/// construction from [`Config::compute`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ComputeStatus {
+    /// The CPU kernels, as configured.
+    Cpu,
+    /// The GPU adapter named (its name, backend and driver).
+    Gpu {
+        /// The adapter.
+        adapter: String,
+    },
+    /// The CPU kernels, although [`Compute::Gpu`] was asked for: no adapter was found, it could
+    /// not hold the map, or the core was built without the `gpu` feature.
+    CpuFallback {
+        /// Why, for the user.
+        reason: String,
+    },
+}
+
 /// State of the supervoxel stages (absent in the per-voxel modes).
 struct SupervoxelStages {
     supervoxels: Supervoxels,
@@ -147,6 +167,7 @@ pub struct Engine<C: Clock> {
     stages: Option<SupervoxelStages>,
     clock: C,
     frames: u64,
+    compute: ComputeStatus,
 }
 
 impl<C: Clock> Engine<C> {
@@ -170,7 +191,8 @@ impl<C: Clock> Engine<C> {
             )?),
             None => None,
         };
-        Ok(Engine {
+        let mut engine = Engine {
+            compute: ComputeStatus::Cpu,
             config,
             map,
             integrator,
@@ -178,7 +200,56 @@ impl<C: Clock> Engine<C> {
             stages,
             clock,
             frames: 0,
-        })
+        };
+        if engine.config.compute == Compute::Gpu {
+            engine.compute = engine.open_gpu();
+        }
+        Ok(engine)
+    }
+
+    /// Moves integration and the network (if the mode runs one) to the first GPU adapter, or
+    /// says why they stay on the CPU.
+    #[cfg(feature = "gpu")]
+    fn open_gpu(&mut self) -> ComputeStatus {
+        use crate::gpu::{integrate::GpuIntegration, GpuDevice};
+        let fallback = |reason: String| ComputeStatus::CpuFallback { reason };
+        let failed = |device: &GpuDevice, e: Error| {
+            let detail = device.last_error().unwrap_or_default();
+            fallback(
+                alloc::format!("{}: {e} {detail}", device.adapter())
+                    .trim_end()
+                    .into(),
+            )
+        };
+        let device = match GpuDevice::open() {
+            Ok(device) => device,
+            Err(reason) => return fallback(reason),
+        };
+        let integration = match GpuIntegration::new(&device, self.map.capacity()) {
+            Ok(integration) => integration,
+            Err(e) => return failed(&device, e),
+        };
+        let predictor = self.stages.as_mut().and_then(|s| s.predictor.as_mut());
+        if let Some(Err(e)) = predictor.map(|p| p.use_gpu(&device)) {
+            return failed(&device, e);
+        }
+        self.integrator.use_gpu(integration);
+        ComputeStatus::Gpu {
+            adapter: device.adapter().into(),
+        }
+    }
+
+    /// Without the `gpu` feature the CPU path runs.
+    #[cfg(not(feature = "gpu"))]
+    fn open_gpu(&mut self) -> ComputeStatus {
+        ComputeStatus::CpuFallback {
+            reason: "svseg-core was built without the `gpu` feature".into(),
+        }
+    }
+
+    /// Where integration and the network run.
+    pub fn compute(&self) -> &ComputeStatus {
+        &self.compute
     }
 
     /// Runs every stage of the mode on one frame and, on keyframes, its 2D labels. A frame that

@@ -57,6 +57,9 @@ pub enum Error {
     ModelRequired(&'static str),
     /// The model does not fit the configuration; the string says what differs.
     ModelMismatch(&'static str),
+    /// A GPU operation failed after the device was opened (device lost, a mapping or validation
+    /// error); the string says which. The map keeps every frame integrated before it.
+    Gpu(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -100,6 +103,7 @@ impl fmt::Display for Error {
             Error::Weights(e) => write!(f, "weights: {e}"),
             Error::ModelRequired(mode) => write!(f, "mode {mode} needs a Supervoxel-CNN model"),
             Error::ModelMismatch(what) => write!(f, "model does not fit the configuration: {what}"),
+            Error::Gpu(what) => write!(f, "GPU: {what}"),
         }
     }
 }

@@ -24,6 +24,8 @@ mod budget;
 pub mod camera;
 pub mod config;
 pub mod error;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 mod kernel;
 pub mod model;
 
@@ -35,10 +37,10 @@ mod par;
 
 pub use budget::MemoryBudget;
 pub use camera::{Frame, Intrinsics, Pose};
-pub use config::Config;
+pub use config::{Compute, Config};
 #[cfg(feature = "std")]
 pub use engine::StdClock;
-pub use engine::{Clock, Engine, FrameReport};
+pub use engine::{Clock, ComputeStatus, Engine, FrameReport};
 pub use error::{Error, Result};
 pub use kernel::Kernel;
 pub use labels::LabelImage;

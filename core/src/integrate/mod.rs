@@ -2,7 +2,7 @@
 //! touches (InfiniTAM's scheme: allocate along each valid pixel's ray within ±truncation, then
 //! update every voxel of those blocks by projecting it into the depth image).
 
-use crate::camera::Frame;
+use crate::camera::{Frame, Pose};
 use crate::config::IntegrationConfig;
 use crate::error::Result;
 use crate::kernel::Kernel;
@@ -47,6 +47,9 @@ pub struct Integrator {
     candidates: Vec<BlockCoord>,
     band_counts: Vec<(u32, u32)>,
     kernel: Kernel,
+    /// The voxel update on the GPU, when the engine moved it there.
+    #[cfg(feature = "gpu")]
+    gpu: Option<crate::gpu::integrate::GpuIntegration>,
 }
 
 /// Image rows per allocation band: the unit of parallel work, fixed so results never depend on
@@ -68,6 +71,8 @@ impl Integrator {
             candidates: Vec::new(),
             band_counts: Vec::new(),
             kernel: Kernel::best(),
+            #[cfg(feature = "gpu")]
+            gpu: None,
         })
     }
 
@@ -80,6 +85,13 @@ impl Integrator {
     /// Selects the kernel (default [`Kernel::best`]); all give identical maps.
     pub fn set_kernel(&mut self, kernel: Kernel) {
         self.kernel = kernel;
+    }
+
+    /// Updates the voxels on the GPU from now on (allocation stays here); the map's voxels must
+    /// be what `gpu` holds (both all zero when the map is new).
+    #[cfg(feature = "gpu")]
+    pub fn use_gpu(&mut self, gpu: crate::gpu::integrate::GpuIntegration) {
+        self.gpu = Some(gpu);
     }
 
     /// Arena indices of the blocks the last frame touched, in first-visit order.
@@ -95,6 +107,25 @@ impl Integrator {
         frame: &Frame<'_>,
         config: &IntegrationConfig,
     ) -> Result<IntegrationReport> {
+        let mut report = self.allocate_touched(map, frame, config)?;
+        #[cfg(feature = "gpu")]
+        if let Some(gpu) = &mut self.gpu {
+            report.voxel_updates = gpu.update_voxels(map, &self.touched, frame, config)?;
+            return Ok(report);
+        }
+        report.voxel_updates = self.update_voxels(map, frame, config);
+        Ok(report)
+    }
+
+    /// The first half of [`Integrator::integrate_depth`]: validates `frame`, allocates the
+    /// blocks it reaches and lists them in [`Integrator::touched_blocks`], without updating a
+    /// voxel (`voxel_updates` stays 0).
+    fn allocate_touched(
+        &mut self,
+        map: &mut VoxelMap,
+        frame: &Frame<'_>,
+        config: &IntegrationConfig,
+    ) -> Result<IntegrationReport> {
         frame.validate()?;
         let mut report = IntegrationReport::default();
         self.touched.clear();
@@ -105,7 +136,6 @@ impl Integrator {
         }
         self.allocate_blocks(map, frame, config, &mut report);
         report.touched_blocks = self.touched.len() as u32;
-        report.voxel_updates = self.update_voxels(map, frame, config);
         Ok(report)
     }
 
@@ -187,30 +217,16 @@ impl Integrator {
     ) -> u64 {
         let voxel_size = map.voxel_size_m();
         let T_C_W = frame.T_W_C.inverse();
-        let R_C_W = T_C_W.rotation.to_rotation_matrix();
         let params = VoxelUpdate {
             frame,
             config,
-            e: [
-                R_C_W * Vector3::x() * voxel_size,
-                R_C_W * Vector3::y() * voxel_size,
-                R_C_W * Vector3::z() * voxel_size,
-            ],
+            e: voxel_steps_C(&T_C_W, voxel_size),
             inv_mu: 1.0 / config.truncation_m,
             kernel: self.kernel,
         };
         let (blocks, coords) = map.parallel_blocks();
-        let origins_C = |b: [i32; 3]| {
-            let s = BLOCK_SIDE as i32;
-            let p_W = Point3::new(
-                (b[0] * s) as f32 * voxel_size,
-                (b[1] * s) as f32 * voxel_size,
-                (b[2] * s) as f32 * voxel_size,
-            );
-            T_C_W * p_W
-        };
         let touched = &self.touched;
-        let origin_of = |i: usize| origins_C(coords[touched[i] as usize]);
+        let origin_of = |i: usize| block_origin_C(&T_C_W, coords[touched[i] as usize], voxel_size);
         par::fill(&mut self.updates[..touched.len()], 8, &|i| {
             // SAFETY: `touched` holds each block index once (stamp de-duplication), so this
             // task is the only one claiming this block.
@@ -222,4 +238,25 @@ impl Integrator {
             .map(|&n| n as u64)
             .sum()
     }
+}
+
+/// Camera-frame displacement of one voxel step along world x, y and z.
+pub(crate) fn voxel_steps_C(T_C_W: &Pose, voxel_size_m: f32) -> [Vector3<f32>; 3] {
+    let R_C_W = T_C_W.rotation.to_rotation_matrix();
+    [
+        R_C_W * Vector3::x() * voxel_size_m,
+        R_C_W * Vector3::y() * voxel_size_m,
+        R_C_W * Vector3::z() * voxel_size_m,
+    ]
+}
+
+/// Camera-frame position of voxel (0, 0, 0) of block `b`.
+pub(crate) fn block_origin_C(T_C_W: &Pose, b: BlockCoord, voxel_size_m: f32) -> Point3<f32> {
+    let s = BLOCK_SIDE as i32;
+    let p_W = Point3::new(
+        (b[0] * s) as f32 * voxel_size_m,
+        (b[1] * s) as f32 * voxel_size_m,
+        (b[2] * s) as f32 * voxel_size_m,
+    );
+    T_C_W * p_W
 }

@@ -21,31 +21,9 @@ impl Model {
         features: &[f32],
         probabilities: &mut [f32],
     ) -> Result<()> {
+        let n = self.check_batch(ws.max_batch, displacements_m, features, probabilities)?;
         let arch = &self.architecture;
-        let (k, f, m, c) = (
-            arch.k(),
-            arch.features(),
-            arch.classes(),
-            arch.weight_channels(),
-        );
-        let n = probabilities.len() / m;
-        if n * m != probabilities.len() {
-            let expected = (n + 1) * m;
-            return Err(Error::BufferSize {
-                buffer: "probabilities",
-                expected,
-                actual: probabilities.len(),
-            });
-        }
-        if n > ws.max_batch {
-            return Err(Error::BatchTooLarge {
-                batch: n,
-                capacity: ws.max_batch,
-            });
-        }
-        exact("displacements", n * k * 3, displacements_m.len())?;
-        exact("features", n * k * f, features.len())?;
-
+        let (k, f, c) = (arch.k(), arch.features(), arch.weight_channels());
         let [wn_a, wn_b] = &mut ws.weight_net;
         let weights = chain(
             self.kernel,
@@ -66,9 +44,48 @@ impl Model {
         let h = chain(self.kernel, hidden, block, n, mlp_a, mlp_b)?;
         self.kernel
             .dense(classifier, Activation::Identity, h, probabilities, n)?;
+        self.finish_probabilities(features, probabilities);
+        Ok(())
+    }
+
+    /// The batch size `n` of a forward's buffers, checked against each other and against
+    /// `max_batch`.
+    pub(crate) fn check_batch(
+        &self,
+        max_batch: usize,
+        displacements_m: &[f32],
+        features: &[f32],
+        probabilities: &[f32],
+    ) -> Result<usize> {
+        let arch = &self.architecture;
+        let (k, f, m) = (arch.k(), arch.features(), arch.classes());
+        let n = probabilities.len() / m;
+        if n * m != probabilities.len() {
+            let expected = (n + 1) * m;
+            return Err(Error::BufferSize {
+                buffer: "probabilities",
+                expected,
+                actual: probabilities.len(),
+            });
+        }
+        if n > max_batch {
+            return Err(Error::BatchTooLarge {
+                batch: n,
+                capacity: max_batch,
+            });
+        }
+        exact("displacements", n * k * 3, displacements_m.len())?;
+        exact("features", n * k * f, features.len())?;
+        Ok(n)
+    }
+
+    /// Turns the classifier's logits into probabilities in place: the label path's residual
+    /// (`features` are the batch's inputs), then a softmax per row.
+    pub(crate) fn finish_probabilities(&self, features: &[f32], probabilities: &mut [f32]) {
+        let arch = &self.architecture;
+        let (k, f, m) = (arch.k(), arch.features(), arch.classes());
         self.label_path.add_residual(features, k, f, probabilities);
         probabilities.chunks_exact_mut(m).for_each(softmax);
-        Ok(())
     }
 
     /// `block_s = X_sᵀ · W_s` per supervoxel, with `X_s` normalised per channel on the fly.

@@ -105,6 +105,18 @@ impl Model {
         self.crf
     }
 
+    /// Per-feature normalisation `(mean, std)`.
+    #[cfg(feature = "gpu")]
+    pub(crate) fn normalisation(&self) -> (&[f32], &[f32]) {
+        (&self.mean, &self.std)
+    }
+
+    /// The packed weight-net and MLP layers.
+    #[cfg(feature = "gpu")]
+    pub(crate) fn layers(&self) -> (&[PackedDense], &[PackedDense]) {
+        (&self.weight_net, &self.mlp)
+    }
+
     /// The label weighting and residual path the model was trained with.
     pub fn label_path(&self) -> LabelPath {
         self.label_path

@@ -15,6 +15,9 @@ pub struct Predictor {
     inputs: InputBuilder,
     displacements_m: Vec<f32>,
     features: Vec<f32>,
+    /// The network on the GPU, when the engine moved it there.
+    #[cfg(feature = "gpu")]
+    gpu: Option<crate::gpu::network::GpuNetwork>,
 }
 
 impl Predictor {
@@ -40,7 +43,21 @@ impl Predictor {
             displacements_m: filled(batch * k * 3, 0.0)?,
             features: filled(batch * k * f, 0.0)?,
             model,
+            #[cfg(feature = "gpu")]
+            gpu: None,
         })
+    }
+
+    /// Runs the forward on `device` from now on (weights uploaded here, once).
+    #[cfg(feature = "gpu")]
+    pub fn use_gpu(&mut self, device: &crate::gpu::GpuDevice) -> Result<()> {
+        let batch = self.workspace.max_batch();
+        self.gpu = Some(crate::gpu::network::GpuNetwork::new(
+            device,
+            &self.model,
+            batch,
+        )?);
+        Ok(())
     }
 
     /// Bytes [`Predictor::new`] allocates for `model` (not counting the model itself).
@@ -91,8 +108,13 @@ impl Predictor {
             for (h, row) in has.iter_mut().zip(x.chunks_exact(k * f)) {
                 *h = !reads_labels || row[f - m..f].iter().any(|&p| p > 0.0);
             }
-            self.model
-                .forward(&mut self.workspace, d, x, &mut out[..n * m])?;
+            let out = &mut out[..n * m];
+            #[cfg(feature = "gpu")]
+            if let Some(gpu) = &mut self.gpu {
+                gpu.forward(&self.model, d, x, out)?;
+                continue;
+            }
+            self.model.forward(&mut self.workspace, d, x, out)?;
         }
         Ok(())
     }

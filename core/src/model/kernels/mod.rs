@@ -127,6 +127,12 @@ impl PackedDense {
         self.outputs.div_ceil(PANEL)
     }
 
+    /// Every panel in order and the padded bias: the layout the GPU path uploads.
+    #[cfg(feature = "gpu")]
+    pub(crate) fn packed(&self) -> (&[f32], &[f32]) {
+        (&self.panels, &self.bias)
+    }
+
     /// Packed panel `p` (`inputs × PANEL`, row by row); empty past the last panel.
     pub(crate) fn panel(&self, p: usize) -> &[f32] {
         let len = self.inputs * PANEL;
