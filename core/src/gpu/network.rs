@@ -9,10 +9,10 @@ use crate::model::kernels::{PackedDense, PANEL};
 use crate::model::Model;
 use alloc::vec::Vec;
 
-/// Output tile of one dense workgroup (`dense.wgsl`).
-const TILE: usize = 16;
+/// Rows of one dense workgroup (`dense.wgsl`).
+const ROWS_PER_GROUP: usize = 64;
 const _: () = assert!(
-    PANEL == TILE,
+    PANEL == 16,
     "dense.wgsl reads the CPU kernels' panels of 16"
 );
 
@@ -55,7 +55,7 @@ impl GpuNetwork {
             arch.weight_channels(),
             arch.classes(),
         );
-        let rows = (max_batch * k).div_ceil(TILE) as u64;
+        let rows = (max_batch * k).div_ceil(ROWS_PER_GROUP) as u64;
         if rows > u64::from(gpu.limits.max_compute_workgroups_per_dimension) {
             return Err(Error::Gpu(
                 "segment.batch × K exceeds the adapter's dispatch limit",
@@ -168,8 +168,8 @@ impl GpuNetwork {
                 pass.set_bind_group(0, &l.bind, &[]);
                 let rows = n * l.rows_per_supervoxel;
                 pass.dispatch_workgroups(
-                    l.outputs.div_ceil(TILE) as u32,
-                    rows.div_ceil(TILE) as u32,
+                    rows.div_ceil(ROWS_PER_GROUP) as u32,
+                    l.outputs.div_ceil(PANEL) as u32,
                     1,
                 );
             };

@@ -55,6 +55,8 @@ pub struct ModeRow {
     pub invented: f64,
     /// That class's name.
     pub invented_class: Option<String>,
+    /// Where integration and the network ran (`compute: CPU`, `compute: GPU, <adapter>`).
+    pub compute: String,
 }
 
 /// Runs every mode and writes the table; returns its rows.
@@ -92,6 +94,7 @@ pub fn compare_modes(args: &Args) -> Result<Vec<ModeRow>, RunError> {
             p99_ms,
             invented: invented.share,
             invented_class,
+            compute: super::run::compute_line(outcome.run.engine.compute()),
         });
         pictures.push((mode.name(), outcome.pictures));
         let fps = fps_per_frame(outcome.run.reports.iter().map(|r| r.total_us));
@@ -173,7 +176,10 @@ fn write_table(out: &Path, rows: &[ModeRow]) -> Result<(), RunError> {
 
 /// Runs the command and prints the table.
 pub fn run(args: &Args) -> CliResult {
-    compare_modes(args)?;
+    let rows = compare_modes(args)?;
     print!("{}", std::fs::read_to_string(args.out.join("compare.md"))?);
+    for row in &rows {
+        println!("{}: {}", row.mode, row.compute);
+    }
     Ok(())
 }

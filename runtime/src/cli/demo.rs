@@ -28,6 +28,9 @@ pub struct Args {
     /// Frames to render and process.
     #[arg(long, default_value_t = 400)]
     pub frames: usize,
+    /// Run integration and the Supervoxel-CNN on a GPU (see `svseg run --gpu`).
+    #[arg(long)]
+    pub gpu: bool,
 }
 
 /// The demo's procedural room (4.7 × 6.3 m, 61 primitives): the survey reconstructs 86 % of its
@@ -73,19 +76,24 @@ pub fn run(args: &Args) -> CliResult {
         height: DEMO_SIZE.1,
     })?;
     let modes = format!("{},{}", Mode::MaxPool.name(), engine.name());
-    let line = CompareLine::try_parse_from([
+    let mut words = vec![
         "compare".as_ref(),
         stream.as_os_str(),
         "--out".as_ref(),
         args.out.as_os_str(),
         "--modes".as_ref(),
         modes.as_ref(),
-    ])?;
+    ];
+    if args.gpu {
+        words.push("--gpu".as_ref());
+    }
+    let line = CompareLine::try_parse_from(words)?;
     let rows = compare_modes(&line.args)?;
     let [maxpool, ours] = &rows[..] else {
         return Err("the demo's comparison did not return its two modes".into());
     };
     print_headline(info.miou_2d_percent, maxpool, ours);
+    println!("{}: {}", ours.mode, ours.compute);
     println!(
         "outputs in {}: compare.md, compare_map_top.png, compare_map_oblique.png, \
          compare_miou_over_frames.png; {}/ and {}/ each hold mesh.ply (labelled), \

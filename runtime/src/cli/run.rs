@@ -18,6 +18,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use svseg_core::engine::FrameReport;
 use svseg_core::segment::Mode;
+use svseg_core::ComputeStatus;
 
 /// Parses a mode name (`svconv`, `svconv-no-bp`, `svconv-no-2d`, `svconv-no-3d`,
 /// `svconv-no-crf`, `maxpool`, `sf`, `psf`).
@@ -80,6 +81,10 @@ pub struct StreamArgs {
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Run TSDF integration and the Supervoxel-CNN on a GPU (a build with `--features gpu`);
+    /// without a usable adapter the CPU path runs and the summary says why.
+    #[arg(long)]
+    pub gpu: bool,
     /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
     #[arg(long)]
     pub max_blocks: Option<u32>,
@@ -142,6 +147,7 @@ impl StreamArgs {
             frames: self.frames,
             eval_every: self.eval_every,
             threads: self.threads,
+            gpu: self.gpu,
             max_blocks: self.max_blocks,
             memory_limit_mib: self.memory_limit_mib,
             run_network: true,
@@ -484,6 +490,17 @@ pub fn settings_line(config: &svseg_core::config::Config) -> String {
     }
 }
 
+/// Where integration and the network ran, for the summary.
+pub fn compute_line(status: &ComputeStatus) -> String {
+    match status {
+        ComputeStatus::Cpu => "compute: CPU".into(),
+        ComputeStatus::Gpu { adapter } => format!("compute: GPU, {adapter}"),
+        ComputeStatus::CpuFallback { reason } => {
+            format!("compute: CPU (--gpu was given, but {reason})")
+        }
+    }
+}
+
 /// Per-stage medians, fps, the settings and, with GT, the score table.
 pub fn print_summary(outcome: &RunOutcome) {
     let reports = &outcome.run.reports;
@@ -500,6 +517,7 @@ pub fn print_summary(outcome: &RunOutcome) {
         .collect();
     println!("  median ms per stage: {}", parts.join(" · "));
     println!("  {}", settings_line(outcome.run.engine.config()));
+    println!("  {}", compute_line(outcome.run.engine.compute()));
     if let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) {
         print!("{}", report::class_table(all.classes(), &all.metrics()));
         let m = seen.metrics();

@@ -155,6 +155,8 @@ pub struct RunSpec {
     pub eval_every: u32,
     /// Worker threads (None: all cores), in [`THREADS_RANGE`].
     pub threads: Option<usize>,
+    /// Integration and the network on a GPU adapter when there is one (`Compute::Gpu`).
+    pub gpu: bool,
     /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
     /// `Config::validate` and allocated fallibly.
     pub max_blocks: Option<u32>,
@@ -229,6 +231,7 @@ impl RunSpec {
             frames: None,
             eval_every: 10,
             threads: None,
+            gpu: false,
             max_blocks: None,
             memory_limit_mib: None,
             run_network: true,
@@ -251,6 +254,9 @@ impl RunSpec {
         }
         config.labels.keyframes.every_n_frames = self.keyframe_every;
         config.segment.mode = self.mode;
+        if self.gpu {
+            config.compute = svseg_core::Compute::Gpu;
+        }
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
         config.segment.fill_radius_vox = self.fill_radius_vox;
