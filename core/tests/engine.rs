@@ -530,3 +530,29 @@ fn supervoxels_without_label_evidence_are_not_committed_by_the_label_reading_mod
     assert!(committed(Mode::SvConv, true) > 1_000);
     assert!(committed(Mode::SvConvNo2d, false) > 1_000);
 }
+
+/// Without the `gpu` feature, `Compute::Gpu` runs the CPU path and says why; the map is the
+/// CPU path's bit for bit.
+#[cfg(not(feature = "gpu"))]
+#[test]
+fn asking_for_the_gpu_without_the_feature_runs_the_cpu_path_and_says_why() {
+    use svseg_core::{Compute, ComputeStatus};
+    let _guard = serial();
+    let shots = room::shots(3);
+    let mut on_gpu = config(Mode::Psf);
+    on_gpu.compute = Compute::Gpu;
+    let mut asked = Engine::new(on_gpu, None, Frozen).unwrap();
+    let mut cpu = Engine::new(config(Mode::Psf), None, Frozen).unwrap();
+    assert_eq!(cpu.compute(), &ComputeStatus::Cpu);
+    match asked.compute() {
+        ComputeStatus::CpuFallback { reason } => assert!(reason.contains("`gpu` feature")),
+        other => panic!("expected the CPU fallback, got {other:?}"),
+    }
+    in_pool(|| {
+        for s in &shots {
+            step(&mut asked, s);
+            step(&mut cpu, s);
+        }
+    });
+    assert_eq!(asked.map().content_hash(), cpu.map().content_hash());
+}

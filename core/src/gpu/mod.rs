@@ -38,22 +38,35 @@ impl core::fmt::Debug for GpuDevice {
 
 impl GpuDevice {
     /// Opens the adapter wgpu prefers (a discrete GPU before an integrated one before a
-    /// software rasteriser) with the adapter's own limits, on Vulkan or GL, or on the backends
-    /// `WGPU_BACKEND` names (wgpu's variable, e.g. `gl`). `Err` says why none could be used,
-    /// for the CPU fallback's message.
+    /// software rasteriser) with the adapter's own limits: on Vulkan, else on GL, or on the
+    /// backends `WGPU_BACKEND` names (wgpu's variable, e.g. `gl`). `Err` says why none could be
+    /// used, for the CPU fallback's message.
     pub fn open() -> core::result::Result<Self, String> {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = match std::env::var("WGPU_BACKEND") {
-            Ok(names) => wgpu::Backends::from_comma_list(&names),
-            Err(_) => wgpu::Backends::VULKAN | wgpu::Backends::GL,
+        let tries = match std::env::var("WGPU_BACKEND") {
+            Ok(names) => [Some(wgpu::Backends::from_comma_list(&names)), None],
+            // GL second: its EGL start-up logs warnings where Vulkan would have served.
+            Err(_) => [Some(wgpu::Backends::VULKAN), Some(wgpu::Backends::GL)],
         };
-        let instance = wgpu::Instance::new(desc);
-        let options = wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            ..Default::default()
-        };
-        let adapter = pollster::block_on(instance.request_adapter(&options))
-            .map_err(|e| alloc::format!("no GPU adapter (Vulkan or GL) found: {e}"))?;
+        let mut why = String::from("no backend tried");
+        let mut found = None;
+        for backends in tries.into_iter().flatten() {
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+            desc.backends = backends;
+            let instance = wgpu::Instance::new(desc);
+            let options = wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                ..Default::default()
+            };
+            match pollster::block_on(instance.request_adapter(&options)) {
+                Ok(adapter) => {
+                    found = Some(adapter);
+                    break;
+                }
+                Err(e) => why = alloc::format!("{e}"),
+            }
+        }
+        let adapter =
+            found.ok_or_else(|| alloc::format!("no GPU adapter (Vulkan or GL) found: {why}"))?;
         let info = adapter.get_info();
         let limits = adapter.limits();
         let descriptor = wgpu::DeviceDescriptor {

@@ -105,9 +105,8 @@ impl Model {
         self.crf
     }
 
-    /// Per-feature normalisation `(mean, std)`.
-    #[cfg(feature = "gpu")]
-    pub(crate) fn normalisation(&self) -> (&[f32], &[f32]) {
+    /// Per-feature normalisation `(mean, std)` of the raw features.
+    pub fn normalisation(&self) -> (&[f32], &[f32]) {
         (&self.mean, &self.std)
     }
 
