@@ -58,7 +58,8 @@ pub enum Error {
     /// The model does not fit the configuration; the string says what differs.
     ModelMismatch(&'static str),
     /// A GPU operation failed after the device was opened (device lost, a mapping or validation
-    /// error); the string says which. The map keeps every frame integrated before it.
+    /// error); the string says which. The map keeps every frame integrated before it; the
+    /// failing frame may be partly integrated, so continue with a new engine.
     Gpu(&'static str),
 }
 
