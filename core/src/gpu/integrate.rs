@@ -16,8 +16,10 @@ use alloc::vec::Vec;
 pub const CHUNK_BLOCKS: usize = 1024;
 /// u32 words of one block's record: row masks, then state, then colour (`integrate.wgsl`).
 const RECORD_WORDS: usize = ROWS_PER_BLOCK + 2 * VOXELS_PER_BLOCK;
-/// u32 words of the uniform `Params`.
+/// u32 words of the uniform `Params`, and the positions of the two set per chunk.
 const PARAM_WORDS: usize = 28;
+const PARAM_BLOCKS: usize = 18;
+const PARAM_GRID_X: usize = 19;
 
 /// The device-resident integration fields of a map and the buffers of one frame.
 pub struct GpuIntegration {
@@ -87,7 +89,7 @@ impl GpuIntegration {
         let mut params = params(frame, config, voxel_steps_C(&T_C_W, voxel_size));
         let mut total = 0;
         for chunk in touched.chunks(CHUNK_BLOCKS) {
-            let (_, coords) = map.parallel_blocks();
+            let coords = map.block_coords();
             for (record, &index) in self.records.iter_mut().zip(chunk) {
                 let coord = coords
                     .get(index as usize)
@@ -97,8 +99,8 @@ impl GpuIntegration {
             }
             let n = chunk.len();
             let (gx, gy) = grid(n as u32);
-            params[18] = n as u32;
-            params[19] = gx;
+            params[PARAM_BLOCKS] = n as u32;
+            params[PARAM_GRID_X] = gx;
             let q = &self.gpu.queue;
             q.write_buffer(&self.params, 0, bytemuck::cast_slice(&params));
             q.write_buffer(&self.blocks, 0, bytemuck::cast_slice(&self.records[..n]));
