@@ -20,6 +20,9 @@ enum Command {
     Fuse(cli::fuse::Args),
     /// Score predictions against labelled GT points (ScanNet protocol) and write a report.
     Eval(cli::eval::Args),
+    /// Score a camera trajectory against ground truth (TUM files): ATE after rigid alignment,
+    /// RPE over a frame step.
+    EvalTrajectory(cli::eval_trajectory::Args),
     /// Run the online engine over a stream with its 2D labels; write the labelled mesh and,
     /// with ground truth, the benchmark file and the evaluation.
     Run(cli::run::Args),
@@ -45,6 +48,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => cli::demo::run(args),
         Command::Fuse(args) => cli::fuse::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::EvalTrajectory(args) => cli::eval_trajectory::run(args),
         Command::Run(args) => cli::run::run(args),
         Command::Compare(args) => cli::compare::run(args),
         Command::Collect(args) => cli::collect::run(args),

@@ -4,6 +4,7 @@
 
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
+use crate::eval::trajectory::{write_trajectory, Trajectory};
 use crate::mesh_io::write_mesh_ply;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -19,7 +20,8 @@ use svseg_core::{Config, VoxelMap};
 pub struct Args {
     /// Dataset folder or `.sens` file (format detected unless `--format` is given).
     pub dataset: PathBuf,
-    /// Output folder (created): `mesh.ply`, `frames.jsonl`.
+    /// Output folder (created): `mesh.ply`, `frames.jsonl`, `trajectory.txt` (the poses
+    /// fused, TUM format, timestamps = frame indices).
     #[arg(long)]
     pub out: PathBuf,
     /// Override format detection.
@@ -77,6 +79,7 @@ pub fn run(args: &Args) -> CliResult {
     let (intrinsics, unit) = (sequence.intrinsics(), sequence.depth_unit_m());
     let mut times_us = Vec::with_capacity(count);
     let mut skipped = Vec::new();
+    let mut trajectory = Trajectory::default();
     for index in 0..count {
         bar.inc(1);
         let mut line = FrameLine {
@@ -111,6 +114,7 @@ pub fn run(args: &Args) -> CliResult {
                 line.refused_blocks = r.refused_blocks;
                 line.voxel_updates = r.voxel_updates;
                 line.map_blocks = map.block_count();
+                trajectory.push(index as f64, &frame.T_W_C);
             }
         }
         serde_json::to_writer(&mut report, &line)?;
@@ -119,6 +123,7 @@ pub fn run(args: &Args) -> CliResult {
     bar.finish_and_clear();
     report.flush()?;
     crate::online::check_skipped(&args.dataset, count, &skipped)?;
+    write_trajectory(&args.out.join("trajectory.txt"), &trajectory)?;
     let mesh = marching_cubes(&map, 1);
     let mesh_path = args.out.join("mesh.ply");
     write_mesh_ply(&mesh_path, &mesh)?;
@@ -180,5 +185,45 @@ mod tests {
             args.out.join("frames.jsonl").is_file(),
             "the per-frame reasons stay"
         );
+    }
+
+    /// `trajectory.txt` holds the pose of every fused frame (TUM format, frame indices as
+    /// timestamps): the dataset's poses within the printed digits, so its ATE against the
+    /// same poses is 0.
+    #[test]
+    fn fuse_writes_the_fused_poses_as_a_tum_trajectory() {
+        use crate::eval::trajectory::{read_trajectory, trajectory_errors};
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        let stream = tmp.path().join("stream");
+        std::fs::create_dir(&stream).unwrap();
+        crate::dataset::test_support::copy_seven_scenes(&src, &stream, 4);
+        let args = Args {
+            dataset: stream.clone(),
+            out: tmp.path().join("out"),
+            format: None,
+            voxel_size_m: 0.04,
+            max_blocks: None,
+            frames: None,
+            threads: Some(1),
+        };
+        run(&args).unwrap();
+        let written = read_trajectory(&args.out.join("trajectory.txt")).unwrap();
+        assert_eq!(written.timestamps, [0.0, 1.0, 2.0, 3.0]);
+        let mut sequence = dataset::open(&stream, None).unwrap();
+        let mut truth = Trajectory::default();
+        let mut buffers = FrameBuffers::new();
+        for i in 0..4 {
+            sequence.read_frame(i, &mut buffers).unwrap();
+            truth.push(i as f64, &buffers.T_W_C);
+        }
+        for (a, b) in written.poses.iter().zip(&truth.poses) {
+            assert!((a.translation.vector - b.translation.vector).norm() < 2e-6);
+            assert!(a.rotation.angle_to(&b.rotation) < 1e-6);
+        }
+        let errors = trajectory_errors(&truth, &written, 1).unwrap();
+        assert!(errors.ate_rmse_m < 2e-6, "{errors:?}");
     }
 }

@@ -5,6 +5,7 @@ pub mod collect;
 pub mod compare;
 pub mod demo;
 pub mod eval;
+pub mod eval_trajectory;
 pub mod fuse;
 pub mod render;
 pub mod run;

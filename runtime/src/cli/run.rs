@@ -9,6 +9,7 @@ use crate::dataset::Format;
 use crate::eval::label_files::write_benchmark_txt;
 use crate::eval::pictures::{render_map_panels, write_map_pictures, MapPanels};
 use crate::eval::report::SceneMetrics;
+use crate::eval::trajectory::{write_trajectory, Trajectory};
 use crate::eval::{plots, report, ClassList, Confusion};
 use crate::mesh_io::write_mesh_ply;
 use crate::online::{self, FrameInput, LabelSource, RunError, RunResult, RunSpec};
@@ -229,8 +230,10 @@ pub fn run_stream_with(
         ProgressStyle::with_template("{bar:40} {pos} frames {per_sec} {msg}")?,
     );
     bar.set_message(spec.mode.name());
+    let mut trajectory = Trajectory::default();
     let mut hook = |engine: &_, index: usize, report: &FrameReport, input: &FrameInput<'_>| {
         bar.inc(1);
+        trajectory.push(index as f64, &input.frame.T_W_C);
         serde_json::to_writer(&mut lines, &ReportLine { index, report })?;
         lines.write_all(b"\n")?;
         on_frame(engine, index, report, input)
@@ -246,6 +249,7 @@ pub fn run_stream_with(
     }
     lines.flush()?;
     drop(lines);
+    write_trajectory(&out.join("trajectory.txt"), &trajectory)?;
     let engine = &run.engine;
     let mesh = engine.labelled_mesh();
     write_mesh_ply(&out.join("mesh.ply"), &mesh)?;

@@ -34,7 +34,7 @@ mod scannet_export;
 mod sens;
 mod sens_io;
 mod seven_scenes;
-mod tum;
+pub(crate) mod tum;
 
 #[cfg(test)]
 pub(crate) mod test_support;

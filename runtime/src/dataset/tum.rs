@@ -78,10 +78,10 @@ impl Tum {
 }
 
 /// A list entry: timestamp, the remaining fields and the 1-based line number.
-type Entry = (f64, Vec<String>, usize);
+pub(crate) type Entry = (f64, Vec<String>, usize);
 
 /// Parses `timestamp field...` lines with exactly `fields` fields after the timestamp.
-fn read_list(path: &Path, fields: usize) -> Result<Vec<Entry>, DatasetError> {
+pub(crate) fn read_list(path: &Path, fields: usize) -> Result<Vec<Entry>, DatasetError> {
     let text = std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))?;
     let mut entries = Vec::new();
     for (index, line) in text.lines().enumerate() {
@@ -105,7 +105,7 @@ fn read_list(path: &Path, fields: usize) -> Result<Vec<Entry>, DatasetError> {
 }
 
 /// The entry nearest to `t` within `MAX_TIME_DIFFERENCE_S` (`entries` sorted by time).
-fn nearest(entries: &[Entry], t: f64) -> Option<&Entry> {
+pub(crate) fn nearest(entries: &[Entry], t: f64) -> Option<&Entry> {
     let after = entries.partition_point(|e| e.0 < t);
     let candidates = [after.checked_sub(1), Some(after)];
     candidates

@@ -5,7 +5,8 @@
 //! from a voxel map, a label array or a labelled PLY),
 //! [`confusion`] (one matrix over any number of scenes and the figures derived from it),
 //! [`report`] (Markdown table, CSV, JSON), [`plots`] (PNG charts), [`raster`] (a software
-//! rasteriser for labelled meshes and points) and [`pictures`] (PNG views of the labelled map).
+//! rasteriser for labelled meshes and points) and [`pictures`] (PNG views of the labelled map);
+//! [`trajectory`] scores camera trajectories (ATE, RPE).
 //!
 //! ```no_run
 //! use svseg_runtime::eval::{ClassList, Confusion, predict};
@@ -27,6 +28,7 @@ pub mod plots;
 pub mod predict;
 pub mod raster;
 pub mod report;
+pub mod trajectory;
 
 pub use classes::{ClassInfo, ClassList, InvalidClass};
 pub use confusion::{ClassMetrics, Confusion, Invented, Metrics};
