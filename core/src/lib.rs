@@ -18,6 +18,7 @@ pub mod labels;
 pub mod map;
 pub mod segment;
 pub mod supervoxel;
+pub mod track;
 
 // The inputs, settings and the network.
 mod budget;

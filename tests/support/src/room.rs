@@ -205,6 +205,7 @@ pub fn render_labels(T_W_C: &Isometry3<f32>) -> Vec<u8> {
 }
 
 /// One rendered frame of the room with its exact 2D labels.
+#[derive(Clone)]
 pub struct Shot {
     pub pose: Isometry3<f32>,
     pub depth: Vec<u16>,

@@ -1,0 +1,154 @@
+//! Frame-to-model camera tracking (KinectFusion, Newcombe et al. 2011; InfiniTAM's depth
+//! tracker): the fused TSDF is raycast from the last pose, and the new depth frame is aligned
+//! to it by point-to-plane ICP with projective data association, coarse to fine over a depth
+//! pyramid. Simplification of InfiniTAM: no photometric term, and correspondences are gated by
+//! distance only (no normal-angle test, as the input normals are not computed).
+//!
+//! Deterministic: every reduction sums fixed row bands in band order, so the pose does not
+//! depend on the thread count. Buffers are sized at the first frame of an image size.
+
+mod icp;
+mod pyramid;
+
+use crate::camera::{Frame, Intrinsics, Pose};
+use crate::config::IntegrationConfig;
+use crate::error::Result;
+use crate::extract::{raycast, RaycastImage};
+use crate::map::VoxelMap;
+use alloc::vec::Vec;
+use pyramid::Pyramid;
+
+/// Tracking settings. `Default`: InfiniTAM's three levels and gates, KinectFusion's iteration
+/// counts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackingConfig {
+    /// ICP iterations per pyramid level, finest first (levels halve the image each).
+    pub iterations: [u8; 3],
+    /// Correspondences farther apart than this are rejected, metres, at the finest level (×2
+    /// per coarser level): KinectFusion's 10 cm.
+    pub max_distance_m: f32,
+    /// The frame is lost when fewer than this share of its valid pixels (finest level) find a
+    /// correspondence.
+    pub min_inlier_share: f32,
+    /// The frame is lost when the final RMS point-to-plane residual exceeds this, metres.
+    pub max_residual_m: f32,
+    /// Iterations stop once an update moves less than this (metres, or radians of rotation).
+    pub convergence: f32,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        TrackingConfig {
+            iterations: [4, 5, 10],
+            max_distance_m: 0.1,
+            min_inlier_share: 0.2,
+            max_residual_m: 0.02,
+            convergence: 1e-5,
+        }
+    }
+}
+
+/// Why a frame could not be tracked. Policy: the frame is not integrated, the last pose is kept,
+/// and the next frame is tracked from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lost {
+    /// The raycast of the map from the last pose shows (almost) no surface.
+    NoModel,
+    /// Too few correspondences: the share found at the finest level.
+    TooFewInliers(f32),
+    /// The ICP system was singular (e.g. a single plane leaves motion along it free).
+    Degenerate,
+    /// The final RMS residual, metres, above `max_residual_m`.
+    LargeResidual(f32),
+}
+
+/// What tracking one frame did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackReport {
+    /// The estimated `T_W_C`, or the last pose when lost.
+    pub T_W_C: Pose,
+    /// `None` when tracked.
+    pub lost: Option<Lost>,
+    /// ICP iterations run over all levels.
+    pub iterations: u32,
+    /// RMS point-to-plane residual of the last iteration at the finest level, metres.
+    pub residual_m: f32,
+    /// Share of the finest level's valid pixels with a correspondence.
+    pub inlier_share: f32,
+}
+
+/// The tracker's reusable state: the model raycast and the depth pyramid.
+pub struct Tracker {
+    model: Option<RaycastImage>,
+    pyramid: Pyramid,
+    bands: Vec<[f64; icp::SUMS]>,
+}
+
+impl Default for Tracker {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Tracker {
+    /// An empty tracker; buffers are sized at the first frame.
+    pub fn new() -> Self {
+        Tracker {
+            model: None,
+            pyramid: Pyramid::default(),
+            bands: Vec::new(),
+        }
+    }
+
+    /// Estimates `frame`'s pose against `map` seen from `T_W_last`; `frame.T_W_C` is ignored.
+    /// An invalid frame is an error; a frame that cannot be aligned is a report with `lost`.
+    pub fn track(
+        &mut self,
+        map: &VoxelMap,
+        frame: &Frame<'_>,
+        T_W_last: &Pose,
+        integration: &IntegrationConfig,
+        config: &TrackingConfig,
+    ) -> Result<TrackReport> {
+        frame.validate()?;
+        let k = frame.intrinsics;
+        let model = match &mut self.model {
+            Some(m) if m.width() == k.width && m.height() == k.height => m,
+            slot => slot.insert(RaycastImage::new(&k)),
+        };
+        let i = integration;
+        raycast(
+            map,
+            &k,
+            T_W_last,
+            i.truncation_m,
+            i.min_depth_m,
+            i.max_depth_m,
+            model,
+        )?;
+        self.pyramid.build(frame, i.min_depth_m, i.max_depth_m);
+        self.bands
+            .resize(k.height as usize / icp::ROWS_PER_BAND + 1, [0.0; icp::SUMS]);
+        Ok(icp::align(
+            model,
+            &self.pyramid,
+            &k,
+            T_W_last,
+            config,
+            &mut self.bands,
+        ))
+    }
+}
+
+/// The intrinsics of pyramid level `level` (each level halves the image).
+fn level_intrinsics(k: &Intrinsics, level: usize) -> Intrinsics {
+    let s = 1.0 / (1u32 << level) as f32;
+    Intrinsics {
+        fx: k.fx * s,
+        fy: k.fy * s,
+        cx: (k.cx + 0.5) * s - 0.5,
+        cy: (k.cy + 0.5) * s - 0.5,
+        width: k.width >> level,
+        height: k.height >> level,
+    }
+}

@@ -1,0 +1,123 @@
+#![allow(non_snake_case)]
+//! Frame-to-model tracking on the analytic room: poses within a centimetre of the rendered
+//! ones over a walk, the same poses for 1 and 2 threads, and the "lost" outcomes.
+
+use nalgebra::Isometry3;
+use svseg_core::config::Config;
+use svseg_core::integrate::Integrator;
+use svseg_core::track::{Lost, TrackReport, Tracker, TrackingConfig};
+use svseg_core::{Frame, VoxelMap};
+use svseg_test_support::room;
+
+fn frame<'a>(s: &'a room::Shot, T_W_C: Isometry3<f32>) -> Frame<'a> {
+    Frame {
+        depth: &s.depth,
+        depth_unit_m: 0.001,
+        colour: Some(&s.colour),
+        T_W_C,
+        intrinsics: room::K,
+    }
+}
+
+/// Tracks every frame after the first from the previous estimate and fuses it at the estimate;
+/// returns the reports.
+fn walk(shots: &[room::Shot]) -> Vec<TrackReport> {
+    let config = Config::with_voxel_size(0.02);
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
+    let mut tracker = Tracker::new();
+    let tracking = TrackingConfig::default();
+    let mut pose = shots[0].pose;
+    let mut reports = Vec::new();
+    for (i, s) in shots.iter().enumerate() {
+        if i > 0 {
+            let r = tracker
+                .track(&map, &frame(s, pose), &pose, &config.integration, &tracking)
+                .unwrap();
+            pose = r.T_W_C;
+            reports.push(r);
+        }
+        integrator
+            .integrate_depth(&mut map, &frame(s, pose), &config.integration)
+            .unwrap();
+    }
+    reports
+}
+
+#[test]
+fn tracked_poses_stay_within_a_centimetre_of_the_rendered_ones() {
+    let shots = room::shots(16);
+    let reports = walk(&shots);
+    let mut worst = (0f32, 0f32);
+    for (r, s) in reports.iter().zip(&shots[1..]) {
+        assert_eq!(r.lost, None, "{r:?}");
+        let dt = (r.T_W_C.translation.vector - s.pose.translation.vector).norm();
+        let dr = r.T_W_C.rotation.angle_to(&s.pose.rotation).to_degrees();
+        worst = (worst.0.max(dt), worst.1.max(dr));
+    }
+    let step = (shots[1].pose.translation.vector - shots[0].pose.translation.vector).norm();
+    eprintln!(
+        "worst error {:.2} mm, {:.3}°; step {:.1} mm",
+        worst.0 * 1e3,
+        worst.1,
+        step * 1e3
+    );
+    assert!(worst.0 < 0.01 && worst.1 < 0.5, "{worst:?}");
+}
+
+#[test]
+fn one_and_two_threads_track_to_the_same_pose() {
+    let shots = room::shots(6);
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| walk(&shots))
+    };
+    let (one, two) = (run(1), run(2));
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(a.T_W_C.to_homogeneous(), b.T_W_C.to_homogeneous());
+        assert_eq!(a.iterations, b.iterations);
+    }
+}
+
+#[test]
+fn an_empty_map_or_an_empty_frame_is_lost_and_keeps_the_last_pose() {
+    let shots = room::shots(2);
+    let config = Config::with_voxel_size(0.02);
+    let mut map = VoxelMap::new(&config.map).unwrap();
+    let mut tracker = Tracker::new();
+    let tracking = TrackingConfig::default();
+    let last = shots[0].pose;
+    let r = tracker
+        .track(
+            &map,
+            &frame(&shots[1], last),
+            &last,
+            &config.integration,
+            &tracking,
+        )
+        .unwrap();
+    assert_eq!((r.lost, r.T_W_C), (Some(Lost::NoModel), last));
+    let mut integrator = Integrator::new(map.capacity()).unwrap();
+    integrator
+        .integrate_depth(&mut map, &frame(&shots[0], last), &config.integration)
+        .unwrap();
+    let mut blank = shots[1].clone();
+    blank.depth.iter_mut().for_each(|d| *d = 0);
+    let r = tracker
+        .track(
+            &map,
+            &frame(&blank, last),
+            &last,
+            &config.integration,
+            &tracking,
+        )
+        .unwrap();
+    assert!(
+        matches!(r.lost, Some(Lost::Degenerate | Lost::TooFewInliers(_))),
+        "{r:?}"
+    );
+    assert_eq!(r.T_W_C, last);
+}
