@@ -84,7 +84,7 @@ pub(super) fn align(
             inlier_share,
         );
     }
-    if !(residual_m <= config.max_residual_m) {
+    if residual_m.is_nan() || residual_m > config.max_residual_m {
         return lost(
             Lost::LargeResidual(residual_m),
             iterations,
