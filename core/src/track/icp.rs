@@ -59,7 +59,7 @@ pub(super) fn align(
             if count < 6.0 {
                 return lost(Lost::Degenerate, iterations, 0.0, 0.0);
             }
-            residual_m = (sums[27] / count).sqrt() as f32;
+            residual_m = libm::sqrt(sums[27] / count) as f32;
             let valid = depth.iter().filter(|&&d| d > 0.0).count().max(1);
             inlier_share = (count / valid as f64) as f32;
             let Some(xi) = solve(&sums) else {
