@@ -26,6 +26,9 @@ pub struct Config {
     pub memory_limit_bytes: u64,
     /// Where TSDF integration and the Supervoxel-CNN forward run. Default [`Compute::Cpu`].
     pub compute: Compute,
+    /// Frame-to-model tracking: `Some` estimates each frame's pose (the frames' own poses
+    /// then serve only to anchor the first); `None` (default) fuses at the given poses.
+    pub tracking: Option<crate::track::TrackingConfig>,
 }
 
 /// Where the data-parallel stages (TSDF integration, the Supervoxel-CNN forward) run.
@@ -110,6 +113,7 @@ impl Default for Config {
             segment: SegmentConfig::default(),
             memory_limit_bytes: 8 << 30,
             compute: Compute::Cpu,
+            tracking: None,
         }
     }
 }

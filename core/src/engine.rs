@@ -61,6 +61,14 @@ impl Clock for StdClock {
 pub struct FrameReport {
     /// Index of the frame in the stream (0-based count of `process` calls).
     pub frame: u64,
+    /// Microseconds tracking the camera (0 without `Config::tracking`).
+    pub track_us: u64,
+    /// ICP iterations over all pyramid levels.
+    pub track_iterations: u32,
+    /// RMS point-to-plane residual of the last iteration, micrometres.
+    pub track_residual_um: u32,
+    /// Why tracking lost this frame: then nothing was integrated and the pose stayed.
+    pub track_lost: Option<crate::track::Lost>,
     /// Microseconds in depth integration.
     pub integrate_us: u64,
     /// Microseconds in label fusion.
@@ -168,6 +176,9 @@ pub struct Engine<C: Clock> {
     clock: C,
     frames: u64,
     compute: ComputeStatus,
+    tracker: Option<crate::track::Tracker>,
+    /// The pose of the last integrated frame.
+    pose: Option<crate::camera::Pose>,
 }
 
 impl<C: Clock> Engine<C> {
@@ -193,6 +204,8 @@ impl<C: Clock> Engine<C> {
         };
         let mut engine = Engine {
             compute: ComputeStatus::Cpu,
+            tracker: config.tracking.is_some().then(crate::track::Tracker::new),
+            pose: None,
             config,
             map,
             integrator,
@@ -269,6 +282,23 @@ impl<C: Clock> Engine<C> {
             frame: self.frames,
             ..FrameReport::default()
         };
+        let tracked;
+        let (tracker, pose) = (&mut self.tracker, self.pose);
+        let frame = match track_frame(tracker, pose, &self.config, &self.map, frame, &mut report)? {
+            Some(T_W_C) => {
+                tracked = Frame { T_W_C, ..*frame };
+                report.track_us = lap.next();
+                &tracked
+            }
+            None if report.track_lost.is_some() => {
+                report.track_us = lap.next();
+                report.total_us = lap.total();
+                self.frames += 1;
+                return Ok(report);
+            }
+            None => frame,
+        };
+        self.pose = Some(frame.T_W_C);
         // Each stage starts on a pool worker, so its parallel loops do not each hand
         // themselves to the pool from outside (`par::on_worker`).
         let (map, integration) = (&mut self.map, &self.config.integration);
@@ -309,6 +339,12 @@ impl<C: Clock> Engine<C> {
         report.total_us = lap.total();
         self.frames += 1;
         Ok(report)
+    }
+
+    /// The pose of the last integrated frame: the tracked estimate with tracking, else the
+    /// frame's own.
+    pub fn pose(&self) -> Option<crate::camera::Pose> {
+        self.pose
     }
 
     /// The output label of a voxel of this map (NYU40 id, 0 = none): the label last committed
@@ -540,6 +576,28 @@ impl SupervoxelStages {
         self.committed.label_changed_voxels(map, &self.supervoxels);
         relabelled
     }
+}
+
+/// With tracking, the pose of `frame` estimated against `map` from the last pose `last`
+/// (`None` for the first frame, whose own pose anchors the map, and for a lost frame, with
+/// `report.track_lost` set); without, `None`.
+fn track_frame(
+    tracker: &mut Option<crate::track::Tracker>,
+    last: Option<crate::camera::Pose>,
+    config: &Config,
+    map: &VoxelMap,
+    frame: &Frame<'_>,
+    report: &mut FrameReport,
+) -> Result<Option<crate::camera::Pose>> {
+    let (Some(tracker), Some(last), Some(tracking)) = (tracker, last, &config.tracking) else {
+        return Ok(None);
+    };
+    let integration = &config.integration;
+    let r = crate::par::on_worker(|| tracker.track(map, frame, &last, integration, tracking))?;
+    report.track_iterations = r.iterations;
+    report.track_residual_um = libm::roundf(r.residual_m * 1e6) as u32;
+    report.track_lost = r.lost;
+    Ok(r.lost.is_none().then_some(r.T_W_C))
 }
 
 /// The model must predict the configured classes over K neighbours.

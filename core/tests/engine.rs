@@ -556,3 +556,39 @@ fn asking_for_the_gpu_without_the_feature_runs_the_cpu_path_and_says_why() {
     });
     assert_eq!(asked.map().content_hash(), cpu.map().content_hash());
 }
+
+/// With `Config::tracking` the engine estimates every pose after the first (the rendered poses
+/// are not used): within a centimetre of them over the walk, and the loop still allocates
+/// nothing after warm-up.
+#[test]
+fn a_tracking_engine_follows_the_walk_and_allocates_nothing_after_warm_up() {
+    let _guard = serial();
+    let shots = room::shots(10);
+    let mut c = config(Mode::Psf);
+    c.tracking = Some(svseg_core::track::TrackingConfig::default());
+    let (n, worst) = in_pool(|| {
+        let mut e = Engine::new(c, None, Frozen).unwrap();
+        let mut worst = 0f32;
+        let mut n = 0;
+        for (i, s) in shots.iter().enumerate() {
+            // Only the first frame's pose anchors the map; the others are deliberately wrong.
+            let mut wrong = Shot { pose: shots[0].pose, ..s.clone() };
+            if i == 0 {
+                wrong.pose = s.pose;
+            }
+            let before = allocations();
+            let r = step(&mut e, &wrong);
+            if i >= 2 {
+                n += allocations() - before;
+            }
+            assert_eq!(r.track_lost, None, "frame {i}");
+            assert_eq!(r.track_iterations > 0, i > 0, "frame {i}");
+            let pose = e.pose().unwrap();
+            worst = worst.max((pose.translation.vector - s.pose.translation.vector).norm());
+        }
+        (n, worst)
+    });
+    eprintln!("worst position error {:.2} mm", worst * 1e3);
+    assert_eq!(n, 0, "allocations after warm-up");
+    assert!(worst < 0.01, "{worst}");
+}

@@ -116,7 +116,7 @@ fn an_empty_map_or_an_empty_frame_is_lost_and_keeps_the_last_pose() {
         )
         .unwrap();
     assert!(
-        matches!(r.lost, Some(Lost::Degenerate | Lost::TooFewInliers(_))),
+        matches!(r.lost, Some(Lost::Degenerate | Lost::TooFewInliers)),
         "{r:?}"
     );
     assert_eq!(r.T_W_C, last);

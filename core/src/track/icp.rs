@@ -77,20 +77,10 @@ pub(super) fn align(
         }
     }
     if inlier_share < config.min_inlier_share {
-        return lost(
-            Lost::TooFewInliers(inlier_share),
-            iterations,
-            residual_m,
-            inlier_share,
-        );
+        return lost(Lost::TooFewInliers, iterations, residual_m, inlier_share);
     }
     if residual_m.is_nan() || residual_m > config.max_residual_m {
-        return lost(
-            Lost::LargeResidual(residual_m),
-            iterations,
-            residual_m,
-            inlier_share,
-        );
+        return lost(Lost::LargeResidual, iterations, residual_m, inlier_share);
     }
     TrackReport {
         T_W_C: T,

@@ -49,17 +49,18 @@ impl Default for TrackingConfig {
 }
 
 /// Why a frame could not be tracked. Policy: the frame is not integrated, the last pose is kept,
-/// and the next frame is tracked from it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// and the next frame is tracked from it. The report's `inlier_share` and `residual_m` give
+/// the figures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Lost {
     /// The raycast of the map from the last pose shows (almost) no surface.
     NoModel,
-    /// Too few correspondences: the share found at the finest level.
-    TooFewInliers(f32),
+    /// Fewer correspondences than `min_inlier_share` of the valid pixels.
+    TooFewInliers,
     /// The ICP system was singular (e.g. a single plane leaves motion along it free).
     Degenerate,
-    /// The final RMS residual, metres, above `max_residual_m`.
-    LargeResidual(f32),
+    /// The final RMS residual above `max_residual_m`.
+    LargeResidual,
 }
 
 /// What tracking one frame did.
