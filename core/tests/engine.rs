@@ -572,7 +572,10 @@ fn a_tracking_engine_follows_the_walk_and_allocates_nothing_after_warm_up() {
         let mut n = 0;
         for (i, s) in shots.iter().enumerate() {
             // Only the first frame's pose anchors the map; the others are deliberately wrong.
-            let mut wrong = Shot { pose: shots[0].pose, ..s.clone() };
+            let mut wrong = Shot {
+                pose: shots[0].pose,
+                ..s.clone()
+            };
             if i == 0 {
                 wrong.pose = s.pose;
             }

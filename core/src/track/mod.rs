@@ -63,6 +63,18 @@ pub enum Lost {
     LargeResidual,
 }
 
+impl Lost {
+    /// Short name for reports ("no_model", "too_few_inliers", "degenerate", "large_residual").
+    pub fn name(self) -> &'static str {
+        match self {
+            Lost::NoModel => "no_model",
+            Lost::TooFewInliers => "too_few_inliers",
+            Lost::Degenerate => "degenerate",
+            Lost::LargeResidual => "large_residual",
+        }
+    }
+}
+
 /// What tracking one frame did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackReport {

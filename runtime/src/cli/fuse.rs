@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 use svseg_core::extract::marching_cubes;
 use svseg_core::integrate::Integrator;
+use svseg_core::track::{Lost, Tracker, TrackingConfig};
 use svseg_core::{Config, VoxelMap};
 
 /// Arguments of `svseg fuse`.
@@ -39,6 +40,10 @@ pub struct Args {
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Estimate each frame's pose by frame-to-model tracking; the stream's poses then only
+    /// anchor the first frame. A lost frame is not fused.
+    #[arg(long)]
+    pub track: bool,
 }
 
 /// One line of `frames.jsonl`.
@@ -54,6 +59,11 @@ struct FrameLine<'a> {
     refused_blocks: u32,
     voxel_updates: u64,
     map_blocks: usize,
+    /// With `--track`: microseconds, ICP iterations, RMS residual (µm) and why it was lost.
+    track_us: u64,
+    track_iterations: u32,
+    track_residual_um: u32,
+    track_lost: Option<&'static str>,
 }
 
 /// Runs the command.
@@ -80,6 +90,9 @@ pub fn run(args: &Args) -> CliResult {
     let mut times_us = Vec::with_capacity(count);
     let mut skipped = Vec::new();
     let mut trajectory = Trajectory::default();
+    let tracking = TrackingConfig::default();
+    let mut tracker = args.track.then(Tracker::new);
+    let mut last_pose = None;
     for index in 0..count {
         bar.inc(1);
         let mut line = FrameLine {
@@ -92,6 +105,10 @@ pub fn run(args: &Args) -> CliResult {
             refused_blocks: 0,
             voxel_updates: 0,
             map_blocks: map.block_count(),
+            track_us: 0,
+            track_iterations: 0,
+            track_residual_um: 0,
+            track_lost: None,
         };
         let reason;
         match sequence.read_frame(index, &mut buffers) {
@@ -101,7 +118,24 @@ pub fn run(args: &Args) -> CliResult {
                 skipped.push((index, reason.clone()));
             }
             Ok(()) => {
-                let frame = buffers.frame(intrinsics, unit);
+                let mut frame = buffers.frame(intrinsics, unit);
+                if let (Some(tracker), Some(last)) = (&mut tracker, last_pose) {
+                    let start = Instant::now();
+                    let r = pool.install(|| {
+                        tracker.track(&map, &frame, &last, &config.integration, &tracking)
+                    })?;
+                    line.track_us = start.elapsed().as_micros() as u64;
+                    line.track_iterations = r.iterations;
+                    line.track_residual_um = (r.residual_m * 1e6).round() as u32;
+                    line.track_lost = r.lost.map(Lost::name);
+                    frame.T_W_C = r.T_W_C;
+                }
+                if line.track_lost.is_some() {
+                    serde_json::to_writer(&mut report, &line)?;
+                    report.write_all(b"\n")?;
+                    continue;
+                }
+                last_pose = Some(frame.T_W_C);
                 let start = Instant::now();
                 let r = pool.install(|| {
                     integrator.integrate_depth(&mut map, &frame, &config.integration)
@@ -170,6 +204,7 @@ mod tests {
             max_blocks: None,
             frames: None,
             threads: Some(1),
+            track: false,
         };
         let err = run(&args).unwrap_err();
         let stream_error = err.downcast_ref::<crate::online::StreamError>();
@@ -208,6 +243,7 @@ mod tests {
             max_blocks: None,
             frames: None,
             threads: Some(1),
+            track: false,
         };
         run(&args).unwrap();
         let written = read_trajectory(&args.out.join("trajectory.txt")).unwrap();

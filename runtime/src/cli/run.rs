@@ -17,8 +17,9 @@ use crate::synth::segmenter::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use svseg_core::engine::FrameReport;
+use svseg_core::engine::{Engine, FrameReport, StdClock};
 use svseg_core::segment::Mode;
+use svseg_core::track::Lost;
 use svseg_core::ComputeStatus;
 
 /// Parses a mode name (`svconv`, `svconv-no-bp`, `svconv-no-2d`, `svconv-no-3d`,
@@ -82,6 +83,11 @@ pub struct StreamArgs {
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Estimate each frame's pose by frame-to-model tracking (ICP against the fused map); the
+    /// stream's poses then only anchor the first frame (and score `trajectory.txt` with
+    /// `svseg eval-trajectory`).
+    #[arg(long)]
+    pub track: bool,
     /// Run TSDF integration and the Supervoxel-CNN on a GPU (a build with `--features gpu`);
     /// without a usable adapter the CPU path runs and the summary says why.
     #[arg(long)]
@@ -149,6 +155,7 @@ impl StreamArgs {
             eval_every: self.eval_every,
             threads: self.threads,
             gpu: self.gpu,
+            track: self.track,
             max_blocks: self.max_blocks,
             memory_limit_mib: self.memory_limit_mib,
             run_network: true,
@@ -231,13 +238,16 @@ pub fn run_stream_with(
     );
     bar.set_message(spec.mode.name());
     let mut trajectory = Trajectory::default();
-    let mut hook = |engine: &_, index: usize, report: &FrameReport, input: &FrameInput<'_>| {
-        bar.inc(1);
-        trajectory.push(index as f64, &input.frame.T_W_C);
-        serde_json::to_writer(&mut lines, &ReportLine { index, report })?;
-        lines.write_all(b"\n")?;
-        on_frame(engine, index, report, input)
-    };
+    let mut hook =
+        |engine: &Engine<StdClock>, index: usize, report: &FrameReport, input: &FrameInput<'_>| {
+            bar.inc(1);
+            if let (None, Some(pose)) = (report.track_lost, engine.pose()) {
+                trajectory.push(index as f64, &pose);
+            }
+            serde_json::to_writer(&mut lines, &ReportLine { index, report })?;
+            lines.write_all(b"\n")?;
+            on_frame(engine, index, report, input)
+        };
     let run = online::run_stream(spec, &mut hook)?;
     bar.finish_and_clear();
     for (index, reason) in &run.skipped {
@@ -324,7 +334,7 @@ impl serde::Serialize for ReportLine<'_> {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeStruct;
         let r = self.report;
-        let mut s = serializer.serialize_struct("ReportLine", 33)?;
+        let mut s = serializer.serialize_struct("ReportLine", 37)?;
         s.serialize_field("allocated_blocks", &r.integration.allocated_blocks)?;
         s.serialize_field(
             "cell_uncounted_voxels",
@@ -365,6 +375,10 @@ impl serde::Serialize for ReportLine<'_> {
         s.serialize_field("surface_voxels", &r.surface_voxels)?;
         s.serialize_field("total_us", &r.total_us)?;
         s.serialize_field("touched_blocks", &r.integration.touched_blocks)?;
+        s.serialize_field("track_iterations", &r.track_iterations)?;
+        s.serialize_field("track_lost", &r.track_lost.map(Lost::name))?;
+        s.serialize_field("track_residual_um", &r.track_residual_um)?;
+        s.serialize_field("track_us", &r.track_us)?;
         s.serialize_field("valid_pixels", &r.integration.valid_pixels)?;
         s.serialize_field(
             "working_voxels_deferred",

@@ -157,6 +157,9 @@ pub struct RunSpec {
     pub threads: Option<usize>,
     /// Integration and the network on a GPU adapter when there is one (`Compute::Gpu`).
     pub gpu: bool,
+    /// Frame-to-model tracking (`Config::tracking`): the stream's poses only anchor the first
+    /// frame.
+    pub track: bool,
     /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
     /// `Config::validate` and allocated fallibly.
     pub max_blocks: Option<u32>,
@@ -232,6 +235,7 @@ impl RunSpec {
             eval_every: 10,
             threads: None,
             gpu: false,
+            track: false,
             max_blocks: None,
             memory_limit_mib: None,
             run_network: true,
@@ -256,6 +260,9 @@ impl RunSpec {
         config.segment.mode = self.mode;
         if self.gpu {
             config.compute = svseg_core::Compute::Gpu;
+        }
+        if self.track {
+            config.tracking = Some(svseg_core::track::TrackingConfig::default());
         }
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
