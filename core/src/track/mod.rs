@@ -125,33 +125,27 @@ impl Tracker {
     ) -> Result<TrackReport> {
         frame.validate()?;
         let k = frame.intrinsics;
+        let km = level_intrinsics(&k, MODEL_LEVEL);
         let model = match &mut self.model {
-            Some(m) if m.width() == k.width && m.height() == k.height => m,
-            slot => slot.insert(RaycastImage::new(&k)),
+            Some(m) if m.width() == km.width && m.height() == km.height => m,
+            slot => slot.insert(RaycastImage::new(&km)),
         };
         let i = integration;
-        raycast(
-            map,
-            &k,
-            T_W_last,
-            i.truncation_m,
-            i.min_depth_m,
-            i.max_depth_m,
-            model,
-        )?;
-        self.pyramid.build(frame, i.min_depth_m, i.max_depth_m);
-        self.bands
-            .resize(k.height as usize / icp::ROWS_PER_BAND + 1, [0.0; icp::SUMS]);
-        Ok(icp::align(
-            model,
-            &self.pyramid,
-            &k,
-            T_W_last,
-            config,
-            &mut self.bands,
-        ))
+        let (mu, near, far) = (i.truncation_m, i.min_depth_m, i.max_depth_m);
+        raycast(map, &km, T_W_last, mu, near, far, model)?;
+        self.pyramid.build(frame, near, far);
+        let bands = k.height as usize / icp::ROWS_PER_BAND + 1;
+        self.bands.resize(bands, [0.0; icp::SUMS]);
+        let pyramid = &self.pyramid;
+        Ok(icp::align(model, pyramid, &km, T_W_last, config, &mut self.bands))
     }
 }
+
+/// The pyramid level whose resolution the model is raycast at. Why: the raycast is most of
+/// tracking's time (about 4/5 at full resolution, 7-Scenes at 1 cm), and a half-resolution
+/// model still gives every full-resolution point a surface within a pixel. A simplification of
+/// InfiniTAM, which raycasts at full resolution.
+const MODEL_LEVEL: usize = 1;
 
 /// The intrinsics of pyramid level `level` (each level halves the image).
 fn level_intrinsics(k: &Intrinsics, level: usize) -> Intrinsics {
