@@ -123,3 +123,33 @@ fn a_corrupt_frame_mid_stream_is_a_typed_error_and_changes_nothing() {
         .unwrap();
     assert!(r.voxel_updates > 10_000);
 }
+
+/// Frame-to-model tracking over 40 kitchen frames at 2 cm, the dataset's poses used only for
+/// the first frame and for scoring: ATE RMSE after alignment under 2 cm, no frame lost.
+#[test]
+fn tracking_the_kitchen_stays_within_two_centimetres_of_its_poses() {
+    use svseg::core::engine::{Engine, StdClock};
+    use svseg::runtime::eval::trajectory::{trajectory_errors, Trajectory};
+    let Some(dir) = seven_scenes() else {
+        eprintln!("skipped: ../shared/data/7scenes-redkitchen not found");
+        return;
+    };
+    let mut seq = dataset::open(&dir, None).unwrap();
+    let (k, unit) = (seq.intrinsics(), seq.depth_unit_m());
+    let mut config = Config::with_voxel_size(0.02);
+    config.segment.mode = svseg::core::Mode::MaxPool;
+    config.tracking = Some(Default::default());
+    let mut engine = Engine::new(config, None, StdClock::default()).unwrap();
+    let (mut truth, mut estimate) = (Trajectory::default(), Trajectory::default());
+    let mut b = FrameBuffers::new();
+    for i in 0..seq.len().min(40) {
+        seq.read_frame(i, &mut b).unwrap();
+        let report = engine.process(&b.frame(k, unit), None).unwrap();
+        assert_eq!(report.track_lost, None, "frame {i}");
+        truth.push(i as f64, &b.T_W_C);
+        estimate.push(i as f64, &engine.pose().unwrap());
+    }
+    let errors = trajectory_errors(&truth, &estimate, 1).unwrap();
+    eprintln!("{errors:?}");
+    assert!(errors.ate_rmse_m < 0.02, "{errors:?}");
+}

@@ -137,7 +137,14 @@ impl Tracker {
         let bands = k.height as usize / icp::ROWS_PER_BAND + 1;
         self.bands.resize(bands, [0.0; icp::SUMS]);
         let pyramid = &self.pyramid;
-        Ok(icp::align(model, pyramid, &km, T_W_last, config, &mut self.bands))
+        Ok(icp::align(
+            model,
+            pyramid,
+            &km,
+            T_W_last,
+            config,
+            &mut self.bands,
+        ))
     }
 }
 
