@@ -198,6 +198,9 @@ impl Config {
         if !(min..=max).contains(&r_vox) {
             return Err(Error::InvalidConfig("supervoxel.supervoxel_size_m"));
         }
+        if let Some(t) = &self.tracking {
+            t.validate()?;
+        }
         self.segment.validate()
     }
 }

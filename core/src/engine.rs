@@ -292,19 +292,24 @@ impl<C: Clock> Engine<C> {
             }
             None if report.track_lost.is_some() => {
                 report.track_us = lap.next();
+                report.map_blocks = self.map.block_count() as u32;
+                if let Some(stages) = &self.stages {
+                    report.surface_voxels = stages.supervoxels.surface().len() as u32;
+                    report.supervoxels = stages.supervoxels.arena().live_count() as u32;
+                }
                 report.total_us = lap.total();
                 self.frames += 1;
                 return Ok(report);
             }
             None => frame,
         };
-        self.pose = Some(frame.T_W_C);
         // Each stage starts on a pool worker, so its parallel loops do not each hand
         // themselves to the pool from outside (`par::on_worker`).
         let (map, integration) = (&mut self.map, &self.config.integration);
         report.integration =
             crate::par::on_worker(|| self.integrator.integrate_depth(map, frame, integration))?;
         report.integrate_us = lap.next();
+        self.pose = Some(frame.T_W_C);
         report.labels = crate::par::on_worker(|| {
             let config = &self.config;
             self.labels.fuse_labels(
@@ -579,8 +584,8 @@ impl SupervoxelStages {
 }
 
 /// With tracking, the pose of `frame` estimated against `map` from the last pose `last`
-/// (`None` for the first frame, whose own pose anchors the map, and for a lost frame, with
-/// `report.track_lost` set); without, `None`.
+/// (`None` while the map is empty, so the frame's own pose anchors it, and for a lost frame,
+/// with `report.track_lost` set); without, `None`.
 fn track_frame(
     tracker: &mut Option<crate::track::Tracker>,
     last: Option<crate::camera::Pose>,
@@ -592,6 +597,9 @@ fn track_frame(
     let (Some(tracker), Some(last), Some(tracking)) = (tracker, last, &config.tracking) else {
         return Ok(None);
     };
+    if map.block_count() == 0 {
+        return Ok(None);
+    }
     let integration = &config.integration;
     let r = crate::par::on_worker(|| tracker.track(map, frame, &last, integration, tracking))?;
     report.track_iterations = r.iterations;

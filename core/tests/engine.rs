@@ -595,3 +595,33 @@ fn a_tracking_engine_follows_the_walk_and_allocates_nothing_after_warm_up() {
     assert_eq!(n, 0, "allocations after warm-up");
     assert!(worst < 0.01, "{worst}");
 }
+
+/// A tracking engine whose first frame brings no depth re-anchors at the next frame's own pose
+/// instead of losing every frame against an empty map; bad tracking settings are refused.
+#[test]
+fn a_tracking_engine_anchors_at_the_first_frame_with_a_surface_and_refuses_bad_settings() {
+    let _guard = serial();
+    let shots = room::shots(3);
+    let mut c = config(Mode::MaxPool);
+    c.tracking = Some(svseg_core::track::TrackingConfig::default());
+    let mut bad = c.clone();
+    bad.tracking.as_mut().unwrap().max_residual_m = f32::NAN;
+    assert!(matches!(
+        Engine::new(bad, None, Frozen),
+        Err(Error::InvalidConfig("tracking.max_residual_m"))
+    ));
+    let mut e = Engine::new(c, None, Frozen).unwrap();
+    let mut blank = shots[0].clone();
+    blank.depth.iter_mut().for_each(|d| *d = 0);
+    let reports: Vec<_> = in_pool(|| {
+        [&blank, &shots[1], &shots[2]]
+            .into_iter()
+            .map(|s| step(&mut e, s))
+            .collect()
+    });
+    assert_eq!(reports[0].track_lost, None);
+    assert_eq!(reports[1].track_iterations, 0, "anchors at its own pose");
+    assert!(reports[1].map_blocks > 0);
+    assert_eq!(reports[2].track_lost, None);
+    assert!(reports[2].track_iterations > 0);
+}

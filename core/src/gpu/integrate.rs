@@ -32,8 +32,8 @@ pub struct GpuIntegration {
     out: wgpu::Buffer,
     readback: wgpu::Buffer,
     images: Option<Images>,
-    /// Host copy of one chunk's block records (origin xyz, slot bits).
-    records: Vec<[f32; 4]>,
+    /// Host copy of one chunk's block records (origin xyz as f32 bits, slot).
+    records: Vec<[u32; 4]>,
     /// Voxels updated per block of a chunk.
     updates: Vec<u32>,
 }
@@ -52,7 +52,7 @@ impl GpuIntegration {
     pub fn new(gpu: &GpuDevice, capacity: usize) -> Result<Self> {
         let voxel_words = (capacity * VOXELS_PER_BLOCK * 4) as u64;
         let record_bytes = (CHUNK_BLOCKS * RECORD_WORDS * 4) as u64;
-        Ok(GpuIntegration {
+        let integration = GpuIntegration {
             pipeline: gpu.pipeline(include_str!("integrate.wgsl"), "integrate"),
             params: gpu.uniform("integrate params", (PARAM_WORDS * 4) as u64),
             blocks: gpu.storage("touched blocks", (CHUNK_BLOCKS * 16) as u64)?,
@@ -61,16 +61,12 @@ impl GpuIntegration {
             out: gpu.storage("block records", record_bytes)?,
             readback: gpu.readback("block records read-back", record_bytes),
             images: None,
-            records: filled(CHUNK_BLOCKS, [0.0; 4])?,
+            records: filled(CHUNK_BLOCKS, [0; 4])?,
             updates: filled(CHUNK_BLOCKS, 0)?,
             gpu: gpu.clone(),
-        })
-    }
-
-    /// Device bytes [`GpuIntegration::new`] allocates for `capacity` blocks (the images not
-    /// counted): 4 KiB per block plus the chunk buffers.
-    pub fn device_bytes(capacity: usize) -> usize {
-        2 * capacity * VOXELS_PER_BLOCK * 4 + 2 * CHUNK_BLOCKS * RECORD_WORDS * 4
+        };
+        gpu.check("creating the integration pipeline and buffers")?;
+        Ok(integration)
     }
 
     /// Updates every voxel of the blocks `touched` (arena indices, each once) from `frame`, on
@@ -95,7 +91,7 @@ impl GpuIntegration {
                     .get(index as usize)
                     .ok_or(Error::Gpu("block index"))?;
                 let o = block_origin_C(&T_C_W, *coord, voxel_size);
-                *record = [o.x, o.y, o.z, f32::from_bits(index)];
+                *record = [o.x.to_bits(), o.y.to_bits(), o.z.to_bits(), index];
             }
             let n = chunk.len();
             let (gx, gy) = grid(n as u32);

@@ -34,8 +34,8 @@ const TSDF_SCALE: f32 = 32767.0;
 @group(0) @binding(1) var<storage, read> depth: array<u32>;
 // Colour, 3 bytes per pixel, packed little-endian into words.
 @group(0) @binding(2) var<storage, read> colour: array<u32>;
-// Per touched block: voxel (0,0,0) in the camera frame (xyz) and the block's slot (w, bits).
-@group(0) @binding(3) var<storage, read> blocks: array<vec4<f32>>;
+// Per touched block: voxel (0,0,0) in the camera frame (xyz, f32 bits) and the block's slot (w).
+@group(0) @binding(3) var<storage, read> blocks: array<vec4<u32>>;
 // Resident voxels, 512 per slot: tsdf (i16, low half) | weight << 16 | colour weight << 24.
 @group(0) @binding(4) var<storage, read_write> state: array<u32>;
 // Resident colour, 512 per slot: r | g << 8 | b << 16.
@@ -54,8 +54,8 @@ fn integrate(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         return;
     }
     let b = blocks[j];
-    let slot = bitcast<u32>(b.w);
-    let pz = b.xyz + p.e2.xyz * f32(row / 8u);
+    let slot = b.w;
+    let pz = bitcast<vec3<f32>>(b.xyz) + p.e2.xyz * f32(row / 8u);
     let py = pz + p.e1.xyz * f32(row % 8u);
     let base = slot * 512u + row * 8u;
     let record = j * RECORD;

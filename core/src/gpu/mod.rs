@@ -23,8 +23,9 @@ pub struct GpuDevice {
     queue: wgpu::Queue,
     adapter: String,
     limits: wgpu::Limits,
-    /// The first validation or out-of-memory error wgpu reported since the last check: wgpu
-    /// reports them to a callback (by default one that panics), this keeps them for a `Result`.
+    /// The first validation or out-of-memory error wgpu reported on this device (kept for
+    /// good: every later check fails): wgpu reports them to a callback (by default one that
+    /// panics), this keeps them for a `Result`.
     errors: Arc<Mutex<Option<String>>>,
 }
 
@@ -97,7 +98,7 @@ impl GpuDevice {
         &self.adapter
     }
 
-    /// `Err` when wgpu reported an error since the last call (the message is kept in
+    /// `Err` once wgpu has reported an error on this device (the message is kept in
     /// [`GpuDevice::last_error`]).
     fn check(&self, what: &'static str) -> Result<()> {
         match self.errors.lock().map(|e| e.is_some()) {

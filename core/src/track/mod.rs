@@ -12,7 +12,7 @@ mod pyramid;
 
 use crate::camera::{Frame, Intrinsics, Pose};
 use crate::config::IntegrationConfig;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::extract::{raycast, RaycastImage};
 use crate::map::VoxelMap;
 use alloc::vec::Vec;
@@ -36,6 +36,30 @@ pub struct TrackingConfig {
     pub convergence: f32,
 }
 
+impl TrackingConfig {
+    /// Gates and thresholds finite and in range: distances and the residual positive, the
+    /// inlier share in [0, 1], the convergence step non-negative, at least one iteration.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |v: f32| v.is_finite() && v > 0.0;
+        if !positive(self.max_distance_m) {
+            return Err(Error::InvalidConfig("tracking.max_distance_m"));
+        }
+        if !positive(self.max_residual_m) {
+            return Err(Error::InvalidConfig("tracking.max_residual_m"));
+        }
+        if !(0.0..=1.0).contains(&self.min_inlier_share) {
+            return Err(Error::InvalidConfig("tracking.min_inlier_share (0 to 1)"));
+        }
+        if !(self.convergence.is_finite() && self.convergence >= 0.0) {
+            return Err(Error::InvalidConfig("tracking.convergence"));
+        }
+        if self.iterations.iter().all(|&n| n == 0) {
+            return Err(Error::InvalidConfig("tracking.iterations (all zero)"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for TrackingConfig {
     fn default() -> Self {
         TrackingConfig {
@@ -49,8 +73,8 @@ impl Default for TrackingConfig {
 }
 
 /// Why a frame could not be tracked. Policy: the frame is not integrated, the last pose is kept,
-/// and the next frame is tracked from it. The report's `inlier_share` and `residual_m` give
-/// the figures.
+/// and the next frame is tracked from it. [`TrackReport`]'s `inlier_share` and `residual_m`
+/// give the figures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Lost {
     /// The raycast of the map from the last pose shows (almost) no surface.
@@ -113,8 +137,9 @@ impl Tracker {
         }
     }
 
-    /// Estimates `frame`'s pose against `map` seen from `T_W_last`; `frame.T_W_C` is ignored.
-    /// An invalid frame is an error; a frame that cannot be aligned is a report with `lost`.
+    /// Estimates `frame`'s pose against `map` seen from `T_W_last`; `frame.T_W_C` is not used
+    /// (it must still be finite: the frame is validated as for integration). An invalid frame
+    /// is an error; a frame that cannot be aligned is a report with `lost`.
     pub fn track(
         &mut self,
         map: &VoxelMap,

@@ -10,7 +10,10 @@ pub struct Args {
     /// Ground-truth trajectory (TUM format: `timestamp tx ty tz qx qy qz qw` per line).
     #[arg(long)]
     pub gt: PathBuf,
-    /// Estimated trajectory, same format (`trajectory.txt` of `svseg run` or `fuse`).
+    /// Estimated trajectory, same format (`trajectory.txt` of `svseg run` or `fuse`). Poses
+    /// are matched by timestamp within 0.02 s, and `trajectory.txt` uses frame indices: score
+    /// it against another `trajectory.txt` (e.g. of `fuse` without `--track`, which holds the
+    /// stream's poses), not against a file with real timestamps.
     #[arg(long)]
     pub est: PathBuf,
     /// RPE step, in matched frames.

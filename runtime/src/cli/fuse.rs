@@ -119,7 +119,8 @@ pub fn run(args: &Args) -> CliResult {
             }
             Ok(()) => {
                 let mut frame = buffers.frame(intrinsics, unit);
-                if let (Some(tracker), Some(last)) = (&mut tracker, last_pose) {
+                let anchored = map.block_count() > 0;
+                if let (Some(tracker), Some(last), true) = (&mut tracker, last_pose, anchored) {
                     let start = Instant::now();
                     let r = pool.install(|| {
                         tracker.track(&map, &frame, &last, &config.integration, &tracking)

@@ -200,7 +200,10 @@ pub fn trajectory_errors(
         matched: pairs.len(),
         ate_rmse_m,
         ate_mean_m,
-        ate_median_m: ate[ate.len() / 2],
+        ate_median_m: match ate.len() % 2 {
+            1 => ate[ate.len() / 2],
+            _ => 0.5 * (ate[ate.len() / 2 - 1] + ate[ate.len() / 2]),
+        },
         ate_max_m: ate[ate.len() - 1],
         rpe_step: step,
         rpe_translation_rmse_m: rmse(&rpe_t),
