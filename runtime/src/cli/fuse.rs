@@ -185,18 +185,14 @@ pub fn run(args: &Args) -> CliResult {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_run_that_fuses_no_frame_fails_and_writes_no_mesh() {
-        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
-            return;
-        };
+    /// The first `n` 7-Scenes frames copied into a temporary folder, and `fuse` arguments for
+    /// it at 4 cm on 1 thread; `None` without ../shared/data.
+    fn copied_frames(n: u32) -> Option<(tempfile::TempDir, PathBuf, Args)> {
+        let src = crate::dataset::test_support::seven_scenes_dir()?;
         let tmp = tempfile::tempdir().unwrap();
         let stream = tmp.path().join("stream");
         std::fs::create_dir(&stream).unwrap();
-        crate::dataset::test_support::copy_seven_scenes(&src, &stream, 2);
-        for i in 0..2 {
-            std::fs::write(stream.join(format!("frame-{i:06}.depth.png")), b"garbage").unwrap();
-        }
+        crate::dataset::test_support::copy_seven_scenes(&src, &stream, n);
         let args = Args {
             dataset: stream.clone(),
             out: tmp.path().join("out"),
@@ -207,6 +203,17 @@ mod tests {
             threads: Some(1),
             track: false,
         };
+        Some((tmp, stream, args))
+    }
+
+    #[test]
+    fn a_run_that_fuses_no_frame_fails_and_writes_no_mesh() {
+        let Some((_tmp, stream, args)) = copied_frames(2) else {
+            return;
+        };
+        for i in 0..2 {
+            std::fs::write(stream.join(format!("frame-{i:06}.depth.png")), b"garbage").unwrap();
+        }
         let err = run(&args).unwrap_err();
         let stream_error = err.downcast_ref::<crate::online::StreamError>();
         assert!(
@@ -229,22 +236,8 @@ mod tests {
     #[test]
     fn fuse_writes_the_fused_poses_as_a_tum_trajectory() {
         use crate::eval::trajectory::{read_trajectory, trajectory_errors};
-        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+        let Some((_tmp, stream, args)) = copied_frames(4) else {
             return;
-        };
-        let tmp = tempfile::tempdir().unwrap();
-        let stream = tmp.path().join("stream");
-        std::fs::create_dir(&stream).unwrap();
-        crate::dataset::test_support::copy_seven_scenes(&src, &stream, 4);
-        let args = Args {
-            dataset: stream.clone(),
-            out: tmp.path().join("out"),
-            format: None,
-            voxel_size_m: 0.04,
-            max_blocks: None,
-            frames: None,
-            threads: Some(1),
-            track: false,
         };
         run(&args).unwrap();
         let written = read_trajectory(&args.out.join("trajectory.txt")).unwrap();
