@@ -52,6 +52,7 @@ pub(super) fn align(
             continue;
         };
         let gate_m = config.max_distance_m * (1u32 << level) as f32;
+        let valid = depth.iter().filter(|&&d| d > 0.0).count().max(1);
         for _ in 0..config.iterations[level] {
             iterations += 1;
             let sums = association.reduce(&T, kl, depth, gate_m, bands);
@@ -60,7 +61,6 @@ pub(super) fn align(
                 return lost(Lost::Degenerate, iterations, 0.0, 0.0);
             }
             residual_m = libm::sqrt(sums[27] / count) as f32;
-            let valid = depth.iter().filter(|&&d| d > 0.0).count().max(1);
             inlier_share = (count / valid as f64) as f32;
             let Some(xi) = solve(&sums) else {
                 return lost(Lost::Degenerate, iterations, residual_m, inlier_share);
