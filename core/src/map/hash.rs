@@ -106,6 +106,49 @@ impl BlockHash {
         };
     }
 
+    /// Empties the slot of `coord`, if present, by backward-shift deletion: linear probing
+    /// keeps no tombstones, so the entries after it in its probe run move up and `find` stays
+    /// exact and short.
+    pub(crate) fn remove(&mut self, coord: BlockCoord) {
+        let mask = self.mask;
+        let entries = self.entries.as_mut_slice();
+        let mut hole = spatial_hash(coord) as usize & mask;
+        loop {
+            let e = &entries[hole];
+            if e.block_plus_one == 0 {
+                return;
+            }
+            if e.coord == coord {
+                break;
+            }
+            hole = (hole + 1) & mask;
+        }
+        let mut j = hole;
+        loop {
+            j = (j + 1) & mask;
+            let e = entries[j];
+            if e.block_plus_one == 0 {
+                break;
+            }
+            // The entry at j stays when its home slot lies cyclically in (hole, j]: moving it
+            // before its home would hide it from `find`.
+            let home = spatial_hash(e.coord) as usize & mask;
+            let stays = if hole <= j {
+                hole < home && home <= j
+            } else {
+                hole < home || home <= j
+            };
+            if !stays {
+                entries[hole] = e;
+                hole = j;
+            }
+        }
+        entries[hole] = Entry {
+            coord: [0; 3],
+            block_plus_one: 0,
+        };
+    }
+
     /// Number of table slots (a power of two).
     pub fn slot_count(&self) -> usize {
         self.entries.len

@@ -2,7 +2,10 @@
 //!
 //! Capacity policy: the arena holds `MapConfig::max_blocks` blocks, fixed at construction. When
 //! it is full, requests for new blocks are refused (the caller counts them in its report) and
-//! everything already in the map stays as it is. Nothing here panics on input data.
+//! everything already in the map stays as it is, unless eviction (`crate::evict`) frees blocks
+//! far from the camera first. A freed arena index keeps its last coordinates and all-zero
+//! voxels until a new block reuses it, so loops over the arena see it as an empty block.
+//! Nothing here panics on input data.
 
 mod hash;
 mod masks;
@@ -49,8 +52,10 @@ pub struct VoxelMap {
     /// Per block: edits that surface tracking must not wait for ([`VoxelMap::block_edits`]).
     edits: ZeroedArray<u32>,
     /// Per block: its 3×3×3 neighbourhood of blocks ([`NearBlocks`]), linked both ways when a
-    /// block is allocated (blocks are never freed).
+    /// block is allocated and unlinked when it is freed.
     near: ZeroedArray<NearBlocks>,
+    /// Freed arena indices, reused (last freed first) before the arena grows.
+    free: Vec<u32>,
 }
 
 /// The arena indices of the blocks at offsets {−1, 0, 1}³ around one block, at
@@ -106,6 +111,7 @@ impl VoxelMap {
             coords,
             edits: ZeroedArray::new(n)?,
             near: ZeroedArray::new(n)?,
+            free: crate::mem::reserved(n)?,
         })
     }
 
@@ -119,7 +125,7 @@ impl VoxelMap {
             + bytes::<RowMasks>(n)
             + bytes::<bool>(n)
             + bytes::<BlockCoord>(n)
-            + bytes::<u32>(n)
+            + 2 * bytes::<u32>(n)
             + bytes::<NearBlocks>(n)
     }
 
@@ -135,10 +141,24 @@ impl VoxelMap {
         self.voxel_size_m * BLOCK_SIDE as f32
     }
 
-    /// Blocks in use.
+    /// Arena indices in use or freed since: loops over the blocks run over `0..block_count()`
+    /// (a freed index holds an empty block, see the module doc).
     #[inline]
     pub fn block_count(&self) -> usize {
         self.coords.len()
+    }
+
+    /// Blocks in the map: [`VoxelMap::block_count`] less the freed indices.
+    #[inline]
+    pub fn live_block_count(&self) -> usize {
+        self.coords.len() - self.free.len()
+    }
+
+    /// Whether arena index `index` holds a block (it is below `block_count()` and not freed).
+    #[inline]
+    pub fn is_live(&self, index: u32) -> bool {
+        (index as usize) < self.coords.len()
+            && self.hash.find(self.coords[index as usize]) == Some(index)
     }
 
     /// Blocks the arena can hold.
@@ -263,22 +283,55 @@ impl VoxelMap {
         &mut self.arena.as_mut_slice()[..n]
     }
 
-    /// Finds the block at `coord` or allocates it; refuses when the arena is full.
+    /// Finds the block at `coord` or allocates it (all voxels unobserved, at a freed index
+    /// first); refuses when the arena is full.
     #[inline]
     pub fn find_or_allocate(&mut self, coord: BlockCoord) -> BlockSlot {
         match self.hash.find_or_slot(coord) {
             Ok(index) => BlockSlot::Existing(index),
             Err(slot) => {
-                if self.coords.len() >= self.arena.len {
+                let index = if let Some(index) = self.free.pop() {
+                    self.coords[index as usize] = coord;
+                    index
+                } else if self.coords.len() < self.arena.len {
+                    self.coords.push(coord);
+                    self.coords.len() as u32 - 1
+                } else {
                     return BlockSlot::Refused;
-                }
-                let index = self.coords.len() as u32;
-                self.coords.push(coord);
+                };
                 self.hash.fill_slot(slot, coord, index);
                 self.link_near_blocks(index, coord);
                 BlockSlot::Allocated(index)
             }
         }
+    }
+
+    /// Removes block `index` from the map: zeroes its voxels, takes it out of the hash and its
+    /// neighbours' [`NearBlocks`], and keeps the index for the next allocation. Counts as an
+    /// edit of the −x/−y/−z neighbours whose marching cubes reached into it. A freed or
+    /// out-of-range index is left alone.
+    pub fn free_block(&mut self, index: u32) {
+        if !self.is_live(index) {
+            return;
+        }
+        let i = index as usize;
+        for j in self.cube_blocks(index, -1).into_iter().flatten() {
+            self.note_edit(j);
+        }
+        let near = self.near.as_mut_slice();
+        let links = near[i].0;
+        for (k, &j) in links.iter().enumerate() {
+            if let Some(j) = j.checked_sub(1).filter(|&j| j != index) {
+                near[j as usize].0[26 - k] = 0;
+            }
+        }
+        near[i] = NearBlocks([0; 27]);
+        self.hash.remove(self.coords[i]);
+        self.arena.as_mut_slice()[i].voxels.fill(Voxel::default());
+        self.masks.as_mut_slice()[i] = RowMasks::of(&self.arena.as_slice()[i].voxels);
+        self.masks_stale.as_mut_slice()[i] = false;
+        self.note_edit(index);
+        self.free.push(index);
     }
 
     /// Enters the new block `index` at `coord` in its own and its allocated neighbours'
@@ -568,5 +621,76 @@ mod tests {
             .sum();
         assert!(pairs > 500, "{pairs}");
         assert_eq!(linked, pairs);
+    }
+
+    /// Near blocks agree with the hash for every live block of `map`.
+    fn check_near_blocks(map: &VoxelMap) {
+        for b in (0..map.block_count() as u32).filter(|&b| map.is_live(b)) {
+            let c = map.block_coord(b);
+            for k in 0..27 {
+                let o = NearBlocks::offset(k);
+                let at = [c[0] + o[0], c[1] + o[1], c[2] + o[2]];
+                assert_eq!(map.near_blocks(b).get(k), map.find_block(at), "{c:?} {o:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn freed_blocks_leave_the_hash_and_their_neighbours_and_their_indices_are_reused() {
+        // A 6×6×6 cube in a small table (probe runs collide often), half of it freed in a
+        // scrambled order, then a different set allocated into the freed indices.
+        let cube: Vec<BlockCoord> = (0..216)
+            .map(|i: i32| [i % 6 - 3, i / 6 % 6 - 3, i / 36 - 3])
+            .collect();
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 216,
+        })
+        .unwrap();
+        for &c in &cube {
+            assert!(matches!(map.find_or_allocate(c), BlockSlot::Allocated(_)));
+            let i = map.find_block(c).unwrap();
+            map.block_mut(i).voxels[5].weight = 3;
+        }
+        assert_eq!(map.find_or_allocate([9, 9, 9]), BlockSlot::Refused);
+        let freed: Vec<BlockCoord> = (0..108).map(|i| cube[i * 41 % 216]).collect();
+        let mut freed_indices = vec![];
+        for &c in &freed {
+            let i = map.find_block(c).unwrap();
+            freed_indices.push(i);
+            map.free_block(i);
+            assert!(!map.is_live(i));
+            assert!(map.block(i).voxels.iter().all(|v| *v == Voxel::default()));
+            assert_eq!(map.row_masks(i), RowMasks::of(&map.block(i).voxels));
+            map.free_block(i);
+        }
+        assert_eq!(map.live_block_count(), 108);
+        for &c in &cube {
+            let kept = !freed.contains(&c);
+            assert_eq!(map.find_block(c).is_some(), kept, "{c:?}");
+            if let Some(i) = map.find_block(c) {
+                assert_eq!(map.block(i).voxels[5].weight, 3);
+            }
+        }
+        check_near_blocks(&map);
+        // New blocks take the freed indices, last freed first, and link to the kept ones.
+        let reused = map.find_or_allocate([3, 0, 0]);
+        assert_eq!(reused, BlockSlot::Allocated(freed_indices[107]));
+        for x in 4..110 {
+            assert!(matches!(
+                map.find_or_allocate([x, 0, 0]),
+                BlockSlot::Allocated(_)
+            ));
+        }
+        assert_eq!(map.block_count(), 216);
+        assert_eq!(map.live_block_count(), 215);
+        check_near_blocks(&map);
+        assert!(
+            map.blocks()
+                .iter()
+                .filter(|b| b.voxels[5].weight == 3)
+                .count()
+                == 108
+        );
     }
 }
