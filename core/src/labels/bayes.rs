@@ -30,7 +30,12 @@ pub struct SemanticArena {
     slot_of_entry: Vec<u32>,
     mask: usize,
     neg_log: Vec<u16>,
+    /// Voxels holding a distribution.
     len: usize,
+    /// Rows of `neg_log` ever used; rows below it not in use are in `free_rows`.
+    rows_used: usize,
+    /// Rows freed by [`SemanticArena::take_block`], reused first.
+    free_rows: Vec<u32>,
     capacity: usize,
     /// Added to every class but the voted one, per confidence value.
     penalty: [u16; 256],
@@ -45,7 +50,10 @@ impl SemanticArena {
     /// Bytes [`SemanticArena::new`] allocates for `capacity` voxels and `classes` classes.
     pub fn memory_bytes(capacity: usize, classes: usize) -> usize {
         let slots = Self::slots(capacity);
-        bytes::<u64>(slots) + bytes::<u32>(slots) + bytes::<u16>(capacity.saturating_mul(classes))
+        bytes::<u64>(slots)
+            + bytes::<u32>(slots)
+            + bytes::<u16>(capacity.saturating_mul(classes))
+            + bytes::<u32>(capacity)
     }
 
     /// An arena for `capacity` voxels and `classes.len()` classes.
@@ -69,6 +77,8 @@ impl SemanticArena {
             mask: slots - 1,
             neg_log: filled(capacity.saturating_mul(m), 0)?,
             len: 0,
+            rows_used: 0,
+            free_rows: crate::mem::reserved(capacity)?,
             capacity,
             penalty,
         })
@@ -104,9 +114,101 @@ impl SemanticArena {
             .get(slot * self.classes..(slot + 1) * self.classes)
     }
 
+    /// Classes per distribution.
+    pub fn classes(&self) -> usize {
+        self.classes
+    }
+
+    /// Gives every distribution of block `block` to `out` (local index, stored steps as in
+    /// [`SemanticArena::neg_log_steps`]) and removes it, for eviction; returns how many.
+    pub fn take_block(&mut self, block: u32, mut out: impl FnMut(u16, &[u16])) -> usize {
+        let mut taken = 0;
+        for local in 0..crate::map::VOXELS_PER_BLOCK as u16 {
+            let Ok(row) = self.find(key(block, local)) else {
+                continue;
+            };
+            out(local, &self.neg_log[row * self.classes..][..self.classes]);
+            self.remove(key(block, local));
+            self.free_rows.push(row as u32);
+            self.len -= 1;
+            taken += 1;
+        }
+        taken
+    }
+
+    /// Gives voxel (block, local) the stored distribution `steps` (as `take_block` gave it;
+    /// `classes()` values), replacing any it has. False, and nothing stored, when the arena is
+    /// full or `steps` has another length.
+    pub fn restore(&mut self, block: u32, local: u16, steps: &[u16]) -> bool {
+        if steps.len() != self.classes {
+            return false;
+        }
+        let Some(row) = self.row_for(key(block, local)) else {
+            return false;
+        };
+        self.neg_log[row * self.classes..][..self.classes].copy_from_slice(steps);
+        true
+    }
+
+    /// The row of `k`, given one (a freed row first) when it has none; `None` when full.
+    fn row_for(&mut self, k: u64) -> Option<usize> {
+        match self.find(k) {
+            Ok(row) => Some(row),
+            Err(_) if self.len == self.capacity => None,
+            Err(entry) => {
+                let row = match self.free_rows.pop() {
+                    Some(row) => row as usize,
+                    None => {
+                        self.rows_used += 1;
+                        self.rows_used - 1
+                    }
+                };
+                self.keys[entry] = k;
+                self.slot_of_entry[entry] = row as u32;
+                self.len += 1;
+                Some(row)
+            }
+        }
+    }
+
+    /// Home table entry of key `k`.
+    fn home(&self, k: u64) -> usize {
+        (k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32) as usize & self.mask
+    }
+
+    /// Empties the table entry of `k` by backward-shift deletion (as `map::BlockHash`).
+    fn remove(&mut self, k: u64) {
+        let mut hole = self.home(k);
+        while self.keys[hole] != k {
+            if self.keys[hole] == EMPTY {
+                return;
+            }
+            hole = (hole + 1) & self.mask;
+        }
+        let mut j = hole;
+        loop {
+            j = (j + 1) & self.mask;
+            if self.keys[j] == EMPTY {
+                break;
+            }
+            let home = self.home(self.keys[j]);
+            let stays = if hole <= j {
+                hole < home && home <= j
+            } else {
+                hole < home || home <= j
+            };
+            if !stays {
+                self.keys[hole] = self.keys[j];
+                self.slot_of_entry[hole] = self.slot_of_entry[j];
+                hole = j;
+            }
+        }
+        self.keys[hole] = EMPTY;
+    }
+
     /// Slot of `k`, or the free table entry where it would go.
     fn find(&self, k: u64) -> core::result::Result<usize, usize> {
-        let mut i = (k.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32) as usize & self.mask;
+        let mut i = self.home(k);
         loop {
             if self.keys[i] == EMPTY {
                 return Err(i);
@@ -135,18 +237,9 @@ pub fn fuse_votes_bayes(
     let (mut relabelled, mut refused) = (0, 0);
     let m = arena.classes;
     for v in votes {
-        let slot = match arena.find(key(v.block, v.local)) {
-            Ok(slot) => slot,
-            Err(entry) => {
-                if arena.len == arena.capacity {
-                    refused += 1;
-                    continue;
-                }
-                arena.keys[entry] = key(v.block, v.local);
-                arena.slot_of_entry[entry] = arena.len as u32;
-                arena.len += 1;
-                arena.len - 1
-            }
+        let Some(slot) = arena.row_for(key(v.block, v.local)) else {
+            refused += 1;
+            continue;
         };
         let penalty = arena.penalty[v.confidence as usize];
         let nl = &mut arena.neg_log[slot * m..][..m];
@@ -251,5 +344,53 @@ mod tests {
         assert_eq!(arena.len(), 2);
         let labels: Vec<u8> = (0..4).map(|i| map.block(0).voxels[i].label).collect();
         assert_eq!(labels, vec![3, 3, 0, 0]);
+    }
+
+    /// Distributions taken from one block and restored under another index come back equal;
+    /// the other block's are untouched, and the freed rows are reused.
+    #[test]
+    fn a_block_s_distributions_survive_take_and_restore() {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 3,
+        })
+        .unwrap();
+        for x in 0..3 {
+            map.find_or_allocate([x, 0, 0]);
+        }
+        let classes = ClassMap::scannet20();
+        let mut arena = SemanticArena::new(64, &classes).unwrap();
+        // 24 voxels in block 0, 24 in block 1, each with its own vote history.
+        let votes: Vec<Vote> = (0..48u16)
+            .flat_map(|i| {
+                (0..1 + i % 3).map(move |r| Vote {
+                    block: (i / 24) as u32,
+                    local: i * 19 % 512,
+                    class: ((i + r) % 20) as u8,
+                    confidence: 100 + (i * 7 % 150) as u8,
+                })
+            })
+            .collect();
+        fuse_votes_bayes(&mut map, &mut arena, &votes, &classes);
+        let steps = |a: &SemanticArena, b: u32| -> Vec<(u16, Vec<u16>)> {
+            (0..512)
+                .filter_map(|l| a.neg_log_steps(b, l).map(|s| (l, s.to_vec())))
+                .collect()
+        };
+        let (before0, before1) = (steps(&arena, 0), steps(&arena, 1));
+        assert_eq!((before0.len(), before1.len()), (24, 24));
+        let mut taken = vec![];
+        let n = arena.take_block(0, |l, s| taken.push((l, s.to_vec())));
+        assert_eq!((n, arena.len()), (24, 24));
+        assert_eq!(taken, before0);
+        assert!(steps(&arena, 0).is_empty());
+        assert_eq!(steps(&arena, 1), before1);
+        for (l, s) in &taken {
+            assert!(arena.restore(2, *l, s));
+        }
+        assert_eq!(steps(&arena, 2), before0);
+        assert_eq!(steps(&arena, 1), before1);
+        assert_eq!((arena.len(), arena.rows_used), (48, 48));
+        assert!(!arena.restore(2, 0, &[0; 3]));
     }
 }
