@@ -4,8 +4,9 @@
 
 use crate::config::Config;
 use crate::error::{Error, Result};
+use crate::evict::Evictor;
 use crate::integrate::Integrator;
-use crate::labels::LabelFuser;
+use crate::labels::{LabelFuser, LabelFusionMode};
 use crate::map::VoxelMap;
 use crate::mem::bytes;
 use crate::model::Model;
@@ -30,6 +31,9 @@ pub struct MemoryBudget {
     pub supervoxel_bytes: usize,
     /// Selection, features and network buffers, CRF and commit.
     pub segment_bytes: usize,
+    /// Eviction's per-block tables and record buffers (the block store's records are the
+    /// store's own).
+    pub eviction_bytes: usize,
 }
 
 impl MemoryBudget {
@@ -44,6 +48,10 @@ impl MemoryBudget {
             map_bytes: VoxelMap::memory_bytes(&config.map),
             integration_bytes: Integrator::memory_bytes(blocks),
             labels_bytes: LabelFuser::memory_bytes(&config.labels, fusion),
+            eviction_bytes: match &config.eviction {
+                Some(_) => Evictor::memory_bytes(blocks, bayes_classes(config, fusion)),
+                None => 0,
+            },
             ..MemoryBudget::default()
         };
         if config.segment.mode.cluster_method().is_none() {
@@ -77,6 +85,7 @@ impl MemoryBudget {
             + self.labels_bytes
             + self.supervoxel_bytes
             + self.segment_bytes
+            + self.eviction_bytes
     }
 
     /// `MemoryBudget` when the total is within `limit_bytes`.
@@ -89,5 +98,14 @@ impl MemoryBudget {
             });
         }
         Ok(self)
+    }
+}
+
+/// Classes of the Bayes side arena under `fusion` (0 when there is none): eviction's records
+/// carry a block's share of it.
+pub(crate) fn bayes_classes(config: &Config, fusion: LabelFusionMode) -> usize {
+    match fusion {
+        LabelFusionMode::Bayes => config.labels.class_ids.len(),
+        LabelFusionMode::MaxPool => 0,
     }
 }

@@ -29,6 +29,9 @@ pub struct Config {
     /// Frame-to-model tracking: `Some` estimates each frame's pose (the frames' own poses
     /// then serve only to anchor the first); `None` (default) fuses at the given poses.
     pub tracking: Option<crate::track::TrackingConfig>,
+    /// Eviction of far blocks to a block store when the map fills (`crate::evict`); `None`
+    /// (default) keeps the capacity policy of refusing new blocks.
+    pub eviction: Option<crate::evict::EvictionConfig>,
 }
 
 /// Where the data-parallel stages (TSDF integration, the Supervoxel-CNN forward) run.
@@ -114,6 +117,7 @@ impl Default for Config {
             memory_limit_bytes: 8 << 30,
             compute: Compute::Cpu,
             tracking: None,
+            eviction: None,
         }
     }
 }
@@ -200,6 +204,9 @@ impl Config {
         }
         if let Some(t) = &self.tracking {
             t.validate()?;
+        }
+        if let Some(e) = &self.eviction {
+            e.validate()?;
         }
         self.segment.validate()
     }

@@ -13,8 +13,9 @@ use crate::budget::MemoryBudget;
 use crate::camera::Frame;
 use crate::config::{Compute, Config};
 use crate::error::{Error, Result};
+use crate::evict::{BlockStore, EvictionReport, Evictor};
 use crate::extract::{marching_cubes, Mesh};
-use crate::integrate::{IntegrationReport, Integrator};
+use crate::integrate::{IntegrationReport, Integrator, OnAllocate};
 use crate::labels::{ClassMap, LabelFuser, LabelFusionReport, LabelImage};
 use crate::map::{Voxel, VoxelIndex, VoxelMap};
 use crate::mem::filled;
@@ -102,34 +103,34 @@ pub struct FrameReport {
     pub supervoxel: SupervoxelReport,
     /// Supervoxels predicted (`selected`) and dirty ones deferred to the next frame.
     pub selection: SelectReport,
+    /// Blocks evicted and reloaded (zero without `Config::eviction`).
+    pub eviction: EvictionReport,
 }
 
 /// Stage timer: microseconds since the previous lap and since the start.
-struct Laps<'a, C: Clock> {
-    clock: &'a C,
+struct Laps {
     start_us: u64,
     last_us: u64,
 }
 
-impl<'a, C: Clock> Laps<'a, C> {
-    fn start(clock: &'a C) -> Self {
+impl Laps {
+    fn start(clock: &impl Clock) -> Self {
         let now = clock.now_us();
         Laps {
-            clock,
             start_us: now,
             last_us: now,
         }
     }
 
-    fn next(&mut self) -> u64 {
-        let now = self.clock.now_us();
+    fn next(&mut self, clock: &impl Clock) -> u64 {
+        let now = clock.now_us();
         let lap = now.saturating_sub(self.last_us);
         self.last_us = now;
         lap
     }
 
-    fn total(&self) -> u64 {
-        self.clock.now_us().saturating_sub(self.start_us)
+    fn total(&self, clock: &impl Clock) -> u64 {
+        clock.now_us().saturating_sub(self.start_us)
     }
 }
 
@@ -179,6 +180,10 @@ pub struct Engine<C: Clock> {
     tracker: Option<crate::track::Tracker>,
     /// The pose of the last integrated frame.
     pose: Option<crate::camera::Pose>,
+    /// Eviction of far blocks, with `Config::eviction`.
+    evictor: Option<Evictor>,
+    /// The blocks surface tracking scans: this frame's victims of eviction, then the touched.
+    scan: Vec<u32>,
 }
 
 impl<C: Clock> Engine<C> {
@@ -202,8 +207,21 @@ impl<C: Clock> Engine<C> {
             )?),
             None => None,
         };
+        let evictor = match &config.eviction {
+            Some(e) => {
+                let classes = labels.arena().map_or(0, |a| a.classes());
+                Some(Evictor::new(e, map.capacity(), classes)?)
+            }
+            None => None,
+        };
+        let scan = match (&evictor, &stages) {
+            (Some(_), Some(_)) => crate::mem::reserved(map.capacity())?,
+            _ => Vec::new(),
+        };
         let mut engine = Engine {
             compute: ComputeStatus::Cpu,
+            evictor,
+            scan,
             tracker: config.tracking.is_some().then(crate::track::Tracker::new),
             pose: None,
             config,
@@ -234,6 +252,9 @@ impl<C: Clock> Engine<C> {
                     .into(),
             )
         };
+        if self.evictor.is_some() {
+            return fallback("eviction (Config::eviction) runs on the CPU path only".into());
+        }
         let device = match GpuDevice::open() {
             Ok(device) => device,
             Err(reason) => return fallback(reason),
@@ -282,23 +303,21 @@ impl<C: Clock> Engine<C> {
             frame: self.frames,
             ..FrameReport::default()
         };
+        if let Some(evictor) = &mut self.evictor {
+            evictor.start_frame();
+        }
         let tracked;
         let (tracker, pose) = (&mut self.tracker, self.pose);
         let frame = match track_frame(tracker, pose, &self.config, &self.map, frame, &mut report)? {
             Some(T_W_C) => {
                 tracked = Frame { T_W_C, ..*frame };
-                report.track_us = lap.next();
+                report.track_us = lap.next(&self.clock);
                 &tracked
             }
             None if report.track_lost.is_some() => {
-                report.track_us = lap.next();
-                report.map_blocks = self.map.block_count() as u32;
-                if let Some(stages) = &self.stages {
-                    report.surface_voxels = stages.supervoxels.surface().len() as u32;
-                    report.supervoxels = stages.supervoxels.arena().live_count() as u32;
-                }
-                report.total_us = lap.total();
-                self.frames += 1;
+                report.track_us = lap.next(&self.clock);
+                report.total_us = lap.total(&self.clock);
+                self.finish_report(&mut report);
                 return Ok(report);
             }
             None => frame,
@@ -306,9 +325,19 @@ impl<C: Clock> Engine<C> {
         // Each stage starts on a pool worker, so its parallel loops do not each hand
         // themselves to the pool from outside (`par::on_worker`).
         let (map, integration) = (&mut self.map, &self.config.integration);
-        report.integration =
-            crate::par::on_worker(|| self.integrator.integrate_depth(map, frame, integration))?;
-        report.integrate_us = lap.next();
+        let mut reload = self.evictor.as_mut().map(|evictor| Reload {
+            evictor,
+            semantic: self.labels.arena_mut(),
+        });
+        let on_allocate = reload.as_mut().map(|r| r as &mut (dyn OnAllocate + Send));
+        let integrator = &mut self.integrator;
+        report.integration = crate::par::on_worker(|| {
+            integrator.integrate_depth_with(map, frame, integration, on_allocate)
+        })?;
+        if let Some(evictor) = &mut self.evictor {
+            evictor.note_touched(self.integrator.touched_blocks());
+        }
+        report.integrate_us = lap.next(&self.clock);
         self.pose = Some(frame.T_W_C);
         report.labels = crate::par::on_worker(|| {
             let config = &self.config;
@@ -320,30 +349,83 @@ impl<C: Clock> Engine<C> {
                 &config.integration,
             )
         })?;
-        report.labels_us = lap.next();
-        report.map_blocks = self.map.block_count() as u32;
+        report.labels_us = lap.next(&self.clock);
+        let camera_W = crate::evict::camera_centre_W(&frame.T_W_C);
+        let victims = self.write_out_far_blocks(camera_W);
         if let Some(stages) = &mut self.stages {
             let touched = self.integrator.touched_blocks();
-            report.supervoxel = stages.supervoxels.update(&mut self.map, touched);
-            report.supervoxels_us = lap.next();
+            let scan = match victims {
+                0 => touched,
+                _ => {
+                    self.scan.clear();
+                    let victims = self.evictor.as_ref().map_or(&[][..], |e| e.victims());
+                    self.scan.extend_from_slice(victims);
+                    self.scan.extend_from_slice(touched);
+                    &self.scan[..]
+                }
+            };
+            report.supervoxel = stages.supervoxels.update(&mut self.map, scan);
+            report.supervoxels_us = lap.next(&self.clock);
             if stages.predicts() {
                 report.selection = stages.select();
-                report.select_us = lap.next();
+                report.select_us = lap.next(&self.clock);
                 let fused = report.labels.keyframe;
                 crate::par::on_worker(|| stages.predict(&self.labels, &self.map, fused))?;
-                report.predict_us = lap.next();
+                report.predict_us = lap.next(&self.clock);
                 crate::par::on_worker(|| stages.smooth())?;
-                report.crf_us = lap.next();
+                report.crf_us = lap.next(&self.clock);
                 let classes = self.labels.classes();
                 report.relabelled_supervoxels = stages.commit(&mut self.map, classes);
-                report.commit_us = lap.next();
+                report.commit_us = lap.next(&self.clock);
             }
+        }
+        if let Some(evictor) = &mut self.evictor {
+            let surface = self.stages.as_ref().map(|s| s.supervoxels.surface());
+            let still_tracked = |b| surface.is_some_and(|s| s.tracked_rows(b) != [0; 64]);
+            evictor.free_victims(&mut self.map, self.labels.arena_mut(), still_tracked);
+        }
+        report.total_us = lap.total(&self.clock);
+        self.finish_report(&mut report);
+        Ok(report)
+    }
+
+    /// Eviction's first half for this frame (see [`Evictor::write_out_far_blocks`]): in the
+    /// supervoxel modes the victims' tracked voxels must all fit in one frame's changes, so
+    /// they can leave their supervoxels before the blocks go. Returns how many were chosen.
+    fn write_out_far_blocks(&mut self, camera_W: [f32; 3]) -> usize {
+        let Some(evictor) = &mut self.evictor else {
+            return 0;
+        };
+        let surface = self.stages.as_ref().map(|s| s.supervoxels.surface());
+        let cost = |b: u32| {
+            surface.map_or(0, |s| {
+                s.tracked_rows(b)
+                    .iter()
+                    .map(|r| r.count_ones())
+                    .sum::<u32>()
+            })
+        };
+        let budget = match surface {
+            Some(_) => self.config.supervoxel.max_changed_voxels / 2,
+            None => u32::MAX,
+        };
+        let semantic = self.labels.arena_mut();
+        evictor
+            .write_out_far_blocks(&mut self.map, camera_W, semantic, cost, budget)
+            .len()
+    }
+
+    /// Fills the map counts of `report` and counts the frame.
+    fn finish_report(&mut self, report: &mut FrameReport) {
+        report.map_blocks = self.map.live_block_count() as u32;
+        if let Some(stages) = &self.stages {
             report.surface_voxels = stages.supervoxels.surface().len() as u32;
             report.supervoxels = stages.supervoxels.arena().live_count() as u32;
         }
-        report.total_us = lap.total();
+        if let Some(evictor) = &self.evictor {
+            report.eviction = evictor.report();
+        }
         self.frames += 1;
-        Ok(report)
     }
 
     /// The pose of the last integrated frame: the tracked estimate with tracking, else the
@@ -356,10 +438,7 @@ impl<C: Clock> Engine<C> {
     /// to it by the supervoxel modes (its supervoxel's, see `segment::commit`), else
     /// (per-voxel modes, voxels never in a predicted supervoxel) its fused 2D label.
     pub fn voxel_label(&self, voxel: &Voxel) -> u8 {
-        match voxel.output_label {
-            0 => voxel.label,
-            l => l,
-        }
+        voxel_label(voxel)
     }
 
     /// The output label of the voxel at `index` (NYU40 id, 0 = none or unobserved): its
@@ -369,34 +448,7 @@ impl<C: Clock> Engine<C> {
     /// x-fastest order), else none. A label the voxel has is never replaced, so filling only
     /// turns unlabelled voxels into labelled ones. O((2r + 1)³) map look-ups, no allocation.
     pub fn output_label(&self, index: VoxelIndex) -> u8 {
-        let Some(voxel) = self.map.voxel(index).filter(|v| v.is_observed()) else {
-            return 0;
-        };
-        let own = self.voxel_label(voxel);
-        if own != 0 || self.stages.is_none() {
-            return own;
-        }
-        let r = i32::from(self.config.segment.fill_radius_vox);
-        let mut best: Option<(i32, u8)> = None;
-        for dz in -r..=r {
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    let d2 = dx * dx + dy * dy + dz * dz;
-                    if d2 > r * r || best.is_some_and(|(b, _)| d2 >= b) {
-                        continue;
-                    }
-                    let at = [
-                        index[0].saturating_add(dx),
-                        index[1].saturating_add(dy),
-                        index[2].saturating_add(dz),
-                    ];
-                    if let Some(v) = self.map.voxel(at).filter(|v| v.output_label != 0) {
-                        best = Some((d2, v.output_label));
-                    }
-                }
-            }
-        }
-        best.map_or(0, |(_, label)| label)
+        self.labels_over(&self.map).output_label(index)
     }
 
     /// The committed label of supervoxel `slot`, if it has one.
@@ -412,23 +464,69 @@ impl<C: Clock> Engine<C> {
     /// The [`Engine::output_label`] at world point `p_W` (the voxel nearest to it; 0 when
     /// unobserved).
     pub fn label_at(&self, p_W: [f32; 3]) -> u8 {
-        let s = self.map.voxel_size_m();
-        self.output_label(p_W.map(|c| libm::roundf(c / s) as i32))
+        self.labels_over(&self.map).label_at(p_W)
     }
 
     /// The map's labelled surface, as `svseg run` writes it to `mesh.ply` and the C ABI exports
     /// it: marching-cubes vertices (weight ≥ 1), each labelled with the [`Engine::label_at`] of
     /// its position where that is a label, else the fused label marching cubes gave it. An
-    /// export path: it allocates the mesh.
+    /// export path: it allocates the mesh. With eviction it covers the resident blocks only;
+    /// [`Engine::whole_map`] and [`LabelledMap::labelled_mesh`] cover the whole walk.
     pub fn labelled_mesh(&self) -> Mesh {
-        let mut mesh = marching_cubes(&self.map, 1);
-        for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
-            match self.label_at(*p_W) {
-                0 => {}
-                l => *label = l,
+        self.labels_over(&self.map).labelled_mesh()
+    }
+
+    /// This engine's output labels ([`Engine::output_label`]) over `map`: its own map, or the
+    /// [`Engine::whole_map`] of an evicting engine.
+    pub fn labels_over<'m>(&self, map: &'m VoxelMap) -> LabelledMap<'m> {
+        LabelledMap {
+            map,
+            fill_radius_vox: self
+                .stages
+                .as_ref()
+                .map(|_| i32::from(self.config.segment.fill_radius_vox)),
+        }
+    }
+
+    /// Every block of the walk in one new map: the resident ones and, with eviction, those in
+    /// the block store (read, not removed), without their Bayes distributions. An export path:
+    /// it allocates a map of all of them. Without eviction it is a copy of [`Engine::map`].
+    pub fn whole_map(&mut self) -> Result<VoxelMap> {
+        let mut stored = Vec::new();
+        if let Some(e) = &self.evictor {
+            e.store().for_each_coord(&mut |c| stored.push(c));
+        }
+        let blocks = self.map.live_block_count() + stored.len();
+        let mut whole = VoxelMap::new(&crate::config::MapConfig {
+            voxel_size_m: self.map.voxel_size_m(),
+            max_blocks: (blocks.max(1)).min(u32::MAX as usize) as u32,
+        })?;
+        for b in (0..self.map.block_count() as u32).filter(|&b| self.map.is_live(b)) {
+            if let crate::map::BlockSlot::Allocated(i) =
+                whole.find_or_allocate(self.map.block_coord(b))
+            {
+                whole.block_mut(i).voxels = self.map.block(b).voxels;
             }
         }
-        mesh
+        if let Some(e) = &mut self.evictor {
+            e.read_into(&stored, &mut whole)?;
+        }
+        Ok(whole)
+    }
+
+    /// Puts evicted blocks into `store` (a file, flash) instead of the default
+    /// [`crate::evict::MemoryStore`]; refused without `Config::eviction` or once blocks were
+    /// evicted.
+    pub fn set_block_store(&mut self, store: alloc::boxed::Box<dyn BlockStore>) -> Result<()> {
+        match &mut self.evictor {
+            Some(e) => e.set_store(store),
+            None => Err(Error::InvalidConfig("eviction (set_block_store needs it)")),
+        }
+    }
+
+    /// The block store, with eviction.
+    pub fn block_store(&self) -> Option<&dyn BlockStore> {
+        self.evictor.as_ref().map(|e| e.store())
     }
 
     /// The voxel map (fused 2D labels per voxel: `Voxel::label`; output labels:
@@ -580,6 +678,91 @@ impl SupervoxelStages {
         );
         self.committed.label_changed_voxels(map, &self.supervoxels);
         relabelled
+    }
+}
+
+/// The output label of `voxel` (see [`Engine::voxel_label`]).
+fn voxel_label(voxel: &Voxel) -> u8 {
+    match voxel.output_label {
+        0 => voxel.label,
+        l => l,
+    }
+}
+
+/// An engine's output labels over a map ([`Engine::labels_over`]).
+#[derive(Clone, Copy)]
+pub struct LabelledMap<'m> {
+    map: &'m VoxelMap,
+    /// The supervoxel modes' fill radius; `None` in the per-voxel modes (no filling).
+    fill_radius_vox: Option<i32>,
+}
+
+impl LabelledMap<'_> {
+    /// The map.
+    pub fn map(&self) -> &VoxelMap {
+        self.map
+    }
+
+    /// The output label of the voxel at `index`, as [`Engine::output_label`].
+    pub fn output_label(&self, index: VoxelIndex) -> u8 {
+        let Some(voxel) = self.map.voxel(index).filter(|v| v.is_observed()) else {
+            return 0;
+        };
+        let own = voxel_label(voxel);
+        let Some(r) = self.fill_radius_vox.filter(|_| own == 0) else {
+            return own;
+        };
+        let mut best: Option<(i32, u8)> = None;
+        for dz in -r..=r {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    if d2 > r * r || best.is_some_and(|(b, _)| d2 >= b) {
+                        continue;
+                    }
+                    let at = [
+                        index[0].saturating_add(dx),
+                        index[1].saturating_add(dy),
+                        index[2].saturating_add(dz),
+                    ];
+                    if let Some(v) = self.map.voxel(at).filter(|v| v.output_label != 0) {
+                        best = Some((d2, v.output_label));
+                    }
+                }
+            }
+        }
+        best.map_or(0, |(_, label)| label)
+    }
+
+    /// The output label at world point `p_W`, as [`Engine::label_at`].
+    pub fn label_at(&self, p_W: [f32; 3]) -> u8 {
+        let s = self.map.voxel_size_m();
+        self.output_label(p_W.map(|c| libm::roundf(c / s) as i32))
+    }
+
+    /// The labelled surface, as [`Engine::labelled_mesh`].
+    pub fn labelled_mesh(&self) -> Mesh {
+        let mut mesh = marching_cubes(self.map, 1);
+        for (label, p_W) in mesh.labels.iter_mut().zip(&mesh.positions) {
+            match self.label_at(*p_W) {
+                0 => {}
+                l => *label = l,
+            }
+        }
+        mesh
+    }
+}
+
+/// Integration's hook into eviction: a block allocated where one was evicted is read back.
+struct Reload<'a> {
+    evictor: &'a mut Evictor,
+    semantic: Option<&'a mut crate::labels::bayes::SemanticArena>,
+}
+
+impl OnAllocate for Reload<'_> {
+    fn allocated(&mut self, map: &mut VoxelMap, index: u32) -> Result<()> {
+        let semantic = self.semantic.as_deref_mut();
+        self.evictor.reload_block(map, index, semantic)
     }
 }
 

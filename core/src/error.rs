@@ -61,6 +61,10 @@ pub enum Error {
     /// error); the string says which. The map keeps every frame integrated before it; the
     /// failing frame may be partly integrated, so continue with a new engine.
     Gpu(&'static str),
+    /// The block store of eviction failed or held a bad record; the string says which.
+    /// Policy: a block whose record could not be written stays in the map; a frame whose
+    /// blocks could not be read back is not integrated; nothing in the map or the store is lost.
+    Store(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -105,6 +109,7 @@ impl fmt::Display for Error {
             Error::ModelRequired(mode) => write!(f, "mode {mode} needs a Supervoxel-CNN model"),
             Error::ModelMismatch(what) => write!(f, "model does not fit the configuration: {what}"),
             Error::Gpu(what) => write!(f, "GPU: {what}"),
+            Error::Store(what) => write!(f, "block store: {what}"),
         }
     }
 }

@@ -12,6 +12,7 @@ extern crate alloc;
 // `labels` (label fusion) → `supervoxel` (surface tracking, clustering) → `segment` (select,
 // features, predict, crf, commit); `extract` reads the map out (raycast, marching cubes).
 pub mod engine;
+pub mod evict;
 pub mod extract;
 pub mod integrate;
 pub mod labels;
@@ -41,7 +42,7 @@ pub use camera::{Frame, Intrinsics, Pose};
 pub use config::{Compute, Config};
 #[cfg(feature = "std")]
 pub use engine::StdClock;
-pub use engine::{Clock, ComputeStatus, Engine, FrameReport};
+pub use engine::{Clock, ComputeStatus, Engine, FrameReport, LabelledMap};
 pub use error::{Error, Result};
 pub use kernel::Kernel;
 pub use labels::LabelImage;

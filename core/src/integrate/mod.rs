@@ -37,6 +37,14 @@ pub struct IntegrationReport {
     pub voxel_updates: u64,
 }
 
+/// Called by integration for every block it allocates, before any voxel update: eviction
+/// reads an evicted block back there ([`crate::evict::Evictor::reload_block`]).
+pub trait OnAllocate {
+    /// Block `index` of `map` was just allocated. An error stops the frame's integration
+    /// before any voxel is updated.
+    fn allocated(&mut self, map: &mut VoxelMap, index: u32) -> Result<()>;
+}
+
 /// Reusable state of the integration stage: the touched-block list and its de-duplication
 /// stamps, sized once for the map's capacity so integration never allocates after construction.
 pub struct Integrator {
@@ -107,7 +115,18 @@ impl Integrator {
         frame: &Frame<'_>,
         config: &IntegrationConfig,
     ) -> Result<IntegrationReport> {
-        let mut report = self.allocate_touched(map, frame, config)?;
+        self.integrate_depth_with(map, frame, config, None)
+    }
+
+    /// [`Integrator::integrate_depth`] that calls `on_allocate` for each block it allocates.
+    pub fn integrate_depth_with(
+        &mut self,
+        map: &mut VoxelMap,
+        frame: &Frame<'_>,
+        config: &IntegrationConfig,
+        on_allocate: Option<&mut (dyn OnAllocate + Send)>,
+    ) -> Result<IntegrationReport> {
+        let mut report = self.allocate_touched(map, frame, config, on_allocate)?;
         #[cfg(feature = "gpu")]
         if let Some(gpu) = &mut self.gpu {
             report.voxel_updates = gpu.update_voxels(map, &self.touched, frame, config)?;
@@ -125,6 +144,7 @@ impl Integrator {
         map: &mut VoxelMap,
         frame: &Frame<'_>,
         config: &IntegrationConfig,
+        on_allocate: Option<&mut (dyn OnAllocate + Send)>,
     ) -> Result<IntegrationReport> {
         frame.validate()?;
         let mut report = IntegrationReport::default();
@@ -134,7 +154,7 @@ impl Integrator {
             self.stamp.iter_mut().for_each(|s| *s = 0);
             self.frame_stamp = 1;
         }
-        self.allocate_blocks(map, frame, config, &mut report);
+        self.allocate_blocks(map, frame, config, &mut report, on_allocate)?;
         report.touched_blocks = self.touched.len() as u32;
         Ok(report)
     }
@@ -150,7 +170,8 @@ impl Integrator {
         frame: &Frame<'_>,
         config: &IntegrationConfig,
         report: &mut IntegrationReport,
-    ) {
+        mut on_allocate: Option<&mut (dyn OnAllocate + Send)>,
+    ) -> Result<()> {
         let k = &frame.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
         let mu = config.truncation_m;
@@ -191,6 +212,9 @@ impl Integrator {
                     BlockSlot::Existing(i) => i,
                     BlockSlot::Allocated(i) => {
                         report.allocated_blocks += 1;
+                        if let Some(hook) = on_allocate.as_deref_mut() {
+                            hook.allocated(map, i)?;
+                        }
                         i
                     }
                     BlockSlot::Refused => {
@@ -205,6 +229,7 @@ impl Integrator {
                 }
             }
         }
+        Ok(())
     }
 
     /// Updates every voxel of the touched blocks in parallel (one block per task, disjoint

@@ -114,6 +114,11 @@ impl SemanticArena {
             .get(slot * self.classes..(slot + 1) * self.classes)
     }
 
+    /// Voxels that can still get a distribution.
+    pub fn room(&self) -> usize {
+        self.capacity - self.len
+    }
+
     /// Classes per distribution.
     pub fn classes(&self) -> usize {
         self.classes

@@ -101,6 +101,11 @@ impl LabelFuser {
         &self.classes
     }
 
+    /// The Bayesian arena, mutable (eviction moves blocks' shares of it in and out).
+    pub(crate) fn arena_mut(&mut self) -> Option<&mut SemanticArena> {
+        self.arena.as_mut()
+    }
+
     /// The Bayesian arena, in `Bayes` mode.
     pub fn arena(&self) -> Option<&SemanticArena> {
         self.arena.as_ref()
