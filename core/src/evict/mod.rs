@@ -28,9 +28,10 @@ pub struct EvictionConfig {
     pub high_water: f32,
     /// Eviction frees blocks until the map holds this fraction. Default 0.7.
     pub low_water: f32,
-    /// Blocks whose centre lies within this distance of the camera centre stay, metres.
-    /// Default 5 m: beyond the 3 m depth range and the truncation, so nothing a frame sees
-    /// goes.
+    /// Blocks whose centre lies within this distance of the camera centre stay, metres. At
+    /// least `integration.max_depth_m` + the truncation + a block diagonal (`Config::validate`),
+    /// so no block a frame integrates or votes into is out: then a bounded run's voxels equal
+    /// an unbounded run's. Default 5 m (the 3 m default depth range at up to 2 cm voxels).
     pub keep_radius_m: f32,
     /// Blocks evicted per frame at most, to bound a frame's cost. Default 512.
     pub max_blocks_per_frame: u32,
@@ -204,6 +205,39 @@ impl Evictor {
                 Err(e)
             }
         }
+    }
+
+    /// Reads back every stored block next to a block `touched` this frame (one of its 26
+    /// neighbours), before label fusion: a frame's votes and surface cubes reach one voxel
+    /// past the blocks integration touched. A neighbour the full arena cannot take stays
+    /// stored. Errors as [`Evictor::reload_block`].
+    pub fn reload_around(
+        &mut self,
+        map: &mut VoxelMap,
+        touched: &[u32],
+        mut semantic: Option<&mut SemanticArena>,
+    ) -> Result<()> {
+        if self.store.is_empty() {
+            return Ok(());
+        }
+        for &b in touched {
+            let near = *map.near_blocks(b);
+            let c = map.block_coord(b);
+            for k in (0..27).filter(|&k| near.get(k).is_none()) {
+                let o = crate::map::NearBlocks::offset(k);
+                let at = [0, 1, 2].map(|a| c[a].wrapping_add(o[a]));
+                let found = self.store.get(at, self.buffers.read_buffer());
+                if !matches!(found, Ok(Some(_))) {
+                    self.report.store_errors += u32::from(found.is_err());
+                    found?;
+                    continue;
+                }
+                if let crate::map::BlockSlot::Allocated(i) = map.find_or_allocate(at) {
+                    self.reload_block(map, i, semantic.as_deref_mut())?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Chooses this frame's victims when the map is above its high-water mark (blocks not

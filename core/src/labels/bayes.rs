@@ -171,6 +171,8 @@ impl SemanticArena {
                 self.keys[entry] = k;
                 self.slot_of_entry[entry] = row as u32;
                 self.len += 1;
+                // A freed row still holds its last voxel's steps; a new voxel starts uniform.
+                self.neg_log[row * self.classes..][..self.classes].fill(0);
                 Some(row)
             }
         }

@@ -5,6 +5,7 @@
 #![allow(non_snake_case)]
 
 pub mod capped_alloc;
+pub mod corridor;
 pub mod counting_alloc;
 pub mod mutate;
 pub mod room;
