@@ -383,7 +383,7 @@ impl<C: Clock> Engine<C> {
         }
         if let Some(evictor) = &mut self.evictor {
             let surface = self.stages.as_ref().map(|s| s.supervoxels.surface());
-            let still_tracked = |b| std::env::var("KEEPALL").is_ok() || surface.is_some_and(|s| s.tracked_rows(b) != [0; 64]);
+            let still_tracked = |b| surface.is_some_and(|s| s.tracked_rows(b) != [0; 64]);
             evictor.free_victims(&mut self.map, self.labels.arena_mut(), still_tracked);
         }
         report.total_us = lap.total(&self.clock);

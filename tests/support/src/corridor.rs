@@ -36,25 +36,65 @@ fn slabs() -> Vec<Slab> {
     let end = ROOMS as f32 * LENGTH;
     let mut s = vec![
         slab([0.0, 0.0, -WALL], [end, WIDTH, 0.0], 2, [120, 100, 80]),
-        slab([0.0, 0.0, HEIGHT], [end, WIDTH, HEIGHT + WALL], 39, [230, 230, 230]),
+        slab(
+            [0.0, 0.0, HEIGHT],
+            [end, WIDTH, HEIGHT + WALL],
+            39,
+            [230, 230, 230],
+        ),
         slab([-WALL, 0.0, 0.0], [0.0, WIDTH, HEIGHT], 1, [200, 190, 180]),
-        slab([end, 0.0, 0.0], [end + WALL, WIDTH, HEIGHT], 1, [200, 190, 180]),
+        slab(
+            [end, 0.0, 0.0],
+            [end + WALL, WIDTH, HEIGHT],
+            1,
+            [200, 190, 180],
+        ),
     ];
     for r in 0..ROOMS {
         let x0 = r as f32 * LENGTH;
         let shade = 150 + 30 * r as u8;
-        s.push(slab([x0, -WALL, 0.0], [x0 + LENGTH, 0.0, HEIGHT], 1, [shade, 200, 190]));
-        s.push(slab([x0, WIDTH, 0.0], [x0 + LENGTH, WIDTH + WALL, HEIGHT], 9, [shade, 170, 210]));
+        s.push(slab(
+            [x0, -WALL, 0.0],
+            [x0 + LENGTH, 0.0, HEIGHT],
+            1,
+            [shade, 200, 190],
+        ));
+        s.push(slab(
+            [x0, WIDTH, 0.0],
+            [x0 + LENGTH, WIDTH + WALL, HEIGHT],
+            9,
+            [shade, 170, 210],
+        ));
         // A box per room, on alternating sides.
         let y = if r % 2 == 0 { 0.2 } else { WIDTH - 0.8 };
         let x = x0 + 2.5;
-        s.push(slab([x, y, 0.0], [x + 0.8, y + 0.6, 0.7], 3 + r as u8, [150, 40 + 50 * r as u8, 40]));
+        s.push(slab(
+            [x, y, 0.0],
+            [x + 0.8, y + 0.6, 0.7],
+            3 + r as u8,
+            [150, 40 + 50 * r as u8, 40],
+        ));
         if r > 0 {
             // The wall between rooms r - 1 and r, with its door.
             let (a, b) = (x0 - WALL / 2.0, x0 + WALL / 2.0);
-            s.push(slab([a, 0.0, 0.0], [b, DOOR_Y[0], HEIGHT], 8, [90, 120, 90]));
-            s.push(slab([a, DOOR_Y[1], 0.0], [b, WIDTH, HEIGHT], 8, [90, 120, 90]));
-            s.push(slab([a, DOOR_Y[0], DOOR_H], [b, DOOR_Y[1], HEIGHT], 8, [90, 120, 90]));
+            s.push(slab(
+                [a, 0.0, 0.0],
+                [b, DOOR_Y[0], HEIGHT],
+                8,
+                [90, 120, 90],
+            ));
+            s.push(slab(
+                [a, DOOR_Y[1], 0.0],
+                [b, WIDTH, HEIGHT],
+                8,
+                [90, 120, 90],
+            ));
+            s.push(slab(
+                [a, DOOR_Y[0], DOOR_H],
+                [b, DOOR_Y[1], HEIGHT],
+                8,
+                [90, 120, 90],
+            ));
         }
     }
     s
@@ -86,7 +126,11 @@ pub fn walk(n: usize) -> Vec<Isometry3<f32>> {
     (0..n)
         .map(|i| {
             let s = total * i as f32 / (n.max(2) - 1) as f32;
-            let (x, dir) = if s <= out { (0.5 + s, 1.0) } else { (end - (s - out), -1.0) };
+            let (x, dir) = if s <= out {
+                (0.5 + s, 1.0)
+            } else {
+                (end - (s - out), -1.0)
+            };
             let pan = 0.6 * (i as f32 * 0.35).sin();
             let eye = [x, 0.5 * WIDTH, 1.4];
             let target = [x + dir * 2.0, 0.5 * WIDTH + 2.0 * pan, 0.6];
