@@ -231,3 +231,109 @@ fn voxel_of(b: &[u8]) -> Voxel {
         output_label: b[10],
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::MapConfig;
+    use crate::labels::bayes::fuse_votes_bayes;
+    use crate::labels::project::Vote;
+    use crate::labels::ClassMap;
+
+    /// A map of two blocks with varied voxels, and an arena with distributions in block 0.
+    fn fixture() -> (VoxelMap, SemanticArena) {
+        let mut map = VoxelMap::new(&MapConfig {
+            voxel_size_m: 0.01,
+            max_blocks: 2,
+        })
+        .unwrap();
+        map.find_or_allocate([3, -2, 7]);
+        map.find_or_allocate([0, 0, 0]);
+        for (i, v) in map.block_mut(0).voxels.iter_mut().enumerate().step_by(3) {
+            let i16_of = |k: usize| (k as i32 * 97 % 65536 - 32768) as i16;
+            *v = Voxel {
+                supervoxel: 9,
+                tsdf: i16_of(i),
+                label_confidence: i16_of(i * 7),
+                weight: (i % 255) as u8 + 1,
+                colour_weight: (i % 7) as u8,
+                rgb: [i as u8, (i * 3) as u8, (i * 5) as u8],
+                label: (i % 40) as u8,
+                flags: 3,
+                output_label: (i % 11) as u8,
+            };
+        }
+        let classes = ClassMap::scannet20();
+        let mut arena = SemanticArena::new(64, &classes).unwrap();
+        let votes: Vec<Vote> = (0..30u16)
+            .map(|i| Vote {
+                block: 0,
+                local: i * 17,
+                class: (i % 20) as u8,
+                confidence: 200,
+            })
+            .collect();
+        fuse_votes_bayes(&mut map, &mut arena, &votes, &classes);
+        (map, arena)
+    }
+
+    #[test]
+    fn a_block_comes_back_equal_but_for_its_supervoxel_ids_and_flags() {
+        let (mut map, arena) = fixture();
+        let mut buffers = RecordBuffers::new(arena.classes()).unwrap();
+        let n = encode_block(&map, 0, Some(&arena), &mut buffers).unwrap();
+        let record = buffers.record[..n].to_vec();
+        // All-zero voxels are left out: the record holds the others and the distributions.
+        let present = map.block(0).voxels.iter();
+        let present = present.filter(|v| voxel_bytes(v) != [0; VOXEL_BYTES]).count();
+        assert!(present < 200);
+        let payload = MASK_BYTES + present * VOXEL_BYTES + 30 * 42;
+        assert!(n > payload && n <= payload + HEADER_BYTES, "{n} {payload}");
+        let mut restored = SemanticArena::new(64, &ClassMap::scannet20()).unwrap();
+        decode_block(&record, [3, -2, 7], &mut map, 1, Some(&mut restored)).unwrap();
+        let (a, b) = (map.block(0).voxels, map.block(1).voxels);
+        for (x, y) in a.iter().zip(&b) {
+            let cleared = Voxel {
+                supervoxel: 0,
+                flags: 0,
+                ..*x
+            };
+            assert_eq!(cleared, *y);
+        }
+        for local in 0..512 {
+            assert_eq!(arena.neg_log_steps(0, local), restored.neg_log_steps(1, local));
+        }
+        assert_eq!(restored.len(), 30);
+    }
+
+    #[test]
+    fn bad_records_are_refused_and_change_nothing() {
+        let (mut map, arena) = fixture();
+        let mut buffers = RecordBuffers::new(arena.classes()).unwrap();
+        let n = encode_block(&map, 0, Some(&arena), &mut buffers).unwrap();
+        let good = buffers.record[..n].to_vec();
+        let before = map.block(1).clone();
+        let mut target = SemanticArena::new(64, &ClassMap::scannet20()).unwrap();
+        let mut other_version = good.clone();
+        other_version[0] = 2;
+        let mut small = SemanticArena::new(10, &ClassMap::scannet20()).unwrap();
+        let five = ClassMap::new(&[1, 2, 3, 4, 5]).unwrap();
+        let mut other_classes = SemanticArena::new(64, &five).unwrap();
+        let cases: [(&[u8], BlockCoord, Option<&mut SemanticArena>, &str); 6] = [
+            (&good[..n / 2], [3, -2, 7], Some(&mut target), "corrupt"),
+            (&[], [3, -2, 7], None, "corrupt"),
+            (&other_version, [3, -2, 7], None, "format"),
+            (&good, [0, 0, 0], None, "another block"),
+            (&good, [3, -2, 7], Some(&mut small), "no room"),
+            (&good, [3, -2, 7], Some(&mut other_classes), "classes"),
+        ];
+        for (bytes, coord, semantic, what) in cases {
+            match decode_block(bytes, coord, &mut map, 1, semantic) {
+                Err(Error::Store(m)) => assert!(m.contains(what), "{what}: {m}"),
+                other => panic!("{what}: {other:?}"),
+            }
+            assert_eq!(*map.block(1), before, "{what}");
+        }
+        assert!(target.is_empty() && small.is_empty());
+    }
+}
