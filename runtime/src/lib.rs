@@ -9,6 +9,7 @@
 // Frames in names (`T_W_C`, `p_C`), as in svseg-core.
 #![allow(non_snake_case)]
 
+pub mod block_file;
 pub mod cli;
 pub mod collect;
 pub mod dataset;

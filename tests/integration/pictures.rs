@@ -48,9 +48,9 @@ fn a_run_writes_the_map_pictures_and_the_curves_over_the_stream() {
     assert_eq!(frames, [5, 10, 12]);
     assert_eq!(outcome.run.evaluations, 2);
     let classes = ClassList::scannet20();
-    let (gt, engine) = (outcome.run.gt.as_ref().unwrap(), &outcome.run.engine);
-    let (_, seen) = score(&classes, gt, engine).unwrap();
-    let sampled = observed_miou(&classes, gt, engine).unwrap();
+    let (gt, labels) = (outcome.run.gt.as_ref().unwrap(), outcome.run.labels());
+    let (_, seen) = score(&classes, gt, &labels).unwrap();
+    let sampled = observed_miou(&classes, gt, &labels).unwrap();
     assert_eq!(sampled, seen.metrics().miou);
     assert_eq!(outcome.run.miou_over_frames[2].1, sampled);
     for plot in ["miou_over_frames.png", "stage_times.png"] {

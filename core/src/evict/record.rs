@@ -285,7 +285,9 @@ mod tests {
         let record = buffers.record[..n].to_vec();
         // All-zero voxels are left out: the record holds the others and the distributions.
         let present = map.block(0).voxels.iter();
-        let present = present.filter(|v| voxel_bytes(v) != [0; VOXEL_BYTES]).count();
+        let present = present
+            .filter(|v| voxel_bytes(v) != [0; VOXEL_BYTES])
+            .count();
         assert!(present < 200);
         let payload = MASK_BYTES + present * VOXEL_BYTES + 30 * 42;
         assert!(n > payload && n <= payload + HEADER_BYTES, "{n} {payload}");
@@ -301,7 +303,10 @@ mod tests {
             assert_eq!(cleared, *y);
         }
         for local in 0..512 {
-            assert_eq!(arena.neg_log_steps(0, local), restored.neg_log_steps(1, local));
+            assert_eq!(
+                arena.neg_log_steps(0, local),
+                restored.neg_log_steps(1, local)
+            );
         }
         assert_eq!(restored.len(), 30);
     }

@@ -6,15 +6,16 @@ use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
 use crate::eval::trajectory::{write_trajectory, Trajectory};
 use crate::mesh_io::write_mesh_ply;
+use crate::online::EvictTo;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
-use std::time::Instant;
+use svseg_core::engine::{Engine, StdClock};
 use svseg_core::extract::marching_cubes;
-use svseg_core::integrate::Integrator;
-use svseg_core::track::{Lost, Tracker, TrackingConfig};
-use svseg_core::{Config, VoxelMap};
+use svseg_core::segment::Mode;
+use svseg_core::track::{Lost, TrackingConfig};
+use svseg_core::Config;
 
 /// Arguments of `svseg fuse`.
 #[derive(clap::Args, Debug)]
@@ -34,6 +35,13 @@ pub struct Args {
     /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
     #[arg(long)]
     pub max_blocks: Option<u32>,
+    /// When the map passes 85 % of `--max-blocks`, evict the blocks farthest from the camera
+    /// to memory and read them back when the camera returns; the mesh covers every block.
+    #[arg(long)]
+    pub evict: bool,
+    /// `--evict` into this file (created empty) instead of memory.
+    #[arg(long, value_name = "FILE")]
+    pub evict_to: Option<PathBuf>,
     /// Fuse at most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
@@ -58,27 +66,48 @@ struct FrameLine<'a> {
     allocated_blocks: u32,
     refused_blocks: u32,
     voxel_updates: u64,
-    map_blocks: usize,
+    map_blocks: u32,
     /// With `--track`: microseconds, ICP iterations, RMS residual (µm) and why it was lost.
     track_us: u64,
     track_iterations: u32,
     track_residual_um: u32,
     track_lost: Option<&'static str>,
+    /// With `--evict`: blocks evicted and read back this frame, and held by the store after.
+    evicted_blocks: u32,
+    reloaded_blocks: u32,
+    stored_blocks: u32,
 }
 
-/// Runs the command.
-pub fn run(args: &Args) -> CliResult {
+/// The fusion-only engine configuration of `args`: depth integration (the max-pooling mode,
+/// given no 2D labels), with tracking and eviction as asked.
+fn config(args: &Args) -> Config {
     let mut config = Config::with_voxel_size(args.voxel_size_m);
     if let Some(n) = args.max_blocks {
         config.map.max_blocks = n;
     }
+    config.segment.mode = Mode::MaxPool;
+    config.tracking = args.track.then(TrackingConfig::default);
+    if args.evict || args.evict_to.is_some() {
+        config.eviction = Some(crate::online::eviction_for(&config));
+    }
+    config
+}
+
+/// Runs the command.
+pub fn run(args: &Args) -> CliResult {
+    let config = config(args);
     config.validate()?;
     let pool = crate::online::thread_pool(args.threads)?;
     let mut sequence = dataset::open(&args.dataset, args.format)?;
     std::fs::create_dir_all(&args.out)?;
     let mut report = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);
-    let mut map = VoxelMap::new(&config.map)?;
-    let mut integrator = Integrator::new(map.capacity())?;
+    let mut engine = Engine::new(config, None, StdClock::default())?;
+    let evict_to = args.evict_to.clone().map(EvictTo::File);
+    if let Some(EvictTo::File(path)) = &evict_to {
+        let store = crate::block_file::FileStore::create(path)
+            .map_err(|e| format!("--evict-to {}: {e}", path.display()))?;
+        engine.set_block_store(Box::new(store))?;
+    }
     let mut buffers = FrameBuffers::new();
     let count = args
         .frames
@@ -90,68 +119,45 @@ pub fn run(args: &Args) -> CliResult {
     let mut times_us = Vec::with_capacity(count);
     let mut skipped = Vec::new();
     let mut trajectory = Trajectory::default();
-    let tracking = TrackingConfig::default();
-    let mut tracker = args.track.then(Tracker::new);
-    let mut last_pose = None;
     for index in 0..count {
         bar.inc(1);
-        let mut line = FrameLine {
-            frame: index,
-            skipped: None,
-            integration_us: 0,
-            valid_pixels: 0,
-            touched_blocks: 0,
-            allocated_blocks: 0,
-            refused_blocks: 0,
-            voxel_updates: 0,
-            map_blocks: map.block_count(),
-            track_us: 0,
-            track_iterations: 0,
-            track_residual_um: 0,
-            track_lost: None,
-        };
         let reason;
-        match sequence.read_frame(index, &mut buffers) {
+        let line = match sequence.read_frame(index, &mut buffers) {
             Err(e) => {
                 reason = e.to_string();
-                line.skipped = Some(&reason);
                 skipped.push((index, reason.clone()));
+                FrameLine {
+                    skipped: Some(&reason),
+                    ..FrameLine::empty(index, engine.map().live_block_count() as u32)
+                }
             }
             Ok(()) => {
-                let mut frame = buffers.frame(intrinsics, unit);
-                let anchored = map.block_count() > 0;
-                if let (Some(tracker), Some(last), true) = (&mut tracker, last_pose, anchored) {
-                    let start = Instant::now();
-                    let r = pool.install(|| {
-                        tracker.track(&map, &frame, &last, &config.integration, &tracking)
-                    })?;
-                    line.track_us = start.elapsed().as_micros() as u64;
-                    line.track_iterations = r.iterations;
-                    line.track_residual_um = (r.residual_m * 1e6).round() as u32;
-                    line.track_lost = r.lost.map(Lost::name);
-                    frame.T_W_C = r.T_W_C;
+                let frame = buffers.frame(intrinsics, unit);
+                let r = pool.install(|| engine.process(&frame, None))?;
+                if r.track_lost.is_none() {
+                    times_us.push(r.integrate_us);
+                    if let Some(pose) = engine.pose() {
+                        trajectory.push(index as f64, &pose);
+                    }
                 }
-                if line.track_lost.is_some() {
-                    serde_json::to_writer(&mut report, &line)?;
-                    report.write_all(b"\n")?;
-                    continue;
+                FrameLine {
+                    integration_us: r.integrate_us,
+                    valid_pixels: r.integration.valid_pixels,
+                    touched_blocks: r.integration.touched_blocks,
+                    allocated_blocks: r.integration.allocated_blocks,
+                    refused_blocks: r.integration.refused_blocks,
+                    voxel_updates: r.integration.voxel_updates,
+                    track_us: r.track_us,
+                    track_iterations: r.track_iterations,
+                    track_residual_um: r.track_residual_um,
+                    track_lost: r.track_lost.map(Lost::name),
+                    evicted_blocks: r.eviction.evicted_blocks,
+                    reloaded_blocks: r.eviction.reloaded_blocks,
+                    stored_blocks: r.eviction.stored_blocks,
+                    ..FrameLine::empty(index, r.map_blocks)
                 }
-                last_pose = Some(frame.T_W_C);
-                let start = Instant::now();
-                let r = pool.install(|| {
-                    integrator.integrate_depth(&mut map, &frame, &config.integration)
-                })?;
-                line.integration_us = start.elapsed().as_micros() as u64;
-                times_us.push(line.integration_us);
-                line.valid_pixels = r.valid_pixels;
-                line.touched_blocks = r.touched_blocks;
-                line.allocated_blocks = r.allocated_blocks;
-                line.refused_blocks = r.refused_blocks;
-                line.voxel_updates = r.voxel_updates;
-                line.map_blocks = map.block_count();
-                trajectory.push(index as f64, &frame.T_W_C);
             }
-        }
+        };
         serde_json::to_writer(&mut report, &line)?;
         report.write_all(b"\n")?;
     }
@@ -159,6 +165,7 @@ pub fn run(args: &Args) -> CliResult {
     report.flush()?;
     crate::online::check_skipped(&args.dataset, count, &skipped)?;
     write_trajectory(&args.out.join("trajectory.txt"), &trajectory)?;
+    let map = engine.whole_map()?;
     let mesh = marching_cubes(&map, 1);
     let mesh_path = args.out.join("mesh.ply");
     write_mesh_ply(&mesh_path, &mesh)?;
@@ -166,19 +173,51 @@ pub fn run(args: &Args) -> CliResult {
     let median_ms = times_us
         .get(times_us.len() / 2)
         .map_or(0.0, |&t| t as f64 / 1e3);
+    let blocks = map.live_block_count();
     println!(
         "fused {} of {count} frames ({} skipped) at {} m voxels: median {median_ms:.2} ms \
-         per frame, {} blocks ({:.0} MiB), mesh {} vertices / {} triangles -> {}",
+         per frame, {blocks} blocks ({:.0} MiB), mesh {} vertices / {} triangles -> {}",
         count - skipped.len(),
         skipped.len(),
         args.voxel_size_m,
-        map.block_count(),
-        map.block_count() as f64 * 8192.0 / (1 << 20) as f64,
+        blocks as f64 * 8192.0 / (1 << 20) as f64,
         mesh.positions.len(),
         mesh.triangles.len(),
         mesh_path.display()
     );
+    if let Some(store) = engine.block_store() {
+        println!(
+            "  eviction: map peak {} of {} blocks, {} stored at the end",
+            engine.map().block_count(),
+            engine.config().map.max_blocks,
+            store.len()
+        );
+    }
     Ok(())
+}
+
+impl FrameLine<'_> {
+    /// The line of a frame that fused nothing, with `map_blocks` blocks in the map.
+    fn empty(frame: usize, map_blocks: u32) -> Self {
+        FrameLine {
+            frame,
+            skipped: None,
+            integration_us: 0,
+            valid_pixels: 0,
+            touched_blocks: 0,
+            allocated_blocks: 0,
+            refused_blocks: 0,
+            voxel_updates: 0,
+            map_blocks,
+            track_us: 0,
+            track_iterations: 0,
+            track_residual_um: 0,
+            track_lost: None,
+            evicted_blocks: 0,
+            reloaded_blocks: 0,
+            stored_blocks: 0,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -199,6 +238,8 @@ mod tests {
             format: None,
             voxel_size_m: 0.04,
             max_blocks: None,
+            evict: false,
+            evict_to: None,
             frames: None,
             threads: Some(1),
             track: false,

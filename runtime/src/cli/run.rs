@@ -95,6 +95,15 @@ pub struct StreamArgs {
     /// Capacity of the block arena (8 KiB per block), 1..=2^28 [default: 65536].
     #[arg(long)]
     pub max_blocks: Option<u32>,
+    /// When the map passes 85 % of `--max-blocks`, evict the blocks farthest from the camera
+    /// (beyond 5 m, least recently seen first) to memory, and read them back when the camera
+    /// returns; the outputs cover every block. Without it a full map refuses new blocks.
+    #[arg(long)]
+    pub evict: bool,
+    /// `--evict` into this file (created empty; it holds every record written) instead of
+    /// memory.
+    #[arg(long, value_name = "FILE")]
+    pub evict_to: Option<PathBuf>,
     /// Largest fixed storage the engine may allocate, MiB [default: 8192]; a configuration
     /// above it is refused with its size before anything is allocated.
     #[arg(long)]
@@ -157,6 +166,11 @@ impl StreamArgs {
             gpu: self.gpu,
             track: self.track,
             max_blocks: self.max_blocks,
+            evict: match (&self.evict_to, self.evict) {
+                (Some(path), _) => Some(online::EvictTo::File(path.clone())),
+                (None, true) => Some(online::EvictTo::Memory),
+                (None, false) => None,
+            },
             memory_limit_mib: self.memory_limit_mib,
             run_network: true,
             temporal_window: self.temporal_window,
@@ -260,11 +274,11 @@ pub fn run_stream_with(
     lines.flush()?;
     drop(lines);
     write_trajectory(&out.join("trajectory.txt"), &trajectory)?;
-    let engine = &run.engine;
-    let mesh = engine.labelled_mesh();
+    let labels = run.labels();
+    let mesh = labels.labelled_mesh();
     write_mesh_ply(&out.join("mesh.ply"), &mesh)?;
     let classes = ClassList::scannet20();
-    let predicted = run.gt.as_ref().map(|gt| online::predicted_at(gt, engine));
+    let predicted = run.gt.as_ref().map(|gt| online::predicted_at(gt, &labels));
     let truth = run.gt.as_ref().zip(predicted.as_deref());
     let pictures = render_map_panels(&mesh, truth, &classes, None);
     write_map_pictures(out, "map", &[(spec.mode.name(), &pictures)], &classes)?;
@@ -285,7 +299,8 @@ pub fn run_stream_with(
     };
     if let (Some(gt), Some(predicted)) = (&outcome.run.gt, predicted) {
         write_benchmark_txt(&out.join("prediction.txt"), &predicted)?;
-        let (all, seen) = online::score_labels(&classes, gt, &outcome.run.engine, &predicted)?;
+        let labels = outcome.run.labels();
+        let (all, seen) = online::score_labels(&classes, gt, &labels, &predicted)?;
         let frames = outcome.run.reports.len() as u32;
         let curve = &mut outcome.run.miou_over_frames;
         if curve.last().is_none_or(|&(f, _)| f != frames) {
@@ -334,7 +349,7 @@ impl serde::Serialize for ReportLine<'_> {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeStruct;
         let r = self.report;
-        let mut s = serializer.serialize_struct("ReportLine", 37)?;
+        let mut s = serializer.serialize_struct("ReportLine", 42)?;
         s.serialize_field("allocated_blocks", &r.integration.allocated_blocks)?;
         s.serialize_field(
             "cell_uncounted_voxels",
@@ -346,6 +361,8 @@ impl serde::Serialize for ReportLine<'_> {
         s.serialize_field("deferred", &r.selection.deferred)?;
         s.serialize_field("dirty", &r.supervoxel.cluster.dirty)?;
         s.serialize_field("dirty_unchanged", &r.selection.unchanged)?;
+        s.serialize_field("evicted_blocks", &r.eviction.evicted_blocks)?;
+        s.serialize_field("evicted_kept", &r.eviction.kept_blocks)?;
         s.serialize_field("frame", &self.index)?;
         s.serialize_field("integrate_us", &r.integrate_us)?;
         s.serialize_field("kept_ids", &r.supervoxel.cluster.kept_ids)?;
@@ -364,7 +381,10 @@ impl serde::Serialize for ReportLine<'_> {
         s.serialize_field("refused_blocks", &r.integration.refused_blocks)?;
         s.serialize_field("relabelled", &r.labels.relabelled)?;
         s.serialize_field("relabelled_supervoxels", &r.relabelled_supervoxels)?;
+        s.serialize_field("reloaded_blocks", &r.eviction.reloaded_blocks)?;
         s.serialize_field("select_us", &r.select_us)?;
+        s.serialize_field("store_errors", &r.eviction.store_errors)?;
+        s.serialize_field("stored_blocks", &r.eviction.stored_blocks)?;
         s.serialize_field("supervoxels", &r.supervoxels)?;
         s.serialize_field(
             "supervoxels_refused",
@@ -386,6 +406,22 @@ impl serde::Serialize for ReportLine<'_> {
         )?;
         s.end()
     }
+}
+
+/// With eviction: blocks evicted and read back over the run, the store and the peak map.
+fn eviction_line(run: &RunResult) -> Option<String> {
+    let config = run.engine.config();
+    config.eviction.as_ref()?;
+    let sum = |f: fn(&FrameReport) -> u32| run.reports.iter().map(|r| u64::from(f(r))).sum::<u64>();
+    let peak = run.reports.iter().map(|r| r.map_blocks).max().unwrap_or(0);
+    let stored = run.engine.block_store().map_or(0, |s| s.len());
+    Some(format!(
+        "eviction: {} blocks evicted, {} read back, {stored} stored at the end, map peak {peak}          of {} blocks, {} store errors",
+        sum(|r| r.eviction.evicted_blocks),
+        sum(|r| r.eviction.reloaded_blocks),
+        config.map.max_blocks,
+        sum(|r| r.eviction.store_errors),
+    ))
 }
 
 /// Runs the command and prints per-stage medians, fps and the scores; with `--rerun`, logs
@@ -536,6 +572,9 @@ pub fn print_summary(outcome: &RunOutcome) {
     println!("  median ms per stage: {}", parts.join(" · "));
     println!("  {}", settings_line(outcome.run.engine.config()));
     println!("  {}", compute_line(outcome.run.engine.compute()));
+    if let Some(line) = eviction_line(&outcome.run) {
+        println!("  {line}");
+    }
     if let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) {
         print!("{}", report::class_table(all.classes(), &all.metrics()));
         let m = seen.metrics();

@@ -12,14 +12,14 @@ use crate::eval::{ClassList, Confusion};
 use crate::points::{read_points, LabelledPoints};
 use std::path::{Path, PathBuf};
 use svseg_core::camera::Frame;
-use svseg_core::engine::{Engine, FrameReport, StdClock};
+use svseg_core::engine::{Engine, FrameReport, LabelledMap, StdClock};
 use svseg_core::labels::LabelImage;
 use svseg_core::model::Model;
 use svseg_core::segment::features::{FeatureMask, Neighbourhood};
 use svseg_core::segment::refresh::RefreshConfig;
 use svseg_core::segment::Mode;
 use svseg_core::supervoxel::SupervoxelConfig;
-use svseg_core::Config;
+use svseg_core::{Config, VoxelMap};
 
 /// Errors of a run (any stage's typed error, boxed with its context).
 pub type RunError = Box<dyn std::error::Error + Send + Sync>;
@@ -163,6 +163,9 @@ pub struct RunSpec {
     /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
     /// `Config::validate` and allocated fallibly.
     pub max_blocks: Option<u32>,
+    /// Evict far blocks when the map fills, and where to (`Config::eviction`); `None` refuses
+    /// new blocks once the map is full.
+    pub evict: Option<EvictTo>,
     /// Largest fixed storage the engine may allocate, MiB (None: `Config`'s default, 8 GiB);
     /// a configuration above it is refused before anything is allocated.
     pub memory_limit_mib: Option<u64>,
@@ -181,6 +184,29 @@ pub struct RunSpec {
     pub label_weighting: Option<svseg_core::model::LabelWeighting>,
     /// Overrides of the supervoxel stage's tracking and re-clustering settings.
     pub overrides: SupervoxelOverrides,
+}
+
+/// Where evicted blocks go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum EvictTo {
+    /// An in-memory store (`svseg_core::evict::MemoryStore`).
+    Memory,
+    /// A scratch file of the run ([`crate::block_file::FileStore`]).
+    File(PathBuf),
+}
+
+/// `svseg_core::evict::EvictionConfig` for `config`: the defaults, with the keep radius raised
+/// to the least `Config::validate` accepts for the voxel size (a block diagonal past the depth
+/// range and the truncation) when the default is below it.
+pub fn eviction_for(config: &Config) -> svseg_core::evict::EvictionConfig {
+    let i = &config.integration;
+    let block_diagonal_m = 3f32.sqrt() * config.map.voxel_size_m * svseg_core::BLOCK_SIDE as f32;
+    let least_m = i.max_depth_m + i.truncation_m + block_diagonal_m;
+    let default = svseg_core::evict::EvictionConfig::default();
+    svseg_core::evict::EvictionConfig {
+        keep_radius_m: default.keep_radius_m.max(least_m * 1.01),
+        ..default
+    }
 }
 
 /// `--recluster-changes`, `--recluster-thickness-m` and `--drift-test-period-scans` of the
@@ -237,6 +263,7 @@ impl RunSpec {
             gpu: false,
             track: false,
             max_blocks: None,
+            evict: None,
             memory_limit_mib: None,
             run_network: true,
             temporal_window: 1,
@@ -263,6 +290,9 @@ impl RunSpec {
         }
         if self.track {
             config.tracking = Some(svseg_core::track::TrackingConfig::default());
+        }
+        if self.evict.is_some() {
+            config.eviction = Some(eviction_for(&config));
         }
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
@@ -298,6 +328,17 @@ pub struct RunResult {
     pub evaluations: u32,
     /// `input_ids[id]`: some 2D label image given to the engine held dataset id `id`.
     pub input_ids: [bool; 256],
+    /// With eviction: every block of the walk after the last frame, resident and stored
+    /// (`Engine::whole_map`), which the outputs are made from.
+    pub whole_map: Option<VoxelMap>,
+}
+
+impl RunResult {
+    /// The output labels over the whole walk: the engine's map, or with eviction the whole map.
+    pub fn labels(&self) -> LabelledMap<'_> {
+        let map = self.whole_map.as_ref().unwrap_or(self.engine.map());
+        self.engine.labels_over(map)
+    }
 }
 
 /// What the engine was given for one processed frame: the frame (depth, colour, pose,
@@ -321,7 +362,12 @@ pub type FrameHook<'a> =
 pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunResult, RunError> {
     let pool = thread_pool(spec.threads)?;
     let model = spec.weights.as_deref().map(read_model).transpose()?;
-    let engine = Engine::new(spec.config(), model, StdClock::default())?;
+    let mut engine = Engine::new(spec.config(), model, StdClock::default())?;
+    if let Some(EvictTo::File(path)) = &spec.evict {
+        let store = crate::block_file::FileStore::create(path)
+            .map_err(|e| format!("--evict-to {}: {e}", path.display()))?;
+        engine.set_block_store(Box::new(store))?;
+    }
     let mut sequence = open_sequence(spec)?;
     let gt_path = spec.gt.clone().or_else(|| {
         let p = spec.dataset.join("gt_points.ply");
@@ -343,6 +389,7 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         eval_us: 0,
         evaluations: 0,
         input_ids: [false; 256],
+        whole_map: None,
     };
     for index in 0..count {
         if let Err(e) = sequence.read_frame(index, &mut buffers) {
@@ -374,13 +421,21 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         let due = spec.eval_every > 0 && (index + 1) % spec.eval_every as usize == 0;
         if let (Some(gt), true) = (&result.gt, due) {
             let start = std::time::Instant::now();
-            let miou = observed_miou(&classes, gt, &result.engine)?;
+            let whole = match spec.evict {
+                Some(_) => Some(result.engine.whole_map()?),
+                None => None,
+            };
+            let map = whole.as_ref().unwrap_or(result.engine.map());
+            let miou = observed_miou(&classes, gt, &result.engine.labels_over(map))?;
             result.miou_over_frames.push((index as u32 + 1, miou));
             result.eval_us += start.elapsed().as_micros() as u64;
             result.evaluations += 1;
         }
     }
     check_skipped(&spec.dataset, count, &result.skipped)?;
+    if spec.evict.is_some() {
+        result.whole_map = Some(result.engine.whole_map()?);
+    }
     Ok(result)
 }
 
@@ -391,10 +446,10 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
 pub fn observed_miou(
     classes: &ClassList,
     gt: &LabelledPoints,
-    engine: &Engine<StdClock>,
+    labels: &LabelledMap<'_>,
 ) -> Result<f64, crate::eval::EvalError> {
     let found =
-        observed_labels_from_map(engine.map(), &gt.positions_m, |i, _| engine.output_label(i));
+        observed_labels_from_map(labels.map(), &gt.positions_m, |i, _| labels.output_label(i));
     let (labels, predicted): (Vec<u32>, Vec<u32>) = gt
         .labels
         .iter()
@@ -412,27 +467,27 @@ pub fn observed_miou(
 pub fn score(
     classes: &ClassList,
     gt: &LabelledPoints,
-    engine: &Engine<StdClock>,
+    labels: &LabelledMap<'_>,
 ) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
-    let predicted = predicted_at(gt, engine);
-    score_labels(classes, gt, engine, &predicted)
+    let predicted = predicted_at(gt, labels);
+    score_labels(classes, gt, labels, &predicted)
 }
 
-/// The engine's output label at each GT point (0 = none).
-pub fn predicted_at(gt: &LabelledPoints, engine: &Engine<StdClock>) -> Vec<u32> {
-    labels_from_map(engine.map(), &gt.positions_m, |i, _| engine.output_label(i))
+/// The output label at each GT point (0 = none).
+pub fn predicted_at(gt: &LabelledPoints, labels: &LabelledMap<'_>) -> Vec<u32> {
+    labels_from_map(labels.map(), &gt.positions_m, |i, _| labels.output_label(i))
 }
 
 /// [`score`] for labels already computed with [`predicted_at`].
 pub fn score_labels(
     classes: &ClassList,
     gt: &LabelledPoints,
-    engine: &Engine<StdClock>,
+    labels: &LabelledMap<'_>,
     predicted: &[u32],
 ) -> Result<(Confusion, Confusion), crate::eval::EvalError> {
     let mut all = Confusion::new(classes);
     all.accumulate(Path::new("map"), &gt.labels, predicted)?;
-    let observed = observed_from_map(engine.map(), &gt.positions_m);
+    let observed = observed_from_map(labels.map(), &gt.positions_m);
     let keep = |v: &[u32]| -> Vec<u32> {
         v.iter()
             .zip(&observed)
