@@ -18,7 +18,7 @@ use std::sync::OnceLock;
 use svseg_core::engine::{Clock, Engine, FrameReport};
 use svseg_core::evict::{max_record_bytes, BlockStore, EvictionConfig};
 use svseg_core::labels::LabelImage;
-use svseg_core::model::{Architecture, Model, ModelWeights};
+use svseg_core::model::Model;
 use svseg_core::segment::Mode;
 use svseg_core::{BlockCoord, Config, Error, Frame, VoxelMap};
 
@@ -59,18 +59,10 @@ fn config(mode: Mode, max_blocks: u32, evict: bool) -> Config {
     c
 }
 
-/// Random weights that read the supervoxel Bayes posterior through the residual label path:
-/// untrained, the network alone would label at random, so that any change of a supervoxel
-/// would flip its label; the posterior makes the labels those of the 2D evidence, as a
-/// trained model's are.
+/// The shipped trained weights (`weights/svconv-default.svw`).
 fn model() -> Model {
-    let mut w = ModelWeights::seeded(Architecture::paper(10, 20), 4);
-    w.class_map_nyu40 = svseg_core::labels::SCANNET20_NYU40.to_vec();
-    w.label_path = svseg_core::model::LabelPath {
-        weighting: svseg_core::model::LabelWeighting::Posterior,
-        residual_alpha: 1.0,
-    };
-    Model::new(&w).unwrap()
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/svconv-default.svw");
+    Model::from_bytes(&std::fs::read(path).unwrap()).unwrap()
 }
 
 fn engine(c: Config) -> Engine<Frozen> {
@@ -207,10 +199,8 @@ fn accuracy(m: &svseg_core::extract::Mesh) -> f64 {
 }
 
 /// Supervoxel modes: members in evicted blocks leave their supervoxels, which are re-formed
-/// when the blocks come back. `psf`'s whole labelled mesh agrees with the unbounded run's on
-/// ≥ 99 % of its vertices. The svconv model here is untrained (its labels are chaotic: any
-/// change of a supervoxel flips them), so for svconv the accuracy against the boxes is
-/// compared instead, within 2 points.
+/// when the blocks come back; the whole labelled mesh agrees with the unbounded run's on
+/// ≥ 99 % of its vertices (svconv with the shipped weights), and labels the boxes as well.
 #[test]
 fn supervoxel_modes_agree_with_the_unbounded_run() {
     let _serial = serial();
@@ -229,13 +219,15 @@ fn supervoxel_modes_agree_with_the_unbounded_run() {
         );
         let agreement = mesh_agreement(&a, &b);
         let (acc_a, acc_b) = (accuracy(&a), accuracy(&b));
-        match mode {
-            Mode::Psf => {
-                assert!(agreement >= 0.99, "psf: {agreement}");
-                assert!(acc_b > 0.95, "psf labels the boxes: {acc_b}");
-            }
-            _ => assert!((acc_a - acc_b).abs() < 0.02, "svconv: {acc_a} {acc_b}"),
-        }
+        eprintln!(
+            "{}: agreement {agreement:.4}, accuracy {acc_a:.4} {acc_b:.4}",
+            mode.name()
+        );
+        assert!(agreement >= 0.99, "{}: {agreement}", mode.name());
+        assert!(
+            acc_a > 0.9 && (acc_a - acc_b).abs() < 0.01,
+            "{acc_a} {acc_b}"
+        );
     }
 }
 
