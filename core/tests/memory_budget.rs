@@ -120,6 +120,13 @@ fn configs() -> Vec<(String, Config, Option<LabelWeighting>)> {
     let mut sf = base(Mode::Sf);
     sf.labels.sf_max_voxels = 12345;
     out.push(("sf voxels 12345".into(), sf, None));
+    // Eviction's tables and record buffers (the record holds a block's Bayes share).
+    for mode in [Mode::MaxPool, Mode::Sf, Mode::SvConv] {
+        let mut c = base(mode);
+        c.eviction = Some(svseg_core::evict::EvictionConfig::default());
+        let weighting = mode.needs_model().then_some(LabelWeighting::Posterior);
+        out.push((format!("{} evicting", mode.name()), c, weighting));
+    }
     out
 }
 

@@ -42,6 +42,10 @@ pub struct Args {
     /// `--evict` into this file (created empty) instead of memory.
     #[arg(long, value_name = "FILE")]
     pub evict_to: Option<PathBuf>,
+    /// With `--evict`: blocks within this distance of the camera stay, metres [default: 5, or
+    /// the least allowed: the depth range + the truncation + a block diagonal].
+    #[arg(long)]
+    pub keep_radius_m: Option<f32>,
     /// Fuse at most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
@@ -88,7 +92,7 @@ fn config(args: &Args) -> Config {
     config.segment.mode = Mode::MaxPool;
     config.tracking = args.track.then(TrackingConfig::default);
     if args.evict || args.evict_to.is_some() {
-        config.eviction = Some(crate::online::eviction_for(&config));
+        config.eviction = Some(crate::online::eviction_for(&config, args.keep_radius_m));
     }
     config
 }
@@ -240,6 +244,7 @@ mod tests {
             max_blocks: None,
             evict: false,
             evict_to: None,
+            keep_radius_m: None,
             frames: None,
             threads: Some(1),
             track: false,

@@ -104,6 +104,10 @@ pub struct StreamArgs {
     /// memory.
     #[arg(long, value_name = "FILE")]
     pub evict_to: Option<PathBuf>,
+    /// With `--evict`: blocks within this distance of the camera stay, metres [default: 5, or
+    /// the least allowed: the depth range + the truncation + a block diagonal].
+    #[arg(long)]
+    pub keep_radius_m: Option<f32>,
     /// Largest fixed storage the engine may allocate, MiB [default: 8192]; a configuration
     /// above it is refused with its size before anything is allocated.
     #[arg(long)]
@@ -171,6 +175,7 @@ impl StreamArgs {
                 (None, true) => Some(online::EvictTo::Memory),
                 (None, false) => None,
             },
+            keep_radius_m: self.keep_radius_m,
             memory_limit_mib: self.memory_limit_mib,
             run_network: true,
             temporal_window: self.temporal_window,
@@ -416,7 +421,8 @@ fn eviction_line(run: &RunResult) -> Option<String> {
     let peak = run.reports.iter().map(|r| r.map_blocks).max().unwrap_or(0);
     let stored = run.engine.block_store().map_or(0, |s| s.len());
     Some(format!(
-        "eviction: {} blocks evicted, {} read back, {stored} stored at the end, map peak {peak}          of {} blocks, {} store errors",
+        "eviction: {} blocks evicted, {} read back, {stored} stored at the end, map peak {peak} \
+         of {} blocks, {} store errors",
         sum(|r| r.eviction.evicted_blocks),
         sum(|r| r.eviction.reloaded_blocks),
         config.map.max_blocks,

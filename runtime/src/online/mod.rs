@@ -166,6 +166,8 @@ pub struct RunSpec {
     /// Evict far blocks when the map fills, and where to (`Config::eviction`); `None` refuses
     /// new blocks once the map is full.
     pub evict: Option<EvictTo>,
+    /// With `evict`: the keep radius, metres (None: [`eviction_for`]'s).
+    pub keep_radius_m: Option<f32>,
     /// Largest fixed storage the engine may allocate, MiB (None: `Config`'s default, 8 GiB);
     /// a configuration above it is refused before anything is allocated.
     pub memory_limit_mib: Option<u64>,
@@ -195,16 +197,19 @@ pub enum EvictTo {
     File(PathBuf),
 }
 
-/// `svseg_core::evict::EvictionConfig` for `config`: the defaults, with the keep radius raised
-/// to the least `Config::validate` accepts for the voxel size (a block diagonal past the depth
-/// range and the truncation) when the default is below it.
-pub fn eviction_for(config: &Config) -> svseg_core::evict::EvictionConfig {
+/// `svseg_core::evict::EvictionConfig` for `config` with `keep_radius_m`, else the default
+/// radius raised to the least `Config::validate` accepts for the voxel size (a block diagonal
+/// past the depth range and the truncation) when the default is below it.
+pub fn eviction_for(
+    config: &Config,
+    keep_radius_m: Option<f32>,
+) -> svseg_core::evict::EvictionConfig {
     let i = &config.integration;
     let block_diagonal_m = 3f32.sqrt() * config.map.voxel_size_m * svseg_core::BLOCK_SIDE as f32;
     let least_m = i.max_depth_m + i.truncation_m + block_diagonal_m;
     let default = svseg_core::evict::EvictionConfig::default();
     svseg_core::evict::EvictionConfig {
-        keep_radius_m: default.keep_radius_m.max(least_m * 1.01),
+        keep_radius_m: keep_radius_m.unwrap_or(default.keep_radius_m.max(least_m * 1.01)),
         ..default
     }
 }
@@ -264,6 +269,7 @@ impl RunSpec {
             track: false,
             max_blocks: None,
             evict: None,
+            keep_radius_m: None,
             memory_limit_mib: None,
             run_network: true,
             temporal_window: 1,
@@ -292,7 +298,7 @@ impl RunSpec {
             config.tracking = Some(svseg_core::track::TrackingConfig::default());
         }
         if self.evict.is_some() {
-            config.eviction = Some(eviction_for(&config));
+            config.eviction = Some(eviction_for(&config, self.keep_radius_m));
         }
         config.segment.run_network = self.run_network;
         config.segment.temporal_window = self.temporal_window;
