@@ -1,5 +1,5 @@
 """Open3D's frame-to-frame RGB-D odometry (t.pipelines.odometry.rgbd_odometry_multi_scale) on a
-7-Scenes-layout folder: the peer for `svseg fuse --track`. Chains each frame's motion onto the
+7-Scenes-layout folder or a ScanNet exported-frames folder (`svseg render`/`synth` write one): the peer for `svseg fuse --track`. Chains each frame's motion onto the
 previous estimate from the first frame's ground-truth pose and writes a TUM trajectory
 (timestamps = frame indices) for `svseg eval-trajectory`; prints ms per frame pair.
 usage: open3d_odometry.py DIR --out FILE [--frames 100] [--method point_to_plane|hybrid|intensity]
@@ -36,14 +36,28 @@ a = ap.parse_args()
 method = {'point_to_plane': o3d.t.pipelines.odometry.Method.PointToPlane,
           'hybrid': o3d.t.pipelines.odometry.Method.Hybrid,
           'intensity': o3d.t.pipelines.odometry.Method.Intensity}[a.method]
-K = o3c.Tensor(np.loadtxt(os.path.join(a.dir, 'camera-intrinsics.txt')), o3c.float64)
-frames = sorted(glob.glob(os.path.join(a.dir, 'frame-*.depth.png')))[:a.frames]
+scannet = os.path.isdir(os.path.join(a.dir, 'depth'))
+if scannet:
+    K = np.loadtxt(os.path.join(a.dir, 'intrinsic', 'intrinsic_depth.txt'))[:3, :3]
+    frames = sorted(glob.glob(os.path.join(a.dir, 'depth', '*.png')),
+                    key=lambda f: int(os.path.basename(f)[:-4]))[:a.frames]
+    colour_of = lambda f: f.replace('/depth/', '/color/').replace('.png', '.jpg')
+    pose_of = lambda f: f.replace('/depth/', '/pose/').replace('.png', '.txt')
+else:
+    K = np.loadtxt(os.path.join(a.dir, 'camera-intrinsics.txt'))
+    frames = sorted(glob.glob(os.path.join(a.dir, 'frame-*.depth.png')))[:a.frames]
+    colour_of = lambda f: f.replace('.depth.png', '.color.jpg')
+    pose_of = lambda f: f.replace('.depth.png', '.pose.txt')
+K = o3c.Tensor(K, o3c.float64)
 images = []
 for f in frames:
     d = o3d.t.io.read_image(f)
-    c = o3d.t.io.read_image(f.replace('.depth.png', '.color.jpg')).as_tensor().to(o3c.float32) / 255.0
+    c = o3d.t.io.read_image(colour_of(f))
+    if c.rows != d.rows or c.columns != d.columns:
+        c = c.resize(d.columns / c.columns)
+    c = c.as_tensor().to(o3c.float32) / 255.0
     images.append(o3d.t.geometry.RGBDImage(o3d.t.geometry.Image(c), d))
-T = np.loadtxt(frames[0].replace('.depth.png', '.pose.txt'))
+T = np.loadtxt(pose_of(frames[0]))
 poses, seconds = [T], 0.0
 criteria = [o3d.t.pipelines.odometry.OdometryConvergenceCriteria(n) for n in (10, 5, 3)]
 for i in range(1, len(images)):

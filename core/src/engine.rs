@@ -337,7 +337,7 @@ impl<C: Clock> Engine<C> {
         if let Some(evictor) = &mut self.evictor {
             let touched = self.integrator.touched_blocks();
             evictor.note_touched(touched);
-            evictor.reload_around(&mut self.map, touched, self.labels.arena_mut())?;
+            evictor.reload_around(&mut self.map, touched, self.labels.arena_mut());
         }
         report.integrate_us = lap.next(&self.clock);
         self.pose = Some(frame.T_W_C);

@@ -62,8 +62,9 @@ pub enum Error {
     /// failing frame may be partly integrated, so continue with a new engine.
     Gpu(&'static str),
     /// The block store of eviction failed or held a bad record; the string says which.
-    /// Policy: a block whose record could not be written stays in the map; a frame whose
-    /// blocks could not be read back is not integrated; nothing in the map or the store is lost.
+    /// Policy: a block whose record could not be written stays in the map; a frame reaching a
+    /// block that could not be read back is not integrated; nothing in the map or the store is
+    /// lost.
     Store(&'static str),
 }
 

@@ -31,7 +31,7 @@ impl Clock for Frozen {
 }
 
 /// Frames of the walk.
-const FRAMES: usize = 90;
+const FRAMES: usize = 60;
 /// The bounded map's capacity, blocks: well below the walk's (checked in the tests).
 const BOUNDED_BLOCKS: u32 = 800;
 

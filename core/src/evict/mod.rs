@@ -209,16 +209,17 @@ impl Evictor {
 
     /// Reads back every stored block next to a block `touched` this frame (one of its 26
     /// neighbours), before label fusion: a frame's votes and surface cubes reach one voxel
-    /// past the blocks integration touched. A neighbour the full arena cannot take stays
-    /// stored. Errors as [`Evictor::reload_block`].
+    /// past the blocks integration touched. A neighbour the full arena cannot take, or whose
+    /// record cannot be read (counted in `store_errors`), stays stored: the frame is already
+    /// integrated, so this never fails it.
     pub fn reload_around(
         &mut self,
         map: &mut VoxelMap,
         touched: &[u32],
         mut semantic: Option<&mut SemanticArena>,
-    ) -> Result<()> {
+    ) {
         if self.store.is_empty() {
-            return Ok(());
+            return;
         }
         for &b in touched {
             let near = *map.near_blocks(b);
@@ -226,18 +227,20 @@ impl Evictor {
             for k in (0..27).filter(|&k| near.get(k).is_none()) {
                 let o = crate::map::NearBlocks::offset(k);
                 let at = [0, 1, 2].map(|a| c[a].wrapping_add(o[a]));
-                let found = self.store.get(at, self.buffers.read_buffer());
-                if !matches!(found, Ok(Some(_))) {
-                    self.report.store_errors += u32::from(found.is_err());
-                    found?;
-                    continue;
+                match self.store.get(at, self.buffers.read_buffer()) {
+                    Ok(Some(_)) => {}
+                    Ok(None) => continue,
+                    Err(_) => {
+                        self.report.store_errors += 1;
+                        continue;
+                    }
                 }
                 if let crate::map::BlockSlot::Allocated(i) = map.find_or_allocate(at) {
-                    self.reload_block(map, i, semantic.as_deref_mut())?;
+                    // An error is counted and frees the block again; the record stays.
+                    let _ = self.reload_block(map, i, semantic.as_deref_mut());
                 }
             }
         }
-        Ok(())
     }
 
     /// Chooses this frame's victims when the map is above its high-water mark (blocks not
