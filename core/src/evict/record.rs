@@ -156,7 +156,7 @@ pub fn decode_block(
         .as_ref()
         .is_some_and(|a| !r.semantic.is_empty() && a.classes() != classes);
     if other_classes
-        || (classes > 0 && r.semantic.len() % entry != 0)
+        || (classes > 0 && !r.semantic.len().is_multiple_of(entry))
         || (classes == 0 && !r.semantic.is_empty())
     {
         return Err(Error::Store("block record with other label classes"));
