@@ -2,6 +2,8 @@
 //! depth in millimetres), `trajectory.log` (per frame an `i i+1 n` line, then the 4x4
 //! camera-to-world matrix) and `camera_primesense.json` (column-major `intrinsic_matrix`,
 //! `width`, `height`). The renderer's colour and depth share one camera: colour is copied.
+//! Without `trajectory.log` the folder has no poses; a trajectory shorter than the frames
+//! is `MissingPose` for the frames past its end.
 
 use super::buffers::{FrameBuffers, LabelSlot};
 use super::error::DatasetError;
@@ -18,8 +20,9 @@ pub struct IclNuim {
     root: PathBuf,
     colour_files: Vec<PathBuf>,
     depth_files: Vec<PathBuf>,
-    /// One camera-to-world matrix per frame, validated when the frame is read.
-    trajectory: Vec<Matrix4<f64>>,
+    /// One camera-to-world matrix per frame, validated when the frame is read; `None` without
+    /// `trajectory.log`.
+    trajectory: Option<Vec<Matrix4<f64>>>,
     /// `trajectory.log`, which pose errors name.
     trajectory_path: PathBuf,
     intrinsics: Intrinsics,
@@ -33,7 +36,7 @@ struct CameraJson {
 }
 
 impl IclNuim {
-    /// Opens the folder: camera json, trajectory and the two image lists.
+    /// Opens the folder: camera json, trajectory (when there is one) and the two image lists.
     pub fn open(root: &Path) -> Result<Self, DatasetError> {
         let intrinsics = read_camera_json(&root.join("camera_primesense.json"))?;
         let colour_files = sorted_files(&root.join("color"))?;
@@ -52,11 +55,15 @@ impl IclNuim {
             });
         }
         let trajectory_path = root.join("trajectory.log");
+        let trajectory = match trajectory_path.exists() {
+            true => Some(read_trajectory(&trajectory_path)?),
+            false => None,
+        };
         Ok(Self {
             root: root.to_path_buf(),
             colour_files,
             depth_files,
-            trajectory: read_trajectory(&trajectory_path)?,
+            trajectory,
             trajectory_path,
             intrinsics,
         })
@@ -137,15 +144,23 @@ impl Sequence for IclNuim {
         0.001
     }
 
+    fn has_poses(&self) -> bool {
+        self.trajectory.is_some()
+    }
+
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
         check_index(&self.root, index, self.len())?;
-        let m = self
-            .trajectory
-            .get(index)
-            .ok_or_else(|| DatasetError::MissingPose {
-                path: self.trajectory_path.clone(),
-            })?;
-        out.T_W_C = pose_from_matrix(&self.trajectory_path, m)?;
+        out.T_W_C = match &self.trajectory {
+            Some(trajectory) => {
+                let m = trajectory
+                    .get(index)
+                    .ok_or_else(|| DatasetError::MissingPose {
+                        path: self.trajectory_path.clone(),
+                    })?;
+                pose_from_matrix(&self.trajectory_path, m)?
+            }
+            None => Pose::identity(),
+        };
         out.load_depth_png(&self.depth_files[index], &self.intrinsics)?;
         let calibration = ColourCalibration {
             intrinsics: self.intrinsics,
@@ -169,7 +184,44 @@ impl Sequence for IclNuim {
 mod tests {
     use super::*;
     use crate::dataset::open;
-    use crate::dataset::test_support::{assert_pose_matches, decode_png16, shared_dir};
+    use crate::dataset::test_support::{
+        assert_pose_matches, decode_png16, shared_dir, write_png16, write_png_rgb,
+    };
+
+    #[test]
+    fn a_folder_without_trajectory_is_detected_and_reads_identity_poses() {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path();
+        for sub in ["color", "depth"] {
+            std::fs::create_dir(root.join(sub)).unwrap();
+        }
+        for i in 0..2 {
+            write_png16(
+                &root.join(format!("depth/{i:05}.png")),
+                64,
+                48,
+                &[1500; 64 * 48],
+            );
+            let colour = [[1, 2, 3]; 64 * 48];
+            write_png_rgb(&root.join(format!("color/{i:05}.png")), 64, 48, &colour);
+        }
+        let camera = r#"{"width": 64, "height": 48,
+            "intrinsic_matrix": [52.5, 0, 0, 0, 52.5, 0, 31.5, 23.5, 1]}"#;
+        std::fs::write(root.join("camera_primesense.json"), camera).unwrap();
+        let mut sequence = open(root, None).unwrap();
+        assert_eq!((sequence.format(), sequence.len()), (Format::IclNuim, 2));
+        assert!(!sequence.has_poses());
+        let mut buffers = FrameBuffers::new();
+        for i in 0..2 {
+            buffers.T_W_C = Pose::translation(1.0, 2.0, 3.0);
+            sequence.read_frame(i, &mut buffers).unwrap();
+            assert_eq!(buffers.T_W_C, Pose::identity());
+            assert_eq!(buffers.depth, [1500; 64 * 48]);
+        }
+        let identity = "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+        std::fs::write(root.join("trajectory.log"), format!("0 0 1\n{identity}")).unwrap();
+        assert!(IclNuim::open(root).unwrap().has_poses());
+    }
 
     #[test]
     fn reads_the_five_real_frames() {
@@ -179,6 +231,7 @@ mod tests {
         let mut sequence = open(&dir, None).unwrap();
         assert_eq!(sequence.format(), Format::IclNuim);
         assert_eq!(sequence.len(), 5);
+        assert!(sequence.has_poses());
         let k = sequence.intrinsics();
         assert_eq!(
             (k.fx, k.fy, k.cx, k.cy, k.width, k.height),

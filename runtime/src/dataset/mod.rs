@@ -17,7 +17,8 @@
 //! ```
 //!
 //! Layouts: ScanNet exported frames and `.sens` files, 7-Scenes, ICL-NUIM (Open3D layout) and
-//! TUM RGB-D. Colour is registered to the depth grid when the two differ.
+//! TUM RGB-D. Colour is registered to the depth grid when the two differ. A stream without
+//! poses opens too ([`Sequence::has_poses`]): its frames read with the identity pose.
 
 // Frames and units in names (`T_W_C`, `p_C`), as in svseg-core.
 #![allow(non_snake_case)]
@@ -64,19 +65,20 @@ pub const MAX_IMAGE_PIXELS: usize = 1 << 26;
 /// a command take `--format` to override detection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum Format {
-    /// ScanNet frames exported by SensReader: `color/`, `depth/`, `pose/`, `intrinsic/`.
+    /// ScanNet frames exported by SensReader: `color/`, `depth/`, `intrinsic/`, optional `pose/`.
     #[value(name = "scannet")]
     ScanNetExport,
     /// A ScanNet `.sens` file (version 4).
     #[value(name = "sens")]
     ScanNetSens,
-    /// 7-Scenes: `frame-NNNNNN.{color.jpg,depth.png,pose.txt}`, `camera-intrinsics.txt`.
+    /// 7-Scenes: `frame-NNNNNN.{color.jpg,depth.png}`, optional `.pose.txt` and
+    /// `camera-intrinsics.txt`.
     #[value(name = "7scenes")]
     SevenScenes,
-    /// ICL-NUIM as shipped by Open3D: `color/`, `depth/`, `trajectory.log`, camera json.
+    /// ICL-NUIM as shipped by Open3D: `color/`, `depth/`, camera json, optional `trajectory.log`.
     #[value(name = "icl")]
     IclNuim,
-    /// TUM RGB-D: `rgb.txt`, `depth.txt`, `groundtruth.txt`.
+    /// TUM RGB-D: `rgb.txt`, `depth.txt`, optional `groundtruth.txt`.
     #[value(name = "tum")]
     Tum,
 }
@@ -106,9 +108,12 @@ pub trait Sequence {
     fn intrinsics(&self) -> Intrinsics;
     /// Metres per depth unit.
     fn depth_unit_m(&self) -> f32;
-    /// Decodes frame `index` into `out`: depth, colour on the depth grid, pose and the label
-    /// images the sequence has (the others set to `None`). Errors name the file; after an
-    /// error the contents of `out` are unspecified.
+    /// True when the stream brings camera poses, decided when it is opened (each reader says
+    /// how). Without, every frame reads with the identity pose and the camera must be tracked.
+    fn has_poses(&self) -> bool;
+    /// Decodes frame `index` into `out`: depth, colour on the depth grid, pose (the identity
+    /// when the sequence has no poses) and the label images the sequence has (the others set
+    /// to `None`). Errors name the file; after an error the contents of `out` are unspecified.
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError>;
 }
 
@@ -128,16 +133,18 @@ pub fn open(path: &Path, format: Option<Format>) -> Result<Box<dyn Sequence>, Da
 }
 
 /// Recognises the layout from the files present: a `.sens` file, or a folder holding each
-/// layout's signature files.
+/// layout's signature files. Pose files are not among them, so a stream without poses is
+/// recognised too.
 pub fn detect_format(path: &Path) -> Result<Format, DatasetError> {
     let has = |name: &str| path.join(name).exists();
+    let icl_camera = has("trajectory.log") || has("camera_primesense.json");
     if path.is_file() && path.extension().is_some_and(|e| e == "sens") {
         Ok(Format::ScanNetSens)
-    } else if has("intrinsic/intrinsic_depth.txt") && has("depth") && has("pose") {
+    } else if has("intrinsic/intrinsic_depth.txt") && has("depth") {
         Ok(Format::ScanNetExport)
     } else if has("camera-intrinsics.txt") || has("frame-000000.depth.png") {
         Ok(Format::SevenScenes)
-    } else if has("trajectory.log") && has("color") && has("depth") {
+    } else if icl_camera && has("color") && has("depth") {
         Ok(Format::IclNuim)
     } else if has("rgb.txt") && has("depth.txt") {
         Ok(Format::Tum)
@@ -182,8 +189,20 @@ impl FilePath {
     }
 }
 
-/// Numbers `n` of the files `<prefix><n><suffix>` in `dir` (digits only, any padding), sorted.
+/// Numbers `n` of the files `<prefix><n><suffix>` in `dir` (digits only, any padding), sorted;
+/// `Empty` when there is none.
 fn numbered_files(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>, DatasetError> {
+    let numbers = file_numbers(dir, prefix, suffix)?;
+    if numbers.is_empty() {
+        return Err(DatasetError::Empty {
+            path: dir.to_path_buf(),
+        });
+    }
+    Ok(numbers)
+}
+
+/// [`numbered_files`], empty when there is none.
+fn file_numbers(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>, DatasetError> {
     let entries = std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))?;
     let mut numbers = Vec::new();
     for entry in entries {
@@ -200,11 +219,6 @@ fn numbered_files(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<u64>, Da
         }
     }
     numbers.sort_unstable();
-    if numbers.is_empty() {
-        return Err(DatasetError::Empty {
-            path: dir.to_path_buf(),
-        });
-    }
     Ok(numbers)
 }
 

@@ -2,7 +2,9 @@
 //! `pose/<i>.txt` (4x4 camera-to-world, `-inf` where tracking was lost), `intrinsic/
 //! intrinsic_{depth,color}.txt` (4x4) and optional `intrinsic/extrinsic_{color,depth}.txt`.
 //! Frames are numbered without padding: 0, 1, 2, ... (or 0, 10, 20, ... when exported with a
-//! frame skip); sequence index i is the i-th number present in `depth/`.
+//! frame skip); sequence index i is the i-th number present in `depth/`. Without a `pose/`
+//! folder the export has no poses; with one, every frame needs its file (a missing one is
+//! `MissingPose`).
 //!
 //! Optional labels at depth resolution (8- or 16-bit grey PNG): `label-nyu40/<i>.png` (ground
 //! truth), `labels2d/<i>.png` and `labels2d/<i>-conf.png` (a 2D segmenter's classes and
@@ -41,12 +43,14 @@ pub struct ScanNetExport {
     ground_truth: GroundTruth,
     has_labels2d: bool,
     has_confidence: bool,
+    /// `pose/` exists.
+    has_poses: bool,
     path: FilePath,
 }
 
 impl ScanNetExport {
     /// Opens the folder: intrinsics, extrinsics, image sizes (from the first frame's
-    /// headers), the frame numbers and which label folders exist.
+    /// headers), the frame numbers and which pose and label folders exist.
     pub fn open(root: &Path) -> Result<Self, DatasetError> {
         let frame_numbers = numbered_files(&root.join("depth"), "", ".png")?;
         let first = frame_numbers.first().copied().unwrap_or(0);
@@ -78,6 +82,7 @@ impl ScanNetExport {
             },
             ground_truth,
             has_labels2d: root.join("labels2d").is_dir(),
+            has_poses: root.join("pose").exists(),
             path: FilePath::default(),
         })
     }
@@ -136,11 +141,19 @@ impl Sequence for ScanNetExport {
         0.001
     }
 
+    fn has_poses(&self) -> bool {
+        self.has_poses
+    }
+
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
         check_index(&self.root, index, self.len())?;
         let (k, number) = (self.intrinsics, self.frame_numbers[index]);
         let (unit, calibration) = (self.depth_unit_m(), self.calibration);
-        out.load_pose_file(self.file("pose", number, ".txt"))?;
+        if self.has_poses {
+            out.load_pose_file(self.file("pose", number, ".txt"))?;
+        } else {
+            out.T_W_C = Pose::identity();
+        }
         out.load_depth_png(self.file("depth", number, ".png"), &k)?;
         out.load_colour(self.file("color", number, ".jpg"), &k, unit, &calibration)?;
         match &self.ground_truth {

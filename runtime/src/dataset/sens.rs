@@ -5,6 +5,7 @@
 //!
 //! `open` walks the frame headers once to index the blobs, so a file cut short anywhere is
 //! refused up front; frames are then read by seeking. IMU data after the frames is ignored.
+//! Every frame carries a pose, so a `.sens` stream always has poses.
 
 use super::buffers::{FrameBuffers, LabelSlot};
 use super::error::DatasetError;
@@ -144,6 +145,10 @@ impl Sequence for ScanNetSens {
 
     fn depth_unit_m(&self) -> f32 {
         self.depth_unit_m
+    }
+
+    fn has_poses(&self) -> bool {
+        true
     }
 
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {

@@ -6,13 +6,16 @@
 //! the published calibration fx = fy = 585, cx = 320, cy = 240 is used. 7-Scenes ships colour
 //! and depth uncalibrated against each other, so colour is used as if registered (a copy), as
 //! the dataset's own tools do.
+//!
+//! A folder with no `.pose.txt` file at all has no poses; once one is there, every frame needs
+//! its own (a missing one is `MissingPose`).
 
 use super::buffers::{FrameBuffers, LabelSlot};
 use super::error::DatasetError;
 use super::pose::parse_numbers;
 use super::register::ColourCalibration;
-use super::{check_index, intrinsics_from_matrix, numbered_files, validate_intrinsics};
-use super::{FilePath, Format, Sequence};
+use super::{check_index, file_numbers, intrinsics_from_matrix, numbered_files};
+use super::{validate_intrinsics, FilePath, Format, Sequence};
 use std::path::{Path, PathBuf};
 use svseg_core::{Intrinsics, Pose};
 
@@ -27,12 +30,14 @@ pub struct SevenScenes {
     root: PathBuf,
     frame_numbers: Vec<u64>,
     intrinsics: Intrinsics,
+    /// Some `frame-*.pose.txt` exists.
+    has_poses: bool,
     path: FilePath,
 }
 
 impl SevenScenes {
-    /// Opens the folder: reads the intrinsics (or takes the published ones) and lists the
-    /// depth frames.
+    /// Opens the folder: reads the intrinsics (or takes the published ones), lists the depth
+    /// frames and whether there are pose files.
     pub fn open(root: &Path) -> Result<Self, DatasetError> {
         let path = root.join("camera-intrinsics.txt");
         let mut k = PUBLISHED_INTRINSICS;
@@ -46,6 +51,7 @@ impl SevenScenes {
             root: root.to_path_buf(),
             frame_numbers: numbered_files(root, "frame-", ".depth.png")?,
             intrinsics,
+            has_poses: !file_numbers(root, "frame-", ".pose.txt")?.is_empty(),
             path: FilePath::default(),
         })
     }
@@ -74,6 +80,10 @@ impl Sequence for SevenScenes {
         0.001
     }
 
+    fn has_poses(&self) -> bool {
+        self.has_poses
+    }
+
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
         check_index(&self.root, index, self.len())?;
         let number = self.frame_numbers[index];
@@ -82,7 +92,11 @@ impl Sequence for SevenScenes {
             T_C_D: Pose::identity(),
         };
         let (k, unit) = (self.intrinsics, self.depth_unit_m());
-        out.load_pose_file(self.file(number, "pose.txt"))?;
+        if self.has_poses {
+            out.load_pose_file(self.file(number, "pose.txt"))?;
+        } else {
+            out.T_W_C = Pose::identity();
+        }
         out.load_depth_png(self.file(number, "depth.png"), &k)?;
         out.load_colour(self.file(number, "color.jpg"), &k, unit, &calibration)?;
         for slot in [LabelSlot::Gt, LabelSlot::TwoD, LabelSlot::Confidence] {
@@ -97,8 +111,73 @@ mod tests {
     use super::*;
     use crate::dataset::open;
     use crate::dataset::test_support::{
-        assert_pose_matches_file, copy_seven_scenes, seven_scenes_dir, write_truncated,
+        assert_pose_matches_file, copy_seven_scenes, copy_seven_scenes_without_poses, decode_png16,
+        seven_scenes_dir, write_truncated,
     };
+
+    #[test]
+    fn has_poses_is_whether_any_pose_file_exists() {
+        let tmp = tempfile::tempdir().unwrap();
+        for i in 0..3 {
+            std::fs::write(tmp.path().join(format!("frame-{i:06}.depth.png")), "").unwrap();
+        }
+        std::fs::write(tmp.path().join("frame-000000.pose.txt.bak"), "").unwrap();
+        assert!(!SevenScenes::open(tmp.path()).unwrap().has_poses());
+        std::fs::write(tmp.path().join("frame-000002.pose.txt"), "").unwrap();
+        assert!(SevenScenes::open(tmp.path()).unwrap().has_poses());
+    }
+
+    #[test]
+    fn frames_without_pose_files_read_with_the_identity_pose() {
+        let Some(dir) = seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        copy_seven_scenes_without_poses(&dir, tmp.path(), 10);
+        let mut sequence = open(tmp.path(), None).unwrap();
+        assert_eq!(
+            (sequence.format(), sequence.len()),
+            (Format::SevenScenes, 10)
+        );
+        assert!(!sequence.has_poses());
+        let mut buffers = FrameBuffers::new();
+        for i in 0..10 {
+            buffers.T_W_C = Pose::translation(1.0, 2.0, 3.0);
+            sequence.read_frame(i, &mut buffers).unwrap();
+            assert_eq!(buffers.T_W_C, Pose::identity(), "frame {i}");
+            let (_, raw) = decode_png16(&dir.join(format!("frame-{i:06}.depth.png")));
+            let valid = |d: &u16| *d != 0 && *d != u16::MAX;
+            let expected = raw.iter().filter(|d| valid(d)).count();
+            assert_eq!(buffers.depth.iter().filter(|d| **d != 0).count(), expected);
+        }
+    }
+
+    #[test]
+    fn a_partly_posed_folder_reports_the_missing_pose_of_its_frame() {
+        let Some(dir) = seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        copy_seven_scenes(&dir, tmp.path(), 3);
+        let missing = tmp.path().join("frame-000001.pose.txt");
+        std::fs::remove_file(&missing).unwrap();
+        let mut sequence = open(tmp.path(), None).unwrap();
+        assert!(sequence.has_poses());
+        let mut buffers = FrameBuffers::new();
+        sequence.read_frame(0, &mut buffers).unwrap();
+        let err = sequence.read_frame(1, &mut buffers).unwrap_err();
+        assert!(
+            matches!(&err, DatasetError::MissingPose { path } if *path == missing),
+            "{err}"
+        );
+        sequence.read_frame(2, &mut buffers).unwrap();
+        assert_pose_matches_file(
+            &buffers.T_W_C,
+            &dir.join("frame-000002.pose.txt"),
+            1e-6,
+            1e-4,
+        );
+    }
 
     #[test]
     fn reads_all_100_real_frames() {
@@ -108,6 +187,7 @@ mod tests {
         let mut sequence = open(&dir, None).unwrap();
         assert_eq!(sequence.format(), Format::SevenScenes);
         assert_eq!(sequence.len(), 100);
+        assert!(sequence.has_poses());
         let k = sequence.intrinsics();
         assert_eq!((k.fx, k.fy, k.cx, k.cy), (585.0, 585.0, 320.0, 240.0));
         let mut buffers = FrameBuffers::new();
@@ -128,8 +208,7 @@ mod tests {
             "most pixels have depth: {valid}"
         );
         sequence.read_frame(0, &mut buffers).unwrap();
-        let (_, raw) =
-            crate::dataset::test_support::decode_png16(&dir.join("frame-000000.depth.png"));
+        let (_, raw) = decode_png16(&dir.join("frame-000000.depth.png"));
         assert_eq!(buffers.depth, raw, "no 65535 in frame 0, so an exact copy");
         // Values from an independent pure-Python PNG decoder.
         assert_eq!(buffers.depth[240 * 640 + 320], 1382);

@@ -22,13 +22,22 @@ pub(crate) fn seven_scenes_dir() -> Option<PathBuf> {
 
 /// Copies the intrinsics and frames `0..n` of a 7-Scenes folder.
 pub(crate) fn copy_seven_scenes(src: &Path, dst: &Path, n: u32) {
+    copy_seven_scenes_files(src, dst, n, &["color.jpg", "depth.png", "pose.txt"]);
+}
+
+/// [`copy_seven_scenes`] without the pose files: a stream with no poses.
+pub(crate) fn copy_seven_scenes_without_poses(src: &Path, dst: &Path, n: u32) {
+    copy_seven_scenes_files(src, dst, n, &["color.jpg", "depth.png"]);
+}
+
+fn copy_seven_scenes_files(src: &Path, dst: &Path, n: u32, suffixes: &[&str]) {
     std::fs::copy(
         src.join("camera-intrinsics.txt"),
         dst.join("camera-intrinsics.txt"),
     )
     .unwrap();
     for i in 0..n {
-        for suffix in ["color.jpg", "depth.png", "pose.txt"] {
+        for suffix in suffixes {
             let name = format!("frame-{i:06}.{suffix}");
             std::fs::copy(src.join(&name), dst.join(&name)).unwrap();
         }

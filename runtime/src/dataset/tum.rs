@@ -6,7 +6,8 @@
 //! dropped when either is more than 0.02 s away (the TUM `associate.py` rule, nearest rather
 //! than their interpolation). Intrinsics come from the folder name: `freiburg1`, `freiburg2`
 //! or `freiburg3` give that camera's calibration from the TUM site, anything else the ROS
-//! defaults fx = fy = 525, cx = 319.5, cy = 239.5. Images are 640x480.
+//! defaults fx = fy = 525, cx = 319.5, cy = 239.5. Images are 640x480. Without
+//! `groundtruth.txt` the folder has no poses and frames associate with colour alone.
 
 use super::buffers::{FrameBuffers, LabelSlot};
 use super::error::DatasetError;
@@ -25,8 +26,8 @@ pub const MAX_TIME_DIFFERENCE_S: f64 = 0.02;
 struct TumFrame {
     depth: PathBuf,
     colour: PathBuf,
-    /// `tx ty tz qx qy qz qw`, checked when the frame is read.
-    pose: [f64; 7],
+    /// `tx ty tz qx qy qz qw`, checked when the frame is read; `None` without ground truth.
+    pose: Option<[f64; 7]>,
 }
 
 /// A TUM RGB-D sequence folder.
@@ -35,28 +36,36 @@ pub struct Tum {
     root: PathBuf,
     /// `groundtruth.txt`, which pose errors name.
     gt_path: PathBuf,
+    /// `groundtruth.txt` exists.
+    has_poses: bool,
     frames: Vec<TumFrame>,
     intrinsics: Intrinsics,
 }
 
 impl Tum {
-    /// Opens the folder: parses the three lists and associates them by timestamp.
+    /// Opens the folder: parses the lists (ground truth when there is some) and associates
+    /// them by timestamp.
     pub fn open(root: &Path) -> Result<Self, DatasetError> {
         let depth = read_list(&root.join("depth.txt"), 1)?;
         let colour = read_list(&root.join("rgb.txt"), 1)?;
         let gt_path = root.join("groundtruth.txt");
-        let truth = read_list(&gt_path, 7)?;
+        let has_poses = gt_path.exists();
+        let truth = match has_poses {
+            true => Some(read_list(&gt_path, 7)?),
+            false => None,
+        };
         let mut frames = Vec::new();
         for (t, depth_fields, _) in &depth {
-            let (Some(c), Some(g)) = (nearest(&colour, *t), nearest(&truth, *t)) else {
+            let Some(c) = nearest(&colour, *t) else {
                 continue;
             };
-            let mut pose = [0.0; 7];
-            for (value, field) in pose.iter_mut().zip(&g.1) {
-                *value = field.parse().map_err(|_| {
-                    DatasetError::parse(&gt_path, g.2, format!("not a number: {field:?}"))
-                })?;
-            }
+            let pose = match &truth {
+                Some(truth) => match nearest(truth, *t) {
+                    Some(g) => Some(parse_pose(&gt_path, g)?),
+                    None => continue,
+                },
+                None => None,
+            };
             frames.push(TumFrame {
                 depth: root.join(&depth_fields[0]),
                 colour: root.join(&c.1[0]),
@@ -71,10 +80,22 @@ impl Tum {
         Ok(Self {
             root: root.to_path_buf(),
             gt_path,
+            has_poses,
             frames,
             intrinsics: intrinsics_for(root),
         })
     }
+}
+
+/// The 7 numbers of a ground-truth entry of `gt_path`.
+fn parse_pose(gt_path: &Path, entry: &Entry) -> Result<[f64; 7], DatasetError> {
+    let mut pose = [0.0; 7];
+    for (value, field) in pose.iter_mut().zip(&entry.1) {
+        *value = field.parse().map_err(|_| {
+            DatasetError::parse(gt_path, entry.2, format!("not a number: {field:?}"))
+        })?;
+    }
+    Ok(pose)
 }
 
 /// A list entry: timestamp, the remaining fields and the 1-based line number.
@@ -158,12 +179,20 @@ impl Sequence for Tum {
         1.0 / 5000.0
     }
 
+    fn has_poses(&self) -> bool {
+        self.has_poses
+    }
+
     fn read_frame(&mut self, index: usize, out: &mut FrameBuffers) -> Result<(), DatasetError> {
         check_index(&self.root, index, self.len())?;
         let frame = &self.frames[index];
-        let [tx, ty, tz, qx, qy, qz, qw] = frame.pose;
-        out.T_W_C =
-            pose_from_quaternion(&self.gt_path, &Vector3::new(tx, ty, tz), [qx, qy, qz, qw])?;
+        out.T_W_C = match frame.pose {
+            Some([tx, ty, tz, qx, qy, qz, qw]) => {
+                let t = Vector3::new(tx, ty, tz);
+                pose_from_quaternion(&self.gt_path, &t, [qx, qy, qz, qw])?
+            }
+            None => Pose::identity(),
+        };
         out.load_depth_png(&frame.depth, &self.intrinsics)?;
         let calibration = ColourCalibration {
             intrinsics: self.intrinsics,

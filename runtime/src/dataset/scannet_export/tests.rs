@@ -116,6 +116,7 @@ fn reads_written_export_with_registration_and_labels() {
     let mut sequence = open(tmp.path(), None).unwrap();
     assert_eq!(sequence.format(), Format::ScanNetExport);
     assert_eq!(sequence.len(), FRAMES);
+    assert!(sequence.has_poses());
     let k = sequence.intrinsics();
     assert_eq!((k.fx, k.cx, k.width, k.height), (585.0, 320.0, 640, 480));
     let mut buffers = FrameBuffers::new();
@@ -290,4 +291,59 @@ fn sixteen_bit_label_images_read_like_eight_bit_ones() {
     sequence.read_frame(0, &mut buffers).unwrap();
     let expected: Vec<u8> = (0..640 * 480).map(|p| [1, 5, 23][(p % 640) % 3]).collect();
     assert_eq!(buffers.labels_gt, Some(expected));
+}
+
+/// A two-frame 64x48 export with no `pose/` folder: depth 1 m everywhere, grey colour.
+fn write_posefree_export(dst: &Path) {
+    for sub in ["color", "depth", "intrinsic"] {
+        std::fs::create_dir(dst.join(sub)).unwrap();
+    }
+    let k = "58.5 0 32 0\n0 58.5 24 0\n0 0 1 0\n0 0 0 1\n";
+    std::fs::write(dst.join("intrinsic/intrinsic_depth.txt"), k).unwrap();
+    std::fs::write(dst.join("intrinsic/intrinsic_color.txt"), k).unwrap();
+    let mut jpeg = Vec::new();
+    jpeg_encoder::Encoder::new(&mut jpeg, 95)
+        .encode(&[128; 64 * 48 * 3], 64, 48, jpeg_encoder::ColorType::Rgb)
+        .unwrap();
+    for i in 0..2 {
+        write_png16(
+            &dst.join(format!("depth/{i}.png")),
+            64,
+            48,
+            &[1000; 64 * 48],
+        );
+        std::fs::write(dst.join(format!("color/{i}.jpg")), &jpeg).unwrap();
+    }
+}
+
+#[test]
+fn an_export_without_a_pose_folder_is_detected_and_reads_identity_poses() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_posefree_export(tmp.path());
+    let mut sequence = open(tmp.path(), None).unwrap();
+    assert_eq!(
+        (sequence.format(), sequence.len()),
+        (Format::ScanNetExport, 2)
+    );
+    assert!(!sequence.has_poses());
+    let mut buffers = FrameBuffers::new();
+    for i in 0..2 {
+        buffers.T_W_C = Pose::translation(1.0, 2.0, 3.0);
+        sequence.read_frame(i, &mut buffers).unwrap();
+        assert_eq!(buffers.T_W_C, Pose::identity());
+        assert_eq!(buffers.depth, [1000; 64 * 48]);
+    }
+
+    // With a `pose/` folder every frame needs its file.
+    std::fs::create_dir(tmp.path().join("pose")).unwrap();
+    write_matrix(&tmp.path().join("pose/0.txt"), &pose0());
+    let mut sequence = open(tmp.path(), None).unwrap();
+    assert!(sequence.has_poses());
+    sequence.read_frame(0, &mut buffers).unwrap();
+    assert_pose_matches(&buffers.T_W_C, &pose0(), 1e-6, 1e-6);
+    let err = sequence.read_frame(1, &mut buffers).unwrap_err();
+    assert!(
+        matches!(&err, DatasetError::MissingPose { path } if *path == tmp.path().join("pose/1.txt")),
+        "{err}"
+    );
 }

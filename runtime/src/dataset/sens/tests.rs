@@ -72,6 +72,7 @@ fn round_trip_equals_the_seven_scenes_frames() {
     let mut sequence = open(&path, None).unwrap();
     assert_eq!(sequence.format(), Format::ScanNetSens);
     assert_eq!(sequence.len(), FRAMES);
+    assert!(sequence.has_poses());
     assert_eq!(sequence.depth_unit_m(), 0.001);
     let k = sequence.intrinsics();
     assert_eq!(

@@ -120,3 +120,42 @@ fn nearest_respects_the_time_window() {
     assert_eq!(nearest(&entries, 0.5), None);
     assert_eq!(nearest(&entries, 1.11).map(|e| e.0), Some(1.1));
 }
+
+#[test]
+fn a_folder_without_ground_truth_has_no_poses_and_keeps_every_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    std::fs::create_dir(root.join("rgb")).unwrap();
+    std::fs::create_dir(root.join("depth")).unwrap();
+    let (mut depth_list, mut rgb_list) = (String::new(), String::new());
+    for i in 0..2 {
+        let t = depth_timestamp(i);
+        let depth = format!("depth/{t:.6}.png");
+        write_png16(&root.join(&depth), 640, 480, &vec![5000; 640 * 480]);
+        depth_list += &format!("{t:.6} {depth}\n");
+        let rgb = format!("rgb/{t:.6}.png");
+        write_png_rgb(&root.join(&rgb), 640, 480, &vec![[9, 8, 7]; 640 * 480]);
+        rgb_list += &format!("{:.6} {rgb}\n", t + 0.01);
+    }
+    std::fs::write(root.join("depth.txt"), depth_list).unwrap();
+    std::fs::write(root.join("rgb.txt"), rgb_list).unwrap();
+    let mut sequence = open(root, None).unwrap();
+    assert_eq!((sequence.format(), sequence.len()), (Format::Tum, 2));
+    assert!(!sequence.has_poses());
+    let mut buffers = FrameBuffers::new();
+    for i in 0..2 {
+        buffers.T_W_C = Pose::translation(1.0, 2.0, 3.0);
+        sequence.read_frame(i, &mut buffers).unwrap();
+        assert_eq!(buffers.T_W_C, Pose::identity());
+        assert_eq!(buffers.colour[0], [9, 8, 7]);
+    }
+
+    // Ground truth near frame 0 only: frame 1 is dropped, as in any posed folder.
+    let truth = format!("{:.4} 1 2 3 0 0 0 1\n", depth_timestamp(0));
+    std::fs::write(root.join("groundtruth.txt"), truth).unwrap();
+    let mut sequence = open(root, None).unwrap();
+    assert!(sequence.has_poses());
+    assert_eq!(sequence.len(), 1);
+    sequence.read_frame(0, &mut buffers).unwrap();
+    assert_eq!(buffers.T_W_C, Pose::translation(1.0, 2.0, 3.0));
+}
