@@ -1,6 +1,7 @@
 //! `svseg fuse <dataset> --out DIR`: TSDF fusion of a whole RGB-D sequence, writing the mesh
 //! and a JSON-lines report with one line per frame. A run that fuses no frame, or skips more
-//! than half (`online::MAX_SKIPPED_SHARE`), is an error and writes no mesh.
+//! than half (`online::MAX_SKIPPED_SHARE`), is an error and writes no mesh. A stream without
+//! poses is fused with tracking on (`online::track_when_poseless`).
 
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
@@ -49,7 +50,8 @@ pub struct Args {
     #[arg(long)]
     pub threads: Option<usize>,
     /// Estimate each frame's pose by frame-to-model tracking; the stream's poses then only
-    /// anchor the first frame. A lost frame is not fused.
+    /// anchor the first frame. A lost frame is not fused. A stream without poses is always
+    /// tracked.
     #[arg(long)]
     pub track: bool,
 }
@@ -95,10 +97,11 @@ fn config(args: &Args) -> Config {
 
 /// Runs the command.
 pub fn run(args: &Args) -> CliResult {
-    let config = config(args);
+    let mut config = config(args);
     config.validate()?;
     let pool = crate::online::thread_pool(args.threads)?;
     let mut sequence = dataset::open(&args.dataset, args.format)?;
+    let poseless = crate::online::track_when_poseless(&mut config, sequence.has_poses());
     std::fs::create_dir_all(&args.out)?;
     let mut report = std::io::BufWriter::new(std::fs::File::create(args.out.join("frames.jsonl"))?);
     let mut engine = Engine::new(config, None, StdClock::default())?;
@@ -185,6 +188,9 @@ pub fn run(args: &Args) -> CliResult {
         mesh.triangles.len(),
         mesh_path.display()
     );
+    if poseless {
+        println!("  {}", crate::online::POSELESS_LINE);
+    }
     if let Some(store) = engine.block_store() {
         println!(
             "  eviction: map peak {} of {} blocks, {} stored at the end",
@@ -296,5 +302,37 @@ mod tests {
         }
         let errors = trajectory_errors(&truth, &written, 1).unwrap();
         assert!(errors.ate_rmse_m < 2e-6, "{errors:?}");
+    }
+
+    /// Ten kitchen frames without their pose files: tracked from the identity, every frame
+    /// kept, and the trajectory within 2 cm of the dataset's poses after rigid alignment.
+    #[test]
+    fn a_stream_without_poses_is_tracked_from_the_identity() {
+        use crate::eval::trajectory::{read_trajectory, trajectory_errors};
+        let Some((_tmp, stream, args)) = copied_frames(10) else {
+            return;
+        };
+        for i in 0..10 {
+            std::fs::remove_file(stream.join(format!("frame-{i:06}.pose.txt"))).unwrap();
+        }
+        assert!(!dataset::open(&stream, None).unwrap().has_poses());
+        run(&args).unwrap();
+        let written = read_trajectory(&args.out.join("trajectory.txt")).unwrap();
+        let indices: Vec<f64> = (0..10).map(f64::from).collect();
+        assert_eq!(written.timestamps, indices, "no frame lost");
+        let first = &written.poses[0];
+        assert!(first.translation.vector.norm() < 1e-6 && first.rotation.angle() < 1e-6);
+
+        let src = crate::dataset::test_support::seven_scenes_dir().unwrap();
+        let mut sequence = dataset::open(&src, None).unwrap();
+        let (mut truth, mut buffers) = (Trajectory::default(), FrameBuffers::new());
+        for i in 0..10 {
+            sequence.read_frame(i, &mut buffers).unwrap();
+            truth.push(i as f64, &buffers.T_W_C);
+        }
+        let errors = trajectory_errors(&truth, &written, 1).unwrap();
+        eprintln!("ATE over 10 poseless frames: {errors:?}");
+        assert_eq!(errors.matched, 10);
+        assert!(errors.ate_rmse_m < 0.02, "{errors:?}");
     }
 }

@@ -85,7 +85,7 @@ pub struct StreamArgs {
     pub threads: Option<usize>,
     /// Estimate each frame's pose by frame-to-model tracking (ICP against the fused map); the
     /// stream's poses then only anchor the first frame (and score `trajectory.txt` with
-    /// `svseg eval-trajectory`).
+    /// `svseg eval-trajectory`). A stream without poses is always tracked.
     #[arg(long)]
     pub track: bool,
     /// Run TSDF integration and the Supervoxel-CNN on a GPU (a build with `--features gpu`);
@@ -572,6 +572,9 @@ pub fn print_summary(outcome: &RunOutcome) {
     println!("  median ms per stage: {}", parts.join(" · "));
     println!("  {}", settings_line(outcome.run.engine.config()));
     println!("  {}", compute_line(outcome.run.engine.compute()));
+    if outcome.run.poseless {
+        println!("  {}", online::POSELESS_LINE);
+    }
     if let Some(line) = eviction_line(&outcome.run) {
         println!("  {line}");
     }

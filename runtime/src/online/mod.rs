@@ -19,7 +19,7 @@ use svseg_core::segment::features::{FeatureMask, Neighbourhood};
 use svseg_core::segment::refresh::RefreshConfig;
 use svseg_core::segment::Mode;
 use svseg_core::supervoxel::SupervoxelConfig;
-use svseg_core::{Config, VoxelMap};
+use svseg_core::{Config, MemoryBudget, VoxelMap};
 
 /// Errors of a run (any stage's typed error, boxed with its context).
 pub type RunError = Box<dyn std::error::Error + Send + Sync>;
@@ -158,7 +158,7 @@ pub struct RunSpec {
     /// Integration and the network on a GPU adapter when there is one (`Compute::Gpu`).
     pub gpu: bool,
     /// Frame-to-model tracking (`Config::tracking`): the stream's poses only anchor the first
-    /// frame.
+    /// frame. A stream without poses is tracked whatever this says ([`track_when_poseless`]).
     pub track: bool,
     /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
     /// `Config::validate` and allocated fallibly.
@@ -185,6 +185,23 @@ pub struct RunSpec {
     /// Overrides of the supervoxel stage's tracking and re-clustering settings.
     pub overrides: SupervoxelOverrides,
 }
+
+/// Switches frame-to-model tracking on (`TrackingConfig::default()`, as `--track` does) when
+/// the stream has no poses, so its first frame anchors the map at the identity and the others
+/// are tracked from it. Tracking holds no fixed storage, so the configuration's memory budget
+/// is unchanged. Returns whether the stream is tracked for want of poses.
+pub fn track_when_poseless(config: &mut Config, has_poses: bool) -> bool {
+    if has_poses {
+        return false;
+    }
+    config
+        .tracking
+        .get_or_insert_with(svseg_core::track::TrackingConfig::default);
+    true
+}
+
+/// What `run` and `fuse` print for a stream they track for want of poses.
+pub const POSELESS_LINE: &str = "no poses in the stream: tracking the camera";
 
 /// Where evicted blocks go.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -331,6 +348,8 @@ pub struct RunResult {
     /// With eviction: every block of the walk after the last frame, resident and stored
     /// (`Engine::whole_map`), which the outputs are made from.
     pub whole_map: Option<VoxelMap>,
+    /// The stream had no poses, so the camera was tracked ([`track_when_poseless`]).
+    pub poseless: bool,
 }
 
 impl RunResult {
@@ -358,17 +377,22 @@ pub type FrameHook<'a> =
 
 /// Runs `spec`'s stream through the engine; `on_frame` sees every processed frame. A frame
 /// whose files (images, pose, 2D labels) cannot be read is skipped with its reason; a run that
-/// processes none, or skips more than [`MAX_SKIPPED_SHARE`], is a [`StreamError`].
+/// processes none, or skips more than [`MAX_SKIPPED_SHARE`], is a [`StreamError`]. A stream
+/// without poses is tracked ([`track_when_poseless`]). The settings and their memory budget
+/// are checked before the stream is opened, the engine allocated after.
 pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunResult, RunError> {
     let pool = thread_pool(spec.threads)?;
     let model = spec.weights.as_deref().map(read_model).transpose()?;
-    let mut engine = Engine::new(spec.config(), model, StdClock::default())?;
+    let mut config = spec.config();
+    MemoryBudget::of(&config, model.as_ref())?.check(config.memory_limit_bytes)?;
+    let mut sequence = open_sequence(spec)?;
+    let poseless = track_when_poseless(&mut config, sequence.has_poses());
+    let mut engine = Engine::new(config, model, StdClock::default())?;
     if let Some(EvictTo::File(path)) = &spec.evict {
         let store = crate::block_file::FileStore::create(path)
             .map_err(|e| format!("--evict-to {}: {e}", path.display()))?;
         engine.set_block_store(Box::new(store))?;
     }
-    let mut sequence = open_sequence(spec)?;
     let gt_path = spec.gt.clone().or_else(|| {
         let p = spec.dataset.join("gt_points.ply");
         p.is_file().then_some(p)
@@ -390,6 +414,7 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         evaluations: 0,
         input_ids: [false; 256],
         whole_map: None,
+        poseless,
     };
     for index in 0..count {
         if let Err(e) = sequence.read_frame(index, &mut buffers) {
@@ -568,6 +593,47 @@ mod tests {
     }
 
     #[test]
+    fn tracking_is_switched_on_only_for_a_stream_without_poses() {
+        let mut config = Config::with_voxel_size(0.04);
+        assert!(!track_when_poseless(&mut config, true));
+        assert_eq!(config.tracking, None);
+        assert!(track_when_poseless(&mut config, false));
+        assert_eq!(
+            config.tracking,
+            Some(svseg_core::track::TrackingConfig::default())
+        );
+        // `--track`'s settings are kept.
+        let mut tracked = Config::with_voxel_size(0.04);
+        let mut settings = svseg_core::track::TrackingConfig::default();
+        settings.max_residual_m *= 2.0;
+        tracked.tracking = Some(settings.clone());
+        assert!(track_when_poseless(&mut tracked, false));
+        assert_eq!(tracked.tracking, Some(settings));
+    }
+
+    #[test]
+    fn a_stream_without_poses_is_tracked_and_says_so() {
+        let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        crate::dataset::test_support::copy_seven_scenes_without_poses(&src, tmp.path(), 3);
+        let mut spec = RunSpec::new(tmp.path().into(), Mode::MaxPool);
+        spec.voxel_size_m = 0.04;
+        spec.threads = Some(1);
+        let result = run_stream(&spec, &mut |_, _, _, _| Ok(())).unwrap();
+        assert!(result.poseless);
+        assert!(result.engine.config().tracking.is_some());
+        assert_eq!(result.reports.len(), 3);
+        assert!(result.reports.iter().all(|r| r.track_lost.is_none()));
+
+        crate::dataset::test_support::copy_seven_scenes(&src, tmp.path(), 3);
+        let result = run_stream(&spec, &mut |_, _, _, _| Ok(())).unwrap();
+        assert!(!result.poseless);
+        assert!(result.engine.config().tracking.is_none());
+    }
+
+    #[test]
     fn a_stream_of_garbage_depth_frames_is_an_error_not_an_empty_result() {
         let Some(src) = crate::dataset::test_support::seven_scenes_dir() else {
             return;
@@ -647,8 +713,8 @@ mod tests {
             );
         }
         // The largest capacity (2 TiB of voxels) is above the memory limit: refused with its
-        // size before anything is allocated; a limit raised to it lets the allocator decide
-        // (its typed refusal, or, where memory is granted lazily, the missing stream).
+        // size before the stream is opened; a limit raised to it passes the budget, and the
+        // stream, opened before the engine allocates, is the error.
         spec.max_blocks = Some(1 << 28);
         let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
         assert!(
@@ -661,10 +727,10 @@ mod tests {
         );
         spec.memory_limit_mib = Some(u64::MAX);
         let err = run_stream(&spec, &mut |_, _, _, _| Ok(())).err().unwrap();
-        let refused =
-            err.downcast_ref::<svseg_core::Error>() == Some(&svseg_core::Error::OutOfMemory);
-        let missing = err.downcast_ref::<crate::dataset::DatasetError>().is_some();
-        assert!(refused || missing, "{err}");
+        assert!(
+            err.downcast_ref::<crate::dataset::DatasetError>().is_some(),
+            "{err}"
+        );
     }
 
     #[test]
