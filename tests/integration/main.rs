@@ -3,6 +3,7 @@
 // Frames in names (`T_W_C`), as in the crates.
 #![allow(non_snake_case)]
 
+mod evict;
 mod fusion;
 mod guard;
 mod pictures;
