@@ -109,3 +109,13 @@ fn a_bounded_run_evicts_reloads_and_writes_the_unbounded_outputs() {
     }
     assert!(std::fs::metadata(&file).unwrap().len() > 100_000);
 }
+
+/// Writes a 300-frame corridor stream to `target/corridor` for the eviction memory figures of
+/// BENCHMARKS.md (`svseg run target/corridor --evict ...`).
+#[test]
+#[ignore]
+fn write_the_corridor_stream_for_the_memory_figures() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target");
+    let stream = corridor_stream(&dir, 300);
+    assert!(stream.join("gt_points.ply").is_file());
+}

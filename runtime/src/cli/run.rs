@@ -584,6 +584,12 @@ pub fn print_summary(outcome: &RunOutcome) {
     if let Some(line) = eviction_line(&outcome.run) {
         println!("  {line}");
     }
+    if let Some(bytes) = outcome.run.loop_peak_rss_bytes {
+        println!(
+            "  peak resident memory by the last frame: {:.0} MiB",
+            bytes as f64 / f64::from(1 << 20)
+        );
+    }
     if let (Some(all), Some(seen)) = (&outcome.confusion, &outcome.confusion_observed) {
         print!("{}", report::class_table(all.classes(), &all.metrics()));
         let m = seen.metrics();

@@ -356,6 +356,9 @@ pub struct RunResult {
     pub whole_map: Option<VoxelMap>,
     /// The stream had no poses, so the camera was tracked ([`track_when_poseless`]).
     pub poseless: bool,
+    /// The process's peak resident memory when the last frame was done, before the outputs
+    /// (and, with eviction, the whole map) were made, bytes; `None` off Linux.
+    pub loop_peak_rss_bytes: Option<u64>,
 }
 
 impl RunResult {
@@ -421,6 +424,7 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         input_ids: [false; 256],
         whole_map: None,
         poseless,
+        loop_peak_rss_bytes: None,
     };
     for index in 0..count {
         if let Err(e) = sequence.read_frame(index, &mut buffers) {
@@ -464,10 +468,20 @@ pub fn run_stream(spec: &RunSpec, on_frame: &mut FrameHook<'_>) -> Result<RunRes
         }
     }
     check_skipped(&spec.dataset, count, &result.skipped)?;
+    result.loop_peak_rss_bytes = peak_rss_bytes();
     if spec.evict.is_some() {
         result.whole_map = Some(result.engine.whole_map()?);
     }
     Ok(result)
+}
+
+/// The process's peak resident set size so far (`VmHWM` of `/proc/self/status`), bytes;
+/// `None` where that file is not there or not readable.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }
 
 /// mIoU of the engine's output labels at the GT points of the reconstructed part: what the
