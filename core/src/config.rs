@@ -207,7 +207,8 @@ impl Config {
         }
         if let Some(e) = &self.eviction {
             e.validate()?;
-            let block_diagonal_m = 3f32.sqrt() * m.voxel_size_m * crate::map::BLOCK_SIDE as f32;
+            let block_diagonal_m =
+                libm::sqrtf(3.0) * m.voxel_size_m * crate::map::BLOCK_SIDE as f32;
             if e.keep_radius_m < i.max_depth_m + i.truncation_m + block_diagonal_m {
                 return Err(Error::InvalidConfig(
                     "eviction.keep_radius_m (below the depth range + truncation + a block diagonal)",

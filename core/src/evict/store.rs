@@ -8,12 +8,12 @@ use alloc::collections::BTreeMap;
 use alloc::vec::Vec;
 
 /// Keeps evicted blocks' records by block coordinate. Records are at most
-/// [`crate::evict::MAX_RECORD_BYTES`] long. A store's own I/O may allocate; the engine calls
+/// [`crate::evict::max_record_bytes`] long. A store's own I/O may allocate; the engine calls
 /// it only for blocks it evicts or reloads.
 pub trait BlockStore: Send + Sync {
     /// Keeps `record` as block `coord`'s, replacing an earlier one.
     fn put(&mut self, coord: BlockCoord, record: &[u8]) -> Result<()>;
-    /// Copies block `coord`'s record into `buf` (at least [`crate::evict::MAX_RECORD_BYTES`]
+    /// Copies block `coord`'s record into `buf` (at least [`crate::evict::max_record_bytes`]
     /// long) and returns its length; `None` when the store holds none.
     fn get(&mut self, coord: BlockCoord, buf: &mut [u8]) -> Result<Option<usize>>;
     /// Forgets block `coord`'s record (nothing when there is none).
