@@ -1,9 +1,11 @@
 //! The online engine: one call per frame runs the stages of `architecture.md` in order and
 //! reports what each cost.
 //!
-//! `process`: integrate → fuse labels → track surface + cluster supervoxels → select →
-//! predict (SVConv, or supervoxel Bayes for `psf`) → CRF → commit. The per-voxel modes
-//! (`maxpool`, `sf`) stop after label fusion. Every buffer is sized in [`Engine::new`]; after
+//! `process`: track the camera (with `Config::tracking`) → integrate (reading evicted blocks
+//! back) → fuse labels → write far blocks out (with `Config::eviction`) → track surface +
+//! cluster supervoxels → select → predict (SVConv, or supervoxel Bayes for `psf`) → CRF →
+//! commit → free the written blocks. The per-voxel modes (`maxpool`, `sf`) skip the
+//! supervoxel stages. Every buffer is sized in [`Engine::new`]; after
 //! the first frames `process` allocates nothing and its result does not depend on the rayon
 //! thread count. With the `rayon` feature, run the loop inside the pool (`pool.install` around
 //! it): a call from outside a pool hands its jobs to rayon's global injector queue, which
