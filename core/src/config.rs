@@ -167,6 +167,16 @@ impl Config {
         (self.segment.batch as usize).min(self.segment.max_predicted as usize)
     }
 
+    /// The least `EvictionConfig::keep_radius_m` for these settings, metres: the depth range,
+    /// the truncation and a block diagonal, so no block a frame integrates or votes into is
+    /// evicted.
+    pub fn least_keep_radius_m(&self) -> f32 {
+        let i = &self.integration;
+        let block_diagonal_m =
+            libm::sqrtf(3.0) * self.map.voxel_size_m * crate::map::BLOCK_SIDE as f32;
+        i.max_depth_m + i.truncation_m + block_diagonal_m
+    }
+
     /// Checks every field against its documented range.
     pub fn validate(&self) -> Result<()> {
         let m = &self.map;
@@ -207,9 +217,7 @@ impl Config {
         }
         if let Some(e) = &self.eviction {
             e.validate()?;
-            let block_diagonal_m =
-                libm::sqrtf(3.0) * m.voxel_size_m * crate::map::BLOCK_SIDE as f32;
-            if e.keep_radius_m < i.max_depth_m + i.truncation_m + block_diagonal_m {
+            if e.keep_radius_m < self.least_keep_radius_m() {
                 return Err(Error::InvalidConfig(
                     "eviction.keep_radius_m (below the depth range + truncation + a block diagonal)",
                 ));

@@ -221,9 +221,7 @@ pub fn eviction_for(
     config: &Config,
     keep_radius_m: Option<f32>,
 ) -> svseg_core::evict::EvictionConfig {
-    let i = &config.integration;
-    let block_diagonal_m = 3f32.sqrt() * config.map.voxel_size_m * svseg_core::BLOCK_SIDE as f32;
-    let least_m = i.max_depth_m + i.truncation_m + block_diagonal_m;
+    let least_m = config.least_keep_radius_m();
     let default = svseg_core::evict::EvictionConfig::default();
     svseg_core::evict::EvictionConfig {
         keep_radius_m: keep_radius_m.unwrap_or(default.keep_radius_m.max(least_m * 1.01)),
