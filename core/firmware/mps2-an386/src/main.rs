@@ -27,7 +27,7 @@ use embedded_alloc::LlffHeap;
 use svseg_core::{Clock, Engine, Error, MemoryBudget};
 use svseg_firmware_scene::{config, run, BudgetLine, Images};
 
-/// Heap size, bytes: the engine's budget for `svseg_firmware_scene::config()` (6.63 MiB, 2.8 MiB
+/// Heap size, bytes: the engine's budget for `svseg_firmware_scene::config()` (6.67 MiB, 2.8 MiB
 /// of it surface tracking's block-scan buffer) plus the frame images and the per-image lists
 /// the first frames grow (0.25 MiB at 80×60), with 3 MiB to spare.
 const HEAP_BYTES: usize = 10 << 20;
