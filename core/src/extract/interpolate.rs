@@ -3,6 +3,7 @@
 //! that needs an unobserved or unallocated voxel is unknown (`None`), never a guess.
 
 use crate::map::{Block, BlockCoord, Voxel, VoxelIndex, VoxelMap};
+use crate::num::floor_i32;
 
 /// Outcome of looking up the voxel nearest to a world point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,7 +63,7 @@ impl<'a> Sampler<'a> {
     /// Normalised SDF of the voxel nearest to `p_W`, or why there is none.
     #[inline]
     pub fn nearest_sdf(&mut self, p_W: [f32; 3]) -> NearestSample {
-        let v = self.voxel_coords(p_W).map(|c| libm::floorf(c + 0.5) as i32);
+        let v = self.voxel_coords(p_W).map(|c| floor_i32(c + 0.5));
         let (b, l) = VoxelMap::split_voxel_index(v);
         match self.block(b) {
             None => NearestSample::Unallocated(b),
@@ -78,6 +79,14 @@ impl<'a> Sampler<'a> {
     /// unobserved.
     #[inline]
     pub fn cell_voxels(&mut self, base: VoxelIndex) -> Option<[&'a Voxel; 8]> {
+        let inner = base.iter().all(|&c| (c & 7) < 7);
+        if inner {
+            // The whole cell lies in one block (7 cells in 8 per axis): one look-up.
+            let (b, l) = VoxelMap::split_voxel_index(base);
+            let voxels = &self.block(b)?.voxels;
+            let out = CELL_OFFSETS.map(|o| &voxels[l + o]);
+            return out.iter().all(|v| v.is_observed()).then_some(out);
+        }
         let mut out = [&UNOBSERVED; 8];
         for (k, slot) in out.iter_mut().enumerate() {
             let v = [
@@ -99,9 +108,9 @@ impl<'a> Sampler<'a> {
     #[inline]
     pub fn trilinear_sdf(&mut self, p_W: [f32; 3]) -> Option<f32> {
         let q = self.voxel_coords(p_W);
-        let f = q.map(libm::floorf);
-        let [tx, ty, tz] = [q[0] - f[0], q[1] - f[1], q[2] - f[2]];
-        let c = self.cell_voxels(f.map(|c| c as i32))?.map(|v| v.sdf());
+        let base = q.map(floor_i32);
+        let [tx, ty, tz] = [0, 1, 2].map(|a| q[a] - base[a] as f32);
+        let c = self.cell_voxels(base)?.map(|v| v.sdf());
         let x00 = c[0] + (c[1] - c[0]) * tx;
         let x10 = c[2] + (c[3] - c[2]) * tx;
         let x01 = c[4] + (c[5] - c[4]) * tx;
@@ -133,6 +142,18 @@ impl<'a> Sampler<'a> {
         Some(g.map(|c| c / norm))
     }
 }
+
+/// Local-index offsets of a cell's corners from its lowest one, in `cell_voxels`' order.
+const CELL_OFFSETS: [usize; 8] = {
+    let side = crate::map::BLOCK_SIDE;
+    let mut o = [0; 8];
+    let mut k = 0;
+    while k < 8 {
+        o[k] = (k & 1) + side * ((k >> 1) & 1) + side * side * (k >> 2);
+        k += 1;
+    }
+    o
+};
 
 /// Placeholder for not-yet-filled corner arrays; never read as data.
 pub(crate) static UNOBSERVED: Voxel = Voxel {

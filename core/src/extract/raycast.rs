@@ -34,6 +34,8 @@ pub struct RaycastImage {
     normals_W: Vec<[f32; 3]>,
     /// Camera-z interval of allocated blocks per 16×16 tile (see `ray_range`), scratch.
     range_m: Vec<[f32; 2]>,
+    /// Camera z to start each ray at, metres (0: the tile range's start); empty when unset.
+    starts_m: Vec<f32>,
 }
 
 impl RaycastImage {
@@ -50,7 +52,34 @@ impl RaycastImage {
                 tiles_across(intrinsics.width)
                     * intrinsics.height.div_ceil(TILE_PX) as usize
             ],
+            starts_m: Vec::new(),
         }
+    }
+
+    /// [`Self::new`]'s buffers and the start depths' (unset), so that setting them later
+    /// does not allocate.
+    pub fn with_starts(intrinsics: &Intrinsics) -> Self {
+        let mut image = Self::new(intrinsics);
+        image.starts_m.reserve_exact(image.depth_m.len());
+        image
+    }
+
+    /// Per-pixel camera z at which the next raycasts start their rays, metres, row-major;
+    /// 0 leaves a pixel at its tile range's start. Why: a tracker knows where the surface was
+    /// from the same pose, and a ray started just before it skips the march through free
+    /// space. A surface nearer than the start is missed; a ray that starts behind a surface
+    /// (its first known sample is inside) or finds nothing marches again from the range's
+    /// start. The buffer is allocated at the first call and kept until
+    /// [`Self::clear_starts`].
+    pub fn starts_m_mut(&mut self) -> &mut [f32] {
+        let n = self.depth_m.len();
+        self.starts_m.resize(n, 0.0);
+        &mut self.starts_m
+    }
+
+    /// Rays march from their tile range's start again (the start buffer is kept).
+    pub fn clear_starts(&mut self) {
+        self.starts_m.truncate(0);
     }
 
     /// Depth image, metres (camera z), row-major; 0 = no hit.
@@ -76,8 +105,9 @@ impl RaycastImage {
 
 /// Renders `map` seen from `T_W_C` through `intrinsics` into `out`, rows in parallel (each
 /// pixel is independent, so the result does not depend on the thread count). Rays start at
-/// `min_depth_m` and end at `max_depth_m` (camera z); `truncation_m` must be the μ the map was
-/// fused with, as it converts stored SDF to metres.
+/// `min_depth_m`, or at `out`'s start depths when set ([`RaycastImage::starts_m_mut`]), and
+/// end at `max_depth_m` (camera z); `truncation_m` must be the μ the map was fused with, as it
+/// converts stored SDF to metres.
 pub fn raycast(
     map: &VoxelMap,
     intrinsics: &Intrinsics,
@@ -130,15 +160,27 @@ pub fn raycast(
         par::Chunks::new(&mut out.depth_m, width),
         par::Chunks::new(&mut out.normals_W, width),
     );
+    let starts_m = &out.starts_m;
     par::for_each_part(rows, 4, &|row, (depth, normals)| {
         let mut sampler = Sampler::new(map);
+        let starts = starts_m.get(row * width..(row + 1) * width);
         for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
-            let (hit_depth_m, normal_W) = march.pixel(&mut sampler, col as f32, row as f32);
+            let start_m = starts.map_or(0.0, |s| s[col]);
+            let (hit_depth_m, normal_W) =
+                march.pixel(&mut sampler, col as f32, row as f32, start_m);
             *d = hit_depth_m;
             *n = normal_W;
         }
     });
     Ok(())
+}
+
+/// One pixel's ray: its length per unit of camera z, its world direction, and the world point
+/// at a ray length.
+struct Ray<F> {
+    len: f32,
+    dir_W: [f32; 3],
+    at: F,
 }
 
 /// Frame-constant state of the march.
@@ -159,8 +201,9 @@ struct March<'a> {
 }
 
 impl March<'_> {
-    /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none).
-    fn pixel(&self, sampler: &mut Sampler, u: f32, v: f32) -> (f32, [f32; 3]) {
+    /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none),
+    /// marching from camera z `start_m` when it lies in the tile's range (0: from its start).
+    fn pixel(&self, sampler: &mut Sampler, u: f32, v: f32, start_m: f32) -> (f32, [f32; 3]) {
         let ray_C = self.intrinsics.ray_C(u, v);
         let len = ray_C.norm();
         let d = self.R_W_C * (ray_C / len);
@@ -173,14 +216,35 @@ impl March<'_> {
                 o[2] + dir_W[2] * t,
             ]
         };
-        let voxel_m = self.map.voxel_size_m();
         let tile = (v as usize / TILE_PX as usize) * self.tiles_x + u as usize / TILE_PX as usize;
         // Already clamped to [min_depth_m, max_depth_m]; empty tiles give t > t_far.
         let [near_m, far_m] = self.range_m[tile];
         let t_far = far_m * len;
-        let mut t = near_m * len;
+        let ray = Ray { len, dir_W, at };
+        let hinted = (start_m > near_m && start_m < far_m)
+            .then(|| self.march(sampler, &ray, start_m * len, t_far, true))
+            .flatten();
+        hinted
+            .or_else(|| self.march(sampler, &ray, near_m * len, t_far, false))
+            .unwrap_or((0.0, [0.0; 3]))
+    }
+
+    /// Camera z and normal of the first surface `ray` meets between ray lengths `t` and
+    /// `t_far`, if any. With `hinted`, a first known sample inside a surface ends the march
+    /// (`None`) instead of being stepped through.
+    fn march(
+        &self,
+        sampler: &mut Sampler,
+        ray: &Ray<impl Fn(f32) -> [f32; 3]>,
+        mut t: f32,
+        t_far: f32,
+        hinted: bool,
+    ) -> Option<(f32, [f32; 3])> {
+        let (len, dir_W, at) = (ray.len, ray.dir_W, &ray.at);
+        let voxel_m = self.map.voxel_size_m();
         // Ray length of the last positive sample, reset whenever knowledge is lost.
         let mut last_free: Option<f32> = None;
+        let mut known = false;
         while t < t_far {
             let p = at(t);
             let sdf = match sampler.nearest_sdf(p) {
@@ -199,27 +263,32 @@ impl March<'_> {
                 }
                 NearestSample::Sdf(s) => s,
             };
+            let first_known = !known;
+            known = true;
             if sdf > 0.0 {
                 last_free = Some(t);
                 t += (sdf * self.mu_m).max(voxel_m);
                 continue;
             }
             let Some(t_free) = last_free else {
+                if hinted && first_known {
+                    return None;
+                }
                 // Inside or behind a surface without having seen its front: keep going.
                 t += voxel_m;
                 continue;
             };
             let t_hit = self
-                .refine(sampler, &at, t_free, t)
+                .refine(sampler, at, t_free, t)
                 .unwrap_or((t + sdf * self.mu_m).max(t_free));
             let depth_m = t_hit / len;
             if depth_m > self.max_depth_m {
                 break;
             }
             let normal = sampler.normal(at(t_hit)).unwrap_or([0.0; 3]);
-            return (depth_m, normal);
+            return Some((depth_m, normal));
         }
-        (0.0, [0.0; 3])
+        None
     }
 
     /// Zero crossing between a free sample at `t_free` and an occupied one at `t_occupied`:
@@ -321,6 +390,40 @@ mod tests {
             raycast(&map, &bad_k, &pose, 0.02, 0.2, 3.0, &mut out),
             Err(Error::InvalidIntrinsics)
         );
+    }
+
+    #[test]
+    fn rays_started_inside_a_surface_march_again_from_the_range() {
+        use crate::extract::test_scenes::fused_scenes;
+        let (scene, map) = &fused_scenes(2)[1];
+        let (k, mu_m) = (intrinsics(), 0.04);
+        let pose = &scene.poses[3];
+        let mut full = RaycastImage::new(&k);
+        raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut full).unwrap();
+        let hits = full.depth_m().iter().filter(|&&d| d > 0.0).count();
+        assert!(hits > 10_000, "{hits}");
+        let started = |offset_m: f32| {
+            let mut out = RaycastImage::new(&k);
+            let starts = out.starts_m_mut();
+            for (s, &d) in starts.iter_mut().zip(full.depth_m()) {
+                *s = if d > 0.0 { d + offset_m } else { 0.0 };
+            }
+            raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut out).unwrap();
+            out
+        };
+        // Behind it, inside the surface: rays march again from the range's start and find the
+        // full march's hit bit for bit, except where the first voxel known behind the hit is
+        // already free (silhouettes, thin parts): 344 of 76,800 pixels here.
+        let behind = started(0.75 * mu_m);
+        let pixels = behind.depth_m().iter().zip(full.depth_m());
+        let same = pixels.filter(|(a, b)| a.to_bits() == b.to_bits()).count();
+        assert!(same * 100 > 99 * full.depth_m().len(), "{same}");
+        // Cleared starts give the full march's image bit for bit.
+        let mut cleared = started(-mu_m);
+        assert_ne!(cleared.depth_m(), full.depth_m());
+        cleared.clear_starts();
+        raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut cleared).unwrap();
+        assert_eq!(cleared, full);
     }
 
     #[cfg(feature = "rayon")]

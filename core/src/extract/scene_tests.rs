@@ -72,12 +72,27 @@ struct Figures {
     angle_p95_deg: f32,
 }
 
-fn compare(scene: &Scene, map: &VoxelMap, mu_m: f32, pose: &Pose) -> Figures {
+/// How the rays of a checked raycast start.
+#[derive(Clone, Copy, Debug)]
+enum Start {
+    /// At each tile's range.
+    Range,
+    /// One truncation in front of the true surface, as a tracker's hint from the last depth.
+    Hinted,
+}
+
+fn compare(scene: &Scene, map: &VoxelMap, mu_m: f32, pose: &Pose, start: Start) -> Figures {
     let k = intrinsics();
+    let truth = render(scene, &k, pose);
     let mut out = RaycastImage::new(&k);
+    if let Start::Hinted = start {
+        for (s, &(d_true, _, _)) in out.starts_m_mut().iter_mut().zip(&truth) {
+            *s = if d_true > 0.0 { d_true - mu_m } else { 0.0 };
+        }
+    }
     raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut out).unwrap();
     let (mut depth_err_m, mut angle_deg, mut missed, mut hits) = (vec![], vec![], 0, 0);
-    for (i, &(d_true, n_true, shape)) in render(scene, &k, pose).iter().enumerate() {
+    for (i, &(d_true, n_true, shape)) in truth.iter().enumerate() {
         let d = out.depth_m()[i];
         if shape != 0 {
             continue;
@@ -103,7 +118,7 @@ fn compare(scene: &Scene, map: &VoxelMap, mu_m: f32, pose: &Pose) -> Figures {
         angle_p95_deg: percentile(angle_deg, 0.95),
     };
     eprintln!(
-        "{}: {} object pixels, {} missed; |depth error| median {:.2} mm, p95 {:.2} mm; {} \
+        "{} ({start:?}): {} object pixels, {} missed; |depth error| median {:.2} mm, p95 {:.2} mm; {} \
          normals, angle median {:.2}°, p95 {:.2}°",
         scene.name,
         f.hits,
@@ -128,10 +143,13 @@ fn exact_sphere_raycasts_to_exact_depth_and_normals() {
         shapes: scene.shapes[..1].to_vec(),
         poses: vec![],
     };
-    for mu_vox in [2.0, 4.0] {
+    for (mu_vox, start) in [2.0, 4.0]
+        .map(|m| [(m, Start::Range), (m, Start::Hinted)])
+        .concat()
+    {
         let mu_m = mu_vox * 0.01;
         let map = exact_map(&sphere.shapes[0], 0.01, mu_m, 0.4);
-        let f = compare(&sphere, &map, mu_m, &scene.poses[1]);
+        let f = compare(&sphere, &map, mu_m, &scene.poses[1], start);
         assert!(f.missed * 100 < f.hits, "{} missed", f.missed);
         assert!(f.depth_median_m < 0.0002, "median {}", f.depth_median_m);
         assert!(f.depth_p95_m < 0.0005, "p95 {}", f.depth_p95_m);
@@ -149,13 +167,21 @@ fn single_view_fusion_raycasts_to_its_own_depth() {
         poses: scene.poses[1..2].to_vec(),
     };
     let map = fuse(&one_view, 0.01);
-    let f = compare(&one_view, &map, TRUNCATION_VOX * 0.01, &one_view.poses[0]);
-    // Near the limb one view leaves the voxels behind the surface unobserved, so ~6 % of
-    // pixels miss and ~40 % have no normal; the rest must match closely.
-    assert!(f.missed * 10 < f.hits, "{} missed", f.missed);
-    assert!(f.normals * 2 > f.hits, "{} normals", f.normals);
-    assert!(f.depth_median_m < 0.0005, "median {}", f.depth_median_m);
-    assert!(f.angle_median_deg < 1.5, "angle {}", f.angle_median_deg);
+    for start in [Start::Range, Start::Hinted] {
+        let f = compare(
+            &one_view,
+            &map,
+            TRUNCATION_VOX * 0.01,
+            &one_view.poses[0],
+            start,
+        );
+        // Near the limb one view leaves the voxels behind the surface unobserved, so ~6 % of
+        // pixels miss and ~40 % have no normal; the rest must match closely.
+        assert!(f.missed * 10 < f.hits, "{} missed", f.missed);
+        assert!(f.normals * 2 > f.hits, "{} normals", f.normals);
+        assert!(f.depth_median_m < 0.0005, "median {}", f.depth_median_m);
+        assert!(f.angle_median_deg < 1.5, "angle {}", f.angle_median_deg);
+    }
 }
 
 /// Fused scenes seen from their second fusion pose. Depth is within a fifth of a voxel
@@ -166,8 +192,11 @@ fn single_view_fusion_raycasts_to_its_own_depth() {
 /// 0.7°, two 1.6°, three 3.4°); the exact-SDF test shows the raycast itself adds < 0.1°.
 fn check_fused(voxel_cm: usize) {
     let voxel_m = voxel_cm as f32 * 0.01;
-    for (scene, map) in fused_scenes(voxel_cm) {
-        let f = compare(scene, map, TRUNCATION_VOX * voxel_m, &scene.poses[1]);
+    let views = fused_scenes(voxel_cm)
+        .iter()
+        .flat_map(|sm| [(sm, Start::Range), (sm, Start::Hinted)]);
+    for ((scene, map), start) in views {
+        let f = compare(scene, map, TRUNCATION_VOX * voxel_m, &scene.poses[1], start);
         let name = scene.name;
         assert!(
             f.depth_median_m < 0.2 * voxel_m,

@@ -18,10 +18,48 @@ pub(super) const SUMS: usize = 29;
 /// Model pixels with a surface below which there is nothing to track against.
 const MIN_MODEL_PIXELS: usize = 100;
 
-/// Aligns the pyramid to `model` (raycast from `T_W_last` with intrinsics `k`); `bands` is
-/// scratch of at least `k.height / ROWS_PER_BAND + 1` entries.
-pub(super) fn align(
+/// A model pixel: the raycast hit in the world frame and its unit world normal; a zero normal
+/// marks a pixel without a usable surface.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct ModelPoint {
+    pub(super) p_W: [f32; 3],
+    pub(super) n_W: [f32; 3],
+}
+
+/// Fills `points` (one per model pixel) from the raycast `model` taken from `T_W_C` with
+/// intrinsics `k`: once per frame, so ICP iterations only look the points up. Returns the
+/// number of pixels with a surface.
+pub(super) fn model_points(
     model: &RaycastImage,
+    k: &Intrinsics,
+    T_W_C: &Pose,
+    points: &mut [ModelPoint],
+) -> usize {
+    let w = k.width as usize;
+    let mut surface = 0;
+    let pixels = model.depth_m().iter().zip(model.normals_W());
+    for (i, (out, (&d, &n))) in points.iter_mut().zip(pixels).enumerate() {
+        *out = if d > 0.0 && n != [0.0; 3] {
+            surface += 1;
+            let ray = k.ray_C((i % w) as f32, (i / w) as f32);
+            let p_W = T_W_C * nalgebra::Point3::from(ray * d);
+            ModelPoint {
+                p_W: p_W.coords.into(),
+                n_W: n,
+            }
+        } else {
+            ModelPoint::default()
+        };
+    }
+    surface
+}
+
+/// Aligns the pyramid to the model points (raycast from `T_W_last` with intrinsics `k`, with
+/// `surface` pixels of surface); `bands` is scratch of at least `k.height / ROWS_PER_BAND + 1`
+/// entries.
+pub(super) fn align(
+    model: &[ModelPoint],
+    surface: usize,
     pyramid: &Pyramid,
     k: &Intrinsics,
     T_W_last: &Pose,
@@ -35,27 +73,26 @@ pub(super) fn align(
         residual_m,
         inlier_share,
     };
-    if model.depth_m().iter().filter(|&&d| d > 0.0).count() < MIN_MODEL_PIXELS {
+    if surface < MIN_MODEL_PIXELS {
         return lost(Lost::NoModel, 0, 0.0, 0.0);
     }
     let association = Association {
         model,
         k,
-        T_W_last: *T_W_last,
         T_last_W: T_W_last.inverse(),
     };
     let mut T = *T_W_last;
     let mut iterations = 0;
     let (mut residual_m, mut inlier_share) = (0.0, 0.0);
     for level in (0..LEVELS).rev() {
-        let (Some(kl), depth) = (&pyramid.intrinsics[level], &pyramid.levels[level]) else {
+        let (Some(kl), points_C) = (&pyramid.intrinsics[level], &pyramid.points_C[level]) else {
             continue;
         };
         let gate_m = config.max_distance_m * (1u32 << level) as f32;
-        let valid = depth.iter().filter(|&&d| d > 0.0).count().max(1);
+        let valid = pyramid.valid[level].max(1);
         for _ in 0..config.iterations[level] {
             iterations += 1;
-            let sums = association.reduce(&T, kl, depth, gate_m, bands);
+            let sums = association.reduce(&T, kl, points_C, gate_m, bands);
             let count = sums[28];
             if count < 6.0 {
                 return lost(Lost::Degenerate, iterations, 0.0, 0.0);
@@ -91,42 +128,47 @@ pub(super) fn align(
     }
 }
 
-/// The model side of the association: the raycast and the pose it was taken from.
+/// The model side of the association: its points and the pose they were raycast from.
 struct Association<'a> {
-    model: &'a RaycastImage,
+    model: &'a [ModelPoint],
     k: &'a Intrinsics,
-    T_W_last: Pose,
     T_last_W: Pose,
 }
 
 impl Association<'_> {
-    /// The normal-equation sums of the level image `depth` (intrinsics `kl`) posed at `T`,
-    /// band by band in parallel, then added in band order.
+    /// The normal-equation sums of the level's camera points `points_C` (intrinsics `kl`)
+    /// posed at `T`, band by band in parallel, then added in band order.
     fn reduce(
         &self,
         T: &Pose,
         kl: &Intrinsics,
-        depth: &[f32],
+        points_C: &[[f32; 3]],
         gate_m: f32,
         bands: &mut [[f64; SUMS]],
     ) -> [f64; SUMS] {
         let (w, h) = (kl.width as usize, kl.height as usize);
         let n = h.div_ceil(ROWS_PER_BAND).min(bands.len());
+        let R_W_C = T.rotation.to_rotation_matrix().into_inner();
+        let t_W = T.translation.vector;
+        let T_last_C = self.T_last_W * T;
+        let R_last_C = T_last_C.rotation.to_rotation_matrix().into_inner();
+        let t_last = T_last_C.translation.vector;
         par::fill(&mut bands[..n], 1, &|band| {
-            let mut s = [0.0; SUMS];
+            let mut sums = Sums::default();
             let rows = band * ROWS_PER_BAND..((band + 1) * ROWS_PER_BAND).min(h);
-            for y in rows {
-                for x in 0..w {
-                    let d = depth[y * w + x];
-                    if d > 0.0 {
-                        let p_W = T * nalgebra::Point3::from(kl.ray_C(x as f32, y as f32) * d);
-                        if let Some((m_W, n_W)) = self.model_point(&p_W) {
-                            accumulate(&mut s, &p_W.coords, &m_W, &n_W, gate_m);
-                        }
-                    }
+            for &p in &points_C[rows.start * w..rows.end * w] {
+                if p[2] <= 0.0 {
+                    continue;
                 }
+                let p_C = Vector3::from(p);
+                let q = R_last_C * p_C + t_last;
+                let Some(m) = self.model_point(&q) else {
+                    continue;
+                };
+                let p_W = R_W_C * p_C + t_W;
+                sums.add(&p_W, m, gate_m);
             }
-            s
+            sums.finish()
         });
         let mut total = [0.0; SUMS];
         for band in &bands[..n] {
@@ -135,10 +177,9 @@ impl Association<'_> {
         total
     }
 
-    /// The model point and normal at the pixel `p_W` projects to, seen from the last pose.
+    /// The model pixel that the point `q` (in the last camera's frame) projects to.
     #[inline]
-    fn model_point(&self, p_W: &nalgebra::Point3<f32>) -> Option<(Vector3<f32>, Vector3<f32>)> {
-        let q = self.T_last_W * p_W;
+    fn model_point(&self, q: &Vector3<f32>) -> Option<&ModelPoint> {
         if q.z <= 0.0 {
             return None;
         }
@@ -148,46 +189,103 @@ impl Association<'_> {
         if !(u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32) {
             return None;
         }
-        let (u, v) = (u as usize, v as usize);
-        let i = v * k.width as usize + u;
-        let dm = *self.model.depth_m().get(i)?;
-        let n = Vector3::from(*self.model.normals_W().get(i)?);
-        if dm <= 0.0 || n == Vector3::zeros() {
-            return None;
-        }
-        let m_W = self.T_W_last * nalgebra::Point3::from(k.ray_C(u as f32, v as f32) * dm);
-        Some((m_W.coords, n))
+        let m = self.model.get(v as usize * k.width as usize + u as usize)?;
+        (m.n_W != [0.0; 3]).then_some(m)
     }
 }
 
-/// Adds one correspondence to the sums, unless it is farther apart than `gate_m`.
-#[inline]
-fn accumulate(
-    s: &mut [f64; SUMS],
-    p: &Vector3<f32>,
-    m: &Vector3<f32>,
-    n: &Vector3<f32>,
-    gate_m: f32,
-) {
-    let diff = p - m;
-    if diff.norm_squared() > gate_m * gate_m {
-        return;
-    }
-    let r = f64::from(n.dot(&diff));
-    let c = p.cross(n);
-    let j = [c.x, c.y, c.z, n.x, n.y, n.z].map(f64::from);
+/// Correspondences per batch of [`Sums`]: the Jacobian rows of a batch are summed lane by lane
+/// (vectorisable without reordering any sum), then added to the f64 totals.
+const BATCH: usize = 64;
+/// Independent partial sums per batch entry (a fixed order, whatever the vector width).
+const LANES: usize = 8;
+/// The (row, row) pairs of the 7 Jacobian-and-residual rows summed, in the order of the sums:
+/// the 21 upper-triangle entries of JJᵀ, then J·r, then r².
+const PAIRS: [(usize, usize); 28] = {
+    let mut pairs = [(0, 0); 28];
     let mut e = 0;
-    for a in 0..6 {
-        for b in a..6 {
-            s[e] += j[a] * j[b];
+    let mut a = 0;
+    while a < 6 {
+        let mut b = a;
+        while b < 6 {
+            pairs[e] = (a, b);
             e += 1;
+            b += 1;
+        }
+        a += 1;
+    }
+    while e < 27 {
+        pairs[e] = (e - 21, 6);
+        e += 1;
+    }
+    pairs[27] = (6, 6);
+    pairs
+};
+
+/// A band's running sums: a batch of Jacobian rows `[c, n, r]` (c = p × n), flushed into f64.
+struct Sums {
+    rows: [[f32; BATCH]; 7],
+    len: usize,
+    total: [f64; SUMS],
+}
+
+impl Default for Sums {
+    fn default() -> Self {
+        Sums {
+            rows: [[0.0; BATCH]; 7],
+            len: 0,
+            total: [0.0; SUMS],
         }
     }
-    for a in 0..6 {
-        s[21 + a] += j[a] * r;
+}
+
+impl Sums {
+    /// Adds the correspondence of the world point `p_W` and model point `m`, unless they are
+    /// farther apart than `gate_m`.
+    #[inline]
+    fn add(&mut self, p_W: &Vector3<f32>, m: &ModelPoint, gate_m: f32) {
+        let n = Vector3::from(m.n_W);
+        let diff = p_W - Vector3::from(m.p_W);
+        if diff.norm_squared() > gate_m * gate_m {
+            return;
+        }
+        let c = p_W.cross(&n);
+        let j = [c.x, c.y, c.z, n.x, n.y, n.z, n.dot(&diff)];
+        for (row, v) in self.rows.iter_mut().zip(j) {
+            row[self.len] = v;
+        }
+        self.len += 1;
+        if self.len == BATCH {
+            self.flush();
+        }
     }
-    s[27] += r * r;
-    s[28] += 1.0;
+
+    /// Sums the batch into the totals and empties it.
+    fn flush(&mut self) {
+        for row in &mut self.rows {
+            row[self.len..].fill(0.0);
+        }
+        for (total, &(a, b)) in self.total.iter_mut().zip(&PAIRS) {
+            let (x, y) = (&self.rows[a], &self.rows[b]);
+            let mut lanes = [0.0f32; LANES];
+            for (xs, ys) in x.chunks_exact(LANES).zip(y.chunks_exact(LANES)) {
+                for l in 0..LANES {
+                    lanes[l] += xs[l] * ys[l];
+                }
+            }
+            *total += lanes.iter().map(|&v| f64::from(v)).sum::<f64>();
+        }
+        self.total[28] += self.len as f64;
+        self.len = 0;
+    }
+
+    /// The totals, after the last batch.
+    fn finish(mut self) -> [f64; SUMS] {
+        if self.len > 0 {
+            self.flush();
+        }
+        self.total
+    }
 }
 
 /// ξ solving `(ΣJJᵀ) ξ = −ΣJr`, or `None` when the system is singular.

@@ -4,6 +4,10 @@
 //! pyramid. Simplification of InfiniTAM: no photometric term, and correspondences are gated by
 //! distance only (no normal-angle test, as the input normals are not computed).
 //!
+//! Per frame, the model's world points and the input's camera points are computed once, and
+//! the model's rays start just before the last frame's depth when the raycast is taken from
+//! that frame's pose (InfiniTAM bounds its rays by the projected blocks only).
+//!
 //! Deterministic: every reduction sums fixed row bands in band order, so the pose does not
 //! depend on the thread count. Buffers are sized at the first frame of an image size.
 
@@ -19,7 +23,7 @@ use alloc::vec::Vec;
 use pyramid::Pyramid;
 
 /// Tracking settings. `Default`: InfiniTAM's three levels and gates, KinectFusion's iteration
-/// counts.
+/// counts (InfiniTAM's 2 at the finest level lose frames after a 25° turn that 4 follow).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackingConfig {
     /// ICP iterations per pyramid level, finest first (levels halve the image each).
@@ -117,6 +121,10 @@ pub struct TrackReport {
 /// The tracker's reusable state: the model raycast and the depth pyramid.
 pub struct Tracker {
     model: Option<RaycastImage>,
+    /// The pose of the last tracked frame, whose depth the pyramid still holds until the next
+    /// frame's is built: a raycast from that same pose starts its rays just before that depth.
+    pyramid_T_W_C: Option<Pose>,
+    model_points: Vec<icp::ModelPoint>,
     pyramid: Pyramid,
     bands: Vec<[f64; icp::SUMS]>,
 }
@@ -132,6 +140,8 @@ impl Tracker {
     pub fn new() -> Self {
         Tracker {
             model: None,
+            pyramid_T_W_C: None,
+            model_points: Vec::new(),
             pyramid: Pyramid::default(),
             bands: Vec::new(),
         }
@@ -153,25 +163,46 @@ impl Tracker {
         let km = level_intrinsics(&k, MODEL_LEVEL);
         let model = match &mut self.model {
             Some(m) if m.width() == km.width && m.height() == km.height => m,
-            slot => slot.insert(RaycastImage::new(&km)),
+            slot => slot.insert(RaycastImage::with_starts(&km)),
         };
         let i = integration;
         let (mu, near, far) = (i.truncation_m, i.min_depth_m, i.max_depth_m);
+        let same_view = self.pyramid.intrinsics[MODEL_LEVEL] == Some(km);
+        if same_view && self.pyramid_T_W_C == Some(*T_W_last) {
+            let margin_m = RAY_START_MARGIN_TRUNCATIONS * mu;
+            self.pyramid
+                .ray_starts(MODEL_LEVEL, margin_m, model.starts_m_mut());
+        } else {
+            model.clear_starts();
+        }
         raycast(map, &km, T_W_last, mu, near, far, model)?;
         self.pyramid.build(frame, near, far);
+        self.pyramid_T_W_C = None;
         let bands = k.height as usize / icp::ROWS_PER_BAND + 1;
         self.bands.resize(bands, [0.0; icp::SUMS]);
-        let pyramid = &self.pyramid;
-        Ok(icp::align(
-            model,
-            pyramid,
+        self.model_points
+            .resize(model.depth_m().len(), icp::ModelPoint::default());
+        let surface = icp::model_points(model, &km, T_W_last, &mut self.model_points);
+        let report = icp::align(
+            &self.model_points,
+            surface,
+            &self.pyramid,
             &km,
             T_W_last,
             config,
             &mut self.bands,
-        ))
+        );
+        if report.lost.is_none() {
+            self.pyramid_T_W_C = Some(report.T_W_C);
+        }
+        Ok(report)
     }
 }
+
+/// Rays of the model raycast start this many truncation distances before the last frame's
+/// depth (the nearest in a pixel's 3 × 3 neighbourhood): the fused surface lies within the
+/// sensor noise of it, and the field is positive (free) that far in front.
+const RAY_START_MARGIN_TRUNCATIONS: f32 = 1.0;
 
 /// The pyramid level whose resolution the model is raycast at. Why: the raycast is most of
 /// tracking's time (about 4/5 at full resolution, 7-Scenes at 1 cm), and a half-resolution

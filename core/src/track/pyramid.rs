@@ -1,4 +1,6 @@
-//! The input depth pyramid: metres at full resolution, then each level a 2×2 reduction.
+//! The input depth pyramid: metres at full resolution, then each level a 2×2 reduction, and
+//! per level the camera-frame points (KinectFusion's vertex maps), computed once per frame
+//! rather than in every ICP iteration.
 
 use super::level_intrinsics;
 use crate::camera::{Frame, Intrinsics};
@@ -15,6 +17,10 @@ const EDGE_GATE_M: f32 = 0.03;
 #[derive(Default)]
 pub(super) struct Pyramid {
     pub(super) levels: [Vec<f32>; LEVELS],
+    /// Camera-frame point of each pixel per level, metres; the origin where there is no depth.
+    pub(super) points_C: [Vec<[f32; 3]>; LEVELS],
+    /// Pixels with depth per level.
+    pub(super) valid: [usize; LEVELS],
     pub(super) intrinsics: [Option<Intrinsics>; LEVELS],
 }
 
@@ -52,6 +58,44 @@ impl Pyramid {
                 let (sum, n) = kept.fold((0.0, 0.0), |(s, n), &d| (s + d, n + 1.0));
                 *out = if n > 0.0 { sum / n } else { 0.0 };
             }
+        }
+        for l in 0..LEVELS {
+            let kl = level_intrinsics(&k, l);
+            let w = kl.width as usize;
+            self.points_C[l].resize(kl.pixel_count(), [0.0; 3]);
+            let (fx_inv, fy_inv) = (1.0 / kl.fx, 1.0 / kl.fy);
+            let pixels = self.points_C[l].iter_mut().zip(&self.levels[l]);
+            for (i, (p, &d)) in pixels.enumerate() {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                *p = [(x - kl.cx) * fx_inv * d, (y - kl.cy) * fy_inv * d, d];
+            }
+            self.valid[l] = self.levels[l].iter().filter(|&&d| d > 0.0).count();
+        }
+    }
+
+    /// Writes into `starts_m` (one per pixel of `level`) the nearest depth of each pixel's
+    /// 3 × 3 neighbourhood less `margin_m`, or 0 where the neighbourhood has no depth or the
+    /// start would not be in front of the camera.
+    pub(super) fn ray_starts(&self, level: usize, margin_m: f32, starts_m: &mut [f32]) {
+        let Some(k) = self.intrinsics[level] else {
+            starts_m.fill(0.0);
+            return;
+        };
+        let (w, h) = (k.width as usize, k.height as usize);
+        let depth = &self.levels[level];
+        for (i, start) in starts_m.iter_mut().enumerate().take(w * h) {
+            let (x, y) = (i % w, i / w);
+            let mut nearest = f32::INFINITY;
+            for ny in y.saturating_sub(1)..(y + 2).min(h) {
+                for nx in x.saturating_sub(1)..(x + 2).min(w) {
+                    let d = depth[ny * w + nx];
+                    if d > 0.0 && d < nearest {
+                        nearest = d;
+                    }
+                }
+            }
+            let s = nearest - margin_m;
+            *start = if s.is_finite() && s > 0.0 { s } else { 0.0 };
         }
     }
 }
