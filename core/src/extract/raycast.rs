@@ -36,6 +36,8 @@ pub struct RaycastImage {
     range_m: Vec<[f32; 2]>,
     /// Camera z to start each ray at, metres (0: the tile range's start); empty when unset.
     starts_m: Vec<f32>,
+    /// Whether rays compute the TSDF normal at their hit (else `normals_W` stays zero).
+    with_normals: bool,
 }
 
 impl RaycastImage {
@@ -53,14 +55,17 @@ impl RaycastImage {
                     * intrinsics.height.div_ceil(TILE_PX) as usize
             ],
             starts_m: Vec::new(),
+            with_normals: true,
         }
     }
 
-    /// [`Self::new`]'s buffers and the start depths' (unset), so that setting them later
-    /// does not allocate.
-    pub fn with_starts(intrinsics: &Intrinsics) -> Self {
+    /// An image for a tracker: depth only (normals stay zero: six trilinear samples a hit, a
+    /// third of the raycast, where a tracker can take them from neighbouring depths), with
+    /// room for start depths so that setting them does not allocate.
+    pub fn depth_only(intrinsics: &Intrinsics) -> Self {
         let mut image = Self::new(intrinsics);
         image.starts_m.reserve_exact(image.depth_m.len());
+        image.with_normals = false;
         image
     }
 
@@ -87,7 +92,8 @@ impl RaycastImage {
         &self.depth_m
     }
 
-    /// World-frame unit normals, row-major; zero where unknown.
+    /// World-frame unit normals, row-major; zero where unknown or not computed
+    /// ([`Self::depth_only`]).
     pub fn normals_W(&self) -> &[[f32; 3]] {
         &self.normals_W
     }
@@ -160,14 +166,14 @@ pub fn raycast(
         par::Chunks::new(&mut out.depth_m, width),
         par::Chunks::new(&mut out.normals_W, width),
     );
-    let starts_m = &out.starts_m;
+    let (starts_m, with_normals) = (&out.starts_m, out.with_normals);
     par::for_each_part(rows, 4, &|row, (depth, normals)| {
         let mut sampler = Sampler::new(map);
         let starts = starts_m.get(row * width..(row + 1) * width);
         for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
             let start_m = starts.map_or(0.0, |s| s[col]);
             let (hit_depth_m, normal_W) =
-                march.pixel(&mut sampler, col as f32, row as f32, start_m);
+                march.pixel(&mut sampler, col as f32, row as f32, start_m, with_normals);
             *d = hit_depth_m;
             *n = normal_W;
         }
@@ -181,6 +187,8 @@ struct Ray<F> {
     len: f32,
     dir_W: [f32; 3],
     at: F,
+    /// Whether the hit's normal is wanted.
+    with_normal: bool,
 }
 
 /// Frame-constant state of the march.
@@ -203,7 +211,14 @@ struct March<'a> {
 impl March<'_> {
     /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none),
     /// marching from camera z `start_m` when it lies in the tile's range (0: from its start).
-    fn pixel(&self, sampler: &mut Sampler, u: f32, v: f32, start_m: f32) -> (f32, [f32; 3]) {
+    fn pixel(
+        &self,
+        sampler: &mut Sampler,
+        u: f32,
+        v: f32,
+        start_m: f32,
+        with_normal: bool,
+    ) -> (f32, [f32; 3]) {
         let ray_C = self.intrinsics.ray_C(u, v);
         let len = ray_C.norm();
         let d = self.R_W_C * (ray_C / len);
@@ -220,7 +235,12 @@ impl March<'_> {
         // Already clamped to [min_depth_m, max_depth_m]; empty tiles give t > t_far.
         let [near_m, far_m] = self.range_m[tile];
         let t_far = far_m * len;
-        let ray = Ray { len, dir_W, at };
+        let ray = Ray {
+            len,
+            dir_W,
+            at,
+            with_normal,
+        };
         let hinted = (start_m > near_m && start_m < far_m)
             .then(|| self.march(sampler, &ray, start_m * len, t_far, true))
             .flatten();
@@ -285,8 +305,8 @@ impl March<'_> {
             if depth_m > self.max_depth_m {
                 break;
             }
-            let normal = sampler.normal(at(t_hit)).unwrap_or([0.0; 3]);
-            return Some((depth_m, normal));
+            let normal = ray.with_normal.then(|| sampler.normal(at(t_hit))).flatten();
+            return Some((depth_m, normal.unwrap_or([0.0; 3])));
         }
         None
     }
@@ -393,7 +413,7 @@ mod tests {
     }
 
     #[test]
-    fn rays_started_inside_a_surface_march_again_from_the_range() {
+    fn rays_started_inside_a_surface_march_again_and_depth_only_images_match() {
         use crate::extract::test_scenes::fused_scenes;
         let (scene, map) = &fused_scenes(2)[1];
         let (k, mu_m) = (intrinsics(), 0.04);
@@ -418,6 +438,11 @@ mod tests {
         let pixels = behind.depth_m().iter().zip(full.depth_m());
         let same = pixels.filter(|(a, b)| a.to_bits() == b.to_bits()).count();
         assert!(same * 100 > 99 * full.depth_m().len(), "{same}");
+        // A depth-only image has the same depths and no normals.
+        let mut depth_only = RaycastImage::depth_only(&k);
+        raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut depth_only).unwrap();
+        assert_eq!(depth_only.depth_m(), full.depth_m());
+        assert!(depth_only.normals_W().iter().all(|&n| n == [0.0; 3]));
         // Cleared starts give the full march's image bit for bit.
         let mut cleared = started(-mu_m);
         assert_ne!(cleared.depth_m(), full.depth_m());

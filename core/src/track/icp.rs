@@ -6,7 +6,6 @@
 use super::pyramid::{Pyramid, LEVELS};
 use super::{Lost, TrackReport, TrackingConfig};
 use crate::camera::{Intrinsics, Pose};
-use crate::extract::RaycastImage;
 use crate::par;
 use nalgebra::{Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
@@ -26,29 +25,49 @@ pub(super) struct ModelPoint {
     pub(super) n_W: [f32; 3],
 }
 
-/// Fills `points` (one per model pixel) from the raycast `model` taken from `T_W_C` with
-/// intrinsics `k`: once per frame, so ICP iterations only look the points up. Returns the
-/// number of pixels with a surface.
+/// Fills `points` (one per model pixel) from the raycast depth `depth` taken from `T_W_C` with
+/// intrinsics `k`: once per frame, so ICP iterations only look the points up. Normals are the
+/// cross product of the neighbours' differences (InfiniTAM's model normals), facing the camera;
+/// a pixel without its four neighbours has none. Returns the number of pixels with a normal.
 pub(super) fn model_points(
-    model: &RaycastImage,
+    depth: &[f32],
     k: &Intrinsics,
     T_W_C: &Pose,
     points: &mut [ModelPoint],
 ) -> usize {
-    let w = k.width as usize;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let point_C = |x: usize, y: usize| {
+        let d = depth[y * w + x];
+        (d > 0.0).then(|| k.ray_C(x as f32, y as f32) * d)
+    };
+    let R_W_C = T_W_C.rotation.to_rotation_matrix().into_inner();
     let mut surface = 0;
-    let pixels = model.depth_m().iter().zip(model.normals_W());
-    for (i, (out, (&d, &n))) in points.iter_mut().zip(pixels).enumerate() {
-        *out = if d > 0.0 && n != [0.0; 3] {
-            surface += 1;
-            let ray = k.ray_C((i % w) as f32, (i / w) as f32);
-            let p_W = T_W_C * nalgebra::Point3::from(ray * d);
-            ModelPoint {
-                p_W: p_W.coords.into(),
-                n_W: n,
-            }
-        } else {
-            ModelPoint::default()
+    for (i, out) in points.iter_mut().enumerate().take(w * h) {
+        let (x, y) = (i % w, i / w);
+        *out = ModelPoint::default();
+        if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+            continue;
+        }
+        let (Some(p), Some(l), Some(r), Some(u), Some(d)) = (
+            point_C(x, y),
+            point_C(x - 1, y),
+            point_C(x + 1, y),
+            point_C(x, y - 1),
+            point_C(x, y + 1),
+        ) else {
+            continue;
+        };
+        let n = (r - l).cross(&(d - u));
+        let norm = n.norm();
+        if !(norm > 0.0 && norm.is_finite()) {
+            continue;
+        }
+        let n_C = if n.dot(&p) > 0.0 { -n / norm } else { n / norm };
+        let p_W = T_W_C * nalgebra::Point3::from(p);
+        surface += 1;
+        *out = ModelPoint {
+            p_W: p_W.coords.into(),
+            n_W: (R_W_C * n_C).into(),
         };
     }
     surface
@@ -302,4 +321,52 @@ fn solve(s: &[f64; SUMS]) -> Option<Vector6<f64>> {
     let b = Vector6::from_fn(|i, _| -s[21 + i]);
     let xi = a.cholesky()?.solve(&b);
     xi.iter().all(|v| v.is_finite()).then_some(xi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    /// A tilted plane's raycast depth gives its normal, facing the camera, at every inner pixel
+    /// and none on the border or next to a hole.
+    #[test]
+    fn model_normals_are_the_planes_and_face_the_camera() {
+        let k = Intrinsics {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 15.5,
+            cy: 11.5,
+            width: 32,
+            height: 24,
+        };
+        // The plane n·p = 2 with n = (0, 0.6, 0.8) (camera frame), seen along +z.
+        let n_C = Vector3::new(0.0, 0.6, 0.8);
+        let mut depth: alloc::vec::Vec<f32> = (0..k.pixel_count())
+            .map(|i| 2.0 / n_C.dot(&k.ray_C((i % 32) as f32, (i / 32) as f32)))
+            .collect();
+        depth[5 * 32 + 7] = 0.0;
+        let T_W_C = Pose::from_parts(
+            Translation3::new(1.0, 2.0, 3.0),
+            UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0),
+        );
+        let mut points = vec![ModelPoint::default(); k.pixel_count()];
+        let surface = model_points(&depth, &k, &T_W_C, &mut points);
+        let expected_W = T_W_C.rotation * -n_C;
+        assert_eq!(surface, 30 * 22 - 5);
+        for (i, m) in points.iter().enumerate() {
+            let (x, y) = (i % 32, i / 32);
+            let border = x == 0 || y == 0 || x == 31 || y == 23;
+            let by_hole = (x as i32 - 7).abs() + (y as i32 - 5).abs() <= 1;
+            if border || by_hole {
+                assert_eq!(m.n_W, [0.0; 3], "({x}, {y})");
+                continue;
+            }
+            let err = (Vector3::from(m.n_W) - expected_W).norm();
+            assert!(err < 1e-3, "({x}, {y}): {err}");
+            let p_C = k.ray_C(x as f32, y as f32) * depth[i];
+            let p_W = T_W_C * nalgebra::Point3::from(p_C);
+            assert!((Vector3::from(m.p_W) - p_W.coords).norm() < 1e-5);
+        }
+    }
 }

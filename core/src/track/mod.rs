@@ -4,9 +4,10 @@
 //! pyramid. Simplification of InfiniTAM: no photometric term, and correspondences are gated by
 //! distance only (no normal-angle test, as the input normals are not computed).
 //!
-//! Per frame, the model's world points and the input's camera points are computed once, and
-//! the model's rays start just before the last frame's depth when the raycast is taken from
-//! that frame's pose (InfiniTAM bounds its rays by the projected blocks only).
+//! Per frame, the model's world points and normals (from neighbouring raycast depths, as
+//! InfiniTAM's) and the input's camera points are computed once, and the model's rays start
+//! just before the last frame's depth when the raycast is taken from that frame's pose
+//! (InfiniTAM bounds its rays by the projected blocks only).
 //!
 //! Deterministic: every reduction sums fixed row bands in band order, so the pose does not
 //! depend on the thread count. Buffers are sized at the first frame of an image size.
@@ -163,7 +164,7 @@ impl Tracker {
         let km = level_intrinsics(&k, MODEL_LEVEL);
         let model = match &mut self.model {
             Some(m) if m.width() == km.width && m.height() == km.height => m,
-            slot => slot.insert(RaycastImage::with_starts(&km)),
+            slot => slot.insert(RaycastImage::depth_only(&km)),
         };
         let i = integration;
         let (mu, near, far) = (i.truncation_m, i.min_depth_m, i.max_depth_m);
@@ -182,7 +183,7 @@ impl Tracker {
         self.bands.resize(bands, [0.0; icp::SUMS]);
         self.model_points
             .resize(model.depth_m().len(), icp::ModelPoint::default());
-        let surface = icp::model_points(model, &km, T_W_last, &mut self.model_points);
+        let surface = icp::model_points(model.depth_m(), &km, T_W_last, &mut self.model_points);
         let report = icp::align(
             &self.model_points,
             surface,
