@@ -269,6 +269,10 @@ impl BlockStore for SlabStore {
         Ok(Some(n))
     }
 
+    fn contains(&self, coord: BlockCoord) -> bool {
+        self.index.iter().any(|e| e.0 == coord)
+    }
+
     fn remove(&mut self, coord: BlockCoord) -> svseg_core::Result<()> {
         if let Some(i) = self.index.iter().position(|e| e.0 == coord) {
             self.free.push(self.index.swap_remove(i).1);
@@ -367,6 +371,9 @@ fn store_failures_are_typed_and_lose_nothing() {
                 b[..n].iter_mut().take(4).for_each(|x| *x = 0xff);
             }
             Ok(n)
+        }
+        fn contains(&self, c: BlockCoord) -> bool {
+            self.inner.contains(c)
         }
         fn remove(&mut self, c: BlockCoord) -> svseg_core::Result<()> {
             self.inner.remove(c)

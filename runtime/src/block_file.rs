@@ -69,6 +69,10 @@ impl BlockStore for FileStore {
         Ok(Some(n))
     }
 
+    fn contains(&self, coord: BlockCoord) -> bool {
+        self.index.contains_key(&coord)
+    }
+
     fn remove(&mut self, coord: BlockCoord) -> svseg_core::Result<()> {
         self.index.remove(&coord);
         Ok(())
@@ -101,11 +105,13 @@ mod tests {
         assert_eq!(store.get([-4, 0, 9], &mut buf).unwrap(), Some(11));
         assert_eq!(&buf[..11], b"other block");
         assert_eq!(store.get([0, 0, 0], &mut buf).unwrap(), None);
+        assert!(store.contains([1, 2, 3]) && !store.contains([0, 0, 0]));
         let mut coords = vec![];
         store.for_each_coord(&mut |c| coords.push(c));
         assert_eq!(coords, vec![[-4, 0, 9], [1, 2, 3]]);
         store.remove([1, 2, 3]).unwrap();
         assert_eq!(store.get([1, 2, 3], &mut buf).unwrap(), None);
+        assert!(!store.contains([1, 2, 3]));
         assert_eq!(store.file_bytes(), 30);
         let mut small = [0u8; 4];
         assert!(matches!(

@@ -227,13 +227,8 @@ impl Evictor {
             for k in (0..27).filter(|&k| near.get(k).is_none()) {
                 let o = crate::map::NearBlocks::offset(k);
                 let at = [0, 1, 2].map(|a| c[a].wrapping_add(o[a]));
-                match self.store.get(at, self.buffers.read_buffer()) {
-                    Ok(Some(_)) => {}
-                    Ok(None) => continue,
-                    Err(_) => {
-                        self.report.store_errors += 1;
-                        continue;
-                    }
+                if !self.store.contains(at) {
+                    continue;
                 }
                 if let crate::map::BlockSlot::Allocated(i) = map.find_or_allocate(at) {
                     // An error is counted and frees the block again; the record stays.

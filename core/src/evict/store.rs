@@ -16,6 +16,9 @@ pub trait BlockStore: Send + Sync {
     /// Copies block `coord`'s record into `buf` (at least [`crate::evict::max_record_bytes`]
     /// long) and returns its length; `None` when the store holds none.
     fn get(&mut self, coord: BlockCoord, buf: &mut [u8]) -> Result<Option<usize>>;
+    /// Whether the store holds a record of block `coord`; asked before reading one, so it
+    /// should cost no I/O.
+    fn contains(&self, coord: BlockCoord) -> bool;
     /// Forgets block `coord`'s record (nothing when there is none).
     fn remove(&mut self, coord: BlockCoord) -> Result<()>;
     /// Calls `f` with the coordinate of every record held, in an order fixed by the store.
@@ -66,6 +69,10 @@ impl BlockStore for MemoryStore {
         Ok(Some(record.len()))
     }
 
+    fn contains(&self, coord: BlockCoord) -> bool {
+        self.records.contains_key(&coord)
+    }
+
     fn remove(&mut self, coord: BlockCoord) -> Result<()> {
         self.records.remove(&coord);
         Ok(())
@@ -77,5 +84,34 @@ impl BlockStore for MemoryStore {
 
     fn len(&self) -> usize {
         self.records.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alloc::vec;
+
+    #[test]
+    fn memory_records_round_trip_and_the_latest_wins() {
+        let mut store = MemoryStore::new();
+        let mut buf = vec![0u8; 32];
+        store.put([1, 2, 3], b"first").unwrap();
+        store.put([-4, 0, 9], b"other").unwrap();
+        store.put([1, 2, 3], b"second one").unwrap();
+        assert_eq!((store.len(), store.record_bytes()), (2, 15));
+        assert_eq!(store.get([1, 2, 3], &mut buf).unwrap(), Some(10));
+        assert_eq!(&buf[..10], b"second one");
+        assert!(store.contains([-4, 0, 9]) && !store.contains([0, 0, 0]));
+        assert_eq!(store.get([0, 0, 0], &mut buf).unwrap(), None);
+        let mut coords = vec![];
+        store.for_each_coord(&mut |c| coords.push(c));
+        assert_eq!(coords, vec![[-4, 0, 9], [1, 2, 3]]);
+        store.remove([1, 2, 3]).unwrap();
+        assert!(!store.contains([1, 2, 3]));
+        assert_eq!(
+            store.get([-4, 0, 9], &mut [0u8; 2]),
+            Err(crate::Error::Store("record longer than the read buffer"))
+        );
     }
 }
