@@ -22,17 +22,21 @@ fn frame<'a>(s: &'a room::Shot, T_W_C: Isometry3<f32>) -> Frame<'a> {
 /// Tracks every frame after the first from the previous estimate and fuses it at the estimate;
 /// returns the reports.
 fn walk(shots: &[room::Shot]) -> Vec<TrackReport> {
+    walk_with(shots, &TrackingConfig::default())
+}
+
+/// [`walk`] with the given tracking settings.
+fn walk_with(shots: &[room::Shot], tracking: &TrackingConfig) -> Vec<TrackReport> {
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
     let mut integrator = Integrator::new(map.capacity()).unwrap();
     let mut tracker = Tracker::new();
-    let tracking = TrackingConfig::default();
     let mut pose = shots[0].pose;
     let mut reports = Vec::new();
     for (i, s) in shots.iter().enumerate() {
         if i > 0 {
             let r = tracker
-                .track(&map, &frame(s, pose), &pose, &config.integration, &tracking)
+                .track(&map, &frame(s, pose), &pose, &config.integration, tracking)
                 .unwrap();
             pose = r.T_W_C;
             reports.push(r);
@@ -46,8 +50,37 @@ fn walk(shots: &[room::Shot]) -> Vec<TrackReport> {
 
 #[test]
 fn tracked_poses_stay_within_a_centimetre_of_the_rendered_ones() {
+    check_walk(&TrackingConfig::default());
+}
+
+/// The photometric term, weighted as Open3D's hybrid odometry, keeps the walk as close; a
+/// negative or NaN weight is refused.
+#[test]
+fn photometric_tracking_stays_within_a_centimetre_and_bad_weights_are_refused() {
+    let hybrid = TrackingConfig {
+        photometric_weight: 0.033,
+        ..TrackingConfig::default()
+    };
+    assert_eq!(hybrid.validate(), Ok(()));
+    check_walk(&hybrid);
+    for w in [-0.1, f32::NAN] {
+        let bad = TrackingConfig {
+            photometric_weight: w,
+            ..TrackingConfig::default()
+        };
+        assert_eq!(
+            bad.validate(),
+            Err(svseg_core::Error::InvalidConfig(
+                "tracking.photometric_weight"
+            ))
+        );
+    }
+}
+
+/// A 16-shot walk tracked with `tracking` stays within a centimetre and half a degree.
+fn check_walk(tracking: &TrackingConfig) {
     let shots = room::shots(16);
-    let reports = walk(&shots);
+    let reports = walk_with(&shots, tracking);
     let mut worst = (0f32, 0f32);
     for (r, s) in reports.iter().zip(&shots[1..]) {
         assert_eq!(r.lost, None, "{r:?}");
@@ -73,7 +106,11 @@ fn one_and_two_threads_track_to_the_same_pose() {
             .num_threads(threads)
             .build()
             .unwrap();
-        pool.install(|| walk(&shots))
+        let hybrid = TrackingConfig {
+            photometric_weight: 0.033,
+            ..TrackingConfig::default()
+        };
+        pool.install(|| [walk(&shots), walk_with(&shots, &hybrid)].concat())
     };
     let (one, two) = (run(1), run(2));
     for (a, b) in one.iter().zip(&two) {

@@ -143,6 +143,36 @@ impl<'a> Sampler<'a> {
     }
 }
 
+impl Sampler<'_> {
+    /// Luma (Rec. 601, 0..1) of the fused colour at `p_W`: trilinear over the cell when all
+    /// eight voxels hold colour, else the nearest voxel's; `None` when that has none.
+    pub fn intensity(&mut self, p_W: [f32; 3]) -> Option<f32> {
+        let luma = |v: &Voxel| {
+            let [r, g, b] = v.rgb.map(f32::from);
+            (0.299 * r + 0.587 * g + 0.114 * b) * (1.0 / 255.0)
+        };
+        let q = self.voxel_coords(p_W);
+        let base = q.map(floor_i32);
+        if let Some(cell) = self.cell_voxels(base) {
+            if cell.iter().all(|v| v.colour_weight > 0) {
+                let c = cell.map(luma);
+                let [tx, ty, tz] = [0, 1, 2].map(|a| q[a] - base[a] as f32);
+                let x00 = c[0] + (c[1] - c[0]) * tx;
+                let x10 = c[2] + (c[3] - c[2]) * tx;
+                let x01 = c[4] + (c[5] - c[4]) * tx;
+                let x11 = c[6] + (c[7] - c[6]) * tx;
+                let y0 = x00 + (x10 - x00) * ty;
+                let y1 = x01 + (x11 - x01) * ty;
+                return Some(y0 + (y1 - y0) * tz);
+            }
+        }
+        let v = q.map(|c| floor_i32(c + 0.5));
+        let (b, l) = VoxelMap::split_voxel_index(v);
+        let voxel = &self.block(b)?.voxels[l];
+        (voxel.colour_weight > 0).then(|| luma(voxel))
+    }
+}
+
 /// Local-index offsets of a cell's corners from its lowest one, in `cell_voxels`' order.
 const CELL_OFFSETS: [usize; 8] = {
     let side = crate::map::BLOCK_SIDE;

@@ -38,6 +38,10 @@ pub struct RaycastImage {
     starts_m: Vec<f32>,
     /// Whether rays compute the TSDF normal at their hit (else `normals_W` stays zero).
     with_normals: bool,
+    /// Luma of the fused colour at the hit, 0..1, −1 where unknown or not computed.
+    intensity: Vec<f32>,
+    /// Whether rays compute `intensity` ([`Self::for_tracking`]).
+    with_intensity: bool,
 }
 
 impl RaycastImage {
@@ -56,17 +60,26 @@ impl RaycastImage {
             ],
             starts_m: Vec::new(),
             with_normals: true,
+            intensity: vec![-1.0; n],
+            with_intensity: false,
         }
     }
 
-    /// An image for a tracker: depth only (normals stay zero: six trilinear samples a hit, a
-    /// third of the raycast, where a tracker can take them from neighbouring depths), with
-    /// room for start depths so that setting them does not allocate.
-    pub fn depth_only(intrinsics: &Intrinsics) -> Self {
+    /// An image for a tracker: depth and the fused colour's intensity, no normals (six
+    /// trilinear samples a hit, a third of the raycast, where a tracker can take them from
+    /// neighbouring depths), and room for start depths so that setting them does not allocate.
+    pub fn for_tracking(intrinsics: &Intrinsics) -> Self {
         let mut image = Self::new(intrinsics);
         image.starts_m.reserve_exact(image.depth_m.len());
         image.with_normals = false;
+        image.with_intensity = true;
         image
+    }
+
+    /// Luma (Rec. 601) of the fused colour at each hit, 0..1, row-major; −1 where there is no
+    /// hit or no colour, and everywhere unless made [`Self::for_tracking`].
+    pub fn intensity(&self) -> &[f32] {
+        &self.intensity
     }
 
     /// Per-pixel camera z at which the next raycasts start their rays, metres, row-major;
@@ -93,7 +106,7 @@ impl RaycastImage {
     }
 
     /// World-frame unit normals, row-major; zero where unknown or not computed
-    /// ([`Self::depth_only`]).
+    /// ([`Self::for_tracking`]).
     pub fn normals_W(&self) -> &[[f32; 3]] {
         &self.normals_W
     }
@@ -162,23 +175,47 @@ pub fn raycast(
         max_depth_m,
     };
     let width = intrinsics.width as usize;
+    let wanted = Wanted {
+        normal: out.with_normals,
+        intensity: out.with_intensity,
+    };
     let rows = (
         par::Chunks::new(&mut out.depth_m, width),
         par::Chunks::new(&mut out.normals_W, width),
+        par::Chunks::new(&mut out.intensity, width),
     );
-    let (starts_m, with_normals) = (&out.starts_m, out.with_normals);
-    par::for_each_part(rows, 4, &|row, (depth, normals)| {
+    let starts_m = &out.starts_m;
+    par::for_each_part(rows, 4, &|row, (depth, normals, intensity)| {
         let mut sampler = Sampler::new(map);
         let starts = starts_m.get(row * width..(row + 1) * width);
-        for (col, (d, n)) in depth.iter_mut().zip(normals.iter_mut()).enumerate() {
+        let pixels = depth
+            .iter_mut()
+            .zip(normals.iter_mut())
+            .zip(intensity.iter_mut());
+        for (col, ((d, n), i)) in pixels.enumerate() {
             let start_m = starts.map_or(0.0, |s| s[col]);
-            let (hit_depth_m, normal_W) =
-                march.pixel(&mut sampler, col as f32, row as f32, start_m, with_normals);
-            *d = hit_depth_m;
-            *n = normal_W;
+            let hit = march.pixel(&mut sampler, col as f32, row as f32, start_m, wanted);
+            (*d, *n, *i) = (hit.depth_m, hit.normal_W, hit.intensity);
         }
     });
     Ok(())
+}
+
+/// What a ray computes at its hit besides the depth.
+#[derive(Clone, Copy)]
+struct Wanted {
+    normal: bool,
+    intensity: bool,
+}
+
+/// One ray's result.
+struct Hit {
+    /// Camera z, metres; 0 = no hit.
+    depth_m: f32,
+    /// Zero when unknown or not wanted.
+    normal_W: [f32; 3],
+    /// −1 when unknown or not wanted.
+    intensity: f32,
 }
 
 /// One pixel's ray: its length per unit of camera z, its world direction, and the world point
@@ -187,8 +224,6 @@ struct Ray<F> {
     len: f32,
     dir_W: [f32; 3],
     at: F,
-    /// Whether the hit's normal is wanted.
-    with_normal: bool,
 }
 
 /// Frame-constant state of the march.
@@ -209,16 +244,9 @@ struct March<'a> {
 }
 
 impl March<'_> {
-    /// Camera z of the first surface along pixel `(u, v)` and the normal there (0, 0 if none),
-    /// marching from camera z `start_m` when it lies in the tile's range (0: from its start).
-    fn pixel(
-        &self,
-        sampler: &mut Sampler,
-        u: f32,
-        v: f32,
-        start_m: f32,
-        with_normal: bool,
-    ) -> (f32, [f32; 3]) {
+    /// The first surface along pixel `(u, v)`, marching from camera z `start_m` when it lies
+    /// in the tile's range (0: from its start).
+    fn pixel(&self, sampler: &mut Sampler, u: f32, v: f32, start_m: f32, wanted: Wanted) -> Hit {
         let ray_C = self.intrinsics.ray_C(u, v);
         let len = ray_C.norm();
         let d = self.R_W_C * (ray_C / len);
@@ -235,23 +263,31 @@ impl March<'_> {
         // Already clamped to [min_depth_m, max_depth_m]; empty tiles give t > t_far.
         let [near_m, far_m] = self.range_m[tile];
         let t_far = far_m * len;
-        let ray = Ray {
-            len,
-            dir_W,
-            at,
-            with_normal,
-        };
+        let ray = Ray { len, dir_W, at };
         let hinted = (start_m > near_m && start_m < far_m)
             .then(|| self.march(sampler, &ray, start_m * len, t_far, true))
             .flatten();
-        hinted
-            .or_else(|| self.march(sampler, &ray, near_m * len, t_far, false))
-            .unwrap_or((0.0, [0.0; 3]))
+        let Some(t_hit) = hinted.or_else(|| self.march(sampler, &ray, near_m * len, t_far, false))
+        else {
+            return Hit {
+                depth_m: 0.0,
+                normal_W: [0.0; 3],
+                intensity: -1.0,
+            };
+        };
+        let p = (ray.at)(t_hit);
+        let normal_W = wanted.normal.then(|| sampler.normal(p)).flatten();
+        let intensity = wanted.intensity.then(|| sampler.intensity(p)).flatten();
+        Hit {
+            depth_m: t_hit / len,
+            normal_W: normal_W.unwrap_or([0.0; 3]),
+            intensity: intensity.unwrap_or(-1.0),
+        }
     }
 
-    /// Camera z and normal of the first surface `ray` meets between ray lengths `t` and
-    /// `t_far`, if any. With `hinted`, a first known sample inside a surface ends the march
-    /// (`None`) instead of being stepped through.
+    /// Ray length of the first surface `ray` meets between ray lengths `t` and `t_far`, if any
+    /// (and nearer than the depth range's end). With `hinted`, a first known sample inside a
+    /// surface ends the march (`None`) instead of being stepped through.
     fn march(
         &self,
         sampler: &mut Sampler,
@@ -259,7 +295,7 @@ impl March<'_> {
         mut t: f32,
         t_far: f32,
         hinted: bool,
-    ) -> Option<(f32, [f32; 3])> {
+    ) -> Option<f32> {
         let (len, dir_W, at) = (ray.len, ray.dir_W, &ray.at);
         let voxel_m = self.map.voxel_size_m();
         // Ray length of the last positive sample, reset whenever knowledge is lost.
@@ -301,12 +337,10 @@ impl March<'_> {
             let t_hit = self
                 .refine(sampler, at, t_free, t)
                 .unwrap_or((t + sdf * self.mu_m).max(t_free));
-            let depth_m = t_hit / len;
-            if depth_m > self.max_depth_m {
+            if t_hit / len > self.max_depth_m {
                 break;
             }
-            let normal = ray.with_normal.then(|| sampler.normal(at(t_hit))).flatten();
-            return Some((depth_m, normal.unwrap_or([0.0; 3])));
+            return Some(t_hit);
         }
         None
     }
@@ -439,7 +473,7 @@ mod tests {
         let same = pixels.filter(|(a, b)| a.to_bits() == b.to_bits()).count();
         assert!(same * 100 > 99 * full.depth_m().len(), "{same}");
         // A depth-only image has the same depths and no normals.
-        let mut depth_only = RaycastImage::depth_only(&k);
+        let mut depth_only = RaycastImage::for_tracking(&k);
         raycast(map, &k, pose, mu_m, 0.2, 3.0, &mut depth_only).unwrap();
         assert_eq!(depth_only.depth_m(), full.depth_m());
         assert!(depth_only.normals_W().iter().all(|&n| n == [0.0; 3]));

@@ -1,7 +1,13 @@
-//! `align`: point-to-plane ICP with projective data association, coarse to fine. Each input
-//! point `p_W = T · p_C` is projected into the model raycast (seen from the last pose); the
-//! model point `m_W` and normal `n` at that pixel give the residual `r = n · (p_W − m_W)`, and
-//! the small motion `ξ = (ω, τ)` minimising `Σ (r + (p_W × n)·ω + n·τ)²` updates `T ← exp(ξ) T`.
+//! `align`: point-to-plane ICP with projective data association, coarse to fine, optionally
+//! with a photometric term. Each input point `p_W = T · p_C` is projected into the model raycast
+//! (seen from the last pose); the model point `m_W` and normal `n` at that pixel give the
+//! residual `r = n · (p_W − m_W)`, and the small motion `ξ = (ω, τ)` minimising
+//! `Σ (r + (p_W × n)·ω + n·τ)²` updates `T ← exp(ξ) T`. The photometric residual is the model's
+//! fused intensity at the projection (first order from the pixel's centre) less the input's,
+//! `r_I = I_m(π(q)) − I(x)`, with `J = [p_W × a, a]` for `a` the model image's gradient
+//! carried back to the world frame (`a = R_W_last (∂π/∂q)ᵀ ∇I_m`); its normal equations are
+//! added with `TrackingConfig::photometric_weight` (InfiniTAM's extended tracker and
+//! ElasticFusion weigh the two terms the same way).
 
 use super::pyramid::{Pyramid, LEVELS};
 use super::{Lost, TrackReport, TrackingConfig};
@@ -14,23 +20,46 @@ use nalgebra::{Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 pub(super) const ROWS_PER_BAND: usize = 8;
 /// f64 sums per band: the 21 upper-triangle entries of ΣJJᵀ, the 6 of ΣJr, Σr² and the count.
 pub(super) const SUMS: usize = 29;
+/// A band's sums: point-to-plane, then photometric.
+pub(super) type BandSums = [[f64; SUMS]; 2];
 /// Model pixels with a surface below which there is nothing to track against.
 const MIN_MODEL_PIXELS: usize = 100;
 
+/// Photometric correspondences whose residual exceeds this (intensity, 0..1) are left out:
+/// occlusions, specularities and exposure changes rather than misalignment.
+const MAX_INTENSITY_RESIDUAL: f32 = 0.1;
+
 /// A model pixel: the raycast hit in the world frame and its unit world normal; a zero normal
-/// marks a pixel without a usable surface.
-#[derive(Debug, Clone, Copy, Default)]
+/// marks a pixel without a usable surface. The fused intensity and its image gradient
+/// (per model pixel, central differences) are negative / zero where unknown.
+#[derive(Debug, Clone, Copy)]
 pub(super) struct ModelPoint {
     pub(super) p_W: [f32; 3],
     pub(super) n_W: [f32; 3],
+    pub(super) intensity: f32,
+    pub(super) gradient: [f32; 2],
+}
+
+impl Default for ModelPoint {
+    fn default() -> Self {
+        ModelPoint {
+            p_W: [0.0; 3],
+            n_W: [0.0; 3],
+            intensity: -1.0,
+            gradient: [0.0; 2],
+        }
+    }
 }
 
 /// Fills `points` (one per model pixel) from the raycast depth `depth` taken from `T_W_C` with
 /// intrinsics `k`: once per frame, so ICP iterations only look the points up. Normals are the
 /// cross product of the neighbours' differences (InfiniTAM's model normals), facing the camera;
-/// a pixel without its four neighbours has none. Returns the number of pixels with a normal.
+/// a pixel without its four neighbours has none. `intensity` (−1 = unknown) gives each pixel's
+/// intensity and, where both neighbours on each axis have one, its gradient. Returns the
+/// number of pixels with a normal.
 pub(super) fn model_points(
     depth: &[f32],
+    intensity: &[f32],
     k: &Intrinsics,
     T_W_C: &Pose,
     points: &mut [ModelPoint],
@@ -65,9 +94,18 @@ pub(super) fn model_points(
         let n_C = if n.dot(&p) > 0.0 { -n / norm } else { n / norm };
         let p_W = T_W_C * nalgebra::Point3::from(p);
         surface += 1;
+        let at = |x: usize, y: usize| intensity.get(y * w + x).copied().unwrap_or(-1.0);
+        let (l, r, u, d) = (at(x - 1, y), at(x + 1, y), at(x, y - 1), at(x, y + 1));
+        let known = at(x, y) >= 0.0 && [l, r, u, d].iter().all(|&i| i >= 0.0);
         *out = ModelPoint {
             p_W: p_W.coords.into(),
             n_W: (R_W_C * n_C).into(),
+            intensity: if known { at(x, y) } else { -1.0 },
+            gradient: if known {
+                [0.5 * (r - l), 0.5 * (d - u)]
+            } else {
+                [0.0; 2]
+            },
         };
     }
     surface
@@ -83,7 +121,7 @@ pub(super) fn align(
     k: &Intrinsics,
     T_W_last: &Pose,
     config: &TrackingConfig,
-    bands: &mut [[f64; SUMS]],
+    bands: &mut [BandSums],
 ) -> TrackReport {
     let lost = |lost, iterations, residual_m, inlier_share| TrackReport {
         T_W_C: *T_W_last,
@@ -99,26 +137,29 @@ pub(super) fn align(
         model,
         k,
         T_last_W: T_W_last.inverse(),
+        R_W_last: T_W_last.rotation.to_rotation_matrix().into_inner(),
+        photometric: config.photometric_weight > 0.0,
     };
     let mut T = *T_W_last;
     let mut iterations = 0;
     let (mut residual_m, mut inlier_share) = (0.0, 0.0);
     for level in (0..LEVELS).rev() {
-        let (Some(kl), points_C) = (&pyramid.intrinsics[level], &pyramid.points_C[level]) else {
+        let Some(kl) = &pyramid.intrinsics[level] else {
             continue;
         };
+        let input = (&pyramid.points_C[level][..], &pyramid.intensity[level][..]);
         let gate_m = config.max_distance_m * (1u32 << level) as f32;
         let valid = pyramid.valid[level].max(1);
         for _ in 0..config.iterations[level] {
             iterations += 1;
-            let sums = association.reduce(&T, kl, points_C, gate_m, bands);
+            let [sums, photometric] = association.reduce(&T, kl, input, gate_m, bands);
             let count = sums[28];
             if count < 6.0 {
                 return lost(Lost::Degenerate, iterations, 0.0, 0.0);
             }
             residual_m = libm::sqrt(sums[27] / count) as f32;
             inlier_share = (count / valid as f64) as f32;
-            let Some(xi) = solve(&sums) else {
+            let Some(xi) = solve(&sums, &photometric, config.photometric_weight) else {
                 return lost(Lost::Degenerate, iterations, residual_m, inlier_share);
             };
             let rotation = UnitQuaternion::from_scaled_axis(Vector3::new(xi[0], xi[1], xi[2]));
@@ -152,19 +193,23 @@ struct Association<'a> {
     model: &'a [ModelPoint],
     k: &'a Intrinsics,
     T_last_W: Pose,
+    R_W_last: nalgebra::Matrix3<f32>,
+    /// Whether the photometric term is summed.
+    photometric: bool,
 }
 
 impl Association<'_> {
-    /// The normal-equation sums of the level's camera points `points_C` (intrinsics `kl`)
-    /// posed at `T`, band by band in parallel, then added in band order.
+    /// The normal-equation sums (point-to-plane, photometric) of the level's camera points and
+    /// intensities `input` (intrinsics `kl`) posed at `T`, band by band in parallel, then added
+    /// in band order.
     fn reduce(
         &self,
         T: &Pose,
         kl: &Intrinsics,
-        points_C: &[[f32; 3]],
+        (points_C, intensity): (&[[f32; 3]], &[f32]),
         gate_m: f32,
-        bands: &mut [[f64; SUMS]],
-    ) -> [f64; SUMS] {
+        bands: &mut [BandSums],
+    ) -> BandSums {
         let (w, h) = (kl.width as usize, kl.height as usize);
         let n = h.div_ceil(ROWS_PER_BAND).min(bands.len());
         let R_W_C = T.rotation.to_rotation_matrix().into_inner();
@@ -173,32 +218,43 @@ impl Association<'_> {
         let R_last_C = T_last_C.rotation.to_rotation_matrix().into_inner();
         let t_last = T_last_C.translation.vector;
         par::fill(&mut bands[..n], 1, &|band| {
-            let mut sums = Sums::default();
-            let rows = band * ROWS_PER_BAND..((band + 1) * ROWS_PER_BAND).min(h);
-            for &p in &points_C[rows.start * w..rows.end * w] {
+            let (mut geometric, mut photometric) = (Sums::default(), Sums::default());
+            let pixels = band * ROWS_PER_BAND * w..((band + 1) * ROWS_PER_BAND).min(h) * w;
+            for (&p, &i_in) in points_C[pixels.clone()].iter().zip(&intensity[pixels]) {
                 if p[2] <= 0.0 {
                     continue;
                 }
                 let p_C = Vector3::from(p);
                 let q = R_last_C * p_C + t_last;
-                let Some(m) = self.model_point(&q) else {
+                let Some((m, offset)) = self.model_point(&q) else {
                     continue;
                 };
                 let p_W = R_W_C * p_C + t_W;
-                sums.add(&p_W, m, gate_m);
+                let Some(j) = point_to_plane(&p_W, m, gate_m) else {
+                    continue;
+                };
+                geometric.push(j);
+                if self.photometric {
+                    if let Some(j) = self.photometric_row(&p_W, &q, m, offset, i_in) {
+                        photometric.push(j);
+                    }
+                }
             }
-            sums.finish()
+            [geometric.finish(), photometric.finish()]
         });
-        let mut total = [0.0; SUMS];
+        let mut total = [[0.0; SUMS]; 2];
         for band in &bands[..n] {
-            total.iter_mut().zip(band).for_each(|(t, b)| *t += b);
+            for (t, b) in total.iter_mut().zip(band) {
+                t.iter_mut().zip(b).for_each(|(t, b)| *t += b);
+            }
         }
         total
     }
 
-    /// The model pixel that the point `q` (in the last camera's frame) projects to.
+    /// The model pixel that the point `q` (in the last camera's frame) projects to, and the
+    /// projection's offset from that pixel's centre, pixels.
     #[inline]
-    fn model_point(&self, q: &Vector3<f32>) -> Option<&ModelPoint> {
+    fn model_point(&self, q: &Vector3<f32>) -> Option<(&ModelPoint, [f32; 2])> {
         if q.z <= 0.0 {
             return None;
         }
@@ -208,9 +264,55 @@ impl Association<'_> {
         if !(u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32) {
             return None;
         }
-        let m = self.model.get(v as usize * k.width as usize + u as usize)?;
-        (m.n_W != [0.0; 3]).then_some(m)
+        let (x, y) = (u as usize, v as usize);
+        let m = self.model.get(y * k.width as usize + x)?;
+        let offset = [u - x as f32 - 0.5, v - y as f32 - 0.5];
+        (m.n_W != [0.0; 3]).then_some((m, offset))
     }
+
+    /// The photometric row `[J, r]` of the world point `p_W` (`q` in the last camera's frame,
+    /// `offset` from the model pixel `m`'s centre) with input intensity `i_in`, when both
+    /// intensities are known and they differ by at most [`MAX_INTENSITY_RESIDUAL`].
+    #[inline]
+    fn photometric_row(
+        &self,
+        p_W: &Vector3<f32>,
+        q: &Vector3<f32>,
+        m: &ModelPoint,
+        offset: [f32; 2],
+        i_in: f32,
+    ) -> Option<[f32; 7]> {
+        if m.intensity < 0.0 || i_in < 0.0 {
+            return None;
+        }
+        let [gx, gy] = m.gradient;
+        let r = m.intensity + gx * offset[0] + gy * offset[1] - i_in;
+        if r.abs() > MAX_INTENSITY_RESIDUAL {
+            return None;
+        }
+        let (fx, fy, z_inv) = (self.k.fx, self.k.fy, 1.0 / q.z);
+        let g_last = Vector3::new(
+            fx * gx * z_inv,
+            fy * gy * z_inv,
+            -(fx * gx * q.x + fy * gy * q.y) * z_inv * z_inv,
+        );
+        let a = self.R_W_last * g_last;
+        let c = p_W.cross(&a);
+        Some([c.x, c.y, c.z, a.x, a.y, a.z, r])
+    }
+}
+
+/// The point-to-plane row `[J, r]` of the world point `p_W` against model point `m`, unless
+/// they are farther apart than `gate_m`.
+#[inline]
+fn point_to_plane(p_W: &Vector3<f32>, m: &ModelPoint, gate_m: f32) -> Option<[f32; 7]> {
+    let n = Vector3::from(m.n_W);
+    let diff = p_W - Vector3::from(m.p_W);
+    if diff.norm_squared() > gate_m * gate_m {
+        return None;
+    }
+    let c = p_W.cross(&n);
+    Some([c.x, c.y, c.z, n.x, n.y, n.z, n.dot(&diff)])
 }
 
 /// Correspondences per batch of [`Sums`]: the Jacobian rows of a batch are summed lane by lane
@@ -241,7 +343,7 @@ const PAIRS: [(usize, usize); 28] = {
     pairs
 };
 
-/// A band's running sums: a batch of Jacobian rows `[c, n, r]` (c = p × n), flushed into f64.
+/// A band's running sums of one term: a batch of rows `[J, r]`, flushed into f64.
 struct Sums {
     rows: [[f32; BATCH]; 7],
     len: usize,
@@ -259,17 +361,9 @@ impl Default for Sums {
 }
 
 impl Sums {
-    /// Adds the correspondence of the world point `p_W` and model point `m`, unless they are
-    /// farther apart than `gate_m`.
+    /// Adds one row `[J, r]`.
     #[inline]
-    fn add(&mut self, p_W: &Vector3<f32>, m: &ModelPoint, gate_m: f32) {
-        let n = Vector3::from(m.n_W);
-        let diff = p_W - Vector3::from(m.p_W);
-        if diff.norm_squared() > gate_m * gate_m {
-            return;
-        }
-        let c = p_W.cross(&n);
-        let j = [c.x, c.y, c.z, n.x, n.y, n.z, n.dot(&diff)];
+    fn push(&mut self, j: [f32; 7]) {
         for (row, v) in self.rows.iter_mut().zip(j) {
             row[self.len] = v;
         }
@@ -307,18 +401,21 @@ impl Sums {
     }
 }
 
-/// ξ solving `(ΣJJᵀ) ξ = −ΣJr`, or `None` when the system is singular.
-fn solve(s: &[f64; SUMS]) -> Option<Vector6<f64>> {
+/// ξ solving `(H_g + λ H_I) ξ = −(b_g + λ b_I)` from the point-to-plane sums `g` and the
+/// photometric sums `photometric` with weight `λ`, or `None` when the system is singular.
+fn solve(g: &[f64; SUMS], photometric: &[f64; SUMS], weight: f32) -> Option<Vector6<f64>> {
+    let lambda = f64::from(weight);
+    let s = |e: usize| g[e] + lambda * photometric[e];
     let mut a = Matrix6::zeros();
     let mut e = 0;
     for i in 0..6 {
         for j in i..6 {
-            a[(i, j)] = s[e];
-            a[(j, i)] = s[e];
+            a[(i, j)] = s(e);
+            a[(j, i)] = s(e);
             e += 1;
         }
     }
-    let b = Vector6::from_fn(|i, _| -s[21 + i]);
+    let b = Vector6::from_fn(|i, _| -s(21 + i));
     let xi = a.cholesky()?.solve(&b);
     xi.iter().all(|v| v.is_finite()).then_some(xi)
 }
@@ -329,7 +426,7 @@ mod tests {
     use alloc::vec;
 
     /// A tilted plane's raycast depth gives its normal, facing the camera, at every inner pixel
-    /// and none on the border or next to a hole.
+    /// and none on the border or next to a hole; a linear intensity gives its gradient.
     #[test]
     fn model_normals_are_the_planes_and_face_the_camera() {
         let k = Intrinsics {
@@ -351,7 +448,10 @@ mod tests {
             UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0),
         );
         let mut points = vec![ModelPoint::default(); k.pixel_count()];
-        let surface = model_points(&depth, &k, &T_W_C, &mut points);
+        let intensity: alloc::vec::Vec<f32> = (0..k.pixel_count())
+            .map(|i| 0.1 + 0.01 * (i % 32) as f32 + 0.02 * (i / 32) as f32)
+            .collect();
+        let surface = model_points(&depth, &intensity, &k, &T_W_C, &mut points);
         let expected_W = T_W_C.rotation * -n_C;
         assert_eq!(surface, 30 * 22 - 5);
         for (i, m) in points.iter().enumerate() {
@@ -364,9 +464,87 @@ mod tests {
             }
             let err = (Vector3::from(m.n_W) - expected_W).norm();
             assert!(err < 1e-3, "({x}, {y}): {err}");
+            assert_eq!(m.intensity, intensity[i]);
+            let [gx, gy] = m.gradient;
+            assert!(
+                (gx - 0.01).abs() < 1e-5 && (gy - 0.02).abs() < 1e-5,
+                "{gx} {gy}"
+            );
             let p_C = k.ray_C(x as f32, y as f32) * depth[i];
             let p_W = T_W_C * nalgebra::Point3::from(p_C);
             assert!((Vector3::from(m.p_W) - p_W.coords).norm() < 1e-5);
         }
+    }
+}
+
+#[cfg(test)]
+mod photometric_tests {
+    use super::*;
+    use alloc::vec::Vec;
+
+    /// The photometric row's Jacobian predicts how the residual changes under a small motion
+    /// (to first order), on a model whose intensity grows linearly across the image.
+    #[test]
+    fn photometric_jacobian_matches_finite_differences() {
+        let k = Intrinsics {
+            fx: 200.0,
+            fy: 210.0,
+            cx: 31.5,
+            cy: 23.5,
+            width: 64,
+            height: 48,
+        };
+        let T_W_last = Pose::from_parts(
+            Translation3::new(0.3, -0.2, 1.0),
+            UnitQuaternion::from_euler_angles(0.1, 0.2, -0.3),
+        );
+        let model: Vec<ModelPoint> = (0..k.pixel_count())
+            .map(|i| ModelPoint {
+                p_W: [0.0; 3],
+                n_W: [0.0, 0.0, 1.0],
+                intensity: 0.2 + 0.004 * (i % 64) as f32 + 0.003 * (i / 64) as f32,
+                gradient: [0.004, 0.003],
+            })
+            .collect();
+        let a = Association {
+            model: &model,
+            k: &k,
+            T_last_W: T_W_last.inverse(),
+            R_W_last: T_W_last.rotation.to_rotation_matrix().into_inner(),
+            photometric: true,
+        };
+        // The model's intensity at a world point, exactly (it is linear in the pixel).
+        let exact = |p_W: &Vector3<f32>| {
+            let q = a.T_last_W * nalgebra::Point3::from(*p_W);
+            let u = k.fx * q.x / q.z + k.cx;
+            let v = k.fy * q.y / q.z + k.cy;
+            0.2 + 0.004 * u + 0.003 * v
+        };
+        let xi = [2e-3f32, -1e-3, 1.5e-3, 1e-3, 2e-3, -1.5e-3];
+        let step = Pose::from_parts(
+            Translation3::new(xi[3], xi[4], xi[5]),
+            UnitQuaternion::from_scaled_axis(Vector3::new(xi[0], xi[1], xi[2])),
+        );
+        let mut checked = 0;
+        for (x, y, z) in [(10.0, 12.0, 1.5), (40.0, 30.0, 2.0), (55.0, 5.0, 1.2)] {
+            let p_C = k.ray_C(x, y) * z;
+            let p_W = T_W_last * nalgebra::Point3::from(p_C);
+            let q = a.T_last_W * p_W;
+            let (m, offset) = a.model_point(&q.coords).unwrap();
+            let i_in = exact(&p_W.coords) - 0.05;
+            let j = a
+                .photometric_row(&p_W.coords, &q.coords, m, offset, i_in)
+                .unwrap();
+            assert!((j[6] - 0.05).abs() < 1e-5, "{}", j[6]);
+            let moved = (step * p_W).coords;
+            let change = exact(&moved) - exact(&p_W.coords);
+            let predicted: f32 = (0..6).map(|e| j[e] * xi[e]).sum();
+            assert!(
+                (change - predicted).abs() < 0.02 * change.abs() + 1e-6,
+                "{change} vs {predicted}"
+            );
+            checked += 1;
+        }
+        assert_eq!(checked, 3);
     }
 }

@@ -1,8 +1,9 @@
 //! Frame-to-model camera tracking (KinectFusion, Newcombe et al. 2011; InfiniTAM's depth
 //! tracker): the fused TSDF is raycast from the last pose, and the new depth frame is aligned
 //! to it by point-to-plane ICP with projective data association, coarse to fine over a depth
-//! pyramid. Simplification of InfiniTAM: no photometric term, and correspondences are gated by
-//! distance only (no normal-angle test, as the input normals are not computed).
+//! pyramid, optionally with a photometric term against the fused colour
+//! (`TrackingConfig::photometric_weight`). Simplification of InfiniTAM: correspondences are
+//! gated by distance only (no normal-angle test, as the input normals are not computed).
 //!
 //! Per frame, the model's world points and normals (from neighbouring raycast depths, as
 //! InfiniTAM's) and the input's camera points are computed once, and the model's rays start
@@ -39,6 +40,11 @@ pub struct TrackingConfig {
     pub max_residual_m: f32,
     /// Iterations stop once an update moves less than this (metres, or radians of rotation).
     pub convergence: f32,
+    /// Weight of the photometric term's normal equations against point-to-plane's (intensity
+    /// 0..1 against metres; Open3D's hybrid odometry weighs them 0.032 : 0.968). Default 0,
+    /// depth alone: at 0.033 the term lowered the ATE on two rendered ScanNet streams and
+    /// raised it on a third and on 7-Scenes, whose colour is not registered to its depth.
+    pub photometric_weight: f32,
 }
 
 impl TrackingConfig {
@@ -58,6 +64,9 @@ impl TrackingConfig {
         if !(self.convergence.is_finite() && self.convergence >= 0.0) {
             return Err(Error::InvalidConfig("tracking.convergence"));
         }
+        if !(self.photometric_weight.is_finite() && self.photometric_weight >= 0.0) {
+            return Err(Error::InvalidConfig("tracking.photometric_weight"));
+        }
         if self.iterations.iter().all(|&n| n == 0) {
             return Err(Error::InvalidConfig("tracking.iterations (all zero)"));
         }
@@ -73,6 +82,7 @@ impl Default for TrackingConfig {
             min_inlier_share: 0.2,
             max_residual_m: 0.02,
             convergence: 1e-5,
+            photometric_weight: 0.0,
         }
     }
 }
@@ -127,7 +137,7 @@ pub struct Tracker {
     pyramid_T_W_C: Option<Pose>,
     model_points: Vec<icp::ModelPoint>,
     pyramid: Pyramid,
-    bands: Vec<[f64; icp::SUMS]>,
+    bands: Vec<icp::BandSums>,
 }
 
 impl Default for Tracker {
@@ -164,7 +174,7 @@ impl Tracker {
         let km = level_intrinsics(&k, MODEL_LEVEL);
         let model = match &mut self.model {
             Some(m) if m.width() == km.width && m.height() == km.height => m,
-            slot => slot.insert(RaycastImage::depth_only(&km)),
+            slot => slot.insert(RaycastImage::for_tracking(&km)),
         };
         let i = integration;
         let (mu, near, far) = (i.truncation_m, i.min_depth_m, i.max_depth_m);
@@ -180,10 +190,16 @@ impl Tracker {
         self.pyramid.build(frame, near, far);
         self.pyramid_T_W_C = None;
         let bands = k.height as usize / icp::ROWS_PER_BAND + 1;
-        self.bands.resize(bands, [0.0; icp::SUMS]);
+        self.bands.resize(bands, [[0.0; icp::SUMS]; 2]);
         self.model_points
             .resize(model.depth_m().len(), icp::ModelPoint::default());
-        let surface = icp::model_points(model.depth_m(), &km, T_W_last, &mut self.model_points);
+        let surface = icp::model_points(
+            model.depth_m(),
+            model.intensity(),
+            &km,
+            T_W_last,
+            &mut self.model_points,
+        );
         let report = icp::align(
             &self.model_points,
             surface,

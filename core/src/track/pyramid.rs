@@ -21,6 +21,8 @@ pub(super) struct Pyramid {
     pub(super) points_C: [Vec<[f32; 3]>; LEVELS],
     /// Pixels with depth per level.
     pub(super) valid: [usize; LEVELS],
+    /// Luma (Rec. 601, 0..1) per level, 2 × 2 means; −1 where the frame has no colour.
+    pub(super) intensity: [Vec<f32>; LEVELS],
     pub(super) intrinsics: [Option<Intrinsics>; LEVELS],
 }
 
@@ -59,6 +61,7 @@ impl Pyramid {
                 *out = if n > 0.0 { sum / n } else { 0.0 };
             }
         }
+        self.build_intensity(frame);
         for l in 0..LEVELS {
             let kl = level_intrinsics(&k, l);
             let w = kl.width as usize;
@@ -70,6 +73,33 @@ impl Pyramid {
                 *p = [(x - kl.cx) * fx_inv * d, (y - kl.cy) * fy_inv * d, d];
             }
             self.valid[l] = self.levels[l].iter().filter(|&&d| d > 0.0).count();
+        }
+    }
+
+    /// Fills the intensity levels from `frame`'s colour (−1 everywhere without colour).
+    fn build_intensity(&mut self, frame: &Frame<'_>) {
+        let k = frame.intrinsics;
+        for l in 0..LEVELS {
+            self.intensity[l].resize(level_intrinsics(&k, l).pixel_count(), -1.0);
+        }
+        let Some(colour) = frame.colour else {
+            self.intensity.iter_mut().for_each(|i| i.fill(-1.0));
+            return;
+        };
+        for (i, rgb) in self.intensity[0].iter_mut().zip(colour) {
+            let [r, g, b] = rgb.map(f32::from);
+            *i = (0.299 * r + 0.587 * g + 0.114 * b) * (1.0 / 255.0);
+        }
+        for l in 1..LEVELS {
+            let (fine, coarse) = self.intensity.split_at_mut(l);
+            let fine = &fine[l - 1];
+            let fine_w = (k.width >> (l - 1)) as usize;
+            let w = (k.width >> l) as usize;
+            for (i, out) in coarse[0].iter_mut().enumerate() {
+                let (x, y) = (2 * (i % w), 2 * (i / w));
+                let at = |cx: usize, cy: usize| fine[cy * fine_w + cx];
+                *out = 0.25 * (at(x, y) + at(x + 1, y) + at(x, y + 1) + at(x + 1, y + 1));
+            }
         }
     }
 

@@ -58,6 +58,10 @@ pub struct Args {
     /// tracked.
     #[arg(long)]
     pub track: bool,
+    /// With tracking: weight of a photometric term against the fused colour (Open3D's hybrid
+    /// odometry uses about 0.033); 0 tracks on depth alone.
+    #[arg(long, default_value_t = 0.0)]
+    pub photometric_weight: f32,
 }
 
 /// One line of `frames.jsonl`.
@@ -92,7 +96,10 @@ fn config(args: &Args) -> Config {
         config.map.max_blocks = n;
     }
     config.segment.mode = Mode::MaxPool;
-    config.tracking = args.track.then(TrackingConfig::default);
+    config.tracking = args.track.then(|| TrackingConfig {
+        photometric_weight: args.photometric_weight,
+        ..TrackingConfig::default()
+    });
     if args.evict || args.evict_to.is_some() {
         config.eviction = Some(crate::online::eviction_for(&config, args.keep_radius_m));
     }
@@ -254,6 +261,7 @@ mod tests {
             frames: None,
             threads: Some(1),
             track: false,
+            photometric_weight: 0.0,
         };
         Some((tmp, stream, args))
     }

@@ -88,6 +88,10 @@ pub struct StreamArgs {
     /// `svseg eval-trajectory`). A stream without poses is always tracked.
     #[arg(long)]
     pub track: bool,
+    /// With tracking: weight of a photometric term against the fused colour (Open3D's hybrid
+    /// odometry uses about 0.033); 0 tracks on depth alone.
+    #[arg(long, default_value_t = 0.0)]
+    pub photometric_weight: f32,
     /// Run TSDF integration and the Supervoxel-CNN on a GPU (a build with `--features gpu`);
     /// without a usable adapter the CPU path runs and the summary says why.
     #[arg(long)]
@@ -169,6 +173,7 @@ impl StreamArgs {
             threads: self.threads,
             gpu: self.gpu,
             track: self.track,
+            photometric_weight: self.photometric_weight,
             max_blocks: self.max_blocks,
             evict: match (&self.evict_to, self.evict) {
                 (Some(path), _) => Some(online::EvictTo::File(path.clone())),

@@ -160,6 +160,8 @@ pub struct RunSpec {
     /// Frame-to-model tracking (`Config::tracking`): the stream's poses only anchor the first
     /// frame. A stream without poses is tracked whatever this says ([`track_when_poseless`]).
     pub track: bool,
+    /// With tracking, `TrackingConfig::photometric_weight` (0: depth alone).
+    pub photometric_weight: f32,
     /// Capacity of the block arena (8 KiB per block; None: `MapConfig`'s default), checked by
     /// `Config::validate` and allocated fallibly.
     pub max_blocks: Option<u32>,
@@ -282,6 +284,7 @@ impl RunSpec {
             threads: None,
             gpu: false,
             track: false,
+            photometric_weight: 0.0,
             max_blocks: None,
             evict: None,
             keep_radius_m: None,
@@ -310,7 +313,10 @@ impl RunSpec {
             config.compute = svseg_core::Compute::Gpu;
         }
         if self.track {
-            config.tracking = Some(svseg_core::track::TrackingConfig::default());
+            config.tracking = Some(svseg_core::track::TrackingConfig {
+                photometric_weight: self.photometric_weight,
+                ..Default::default()
+            });
         }
         if self.evict.is_some() {
             config.eviction = Some(eviction_for(&config, self.keep_radius_m));
