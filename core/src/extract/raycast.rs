@@ -40,7 +40,7 @@ pub struct RaycastImage {
     with_normals: bool,
     /// Luma of the fused colour at the hit, 0..1, −1 where unknown or not computed.
     intensity: Vec<f32>,
-    /// Whether rays compute `intensity` ([`Self::for_tracking`]).
+    /// Whether rays compute `intensity` ([`Self::set_intensity`]).
     with_intensity: bool,
 }
 
@@ -65,19 +65,27 @@ impl RaycastImage {
         }
     }
 
-    /// An image for a tracker: depth and the fused colour's intensity, no normals (six
-    /// trilinear samples a hit, a third of the raycast, where a tracker can take them from
-    /// neighbouring depths), and room for start depths so that setting them does not allocate.
+    /// An image for a tracker: depth, no normals (six trilinear samples a hit, a third of the
+    /// raycast, where a tracker can take them from neighbouring depths), and room for start
+    /// depths so that setting them does not allocate.
     pub fn for_tracking(intrinsics: &Intrinsics) -> Self {
         let mut image = Self::new(intrinsics);
         image.starts_m.reserve_exact(image.depth_m.len());
         image.with_normals = false;
-        image.with_intensity = true;
         image
     }
 
+    /// Whether the next raycasts compute [`Self::intensity`] (off by default: a trilinear
+    /// colour sample per hit).
+    pub fn set_intensity(&mut self, on: bool) {
+        if self.with_intensity && !on {
+            self.intensity.fill(-1.0);
+        }
+        self.with_intensity = on;
+    }
+
     /// Luma (Rec. 601) of the fused colour at each hit, 0..1, row-major; −1 where there is no
-    /// hit or no colour, and everywhere unless made [`Self::for_tracking`].
+    /// hit or no colour, and everywhere unless switched on by [`Self::set_intensity`].
     pub fn intensity(&self) -> &[f32] {
         &self.intensity
     }

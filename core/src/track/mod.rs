@@ -178,6 +178,7 @@ impl Tracker {
         };
         let i = integration;
         let (mu, near, far) = (i.truncation_m, i.min_depth_m, i.max_depth_m);
+        model.set_intensity(config.photometric_weight > 0.0);
         let same_view = self.pyramid.intrinsics[MODEL_LEVEL] == Some(km);
         if same_view && self.pyramid_T_W_C == Some(*T_W_last) {
             let margin_m = RAY_START_MARGIN_TRUNCATIONS * mu;
