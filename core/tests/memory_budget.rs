@@ -180,3 +180,59 @@ fn a_configuration_above_the_limit_is_refused_with_its_size_before_any_allocatio
         })
     );
 }
+
+/// The tracker holds what `Tracker::memory_bytes` says once it has tracked a frame, for two
+/// image sizes (odd sides included), and nothing more on the next frame.
+#[test]
+fn the_trackers_buffers_are_its_memory_bytes() {
+    use svseg_core::track::{Tracker, TrackingConfig};
+    use svseg_core::{Frame, Intrinsics, Pose, VoxelMap};
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let config = Config::with_voxel_size(0.04);
+    let map = VoxelMap::new(&config.map).unwrap();
+    for (width, height) in [(640, 480), (321, 239)] {
+        let k = Intrinsics {
+            fx: 500.0,
+            fy: 500.0,
+            cx: width as f32 / 2.0,
+            cy: height as f32 / 2.0,
+            width,
+            height,
+        };
+        let depth = vec![1500u16; k.pixel_count()];
+        let colour = vec![[90u8, 120, 30]; k.pixel_count()];
+        let frame = Frame {
+            depth: &depth,
+            depth_unit_m: 0.001,
+            colour: Some(&colour),
+            T_W_C: Pose::identity(),
+            intrinsics: k,
+        };
+        let tracking = TrackingConfig {
+            photometric_weight: 0.033,
+            ..TrackingConfig::default()
+        };
+        let track = |t: &mut Tracker| {
+            t.track(
+                &map,
+                &frame,
+                &Pose::identity(),
+                &config.integration,
+                &tracking,
+            )
+            .unwrap()
+        };
+        let (live, mut tracker) = live_bytes(|| {
+            let mut t = Tracker::new();
+            track(&mut t);
+            t
+        });
+        assert_eq!(
+            live as usize,
+            Tracker::memory_bytes(&k),
+            "{width} × {height}"
+        );
+        let (again, _) = live_bytes(|| track(&mut tracker));
+        assert_eq!(again, 0);
+    }
+}

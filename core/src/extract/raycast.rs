@@ -65,6 +65,16 @@ impl RaycastImage {
         }
     }
 
+    /// Bytes [`Self::new`] allocates for images of `intrinsics`' size (start depths, when
+    /// set, add 4 per pixel).
+    pub fn memory_bytes(intrinsics: &Intrinsics) -> usize {
+        let n = intrinsics.pixel_count();
+        let tiles = tiles_across(intrinsics.width) * intrinsics.height.div_ceil(TILE_PX) as usize;
+        crate::mem::bytes::<f32>(n) * 2
+            + crate::mem::bytes::<[f32; 3]>(n)
+            + crate::mem::bytes::<[f32; 2]>(tiles)
+    }
+
     /// An image for a tracker: depth, no normals (six trilinear samples a hit, a third of the
     /// raycast, where a tracker can take them from neighbouring depths), and room for start
     /// depths so that setting them does not allocate.

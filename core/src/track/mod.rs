@@ -158,6 +158,23 @@ impl Tracker {
         }
     }
 
+    /// Bytes the tracker holds once it has tracked a frame of `intrinsics`' size: the pyramid
+    /// (depth, camera points and intensity per level), the model raycast at half resolution
+    /// with its start depths, the model points and the reduction bands. `MemoryBudget` knows
+    /// no image size, so a tracking configuration adds this to it.
+    pub fn memory_bytes(intrinsics: &Intrinsics) -> usize {
+        use crate::mem::bytes;
+        let levels: usize = (0..pyramid::LEVELS)
+            .map(|l| level_intrinsics(intrinsics, l).pixel_count())
+            .map(|n| bytes::<f32>(n) * 2 + bytes::<[f32; 3]>(n))
+            .sum();
+        let km = level_intrinsics(intrinsics, MODEL_LEVEL);
+        let n = km.pixel_count();
+        let model = RaycastImage::memory_bytes(&km) + bytes::<f32>(n);
+        let bands = intrinsics.height as usize / icp::ROWS_PER_BAND + 1;
+        levels + model + bytes::<icp::ModelPoint>(n) + bytes::<icp::BandSums>(bands)
+    }
+
     /// Estimates `frame`'s pose against `map` seen from `T_W_last`; `frame.T_W_C` is not used
     /// (it must still be finite: the frame is validated as for integration). An invalid frame
     /// is an error; a frame that cannot be aligned is a report with `lost`.
