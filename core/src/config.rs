@@ -177,6 +177,16 @@ impl Config {
         i.max_depth_m + i.truncation_m + block_diagonal_m
     }
 
+    /// Eviction's defaults for these settings: `EvictionConfig::default()` with its keep
+    /// radius raised to just above [`Self::least_keep_radius_m`] when that is larger.
+    pub fn default_eviction(&self) -> crate::evict::EvictionConfig {
+        let default = crate::evict::EvictionConfig::default();
+        crate::evict::EvictionConfig {
+            keep_radius_m: default.keep_radius_m.max(self.least_keep_radius_m() * 1.01),
+            ..default
+        }
+    }
+
     /// Checks every field against its documented range.
     pub fn validate(&self) -> Result<()> {
         let m = &self.map;

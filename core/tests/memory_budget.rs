@@ -222,6 +222,8 @@ fn the_trackers_buffers_are_its_memory_bytes() {
             )
             .unwrap()
         };
+        // A first call outside the count starts the thread pool (with `rayon`).
+        track(&mut Tracker::new());
         let (live, mut tracker) = live_bytes(|| {
             let mut t = Tracker::new();
             track(&mut t);

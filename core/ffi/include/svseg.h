@@ -82,6 +82,15 @@ enum SvsegStatus
    * A core error this version of the ABI does not know.
    */
   SVSEG_ERR_OTHER = 14,
+  /**
+   * The engine has no camera pose yet: no frame with a surface was integrated.
+   */
+  SVSEG_ERR_NO_POSE = 15,
+  /**
+   * The block store could not write or read a block record (`SvsegConfig::evict`); the map
+   * lost nothing.
+   */
+  SVSEG_ERR_STORE = 16,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -257,6 +266,30 @@ typedef struct SvsegConfig {
    * handle's threads; NULL: the system clock with `std`, else stage times are 0.
    */
   uint64_t (*clock_us)(void);
+  /**
+   * Nonzero: frame-to-model camera tracking. Each frame's pose is estimated against the map
+   * and `SvsegFrame::T_W_C` only anchors the first frame with a surface (later ones must
+   * still be rigid); `svseg_engine_pose` gives the estimate. A frame that cannot be tracked
+   * is not integrated and keeps the last pose (`SvsegFrameReport::track_lost`). Default 0.
+   */
+  uint32_t track;
+  /**
+   * With `track`, the weight of a photometric term against the fused colour (0: depth
+   * alone; about 0.033 weighs it as Open3D's hybrid odometry), finite and >= 0. Default 0.
+   */
+  float photometric_weight;
+  /**
+   * Nonzero: when the block arena passes 85 % of `max_blocks`, blocks farther than
+   * `keep_radius_m` from the camera are written to an in-memory store and read back when the
+   * camera returns; the exported surface covers every block. Default 0.
+   */
+  uint32_t evict;
+  /**
+   * With `evict`, blocks within this distance of the camera stay, metres; 0: the core's
+   * default (5 m, or just above the least allowed: depth range + truncation + a block
+   * diagonal). Default 0.
+   */
+  float keep_radius_m;
 } SvsegConfig;
 
 /**
@@ -443,6 +476,39 @@ typedef struct SvsegFrameReport {
    * Supervoxels whose label changed at commit.
    */
   uint32_t relabelled_supervoxels;
+  /**
+   * Camera tracking, µs (0 without `SvsegConfig::track`).
+   */
+  uint64_t track_us;
+  /**
+   * ICP iterations over all pyramid levels.
+   */
+  uint32_t track_iterations;
+  /**
+   * RMS point-to-plane residual of the last iteration, micrometres.
+   */
+  uint32_t track_residual_um;
+  /**
+   * 0 when tracked (or not tracking); else why the frame was lost and not integrated: 1 no
+   * model surface, 2 too few correspondences, 3 a degenerate system, 4 a large residual.
+   */
+  uint32_t track_lost;
+  /**
+   * Blocks written to the store this frame (`SvsegConfig::evict`).
+   */
+  uint32_t evicted_blocks;
+  /**
+   * Blocks read back from the store this frame.
+   */
+  uint32_t reloaded_blocks;
+  /**
+   * Blocks held by the store after the frame.
+   */
+  uint32_t stored_blocks;
+  /**
+   * Store reads or writes that failed this frame (the blocks stayed where they were).
+   */
+  uint32_t store_errors;
 } SvsegFrameReport;
 
 #ifdef __cplusplus
@@ -482,6 +548,16 @@ SvsegStatus svseg_engine_create(const struct SvsegConfig *config,
  * `engine` is NULL or a handle from `svseg_engine_create` not yet destroyed.
  */
 void svseg_engine_destroy(struct SvsegEngine *engine);
+
+/**
+ * Writes the engine's camera pose to `T_W_C` (row-major 4x4 doubles, as `SvsegFrame::T_W_C`):
+ * the tracked estimate with `SvsegConfig::track`, else the last frame's given pose.
+ * `SVSEG_ERR_NO_POSE` before the first frame with a surface was integrated.
+ *
+ * # Safety
+ * `engine` is NULL or a live handle; `T_W_C` is NULL or writable for 16 doubles.
+ */
+SvsegStatus svseg_engine_pose(struct SvsegEngine *engine, double (*T_W_C)[16]);
 
 /**
  * Integrates one frame with depth in sensor units (`depth_unit_m` metres each, 0.001 for
@@ -551,8 +627,10 @@ SvsegStatus svseg_surface_export(struct SvsegEngine *engine,
 /**
  * Writes to `*label` the output label at world point (`x_m`, `y_m`, `z_m`): that of the voxel
  * nearest to it (class id, 0 = unlabelled or unobserved; in the supervoxel modes an
- * unlabelled voxel takes the nearest committed label within `fill_radius_vox`).
- * `SVSEG_ERR_ARGUMENT` for a non-finite point.
+ * unlabelled voxel takes the nearest committed label within `fill_radius_vox`). With
+ * `SvsegConfig::evict`, a voxel of an evicted block reads 0 until the camera returns and the
+ * block is read back (the exported surface covers it). `SVSEG_ERR_ARGUMENT` for a non-finite
+ * point.
  *
  * # Safety
  * `engine` is NULL or a live handle; `label` is NULL or writable.

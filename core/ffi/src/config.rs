@@ -104,6 +104,22 @@ pub struct SvsegConfig {
     /// A monotonic clock in microseconds for the report's stage times, called from the
     /// handle's threads; NULL: the system clock with `std`, else stage times are 0.
     pub clock_us: Option<unsafe extern "C" fn() -> u64>,
+    /// Nonzero: frame-to-model camera tracking. Each frame's pose is estimated against the map
+    /// and `SvsegFrame::T_W_C` only anchors the first frame with a surface (later ones must
+    /// still be rigid); `svseg_engine_pose` gives the estimate. A frame that cannot be tracked
+    /// is not integrated and keeps the last pose (`SvsegFrameReport::track_lost`). Default 0.
+    pub track: u32,
+    /// With `track`, the weight of a photometric term against the fused colour (0: depth
+    /// alone; about 0.033 weighs it as Open3D's hybrid odometry), finite and >= 0. Default 0.
+    pub photometric_weight: f32,
+    /// Nonzero: when the block arena passes 85 % of `max_blocks`, blocks farther than
+    /// `keep_radius_m` from the camera are written to an in-memory store and read back when the
+    /// camera returns; the exported surface covers every block. Default 0.
+    pub evict: u32,
+    /// With `evict`, blocks within this distance of the camera stay, metres; 0: the core's
+    /// default (5 m, or just above the least allowed: depth range + truncation + a block
+    /// diagonal). Default 0.
+    pub keep_radius_m: f32,
 }
 
 /// Default of `SvsegConfig::depth_f32_unit_m`.
@@ -145,6 +161,13 @@ impl SvsegConfig {
             threads: 0,
             depth_f32_unit_m: DEPTH_F32_UNIT_M,
             clock_us: None,
+            track: u32::from(c.tracking.is_some()),
+            photometric_weight: c.tracking.as_ref().map_or(0.0, |t| t.photometric_weight),
+            evict: u32::from(c.eviction.is_some()),
+            keep_radius_m: match &c.eviction {
+                Some(e) if e.keep_radius_m != c.default_eviction().keep_radius_m => e.keep_radius_m,
+                _ => 0.0,
+            },
         }
     }
 
@@ -177,6 +200,19 @@ impl SvsegConfig {
         c.segment.temporal_window = narrow(self.temporal_window)?;
         c.segment.fill_radius_vox = narrow(self.fill_radius_vox)?;
         c.memory_limit_bytes = self.memory_limit_bytes;
+        if self.track != 0 {
+            c.tracking = Some(svseg_core::track::TrackingConfig {
+                photometric_weight: self.photometric_weight,
+                ..Default::default()
+            });
+        }
+        if self.evict != 0 {
+            let mut eviction = c.default_eviction();
+            if self.keep_radius_m != 0.0 {
+                eviction.keep_radius_m = self.keep_radius_m;
+            }
+            c.eviction = Some(eviction);
+        }
         let unit_ok = self.depth_f32_unit_m.is_finite() && self.depth_f32_unit_m > 0.0;
         if self.threads > MAX_THREADS || !unit_ok {
             return Err(bad);

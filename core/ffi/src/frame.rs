@@ -4,6 +4,7 @@ use crate::engine::{handle, State, SvsegEngine};
 use crate::status::{guard, status, SvsegStatus};
 use nalgebra::Matrix4;
 use svseg_core::camera;
+use svseg_core::track::Lost;
 use svseg_core::{Frame, FrameReport, Intrinsics, LabelImage, Pose};
 
 use SvsegStatus::*;
@@ -112,6 +113,23 @@ pub struct SvsegFrameReport {
     pub deferred: u32,
     /// Supervoxels whose label changed at commit.
     pub relabelled_supervoxels: u32,
+    /// Camera tracking, µs (0 without `SvsegConfig::track`).
+    pub track_us: u64,
+    /// ICP iterations over all pyramid levels.
+    pub track_iterations: u32,
+    /// RMS point-to-plane residual of the last iteration, micrometres.
+    pub track_residual_um: u32,
+    /// 0 when tracked (or not tracking); else why the frame was lost and not integrated: 1 no
+    /// model surface, 2 too few correspondences, 3 a degenerate system, 4 a large residual.
+    pub track_lost: u32,
+    /// Blocks written to the store this frame (`SvsegConfig::evict`).
+    pub evicted_blocks: u32,
+    /// Blocks read back from the store this frame.
+    pub reloaded_blocks: u32,
+    /// Blocks held by the store after the frame.
+    pub stored_blocks: u32,
+    /// Store reads or writes that failed this frame (the blocks stayed where they were).
+    pub store_errors: u32,
 }
 
 impl From<&FrameReport> for SvsegFrameReport {
@@ -143,6 +161,19 @@ impl From<&FrameReport> for SvsegFrameReport {
             predicted: r.selection.selected,
             deferred: r.selection.deferred,
             relabelled_supervoxels: r.relabelled_supervoxels,
+            track_us: r.track_us,
+            track_iterations: r.track_iterations,
+            track_residual_um: r.track_residual_um,
+            track_lost: r.track_lost.map_or(0, |lost| match lost {
+                Lost::NoModel => 1,
+                Lost::TooFewInliers => 2,
+                Lost::Degenerate => 3,
+                Lost::LargeResidual => 4,
+            }),
+            evicted_blocks: r.eviction.evicted_blocks,
+            reloaded_blocks: r.eviction.reloaded_blocks,
+            stored_blocks: r.eviction.stored_blocks,
+            store_errors: r.eviction.store_errors,
         }
     }
 }
@@ -262,6 +293,45 @@ unsafe fn write_report(out: *mut SvsegFrameReport, report: Option<SvsegFrameRepo
         // SAFETY: not NULL and writable (the caller's promise).
         unsafe { out.write(r) };
     }
+}
+
+/// Writes the engine's camera pose to `T_W_C` (row-major 4x4 doubles, as `SvsegFrame::T_W_C`):
+/// the tracked estimate with `SvsegConfig::track`, else the last frame's given pose.
+/// `SVSEG_ERR_NO_POSE` before the first frame with a surface was integrated.
+///
+/// # Safety
+/// `engine` is NULL or a live handle; `T_W_C` is NULL or writable for 16 doubles.
+#[no_mangle]
+pub unsafe extern "C" fn svseg_engine_pose(
+    engine: *mut SvsegEngine,
+    T_W_C: *mut [f64; 16],
+) -> SvsegStatus {
+    guard(|| {
+        status((|| {
+            if T_W_C.is_null() {
+                return Err(SVSEG_ERR_NULL);
+            }
+            // SAFETY: the caller's promise.
+            let h = unsafe { handle(engine)? };
+            let mut rows = None;
+            status_to_result(h.call(|s| {
+                let pose = s.engine.pose().ok_or(SVSEG_ERR_NO_POSE)?;
+                // Column-major storage of the transpose: the rows of the pose in order.
+                let transposed = pose.to_homogeneous().cast::<f64>().transpose();
+                let mut out = [0.0; 16];
+                out.iter_mut()
+                    .zip(transposed.iter())
+                    .for_each(|(o, v)| *o = *v);
+                rows = Some(out);
+                Ok(())
+            }))?;
+            if let Some(rows) = rows {
+                // SAFETY: not NULL, writable (the caller's promise).
+                unsafe { T_W_C.write(rows) };
+            }
+            Ok(())
+        })())
+    })
 }
 
 /// Integrates one frame with depth in sensor units (`depth_unit_m` metres each, 0.001 for

@@ -42,7 +42,8 @@ mod surface;
 pub use config::{svseg_config_default, SvsegConfig, SvsegMode};
 pub use engine::{svseg_engine_create, svseg_engine_destroy, SvsegEngine};
 pub use frame::{
-    svseg_engine_process, svseg_engine_process_f32, SvsegFrame, SvsegFrameReport, SvsegIntrinsics,
+    svseg_engine_pose, svseg_engine_process, svseg_engine_process_f32, SvsegFrame,
+    SvsegFrameReport, SvsegIntrinsics,
 };
 pub use status::{svseg_error_message, SvsegStatus};
 pub use surface::{svseg_label_at, svseg_surface_count, svseg_surface_export, svseg_voxel_label};

@@ -42,6 +42,11 @@ pub enum SvsegStatus {
     SVSEG_ERR_PANIC = 13,
     /// A core error this version of the ABI does not know.
     SVSEG_ERR_OTHER = 14,
+    /// The engine has no camera pose yet: no frame with a surface was integrated.
+    SVSEG_ERR_NO_POSE = 15,
+    /// The block store could not write or read a block record (`SvsegConfig::evict`); the map
+    /// lost nothing.
+    SVSEG_ERR_STORE = 16,
 }
 
 use SvsegStatus::*;
@@ -58,6 +63,7 @@ impl From<Error> for SvsegStatus {
             Error::BufferSize { .. } | Error::BatchTooLarge { .. } => SVSEG_ERR_BUFFER_SIZE,
             Error::Weights(_) => SVSEG_ERR_WEIGHTS,
             Error::ModelRequired(_) | Error::ModelMismatch(_) => SVSEG_ERR_MODEL,
+            Error::Store(_) => SVSEG_ERR_STORE,
             _ => SVSEG_ERR_OTHER,
         }
     }
@@ -83,6 +89,8 @@ pub extern "C" fn svseg_error_message(code: i32) -> *const c_char {
         12 => c"a caller buffer is too small; the needed count was written",
         13 => c"the engine panicked; destroy the handle",
         14 => c"an error this version of the ABI does not name",
+        15 => c"the engine has no camera pose yet",
+        16 => c"the block store could not write or read a block record",
         _ => c"unknown status code",
     };
     message.as_ptr()

@@ -6,10 +6,23 @@ use svseg_core::extract::Mesh;
 
 use SvsegStatus::*;
 
-/// The cached surface (dropped by every frame that changes the map), built if absent.
-fn surface(state: &mut State) -> &Mesh {
-    let engine = &state.engine;
-    state.surface.get_or_insert_with(|| engine.labelled_mesh())
+/// The cached surface (dropped by every frame that changes the map), built if absent: of the
+/// whole map, evicted blocks included, when the engine evicts.
+fn surface(state: &mut State) -> Result<&Mesh, SvsegStatus> {
+    let engine = &mut state.engine;
+    match &mut state.surface {
+        Some(mesh) => Ok(mesh),
+        slot => {
+            let mesh = match engine.config().eviction {
+                Some(_) => {
+                    let whole = engine.whole_map()?;
+                    engine.labels_over(&whole).labelled_mesh()
+                }
+                None => engine.labelled_mesh(),
+            };
+            Ok(slot.insert(mesh))
+        }
+    }
 }
 
 /// Writes to `*count` the number of labelled surface points (marching-cubes vertices of the
@@ -33,7 +46,7 @@ pub unsafe extern "C" fn svseg_surface_count(
             let h = unsafe { handle(engine)? };
             let mut n = 0;
             to_result(h.call(|s| {
-                n = surface(s).positions.len();
+                n = surface(s)?.positions.len();
                 Ok(())
             }))?;
             // SAFETY: not NULL, writable (the caller's promise).
@@ -84,7 +97,7 @@ pub unsafe extern "C" fn svseg_surface_export(
             let h = unsafe { handle(engine)? };
             let mut n = 0;
             let code = h.call(|s| {
-                let mesh = surface(s);
+                let mesh = surface(s)?;
                 n = mesh.positions.len();
                 if n > capacity {
                     return Err(SVSEG_ERR_CAPACITY);
@@ -126,8 +139,10 @@ unsafe fn slice_mut<'a, T>(ptr: *mut T, len: usize) -> Result<&'a mut [T], Svseg
 
 /// Writes to `*label` the output label at world point (`x_m`, `y_m`, `z_m`): that of the voxel
 /// nearest to it (class id, 0 = unlabelled or unobserved; in the supervoxel modes an
-/// unlabelled voxel takes the nearest committed label within `fill_radius_vox`).
-/// `SVSEG_ERR_ARGUMENT` for a non-finite point.
+/// unlabelled voxel takes the nearest committed label within `fill_radius_vox`). With
+/// `SvsegConfig::evict`, a voxel of an evicted block reads 0 until the camera returns and the
+/// block is read back (the exported surface covers it). `SVSEG_ERR_ARGUMENT` for a non-finite
+/// point.
 ///
 /// # Safety
 /// `engine` is NULL or a live handle; `label` is NULL or writable.

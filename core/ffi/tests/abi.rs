@@ -1,6 +1,7 @@
+#![allow(non_snake_case)]
 //! The C ABI called as C calls it: defaults, status codes for NULL and mis-sized arguments,
 //! a bad pose leaving the map as it was, the export's capacity protocol, label queries, the f32
-//! depth path, and identical results for 1 and 2 threads.
+//! depth path, identical results for 1 and 2 threads, and tracking and eviction switched on.
 
 mod common;
 
@@ -40,6 +41,8 @@ fn defaults_are_the_core_defaults() {
     assert_eq!(d.fill_radius_vox, u32::from(core.segment.fill_radius_vox));
     assert_eq!(d.memory_limit_bytes, core.memory_limit_bytes);
     assert_eq!((d.threads, d.clock_us), (0, None));
+    assert_eq!((d.track, d.photometric_weight), (0, 0.0));
+    assert_eq!((d.evict, d.keep_radius_m), (0, 0.0));
     assert_eq!(c.batch, d.batch);
     // SAFETY: NULL is refused.
     assert_eq!(
@@ -398,4 +401,102 @@ fn one_and_two_threads_give_the_same_results() {
         one.0.last()
     );
     assert_eq!(one, two);
+}
+
+/// With `track`, the engine estimates the poses after the first (the given ones are wrong on
+/// purpose: the camera stands still) and `svseg_engine_pose` returns the estimate; before any
+/// frame there is no pose.
+#[test]
+fn a_tracking_engine_keeps_a_still_camera_and_reports_its_pose() {
+    let mut c = config(SVSEG_MODE_MAXPOOL, 1);
+    c.track = 1;
+    let engine = create(&c);
+    let mut T_W_C = [0.0; 16];
+    // SAFETY: a live handle and a writable matrix.
+    assert_eq!(
+        unsafe { svseg_engine_pose(engine, &mut T_W_C) },
+        SVSEG_ERR_NO_POSE
+    );
+    // SAFETY: NULL is refused.
+    assert_eq!(
+        unsafe { svseg_engine_pose(engine, ptr::null_mut()) },
+        SVSEG_ERR_NULL
+    );
+    let mut worst_m = 0f64;
+    for i in 0..6 {
+        let mut still = images(0);
+        still.x_m = 0.05 * i as f64; // ignored after the first frame
+        let (code, report) = process(engine, &still);
+        assert_eq!(code, SVSEG_OK);
+        assert_eq!(report.track_lost, 0, "frame {i}");
+        assert_eq!(report.track_iterations > 0, i > 0, "frame {i}");
+        // SAFETY: as above.
+        assert_eq!(unsafe { svseg_engine_pose(engine, &mut T_W_C) }, SVSEG_OK);
+        assert_eq!(
+            [T_W_C[12], T_W_C[13], T_W_C[14], T_W_C[15]],
+            [0.0, 0.0, 0.0, 1.0]
+        );
+        worst_m = worst_m.max((T_W_C[3].powi(2) + T_W_C[7].powi(2) + T_W_C[11].powi(2)).sqrt());
+    }
+    eprintln!("worst position error {:.2} mm", worst_m * 1e3);
+    assert!(worst_m < 0.005, "{worst_m}");
+    // SAFETY: a live handle.
+    unsafe { svseg_engine_destroy(engine) };
+    // Without tracking the pose is the last frame's given one.
+    let engine = create(&config(SVSEG_MODE_MAXPOOL, 1));
+    assert_eq!(process(engine, &images(3)).0, SVSEG_OK);
+    // SAFETY: as above.
+    assert_eq!(unsafe { svseg_engine_pose(engine, &mut T_W_C) }, SVSEG_OK);
+    assert!((T_W_C[3] - images(3).x_m).abs() < 1e-6, "{}", T_W_C[3]);
+    // SAFETY: a live handle.
+    unsafe { svseg_engine_destroy(engine) };
+    // A bad photometric weight is a configuration error.
+    c.photometric_weight = -1.0;
+    let mut e = ptr::null_mut();
+    // SAFETY: valid pointers; no weights.
+    let code = unsafe { svseg_engine_create(&c, ptr::null(), 0, &mut e) };
+    assert_eq!((code, e.is_null()), (SVSEG_ERR_CONFIG, true));
+}
+
+/// With `evict`, a slide longer than the map evicts and reads back blocks, and the exported
+/// surface equals the one of a map large enough for the whole slide; a keep radius below the
+/// least allowed is refused.
+#[test]
+fn an_evicting_engine_exports_the_whole_slide() {
+    // Depth up to 2 m: the least keep radius is then 2.36 m, about 340 blocks of the wall.
+    let run = |max_blocks: u32, evict: u32| {
+        let mut c = config(SVSEG_MODE_MAXPOOL, 1);
+        (c.max_blocks, c.evict, c.max_depth_m) = (max_blocks, evict, 2.0);
+        c.keep_radius_m = if evict == 0 { 0.0 } else { 2.5 };
+        let engine = create(&c);
+        let (mut evicted, mut stored) = (0, 0);
+        for i in (0..400).chain((0..400).rev()).step_by(2) {
+            let (code, report) = process(engine, &images(i));
+            assert_eq!(code, SVSEG_OK);
+            assert_eq!(
+                (report.refused_blocks, report.store_errors),
+                (0, 0),
+                "frame {i}"
+            );
+            evicted += report.evicted_blocks;
+            stored = report.stored_blocks;
+        }
+        let surface = surface(engine);
+        // SAFETY: a live handle.
+        unsafe { svseg_engine_destroy(engine) };
+        (surface, evicted, stored)
+    };
+    let (unbounded, none, _) = run(2048, 0);
+    let (bounded, evicted, stored) = run(500, 1);
+    eprintln!("{evicted} blocks evicted, {stored} stored at the end");
+    assert_eq!(none, 0);
+    assert!(evicted > 100 && stored > 0, "{evicted} {stored}");
+    assert!(unbounded.0.len() > 3000);
+    assert_eq!(bounded, unbounded);
+    let mut c = config(SVSEG_MODE_MAXPOOL, 1);
+    (c.evict, c.keep_radius_m) = (1, 1.0);
+    let mut e = ptr::null_mut();
+    // SAFETY: valid pointers; no weights.
+    let code = unsafe { svseg_engine_create(&c, ptr::null(), 0, &mut e) };
+    assert_eq!((code, e.is_null()), (SVSEG_ERR_CONFIG, true));
 }

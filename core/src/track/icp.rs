@@ -29,6 +29,11 @@ const MIN_MODEL_PIXELS: usize = 100;
 /// occlusions, specularities and exposure changes rather than misalignment.
 const MAX_INTENSITY_RESIDUAL: f32 = 0.1;
 
+/// A model normal is left out where a neighbouring depth differs by more than this share of
+/// the pixel's own (a depth edge; a surface seen at 80° from its normal differs by about 3 %
+/// between neighbours at half resolution).
+const NORMAL_EDGE_GATE: f32 = 0.05;
+
 /// A model pixel: the raycast hit in the world frame and its unit world normal; a zero normal
 /// marks a pixel without a usable surface. The fused intensity and its image gradient
 /// (per model pixel, central differences) are negative / zero where unknown.
@@ -54,7 +59,8 @@ impl Default for ModelPoint {
 /// Fills `points` (one per model pixel) from the raycast depth `depth` taken from `T_W_C` with
 /// intrinsics `k`: once per frame, so ICP iterations only look the points up. Normals are the
 /// cross product of the neighbours' differences (InfiniTAM's model normals), facing the camera;
-/// a pixel without its four neighbours has none. `intensity` (−1 = unknown) gives each pixel's
+/// a pixel without its four neighbours, or across a depth edge ([`NORMAL_EDGE_GATE`]), has
+/// none. `intensity` (−1 = unknown) gives each pixel's
 /// intensity and, where both neighbours on each axis have one, its gradient. Returns the
 /// number of pixels with a normal.
 pub(super) fn model_points(
@@ -86,6 +92,10 @@ pub(super) fn model_points(
         ) else {
             continue;
         };
+        let gate_m = NORMAL_EDGE_GATE * p.z;
+        if [l, r, u, d].iter().any(|q| (q.z - p.z).abs() > gate_m) {
+            continue; // across a depth edge: the cross product would mix two surfaces
+        }
         let n = (r - l).cross(&(d - u));
         let norm = n.norm();
         if !(norm > 0.0 && norm.is_finite()) {
@@ -401,8 +411,15 @@ impl Sums {
     }
 }
 
+/// Directions whose eigenvalue of the normal matrix is below this share of the largest are
+/// left unmoved: the correspondences do not constrain them (a single plane leaves the motion
+/// along it free), and a step there would follow noise (degeneracy-aware ICP, Zhang et al.,
+/// ICRA 2016).
+const MIN_EIGENVALUE_SHARE: f64 = 1e-3;
+
 /// ξ solving `(H_g + λ H_I) ξ = −(b_g + λ b_I)` from the point-to-plane sums `g` and the
-/// photometric sums `photometric` with weight `λ`, or `None` when the system is singular.
+/// photometric sums `photometric` with weight `λ`, within the span of the directions the
+/// system constrains ([`MIN_EIGENVALUE_SHARE`]); `None` when it constrains none.
 fn solve(g: &[f64; SUMS], photometric: &[f64; SUMS], weight: f32) -> Option<Vector6<f64>> {
     let lambda = f64::from(weight);
     let s = |e: usize| g[e] + lambda * photometric[e];
@@ -416,7 +433,18 @@ fn solve(g: &[f64; SUMS], photometric: &[f64; SUMS], weight: f32) -> Option<Vect
         }
     }
     let b = Vector6::from_fn(|i, _| -s(21 + i));
-    let xi = a.cholesky()?.solve(&b);
+    let eigen = a.symmetric_eigen();
+    let largest = eigen.eigenvalues.max();
+    if !(largest.is_finite() && largest > 0.0) {
+        return None;
+    }
+    let mut xi = Vector6::zeros();
+    for (i, &value) in eigen.eigenvalues.iter().enumerate() {
+        if value > MIN_EIGENVALUE_SHARE * largest {
+            let v = eigen.eigenvectors.column(i);
+            xi += v * (v.dot(&b) / value);
+        }
+    }
     xi.iter().all(|v| v.is_finite()).then_some(xi)
 }
 

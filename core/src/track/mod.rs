@@ -96,7 +96,8 @@ pub enum Lost {
     NoModel,
     /// Fewer correspondences than `min_inlier_share` of the valid pixels.
     TooFewInliers,
-    /// The ICP system was singular (e.g. a single plane leaves motion along it free).
+    /// The ICP system constrained no direction of motion (no correspondence with a usable
+    /// normal); weakly constrained directions alone are left unmoved instead.
     Degenerate,
     /// The final RMS residual above `max_residual_m`.
     LargeResidual,

@@ -223,10 +223,9 @@ pub fn eviction_for(
     config: &Config,
     keep_radius_m: Option<f32>,
 ) -> svseg_core::evict::EvictionConfig {
-    let least_m = config.least_keep_radius_m();
-    let default = svseg_core::evict::EvictionConfig::default();
+    let default = config.default_eviction();
     svseg_core::evict::EvictionConfig {
-        keep_radius_m: keep_radius_m.unwrap_or(default.keep_radius_m.max(least_m * 1.01)),
+        keep_radius_m: keep_radius_m.unwrap_or(default.keep_radius_m),
         ..default
     }
 }

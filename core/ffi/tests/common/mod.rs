@@ -158,6 +158,7 @@ pub fn untimed(mut r: SvsegFrameReport) -> SvsegFrameReport {
     r.predict_us = 0;
     r.crf_us = 0;
     r.commit_us = 0;
+    r.track_us = 0;
     r.total_us = 0;
     r
 }
