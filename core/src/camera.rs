@@ -138,6 +138,13 @@ impl Intrinsics {
     }
 }
 
+/// Luma (Rec. 601) of an sRGB colour, 0..1: the intensity photometric tracking compares.
+#[inline]
+pub fn luma(rgb: [u8; 3]) -> f32 {
+    let [r, g, b] = rgb.map(f32::from);
+    (0.299 * r + 0.587 * g + 0.114 * b) * (1.0 / 255.0)
+}
+
 /// Borrowed view of one RGB-D frame: depth, colour registered to the depth image, pose and
 /// intrinsics. Buffers are row-major, `width * height` long.
 #[derive(Debug, Clone, Copy)]

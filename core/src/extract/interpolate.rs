@@ -109,15 +109,8 @@ impl<'a> Sampler<'a> {
     pub fn trilinear_sdf(&mut self, p_W: [f32; 3]) -> Option<f32> {
         let q = self.voxel_coords(p_W);
         let base = q.map(floor_i32);
-        let [tx, ty, tz] = [0, 1, 2].map(|a| q[a] - base[a] as f32);
         let c = self.cell_voxels(base)?.map(|v| v.sdf());
-        let x00 = c[0] + (c[1] - c[0]) * tx;
-        let x10 = c[2] + (c[3] - c[2]) * tx;
-        let x01 = c[4] + (c[5] - c[4]) * tx;
-        let x11 = c[6] + (c[7] - c[6]) * tx;
-        let y0 = x00 + (x10 - x00) * ty;
-        let y1 = x01 + (x11 - x01) * ty;
-        Some(y0 + (y1 - y0) * tz)
+        Some(trilinear(c, [0, 1, 2].map(|a| q[a] - base[a] as f32)))
     }
 
     /// Unit gradient of the trilinear SDF at `p_W` by central differences half a voxel either
@@ -147,23 +140,13 @@ impl Sampler<'_> {
     /// Luma (Rec. 601, 0..1) of the fused colour at `p_W`: trilinear over the cell when all
     /// eight voxels hold colour, else the nearest voxel's; `None` when that has none.
     pub fn intensity(&mut self, p_W: [f32; 3]) -> Option<f32> {
-        let luma = |v: &Voxel| {
-            let [r, g, b] = v.rgb.map(f32::from);
-            (0.299 * r + 0.587 * g + 0.114 * b) * (1.0 / 255.0)
-        };
+        let luma = |v: &Voxel| crate::camera::luma(v.rgb);
         let q = self.voxel_coords(p_W);
         let base = q.map(floor_i32);
         if let Some(cell) = self.cell_voxels(base) {
             if cell.iter().all(|v| v.colour_weight > 0) {
-                let c = cell.map(luma);
-                let [tx, ty, tz] = [0, 1, 2].map(|a| q[a] - base[a] as f32);
-                let x00 = c[0] + (c[1] - c[0]) * tx;
-                let x10 = c[2] + (c[3] - c[2]) * tx;
-                let x01 = c[4] + (c[5] - c[4]) * tx;
-                let x11 = c[6] + (c[7] - c[6]) * tx;
-                let y0 = x00 + (x10 - x00) * ty;
-                let y1 = x01 + (x11 - x01) * ty;
-                return Some(y0 + (y1 - y0) * tz);
+                let t = [0, 1, 2].map(|a| q[a] - base[a] as f32);
+                return Some(trilinear(cell.map(luma), t));
             }
         }
         let v = q.map(|c| floor_i32(c + 0.5));
@@ -171,6 +154,19 @@ impl Sampler<'_> {
         let voxel = &self.block(b)?.voxels[l];
         (voxel.colour_weight > 0).then(|| luma(voxel))
     }
+}
+
+/// Trilinear interpolation of a cell's corner values `c` (in [`Sampler::cell_voxels`]' order)
+/// at fractions `t` of the cell along x, y and z.
+#[inline]
+fn trilinear(c: [f32; 8], [tx, ty, tz]: [f32; 3]) -> f32 {
+    let x00 = c[0] + (c[1] - c[0]) * tx;
+    let x10 = c[2] + (c[3] - c[2]) * tx;
+    let x01 = c[4] + (c[5] - c[4]) * tx;
+    let x11 = c[6] + (c[7] - c[6]) * tx;
+    let y0 = x00 + (x10 - x00) * ty;
+    let y1 = x01 + (x11 - x01) * ty;
+    y0 + (y1 - y0) * tz
 }
 
 /// Local-index offsets of a cell's corners from its lowest one, in `cell_voxels`' order.

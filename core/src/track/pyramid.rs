@@ -86,9 +86,8 @@ impl Pyramid {
             self.intensity.iter_mut().for_each(|i| i.fill(-1.0));
             return;
         };
-        for (i, rgb) in self.intensity[0].iter_mut().zip(colour) {
-            let [r, g, b] = rgb.map(f32::from);
-            *i = (0.299 * r + 0.587 * g + 0.114 * b) * (1.0 / 255.0);
+        for (i, &rgb) in self.intensity[0].iter_mut().zip(colour) {
+            *i = crate::camera::luma(rgb);
         }
         for l in 1..LEVELS {
             let (fine, coarse) = self.intensity.split_at_mut(l);
