@@ -506,6 +506,35 @@ mod tests {
 }
 
 #[cfg(test)]
+mod solve_tests {
+    use super::*;
+
+    /// Points of one plane 2 cm behind the model plane z = 1: the step moves the points onto it
+    /// and leaves the three motions the plane does not constrain (along x and y, about z) at 0.
+    #[test]
+    fn a_single_plane_moves_only_along_its_normal() {
+        let mut sums = Sums::default();
+        for i in 0..200 {
+            let (x, y) = ((i % 20) as f32 * 0.05 - 0.5, (i / 20) as f32 * 0.07 - 0.35);
+            let m = ModelPoint {
+                p_W: [x, y, 1.0],
+                n_W: [0.0, 0.0, -1.0],
+                ..ModelPoint::default()
+            };
+            let p_W = Vector3::new(x + 0.003, y - 0.002, 1.02);
+            sums.push(point_to_plane(&p_W, &m, 0.1).unwrap());
+        }
+        let g = sums.finish();
+        let xi = solve(&g, &[0.0; SUMS], 0.0).unwrap();
+        assert!((xi[5] + 0.02).abs() < 1e-4, "{xi}");
+        for free in [2, 3, 4] {
+            assert!(xi[free].abs() < 1e-6, "{xi}");
+        }
+        assert_eq!(solve(&[0.0; SUMS], &[0.0; SUMS], 0.0), None);
+    }
+}
+
+#[cfg(test)]
 mod photometric_tests {
     use super::*;
     use alloc::vec::Vec;
