@@ -36,12 +36,11 @@ pub struct RaycastImage {
     range_m: Vec<[f32; 2]>,
     /// Camera z to start each ray at, metres (0: the tile range's start); empty when unset.
     starts_m: Vec<f32>,
-    /// Whether rays compute the TSDF normal at their hit (else `normals_W` stays zero).
-    with_normals: bool,
     /// Luma of the fused colour at the hit, 0..1, −1 where unknown or not computed.
     intensity: Vec<f32>,
-    /// Whether rays compute `intensity` ([`Self::set_intensity`]).
-    with_intensity: bool,
+    /// What rays compute at their hit besides the depth (else `normals_W` stays zero,
+    /// `intensity` −1).
+    wanted: Wanted,
 }
 
 impl RaycastImage {
@@ -59,9 +58,11 @@ impl RaycastImage {
                     * intrinsics.height.div_ceil(TILE_PX) as usize
             ],
             starts_m: Vec::new(),
-            with_normals: true,
             intensity: vec![-1.0; n],
-            with_intensity: false,
+            wanted: Wanted {
+                normal: true,
+                intensity: false,
+            },
         }
     }
 
@@ -81,17 +82,17 @@ impl RaycastImage {
     pub fn for_tracking(intrinsics: &Intrinsics) -> Self {
         let mut image = Self::new(intrinsics);
         image.starts_m.reserve_exact(image.depth_m.len());
-        image.with_normals = false;
+        image.wanted.normal = false;
         image
     }
 
     /// Whether the next raycasts compute [`Self::intensity`] (off by default: a trilinear
     /// colour sample per hit).
     pub fn set_intensity(&mut self, on: bool) {
-        if self.with_intensity && !on {
+        if self.wanted.intensity && !on {
             self.intensity.fill(-1.0);
         }
-        self.with_intensity = on;
+        self.wanted.intensity = on;
     }
 
     /// Luma (Rec. 601) of the fused colour at each hit, 0..1, row-major; −1 where there is no
@@ -193,10 +194,7 @@ pub fn raycast(
         max_depth_m,
     };
     let width = intrinsics.width as usize;
-    let wanted = Wanted {
-        normal: out.with_normals,
-        intensity: out.with_intensity,
-    };
+    let wanted = out.wanted;
     let rows = (
         par::Chunks::new(&mut out.depth_m, width),
         par::Chunks::new(&mut out.normals_W, width),
@@ -220,7 +218,7 @@ pub fn raycast(
 }
 
 /// What a ray computes at its hit besides the depth.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Wanted {
     normal: bool,
     intensity: bool,

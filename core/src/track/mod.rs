@@ -196,7 +196,8 @@ impl Tracker {
         };
         let i = integration;
         let (mu, near, far) = (i.truncation_m, i.min_depth_m, i.max_depth_m);
-        model.set_intensity(config.photometric_weight > 0.0);
+        let photometric = config.photometric_weight > 0.0;
+        model.set_intensity(photometric);
         let same_view = self.pyramid.intrinsics[MODEL_LEVEL] == Some(km);
         if same_view && self.pyramid_T_W_C == Some(*T_W_last) {
             let margin_m = RAY_START_MARGIN_TRUNCATIONS * mu;
@@ -206,7 +207,7 @@ impl Tracker {
             model.clear_starts();
         }
         raycast(map, &km, T_W_last, mu, near, far, model)?;
-        self.pyramid.build(frame, near, far);
+        self.pyramid.build(frame, near, far, photometric);
         self.pyramid_T_W_C = None;
         let bands = k.height as usize / icp::ROWS_PER_BAND + 1;
         self.bands.resize(bands, [[0.0; icp::SUMS]; 2]);

@@ -27,8 +27,15 @@ pub(super) struct Pyramid {
 }
 
 impl Pyramid {
-    /// Fills the levels from `frame` (depths outside [min, max] are no measurement).
-    pub(super) fn build(&mut self, frame: &Frame<'_>, min_depth_m: f32, max_depth_m: f32) {
+    /// Fills the levels from `frame` (depths outside [min, max] are no measurement), and the
+    /// intensity levels when `with_intensity` (else they are only sized).
+    pub(super) fn build(
+        &mut self,
+        frame: &Frame<'_>,
+        min_depth_m: f32,
+        max_depth_m: f32,
+        with_intensity: bool,
+    ) {
         let k = frame.intrinsics;
         for l in 0..LEVELS {
             let kl = level_intrinsics(&k, l);
@@ -61,7 +68,7 @@ impl Pyramid {
                 *out = if n > 0.0 { sum / n } else { 0.0 };
             }
         }
-        self.build_intensity(frame);
+        self.build_intensity(frame, with_intensity);
         for l in 0..LEVELS {
             let kl = level_intrinsics(&k, l);
             let w = kl.width as usize;
@@ -76,11 +83,15 @@ impl Pyramid {
         }
     }
 
-    /// Fills the intensity levels from `frame`'s colour (−1 everywhere without colour).
-    fn build_intensity(&mut self, frame: &Frame<'_>) {
+    /// Sizes the intensity levels and, when `fill`, fills them from `frame`'s colour (−1
+    /// everywhere without colour).
+    fn build_intensity(&mut self, frame: &Frame<'_>, fill: bool) {
         let k = frame.intrinsics;
         for l in 0..LEVELS {
             self.intensity[l].resize(level_intrinsics(&k, l).pixel_count(), -1.0);
+        }
+        if !fill {
+            return;
         }
         let Some(colour) = frame.colour else {
             self.intensity.iter_mut().for_each(|i| i.fill(-1.0));
