@@ -4,23 +4,31 @@
 //! the frames after warm-up.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, AtomicIsize, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use svseg_core::{Clock, Engine, MemoryBudget};
 use svseg_firmware_scene::{config, process_frame, run, Images, FRAMES};
 
-/// Counts live bytes and allocation calls of every thread while `COUNTING` is set (tests take
-/// `SERIAL`: one at a time).
+/// While `COUNTING` is set, counts allocation calls of every thread (the frames run on a
+/// pool) and live bytes of the counting thread only: a worker of an earlier test's pool frees
+/// its buffers whenever it exits. Tests take `SERIAL`: one at a time.
 struct Counting;
 static COUNTING: AtomicBool = AtomicBool::new(false);
 static LIVE_BYTES: AtomicIsize = AtomicIsize::new(0);
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 static SERIAL: Mutex<()> = Mutex::new(());
+thread_local! {
+    static COUNTING_BYTES_HERE: Cell<bool> = const { Cell::new(false) };
+}
 
 fn note(delta: isize, call: bool) {
     if COUNTING.load(Ordering::SeqCst) {
-        LIVE_BYTES.fetch_add(delta, Ordering::SeqCst);
         ALLOCATIONS.fetch_add(usize::from(call), Ordering::SeqCst);
+        // `try_with`: the thread-local may already be gone in an exiting thread.
+        if COUNTING_BYTES_HERE.try_with(Cell::get).unwrap_or(false) {
+            LIVE_BYTES.fetch_add(delta, Ordering::SeqCst);
+        }
     }
 }
 
@@ -60,15 +68,18 @@ impl Clock for Frozen {
     }
 }
 
-/// Live bytes and allocation calls `f` leaves behind, and its result.
+/// Live bytes `f` leaves behind on this thread, allocation calls it makes on any thread, and
+/// its result.
 fn counted<T>(f: impl FnOnce() -> T) -> (isize, usize, T) {
     let (bytes, calls) = (
         LIVE_BYTES.load(Ordering::SeqCst),
         ALLOCATIONS.load(Ordering::SeqCst),
     );
+    COUNTING_BYTES_HERE.with(|c| c.set(true));
     COUNTING.store(true, Ordering::SeqCst);
     let out = f();
     COUNTING.store(false, Ordering::SeqCst);
+    COUNTING_BYTES_HERE.with(|c| c.set(false));
     let bytes = LIVE_BYTES.load(Ordering::SeqCst) - bytes;
     (bytes, ALLOCATIONS.load(Ordering::SeqCst) - calls, out)
 }
