@@ -34,6 +34,44 @@ const MAX_INTENSITY_RESIDUAL: f32 = 0.1;
 /// between neighbours at half resolution).
 const NORMAL_EDGE_GATE: f32 = 0.05;
 
+/// Writes into `normals` the unit normal of each of the row-major camera points `points_C`
+/// (`w` a row, depth 0 = none), facing the camera: the cross product of the differences of the
+/// neighbours `s` pixels away; zero within `s` of the border, without a neighbour, or across a
+/// depth edge ([`NORMAL_EDGE_GATE`] per pixel of `s`).
+pub(super) fn normals(points_C: &[[f32; 3]], w: usize, s: usize, normals: &mut [[f32; 3]]) {
+    let h = points_C.len() / w.max(1);
+    for (i, out) in normals.iter_mut().enumerate().take(w * h) {
+        let (x, y) = (i % w, i / w);
+        *out = [0.0; 3];
+        if x < s || y < s || x + s >= w || y + s >= h {
+            continue;
+        }
+        let at = |x: usize, y: usize| Vector3::from(points_C[y * w + x]);
+        let p = at(x, y);
+        let [l, r, u, d] = [at(x - s, y), at(x + s, y), at(x, y - s), at(x, y + s)];
+        if let Some(n) = normal(&p, [l, r, u, d], s as f32) {
+            *out = n.into();
+        }
+    }
+}
+
+/// The unit normal at camera point `p` from its left, right, up and down neighbours `s` pixels
+/// away, facing the camera; `None` when one has no depth or lies across a depth edge.
+#[inline]
+fn normal(p: &Vector3<f32>, [l, r, u, d]: [Vector3<f32>; 4], s: f32) -> Option<Vector3<f32>> {
+    let gate_m = NORMAL_EDGE_GATE * s * p.z;
+    let near = |q: &Vector3<f32>| q.z > 0.0 && (q.z - p.z).abs() <= gate_m;
+    if !(p.z > 0.0 && near(&l) && near(&r) && near(&u) && near(&d)) {
+        return None;
+    }
+    let n = (r - l).cross(&(d - u));
+    let norm = n.norm();
+    if !(norm > 0.0 && norm.is_finite()) {
+        return None;
+    }
+    Some(if n.dot(p) > 0.0 { -n / norm } else { n / norm })
+}
+
 /// A model pixel: the raycast hit in the world frame and its unit world normal; a zero normal
 /// marks a pixel without a usable surface. The fused intensity and its image gradient
 /// (per model pixel, central differences) are negative / zero where unknown.
@@ -71,10 +109,7 @@ pub(super) fn model_points(
     points: &mut [ModelPoint],
 ) -> usize {
     let (w, h) = (k.width as usize, k.height as usize);
-    let point_C = |x: usize, y: usize| {
-        let d = depth[y * w + x];
-        (d > 0.0).then(|| k.ray_C(x as f32, y as f32) * d)
-    };
+    let point_C = |x: usize, y: usize| k.ray_C(x as f32, y as f32) * depth[y * w + x];
     let R_W_C = T_W_C.rotation.to_rotation_matrix().into_inner();
     let mut surface = 0;
     for (i, out) in points.iter_mut().enumerate().take(w * h) {
@@ -83,25 +118,11 @@ pub(super) fn model_points(
         if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
             continue;
         }
-        let (Some(p), Some(l), Some(r), Some(u), Some(d)) = (
-            point_C(x, y),
-            point_C(x - 1, y),
-            point_C(x + 1, y),
-            point_C(x, y - 1),
-            point_C(x, y + 1),
-        ) else {
+        let p = point_C(x, y);
+        let neighbours = [(x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1)];
+        let Some(n_C) = normal(&p, neighbours.map(|(x, y)| point_C(x, y)), 1.0) else {
             continue;
         };
-        let gate_m = NORMAL_EDGE_GATE * p.z;
-        if [l, r, u, d].iter().any(|q| (q.z - p.z).abs() > gate_m) {
-            continue; // across a depth edge: the cross product would mix two surfaces
-        }
-        let n = (r - l).cross(&(d - u));
-        let norm = n.norm();
-        if !(norm > 0.0 && norm.is_finite()) {
-            continue;
-        }
-        let n_C = if n.dot(&p) > 0.0 { -n / norm } else { n / norm };
         let p_W = T_W_C * nalgebra::Point3::from(p);
         surface += 1;
         let at = |x: usize, y: usize| intensity.get(y * w + x).copied().unwrap_or(-1.0);
@@ -157,7 +178,11 @@ pub(super) fn align(
         let Some(kl) = &pyramid.intrinsics[level] else {
             continue;
         };
-        let input = (&pyramid.points_C[level][..], &pyramid.intensity[level][..]);
+        let input = Input {
+            points_C: &pyramid.points_C[level],
+            normals_C: &pyramid.normals_C[level],
+            intensity: &pyramid.intensity[level],
+        };
         let gate_m = config.max_distance_m * (1u32 << level) as f32;
         let valid = pyramid.valid[level].max(1);
         for _ in 0..config.iterations[level] {
@@ -198,6 +223,18 @@ pub(super) fn align(
     }
 }
 
+/// A pyramid level's input: camera points, their normals (zero = none) and intensities.
+#[derive(Clone, Copy)]
+struct Input<'a> {
+    points_C: &'a [[f32; 3]],
+    normals_C: &'a [[f32; 3]],
+    intensity: &'a [f32],
+}
+
+/// Correspondences whose input and model normals are farther apart than this cosine's angle
+/// are rejected: KinectFusion's normal test (20° there; 30° here, as PCL's KinFu).
+const MAX_NORMAL_ANGLE_COS: f32 = 0.866_025_4;
+
 /// The model side of the association: its points and the pose they were raycast from.
 struct Association<'a> {
     model: &'a [ModelPoint],
@@ -216,7 +253,7 @@ impl Association<'_> {
         &self,
         T: &Pose,
         kl: &Intrinsics,
-        (points_C, intensity): (&[[f32; 3]], &[f32]),
+        input: Input<'_>,
         gate_m: f32,
         bands: &mut [BandSums],
     ) -> BandSums {
@@ -230,8 +267,10 @@ impl Association<'_> {
         par::fill(&mut bands[..n], 1, &|band| {
             let (mut geometric, mut photometric) = (Sums::default(), Sums::default());
             let pixels = band * ROWS_PER_BAND * w..((band + 1) * ROWS_PER_BAND).min(h) * w;
-            for (&p, &i_in) in points_C[pixels.clone()].iter().zip(&intensity[pixels]) {
-                if p[2] <= 0.0 {
+            let points = input.points_C[pixels.clone()].iter();
+            let normals = input.normals_C[pixels.clone()].iter();
+            for ((&p, &n), &i_in) in points.zip(normals).zip(&input.intensity[pixels]) {
+                if n == [0.0; 3] {
                     continue;
                 }
                 let p_C = Vector3::from(p);
@@ -240,7 +279,8 @@ impl Association<'_> {
                     continue;
                 };
                 let p_W = R_W_C * p_C + t_W;
-                let Some(j) = point_to_plane(&p_W, m, gate_m) else {
+                let n_W = R_W_C * Vector3::from(n);
+                let Some(j) = point_to_plane(&p_W, &n_W, m, gate_m) else {
                     continue;
                 };
                 geometric.push(j);
@@ -312,13 +352,19 @@ impl Association<'_> {
     }
 }
 
-/// The point-to-plane row `[J, r]` of the world point `p_W` against model point `m`, unless
-/// they are farther apart than `gate_m`.
+/// The point-to-plane row `[J, r]` of the world point `p_W` (normal `n_W`) against model
+/// point `m`, unless they are farther apart than `gate_m` or their normals differ by more than
+/// [`MAX_NORMAL_ANGLE_COS`]'s angle.
 #[inline]
-fn point_to_plane(p_W: &Vector3<f32>, m: &ModelPoint, gate_m: f32) -> Option<[f32; 7]> {
+fn point_to_plane(
+    p_W: &Vector3<f32>,
+    n_W: &Vector3<f32>,
+    m: &ModelPoint,
+    gate_m: f32,
+) -> Option<[f32; 7]> {
     let n = Vector3::from(m.n_W);
     let diff = p_W - Vector3::from(m.p_W);
-    if diff.norm_squared() > gate_m * gate_m {
+    if diff.norm_squared() > gate_m * gate_m || n.dot(n_W) < MAX_NORMAL_ANGLE_COS {
         return None;
     }
     let c = p_W.cross(&n);
@@ -522,7 +568,8 @@ mod solve_tests {
                 ..ModelPoint::default()
             };
             let p_W = Vector3::new(x + 0.003, y - 0.002, 1.02);
-            sums.push(point_to_plane(&p_W, &m, 0.1).unwrap());
+            let n_W = Vector3::new(0.0, 0.0, -1.0);
+            sums.push(point_to_plane(&p_W, &n_W, &m, 0.1).unwrap());
         }
         let g = sums.finish();
         let xi = solve(&g, &[0.0; SUMS], 0.0).unwrap();
@@ -531,6 +578,77 @@ mod solve_tests {
             assert!(xi[free].abs() < 1e-6, "{xi}");
         }
         assert_eq!(solve(&[0.0; SUMS], &[0.0; SUMS], 0.0), None);
+    }
+}
+
+#[cfg(test)]
+mod normal_tests {
+    use super::*;
+
+    /// The camera points of the plane z = 1 + 0.5 x (a 27° tilt) in columns 0-11 of a 16 × 8
+    /// image, and of the plane z = 0.6 (a step at least 35 cm nearer) in columns 12-15.
+    fn tilted_plane_with_a_step() -> (Vec<[f32; 3]>, usize) {
+        let k = Intrinsics {
+            fx: 20.0,
+            fy: 20.0,
+            cx: 7.5,
+            cy: 3.5,
+            width: 16,
+            height: 8,
+        };
+        let points = (0..16 * 8)
+            .map(|i| {
+                let ray = k.ray_C((i % 16) as f32, (i / 16) as f32);
+                // z = 1 + 0.5 x along the ray (x = ray.x z): z = 1 / (1 − 0.5 ray.x).
+                let z = if i % 16 >= 12 {
+                    0.6
+                } else {
+                    1.0 / (1.0 - 0.5 * ray.x)
+                };
+                (ray * z).into()
+            })
+            .collect();
+        (points, 16)
+    }
+
+    #[test]
+    fn input_normals_are_the_plane_facing_the_camera_and_none_across_an_edge_or_border() {
+        let (points, w) = tilted_plane_with_a_step();
+        let tilted = Vector3::new(0.5, 0.0, -1.0).normalize();
+        for s in [1, 2] {
+            let mut out = vec![[1.0; 3]; points.len()];
+            normals(&points, w, s, &mut out);
+            for (i, n) in out.iter().enumerate() {
+                let (x, y) = (i % w, i / w);
+                let inside = x >= s && y >= s && x + s < w && y + s < 8;
+                let across_the_step = x < 12 && x + s >= 12 || x >= 12 && x < 12 + s;
+                if inside && !across_the_step {
+                    let n = Vector3::from(*n);
+                    let expected = if x < 12 { tilted } else { -Vector3::z() };
+                    assert!((n - expected).norm() < 1e-5, "s {s} pixel {x},{y}: {n}");
+                } else {
+                    assert_eq!(*n, [0.0; 3], "s {s} pixel {x},{y}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn correspondences_with_normals_over_30_degrees_apart_are_rejected() {
+        let m = ModelPoint {
+            p_W: [0.0, 0.0, 1.0],
+            n_W: [0.0, 0.0, -1.0],
+            ..ModelPoint::default()
+        };
+        let p_W = Vector3::new(0.0, 0.0, 1.01);
+        let tilted = |deg: f32| {
+            let a = deg.to_radians();
+            Vector3::new(libm::sinf(a), 0.0, -libm::cosf(a))
+        };
+        let row = point_to_plane(&p_W, &tilted(25.0), &m, 0.1).unwrap();
+        assert!((row[6] + 0.01).abs() < 1e-6, "{row:?}");
+        assert_eq!(point_to_plane(&p_W, &tilted(35.0), &m, 0.1), None);
+        assert_eq!(point_to_plane(&Vector3::new(0.0, 0.0, 1.2), &tilted(0.0), &m, 0.1), None);
     }
 }
 

@@ -2,8 +2,8 @@
 //! tracker): the fused TSDF is raycast from the last pose, and the new depth frame is aligned
 //! to it by point-to-plane ICP with projective data association, coarse to fine over a depth
 //! pyramid, optionally with a photometric term against the fused colour
-//! (`TrackingConfig::photometric_weight`). Simplification of InfiniTAM: correspondences are
-//! gated by distance only (no normal-angle test, as the input normals are not computed).
+//! (`TrackingConfig::photometric_weight`). Correspondences are gated by distance and by the
+//! angle between the input's and the model's normals (KinectFusion's test).
 //!
 //! Per frame, the model's world points and normals (from neighbouring raycast depths, as
 //! InfiniTAM's) and the input's camera points are computed once, and the model's rays start
@@ -160,14 +160,14 @@ impl Tracker {
     }
 
     /// Bytes the tracker holds once it has tracked a frame of `intrinsics`' size: the pyramid
-    /// (depth, camera points and intensity per level), the model raycast at half resolution
+    /// (depth, camera points, normals and intensity per level), the model raycast at half resolution
     /// with its start depths, the model points and the reduction bands. `MemoryBudget` knows
     /// no image size, so a tracking configuration adds this to it.
     pub fn memory_bytes(intrinsics: &Intrinsics) -> usize {
         use crate::mem::bytes;
         let levels: usize = (0..pyramid::LEVELS)
             .map(|l| level_intrinsics(intrinsics, l).pixel_count())
-            .map(|n| bytes::<f32>(n) * 2 + bytes::<[f32; 3]>(n))
+            .map(|n| bytes::<f32>(n) * 2 + bytes::<[f32; 3]>(n) * 2)
             .sum();
         let km = level_intrinsics(intrinsics, MODEL_LEVEL);
         let n = km.pixel_count();

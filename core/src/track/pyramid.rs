@@ -1,6 +1,6 @@
 //! The input depth pyramid: metres at full resolution, then each level a 2×2 reduction, and
-//! per level the camera-frame points (KinectFusion's vertex maps), computed once per frame
-//! rather than in every ICP iteration.
+//! per level the camera-frame points and normals (KinectFusion's vertex and normal maps),
+//! computed once per frame rather than in every ICP iteration.
 
 use super::level_intrinsics;
 use crate::camera::{Frame, Intrinsics};
@@ -8,6 +8,11 @@ use alloc::vec::Vec;
 
 /// Pyramid levels (the length of `TrackingConfig::iterations`).
 pub(super) const LEVELS: usize = 3;
+
+/// Pixels between a point and the neighbours its normal is taken from, per level: 2 at full
+/// resolution, so the two finest levels' normals span the same 4 full-resolution pixels (a
+/// 1-pixel stencil there follows the sensor noise and rejects good correspondences).
+const NORMAL_STEP_PX: [usize; LEVELS] = [2, 1, 1];
 
 /// Samples of a 2×2 cell farther than this from its first valid sample are left out of the
 /// reduction, metres: they lie across a depth edge (KinectFusion's 3σ gate).
@@ -19,6 +24,9 @@ pub(super) struct Pyramid {
     pub(super) levels: [Vec<f32>; LEVELS],
     /// Camera-frame point of each pixel per level, metres; the origin where there is no depth.
     pub(super) points_C: [Vec<[f32; 3]>; LEVELS],
+    /// Unit camera-frame normal of each pixel per level, facing the camera; zero where a
+    /// neighbour lacks depth or lies across a depth edge.
+    pub(super) normals_C: [Vec<[f32; 3]>; LEVELS],
     /// Pixels with depth per level.
     pub(super) valid: [usize; LEVELS],
     /// Luma (Rec. 601, 0..1) per level, 2 × 2 means; −1 where the frame has no colour.
@@ -80,6 +88,9 @@ impl Pyramid {
                 *p = [(x - kl.cx) * fx_inv * d, (y - kl.cy) * fy_inv * d, d];
             }
             self.valid[l] = self.levels[l].iter().filter(|&&d| d > 0.0).count();
+            self.normals_C[l].resize(kl.pixel_count(), [0.0; 3]);
+            let step = NORMAL_STEP_PX[l];
+            super::icp::normals(&self.points_C[l], w, step, &mut self.normals_C[l]);
         }
     }
 
