@@ -648,7 +648,10 @@ mod normal_tests {
         let row = point_to_plane(&p_W, &tilted(25.0), &m, 0.1).unwrap();
         assert!((row[6] + 0.01).abs() < 1e-6, "{row:?}");
         assert_eq!(point_to_plane(&p_W, &tilted(35.0), &m, 0.1), None);
-        assert_eq!(point_to_plane(&Vector3::new(0.0, 0.0, 1.2), &tilted(0.0), &m, 0.1), None);
+        assert_eq!(
+            point_to_plane(&Vector3::new(0.0, 0.0, 1.2), &tilted(0.0), &m, 0.1),
+            None
+        );
     }
 }
 

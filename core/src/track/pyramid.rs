@@ -77,7 +77,7 @@ impl Pyramid {
             }
         }
         self.build_intensity(frame, with_intensity);
-        for l in 0..LEVELS {
+        for (l, &step) in NORMAL_STEP_PX.iter().enumerate() {
             let kl = level_intrinsics(&k, l);
             let w = kl.width as usize;
             self.points_C[l].resize(kl.pixel_count(), [0.0; 3]);
@@ -89,7 +89,6 @@ impl Pyramid {
             }
             self.valid[l] = self.levels[l].iter().filter(|&&d| d > 0.0).count();
             self.normals_C[l].resize(kl.pixel_count(), [0.0; 3]);
-            let step = NORMAL_STEP_PX[l];
             super::icp::normals(&self.points_C[l], w, step, &mut self.normals_C[l]);
         }
     }
