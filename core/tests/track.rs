@@ -27,6 +27,16 @@ fn walk(shots: &[room::Shot]) -> Vec<TrackReport> {
 
 /// [`walk`] with the given tracking settings.
 fn walk_with(shots: &[room::Shot], tracking: &TrackingConfig) -> Vec<TrackReport> {
+    walk_remembering(shots, tracking, true)
+}
+
+/// [`walk_with`]; a tracker that does not `remember` is new at every frame, so it knows no
+/// earlier motion to predict from.
+fn walk_remembering(
+    shots: &[room::Shot],
+    tracking: &TrackingConfig,
+    remember: bool,
+) -> Vec<TrackReport> {
     let config = Config::with_voxel_size(0.02);
     let mut map = VoxelMap::new(&config.map).unwrap();
     let mut integrator = Integrator::new(map.capacity()).unwrap();
@@ -35,6 +45,9 @@ fn walk_with(shots: &[room::Shot], tracking: &TrackingConfig) -> Vec<TrackReport
     let mut reports = Vec::new();
     for (i, s) in shots.iter().enumerate() {
         if i > 0 {
+            if !remember {
+                tracker = Tracker::new();
+            }
             let r = tracker
                 .track(&map, &frame(s, pose), &pose, &config.integration, tracking)
                 .unwrap();
@@ -96,6 +109,30 @@ fn check_walk(tracking: &TrackingConfig) {
         step * 1e3
     );
     assert!(worst.0 < 0.01 && worst.1 < 0.5, "{worst:?}");
+}
+
+/// The worst position error of a walk's reports against its shots, metres, and the lost count.
+fn worst_error_m(reports: &[TrackReport], shots: &[room::Shot]) -> (f32, usize) {
+    let errors = reports
+        .iter()
+        .zip(&shots[1..])
+        .map(|(r, s)| (r.T_W_C.translation.vector - s.pose.translation.vector).norm());
+    let lost = reports.iter().filter(|r| r.lost.is_some()).count();
+    (errors.fold(0.0, f32::max), lost)
+}
+
+/// A fast walk (the room walk in 7 shots: 6 cm and about 10° a frame): ICP started from the
+/// constant-velocity prediction follows it within 2 mm; started from the last pose, as a
+/// tracker that knows no earlier motion does, it falls decimetres behind.
+#[test]
+fn a_fast_walk_is_followed_from_the_constant_velocity_prediction() {
+    let shots = room::shots(7);
+    let tracking = TrackingConfig::default();
+    let predicted = worst_error_m(&walk_remembering(&shots, &tracking, true), &shots);
+    let unpredicted = worst_error_m(&walk_remembering(&shots, &tracking, false), &shots);
+    eprintln!("predicted {predicted:?}, unpredicted {unpredicted:?}");
+    assert!(predicted.0 < 0.002 && predicted.1 == 0, "{predicted:?}");
+    assert!(unpredicted.0 > 0.1, "{unpredicted:?}");
 }
 
 #[test]

@@ -142,18 +142,30 @@ pub(super) fn model_points(
     surface
 }
 
-/// Aligns the pyramid to the model points (raycast from `T_W_last` with intrinsics `k`, with
-/// `surface` pixels of surface); `bands` is scratch of at least `k.height / ROWS_PER_BAND + 1`
-/// entries.
+/// The model as raycast: its points, the number with a surface, and the view they were raycast
+/// in (intrinsics `k` from `T_W_C`).
+pub(super) struct ModelView<'a> {
+    pub(super) points: &'a [ModelPoint],
+    pub(super) surface: usize,
+    pub(super) k: &'a Intrinsics,
+    pub(super) T_W_C: &'a Pose,
+}
+
+/// Aligns the pyramid to the model, starting from `T_W_predicted`; `bands` is scratch of at
+/// least `model.k.height / ROWS_PER_BAND + 1` entries.
 pub(super) fn align(
-    model: &[ModelPoint],
-    surface: usize,
+    model: &ModelView<'_>,
     pyramid: &Pyramid,
-    k: &Intrinsics,
-    T_W_last: &Pose,
+    T_W_predicted: &Pose,
     config: &TrackingConfig,
     bands: &mut [BandSums],
 ) -> TrackReport {
+    let ModelView {
+        points: model,
+        surface,
+        k,
+        T_W_C: T_W_last,
+    } = *model;
     let lost = |lost, iterations, residual_m, inlier_share| TrackReport {
         T_W_C: *T_W_last,
         lost: Some(lost),
@@ -171,7 +183,7 @@ pub(super) fn align(
         R_W_last: T_W_last.rotation.to_rotation_matrix().into_inner(),
         photometric: config.photometric_weight > 0.0,
     };
-    let mut T = *T_W_last;
+    let mut T = *T_W_predicted;
     let mut iterations = 0;
     let (mut residual_m, mut inlier_share) = (0.0, 0.0);
     for level in (0..LEVELS).rev() {

@@ -5,6 +5,8 @@
 //! (`TrackingConfig::photometric_weight`). Correspondences are gated by distance and by the
 //! angle between the input's and the model's normals (KinectFusion's test).
 //!
+//! ICP starts from the constant-velocity prediction (the last motion applied again).
+//!
 //! Per frame, the model's world points and normals (from neighbouring raycast depths, as
 //! InfiniTAM's) and the input's camera points are computed once, and the model's rays start
 //! just before the last frame's depth when the raycast is taken from that frame's pose
@@ -136,6 +138,8 @@ pub struct Tracker {
     /// The pose of the last tracked frame, whose depth the pyramid still holds until the next
     /// frame's is built: a raycast from that same pose starts its rays just before that depth.
     pyramid_T_W_C: Option<Pose>,
+    /// The estimate before `pyramid_T_W_C`, when both frames were tracked: the last motion.
+    previous_T_W_C: Option<Pose>,
     model_points: Vec<icp::ModelPoint>,
     pyramid: Pyramid,
     bands: Vec<icp::BandSums>,
@@ -153,6 +157,7 @@ impl Tracker {
         Tracker {
             model: None,
             pyramid_T_W_C: None,
+            previous_T_W_C: None,
             model_points: Vec::new(),
             pyramid: Pyramid::default(),
             bands: Vec::new(),
@@ -178,7 +183,10 @@ impl Tracker {
 
     /// Estimates `frame`'s pose against `map` seen from `T_W_last`; `frame.T_W_C` is not used
     /// (it must still be finite: the frame is validated as for integration). An invalid frame
-    /// is an error; a frame that cannot be aligned is a report with `lost`.
+    /// is an error; a frame that cannot be aligned is a report with `lost`. ICP starts from the
+    /// constant-velocity prediction when `T_W_last` is this tracker's last estimate and the one
+    /// before it was tracked too (weakly constrained views then follow the walk instead of
+    /// sliding), else from `T_W_last`.
     pub fn track(
         &mut self,
         map: &VoxelMap,
@@ -199,7 +207,14 @@ impl Tracker {
         let photometric = config.photometric_weight > 0.0;
         model.set_intensity(photometric);
         let same_view = self.pyramid.intrinsics[MODEL_LEVEL] == Some(km);
-        if same_view && self.pyramid_T_W_C == Some(*T_W_last) {
+        let continues = self.pyramid_T_W_C == Some(*T_W_last);
+        let mut T_W_predicted = match self.previous_T_W_C {
+            Some(T_W_previous) if continues => T_W_last * T_W_previous.inverse() * T_W_last,
+            _ => *T_W_last,
+        };
+        // The inverse of a rotation taken as unit: without this its rounding would compound.
+        T_W_predicted.rotation.renormalize();
+        if same_view && continues {
             let margin_m = RAY_START_MARGIN_TRUNCATIONS * mu;
             self.pyramid
                 .ray_starts(MODEL_LEVEL, margin_m, model.starts_m_mut());
@@ -220,15 +235,20 @@ impl Tracker {
             T_W_last,
             &mut self.model_points,
         );
-        let report = icp::align(
-            &self.model_points,
+        let view = icp::ModelView {
+            points: &self.model_points,
             surface,
+            k: &km,
+            T_W_C: T_W_last,
+        };
+        let report = icp::align(
+            &view,
             &self.pyramid,
-            &km,
-            T_W_last,
+            &T_W_predicted,
             config,
             &mut self.bands,
         );
+        self.previous_T_W_C = continues.then_some(*T_W_last);
         if report.lost.is_none() {
             self.pyramid_T_W_C = Some(report.T_W_C);
         }
