@@ -18,7 +18,7 @@ use crate::supervoxel::Supervoxels;
 
 /// Bytes `Engine::new` allocates per stage for one configuration. The model's own weights
 /// (held by the caller's [`Model`]) and the per-image buffers the first frames grow (a few
-/// bytes per pixel; with tracking, [`crate::track::Tracker::memory_bytes`], about 42 per
+/// bytes per pixel; with tracking, [`crate::track::Tracker::memory_bytes`], about 57 per
 /// pixel) are not included.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct MemoryBudget {
