@@ -39,20 +39,23 @@ const NORMAL_EDGE_GATE: f32 = 0.05;
 /// neighbours `s` pixels away; zero within `s` of the border, without a neighbour, or across a
 /// depth edge ([`NORMAL_EDGE_GATE`] per pixel of `s`).
 pub(super) fn normals(points_C: &[[f32; 3]], w: usize, s: usize, normals: &mut [[f32; 3]]) {
-    let h = points_C.len() / w.max(1);
-    for (i, out) in normals.iter_mut().enumerate().take(w * h) {
-        let (x, y) = (i % w, i / w);
-        *out = [0.0; 3];
-        if x < s || y < s || x + s >= w || y + s >= h {
-            continue;
+    let w = w.max(1);
+    let h = points_C.len() / w;
+    let rows = &mut normals[..w * h];
+    par::for_each_chunk(rows, w, ROWS_PER_BAND, &|y, row| {
+        for (x, out) in row.iter_mut().enumerate() {
+            *out = [0.0; 3];
+            if x < s || y < s || x + s >= w || y + s >= h {
+                continue;
+            }
+            let at = |x: usize, y: usize| Vector3::from(points_C[y * w + x]);
+            let p = at(x, y);
+            let [l, r, u, d] = [at(x - s, y), at(x + s, y), at(x, y - s), at(x, y + s)];
+            if let Some(n) = normal(&p, [l, r, u, d], s as f32) {
+                *out = n.into();
+            }
         }
-        let at = |x: usize, y: usize| Vector3::from(points_C[y * w + x]);
-        let p = at(x, y);
-        let [l, r, u, d] = [at(x - s, y), at(x + s, y), at(x, y - s), at(x, y + s)];
-        if let Some(n) = normal(&p, [l, r, u, d], s as f32) {
-            *out = n.into();
-        }
-    }
+    });
 }
 
 /// The unit normal at camera point `p` from its left, right, up and down neighbours `s` pixels
