@@ -28,6 +28,7 @@ use rerun::{
 };
 use std::path::{Path, PathBuf};
 use svseg_core::engine::{Clock, Engine, FrameReport};
+use svseg_core::Pose;
 
 /// The timeline every per-frame entity is logged on.
 pub const TIMELINE: &str = "frame";
@@ -124,7 +125,9 @@ impl RerunLog {
         input: &FrameInput<'_>,
     ) -> Result<(), RerunLogError> {
         self.stream.set_time_sequence(TIMELINE, index as i64);
-        self.log_camera(input)?;
+        // With tracking the estimate, not the stream's pose (which then only scores the run).
+        let T_W_C = engine.pose().unwrap_or(input.frame.T_W_C);
+        self.log_camera(&T_W_C, input)?;
         self.log_stage_times(report)?;
         let due = self.map_every > 0 && (index + 1).is_multiple_of(self.map_every as usize);
         if due {
@@ -152,11 +155,11 @@ impl RerunLog {
             })
     }
 
-    fn log_camera(&self, input: &FrameInput<'_>) -> Result<(), RerunLogError> {
+    fn log_camera(&self, T_W_C: &Pose, input: &FrameInput<'_>) -> Result<(), RerunLogError> {
         let frame = input.frame;
         let k = frame.intrinsics;
-        let t = frame.T_W_C.translation.vector;
-        let q = frame.T_W_C.rotation.coords; // (i, j, k, w)
+        let t = T_W_C.translation.vector;
+        let q = T_W_C.rotation.coords; // (i, j, k, w)
         self.log(
             "world/camera",
             &Transform3D::from_translation_rotation(

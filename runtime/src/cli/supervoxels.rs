@@ -4,7 +4,9 @@
 //! into the voxels by max-pooling; without it those metrics are written as `null` and only the
 //! sizes (`sizes`: count, assigned voxels, mean and CV over every assigned voxel) are given.
 //! Frames the reader rejects are reported on stderr, skipped and counted (`frames_skipped`); a
-//! run that processes none, or skips more than half, is an error and writes nothing.
+//! run that processes none, or skips more than half, is an error and writes nothing. With
+//! `--track`, or for a stream without poses, each frame's pose is tracked against the map
+//! (`svseg_core::track`); a frame whose tracking is lost is not fused (`frames_lost`).
 
 use super::CliResult;
 use crate::dataset::{self, Format, FrameBuffers};
@@ -14,7 +16,8 @@ use std::path::PathBuf;
 use svseg_core::integrate::Integrator;
 use svseg_core::labels::{LabelFuser, LabelFusionMode, LabelImage};
 use svseg_core::supervoxel::{ClusterMethod, Supervoxels};
-use svseg_core::{Config, VoxelMap};
+use svseg_core::track::{Tracker, TrackingConfig};
+use svseg_core::{Config, Pose, VoxelMap};
 
 /// Clustering method of `svseg supervoxels`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -53,6 +56,10 @@ pub struct Args {
     /// Process at most this many frames.
     #[arg(long)]
     pub frames: Option<usize>,
+    /// Estimate each frame's pose by frame-to-model tracking, as `run --track` does (on for a
+    /// stream without poses).
+    #[arg(long)]
+    pub track: bool,
 }
 
 /// Runs the command.
@@ -64,8 +71,15 @@ pub fn run(args: &Args) -> CliResult {
     config.supervoxel.supervoxel_size_m = args.supervoxel_size_m;
     args.overrides.apply(&mut config.supervoxel);
     config.labels.keyframes.every_n_frames = 1;
+    config.tracking = args.track.then(TrackingConfig::default);
     config.validate()?;
     let mut sequence = dataset::open(&args.dataset, args.format)?;
+    if crate::online::track_when_poseless(&mut config, sequence.has_poses()) {
+        eprintln!("{}", crate::online::POSELESS_LINE);
+    }
+    let mut tracker = config.tracking.as_ref().map(|t| (Tracker::new(), t));
+    let mut T_W_last: Option<Pose> = None;
+    let mut lost = 0usize;
     let mut map = VoxelMap::new(&config.map)?;
     let mut integrator = Integrator::new(map.capacity())?;
     let mut labels = LabelFuser::new(&config.labels, LabelFusionMode::MaxPool)?;
@@ -90,7 +104,17 @@ pub fn run(args: &Args) -> CliResult {
             skipped.push((index, e.to_string()));
             continue;
         }
-        let frame = buffers.frame(k, unit);
+        let mut frame = buffers.frame(k, unit);
+        if let (Some((tracker, tracking)), Some(last)) = (&mut tracker, &T_W_last) {
+            let r = tracker.track(&map, &frame, last, &config.integration, tracking)?;
+            if let Some(why) = r.lost {
+                bar.suspend(|| eprintln!("frame {index} not fused: tracking {}", why.name()));
+                lost += 1;
+                continue;
+            }
+            frame.T_W_C = r.T_W_C;
+        }
+        T_W_last = Some(frame.T_W_C);
         integrator.integrate_depth(&mut map, &frame, &config.integration)?;
         let gt = buffers.labels_gt.as_deref().map(|ids| LabelImage {
             ids,
@@ -125,6 +149,7 @@ pub fn run(args: &Args) -> CliResult {
         "drift_test_period_scans": config.supervoxel.drift_test_period_scans,
         "frames": count,
         "frames_skipped": skipped.len(),
+        "frames_lost": lost,
         "median_update_ms": median_ms,
         "metrics": labelled.then_some(metrics),
         "sizes": sizes,
@@ -156,4 +181,81 @@ pub fn run(args: &Args) -> CliResult {
 /// 0.019999999552965164 (the f32's exact value).
 fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(f64::from(x))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::test_support::{copy_seven_scenes, seven_scenes_dir};
+
+    fn args(dataset: PathBuf, out: PathBuf, track: bool) -> Args {
+        Args {
+            dataset,
+            out,
+            method: Method::Bp,
+            supervoxel_size_m: 0.25,
+            voxel_size_m: 0.04,
+            max_blocks: None,
+            overrides: crate::online::SupervoxelOverrides::default(),
+            format: None,
+            frames: None,
+            track,
+        }
+    }
+
+    fn metrics(out: &std::path::Path) -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap()
+    }
+
+    /// Thirty kitchen frames without their pose files are tracked (none lost, anchored at the
+    /// identity), and their supervoxels cover as many voxels, within 3 %, as those of the same
+    /// frames at their poses relative to the first. The check can fail: the frames all posed
+    /// at the identity (what an untracked poseless stream would fuse) smear the surface over
+    /// 20 % more voxels.
+    #[test]
+    fn a_stream_without_poses_is_tracked_and_clusters_as_the_posed_one() {
+        let Some(src) = seven_scenes_dir() else {
+            return;
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        let dirs = ["relative", "poseless", "identity"].map(|name| tmp.path().join(name));
+        for dir in &dirs {
+            std::fs::create_dir(dir).unwrap();
+            copy_seven_scenes(&src, dir, FRAMES);
+        }
+        let pose = |i: u32| format!("frame-{i:06}.pose.txt");
+        let read = |i: u32| {
+            let text = std::fs::read_to_string(src.join(pose(i))).unwrap();
+            let v: Vec<f64> = text
+                .split_whitespace()
+                .map(|x| x.parse().unwrap())
+                .collect();
+            nalgebra::Matrix4::from_row_slice(&v)
+        };
+        let write = |dir: &PathBuf, i: u32, m: nalgebra::Matrix4<f64>| {
+            let rows = m
+                .row_iter()
+                .map(|r| format!("{} {} {} {}\n", r[0], r[1], r[2], r[3]));
+            std::fs::write(dir.join(pose(i)), rows.collect::<String>()).unwrap();
+        };
+        let T_0_W = read(0).try_inverse().unwrap();
+        for i in 0..FRAMES {
+            write(&dirs[0], i, T_0_W * read(i));
+            std::fs::remove_file(dirs[1].join(pose(i))).unwrap();
+            write(&dirs[2], i, nalgebra::Matrix4::identity());
+        }
+        let runs = dirs.clone().map(|dir| {
+            let out = dir.with_extension("out");
+            run(&args(dir, out.clone(), false)).unwrap();
+            metrics(&out)
+        });
+        let voxels = |m: &serde_json::Value| m["sizes"]["voxels"].as_u64().unwrap() as f64;
+        let off = |m: &serde_json::Value| voxels(m) / voxels(&runs[0]) - 1.0;
+        assert!(voxels(&runs[0]) > 1000.0, "{}", runs[0]);
+        assert_eq!(runs[1]["frames_lost"], 0, "{}", runs[1]);
+        assert!(off(&runs[1]).abs() <= 0.03, "{} vs {}", runs[1], runs[0]);
+        assert!(off(&runs[2]) > 0.1, "{} vs {}", runs[2], runs[0]);
+    }
+
+    const FRAMES: u32 = 30;
 }
