@@ -29,9 +29,9 @@ const MIN_MODEL_PIXELS: usize = 100;
 /// occlusions, specularities and exposure changes rather than misalignment.
 const MAX_INTENSITY_RESIDUAL: f32 = 0.1;
 
-/// A model normal is left out where a neighbouring depth differs by more than this share of
-/// the pixel's own (a depth edge; a surface seen at 80° from its normal differs by about 3 %
-/// between neighbours at half resolution).
+/// A normal (model or input) is left out where a neighbour's depth differs by more than this
+/// share of the pixel's own per pixel between them (a depth edge; a surface seen at 80° from
+/// its normal differs by about 3 % between neighbours at half resolution).
 const NORMAL_EDGE_GATE: f32 = 0.05;
 
 /// Writes into `normals` the unit normal of each of the row-major camera points `points_C`
@@ -247,7 +247,8 @@ struct Input<'a> {
 }
 
 /// Correspondences whose input and model normals are farther apart than this cosine's angle
-/// are rejected: KinectFusion's normal test (20° there; 30° here, as PCL's KinFu).
+/// are rejected: KinectFusion's normal test. 30°, not its 20°: the input here is not smoothed
+/// bilaterally first, so its normals are noisier.
 const MAX_NORMAL_ANGLE_COS: f32 = 0.866_025_4;
 
 /// The model side of the association: its points and the pose they were raycast from.

@@ -5,10 +5,11 @@
 //! (`TrackingConfig::photometric_weight`). Correspondences are gated by distance and by the
 //! angle between the input's and the model's normals (KinectFusion's test).
 //!
-//! ICP starts from the constant-velocity prediction (the last motion applied again).
+//! ICP starts from the constant-velocity prediction (the last motion applied again) when the
+//! last two frames were tracked, else from the last pose.
 //!
 //! Per frame, the model's world points and normals (from neighbouring raycast depths, as
-//! InfiniTAM's) and the input's camera points are computed once, and the model's rays start
+//! InfiniTAM's) and the input's camera points and normals are computed once, and the model's rays start
 //! just before the last frame's depth when the raycast is taken from that frame's pose
 //! (InfiniTAM bounds its rays by the projected blocks only).
 //!
@@ -35,8 +36,8 @@ pub struct TrackingConfig {
     /// Correspondences farther apart than this are rejected, metres, at the finest level (×2
     /// per coarser level): KinectFusion's 10 cm.
     pub max_distance_m: f32,
-    /// The frame is lost when fewer than this share of its valid pixels (finest level) find a
-    /// correspondence.
+    /// The frame is lost when fewer than this share of its pixels with depth (finest level)
+    /// find a correspondence (pixels without a normal find none).
     pub min_inlier_share: f32,
     /// The frame is lost when the final RMS point-to-plane residual exceeds this, metres.
     pub max_residual_m: f32,
@@ -46,6 +47,7 @@ pub struct TrackingConfig {
     /// 0..1 against metres; Open3D's hybrid odometry weighs them 0.032 : 0.968). Default 0,
     /// depth alone: at 0.033 the term lowered the ATE on two rendered ScanNet streams and
     /// raised it on a third and on 7-Scenes, whose colour is not registered to its depth.
+    /// Only pixels that pass the point-to-plane tests add photometric rows.
     pub photometric_weight: f32,
 }
 
@@ -139,6 +141,7 @@ pub struct Tracker {
     /// frame's is built: a raycast from that same pose starts its rays just before that depth.
     pyramid_T_W_C: Option<Pose>,
     /// The estimate before `pyramid_T_W_C`, when both frames were tracked: the last motion.
+    /// Read only while `pyramid_T_W_C` is the pose the next frame is tracked from.
     previous_T_W_C: Option<Pose>,
     model_points: Vec<icp::ModelPoint>,
     pyramid: Pyramid,
@@ -165,8 +168,8 @@ impl Tracker {
     }
 
     /// Bytes the tracker holds once it has tracked a frame of `intrinsics`' size: the pyramid
-    /// (depth, camera points, normals and intensity per level), the model raycast at half resolution
-    /// with its start depths, the model points and the reduction bands. `MemoryBudget` knows
+    /// (depth, camera points, normals and intensity per level), the model raycast at half
+    /// resolution with its start depths, the model points and the reduction bands. `MemoryBudget` knows
     /// no image size, so a tracking configuration adds this to it.
     pub fn memory_bytes(intrinsics: &Intrinsics) -> usize {
         use crate::mem::bytes;
@@ -208,12 +211,15 @@ impl Tracker {
         model.set_intensity(photometric);
         let same_view = self.pyramid.intrinsics[MODEL_LEVEL] == Some(km);
         let continues = self.pyramid_T_W_C == Some(*T_W_last);
-        let mut T_W_predicted = match self.previous_T_W_C {
-            Some(T_W_previous) if continues => T_W_last * T_W_previous.inverse() * T_W_last,
+        let T_W_predicted = match self.previous_T_W_C {
+            Some(T_W_previous) if continues => {
+                let mut T = T_W_last * T_W_previous.inverse() * T_W_last;
+                // The inverse takes the rotation as unit: without this its rounding compounds.
+                T.rotation.renormalize();
+                T
+            }
             _ => *T_W_last,
         };
-        // The inverse of a rotation taken as unit: without this its rounding would compound.
-        T_W_predicted.rotation.renormalize();
         if same_view && continues {
             let margin_m = RAY_START_MARGIN_TRUNCATIONS * mu;
             self.pyramid

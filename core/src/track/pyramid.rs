@@ -24,8 +24,9 @@ pub(super) struct Pyramid {
     pub(super) levels: [Vec<f32>; LEVELS],
     /// Camera-frame point of each pixel per level, metres; the origin where there is no depth.
     pub(super) points_C: [Vec<[f32; 3]>; LEVELS],
-    /// Unit camera-frame normal of each pixel per level, facing the camera; zero where a
-    /// neighbour lacks depth or lies across a depth edge.
+    /// Unit camera-frame normal of each pixel per level, facing the camera; zero within
+    /// `NORMAL_STEP_PX` of the border and where a neighbour lacks depth or lies across a depth
+    /// edge.
     pub(super) normals_C: [Vec<[f32; 3]>; LEVELS],
     /// Pixels with depth per level.
     pub(super) valid: [usize; LEVELS],
