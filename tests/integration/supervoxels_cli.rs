@@ -19,6 +19,7 @@ fn supervoxels_command_writes_ply_and_metrics() {
         overrides,
         format: None,
         frames: None,
+        track: false,
     };
     let thick = SupervoxelOverrides {
         recluster_changes: None,
@@ -73,6 +74,7 @@ fn supervoxels_command_without_labels_gives_sizes_and_counts_skipped_frames() {
         overrides: SupervoxelOverrides::default(),
         format: None,
         frames: None,
+        track: false,
     })
     .unwrap();
     let text = std::fs::read_to_string(out.join("metrics.json")).unwrap();
@@ -115,6 +117,7 @@ fn supervoxels_command_on_garbage_frames_fails_and_writes_nothing() {
         overrides: SupervoxelOverrides::default(),
         format: None,
         frames: None,
+        track: false,
     })
     .unwrap_err();
     assert!(
@@ -144,6 +147,7 @@ fn supervoxels_command_takes_the_block_capacity() {
         overrides: SupervoxelOverrides::default(),
         format: None,
         frames: None,
+        track: false,
     };
     let voxels = |out: &str| {
         let text = std::fs::read_to_string(tmp.path().join(out).join("metrics.json")).unwrap();
