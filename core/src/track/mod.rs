@@ -9,9 +9,9 @@
 //! last two frames were tracked, else from the last pose.
 //!
 //! Per frame, the model's world points and normals (from neighbouring raycast depths, as
-//! InfiniTAM's) and the input's camera points and normals are computed once, and the model's rays start
-//! just before the last frame's depth when the raycast is taken from that frame's pose
-//! (InfiniTAM bounds its rays by the projected blocks only).
+//! InfiniTAM's) and the input's camera points and normals are computed once, and the model's
+//! rays start just before the last frame's depth when the raycast is taken from that frame's
+//! pose (InfiniTAM bounds its rays by the projected blocks only).
 //!
 //! Deterministic: every reduction sums fixed row bands in band order, so the pose does not
 //! depend on the thread count. Buffers are sized at the first frame of an image size.
@@ -169,8 +169,8 @@ impl Tracker {
 
     /// Bytes the tracker holds once it has tracked a frame of `intrinsics`' size: the pyramid
     /// (depth, camera points, normals and intensity per level), the model raycast at half
-    /// resolution with its start depths, the model points and the reduction bands. `MemoryBudget` knows
-    /// no image size, so a tracking configuration adds this to it.
+    /// resolution with its start depths, the model points and the reduction bands.
+    /// `MemoryBudget` knows no image size, so a tracking configuration adds this to it.
     pub fn memory_bytes(intrinsics: &Intrinsics) -> usize {
         use crate::mem::bytes;
         let levels: usize = (0..pyramid::LEVELS)
