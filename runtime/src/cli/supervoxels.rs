@@ -209,9 +209,9 @@ mod tests {
 
     /// Thirty kitchen frames without their pose files are tracked (none lost, anchored at the
     /// identity), and their supervoxels cover as many voxels, within 3 %, as those of the same
-    /// frames at their poses relative to the first. The check can fail: the frames all posed
-    /// at the identity (what an untracked poseless stream would fuse) smear the surface over
-    /// 20 % more voxels.
+    /// frames at their poses relative to the first; so do `--track`'s on the posed frames. The
+    /// check can fail: the frames all posed at the identity (what an untracked poseless stream
+    /// would fuse) smear the surface over 20 % more voxels.
     #[test]
     fn a_stream_without_poses_is_tracked_and_clusters_as_the_posed_one() {
         let Some(src) = seven_scenes_dir() else {
@@ -244,16 +244,18 @@ mod tests {
             std::fs::remove_file(dirs[1].join(pose(i))).unwrap();
             write(&dirs[2], i, nalgebra::Matrix4::identity());
         }
-        let runs = dirs.clone().map(|dir| {
-            let out = dir.with_extension("out");
-            run(&args(dir, out.clone(), false)).unwrap();
+        let runs = [(0, false), (1, false), (2, false), (0, true)].map(|(d, track)| {
+            let out = tmp.path().join(format!("out-{d}-{track}"));
+            run(&args(dirs[d].clone(), out.clone(), track)).unwrap();
             metrics(&out)
         });
         let voxels = |m: &serde_json::Value| m["sizes"]["voxels"].as_u64().unwrap() as f64;
         let off = |m: &serde_json::Value| voxels(m) / voxels(&runs[0]) - 1.0;
         assert!(voxels(&runs[0]) > 1000.0, "{}", runs[0]);
-        assert_eq!(runs[1]["frames_lost"], 0, "{}", runs[1]);
-        assert!(off(&runs[1]).abs() <= 0.03, "{} vs {}", runs[1], runs[0]);
+        for tracked in [&runs[1], &runs[3]] {
+            assert_eq!(tracked["frames_lost"], 0, "{tracked}");
+            assert!(off(tracked).abs() <= 0.03, "{tracked} vs {}", runs[0]);
+        }
         assert!(off(&runs[2]) > 0.1, "{} vs {}", runs[2], runs[0]);
     }
 
