@@ -224,13 +224,10 @@ mod tests {
             copy_seven_scenes(&src, dir, FRAMES);
         }
         let pose = |i: u32| format!("frame-{i:06}.pose.txt");
-        let read = |i: u32| {
-            let text = std::fs::read_to_string(src.join(pose(i))).unwrap();
-            let v: Vec<f64> = text
-                .split_whitespace()
-                .map(|x| x.parse().unwrap())
-                .collect();
-            nalgebra::Matrix4::from_row_slice(&v)
+        let (mut sequence, mut buffers) = (dataset::open(&src, None).unwrap(), FrameBuffers::new());
+        let mut read = |i: u32| {
+            sequence.read_frame(i as usize, &mut buffers).unwrap();
+            buffers.T_W_C.to_homogeneous().cast::<f64>()
         };
         let write = |dir: &PathBuf, i: u32, m: nalgebra::Matrix4<f64>| {
             let rows = m
@@ -240,7 +237,8 @@ mod tests {
         };
         let T_0_W = read(0).try_inverse().unwrap();
         for i in 0..FRAMES {
-            write(&dirs[0], i, T_0_W * read(i));
+            let T_W_i = read(i);
+            write(&dirs[0], i, T_0_W * T_W_i);
             std::fs::remove_file(dirs[1].join(pose(i))).unwrap();
             write(&dirs[2], i, nalgebra::Matrix4::identity());
         }
